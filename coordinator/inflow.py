@@ -1,0 +1,112 @@
+"""The volume budget: the inflow schedule theta(t) and the target volume in closed form.
+
+The coordinator owns the volume budget (DESIGN 2). The paper's schedule (section 4),
+
+    theta(t) = 1/t2 * { (1 - cos(pi t / t1)) / 2          0 < t <= t1
+                      { 1                                  t1 < t <= t2
+                      { (1 + cos(pi (t - t2) / t1)) / 2    t2 < t <= t1 + t2
+                      { 0                                  t > t1 + t2,
+
+integrates to one over time, so the injected area is ``injected * Theta(t)`` with
+``Theta(t) = int_0^t theta``, also in closed form. The flux sent to the fluid for a
+step is the step average ``(v(t + dt) - v(t)) / dt``, which is what the backward-Euler
+wall velocities carry through the wall in that step.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+
+from .scene import _FINAL_VOLUME
+
+__all__ = ["InflowSchedule", "contour_measures"]
+
+
+def contour_measures(geometry: Mapping[str, Any]) -> tuple[float, float, float]:
+    """Exact structure length, inlet length and enclosed area of a reference shape.
+
+    Pancake (DESIGN 4): L = 2 w + (5/3) pi r, inlet r, area
+    2 r w + pi r^2 / 2 + (pi r^2 / 2 - (r^2 / 2)(pi / 3 - sin(pi / 3))).
+    Arc: major arc of radius R cut by a chord c at half-angle a = asin(c / (2 R)):
+    L = R (2 pi - 2 a), area pi R^2 - (R^2 / 2)(2 a - sin 2 a).
+    """
+    if geometry["kind"] == "pancake":
+        r, w = geometry["r"], geometry["w"]
+        length = 2 * w + 5 / 3 * math.pi * r
+        segment = r**2 / 2 * (math.pi / 3 - math.sin(math.pi / 3))
+        area = 2 * r * w + math.pi * r**2 / 2 + (math.pi * r**2 / 2 - segment)
+        return length, r, area
+    radius, chord = geometry["radius"], geometry["chord"]
+    half_angle = math.asin(chord / (2 * radius))
+    length = radius * (2 * math.pi - 2 * half_angle)
+    area = math.pi * radius**2 - radius**2 / 2 * (2 * half_angle - math.sin(2 * half_angle))
+    return length, chord, area
+
+
+class InflowSchedule:
+    """Target enclosed area v(t) and inflow rate for a scene.
+
+    Parameters
+    ----------
+    inflow : mapping
+        The scene's ``[inflow]`` section (t1, t2, final_volume).
+    geometry : mapping
+        The scene's ``[geometry]`` section, for ``final_volume = "circle+P%"``: the area
+        of a circle whose circumference is (1 + P/100) times that of the initial closed
+        contour (structure plus inlet), (1.05 (L + r))^2 / (4 pi) for the paper.
+    initial_volume : float
+        The discrete enclosed area of the initial structure (from ``initialize``). The
+        injected area is ``final - initial_volume``, so the run ends exactly on the final
+        volume whatever the discretisation of the initial shape.
+    """
+
+    def __init__(
+        self, inflow: Mapping[str, Any], geometry: Mapping[str, Any], initial_volume: float
+    ) -> None:
+        self.t1 = float(inflow["t1"])
+        self.t2 = float(inflow["t2"])
+        self.initial_volume = float(initial_volume)
+        final = inflow["final_volume"]
+        if isinstance(final, str):
+            percent = float(_FINAL_VOLUME.match(final).group(1))
+            length, inlet, _ = contour_measures(geometry)
+            final = ((1 + percent / 100) * (length + inlet)) ** 2 / (4 * math.pi)
+        self.final_volume = float(final)
+        self.injected_volume = self.final_volume - self.initial_volume
+
+    def theta(self, t: float | np.ndarray) -> float | np.ndarray:
+        """Normalised inflow rate theta(t); its integral over all time is one."""
+        t1, t2 = self.t1, self.t2
+        t = np.asarray(t, dtype=float)
+        rate = np.select(
+            [t <= 0, t <= t1, t <= t2, t <= t1 + t2],
+            [0.0, (1 - np.cos(np.pi * t / t1)) / 2, 1.0, (1 + np.cos(np.pi * (t - t2) / t1)) / 2],
+            0.0,
+        )
+        return rate / t2 if rate.ndim else float(rate) / t2
+
+    def cumulative(self, t: float | np.ndarray) -> float | np.ndarray:
+        """Theta(t) = integral of theta from 0 to t, in closed form (0 -> 1)."""
+        t1, t2 = self.t1, self.t2
+        t = np.asarray(t, dtype=float)
+        ramp_up = (t - t1 / np.pi * np.sin(np.pi * t / t1)) / 2
+        tail = t - t2
+        ramp_down = t2 - t1 / 2 + (tail + t1 / np.pi * np.sin(np.pi * tail / t1)) / 2
+        area = np.select(
+            [t <= 0, t <= t1, t <= t2, t <= t1 + t2],
+            [0.0, ramp_up, t - t1 / 2, ramp_down],
+            t2,
+        )
+        return area / t2 if area.ndim else float(area) / t2
+
+    def volume(self, t: float | np.ndarray) -> float | np.ndarray:
+        """Target enclosed area v(t) = initial_volume + injected_volume * Theta(t)."""
+        return self.initial_volume + self.injected_volume * self.cumulative(t)
+
+    def flux(self, t: float, dt: float) -> float:
+        """Step-average inflow rate (v(t + dt) - v(t)) / dt, area per time into the enclosure."""
+        return (self.volume(t + dt) - self.volume(t)) / dt

@@ -1,0 +1,102 @@
+"""Scene parsing: defaults, validation by name, overrides, shipped scenes."""
+
+import math
+
+import pytest
+import tomllib
+
+from coordinator.scene import SCHEMA, SceneError, load_scene, parse_override, shipped_scenes
+
+
+def test_default_scene_is_the_paper_case():
+    scene = load_scene()
+    assert scene["geometry"]["kind"] == "pancake"
+    assert scene["geometry"]["w"] == 9.0
+    assert math.isclose(scene["geometry"]["r"], 1 / 3, rel_tol=1e-15)
+    assert scene["geometry"]["elements"] == 64
+    assert scene["run"]["dt"] == 0.44 and scene["run"]["t_end"] == 500.0
+    assert scene["structure"]["model"] == "string"
+    assert scene["fluid"]["model"] == "stokes"
+    assert scene["fluid"]["viscosity"] == 5e-3
+    assert scene["coupling"]["acceleration"] == "iqn-ils"
+
+
+def test_every_schema_key_is_filled():
+    scene = load_scene({})
+    for section, keys in SCHEMA.items():
+        assert set(keys) <= set(scene[section])
+
+
+def test_text_reproduces_the_scene():
+    scene = load_scene("pancake", ["geometry.elements=16", "fluid.model=potential"])
+    again = load_scene(tomllib.loads(scene.text))
+    assert again.sections == scene.sections
+
+
+@pytest.mark.parametrize("name", sorted(shipped_scenes()))
+def test_shipped_scenes_load(name):
+    scene = load_scene(name)
+    assert scene.path.name == name + ".toml"
+    assert shipped_scenes()[name]
+
+
+def test_w20_scene_matches_the_paper():
+    scene = load_scene("pancake-w20")
+    assert scene["geometry"]["w"] == 20.0
+    assert scene["geometry"]["elements"] == 153
+    assert scene["geometry"]["grading"] > 0
+    assert scene["run"]["dt"] == 6.5e-2
+
+
+@pytest.mark.parametrize(
+    ("override", "value"),
+    [("fluid.model=uniform", "uniform"), ("geometry.elements=32", 32), ("run.dt=0.1", 0.1),
+     ("structure.inertia=false", False), ('output.fields=["X", "volume"]', ["X", "volume"])],
+)
+def test_overrides(override, value):
+    section, key, _ = parse_override(override)
+    assert load_scene(None, [override])[section][key] == value
+
+
+@pytest.mark.parametrize(
+    ("override", "message"),
+    [
+        ("geometry.elements=1", "geometry.elements = 1 is out of range: accepted >= 2"),
+        ("geometry.elements=2.5", "geometry.elements must be an integer"),
+        ("structure.stiffness=0", "structure.stiffness = 0.0 is out of range: accepted > 0"),
+        ("structure.stiffness=-1", "structure.stiffness"),
+        ("geometry.r=0", "geometry.r"),
+        ("geometry.w=-1", "geometry.w"),
+        ("structure.model=beam", "one of 'string', 'kirchhoff-love'"),
+        ("fluid.model=lava", "fluid.model = 'lava' is not an available fluid model"),
+        ("fluid.viscosity=-1", "fluid.viscosity"),
+        ("coupling.acceleration=magic", "coupling.acceleration"),
+        ("structure.stifness=2", "unknown key structure.stifness"),
+        ("solver.tolerance=1", "unknown section [solver]"),
+        ("inflow.final_volume=\"circle\"", "inflow.final_volume"),
+        ("inflow.t2=50", "inflow.t2 = 50.0 is out of range: accepted >= inflow.t1"),
+        ("run.dt=600", "run.dt = 600.0 exceeds run.t_end"),
+        ("structure.inertia=1", "structure.inertia must be true or false"),
+        ('output.fields=["X", "speed"]', "output.fields"),
+        ("elements=3", "not of the form section.key=value"),
+    ],
+)
+def test_bad_values_name_the_key(override, message):
+    with pytest.raises(SceneError, match=message.replace("[", r"\[").replace("(", r"\(")):
+        load_scene(None, [override])
+
+
+def test_arc_chord_must_fit_the_circle():
+    with pytest.raises(SceneError, match="geometry.chord"):
+        load_scene({"geometry": {"kind": "arc", "radius": 1.0, "chord": 2.0}})
+
+
+def test_missing_file_and_bad_toml(tmp_path):
+    with pytest.raises(SceneError, match="does not exist"):
+        load_scene(tmp_path / "nope.toml")
+    bad = tmp_path / "bad.toml"
+    bad.write_text("[run\n")
+    with pytest.raises(SceneError, match="not valid TOML"):
+        load_scene(bad)
+    with pytest.raises(SceneError, match="no shipped scene named 'nope'"):
+        load_scene("nope")

@@ -1,0 +1,526 @@
+"""HDF5 results of one coupled run: the recorder of the time loop and its reader.
+
+One file per run, written incrementally while the run goes and flushed after every
+committed step, so that a crash (an exception, a killed process, a dead node) leaves a
+readable file holding every step completed before it.
+
+Layout (``LAYOUT_VERSION`` 1)::
+
+    /                       attrs: layout_version, software_version, created (ISO 8601,
+                            UTC), scene (effective TOML text), fields (recorded step
+                            fields), checkpoint_every, status ("running" while the run
+                            goes, then "ok" | "failed"), message, and on close the run
+                            summary: steps, rejected_steps, mean_coupling_iterations,
+                            wall_time, final_time, final_volume, target_volume
+    /initial                X (n, 2), U (n, 2), s (n,), dofs (n, 4), hinges (2, 2),
+                            volume (); attrs: n_nodes, capabilities (JSON text)
+    /steps                  one row per committed step, first axis resizable:
+        step (N,) int64         index of the committed step (1, 2, ...)
+        time (N,)               t_{n+1}, the time the step reached
+        dt (N,)                 the step size taken
+        X, U, traction (N, n, 2)
+        dofs (N, n, 4)          Hermite dofs [x, y, Dx_x, Dx_y] per node
+        pressure, volume, target_volume, residual, wall_time, flux_mismatch (N,)
+        coupling_iterations, newton_iterations, rejected (N,) int64
+    /checkpoints/<step>     one uint8 dataset per component (its serialized state,
+                            opaque bytes); attrs: step, time
+
+``time``, ``dt`` and ``step`` are always recorded; the scene's ``[output] fields`` select
+the others (default: all).
+
+The file is written in place at its final path with ``status = "running"``; a reader
+tells a finished run from an interrupted one by ``status``. Neither writer nor reader
+takes the HDF5 file lock, so a second process can read a file while a run writes it.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterable, Mapping
+from dataclasses import asdict, dataclass, field, is_dataclass
+from datetime import datetime, timezone
+from importlib import metadata
+from pathlib import Path
+from typing import Any
+
+import h5py
+import numpy as np
+
+try:
+    import tomllib
+except ModuleNotFoundError:  # Python 3.10
+    import tomli as tomllib
+
+LAYOUT_VERSION = 1
+
+#: Step fields that are recorded whatever ``[output] fields`` says.
+ALWAYS_RECORDED = ("step", "time", "dt")
+
+#: Step fields that ``[output] fields`` may select, with their dtype and the shape of one
+#: row in units of the node count ``n`` ("n" for a node axis).
+SELECTABLE_FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {
+    "X": ("f8", ("n", 2)),
+    "U": ("f8", ("n", 2)),
+    "traction": ("f8", ("n", 2)),
+    "pressure": ("f8", ()),
+    "volume": ("f8", ()),
+    "target_volume": ("f8", ()),
+    "coupling_iterations": ("i8", ()),
+    "newton_iterations": ("i8", ()),
+    "residual": ("f8", ()),
+    "rejected": ("i8", ()),
+    "wall_time": ("f8", ()),
+    "dofs": ("f8", ("n", 4)),
+    "flux_mismatch": ("f8", ()),
+}
+
+_ALWAYS_LAYOUT: dict[str, tuple[str, tuple[int | str, ...]]] = {
+    "step": ("i8", ()),
+    "time": ("f8", ()),
+    "dt": ("f8", ()),
+}
+
+#: Arrays of the structure's initial state kept in /initial, with their row shape.
+INITIAL_FIELDS: dict[str, tuple[int | str, ...]] = {
+    "X": ("n", 2),
+    "U": ("n", 2),
+    "s": ("n",),
+    "dofs": ("n", 4),
+    "hinges": (2, 2),
+    "volume": (),
+}
+
+#: Steps per HDF5 chunk along the step axis: small enough that a flush per step writes
+#: little, large enough that reading a whole history is a few chunk reads.
+_STEPS_PER_CHUNK = 64
+
+
+def software_version() -> str:
+    """Version of the installed ``inflatables`` distribution ("unknown" if not installed)."""
+    try:
+        return metadata.version("inflatables")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+def recorded_fields(fields: Iterable[str] | str | None) -> tuple[str, ...]:
+    """The step fields a run records, in layout order.
+
+    Parameters
+    ----------
+    fields
+        The scene's ``[output] fields``: ``None``, ``"all"`` or a list containing
+        ``"all"`` select every field; otherwise a list of names from
+        ``SELECTABLE_FIELDS`` (``step``, ``time`` and ``dt`` may be listed and are
+        recorded anyway).
+
+    Raises
+    ------
+    ValueError
+        Naming ``output.fields`` and the accepted names, for an unknown name.
+    """
+    if fields is None or fields == "all":
+        return ALWAYS_RECORDED + tuple(SELECTABLE_FIELDS)
+    if isinstance(fields, str):
+        fields = [fields]
+    names = list(fields)
+    if "all" in names:
+        return ALWAYS_RECORDED + tuple(SELECTABLE_FIELDS)
+    accepted = set(ALWAYS_RECORDED) | set(SELECTABLE_FIELDS)
+    unknown = [name for name in names if name not in accepted]
+    if unknown:
+        raise ValueError(
+            f"output.fields: unknown field {unknown[0]!r}; accepted: 'all', "
+            + ", ".join(repr(name) for name in (*ALWAYS_RECORDED, *SELECTABLE_FIELDS))
+        )
+    return ALWAYS_RECORDED + tuple(name for name in SELECTABLE_FIELDS if name in names)
+
+
+def _row_shape(shape: tuple[int | str, ...], n_nodes: int) -> tuple[int, ...]:
+    return tuple(n_nodes if axis == "n" else int(axis) for axis in shape)
+
+
+def _attribute_value(value: Any) -> Any:
+    """A summary value as an HDF5 attribute (None becomes an empty string)."""
+    if value is None:
+        return ""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    if isinstance(value, (int, float, str, np.integer, np.floating)):
+        return value
+    return json.dumps(value, default=str)
+
+
+class ResultWriter:
+    """Recorder of a coupled run (the ``recorder`` of ``run_coupled``) writing HDF5.
+
+    The file is created at ``path`` when the writer is constructed, with the scene text
+    and software version as attributes and ``status = "running"``; each
+    ``record_step`` appends one row to every recorded dataset in ``/steps`` and flushes
+    the file. ``close(summary)`` stores the run summary and status and closes the file.
+
+    Parameters
+    ----------
+    path
+        Output file. It is created (truncated if it exists: whether an existing file
+        may be replaced is the caller's decision, see ``coordinator.cli``).
+    scene
+        The run's scene: an object with ``.text`` (effective TOML text) and item access
+        to its sections; ``scene["output"]`` supplies ``fields`` and
+        ``checkpoint_every`` unless they are given here.
+    fields
+        Recorded step fields (see ``recorded_fields``); default: the scene's.
+    checkpoint_every
+        Steps between checkpoints, kept as an attribute and answered by
+        ``wants_checkpoint``; default: the scene's (0 = no checkpoints).
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        scene: Any,
+        fields: Iterable[str] | str | None = None,
+        checkpoint_every: int | None = None,
+    ) -> None:
+        output = _scene_section(scene, "output")
+        if fields is None:
+            fields = output.get("fields")
+        if checkpoint_every is None:
+            checkpoint_every = int(output.get("checkpoint_every", 0))
+        if checkpoint_every < 0:
+            raise ValueError(
+                f"output.checkpoint_every: must be >= 0 (0 = no checkpoints), "
+                f"got {checkpoint_every}"
+            )
+        self.path = Path(path)
+        self.fields = recorded_fields(fields)
+        self.checkpoint_every = checkpoint_every
+        self.steps_written = 0
+        self._n_nodes: int | None = None
+        self._file: h5py.File | None = h5py.File(self.path, "w", locking=False)
+        attrs = self._file.attrs
+        attrs["layout_version"] = LAYOUT_VERSION
+        attrs["software_version"] = software_version()
+        attrs["created"] = datetime.now(timezone.utc).isoformat(timespec="seconds")
+        attrs["scene"] = str(getattr(scene, "text", ""))
+        attrs["fields"] = list(self.fields)
+        attrs["checkpoint_every"] = checkpoint_every
+        attrs["status"] = "running"
+        attrs["message"] = ""
+        self._file.create_group("checkpoints")
+        self._file.flush()
+
+    @property
+    def closed(self) -> bool:
+        """True once ``close`` (or ``fail``) has run."""
+        return self._file is None
+
+    def _open_file(self) -> h5py.File:
+        if self._file is None:
+            raise ValueError(f"results file {self.path}: the writer is already closed")
+        return self._file
+
+    def wants_checkpoint(self, step_index: int) -> bool:
+        """Whether committed step ``step_index`` is due for a checkpoint."""
+        return self.checkpoint_every > 0 and step_index % self.checkpoint_every == 0
+
+    def record_initial(self, init: Mapping[str, Any], caps: Mapping[str, Any]) -> None:
+        """Store the initial interface and create the per-step datasets.
+
+        Parameters
+        ----------
+        init
+            The structure's ``initialize`` output: X, U (n, 2), s (n,), dofs (n, 4),
+            hinges (2, 2), volume; keys it lacks are left out of ``/initial``.
+        caps
+            Capabilities returned by ``instantiate`` (any JSON-able mapping), kept as
+            JSON text in ``/initial`` attribute ``capabilities``.
+        """
+        h5 = self._open_file()
+        if "initial" in h5:
+            raise ValueError(f"results file {self.path}: record_initial called twice")
+        n_nodes = int(np.asarray(init["X"]).shape[0])
+        self._n_nodes = n_nodes
+        initial = h5.create_group("initial")
+        for name, shape in INITIAL_FIELDS.items():
+            if name in init:
+                value = np.asarray(init[name], dtype=np.float64)
+                expected = _row_shape(shape, n_nodes)
+                if value.shape != expected:
+                    raise ValueError(
+                        f"initial {name}: expected shape {expected}, got {value.shape}"
+                    )
+                initial.create_dataset(name, data=value)
+        initial.attrs["n_nodes"] = n_nodes
+        initial.attrs["capabilities"] = json.dumps(_plain(caps), default=str)
+        steps = h5.create_group("steps")
+        layout = {**_ALWAYS_LAYOUT, **SELECTABLE_FIELDS}
+        for name in self.fields:
+            dtype, shape = layout[name]
+            row = _row_shape(shape, n_nodes)
+            steps.create_dataset(
+                name,
+                shape=(0, *row),
+                maxshape=(None, *row),
+                chunks=(_STEPS_PER_CHUNK, *row),
+                dtype=dtype,
+            )
+        h5.flush()
+
+    def record_step(self, step: Mapping[str, Any]) -> None:
+        """Append one committed step (the time loop's step dict) and flush the file.
+
+        Only the recorded fields are read from ``step``; a missing one is an error.
+        """
+        h5 = self._open_file()
+        if self._n_nodes is None:
+            raise ValueError(f"results file {self.path}: record_step before record_initial")
+        missing = [name for name in self.fields if name not in step]
+        if missing:
+            raise ValueError(f"step {step.get('step', '?')}: missing field {missing[0]!r}")
+        steps = h5["steps"]
+        row_index = self.steps_written
+        for name in self.fields:
+            dataset = steps[name]
+            value = np.asarray(step[name], dtype=dataset.dtype)
+            if value.shape != dataset.shape[1:]:
+                raise ValueError(
+                    f"step {step['step']} field {name!r}: expected shape "
+                    f"{dataset.shape[1:]}, got {value.shape}"
+                )
+            dataset.resize(row_index + 1, axis=0)
+            dataset[row_index] = value
+        self.steps_written = row_index + 1
+        h5.flush()
+
+    def record_checkpoint(
+        self, step_index: int, time: float, states: Mapping[str, bytes]
+    ) -> None:
+        """Store the serialized component states after committed step ``step_index``.
+
+        A checkpoint recorded again for the same step replaces the earlier one.
+        """
+        h5 = self._open_file()
+        checkpoints = h5["checkpoints"]
+        name = str(int(step_index))
+        if name in checkpoints:
+            del checkpoints[name]
+        group = checkpoints.create_group(name)
+        group.attrs["step"] = int(step_index)
+        group.attrs["time"] = float(time)
+        for component, state in states.items():
+            group.create_dataset(component, data=np.frombuffer(bytes(state), dtype=np.uint8))
+        h5.flush()
+
+    def close(self, summary: Any = None) -> None:
+        """Store the run status and summary and close the file (idempotent).
+
+        Parameters
+        ----------
+        summary
+            The time loop's ``RunSummary`` (a dataclass or a mapping with ``status``,
+            ``message``, ``steps``, ...). ``None`` records status "failed" with the
+            message "run ended without a summary".
+        """
+        if self._file is None:
+            return
+        if summary is None:
+            values: dict[str, Any] = {
+                "status": "failed",
+                "message": "run ended without a summary",
+            }
+        elif is_dataclass(summary):
+            values = asdict(summary)
+        else:
+            values = dict(summary)
+        for key, value in values.items():
+            self._file.attrs[key] = _attribute_value(value)
+        self._file.close()
+        self._file = None
+
+    def fail(self, message: str) -> None:
+        """Close the file with status "failed" and ``message`` (a run that raised)."""
+        self.close(
+            {"status": "failed", "message": message, "steps": self.steps_written}
+        )
+
+    def __enter__(self) -> ResultWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, traceback) -> None:
+        if exc is not None:
+            self.fail(f"{exc_type.__name__}: {exc}")
+        else:
+            self.close(None)
+
+
+def _plain(value: Any) -> Any:
+    """A mapping of capabilities with numpy scalars and arrays made JSON-able."""
+    if isinstance(value, Mapping):
+        return {str(key): _plain(item) for key, item in value.items()}
+    if isinstance(value, np.ndarray):
+        return value.tolist()
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def _scene_section(scene: Any, name: str) -> Mapping[str, Any]:
+    """Section ``name`` of a scene object or mapping ({} if it has none)."""
+    sections = getattr(scene, "sections", scene)
+    try:
+        return sections[name]
+    except (KeyError, TypeError):
+        return {}
+
+
+@dataclass
+class Results:
+    """A results file read back into memory.
+
+    Attributes
+    ----------
+    path
+        The file read.
+    attrs
+        Root attributes (status, message, summary, software_version, created, ...).
+    scene
+        The scene's sections parsed from the stored TOML text (dict of dicts).
+    scene_text
+        The stored TOML text itself.
+    initial
+        Arrays of ``/initial`` (X, U, s, dofs, hinges, volume).
+    steps
+        Arrays of ``/steps``, one row per committed step.
+    checkpoints
+        ``{step: {"time": float, "states": {component: bytes}}}``.
+    """
+
+    path: Path
+    attrs: dict[str, Any]
+    scene: dict[str, Any]
+    scene_text: str
+    initial: dict[str, np.ndarray] = field(default_factory=dict)
+    steps: dict[str, np.ndarray] = field(default_factory=dict)
+    checkpoints: dict[int, dict[str, Any]] = field(default_factory=dict)
+
+    @property
+    def status(self) -> str:
+        """"ok" or "failed" for a finished run, "running" for one still going or cut off."""
+        return str(self.attrs.get("status", ""))
+
+    @property
+    def n_steps(self) -> int:
+        """Committed steps in the file."""
+        time = self.steps.get("time")
+        return 0 if time is None else int(time.shape[0])
+
+
+def _attribute_to_python(value: Any) -> Any:
+    if isinstance(value, bytes):
+        return value.decode()
+    if isinstance(value, np.ndarray):
+        return [_attribute_to_python(item) for item in value.tolist()]
+    if isinstance(value, np.generic):
+        return value.item()
+    return value
+
+
+def read_results(path: str | Path) -> Results:
+    """Read a results file, finished or still being written, into a ``Results``.
+
+    Raises
+    ------
+    ValueError
+        If ``path`` is not an ``inflatables`` results file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise ValueError(f"results file {path}: no such file")
+    try:
+        h5 = h5py.File(path, "r", locking=False)
+    except OSError as error:
+        raise ValueError(f"results file {path}: not a readable HDF5 file ({error})") from None
+    with h5:
+        if "layout_version" not in h5.attrs:
+            raise ValueError(f"results file {path}: not an inflatables results file")
+        attrs = {key: _attribute_to_python(value) for key, value in h5.attrs.items()}
+        scene_text = str(attrs.get("scene", ""))
+        initial = {name: data[()] for name, data in h5.get("initial", {}).items()}
+        steps_group = h5.get("steps", {})
+        steps = {name: data[()] for name, data in steps_group.items()}
+        # A step is committed once its last recorded field is written: a run cut off
+        # between two field writes leaves rows of unequal length; keep the full rows.
+        if steps:
+            complete = min(array.shape[0] for array in steps.values())
+            steps = {name: array[:complete] for name, array in steps.items()}
+        checkpoints = {}
+        for group in h5.get("checkpoints", {}).values():
+            checkpoints[int(group.attrs["step"])] = {
+                "time": float(group.attrs["time"]),
+                "states": {name: data[()].tobytes() for name, data in group.items()},
+            }
+    return Results(
+        path=path,
+        attrs=attrs,
+        scene=tomllib.loads(scene_text),
+        scene_text=scene_text,
+        initial=initial,
+        steps=steps,
+        checkpoints=dict(sorted(checkpoints.items())),
+    )
+
+
+def describe(results: Results) -> str:
+    """A few lines summarising a results file (the ``inflatables info`` text)."""
+    attrs = results.attrs
+    scene = results.scene
+    geometry = scene.get("geometry", {})
+    lines = [
+        f"file:      {results.path}",
+        f"status:    {results.status}"
+        + (f" ({attrs['message']})" if attrs.get("message") else ""),
+        f"created:   {attrs.get('created', '?')} with inflatables "
+        f"{attrs.get('software_version', '?')}",
+        "scene:     "
+        + ", ".join(
+            f"{name} {scene.get(section, {}).get('model', '?')}"
+            for section, name in (("structure", "structure"), ("fluid", "fluid"))
+        )
+        + f", geometry {geometry.get('kind', '?')} with {geometry.get('elements', '?')} "
+        "elements",
+    ]
+    steps = results.steps
+    if results.n_steps:
+        time = steps["time"]
+        lines.append(
+            f"steps:     {results.n_steps} committed, t = {time[0]:.6g} .. {time[-1]:.6g}"
+            f", dt = {steps['dt'].min():.6g} .. {steps['dt'].max():.6g}"
+        )
+        if "rejected" in steps:
+            lines.append(f"rejected:  {int(steps['rejected'].sum())} step attempts")
+        if "coupling_iterations" in steps:
+            lines.append(
+                f"coupling:  {steps['coupling_iterations'].mean():.3g} iterations per step "
+                f"(max {int(steps['coupling_iterations'].max())})"
+            )
+        if "volume" in steps and "target_volume" in steps:
+            error = np.abs(steps["volume"] - steps["target_volume"]) / np.abs(
+                steps["target_volume"]
+            )
+            lines.append(
+                f"volume:    final {steps['volume'][-1]:.6g} (target "
+                f"{steps['target_volume'][-1]:.6g}), max relative error {error.max():.2e}"
+            )
+        if "pressure" in steps:
+            lines.append(f"pressure:  final {steps['pressure'][-1]:.6g}")
+    else:
+        lines.append("steps:     none committed")
+    if "wall_time" in attrs and attrs["wall_time"] != "":
+        lines.append(f"wall time: {float(attrs['wall_time']):.3g} s")
+    lines.append(f"fields:    {', '.join(name for name in steps)}")
+    lines.append(
+        "checkpoints: "
+        + (", ".join(str(step) for step in results.checkpoints) or "none")
+    )
+    return "\n".join(lines)

@@ -1,0 +1,309 @@
+"""HDF5 results: layout, incremental writing, field selection, checkpoints, read-back.
+
+Fed by a fake run (plain dicts shaped like the time loop's), so these tests depend on
+no other part of the coordinator.
+"""
+
+import subprocess
+import sys
+import textwrap
+from dataclasses import dataclass
+from types import SimpleNamespace
+
+import h5py
+import numpy as np
+import pytest
+
+from coordinator.results import (
+    ALWAYS_RECORDED,
+    SELECTABLE_FIELDS,
+    ResultWriter,
+    describe,
+    read_results,
+    recorded_fields,
+    software_version,
+)
+
+N_NODES = 9
+SCENE_TEXT = textwrap.dedent(
+    """\
+    [run]
+    t_end = 1.0
+    dt = 0.25
+
+    [geometry]
+    kind = "arc"
+    elements = 8
+
+    [structure]
+    model = "string"
+
+    [fluid]
+    model = "uniform"
+
+    [output]
+    checkpoint_every = 2
+    """
+)
+
+
+@dataclass
+class FakeSummary:
+    status: str
+    message: str
+    steps: int
+    rejected_steps: int
+    mean_coupling_iterations: float
+    wall_time: float
+    final_time: float
+    final_volume: float
+    target_volume: float
+
+
+def fake_scene(fields=None, checkpoint_every=2):
+    output = {"checkpoint_every": checkpoint_every}
+    if fields is not None:
+        output["fields"] = fields
+    return SimpleNamespace(text=SCENE_TEXT, sections={"output": output})
+
+
+def fake_initial():
+    s = np.linspace(0.0, 1.0, N_NODES)
+    X = np.column_stack([np.cos(3 * s), np.sin(3 * s)])
+    dofs = np.column_stack([X, -3 * X[:, 1], 3 * X[:, 0]])
+    return {
+        "X": X,
+        "U": np.zeros_like(X),
+        "s": s,
+        "dofs": dofs,
+        "hinges": X[[0, -1]],
+        "volume": 2.5,
+    }
+
+
+def fake_step(index):
+    """Step ``index`` with every value a distinct function of it, to check rows."""
+    base = np.arange(N_NODES * 2, dtype=float).reshape(N_NODES, 2)
+    return {
+        "step": index,
+        "time": 0.25 * index,
+        "dt": 0.25,
+        "X": base + index,
+        "U": base - index,
+        "traction": base * index,
+        "pressure": 0.1 * index,
+        "volume": 2.5 + 0.01 * index,
+        "target_volume": 2.5 + 0.0101 * index,
+        "coupling_iterations": index + 1,
+        "newton_iterations": 3 * index,
+        "residual": 1e-7 * index,
+        "rejected": index % 2,
+        "wall_time": 0.001 * index,
+        "dofs": np.arange(N_NODES * 4, dtype=float).reshape(N_NODES, 4) + index,
+        "flux_mismatch": float("nan"),
+    }
+
+
+def write_run(path, steps=4, fields=None, summary=True):
+    writer = ResultWriter(path, fake_scene(fields))
+    writer.record_initial(fake_initial(), {"can_get_set_state": True, "n_nodes": N_NODES})
+    for index in range(1, steps + 1):
+        writer.record_step(fake_step(index))
+        if writer.wants_checkpoint(index):
+            writer.record_checkpoint(
+                index, 0.25 * index, {"structure": bytes([index, 0, 255]) * 5}
+            )
+    if summary:
+        writer.close(
+            FakeSummary("ok", "", steps, 2, 2.5, 0.01, 0.25 * steps, 2.54, 2.5404)
+        )
+    return writer
+
+
+def test_layout_shapes_and_values_of_a_finished_run(tmp_path):
+    path = tmp_path / "run.h5"
+    write_run(path, steps=4)
+    with h5py.File(path, "r") as h5:
+        assert set(h5) == {"initial", "steps", "checkpoints"}
+        assert set(h5["steps"]) == set(ALWAYS_RECORDED) | set(SELECTABLE_FIELDS)
+        for name, (dtype, shape) in SELECTABLE_FIELDS.items():
+            row = tuple(N_NODES if axis == "n" else axis for axis in shape)
+            assert h5["steps"][name].shape == (4, *row), name
+            assert h5["steps"][name].maxshape == (None, *row), name
+            assert h5["steps"][name].dtype == np.dtype(dtype), name
+        assert h5["initial/X"].shape == (N_NODES, 2)
+        assert h5["initial/dofs"].shape == (N_NODES, 4)
+        assert h5["initial/hinges"].shape == (2, 2)
+        assert h5.attrs["status"] == "ok"
+    results = read_results(path)
+    np.testing.assert_array_equal(results.steps["step"], [1, 2, 3, 4])
+    np.testing.assert_array_equal(results.steps["X"][2], fake_step(3)["X"])
+    np.testing.assert_array_equal(results.steps["dofs"][3], fake_step(4)["dofs"])
+    np.testing.assert_array_equal(results.steps["rejected"], [1, 0, 1, 0])
+    np.testing.assert_array_equal(results.initial["X"], fake_initial()["X"])
+    assert results.initial["volume"] == 2.5
+    assert np.isnan(results.steps["flux_mismatch"]).all()
+    assert results.attrs["steps"] == 4
+    assert results.attrs["mean_coupling_iterations"] == 2.5
+
+
+def test_scene_text_version_and_summary_attributes(tmp_path):
+    path = tmp_path / "run.h5"
+    write_run(path)
+    results = read_results(path)
+    assert results.scene_text == SCENE_TEXT
+    assert results.scene["geometry"] == {"kind": "arc", "elements": 8}
+    assert results.attrs["software_version"] == software_version() != ""
+    assert results.attrs["layout_version"] == 1
+    assert results.attrs["created"].endswith("+00:00")
+    assert results.status == "ok"
+    assert results.attrs["final_time"] == 1.0
+
+
+def test_field_selection_keeps_step_time_dt(tmp_path):
+    path = tmp_path / "run.h5"
+    write_run(path, fields=["volume", "pressure"])
+    results = read_results(path)
+    assert set(results.steps) == {"step", "time", "dt", "volume", "pressure"}
+    assert results.attrs["fields"] == ["step", "time", "dt", "pressure", "volume"]
+    np.testing.assert_allclose(results.steps["volume"], 2.5 + 0.01 * np.arange(1, 5))
+
+
+def test_unknown_field_names_the_key():
+    with pytest.raises(ValueError, match=r"output\.fields: unknown field 'preasure'"):
+        recorded_fields(["volume", "preasure"])
+    assert recorded_fields("all") == recorded_fields(None) == recorded_fields(["all"])
+
+
+def test_checkpoints_round_trip_bytes(tmp_path):
+    path = tmp_path / "run.h5"
+    write_run(path, steps=5)
+    results = read_results(path)
+    assert list(results.checkpoints) == [2, 4]
+    assert results.checkpoints[4]["time"] == 1.0
+    assert results.checkpoints[2]["states"] == {"structure": bytes([2, 0, 255]) * 5}
+
+
+def test_a_checkpoint_recorded_again_replaces_the_earlier_one(tmp_path):
+    writer = ResultWriter(tmp_path / "run.h5", fake_scene())
+    writer.record_initial(fake_initial(), {})
+    writer.record_checkpoint(2, 0.5, {"structure": b"old", "fluid": b""})
+    writer.record_checkpoint(2, 0.5, {"structure": b"new"})
+    writer.close(None)
+    results = read_results(tmp_path / "run.h5")
+    assert results.checkpoints[2]["states"] == {"structure": b"new"}
+
+
+def test_file_is_readable_while_the_run_writes_it(tmp_path):
+    path = tmp_path / "run.h5"
+    writer = ResultWriter(path, fake_scene())
+    writer.record_initial(fake_initial(), {})
+    for index in (1, 2, 3):
+        writer.record_step(fake_step(index))
+        mid_run = read_results(path)
+        assert mid_run.n_steps == index
+        assert mid_run.status == "running"
+        np.testing.assert_array_equal(mid_run.steps["U"][-1], fake_step(index)["U"])
+    writer.close(None)
+    assert read_results(path).status == "failed"
+
+
+def test_a_killed_writer_leaves_a_readable_file_with_every_step(tmp_path):
+    path = tmp_path / "run.h5"
+    # The writing process dies without closing the file (no finally, no atexit).
+    script = textwrap.dedent(
+        f"""
+        import os
+        from types import SimpleNamespace
+        import numpy as np
+        from coordinator.results import ResultWriter
+        X = np.arange({N_NODES} * 2, dtype=float).reshape({N_NODES}, 2)
+        writer = ResultWriter({str(path)!r}, SimpleNamespace(text="", sections={{}}))
+        writer.record_initial({{"X": X, "volume": 1.0}}, {{}})
+        for index in range(1, 8):
+            step = dict(step=index, time=0.25 * index, dt=0.25, X=X + index, U=X,
+                        traction=X, pressure=0.0, volume=1.0, target_volume=1.0,
+                        coupling_iterations=1, newton_iterations=1, residual=0.0,
+                        rejected=0, wall_time=0.0, dofs=np.zeros(({N_NODES}, 4)),
+                        flux_mismatch=0.0)
+            writer.record_step(step)
+        writer.record_checkpoint(7, 1.75, {{"structure": b"state"}})
+        os._exit(3)
+        """
+    )
+    completed = subprocess.run([sys.executable, "-c", script], timeout=60)
+    assert completed.returncode == 3
+    results = read_results(path)
+    assert results.status == "running"
+    assert results.n_steps == 7
+    np.testing.assert_array_equal(results.steps["X"][-1], fake_step(0)["X"] + 7)
+    assert results.checkpoints[7]["states"]["structure"] == b"state"
+
+
+def test_failed_run_records_status_and_message(tmp_path):
+    path = tmp_path / "run.h5"
+    writer = ResultWriter(path, fake_scene())
+    writer.record_initial(fake_initial(), {})
+    writer.record_step(fake_step(1))
+    writer.fail("structure node died")
+    writer.close(None)  # idempotent after fail
+    results = read_results(path)
+    assert results.status == "failed"
+    assert results.attrs["message"] == "structure node died"
+    assert results.n_steps == 1
+
+
+def test_context_manager_marks_an_exception_as_failure(tmp_path):
+    path = tmp_path / "run.h5"
+    with pytest.raises(RuntimeError), ResultWriter(path, fake_scene()) as writer:
+        writer.record_initial(fake_initial(), {})
+        raise RuntimeError("boom")
+    assert read_results(path).attrs["message"] == "RuntimeError: boom"
+
+
+def test_wrong_shapes_and_missing_fields_are_rejected(tmp_path):
+    writer = ResultWriter(tmp_path / "run.h5", fake_scene())
+    with pytest.raises(ValueError, match="before record_initial"):
+        writer.record_step(fake_step(1))
+    writer.record_initial(fake_initial(), {})
+    bad = fake_step(1)
+    bad["X"] = bad["X"][:-1]
+    with pytest.raises(ValueError, match=r"field 'X': expected shape \(9, 2\), got \(8, 2\)"):
+        writer.record_step(bad)
+    incomplete = fake_step(1)
+    del incomplete["residual"]
+    with pytest.raises(ValueError, match="missing field 'residual'"):
+        writer.record_step(incomplete)
+    writer.close(None)
+
+
+def test_checkpoint_schedule():
+    writer = SimpleNamespace(checkpoint_every=3)
+    due = [index for index in range(1, 10) if ResultWriter.wants_checkpoint(writer, index)]
+    assert due == [3, 6, 9]
+    writer.checkpoint_every = 0
+    assert not any(ResultWriter.wants_checkpoint(writer, index) for index in range(1, 10))
+
+
+def test_read_results_rejects_other_files(tmp_path):
+    with pytest.raises(ValueError, match="no such file"):
+        read_results(tmp_path / "missing.h5")
+    (tmp_path / "text.h5").write_text("not hdf5")
+    with pytest.raises(ValueError, match="not a readable HDF5 file"):
+        read_results(tmp_path / "text.h5")
+    with h5py.File(tmp_path / "other.h5", "w") as h5:
+        h5["x"] = 1
+    with pytest.raises(ValueError, match="not an inflatables results file"):
+        read_results(tmp_path / "other.h5")
+
+
+def test_describe_summarises_the_run(tmp_path):
+    path = tmp_path / "run.h5"
+    write_run(path, steps=4)
+    text = describe(read_results(path))
+    assert "status:    ok" in text
+    assert "steps:     4 committed, t = 0.25 .. 1" in text
+    assert "rejected:  2 step attempts" in text
+    assert "coupling:  3.5 iterations per step (max 5)" in text
+    assert "checkpoints: 2, 4" in text
+

@@ -1,0 +1,255 @@
+"""The ``inflatables`` command: run scenes, run a node by hand, list scenes and fluids.
+
+Subcommands::
+
+    inflatables run [SCENE] [--out FILE] [--set section.key=value ...] [--in-process]
+                    [--overwrite] [--quiet]
+    inflatables info FILE
+    inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
+    inflatables scenes
+    inflatables fluids
+
+Exit codes: 0 success; 1 the run failed (its results file is still written, with
+``status = "failed"``) or a node failed; 2 bad input (scene, override, output file,
+command line); 130 interrupted. Errors are one line on standard error, without a
+traceback (``inflatables --traceback ...`` shows it).
+
+An existing results file is never replaced silently: ``run`` refuses to start when the
+output exists unless ``--overwrite`` is given.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import uuid
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+EXIT_OK = 0
+EXIT_FAILED = 1
+EXIT_BAD_INPUT = 2
+EXIT_INTERRUPTED = 130
+
+
+class CommandError(Exception):
+    """A failure reported as one line with an exit code."""
+
+    def __init__(self, message: str, exit_code: int) -> None:
+        super().__init__(message)
+        self.exit_code = exit_code
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="inflatables",
+        description="FE/BE co-simulation of inflatables: Hermite FE membrane, "
+        "boundary-element fluid, coupled over Eclipse Zenoh.",
+    )
+    parser.add_argument(
+        "--traceback", action="store_true", help="show the Python traceback of an error"
+    )
+    commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
+
+    run = commands.add_parser(
+        "run",
+        help="run a scene (default: the paper's pancake case)",
+        description="Run a scene and write its HDF5 results file. Without SCENE, runs the "
+        "paper's case (pancake w = 9, string, Stokes, 64 elements, dt = 0.44, t = 0..500).",
+    )
+    run.add_argument(
+        "scene", nargs="?", metavar="SCENE",
+        help="a scene TOML file or the name of a shipped scene (see `inflatables scenes`)",
+    )
+    run.add_argument(
+        "--out", metavar="FILE", help="results file (default: the scene's run.output)"
+    )
+    run.add_argument(
+        "--set", dest="overrides", action="append", default=[], metavar="SECTION.KEY=VALUE",
+        help="override a scene key, e.g. --set fluid.model=uniform (repeatable)",
+    )
+    run.add_argument(
+        "--in-process", action="store_true",
+        help="run the components in this process (direct calls, no zenoh nodes)",
+    )
+    run.add_argument(
+        "--overwrite", action="store_true", help="replace the results file if it exists"
+    )
+    run.add_argument("--quiet", action="store_true", help="no progress bar")
+
+    info = commands.add_parser("info", help="summarise a results file")
+    info.add_argument("file", metavar="FILE", help="an HDF5 results file")
+
+    node = commands.add_parser(
+        "node", help="run one node by hand (e.g. on another machine)",
+        description="Serve one component over zenoh for the coordinator of run ID.",
+    )
+    node.add_argument("component", choices=("structure", "fluid"))
+    node.add_argument("--run-id", required=True, metavar="ID", help="the coordinator's run id")
+    node.add_argument("--connect", metavar="ENDPOINT", help="zenoh endpoint to connect to")
+    node.add_argument("--listen", metavar="ENDPOINT", help="zenoh endpoint to listen on")
+
+    commands.add_parser("scenes", help="list the shipped scenes")
+    commands.add_parser("fluids", help="list the fluid models, plugins included")
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``inflatables`` console script; returns the exit code."""
+    args = _parser().parse_args(argv)
+    handlers = {
+        "run": _run,
+        "info": _info,
+        "node": _node,
+        "scenes": _scenes,
+        "fluids": _fluids,
+    }
+    try:
+        return handlers[args.command](args)
+    except CommandError as error:
+        if args.traceback:
+            raise
+        print(f"inflatables: error: {error}", file=sys.stderr)
+        return error.exit_code
+    except KeyboardInterrupt:
+        print("inflatables: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+
+
+def _run(args: argparse.Namespace) -> int:
+    from coordinator.progress import ProgressBar
+    from coordinator.results import ResultWriter
+    from coordinator.scene import load_scene
+
+    try:
+        scene = load_scene(args.scene, args.overrides)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    out = Path(args.out if args.out else scene["run"]["output"])
+    if out.exists() and not args.overwrite:
+        raise CommandError(
+            f"results file {str(out)!r} exists; pass --overwrite to replace it or "
+            "--out to write another file",
+            EXIT_BAD_INPUT,
+        )
+    try:
+        writer = ResultWriter(out, scene)
+    except (OSError, ValueError) as error:
+        raise CommandError(f"cannot write results file {str(out)!r}: {error}",
+                           EXIT_BAD_INPUT) from error
+    show_bar = not args.quiet and sys.stdout.isatty()
+    try:
+        with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
+            summary = _run_components(scene, args.in_process, writer, progress)
+    except KeyboardInterrupt:
+        writer.fail("interrupted")
+        raise
+    except Exception as error:
+        writer.fail(f"{type(error).__name__}: {error}")
+        if args.traceback:
+            raise
+        raise CommandError(
+            f"run aborted: {type(error).__name__}: {error} (partial results in {out})",
+            EXIT_FAILED,
+        ) from error
+    writer.close(summary)
+    _print_summary(summary, out)
+    return EXIT_OK if summary.status == "ok" else EXIT_FAILED
+
+
+def _run_components(scene: Any, in_process: bool, writer: Any, progress: Any) -> Any:
+    """Build the components (in-process or as zenoh nodes) and run the time loop."""
+    from coordinator.timeloop import run_coupled
+
+    uniform = scene["fluid"]["model"] == "uniform"
+    if in_process:
+        from fluid_node.component import FluidComponent
+        from structure_node.component import StructureComponent
+
+        fluid = None if uniform else FluidComponent()
+        return run_coupled(scene, StructureComponent(), fluid, recorder=writer,
+                           progress=progress)
+    from coordinator.launcher import launch_nodes
+
+    components = ["structure"] if uniform else ["structure", "fluid"]
+    with launch_nodes(uuid.uuid4().hex[:12], components) as handle:
+        return run_coupled(scene, handle.structure, None if uniform else handle.fluid,
+                           recorder=writer, progress=progress)
+
+
+def _print_summary(summary: Any, out: Path) -> None:
+    """The end-of-run lines: what ran, where the results are, how to look at them."""
+    line = (
+        f"{summary.status}: {summary.steps} steps ({summary.rejected_steps} rejected) "
+        f"to t = {summary.final_time:.6g}, {summary.mean_coupling_iterations:.2f} "
+        f"coupling iterations per step, wall time {summary.wall_time:.3g} s"
+    )
+    if summary.status != "ok":
+        print(f"inflatables: error: run failed: {summary.message}", file=sys.stderr)
+    print(line)
+    quoted = shlex.quote(str(out))
+    print(f"results: {out}")
+    print(f"inspect: inflatables info {quoted}")
+    plot = (
+        "import matplotlib.pyplot as plt; from coordinator.results import read_results; "
+        f"r = read_results({str(out)!r}); "
+        "plt.plot(r.steps['time'], r.steps['volume']); plt.xlabel('t'); "
+        "plt.ylabel('volume'); plt.show()"
+    )
+    print(f"plot:    python -c {shlex.quote(plot)}")
+
+
+def _info(args: argparse.Namespace) -> int:
+    from coordinator.results import describe, read_results
+
+    try:
+        results = read_results(args.file)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    print(describe(results))
+    return EXIT_OK
+
+
+def _node(args: argparse.Namespace) -> int:
+    if args.component == "structure":
+        from structure_node.node import main as node_main
+    else:
+        from fluid_node.node import main as node_main
+    argv = ["--run-id", args.run_id]
+    if args.connect:
+        argv += ["--connect", args.connect]
+    if args.listen:
+        argv += ["--listen", args.listen]
+    return int(node_main(argv) or 0)
+
+
+def _scenes(args: argparse.Namespace) -> int:
+    from coordinator.scene import shipped_scenes
+
+    scenes = shipped_scenes()
+    width = max(map(len, scenes), default=0)
+    for name, description in scenes.items():
+        print(f"{name:<{width}}  {description}")
+    return EXIT_OK
+
+
+def _fluids(args: argparse.Namespace) -> int:
+    from fluid_node import available_models, model_defaults
+
+    names = available_models()
+    width = max(map(len, names), default=0)
+    for name in names:
+        try:
+            settings = model_defaults(name)
+        except Exception as error:  # a broken plugin is listed, not fatal to the listing
+            print(f"{name:<{width}}  (cannot be loaded: {error})")
+            continue
+        keys = ", ".join(f"{key}={value!r}" for key, value in settings.items())
+        print(f"{name:<{width}}  {keys or '(no settings)'}")
+    return EXIT_OK
+
+
+if __name__ == "__main__":
+    sys.exit(main())

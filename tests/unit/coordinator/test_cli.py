@@ -1,0 +1,162 @@
+"""The ``inflatables`` command: listings, one-line errors, info, an in-process run."""
+
+import sys
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+from coordinator import cli
+from coordinator.results import ResultWriter, read_results
+from coordinator.scene import shipped_scenes, to_toml
+
+TINY_RUN = [
+    "--set", "fluid.model=uniform",
+    "--set", "geometry.kind=arc",
+    "--set", "geometry.elements=8",
+    "--set", "run.dt=0.5",
+    "--set", "run.t_end=2.0",
+    "--set", "inflow.t1=1.0",
+    "--set", "inflow.t2=1.0",
+    "--set", "inflow.final_volume=3.3",
+    "--set", "output.checkpoint_every=2",
+]
+
+
+def run_cli(capsys, *argv):
+    code = cli.main(list(argv))
+    captured = capsys.readouterr()
+    return code, captured.out, captured.err
+
+
+def test_scenes_lists_every_shipped_scene_with_its_description(capsys):
+    code, out, err = run_cli(capsys, "scenes")
+    assert code == 0 and err == ""
+    lines = out.splitlines()
+    assert [line.split()[0] for line in lines] == list(shipped_scenes())
+    assert "pancake" in shipped_scenes()
+    for line, description in zip(lines, shipped_scenes().values(), strict=True):
+        assert line.endswith(description)
+
+
+def test_fluids_lists_the_built_in_models_with_their_settings(capsys):
+    pytest.importorskip("fluid_node.models")
+    code, out, _ = run_cli(capsys, "fluids")
+    assert code == 0
+    names = [line.split()[0] for line in out.splitlines()]
+    assert {"uniform", "potential", "stokes"} <= set(names)
+    stokes = next(line for line in out.splitlines() if line.startswith("stokes"))
+    assert "viscosity=0.005" in stokes
+
+
+@pytest.mark.parametrize(
+    ("override", "named"),
+    [
+        ("run.dtt=0.1", "run.dtt"),
+        ("run.dt=-1", "run.dt"),
+        ("geometry.elements=many", "geometry.elements"),
+        ("nonsense", "nonsense"),
+    ],
+)
+def test_bad_override_is_a_one_line_error_naming_the_key(capsys, tmp_path, override, named):
+    code, out, err = run_cli(capsys, "run", "--out", str(tmp_path / "x.h5"), "--set", override)
+    assert code == cli.EXIT_BAD_INPUT
+    assert out == ""
+    assert len(err.strip().splitlines()) == 1
+    assert err.startswith("inflatables: error: ") and named in err
+    assert "Traceback" not in err
+    assert not (tmp_path / "x.h5").exists()
+
+
+def test_unknown_scene_is_a_one_line_error(capsys):
+    code, _, err = run_cli(capsys, "run", "no-such-scene")
+    assert code == cli.EXIT_BAD_INPUT
+    assert "no shipped scene named 'no-such-scene'" in err
+    assert len(err.strip().splitlines()) == 1
+
+
+def test_an_existing_results_file_is_not_replaced(capsys, tmp_path):
+    pytest.importorskip("fluid_node.models")
+    out_file = tmp_path / "old.h5"
+    out_file.write_bytes(b"an earlier run")
+    code, _, err = run_cli(capsys, "run", "pancake-uniform", "--out", str(out_file))
+    assert code == cli.EXIT_BAD_INPUT
+    assert "exists; pass --overwrite" in err
+    assert out_file.read_bytes() == b"an earlier run"
+
+
+def test_info_summarises_a_results_file(capsys, tmp_path):
+    path = tmp_path / "run.h5"
+    text = to_toml(
+        {"geometry": {"kind": "pancake", "elements": 4}, "structure": {"model": "string"},
+         "fluid": {"model": "uniform"}}
+    )
+    scene = SimpleNamespace(text=text, sections={})
+    writer = ResultWriter(path, scene, fields=["volume", "target_volume"])
+    writer.record_initial({"X": np.zeros((5, 2))}, {})
+    for step in (1, 2):
+        writer.record_step(
+            {"step": step, "time": 0.5 * step, "dt": 0.5, "volume": 1.0 + step,
+             "target_volume": 1.0 + step}
+        )
+    writer.close({"status": "ok", "message": "", "wall_time": 0.25})
+    code, out, err = run_cli(capsys, "info", str(path))
+    assert code == 0 and err == ""
+    assert "status:    ok" in out
+    assert "structure string, fluid uniform, geometry pancake with 4 elements" in out
+    assert "steps:     2 committed, t = 0.5 .. 1" in out
+    assert "max relative error 0.00e+00" in out
+    assert "wall time: 0.25 s" in out
+
+
+def test_info_on_a_file_that_is_not_a_results_file(capsys, tmp_path):
+    (tmp_path / "a.h5").write_text("text")
+    code, _, err = run_cli(capsys, "info", str(tmp_path / "a.h5"))
+    assert code == cli.EXIT_BAD_INPUT
+    assert "not a readable HDF5 file" in err and len(err.strip().splitlines()) == 1
+
+
+def test_run_in_process_writes_a_results_file(capsys, tmp_path):
+    pytest.importorskip("coordinator.timeloop")
+    pytest.importorskip("structure_node.component")
+    out_file = tmp_path / "tiny.h5"
+    code, out, err = run_cli(
+        capsys, "run", "--in-process", "--quiet", "--out", str(out_file), *TINY_RUN
+    )
+    assert code == 0, err
+    assert f"results: {out_file}" in out
+    assert f"inflatables info {out_file}" in out
+    results = read_results(out_file)
+    assert results.status == "ok"
+    assert results.scene["fluid"]["model"] == "uniform"
+    assert results.scene["geometry"]["elements"] == 8
+    n_steps = results.n_steps
+    assert n_steps == results.attrs["steps"] >= 4
+    np.testing.assert_allclose(results.steps["time"][-1], 2.0, rtol=0, atol=1e-12)
+    assert results.steps["X"].shape == (n_steps, 9, 2)
+    assert results.steps["dofs"].shape == (n_steps, 9, 4)
+    assert results.initial["X"].shape == (9, 2)
+    np.testing.assert_allclose(
+        results.steps["volume"], results.steps["target_volume"], rtol=1e-8
+    )
+    assert (results.steps["traction"] == 0).all()
+    assert (results.steps["coupling_iterations"] == 1).all()
+    assert results.checkpoints, "checkpoint_every = 2 over >= 4 steps gives checkpoints"
+    # run again to the same file: refused, then allowed with --overwrite
+    code, _, err = run_cli(capsys, "run", "--in-process", "--out", str(out_file), *TINY_RUN)
+    assert code == cli.EXIT_BAD_INPUT and "exists" in err
+    code, _, _ = run_cli(
+        capsys, "run", "--in-process", "--quiet", "--overwrite", "--out", str(out_file),
+        *TINY_RUN,
+    )
+    assert code == 0
+
+
+def test_node_delegates_to_the_node_main(monkeypatch):
+    calls = []
+    module = type(sys)("structure_node.node")
+    module.main = lambda argv: calls.append(argv) or 0
+    monkeypatch.setitem(sys.modules, "structure_node.node", module)
+    code = cli.main(["node", "structure", "--run-id", "abc", "--connect", "tcp/10.0.0.2:7447"])
+    assert code == 0
+    assert calls == [["--run-id", "abc", "--connect", "tcp/10.0.0.2:7447"]]

@@ -1,5 +1,6 @@
 """The ``inflatables`` command: listings, one-line errors, info, an in-process run."""
 
+import io
 import sys
 from types import SimpleNamespace
 
@@ -7,6 +8,7 @@ import numpy as np
 import pytest
 
 from coordinator import cli
+from coordinator.progress import ProgressBar
 from coordinator.results import ResultWriter, read_results
 from coordinator.scene import shipped_scenes, to_toml
 
@@ -160,3 +162,22 @@ def test_node_delegates_to_the_node_main(monkeypatch):
     code = cli.main(["node", "structure", "--run-id", "abc", "--connect", "tcp/10.0.0.2:7447"])
     assert code == 0
     assert calls == [["--run-id", "abc", "--connect", "tcp/10.0.0.2:7447"]]
+
+
+def test_bar_shows_time_dt_iterations_and_volume_error():
+    stream = io.StringIO()
+    with ProgressBar(10.0, stream=stream) as bar:
+        for step in (1, 2):
+            bar({"time": 2.5 * step, "dt": 2.5, "t_end": 10.0, "coupling_iterations": 3,
+                 "volume_error": 1.5e-9, "step": step})
+    text = stream.getvalue()
+    assert "t=5/10" in text
+    assert "dt=2.5 it=3 vol.err=1.5e-09" in text
+
+
+def test_disabled_bar_prints_nothing():
+    stream = io.StringIO()
+    with ProgressBar(10.0, enabled=False, stream=stream) as bar:
+        bar({"time": 5.0, "dt": 2.5, "t_end": 10.0, "coupling_iterations": 1,
+             "volume_error": 0.0, "step": 1})
+    assert stream.getvalue() == ""

@@ -307,3 +307,9 @@ def test_describe_summarises_the_run(tmp_path):
     assert "coupling:  3.5 iterations per step (max 5)" in text
     assert "checkpoints: 2, 4" in text
 
+
+
+def test_selectable_fields_are_the_scene_output_fields():
+    from coordinator.scene import OUTPUT_FIELDS
+
+    assert tuple(SELECTABLE_FIELDS) == OUTPUT_FIELDS

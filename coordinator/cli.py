@@ -23,7 +23,6 @@ from __future__ import annotations
 import argparse
 import shlex
 import sys
-import uuid
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -88,8 +87,14 @@ def _parser() -> argparse.ArgumentParser:
     )
     node.add_argument("component", choices=("structure", "fluid"))
     node.add_argument("--run-id", required=True, metavar="ID", help="the coordinator's run id")
-    node.add_argument("--connect", metavar="ENDPOINT", help="zenoh endpoint to connect to")
-    node.add_argument("--listen", metavar="ENDPOINT", help="zenoh endpoint to listen on")
+    node.add_argument(
+        "--connect", action="append", default=[], metavar="ENDPOINT",
+        help="zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)",
+    )
+    node.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT",
+        help="zenoh endpoint to listen on (repeatable)",
+    )
 
     commands.add_parser("scenes", help="list the shipped scenes")
     commands.add_parser("fluids", help="list the fluid models, plugins included")
@@ -171,11 +176,11 @@ def _run_components(scene: Any, in_process: bool, writer: Any, progress: Any) ->
         fluid = None if uniform else FluidComponent()
         return run_coupled(scene, StructureComponent(), fluid, recorder=writer,
                            progress=progress)
-    from coordinator.launcher import launch_nodes
+    from coordinator.launcher import launch_nodes, new_run_id
 
     components = ["structure"] if uniform else ["structure", "fluid"]
-    with launch_nodes(uuid.uuid4().hex[:12], components) as handle:
-        return run_coupled(scene, handle.structure, None if uniform else handle.fluid,
+    with launch_nodes(new_run_id(), components) as nodes:
+        return run_coupled(scene, nodes["structure"], None if uniform else nodes["fluid"],
                            recorder=writer, progress=progress)
 
 
@@ -218,10 +223,10 @@ def _node(args: argparse.Namespace) -> int:
     else:
         from fluid_node.node import main as node_main
     argv = ["--run-id", args.run_id]
-    if args.connect:
-        argv += ["--connect", args.connect]
-    if args.listen:
-        argv += ["--listen", args.listen]
+    for endpoint in args.connect:
+        argv += ["--connect", endpoint]
+    for endpoint in args.listen:
+        argv += ["--listen", endpoint]
     return int(node_main(argv) or 0)
 
 

@@ -159,9 +159,15 @@ def test_node_delegates_to_the_node_main(monkeypatch):
     module = type(sys)("structure_node.node")
     module.main = lambda argv: calls.append(argv) or 0
     monkeypatch.setitem(sys.modules, "structure_node.node", module)
-    code = cli.main(["node", "structure", "--run-id", "abc", "--connect", "tcp/10.0.0.2:7447"])
+    code = cli.main(
+        ["node", "structure", "--run-id", "abc", "--connect", "tcp/10.0.0.2:7447",
+         "--listen", "tcp/0.0.0.0:7448", "--connect", "tcp/10.0.0.3:7447"]
+    )
     assert code == 0
-    assert calls == [["--run-id", "abc", "--connect", "tcp/10.0.0.2:7447"]]
+    assert calls == [
+        ["--run-id", "abc", "--connect", "tcp/10.0.0.2:7447", "--connect", "tcp/10.0.0.3:7447",
+         "--listen", "tcp/0.0.0.0:7448"]
+    ]
 
 
 def test_bar_shows_time_dt_iterations_and_volume_error():

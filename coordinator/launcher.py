@@ -1,0 +1,232 @@
+"""Start the node processes of a run, wait for them, and always stop them (DESIGN 3.4).
+
+::
+
+    from coordinator.launcher import launch_nodes, new_run_id
+
+    with launch_nodes(new_run_id(), ["structure", "fluid"]) as nodes:
+        run_coupled(scene, nodes["structure"], nodes["fluid"])
+
+:func:`launch_nodes` opens the coordinator's zenoh session listening on a fresh unix
+socket ``unixsock-stream//tmp/inflatables-<run_id>.sock``, starts one process per
+requested component (``python -m <component>_node.node --run-id ID --connect
+ENDPOINT``; only the components asked for, so the uniform fluid starts no fluid
+process), and waits until every node's liveliness token is there. On leaving the block,
+normally, with an exception or with Ctrl-C, it terminates every process it started
+(SIGTERM, then SIGKILL after a grace period), closes the session and removes the socket
+and its ``.lock`` file.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+import uuid
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import IO, Any
+
+from coordinator import protocol
+
+SOCKET_DIR = Path(tempfile.gettempdir())
+STDERR_TAIL_CHARS = 4000
+_THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+class NodeStartError(RuntimeError):
+    """A node process exited or stayed silent before its liveliness token appeared."""
+
+
+def new_run_id() -> str:
+    """A fresh run id: 12 hex digits of a random UUID (safe in key expressions and paths)."""
+    return uuid.uuid4().hex[:12]
+
+
+def socket_path(run_id: str) -> Path:
+    """Path of the run's unix socket, ``/tmp/inflatables-<run_id>.sock``."""
+    protocol.call_key(run_id, "launcher", "check")  # validates run_id for a path
+    return SOCKET_DIR / f"inflatables-{run_id}.sock"
+
+
+@dataclass
+class NodeProcess:
+    """One started node: component name, pid and the process object."""
+
+    name: str
+    pid: int
+    popen: subprocess.Popen = field(repr=False)
+    log: IO[bytes] = field(repr=False)
+
+    def output_tail(self, chars: int = STDERR_TAIL_CHARS) -> str:
+        """The last ``chars`` characters of the node's stdout and stderr."""
+        self.log.flush()
+        self.log.seek(0)
+        return self.log.read().decode(errors="replace")[-chars:]
+
+
+@dataclass
+class Nodes:
+    """What :func:`launch_nodes` yields: the proxies by component name, and the processes."""
+
+    run_id: str
+    endpoint: str
+    session: Any
+    components: dict[str, protocol.RemoteComponent]
+    processes: list[NodeProcess]
+
+    def __getitem__(self, name: str) -> protocol.RemoteComponent:
+        return self.components[name]
+
+    def messages_sent(self) -> dict[str, int]:
+        """Calls sent to each component of this run by this process."""
+        return protocol.messages_sent(self.run_id)
+
+
+def _child_environment() -> dict[str, str]:
+    env = dict(os.environ)
+    env.update({name: "1" for name in _THREAD_VARIABLES})
+    # The nodes import the same code as the coordinator, also from a source tree.
+    source_root = str(Path(protocol.__file__).resolve().parents[1])
+    paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
+    if source_root not in paths:
+        paths.insert(0, source_root)
+    env["PYTHONPATH"] = os.pathsep.join(paths)
+    return env
+
+
+def _stop(processes: Sequence[NodeProcess], grace: float) -> None:
+    """SIGTERM every running node, SIGKILL those still running after ``grace`` s."""
+    try:
+        for node in processes:
+            if node.popen.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    node.popen.send_signal(signal.SIGTERM)
+        deadline = time.monotonic() + grace
+        for node in processes:
+            with contextlib.suppress(subprocess.TimeoutExpired):
+                node.popen.wait(timeout=max(0.0, deadline - time.monotonic()))
+    finally:  # also when interrupted while waiting
+        for node in processes:
+            if node.popen.poll() is None:
+                with contextlib.suppress(ProcessLookupError):
+                    node.popen.kill()
+                node.popen.wait()
+
+
+def _remove_socket(endpoint: str) -> None:
+    prefix = "unixsock-stream/"
+    if endpoint.startswith(prefix):
+        path = endpoint[len(prefix) :]
+        for leftover in (path, path + ".lock"):
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(leftover)
+
+
+@contextlib.contextmanager
+def launch_nodes(
+    run_id: str,
+    components: Sequence[str],
+    endpoint: str | None = None,
+    timeout: float = 30.0,
+    call_timeout: float = protocol.DEFAULT_CALL_TIMEOUT,
+    grace: float = 3.0,
+    commands: Mapping[str, Sequence[str]] | None = None,
+) -> Iterator[Nodes]:
+    """Start one node process per component and yield their proxies; stop them on exit.
+
+    Parameters
+    ----------
+    run_id : str
+        The run's id (see :func:`new_run_id`), in every key expression.
+    components : sequence of str
+        Component names to start, e.g. ``["structure"]`` or ``["structure", "fluid"]``;
+        component ``c`` runs ``python -m c_node.node``.
+    endpoint : str, optional
+        Endpoint the coordinator listens on and the nodes connect to. Default: the fresh
+        unix socket ``unixsock-stream//tmp/inflatables-<run_id>.sock``.
+    timeout : float
+        Seconds to wait for every node's liveliness token.
+    call_timeout : float
+        Timeout of each remote call (:class:`~coordinator.protocol.RemoteComponent`).
+    grace : float
+        Seconds between SIGTERM and SIGKILL when stopping the nodes.
+    commands : mapping, optional
+        Command (argv prefix) per component instead of ``python -m <c>_node.node``;
+        ``--run-id`` and ``--connect`` are appended.
+
+    Raises
+    ------
+    ValueError
+        For an empty or repeated component list, a bad run id or a non-positive timeout.
+    FileExistsError
+        If the run's socket exists already (the run id is in use).
+    NodeStartError
+        If a node exits before its liveliness token appears (with its output tail), or
+        the token does not appear within ``timeout``.
+    """
+    names = list(components)
+    if not names or len(set(names)) != len(names):
+        raise ValueError(f"components must be a non-empty list of distinct names, got {names}")
+    for name in names:
+        protocol.call_key(run_id, name, "check")
+    if not timeout > 0 or not grace >= 0:
+        raise ValueError(f"timeout must be > 0 and grace >= 0, got {timeout!r}, {grace!r}")
+    if endpoint is None:
+        path = socket_path(run_id)
+        if path.exists():
+            raise FileExistsError(f"run id {run_id!r} is in use: {path} exists")
+        endpoint = f"unixsock-stream/{path}"
+    commands = dict(commands or {})
+    env = _child_environment()
+
+    processes: list[NodeProcess] = []
+    proxies: dict[str, protocol.RemoteComponent] = {}
+    session = protocol.open_session(listen=[endpoint])
+    token = None
+    try:
+        token = session.liveliness().declare_token(protocol.alive_key(run_id, protocol.COORDINATOR))
+        for name in names:
+            proxies[name] = protocol.RemoteComponent(session, run_id, name, timeout=call_timeout)
+            argv = list(commands.get(name, [sys.executable, "-m", f"{name}_node.node"]))
+            argv += ["--run-id", run_id, "--connect", endpoint]
+            log = tempfile.TemporaryFile(prefix=f"inflatables-{run_id}-{name}-")
+            popen = subprocess.Popen(
+                argv,
+                env=env,
+                stdin=subprocess.DEVNULL,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+            processes.append(NodeProcess(name, popen.pid, popen, log))
+        deadline = time.monotonic() + timeout
+        for node in processes:
+            while not proxies[node.name].wait_alive(0.02):
+                if node.popen.poll() is not None:
+                    raise NodeStartError(
+                        f"{node.name} node (pid {node.pid}) exited with status "
+                        f"{node.popen.returncode} before it came alive; its output ends:\n"
+                        f"{node.output_tail()}"
+                    )
+                if time.monotonic() > deadline:
+                    raise NodeStartError(
+                        f"{node.name} node (pid {node.pid}) did not come alive within "
+                        f"{timeout:g} s; its output ends:\n{node.output_tail()}"
+                    )
+        yield Nodes(run_id, endpoint, session, proxies, processes)
+    finally:
+        _stop(processes, grace)
+        for proxy in proxies.values():
+            proxy.close()
+        if token is not None:
+            token.undeclare()
+        session.close()
+        for node in processes:
+            node.log.close()
+        _remove_socket(endpoint)

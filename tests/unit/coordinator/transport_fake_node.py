@@ -1,0 +1,72 @@
+"""A small fake component and its node, to test the transport without the numerics.
+
+Run as a node: ``python transport_fake_node.py --run-id ID --connect ENDPOINT``.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import time
+
+import numpy as np
+
+
+class FakeComponent:
+    """Component API with observable behaviour: echoes, counts, sleeps or raises on request.
+
+    ``do_step(t, dt, inputs)`` returns ``{"status": "ok", "time": t + dt, "echo": inputs,
+    "count": steps so far, "pid": os.getpid()}``; ``inputs["sleep"]`` seconds of sleep
+    make it hang, ``inputs["fail"]`` makes it raise ``ValueError(inputs["fail"])``.
+    """
+
+    def __init__(self) -> None:
+        self.count = 0
+        self.config = None
+
+    def instantiate(self, config):
+        self.config = config
+        return {"can_get_set_state": True, "pid": os.getpid(), "config": config}
+
+    def initialize(self, t0):
+        return {"t0": t0, "X": np.zeros((3, 2))}
+
+    def do_step(self, t, dt, inputs):
+        if "sleep" in inputs:
+            time.sleep(inputs["sleep"])
+        if "fail" in inputs:
+            raise ValueError(inputs["fail"])
+        self.count += 1
+        return {
+            "status": "ok",
+            "time": t + dt,
+            "echo": inputs,
+            "count": self.count,
+            "pid": os.getpid(),
+        }
+
+    def get_state(self):
+        return {"count": self.count}
+
+    def set_state(self, token):
+        self.count = token["count"]
+
+    def serialize_state(self):
+        return self.count.to_bytes(8, "little")
+
+    def deserialize_state(self, data):
+        self.count = int.from_bytes(data, "little")
+
+    def terminate(self):
+        self.config = None
+
+
+def command() -> list[str]:
+    """argv prefix that starts this fake node (for ``launch_nodes(commands=...)``)."""
+    return [sys.executable, os.path.abspath(__file__)]
+
+
+if __name__ == "__main__":
+    from coordinator.protocol import node_main
+
+    raise SystemExit(node_main("fake", FakeComponent))

@@ -1,0 +1,128 @@
+"""Validation of the `geometry` and `structure` scene sections (contracts, DESIGN 3.6).
+
+Every key has a default; an unknown key or a value out of range raises `ValueError`
+whose message names the section, the key and the accepted range.
+"""
+
+from __future__ import annotations
+
+import math
+from numbers import Integral, Real
+
+__all__ = [
+    "GEOMETRY_DEFAULTS",
+    "STRUCTURE_DEFAULTS",
+    "STRUCTURE_MODELS",
+    "validate_geometry",
+    "validate_structure",
+]
+
+GEOMETRY_DEFAULTS: dict = {
+    "kind": "pancake",
+    "r": 1.0 / 3.0,
+    "w": 9.0,
+    "elements": 64,
+    "grading": 0.0,
+    "radius": 1.0,
+    "chord": 1.0,
+}
+
+STRUCTURE_DEFAULTS: dict = {
+    "model": "string",
+    "stiffness": 1.0,
+    "bending": 1e-6,
+    "density": 1.0,
+    "inertia": True,
+    "quadrature_points": 6,
+    "newton_tolerance": 1e-10,
+    "max_newton_iterations": 25,
+}
+
+STRUCTURE_MODELS = ("string", "kirchhoff-love")
+GEOMETRY_KINDS = ("pancake", "arc")
+
+
+def _with_defaults(section: str, given: dict | None, defaults: dict) -> dict:
+    given = {} if given is None else dict(given)
+    unknown = sorted(set(given) - set(defaults))
+    if unknown:
+        raise ValueError(
+            f"{section}: unknown key(s) {', '.join(map(repr, unknown))}; "
+            f"accepted keys: {', '.join(sorted(defaults))}"
+        )
+    return {**defaults, **given}
+
+
+def _real(section: str, key: str, value, low: float, high: float = math.inf,
+          low_open: bool = True, high_open: bool = True) -> float:
+    """Check low <(=) value <(=) high for a finite real number; return it as float."""
+    left = "(" if low_open else "["
+    right = ")" if high_open else "]"
+    accepted = f"a finite real number in {left}{low}, {high}{right}"
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+        raise ValueError(f"{section}.{key} = {value!r}: expected {accepted}")
+    above = value > low if low_open else value >= low
+    below = value < high if high_open else value <= high
+    if not (above and below):
+        raise ValueError(f"{section}.{key} = {value!r}: expected {accepted}")
+    return float(value)
+
+
+def _integer(section: str, key: str, value, low: int, high: int | None = None) -> int:
+    accepted = f"an integer >= {low}" + ("" if high is None else f" and <= {high}")
+    if isinstance(value, bool) or not isinstance(value, Integral):
+        raise ValueError(f"{section}.{key} = {value!r}: expected {accepted}")
+    if value < low or (high is not None and value > high):
+        raise ValueError(f"{section}.{key} = {value!r}: expected {accepted}")
+    return int(value)
+
+
+def _choice(section: str, key: str, value, accepted: tuple[str, ...]) -> str:
+    if value not in accepted:
+        raise ValueError(
+            f"{section}.{key} = {value!r}: unknown; accepted: {', '.join(accepted)}"
+        )
+    return value
+
+
+def validate_geometry(geometry: dict | None) -> dict:
+    """Return the geometry section with defaults filled, checked key by key.
+
+    kind in {pancake, arc}; r > 0; w >= 0; integer elements >= 2; grading >= 0;
+    radius > 0; 0 < chord < 2 radius. Keys of the other kind are checked too (they
+    must be valid numbers) but otherwise ignored.
+    """
+    g = _with_defaults("geometry", geometry, GEOMETRY_DEFAULTS)
+    g["kind"] = _choice("geometry", "kind", g["kind"], GEOMETRY_KINDS)
+    g["r"] = _real("geometry", "r", g["r"], 0.0)
+    g["w"] = _real("geometry", "w", g["w"], 0.0, low_open=False)
+    g["elements"] = _integer("geometry", "elements", g["elements"], 2)
+    g["grading"] = _real("geometry", "grading", g["grading"], 0.0, low_open=False)
+    g["radius"] = _real("geometry", "radius", g["radius"], 0.0)
+    g["chord"] = _real("geometry", "chord", g["chord"], 0.0, 2.0 * g["radius"])
+    return g
+
+
+def validate_structure(structure: dict | None) -> dict:
+    """Return the structure section with defaults filled, checked key by key.
+
+    model in {string, kirchhoff-love}; stiffness c > 0; bending d >= 0; density > 0;
+    inertia a bool; quadrature_points an integer in [2, 20]; 0 < newton_tolerance < 1;
+    max_newton_iterations an integer >= 1.
+    """
+    s = _with_defaults("structure", structure, STRUCTURE_DEFAULTS)
+    s["model"] = _choice("structure", "model", s["model"], STRUCTURE_MODELS)
+    s["stiffness"] = _real("structure", "stiffness", s["stiffness"], 0.0)
+    s["bending"] = _real("structure", "bending", s["bending"], 0.0, low_open=False)
+    s["density"] = _real("structure", "density", s["density"], 0.0)
+    if not isinstance(s["inertia"], bool):
+        raise ValueError(f"structure.inertia = {s['inertia']!r}: expected true or false")
+    s["quadrature_points"] = _integer(
+        "structure", "quadrature_points", s["quadrature_points"], 2, 20
+    )
+    s["newton_tolerance"] = _real("structure", "newton_tolerance", s["newton_tolerance"],
+                                  0.0, 1.0)
+    s["max_newton_iterations"] = _integer(
+        "structure", "max_newton_iterations", s["max_newton_iterations"], 1
+    )
+    return s

@@ -1,0 +1,223 @@
+"""Reference curves of the structure: the `pancake` and the `arc` (DESIGN section 4).
+
+Both curves run from the lower hinge counter-clockwise to the upper hinge; the fixed
+straight inlet chord from the upper hinge back to the lower hinge closes the contour.
+Every curve is parametrised by its exact arc length s in [0, L], so that the reference
+configuration is unstretched (|D chi| = 1) and the initial Hermite dofs (positions and
+arc-length derivatives, i.e. unit tangents) are taken from the exact curve.
+
+Pancake (half-thickness r, straight length w): a stadium with bottom edge y = -r and top
+edge y = +r on 0 <= x <= w, a semicircle of radius r around (w, 0) on the right, and on
+the left the arc of the circle of radius r around the origin that is cut by the inlet
+chord x = -r sqrt(3)/2. The hinges are (-r sqrt(3)/2, -+r/2). Pieces in the order of s::
+
+    lower left arc   length pi r / 3   angle 7 pi / 6 -> 3 pi / 2 around (0, 0)
+    bottom edge      length w          (0, -r) -> (w, -r)
+    right semicircle length pi r       angle -pi / 2 -> pi / 2 around (w, 0)
+    top edge         length w          (w, r) -> (0, r)
+    upper left arc   length pi r / 3   angle pi / 2 -> 5 pi / 6 around (0, 0)
+
+    L = 2 w + (5/3) pi r,
+    area = 2 r w + pi r^2 / 2 + pi r^2 / 2 - (r^2 / 2) (pi / 3 - sin(pi / 3)).
+
+Arc (circle of radius R around the origin, inlet chord of length c on its left): with the
+half-angle alpha = arcsin(c / (2 R)) the hinges are R (cos(pi +- alpha), sin(pi +- alpha))
+and the structure is the major arc from angle pi + alpha to 3 pi - alpha::
+
+    L = R (2 pi - 2 alpha),   area = pi R^2 - (R^2 / 2) (2 alpha - sin(2 alpha)).
+
+Element grading (pancake only; the arc has uniform curvature and uniform elements): the
+nodes equidistribute the mesh density
+
+    m(s) = 1 + g sum_k sech^2((s - c_k) / l_k),
+
+with the centres c_k = 0, L/2, L of the curved ends (the left arc at both hinges, the
+right semicircle in the middle) and widths l_k = pi r / 3, pi r / 2, pi r / 3 (the arc
+length of the curved piece on each side of the centre). The node s_i solves
+G(s_i) = (i / N) G(L) with the closed-form primitive
+G(s) = s + g sum_k l_k (tanh((s - c_k) / l_k) + tanh(c_k / l_k)). Element lengths vary
+smoothly; where m is largest they are about 1 + g times smaller than on the straight
+edges. g = 0 gives uniform elements.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["ReferenceCurve", "arc_curve", "graded_parameters", "pancake_curve", "reference_curve"]
+
+
+@dataclass(frozen=True)
+class ReferenceCurve:
+    """An exact reference curve parametrised by arc length.
+
+    Attributes
+    ----------
+    kind : str
+        ``"pancake"`` or ``"arc"``.
+    length : float
+        Exact length L of the structure (hinge to hinge).
+    exact_area : float
+        Exact area enclosed by the curve and the inlet chord.
+    node_parameters : ndarray, shape (n_nodes,)
+        Arc-length parameters s_i of the element end points, s_0 = 0, s_N = L.
+    hinges : ndarray, shape (2, 2)
+        Lower and upper hinge (first and last point of the structure).
+    """
+
+    kind: str
+    length: float
+    exact_area: float
+    node_parameters: np.ndarray
+    hinges: np.ndarray
+    _position: Callable[[np.ndarray], np.ndarray]
+    _tangent: Callable[[np.ndarray], np.ndarray]
+
+    def positions(self, s: np.ndarray) -> np.ndarray:
+        """Exact points chi(s), shape (len(s), 2)."""
+        return self._position(np.asarray(s, dtype=float))
+
+    def tangents(self, s: np.ndarray) -> np.ndarray:
+        """Exact unit tangents D chi(s) (arc-length derivative), shape (len(s), 2)."""
+        return self._tangent(np.asarray(s, dtype=float))
+
+    @property
+    def elements(self) -> int:
+        """Number of elements N (n_nodes - 1)."""
+        return len(self.node_parameters) - 1
+
+    def initial_dofs(self) -> np.ndarray:
+        """Hermite dofs [x, y, Dx_x, Dx_y] per node from the exact curve, shape (n_nodes, 4)."""
+        s = self.node_parameters
+        dofs = np.hstack([self.positions(s), self.tangents(s)])
+        dofs[0, :2] = self.hinges[0]
+        dofs[-1, :2] = self.hinges[1]
+        return dofs
+
+
+def graded_parameters(
+    length: float, elements: int, grading: float, centres: np.ndarray, widths: np.ndarray
+) -> np.ndarray:
+    """Node parameters equidistributing m(s) = 1 + g sum_k sech^2((s - c_k)/l_k).
+
+    Parameters
+    ----------
+    length : float
+        Curve length L.
+    elements : int
+        Number of elements N.
+    grading : float
+        g >= 0; 0 gives uniform nodes.
+    centres, widths : ndarray
+        Centres c_k and widths l_k of the refined zones.
+
+    Returns
+    -------
+    ndarray, shape (N + 1,)
+        Increasing parameters with s_0 = 0 and s_N = L exactly.
+    """
+    fractions = np.arange(elements + 1) / elements
+    if grading == 0.0:
+        s = fractions * length
+    else:
+        centres = np.asarray(centres, dtype=float)
+        widths = np.asarray(widths, dtype=float)
+
+        def primitive(s: np.ndarray) -> np.ndarray:
+            zones = np.tanh((s[:, None] - centres) / widths) + np.tanh(centres / widths)
+            return s + grading * (widths * zones).sum(axis=1)
+
+        goal = fractions * primitive(np.array([length]))[0]
+        lower = np.zeros_like(goal)
+        upper = np.full_like(goal, length)
+        # G is strictly increasing (G' = m >= 1): bisection to machine precision.
+        for _ in range(64):
+            middle = 0.5 * (lower + upper)
+            below = primitive(middle) < goal
+            lower = np.where(below, middle, lower)
+            upper = np.where(below, upper, middle)
+        s = 0.5 * (lower + upper)
+    s[0] = 0.0
+    s[-1] = length
+    return s
+
+
+def pancake_curve(r: float, w: float, elements: int, grading: float = 0.0) -> ReferenceCurve:
+    """The pancake of DESIGN section 4 (see the module docstring for the pieces)."""
+    root3 = np.sqrt(3.0)
+    arc = np.pi * r / 3.0
+    breaks = np.array([arc, arc + w, arc + w + np.pi * r, arc + 2.0 * w + np.pi * r])
+    length = 2.0 * w + 5.0 * np.pi * r / 3.0
+    area = 2.0 * r * w + np.pi * r**2 - 0.5 * r**2 * (np.pi / 3.0 - np.sin(np.pi / 3.0))
+
+    def angle_and_piece(s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        piece = np.searchsorted(breaks, s, side="right")
+        angle = np.select(
+            [piece == 0, piece == 2, piece == 4],
+            [
+                7.0 * np.pi / 6.0 + s / r,
+                -0.5 * np.pi + (s - breaks[1]) / r,
+                0.5 * np.pi + (s - breaks[3]) / r,
+            ],
+            0.0,
+        )
+        return angle, piece
+
+    def position(s: np.ndarray) -> np.ndarray:
+        angle, piece = angle_and_piece(s)
+        x = np.select(
+            [piece == 1, piece == 2, piece == 3],
+            [s - arc, w + r * np.cos(angle), w - (s - breaks[2])],
+            r * np.cos(angle),
+        )
+        y = np.select([piece == 1, piece == 3], [-r + 0.0 * s, r + 0.0 * s], r * np.sin(angle))
+        return np.stack([x, y], axis=-1)
+
+    def tangent(s: np.ndarray) -> np.ndarray:
+        angle, piece = angle_and_piece(s)
+        tx = np.select([piece == 1, piece == 3], [1.0 + 0.0 * s, -1.0 + 0.0 * s], -np.sin(angle))
+        ty = np.select([(piece == 1) | (piece == 3)], [0.0 * s], np.cos(angle))
+        return np.stack([tx, ty], axis=-1)
+
+    nodes = graded_parameters(
+        length,
+        elements,
+        grading,
+        centres=np.array([0.0, 0.5 * length, length]),
+        widths=np.array([arc, 0.5 * np.pi * r, arc]),
+    )
+    hinges = np.array([[-0.5 * root3 * r, -0.5 * r], [-0.5 * root3 * r, 0.5 * r]])
+    return ReferenceCurve("pancake", length, area, nodes, hinges, position, tangent)
+
+
+def arc_curve(radius: float, chord: float, elements: int) -> ReferenceCurve:
+    """The major circular arc of DESIGN section 4 (see the module docstring)."""
+    alpha = np.arcsin(0.5 * chord / radius)
+    length = radius * (2.0 * np.pi - 2.0 * alpha)
+    area = np.pi * radius**2 - 0.5 * radius**2 * (2.0 * alpha - np.sin(2.0 * alpha))
+    start = np.pi + alpha
+
+    def position(s: np.ndarray) -> np.ndarray:
+        angle = start + s / radius
+        return radius * np.stack([np.cos(angle), np.sin(angle)], axis=-1)
+
+    def tangent(s: np.ndarray) -> np.ndarray:
+        angle = start + s / radius
+        return np.stack([-np.sin(angle), np.cos(angle)], axis=-1)
+
+    nodes = graded_parameters(length, elements, 0.0, np.zeros(0), np.zeros(0))
+    half_gap = np.sqrt(radius**2 - 0.25 * chord**2)
+    hinges = np.array([[-half_gap, -0.5 * chord], [-half_gap, 0.5 * chord]])
+    return ReferenceCurve("arc", length, area, nodes, hinges, position, tangent)
+
+
+def reference_curve(geometry: dict) -> ReferenceCurve:
+    """Build the reference curve of a validated geometry section (see `config`)."""
+    if geometry["kind"] == "pancake":
+        return pancake_curve(
+            geometry["r"], geometry["w"], geometry["elements"], geometry["grading"]
+        )
+    return arc_curve(geometry["radius"], geometry["chord"], geometry["elements"])

@@ -1,0 +1,133 @@
+"""Every form's tangent against central finite differences of its residual.
+
+The dofs are a perturbed pancake (stretched and compressed, so that both signs of the
+strain are tested); the error measure is the relative max-norm error of the whole
+tangent matrix (or gradient), which must be below 1e-6.
+"""
+
+import numpy as np
+import pytest
+
+from structure_node import forms
+from structure_node.geometry import pancake_curve
+from structure_node.hermite import HermiteMesh
+
+STEP = 1e-6
+
+
+@pytest.fixture(scope="module")
+def setup():
+    curve = pancake_curve(0.4, 1.0, 6)
+    mesh = HermiteMesh(curve.node_parameters, 6)
+    rng = np.random.default_rng(7)
+    dofs = curve.initial_dofs().ravel()
+    dofs = dofs + 0.05 * rng.standard_normal(dofs.size)
+    dofs[[0, 1, -4, -3]] = curve.hinges.ravel()
+    traction = rng.standard_normal((mesh.n_nodes, 2))
+    return mesh, dofs, traction, curve.hinges
+
+
+def _fd_jacobian(function, dofs):
+    columns = []
+    for i in range(dofs.size):
+        e = np.zeros_like(dofs)
+        e[i] = STEP
+        columns.append((function(dofs + e) - function(dofs - e)) / (2 * STEP))
+    return np.array(columns).T
+
+
+def _relative_error(exact, approx):
+    return np.max(np.abs(exact - approx)) / np.max(np.abs(exact))
+
+
+@pytest.mark.parametrize("model", ["string", "kirchhoff-love"])
+def test_membrane_tangent_and_residual(setup, model):
+    mesh, dofs, _, _ = setup
+    form = forms.MembraneForm(mesh, model, stiffness=1.3)
+
+    def residual(q):
+        return mesh.assemble_vector(form.residual(mesh.interpolate(q)[1]))
+
+    tangent = mesh.assemble_sparse(form.tangent(mesh.interpolate(dofs)[1])).toarray()
+    assert _relative_error(tangent, _fd_jacobian(residual, dofs)) < 1e-6
+    np.testing.assert_allclose(tangent, tangent.T, atol=1e-12 * np.abs(tangent).max())
+    energy_gradient = _fd_jacobian(
+        lambda q: np.array([form.energy(mesh.interpolate(q)[1])]), dofs)[0]
+    assert _relative_error(residual(dofs), energy_gradient) < 1e-6
+
+
+def test_kirchhoff_love_uses_half_stiffness(setup):
+    """Both tension laws have slope c at nu = 1 (small-strain agreement, DESIGN 1)."""
+    mesh = setup[0]
+    nu = 1.0 + np.array([-1e-7, 1e-7])
+    for model in ("string", "kirchhoff-love"):
+        f, _ = forms.MembraneForm(mesh, model, 2.0).coefficients(nu)
+        tension = f * nu
+        assert (tension[1] - tension[0]) / 2e-7 == pytest.approx(2.0, rel=1e-6)
+
+
+@pytest.mark.parametrize("matrix", [forms.bending_matrix, forms.mass_matrix])
+def test_linear_forms(setup, matrix):
+    """Bending and mass: the matrix is the Hessian of the quadratic energy 1/2 u^T A u."""
+    mesh, dofs, _, _ = setup
+    a = mesh.assemble_sparse(matrix(mesh, 0.7)).toarray()
+    np.testing.assert_allclose(a, a.T, atol=1e-14 * np.abs(a).max())
+    assert _relative_error(a, _fd_jacobian(lambda q: a @ q, dofs)) < 1e-9
+    # mass: (x, x) equals rho int |x|^2 by direct quadrature; bending: rho int |D2x|^2
+    x, _, d2x = mesh.interpolate(dofs)
+    field = x if matrix is forms.mass_matrix else d2x
+    assert dofs @ a @ dofs == pytest.approx(0.7 * np.sum(mesh.weights * (field**2).sum(-1)))
+
+
+def test_traction_load_tangent(setup):
+    mesh, dofs, traction, _ = setup
+
+    def load(q):
+        return mesh.assemble_vector(forms.traction_load(mesh, mesh.interpolate(q)[1], traction))
+
+    tangent = mesh.assemble_sparse(
+        forms.traction_load_tangent(mesh, mesh.interpolate(dofs)[1], traction)).toarray()
+    assert _relative_error(tangent, _fd_jacobian(load, dofs)) < 1e-6
+
+
+def test_uniform_normal_traction_is_pressure():
+    """T = p n per current length gives the load p A'(x) (a circle), up to the O(h^2)
+    error of interpolating the normal linearly between the nodes."""
+    from structure_node.geometry import arc_curve
+
+    errors = []
+    for elements in (50, 100):
+        curve = arc_curve(1.0, 1.0, elements)
+        mesh = HermiteMesh(curve.node_parameters, 6)
+        _, Dx, _ = mesh.interpolate(curve.initial_dofs().ravel())
+        normal = curve.positions(curve.node_parameters)          # outward unit normal
+        load = mesh.assemble_vector(forms.traction_load(mesh, Dx, 0.3 * normal))[mesh.free]
+        pressure = 0.3 * mesh.assemble_vector(forms.area_gradient(mesh, Dx))[mesh.free]
+        errors.append(np.max(np.abs(load - pressure)) / np.max(np.abs(pressure)))
+    assert errors[1] < 1e-3
+    assert np.log2(errors[0] / errors[1]) == pytest.approx(2.0, abs=0.1)
+
+
+def test_area_first_and_second_variation(setup):
+    mesh, dofs, _, hinges = setup
+    free = mesh.free
+
+    def area_of_free(z):
+        q = dofs.copy()
+        q[free] = z
+        x, Dx, _ = mesh.interpolate(q)
+        return np.array([forms.area(mesh, x, Dx, hinges)])
+
+    def gradient_of_free(z):
+        q = dofs.copy()
+        q[free] = z
+        return mesh.assemble_vector(forms.area_gradient(mesh, mesh.interpolate(q)[1]))[free]
+
+    gradient = gradient_of_free(dofs[free])
+    assert _relative_error(gradient, _fd_jacobian(area_of_free, dofs[free])[0]) < 1e-6
+    hessian = mesh.assemble_sparse(forms.area_hessian(mesh)).toarray()[np.ix_(free, free)]
+    assert _relative_error(hessian, _fd_jacobian(gradient_of_free, dofs[free])) < 1e-6
+    np.testing.assert_allclose(hessian, hessian.T, atol=1e-13)
+    # the gradient is linear in the dofs: A'(x) = A'' x on free rows (all columns)
+    full = mesh.assemble_sparse(forms.area_hessian(mesh)).toarray()
+    np.testing.assert_allclose((full @ dofs)[free], gradient, atol=1e-13)

@@ -21,6 +21,8 @@ output exists unless ``--overwrite`` is given.
 from __future__ import annotations
 
 import argparse
+import json
+import os
 import shlex
 import sys
 from collections.abc import Sequence
@@ -121,6 +123,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("inflatables: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader of our output went away (`inflatables info F | head`): stop quietly
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return EXIT_FAILED
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -199,9 +205,9 @@ def _print_summary(summary: Any, out: Path) -> None:
     print(f"inspect: inflatables info {quoted}")
     plot = (
         "import matplotlib.pyplot as plt; from coordinator.results import read_results; "
-        f"r = read_results({str(out)!r}); "
-        "plt.plot(r.steps['time'], r.steps['volume']); plt.xlabel('t'); "
-        "plt.ylabel('volume'); plt.show()"
+        f"r = read_results({json.dumps(str(out))}); "
+        'plt.plot(r.steps["time"], r.steps["volume"]); plt.xlabel("t"); '
+        'plt.ylabel("volume"); plt.show()'
     )
     print(f"plot:    python -c {shlex.quote(plot)}")
 

@@ -518,7 +518,7 @@ def describe(results: Results) -> str:
         lines.append("steps:     none committed")
     if "wall_time" in attrs and attrs["wall_time"] != "":
         lines.append(f"wall time: {float(attrs['wall_time']):.3g} s")
-    lines.append(f"fields:    {', '.join(name for name in steps)}")
+    lines.append(f"fields:    {', '.join(attrs.get('fields', list(steps)))}")
     lines.append(
         "checkpoints: "
         + (", ".join(str(step) for step in results.checkpoints) or "none")

@@ -154,6 +154,51 @@ def test_run_in_process_writes_a_results_file(capsys, tmp_path):
     assert code == 0
 
 
+def _fake_run_components(summary_status=None, error=None):
+    """A stand-in for the time loop: records one step, then fails or raises."""
+
+    def run_components(scene, in_process, writer, progress):
+        writer.record_initial({"X": np.zeros((3, 2))}, {})
+        writer.record_step({name: 0.0 for name in writer.fields} | {"X": np.zeros((3, 2)),
+                            "U": np.zeros((3, 2)), "traction": np.zeros((3, 2)),
+                            "dofs": np.zeros((3, 4)), "step": 1})
+        if error is not None:
+            raise error
+        from coordinator.timeloop import RunSummary
+
+        summary = RunSummary(
+            status=summary_status, message="step at t = 0.5 failed: structure discard",
+            steps=1, rejected_steps=11, mean_coupling_iterations=1.0, wall_time=0.1,
+            final_time=0.5, final_volume=1.0, target_volume=1.1,
+        )
+        writer.close(summary)
+        return summary
+
+    return run_components
+
+
+@pytest.mark.parametrize(
+    ("fake", "message"),
+    [
+        (_fake_run_components("failed"), "run failed: step at t = 0.5 failed"),
+        (_fake_run_components(error=RuntimeError("fluid node died")),
+         "run aborted: RuntimeError: fluid node died"),
+    ],
+)
+def test_a_failed_run_exits_non_zero_and_keeps_its_file(capsys, tmp_path, monkeypatch,
+                                                         fake, message):
+    pytest.importorskip("fluid_node.models")
+    pytest.importorskip("coordinator.timeloop")
+    monkeypatch.setattr(cli, "_run_components", fake)
+    out_file = tmp_path / "failed.h5"
+    code, out, err = run_cli(capsys, "run", "pancake-uniform", "--quiet", "--out", str(out_file))
+    assert code == cli.EXIT_FAILED
+    assert len(err.strip().splitlines()) == 1 and message in err
+    results = read_results(out_file)
+    assert results.status == "failed"
+    assert results.n_steps == 1
+
+
 def test_node_delegates_to_the_node_main(monkeypatch):
     calls = []
     module = type(sys)("structure_node.node")

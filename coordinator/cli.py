@@ -161,8 +161,13 @@ def _run(args: argparse.Namespace) -> int:
         writer.fail(f"{type(error).__name__}: {error}")
         if args.traceback:
             raise
+        # a node's failure carries its output tail on further lines: one line here,
+        # the whole text with --traceback
+        first, *more = str(error).splitlines() or [""]
         raise CommandError(
-            f"run aborted: {type(error).__name__}: {error} (partial results in {out})",
+            f"run aborted: {type(error).__name__}: {first}"
+            + (" [...; --traceback shows all]" if more else "")
+            + f" (partial results in {out})",
             EXIT_FAILED,
         ) from error
     writer.close(summary)

@@ -183,6 +183,8 @@ def _fake_run_components(summary_status=None, error=None):
         (_fake_run_components("failed"), "run failed: step at t = 0.5 failed"),
         (_fake_run_components(error=RuntimeError("fluid node died")),
          "run aborted: RuntimeError: fluid node died"),
+        (_fake_run_components(error=RuntimeError("fluid node exited\nits output ends:\nboom")),
+         "run aborted: RuntimeError: fluid node exited [...; --traceback shows all]"),
     ],
 )
 def test_a_failed_run_exits_non_zero_and_keeps_its_file(capsys, tmp_path, monkeypatch,

@@ -1,0 +1,446 @@
+"""Coupling schemes for the implicit structure-fluid iteration of one time step.
+
+The serial (Gauss-Seidel) coupling of DESIGN 2 is a fixed-point problem on the interface
+traction. With the structure S (traction -> interface X, U) and the fluid F (interface ->
+traction), the fluid-side map is
+
+    x_out = H(x_in) = F(S(x_in)),     x = the traction (n_nodes, 2) flattened,
+
+and a step is converged when the residual r = x_out - x_in is small. This module holds
+the three small, swappable parts of that iteration, each chosen by name in the scene's
+``[coupling]`` section (the preCICE / CoCoNuT shape):
+
+- an *acceleration* (``make_acceleration``): the rule that turns (x_in, x_out) into the
+  next x_in: constant under-relaxation, Aitken's dynamic relaxation, or IQN-ILS
+  (interface quasi-Newton with an inverse Jacobian from least squares, Degroote et al.
+  2009) with columns reused from previous time steps and QR filtering;
+- a *convergence criterion* (``RelativeTractionResidual``);
+- a *predictor* (``make_predictor``): the first traction guess of a new step.
+
+Every acceleration has the same life cycle, driven by the time loop::
+
+    accel.begin_step()
+    x_in = predictor.predict(dt)
+    while True:
+        x_out = fluid(structure(x_in))
+        if converged: break
+        x_in = accel.update(x_in, x_out)
+    accel.end_step(converged)
+
+Everything is deterministic (no randomness, no threads, fixed operation order), so the
+same inputs give bit-identical iterates whether the components run in process or over
+the bus.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping
+from typing import Any
+
+import numpy as np
+from scipy.linalg import solve_triangular
+
+__all__ = [
+    "ACCELERATIONS",
+    "PREDICTORS",
+    "Acceleration",
+    "AitkenRelaxation",
+    "ConstantPredictor",
+    "ConstantRelaxation",
+    "InterfaceQuasiNewtonILS",
+    "LinearPredictor",
+    "RelativeTractionResidual",
+    "make_acceleration",
+    "make_predictor",
+    "qr_filtered",
+]
+
+
+class Acceleration:
+    """Base of the acceleration schemes: the life cycle shared by all of them.
+
+    ``update`` returns the next input guess from the last input ``x_in`` and the output
+    ``x_out = H(x_in)`` of the coupled solvers; the arrays are 1-D float64 and are never
+    modified in place.
+    """
+
+    name = ""
+
+    def begin_step(self) -> None:
+        """Start the iteration of a new time step (or of a retried one)."""
+
+    def update(self, x_in: np.ndarray, x_out: np.ndarray) -> np.ndarray:
+        """The next input guess; subclasses implement it."""
+        raise NotImplementedError
+
+    def end_step(self, converged: bool) -> None:
+        """Finish the step: ``converged`` False means the step is rolled back."""
+
+
+class ConstantRelaxation(Acceleration):
+    """Constant under-relaxation x_next = x_in + omega (x_out - x_in).
+
+    On a linear map H(x) = A x + b the error contracts by the spectral radius of
+    (1 - omega) I + omega A per iteration.
+
+    Parameters
+    ----------
+    relaxation : float
+        omega, in (0, 1] in scenes (a plain fixed-point iteration for 1).
+    """
+
+    name = "constant"
+
+    def __init__(self, relaxation: float) -> None:
+        self.relaxation = float(relaxation)
+
+    def update(self, x_in: np.ndarray, x_out: np.ndarray) -> np.ndarray:
+        return x_in + self.relaxation * (x_out - x_in)
+
+
+class AitkenRelaxation(Acceleration):
+    """Aitken's dynamic relaxation (Irons-Tuck form, as in preCICE and Kuettler-Wall).
+
+    With r_k = x_out,k - x_in,k,
+
+        omega_k = -omega_{k-1} r_{k-1} . (r_k - r_{k-1}) / |r_k - r_{k-1}|^2,
+
+    x_next = x_in + omega_k r_k. The first iteration of every step uses omega_0 =
+    ``relaxation``. omega is kept inside [OMEGA_MIN, OMEGA_MAX] in magnitude (its sign is
+    kept: a negative omega is the right answer for a map with an eigenvalue above one),
+    so a nearly repeated residual cannot produce a huge or vanishing factor; when
+    r_k = r_{k-1} exactly the previous omega is kept.
+
+    Parameters
+    ----------
+    relaxation : float
+        The initial factor of each step.
+    """
+
+    name = "aitken"
+    OMEGA_MIN = 1e-3
+    OMEGA_MAX = 2.0
+
+    def __init__(self, relaxation: float) -> None:
+        self.relaxation = float(relaxation)
+        self.omega = self.relaxation
+        self._previous_residual: np.ndarray | None = None
+
+    def begin_step(self) -> None:
+        self.omega = self.relaxation
+        self._previous_residual = None
+
+    def update(self, x_in: np.ndarray, x_out: np.ndarray) -> np.ndarray:
+        residual = x_out - x_in
+        if self._previous_residual is not None:
+            change = residual - self._previous_residual
+            change_norm2 = float(change @ change)
+            if change_norm2 > 0.0:
+                omega = -self.omega * float(self._previous_residual @ change) / change_norm2
+                magnitude = min(max(abs(omega), self.OMEGA_MIN), self.OMEGA_MAX)
+                self.omega = magnitude if omega >= 0.0 else -magnitude
+        self._previous_residual = residual
+        return x_in + self.omega * residual
+
+
+class InterfaceQuasiNewtonILS(Acceleration):
+    """IQN-ILS: quasi-Newton on the residual with a least-squares inverse Jacobian.
+
+    Within a step, the differences between consecutive iterations give the columns
+
+        V = [dr_k, dr_{k-1}, ...],   dr_i = r_{i+1} - r_i,   r = x_out - x_in
+        W = [dx_k, dx_{k-1}, ...],   dx_i = x_out,i+1 - x_out,i
+
+    (newest first), followed by the columns of the previous ``reuse`` converged steps
+    (newest step first). The next guess is
+
+        x_next = x_out + W c,   c = argmin |V c + r|,
+
+    i.e. the residual change V c that cancels r is assumed to come with the output
+    change W c. On an affine map H this is exact as soon as V spans the residual
+    directions: a problem of dimension m converges after at most m + 1 updates (m + 2
+    evaluations of H), and a later step of the same linear map with reused columns after
+    one update.
+
+    Columns are filtered by a QR decomposition (Gram-Schmidt, newest column first,
+    reorthogonalised once): a column whose part orthogonal to the newer kept columns is
+    below ``filter`` times its own norm is dropped (the QR2 filter of Haelterman et al.
+    2016), so duplicated or nearly dependent columns never make the least-squares problem
+    singular. A zero difference column (a repeated residual) is never stored, and a zero
+    residual is returned unchanged (there is nothing to correct).
+
+    Without any column (the first iteration of a run, or of every step when
+    ``reuse = 0``, or after a rejected step) the update is constant relaxation.
+
+    Parameters
+    ----------
+    relaxation : float
+        omega of the first update without columns.
+    reuse : int
+        Number of previous converged time steps whose columns are kept (0: none).
+    filter : float
+        Relative QR filter threshold in [0, 1).
+    """
+
+    name = "iqn-ils"
+
+    def __init__(self, relaxation: float, reuse: int, filter: float) -> None:
+        self.relaxation = float(relaxation)
+        self.reuse = int(reuse)
+        self.filter = float(filter)
+        # columns of previous converged steps, newest step first: list of (V, W) with
+        # shape (n, k) each
+        self._history: list[tuple[np.ndarray, np.ndarray]] = []
+        self._step_residuals: list[np.ndarray] = []
+        self._step_outputs: list[np.ndarray] = []
+        self.columns_used = 0
+
+    def begin_step(self) -> None:
+        self._step_residuals = []
+        self._step_outputs = []
+
+    def end_step(self, converged: bool) -> None:
+        # A rejected step is retried with a different dt: its columns and those of the
+        # steps before it describe a different map, and keeping them risks repeating the
+        # failure, so the memory starts afresh.
+        if not converged:
+            self._history = []
+        elif self.reuse > 0:
+            columns = self._step_columns()
+            if columns[0].shape[1] > 0:
+                self._history = [columns, *self._history][: self.reuse]
+        self._step_residuals = []
+        self._step_outputs = []
+
+    def _step_columns(self) -> tuple[np.ndarray, np.ndarray]:
+        """This step's difference columns (newest first), zero differences skipped."""
+        residuals = self._step_residuals[::-1]
+        outputs = self._step_outputs[::-1]
+        v_columns, w_columns = [], []
+        for newer_r, older_r, newer_x, older_x in zip(
+            residuals[:-1], residuals[1:], outputs[:-1], outputs[1:], strict=True
+        ):
+            dr = newer_r - older_r
+            if np.any(dr):
+                v_columns.append(dr)
+                w_columns.append(newer_x - older_x)
+        size = residuals[0].size if residuals else 0
+        if not v_columns:
+            return np.empty((size, 0)), np.empty((size, 0))
+        return np.stack(v_columns, axis=1), np.stack(w_columns, axis=1)
+
+    def _columns(self) -> tuple[np.ndarray, np.ndarray]:
+        step_v, step_w = self._step_columns()
+        v_blocks = [step_v] + [v for v, _ in self._history]
+        w_blocks = [step_w] + [w for _, w in self._history]
+        return np.concatenate(v_blocks, axis=1), np.concatenate(w_blocks, axis=1)
+
+    def update(self, x_in: np.ndarray, x_out: np.ndarray) -> np.ndarray:
+        residual = x_out - x_in
+        if not np.any(residual):
+            self.columns_used = 0
+            return x_out.copy()
+        self._step_residuals.append(residual)
+        self._step_outputs.append(x_out.copy())
+        v, w = self._columns()
+        if v.shape[1] and v.shape[0] != residual.size:
+            raise ValueError(
+                f"IQN-ILS: interface size changed from {v.shape[0]} to {residual.size}; "
+                "reuse needs a fixed interface"
+            )
+        q, r, kept = qr_filtered(v, self.filter)
+        self.columns_used = len(kept)
+        if not kept:
+            return x_in + self.relaxation * residual
+        coefficients = solve_triangular(r, -(q.T @ residual))
+        return x_out + w[:, kept] @ coefficients
+
+
+def qr_filtered(columns: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray, list[int]]:
+    """Thin QR of ``columns`` dropping nearly dependent ones, left to right.
+
+    A column c is kept when |c - Q Q^T c| >= threshold |c| (Gram-Schmidt against the
+    columns already kept, twice for orthogonality to round-off) and |c| > 0.
+
+    Returns
+    -------
+    q : (n, k) orthonormal columns
+    r : (k, k) upper triangular, columns[:, kept] = q @ r
+    kept : list of int, the indices of the kept columns in their original order
+    """
+    n = columns.shape[0]
+    q = np.empty((n, 0))
+    kept: list[int] = []
+    for index in range(columns.shape[1]):
+        column = columns[:, index]
+        norm = float(np.linalg.norm(column))
+        if norm == 0.0:
+            continue
+        orthogonal = column - q @ (q.T @ column)
+        orthogonal = orthogonal - q @ (q.T @ orthogonal)
+        orthogonal_norm = float(np.linalg.norm(orthogonal))
+        if orthogonal_norm < threshold * norm or orthogonal_norm == 0.0:
+            continue
+        q = np.column_stack([q, orthogonal / orthogonal_norm])
+        kept.append(index)
+    r = np.triu(q.T @ columns[:, kept])
+    return q, r, kept
+
+
+class RelativeTractionResidual:
+    """Convergence of the coupling iteration on the relative traction residual.
+
+        converged  <=>  |x_out - x_in| <= tolerance * max(|x_out|, sqrt(m) * scale)
+
+    with the Euclidean norm over the m entries of the flattened traction, and the
+    traction scale
+
+        scale = max(|pressure|, ABSOLUTE_FLOOR).
+
+    Why the floor: the fluid's traction has its mean normal part removed (DESIGN 2); the
+    structure carries the uniform pressure level lambda itself, so the load it sees is
+    (lambda n + T). When the traction is tiny (the fluid at rest, zero flux, a settled
+    structure) a tolerance relative to |T| alone would ask for digits below round-off and
+    never converge. Measuring it against the pressure level as well asks the traction
+    to be correct to ``tolerance`` of the load the wall actually carries.
+    ABSOLUTE_FLOOR (1e-12, in the scenes' dimensionless traction units) handles a problem
+    with zero pressure and zero traction: there both sides are zero and the test (with
+    <=) passes at the first iteration.
+
+    Parameters
+    ----------
+    tolerance : float
+        The scene's ``coupling.tolerance``.
+    """
+
+    ABSOLUTE_FLOOR = 1e-12
+
+    def __init__(self, tolerance: float) -> None:
+        self.tolerance = float(tolerance)
+
+    def relative_residual(
+        self, x_in: np.ndarray, x_out: np.ndarray, pressure: float = 0.0
+    ) -> float:
+        """|x_out - x_in| / max(|x_out|, sqrt(m) * scale)."""
+        scale = np.sqrt(x_out.size) * max(abs(float(pressure)), self.ABSOLUTE_FLOOR)
+        reference = max(float(np.linalg.norm(x_out)), scale)
+        return float(np.linalg.norm(x_out - x_in)) / reference
+
+    def converged(self, relative_residual: float) -> bool:
+        """True when the relative residual is at most the tolerance."""
+        return relative_residual <= self.tolerance
+
+
+class ConstantPredictor:
+    """First guess of a step: the last committed traction, T_{n+1}^0 = T_n."""
+
+    name = "constant"
+
+    def __init__(self, initial: np.ndarray) -> None:
+        self._last = np.array(initial, dtype=float)
+
+    def predict(self, dt: float) -> np.ndarray:
+        return self._last.copy()
+
+    def commit(self, traction: np.ndarray, dt: float) -> None:
+        """Record the traction of an accepted step of size ``dt``."""
+        self._last = np.array(traction, dtype=float)
+
+
+class LinearPredictor:
+    """First guess by linear extrapolation in time through the last two committed steps.
+
+        T_{n+1}^0 = T_n + (dt_{n+1} / dt_n) (T_n - T_{n-1}),
+
+    with the step sizes taken into account (after a halving or a doubling). Before two
+    tractions are committed it is the constant predictor. Its error is O(dt^2) on a
+    smooth traction history against O(dt) for the constant one, which is what the first
+    coupling iteration of each step pays for.
+    """
+
+    name = "linear"
+
+    def __init__(self, initial: np.ndarray) -> None:
+        self._last = np.array(initial, dtype=float)
+        self._previous: np.ndarray | None = None
+        self._last_dt = 0.0
+
+    def predict(self, dt: float) -> np.ndarray:
+        if self._previous is None:
+            return self._last.copy()
+        return self._last + (dt / self._last_dt) * (self._last - self._previous)
+
+    def commit(self, traction: np.ndarray, dt: float) -> None:
+        """Record the traction of an accepted step of size ``dt``."""
+        self._previous = self._last
+        self._last = np.array(traction, dtype=float)
+        self._last_dt = float(dt)
+
+
+ACCELERATIONS: dict[str, Callable[[Mapping[str, Any]], Acceleration]] = {
+    "constant": lambda cfg: ConstantRelaxation(cfg["relaxation"]),
+    "aitken": lambda cfg: AitkenRelaxation(cfg["relaxation"]),
+    "iqn-ils": lambda cfg: InterfaceQuasiNewtonILS(cfg["relaxation"], cfg["reuse"], cfg["filter"]),
+}
+"""Acceleration schemes by the name used in ``coupling.acceleration``."""
+
+PREDICTORS: dict[str, type] = {"constant": ConstantPredictor, "linear": LinearPredictor}
+"""Predictors by the name used in ``coupling.predictor``."""
+
+DEFAULT_PREDICTOR = "linear"
+
+
+def make_acceleration(coupling: Mapping[str, Any]) -> Acceleration:
+    """Build the acceleration named by ``coupling["acceleration"]``.
+
+    Parameters
+    ----------
+    coupling : mapping
+        The scene's ``[coupling]`` section: acceleration, relaxation and, for IQN-ILS,
+        reuse and filter.
+
+    Raises
+    ------
+    ValueError
+        An unknown name or a parameter out of range, naming the key.
+    """
+    name = coupling["acceleration"]
+    if name not in ACCELERATIONS:
+        raise ValueError(
+            f"coupling.acceleration = {name!r} is unknown: accepted one of "
+            + ", ".join(repr(n) for n in ACCELERATIONS)
+        )
+    relaxation = coupling["relaxation"]
+    if not 0.0 < relaxation <= 1.0:
+        raise ValueError(f"coupling.relaxation = {relaxation!r} is out of range: accepted (0, 1]")
+    if name == "iqn-ils":
+        if int(coupling["reuse"]) != coupling["reuse"] or coupling["reuse"] < 0:
+            raise ValueError(
+                f"coupling.reuse = {coupling['reuse']!r} is out of range: accepted an int >= 0"
+            )
+        if not 0.0 <= coupling["filter"] < 1.0:
+            raise ValueError(
+                f"coupling.filter = {coupling['filter']!r} is out of range: accepted [0, 1)"
+            )
+    return ACCELERATIONS[name](coupling)
+
+
+def make_predictor(
+    coupling: Mapping[str, Any], initial: np.ndarray
+) -> ConstantPredictor | LinearPredictor:
+    """Build the predictor named by ``coupling["predictor"]`` (default "linear").
+
+    Parameters
+    ----------
+    coupling : mapping
+        The scene's ``[coupling]`` section.
+    initial : ndarray
+        The traction at the initial time (flattened).
+    """
+    name = coupling.get("predictor", DEFAULT_PREDICTOR)
+    if name not in PREDICTORS:
+        raise ValueError(
+            f"coupling.predictor = {name!r} is unknown: accepted one of "
+            + ", ".join(repr(n) for n in PREDICTORS)
+        )
+    return PREDICTORS[name](initial)

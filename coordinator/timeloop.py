@@ -1,0 +1,553 @@
+"""The master algorithm: time stepping, implicit coupling and step control.
+
+``run_coupled`` drives a structure and (unless the fluid is ``uniform``) a fluid
+component through their FMU-style life cycle (DESIGN 3.3). Per step t_n -> t_{n+1}
+(DESIGN 2):
+
+1. target volume v(t_{n+1}) and step-average flux Q = (v(t_{n+1}) - v(t_n)) / dt from
+   the closed-form inflow schedule; the structure (and a stateful fluid) checkpoint;
+2. iterate k = 1, 2, ...: the structure solves the step from its checkpoint with the
+   traction guess T_k and the target volume; the fluid returns the traction T_fluid on
+   that interface; converged when |T_fluid - T_k| <= tol max(|T_fluid|, sqrt(m)|lambda|)
+   (``RelativeTractionResidual``); else the acceleration forms T_{k+1} and the
+   structure rolls back to its checkpoint;
+3. on convergence the step is committed as it stands: the structure's state is the one
+   it computed with T_k, and T_k is the traction recorded for the step (the load the
+   committed state is in equilibrium with; T_fluid differs from it by at most the
+   tolerance). No extra structure solve.
+
+With the ``uniform`` fluid (``fluid=None``) the traction is zero, there is one structure
+solve per step and no coupling iteration.
+
+Step control. A step fails when the structure discards it (Newton failure), when the
+fluid returns an error, or when the coupling does not converge in ``max_iterations``;
+it is then rolled back and retried with half the step. After ``run.grow_after``
+accepted steps at a reduced size the step doubles again, once the time is a multiple of
+the doubled step (so the run returns to the nominal time grid). A step that still fails
+after ``run.max_halvings`` halvings (or below ``run.min_dt`` when a scene gives it) ends
+the run with status "failed". A structure ``error`` (FMI: the instance cannot go on)
+ends it at once.
+
+Time is counted in integers: the tick is dt_unit = dt / 2**max_halvings (a power-of-two
+scaling, so 2**max_halvings ticks are exactly dt), every step is a power of two of
+ticks, and t = ticks * dt_unit is computed afresh for every step, never accumulated.
+The run ends exactly at t_end: if t_end is a whole number of ticks (to a relative
+1e-12), the last point is t_end itself; otherwise the final step is clipped to end on
+t_end (it is then shorter than a power of two of ticks; e.g. t_end = 500, dt = 0.44
+gives 1136 full steps and a last one of 0.16).
+
+Nothing here knows about transport: the components may be in-process objects or
+``RemoteComponent`` proxies, and as the loop is deterministic both give bit-identical
+results.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any, Protocol
+
+import numpy as np
+
+from .coupling import RelativeTractionResidual, make_acceleration, make_predictor
+from .inflow import InflowSchedule
+
+__all__ = ["RunSummary", "StepClock", "run_coupled"]
+
+VOLUME_TOLERANCE = 1e-6
+"""Relative volume error above which a structure reporting "ok" breaks its contract."""
+
+
+class Component(Protocol):
+    """The component API used here (in-process component or RemoteComponent)."""
+
+    def instantiate(self, config: dict) -> dict: ...
+    def initialize(self, t0: float) -> dict: ...
+    def do_step(self, t: float, dt: float, inputs: dict) -> dict: ...
+    def get_state(self) -> Any: ...
+    def set_state(self, token: Any) -> None: ...
+    def serialize_state(self) -> bytes: ...
+    def terminate(self) -> None: ...
+
+
+class Recorder(Protocol):
+    """What run_coupled writes to (coordinator.results implements it)."""
+
+    def record_initial(self, init: dict, caps: dict) -> None: ...
+    def record_step(self, step: dict) -> None: ...
+    def record_checkpoint(self, step_index: int, time: float, states: dict) -> None: ...
+    def close(self, summary: RunSummary) -> None: ...
+
+
+@dataclass
+class RunSummary:
+    """The outcome of a run.
+
+    Attributes
+    ----------
+    status : str
+        "ok" (t_end reached) or "failed".
+    message : str
+        Empty when ok, else why the run stopped (time, dt and the last reason).
+    steps : int
+        Accepted steps.
+    rejected_steps : int
+        Step attempts rolled back (each retried with half the step).
+    mean_coupling_iterations : float
+        Coupling iterations (structure solves) per accepted step: the health figure of
+        the coupling; 1 for the uniform fluid.
+    wall_time : float
+        Seconds for the whole run, set-up and termination excluded.
+    final_time, final_volume, target_volume : float
+        Time, enclosed volume and target volume of the last accepted state.
+    """
+
+    status: str
+    message: str
+    steps: int
+    rejected_steps: int
+    mean_coupling_iterations: float
+    wall_time: float
+    final_time: float
+    final_volume: float
+    target_volume: float
+
+
+class StepClock:
+    """Integer time: ticks of dt / 2**max_halvings, steps of 2**(max_halvings - level).
+
+    Parameters
+    ----------
+    t_end, dt : float
+        End time and nominal step (run.t_end, run.dt).
+    max_halvings : int
+        How often a step may be halved (run.max_halvings).
+    grow_after : int
+        Accepted steps at a reduced size before the step doubles (run.grow_after).
+    min_dt : float, optional
+        Smallest step (run.min_dt); limits the halvings further when given.
+    """
+
+    def __init__(
+        self,
+        t_end: float,
+        dt: float,
+        max_halvings: int,
+        grow_after: int,
+        min_dt: float | None = None,
+    ) -> None:
+        if not (dt > 0 and math.isfinite(dt)):
+            raise ValueError(f"run.dt = {dt!r} is out of range: accepted > 0")
+        if not (t_end > 0 and math.isfinite(t_end)):
+            raise ValueError(f"run.t_end = {t_end!r} is out of range: accepted > 0")
+        if not 0 <= max_halvings <= 30:
+            raise ValueError(f"run.max_halvings = {max_halvings!r} is out of range: accepted 0..30")
+        if grow_after < 1:
+            raise ValueError(f"run.grow_after = {grow_after!r} is out of range: accepted >= 1")
+        self.t_end = float(t_end)
+        self.dt = float(dt)
+        self.max_halvings = int(max_halvings)
+        self.grow_after = int(grow_after)
+        self.unit = self.dt / 2**self.max_halvings
+        self.max_level = self.max_halvings
+        if min_dt is not None:
+            while self.max_level > 0 and self.dt / 2**self.max_level < min_dt * (1 - 1e-12):
+                self.max_level -= 1
+        ratio = self.t_end / self.unit
+        whole = round(ratio)
+        self.whole = abs(ratio - whole) <= 1e-12 * ratio
+        self.end_ticks = whole if self.whole else math.ceil(ratio)
+        self.ticks = 0
+        self.level = 0
+        self.successes = 0
+
+    def time(self, ticks: int) -> float:
+        """t = ticks * dt_unit, and exactly t_end at the end."""
+        return self.t_end if ticks >= self.end_ticks else ticks * self.unit
+
+    @property
+    def finished(self) -> bool:
+        return self.ticks >= self.end_ticks
+
+    @property
+    def step_ticks(self) -> int:
+        """Size of the next step in ticks (clipped at the end)."""
+        return min(2 ** (self.max_halvings - self.level), self.end_ticks - self.ticks)
+
+    def next_step(self) -> tuple[float, float]:
+        """(t, dt) of the next step.
+
+        dt = size * dt_unit (exactly run.dt for a full step), except the final step
+        when t_end is not a whole number of ticks: then dt = t_end - t.
+        """
+        t = self.time(self.ticks)
+        size = self.step_ticks
+        if not self.whole and self.ticks + size == self.end_ticks:
+            return t, self.t_end - t
+        return t, size * self.unit
+
+    def accept(self) -> None:
+        """Advance past the step; double it after ``grow_after`` successes when aligned."""
+        self.ticks += self.step_ticks
+        self.successes += 1
+        doubled = 2 ** (self.max_halvings - self.level + 1)
+        if self.level > 0 and self.successes >= self.grow_after and self.ticks % doubled == 0:
+            self.level -= 1
+            self.successes = 0
+
+    def halve(self) -> bool:
+        """Halve the step for a retry; False when it is already the smallest allowed."""
+        if self.level >= self.max_level:
+            return False
+        self.level += 1
+        self.successes = 0
+        return True
+
+
+@dataclass
+class _Attempt:
+    """The result of trying one step."""
+
+    outcome: str  # "ok", "reject" (retry smaller) or "fatal" (end the run)
+    reason: str = ""
+    structure_out: dict | None = None
+    traction: np.ndarray | None = None
+    fluid_diagnostics: dict | None = None
+    coupling_iterations: int = 0
+    newton_iterations: int = 0
+    residual: float = 0.0
+
+
+def run_coupled(
+    scene: Any,
+    structure: Component,
+    fluid: Component | None,
+    recorder: Recorder | None = None,
+    progress: Callable[[dict], None] | None = None,
+) -> RunSummary:
+    """Run a scene from t = 0 to run.t_end with implicit structure-fluid coupling.
+
+    Parameters
+    ----------
+    scene : Scene or mapping of sections
+        Item access ``scene["run"]["dt"]``; sections run, geometry, structure, fluid,
+        inflow, coupling, output, all filled with their defaults.
+    structure : component
+        Not yet instantiated; must declare ``can_get_set_state`` when a fluid is coupled.
+    fluid : component or None
+        Not yet instantiated; None for the uniform fluid (zero traction, no iteration).
+    recorder : optional
+        Receives record_initial, record_step per accepted step, record_checkpoint every
+        ``output.checkpoint_every`` steps (states {"structure": bytes, "fluid": bytes})
+        and close(summary) however the run ends (also on an exception, which is then
+        re-raised).
+    progress : callable, optional
+        Called after each accepted step with {time, dt, t_end, coupling_iterations,
+        volume_error, step}.
+
+    Returns
+    -------
+    RunSummary
+
+    Raises
+    ------
+    ValueError
+        A structure that cannot roll back (``can_get_set_state`` False) coupled to a
+        fluid, or a fluid that can neither roll back nor declares itself stateless.
+    """
+    started = time.perf_counter()
+    run = scene["run"]
+    clock = StepClock(
+        run["t_end"], run["dt"], run["max_halvings"], run.get("grow_after", 4), run.get("min_dt")
+    )
+    loop = _CoupledRun(scene, structure, fluid, clock, recorder, progress)
+    summary: RunSummary | None = None
+    try:
+        try:
+            summary = loop.run(started)
+        except BaseException as error:
+            summary = loop.summary(started, "failed", f"{type(error).__name__}: {error}")
+            raise
+        finally:
+            if recorder is not None and summary is not None:
+                recorder.close(summary)
+    finally:
+        loop.terminate()
+    return summary
+
+
+class _CoupledRun:
+    """State of one run_coupled call (components, schemes, clock, counters)."""
+
+    def __init__(self, scene, structure, fluid, clock, recorder, progress) -> None:
+        self.scene = scene
+        self.structure = structure
+        self.fluid = fluid
+        self.clock = clock
+        self.recorder = recorder
+        self.progress = progress
+        self.coupling = scene["coupling"]
+        self.criterion = RelativeTractionResidual(self.coupling["tolerance"])
+        self.max_iterations = int(self.coupling["max_iterations"])
+        self.acceleration = make_acceleration(self.coupling) if fluid is not None else None
+        self.checkpoint_every = int(scene["output"]["checkpoint_every"])
+        self.structure_instantiated = False
+        self.fluid_instantiated = False
+        self.fluid_rolls_back = False
+        self.steps = 0
+        self.rejected_steps = 0
+        self.total_coupling_iterations = 0
+        self.volume = math.nan
+        self.target_volume = math.nan
+
+    def terminate(self) -> None:
+        """Terminate every component that was instantiated (fluid first)."""
+        try:
+            if self.fluid_instantiated:
+                self.fluid.terminate()
+        finally:
+            if self.structure_instantiated:
+                self.structure.terminate()
+
+    def summary(self, started: float, status: str, message: str) -> RunSummary:
+        return RunSummary(
+            status=status,
+            message=message,
+            steps=self.steps,
+            rejected_steps=self.rejected_steps,
+            mean_coupling_iterations=(
+                self.total_coupling_iterations / self.steps if self.steps else 0.0
+            ),
+            wall_time=time.perf_counter() - started,
+            final_time=self.clock.time(self.clock.ticks),
+            final_volume=self.volume,
+            target_volume=self.target_volume,
+        )
+
+    def _instantiate(self) -> dict:
+        scene = self.scene
+        self.structure_instantiated = True
+        caps = {
+            "structure": self.structure.instantiate(
+                {"geometry": dict(scene["geometry"]), "structure": dict(scene["structure"])}
+            )
+        }
+        if self.fluid is None:
+            return caps
+        if not caps["structure"].get("can_get_set_state", False):
+            raise ValueError(
+                "the structure component declares can_get_set_state = False: the coupling "
+                "iteration needs to roll the structure back to its checkpoint every "
+                "iteration; use a structure that can get and set its state, or the uniform "
+                "fluid (no iteration)"
+            )
+        self.fluid_instantiated = True
+        caps["fluid"] = self.fluid.instantiate({"fluid": dict(scene["fluid"])})
+        stateless = bool(caps["fluid"].get("stateless", False))
+        if not stateless and not caps["fluid"].get("can_get_set_state", False):
+            raise ValueError(
+                "the fluid component declares can_get_set_state = False and is not "
+                "stateless: the coupling iteration cannot roll it back"
+            )
+        self.fluid_rolls_back = not stateless
+        return caps
+
+    def run(self, started: float) -> RunSummary:
+        caps = self._instantiate()
+        init = self.structure.initialize(0.0)
+        if self.fluid is not None:
+            self.fluid.initialize(0.0)
+        n_nodes = np.asarray(init["X"]).shape[0]
+        self.zero_traction = np.zeros((n_nodes, 2))
+        self.predictor = make_predictor(self.coupling, self.zero_traction.ravel())
+        self.volume = float(init["volume"])
+        self.target_volume = self.volume
+        self.schedule = InflowSchedule(
+            self.scene["inflow"], self.scene["geometry"], initial_volume=float(init["volume"])
+        )
+        if self.recorder is not None:
+            self.recorder.record_initial(init, caps)
+        clock = self.clock
+        rejected_here = 0
+        step_started = time.perf_counter()
+        while not clock.finished:
+            t, dt = clock.next_step()
+            target_volume = float(self.schedule.volume(clock.time(clock.ticks + clock.step_ticks)))
+            flux = float(self.schedule.flux(t, dt))
+            if self.fluid is None:
+                attempt = self._uniform_step(t, dt, target_volume)
+            else:
+                attempt = self._coupled_step(t, dt, target_volume, flux)
+            if attempt.outcome == "ok":
+                attempt = self._check_volume(attempt, target_volume)
+            if attempt.outcome == "fatal":
+                return self.summary(
+                    started, "failed", f"step at t = {t!r}, dt = {dt!r}: {attempt.reason}"
+                )
+            if attempt.outcome == "reject":
+                self.rejected_steps += 1
+                rejected_here += 1
+                if not clock.halve():
+                    return self.summary(
+                        started,
+                        "failed",
+                        f"step at t = {t!r} failed with the smallest step dt = {dt!r} "
+                        f"(after {rejected_here} attempts): {attempt.reason}",
+                    )
+                continue
+            clock.accept()
+            self._commit(attempt, t, dt, target_volume, rejected_here, step_started)
+            rejected_here = 0
+            step_started = time.perf_counter()
+        return self.summary(started, "ok", "")
+
+    def _uniform_step(self, t: float, dt: float, target_volume: float) -> _Attempt:
+        out = self.structure.do_step(
+            t, dt, {"traction": self.zero_traction.copy(), "target_volume": target_volume}
+        )
+        status = out["status"]
+        if status != "ok":
+            return _Attempt(
+                "reject" if status == "discard" else "fatal",
+                f"structure {status}: {out.get('message', '')}",
+            )
+        return _Attempt(
+            "ok",
+            structure_out=out,
+            traction=self.zero_traction,
+            coupling_iterations=1,
+            newton_iterations=int(out["newton_iterations"]),
+        )
+
+    def _coupled_step(self, t: float, dt: float, target_volume: float, flux: float) -> _Attempt:
+        structure, fluid = self.structure, self.fluid
+        token = structure.get_state()
+        fluid_token = fluid.get_state() if self.fluid_rolls_back else None
+        self.acceleration.begin_step()
+        traction_in = self.predictor.predict(dt)
+        shape = self.zero_traction.shape
+        newton_iterations = 0
+        residual = math.inf
+        for iteration in range(1, self.max_iterations + 1):
+            if iteration > 1:
+                structure.set_state(token)
+                if self.fluid_rolls_back:
+                    fluid.set_state(fluid_token)
+            out = structure.do_step(
+                t,
+                dt,
+                {"traction": traction_in.reshape(shape).copy(), "target_volume": target_volume},
+            )
+            if out["status"] != "ok":
+                return self._rollback(
+                    token,
+                    fluid_token,
+                    "reject" if out["status"] == "discard" else "fatal",
+                    f"structure {out['status']} in coupling iteration {iteration}: "
+                    f"{out.get('message', '')}",
+                )
+            newton_iterations += int(out["newton_iterations"])
+            fluid_out = fluid.do_step(t, dt, {"X": out["X"], "U": out["U"], "flux": flux})
+            if fluid_out["status"] != "ok":
+                return self._rollback(
+                    token,
+                    fluid_token,
+                    "reject",
+                    f"fluid {fluid_out['status']} in coupling iteration {iteration}: "
+                    f"{fluid_out.get('message', '')}",
+                )
+            traction_out = np.asarray(fluid_out["traction"], dtype=float).ravel()
+            residual = self.criterion.relative_residual(traction_in, traction_out, out["pressure"])
+            if self.criterion.converged(residual):
+                self.acceleration.end_step(True)
+                return _Attempt(
+                    "ok",
+                    structure_out=out,
+                    traction=traction_in.reshape(shape),
+                    fluid_diagnostics=fluid_out.get("diagnostics", {}),
+                    coupling_iterations=iteration,
+                    newton_iterations=newton_iterations,
+                    residual=residual,
+                )
+            traction_in = self.acceleration.update(traction_in, traction_out)
+        return self._rollback(
+            token,
+            fluid_token,
+            "reject",
+            f"coupling not converged in {self.max_iterations} iterations "
+            f"(relative traction residual {residual:.3e}, tolerance {self.criterion.tolerance:g})",
+        )
+
+    def _rollback(self, token, fluid_token, outcome: str, reason: str) -> _Attempt:
+        self.structure.set_state(token)
+        if self.fluid_rolls_back:
+            self.fluid.set_state(fluid_token)
+        self.acceleration.end_step(False)
+        return _Attempt(outcome, reason)
+
+    def _check_volume(self, attempt: _Attempt, target_volume: float) -> _Attempt:
+        volume = float(attempt.structure_out["volume"])
+        error = abs(volume - target_volume) / abs(target_volume)
+        if error > VOLUME_TOLERANCE:
+            return _Attempt(
+                "fatal",
+                f"the structure reported ok but its volume {volume!r} misses the target "
+                f"{target_volume!r} by a relative {error:.3e} (> {VOLUME_TOLERANCE:g})",
+            )
+        return attempt
+
+    def _commit(
+        self,
+        attempt: _Attempt,
+        t: float,
+        dt: float,
+        target_volume: float,
+        rejected: int,
+        step_started: float,
+    ) -> None:
+        out = attempt.structure_out
+        self.steps += 1
+        self.total_coupling_iterations += attempt.coupling_iterations
+        self.predictor.commit(attempt.traction.ravel(), dt)
+        self.volume = float(out["volume"])
+        self.target_volume = target_volume
+        time_next = self.clock.time(self.clock.ticks)
+        diagnostics = attempt.fluid_diagnostics or {}
+        step = {
+            "step": self.steps,
+            "time": time_next,
+            "dt": dt,
+            "X": out["X"],
+            "U": out["U"],
+            "traction": attempt.traction,
+            "pressure": float(out["pressure"]),
+            "volume": self.volume,
+            "target_volume": target_volume,
+            "coupling_iterations": attempt.coupling_iterations,
+            "newton_iterations": attempt.newton_iterations,
+            "residual": attempt.residual,
+            "rejected": rejected,
+            "wall_time": time.perf_counter() - step_started,
+            "dofs": out["dofs"],
+            "flux_mismatch": float(diagnostics.get("flux_mismatch", math.nan)),
+        }
+        if self.recorder is not None:
+            self.recorder.record_step(step)
+            if self.checkpoint_every and self.steps % self.checkpoint_every == 0:
+                states = {"structure": self.structure.serialize_state()}
+                if self.fluid is not None:
+                    states["fluid"] = self.fluid.serialize_state()
+                self.recorder.record_checkpoint(self.steps, time_next, states)
+        if self.progress is not None:
+            self.progress(
+                {
+                    "time": time_next,
+                    "dt": dt,
+                    "t_end": self.clock.t_end,
+                    "coupling_iterations": attempt.coupling_iterations,
+                    "volume_error": abs(self.volume - target_volume) / abs(target_volume),
+                    "step": self.steps,
+                }
+            )

@@ -1,0 +1,244 @@
+"""Acceleration schemes, QR filtering, convergence criterion and predictors.
+
+The schemes are checked on affine fixed-point problems x = H(x) = A x + b, whose
+solution x* = (I - A)^{-1} b and whose convergence rates are known in closed form.
+"""
+
+import numpy as np
+import pytest
+
+from coordinator.coupling import (
+    AitkenRelaxation,
+    ConstantPredictor,
+    ConstantRelaxation,
+    InterfaceQuasiNewtonILS,
+    LinearPredictor,
+    RelativeTractionResidual,
+    make_acceleration,
+    make_predictor,
+    qr_filtered,
+)
+
+COUPLING = {"acceleration": "iqn-ils", "relaxation": 0.5, "reuse": 8, "filter": 1e-10}
+
+
+def iterate(accel, operator, offset, x0, tolerance=1e-12, max_iterations=200):
+    """Run one coupling 'step'; return (x, number of evaluations of H, errors)."""
+    solution = np.linalg.solve(np.eye(len(offset)) - operator, offset)
+    accel.begin_step()
+    x_in = x0.copy()
+    errors = []
+    for evaluation in range(1, max_iterations + 1):
+        x_out = operator @ x_in + offset
+        errors.append(np.linalg.norm(x_in - solution))
+        if np.linalg.norm(x_out - x_in) <= tolerance * np.linalg.norm(x_out):
+            accel.end_step(True)
+            return x_in, evaluation, errors
+        x_in = accel.update(x_in, x_out)
+    accel.end_step(False)
+    return x_in, max_iterations, errors
+
+
+def random_operator(dim, eigenvalues, seed=0):
+    """A non-symmetric A = S diag(eigenvalues) S^-1 with a well-conditioned S."""
+    rng = np.random.default_rng(seed)
+    basis = np.eye(dim) + 0.3 * rng.standard_normal((dim, dim))
+    return basis @ np.diag(eigenvalues) @ np.linalg.inv(basis)
+
+
+def test_constant_relaxation_converges_at_the_predicted_linear_rate():
+    eigenvalues = np.array([-0.8, -0.2, 0.1, 0.6])
+    operator = np.diag(eigenvalues)
+    offset = np.array([1.0, -2.0, 0.5, 3.0])
+    omega = 0.5
+    _, _, errors = iterate(ConstantRelaxation(omega), operator, offset, np.zeros(4), 1e-13)
+    rate = np.max(np.abs(1 - omega + omega * eigenvalues))  # 0.8, from a = 0.6
+    observed = errors[30] / errors[29]
+    assert rate == pytest.approx(0.8)
+    assert observed == pytest.approx(rate, rel=1e-6)
+
+
+def test_plain_iteration_diverges_where_relaxation_converges():
+    operator = np.diag([-1.5, 0.3])  # an 'added-mass' eigenvalue below -1
+    offset = np.array([1.0, 1.0])
+    _, evaluations, _ = iterate(ConstantRelaxation(1.0), operator, offset, np.zeros(2))
+    assert evaluations == 200  # never converged
+    x, evaluations, _ = iterate(ConstantRelaxation(0.5), operator, offset, np.zeros(2))
+    assert evaluations < 200
+    assert np.allclose(x, np.linalg.solve(np.eye(2) - operator, offset), atol=1e-10)
+
+
+def test_aitken_needs_fewer_iterations_than_constant_relaxation():
+    operator = random_operator(6, [-0.9, -0.5, 0.2, 0.4, 0.7, 0.8])
+    offset = np.arange(1.0, 7.0)
+    solution = np.linalg.solve(np.eye(6) - operator, offset)
+    x_c, n_constant, _ = iterate(ConstantRelaxation(0.5), operator, offset, np.zeros(6))
+    x_a, n_aitken, _ = iterate(AitkenRelaxation(0.5), operator, offset, np.zeros(6))
+    assert np.allclose(x_a, solution, rtol=1e-9)
+    assert np.allclose(x_c, solution, rtol=1e-9)
+    assert n_aitken < n_constant / 2
+
+
+def test_aitken_is_exact_for_a_scalar_affine_map():
+    # for a scalar map the secant factor is the exact Newton step: converged after the
+    # relaxed first update plus one Aitken update, i.e. at the third evaluation
+    x, evaluations, _ = iterate(
+        AitkenRelaxation(0.5), np.array([[-3.0]]), np.array([2.0]), np.zeros(1)
+    )
+    assert evaluations == 3
+    assert x[0] == pytest.approx(0.5, rel=1e-14)
+
+
+def test_aitken_clips_omega_and_survives_a_repeated_residual():
+    accel = AitkenRelaxation(0.5)
+    accel.begin_step()
+    x_in, x_out = np.array([0.0, 0.0]), np.array([1.0, 1.0])
+    first = accel.update(x_in, x_out)
+    second = accel.update(x_in, x_out)  # same residual: no change, omega kept
+    assert np.array_equal(first, second)
+    assert accel.omega == 0.5
+    # residuals 1 then 1 - 5e-4: omega = -0.5 * (1 * -5e-4) / 5e-4**2 = 1000, clipped
+    accel.begin_step()
+    accel.update(np.array([0.0]), np.array([1.0]))
+    accel.update(np.array([0.0]), np.array([1.0 - 5e-4]))
+    assert abs(accel.omega) == AitkenRelaxation.OMEGA_MAX
+
+
+def test_iqn_ils_converges_in_at_most_dim_plus_one_updates():
+    dim = 6
+    # includes an eigenvalue below -1 on which plain and constant iterations fail
+    operator = random_operator(dim, [-2.5, -0.9, 0.1, 0.5, 0.9, 1.5], seed=1)
+    offset = np.linspace(-1.0, 2.0, dim)
+    solution = np.linalg.solve(np.eye(dim) - operator, offset)
+    accel = InterfaceQuasiNewtonILS(0.5, reuse=0, filter=1e-10)
+    x, evaluations, _ = iterate(accel, operator, offset, np.zeros(dim), tolerance=1e-10)
+    assert evaluations <= dim + 2  # dim + 1 updates, the last evaluation confirms
+    assert np.allclose(x, solution, rtol=1e-8)
+    _, n_constant, _ = iterate(ConstantRelaxation(0.5), operator, offset, np.zeros(dim))
+    assert n_constant == 200  # constant relaxation diverges on this map
+
+
+def test_iqn_ils_reuses_columns_across_steps():
+    dim = 6
+    operator = random_operator(dim, [-0.9, -0.6, 0.1, 0.3, 0.5, 0.7], seed=2)
+    offsets = [np.linspace(1.0, 2.0, dim) * (1 + 0.1 * step) for step in range(4)]
+
+    def counts(reuse):
+        accel = InterfaceQuasiNewtonILS(0.5, reuse=reuse, filter=1e-10)
+        x, result = np.zeros(dim), []
+        for offset in offsets:
+            x, evaluations, _ = iterate(accel, operator, offset, x, tolerance=1e-10)
+            assert np.allclose(x, np.linalg.solve(np.eye(dim) - operator, offset), rtol=1e-8)
+            result.append(evaluations)
+        return result
+
+    without, with_reuse = counts(0), counts(2)
+    assert without[0] == with_reuse[0]
+    # the previous step's columns span the residual space: one exact update, so the
+    # second evaluation of each later step confirms convergence
+    assert with_reuse[1:] == [2, 2, 2]
+    assert min(without[1:]) > 3
+
+
+def test_iqn_ils_rejected_step_forgets_its_columns():
+    dim = 3
+    operator = np.diag([0.2, -0.4, 0.5])
+    accel = InterfaceQuasiNewtonILS(0.5, reuse=4, filter=1e-10)
+    iterate(accel, operator, np.ones(dim), np.zeros(dim), tolerance=1e-10)
+    accel.begin_step()
+    accel.update(np.zeros(dim), np.ones(dim))
+    assert accel.columns_used > 0  # reused from the first step
+    accel.end_step(False)
+    accel.begin_step()
+    x_next = accel.update(np.zeros(dim), np.ones(dim))
+    assert accel.columns_used == 0
+    assert np.array_equal(x_next, 0.5 * np.ones(dim))  # constant relaxation
+
+
+def test_qr_filter_drops_a_duplicated_column():
+    rng = np.random.default_rng(3)
+    columns = rng.standard_normal((10, 3))
+    columns = np.column_stack([columns, columns[:, 1], np.zeros(10)])
+    q, r, kept = qr_filtered(columns, 1e-10)
+    assert kept == [0, 1, 2]
+    assert np.allclose(q @ r, columns[:, kept], atol=1e-13)
+    assert np.allclose(q.T @ q, np.eye(3), atol=1e-14)
+    assert np.allclose(r, np.triu(r))
+
+
+def test_qr_filter_threshold_decides_on_nearly_dependent_columns():
+    base = np.array([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0], [2.0, -1.0]])
+    nearly = base[:, 0] + 1e-12 * np.array([0.0, 0.0, 1.0, -1.0])
+    columns = np.column_stack([base, nearly])
+    assert qr_filtered(columns, 1e-10)[2] == [0, 1]
+    assert qr_filtered(columns, 0.0)[2] == [0, 1, 2]
+
+
+def test_iqn_ils_guards_zero_residual_and_repeated_columns():
+    accel = InterfaceQuasiNewtonILS(0.5, reuse=2, filter=1e-10)
+    accel.begin_step()
+    x = np.array([1.0, 2.0, 3.0])
+    # a zero residual: nothing to correct and nothing stored
+    assert np.array_equal(accel.update(x, x.copy()), x)
+    # the same (x_in, x_out) twice: a zero difference column is not stored, and the
+    # update stays the relaxation one instead of a singular least-squares solve
+    x_out = np.array([2.0, 2.0, 2.0])
+    first = accel.update(x, x_out)
+    second = accel.update(x, x_out)
+    assert accel.columns_used == 0
+    assert np.array_equal(first, second)
+    assert np.array_equal(first, x + 0.5 * (x_out - x))
+
+
+def test_relative_traction_residual_uses_the_pressure_floor():
+    criterion = RelativeTractionResidual(1e-6)
+    zero = np.zeros(8)
+    # zero traction and zero pressure: converged at once
+    assert criterion.relative_residual(zero, zero, 0.0) == 0.0
+    assert criterion.converged(criterion.relative_residual(zero, zero, 0.0))
+    # a traction residual tiny against the pressure level is converged ...
+    small = np.full(8, 1e-9)
+    assert criterion.relative_residual(zero, small, 2.0) == pytest.approx(0.5e-9)
+    # ... but relative to the traction alone it is a 100% error
+    assert criterion.relative_residual(zero, small, 0.0) == pytest.approx(1.0)
+    x_out = np.array([3.0, 4.0])
+    assert criterion.relative_residual(np.array([3.0, 4.0 + 5e-6]), x_out) == pytest.approx(1e-6)
+
+
+def test_predictors():
+    # the initial traction (zero: fluid at rest, no flux) counts as the first committed one
+    initial = np.zeros(2)
+    constant, linear = ConstantPredictor(initial), LinearPredictor(initial)
+    assert np.array_equal(constant.predict(0.5), initial)
+    assert np.array_equal(linear.predict(0.5), initial)
+    for predictor in (constant, linear):
+        predictor.commit(np.array([1.0, 2.0]), 0.5)
+    assert np.array_equal(constant.predict(0.5), [1.0, 2.0])
+    assert np.array_equal(linear.predict(0.5), [2.0, 4.0])
+    for predictor in (constant, linear):
+        predictor.commit(np.array([2.0, 3.0]), 0.5)
+    assert np.array_equal(constant.predict(0.25), [2.0, 3.0])
+    # T_n + (dt_new / dt_old)(T_n - T_n-1) with the step halved
+    assert np.array_equal(linear.predict(0.25), [2.5, 3.5])
+
+
+def test_factories_choose_by_name_and_name_bad_keys():
+    assert isinstance(make_acceleration(COUPLING), InterfaceQuasiNewtonILS)
+    assert isinstance(make_acceleration({**COUPLING, "acceleration": "aitken"}), AitkenRelaxation)
+    assert isinstance(
+        make_acceleration({**COUPLING, "acceleration": "constant"}), ConstantRelaxation
+    )
+    with pytest.raises(ValueError, match="coupling.acceleration = 'newton'"):
+        make_acceleration({**COUPLING, "acceleration": "newton"})
+    with pytest.raises(ValueError, match=r"coupling.relaxation = 1.5 .*\(0, 1\]"):
+        make_acceleration({**COUPLING, "relaxation": 1.5})
+    with pytest.raises(ValueError, match="coupling.filter"):
+        make_acceleration({**COUPLING, "filter": 1.0})
+    with pytest.raises(ValueError, match="coupling.reuse"):
+        make_acceleration({**COUPLING, "reuse": -1})
+    assert isinstance(make_predictor(COUPLING, np.zeros(2)), LinearPredictor)
+    assert isinstance(
+        make_predictor({**COUPLING, "predictor": "constant"}, np.zeros(2)), ConstantPredictor
+    )
+    with pytest.raises(ValueError, match="coupling.predictor = 'cubic'"):
+        make_predictor({**COUPLING, "predictor": "cubic"}, np.zeros(2))

@@ -1,0 +1,329 @@
+"""Wire protocol: encoding, key expressions, error replies, proxy errors (one process).
+
+The node side runs :func:`serve_component` on a thread of the test process and the proxy
+talks to it through the same zenoh session, so these tests need no child process; the
+process-level behaviour (dead nodes, clean-up) is in ``test_launcher.py``.
+"""
+
+from __future__ import annotations
+
+import threading
+import time
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
+from transport_fake_node import FakeComponent
+
+from coordinator import protocol
+from coordinator.launcher import new_run_id
+from coordinator.protocol import (
+    PROTOCOL_VERSION,
+    NodeDied,
+    NodeTimeout,
+    NodeUnavailable,
+    ProtocolError,
+    RemoteComponent,
+    RemoteError,
+    RemoteValueError,
+    decode,
+    encode,
+)
+
+DTYPES = ["<f8", ">f8", "<f4", "<f2", "<i8", "<i4", ">i2", "|u1", "|i1", "|b1", "<c16", "<c8"]
+
+
+def assert_bit_exact(a: np.ndarray, b: np.ndarray) -> None:
+    assert isinstance(b, np.ndarray)
+    assert a.dtype.str == b.dtype.str
+    assert a.shape == b.shape
+    assert np.ascontiguousarray(a).tobytes() == b.tobytes()
+
+
+# --------------------------------------------------------------------------- encoding
+
+
+@pytest.mark.parametrize("dtype", DTYPES)
+@pytest.mark.parametrize("shape", [(), (0,), (5,), (3, 2), (2, 3, 4), (0, 2)])
+def test_array_round_trip_is_bit_exact(dtype: str, shape: tuple[int, ...]) -> None:
+    rng = np.random.default_rng(7)
+    raw = rng.integers(0, 256, size=int(np.prod(shape)) * np.dtype(dtype).itemsize)
+    array = np.frombuffer(raw.astype(np.uint8).tobytes(), dtype=dtype).reshape(shape)
+    assert_bit_exact(array, decode(encode(array)))
+
+
+def test_special_floats_non_contiguous_and_fortran_arrays() -> None:
+    special = np.array([np.nan, -0.0, np.inf, -np.inf, 5e-324, 1.0 + 2**-52])
+    back = decode(encode(special))
+    assert back.tobytes() == special.tobytes()
+    assert np.signbit(back[1])
+    grid = np.arange(24.0).reshape(4, 6)
+    assert_bit_exact(grid[:, ::2], decode(encode(grid[:, ::2])))
+    fortran = np.asfortranarray(grid)
+    assert np.array_equal(decode(encode(fortran)), grid)
+
+
+def test_decoded_arrays_are_writable_copies() -> None:
+    back = decode(encode({"X": np.zeros((3, 2))}))["X"]
+    back[0, 0] = 1.0
+    assert back.flags.writeable and back[0, 0] == 1.0
+
+
+def test_nested_messages_round_trip() -> None:
+    message = {
+        "version": PROTOCOL_VERSION,
+        "args": {
+            "t": 0.44,
+            "inputs": {
+                "traction": np.arange(6.0).reshape(3, 2),
+                "list": [1, -2, 3.5, None, True, "s", [np.int32(4)]],
+                "bytes": b"\x00\xff raw",
+                "nested": {"deeper": {"n": np.int64(2**62), "f": np.float32(0.1)}},
+            },
+        },
+        7: "integer key",
+    }
+    back = decode(encode(message))
+    inputs = back["args"]["inputs"]
+    assert back[7] == "integer key"
+    assert back["args"]["t"] == 0.44
+    assert_bit_exact(message["args"]["inputs"]["traction"], inputs["traction"])
+    assert inputs["list"][:6] == [1, -2, 3.5, None, True, "s"]
+    assert inputs["list"][6][0] == 4 and inputs["list"][6][0].dtype == np.int32
+    assert inputs["bytes"] == b"\x00\xff raw"
+    assert inputs["nested"]["deeper"]["n"] == 2**62
+    assert inputs["nested"]["deeper"]["f"].dtype == np.float32
+    assert inputs["nested"]["deeper"]["f"] == np.float32(0.1)
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    hnp.arrays(
+        dtype=st.sampled_from([np.float64, np.float32, np.int64, np.uint16, np.complex128]),
+        shape=hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=5),
+        elements=None,
+    )
+)
+def test_any_array_round_trips_bit_exactly(array: np.ndarray) -> None:
+    assert_bit_exact(array, decode(encode({"a": [array]}))["a"][0])
+
+
+def test_unencodable_objects_are_refused() -> None:
+    with pytest.raises(TypeError, match="object"):
+        encode({"a": np.array([{}, 1], dtype=object)})
+    with pytest.raises(TypeError, match="FakeComponent"):
+        encode(FakeComponent())
+
+
+@pytest.mark.parametrize(
+    "payload, match",
+    [
+        (b"\xc1\xc1\xc1", "malformed message"),
+        (
+            encode({"__ndarray__": True, "dtype": "<f8", "shape": [3], "bytes": b"1234"}),
+            "4 bytes do not hold shape",
+        ),
+        (
+            encode({"__ndarray__": True, "dtype": "|O", "shape": [1], "bytes": b"12345678"}),
+            "not allowed",
+        ),
+        (encode({"__ndarray__": True, "dtype": "<f8"}), "malformed array message"),
+    ],
+)
+def test_malformed_payloads_raise_protocol_error(payload: bytes, match: str) -> None:
+    with pytest.raises(ProtocolError, match=match):
+        decode(payload)
+
+
+def test_key_expressions_and_name_checks() -> None:
+    assert protocol.call_key("abc123", "fluid", "do_step") == "inflatables/abc123/fluid/do_step"
+    assert protocol.alive_key("abc123", "structure") == "inflatables/abc123/structure/alive"
+    for bad in ["", "a/b", "a*", "$x", "a b"]:
+        with pytest.raises(ValueError, match="run_id"):
+            protocol.call_key(bad, "fluid", "do_step")
+    with pytest.raises(ValueError, match="component"):
+        protocol.alive_key("abc", "fl/uid")
+
+
+# --------------------------------------------------------------------------- served
+
+
+class Served:
+    """A component served on a thread of this process under a fresh run id, and a proxy."""
+
+    def __init__(self, session, component: object, timeout: float) -> None:
+        self.run_id = new_run_id()
+        self.stop = threading.Event()
+        self.thread = threading.Thread(
+            target=protocol.serve_component,
+            args=(session, self.run_id, "fake", component, self.stop),
+            daemon=True,
+        )
+        self.proxy = RemoteComponent(session, self.run_id, "fake", timeout=timeout)
+        self.thread.start()
+        assert self.proxy.wait_alive(5.0)
+
+    def close(self) -> None:
+        self.stop.set()
+        self.thread.join(10.0)
+        self.proxy.close()
+
+
+@pytest.fixture
+def served():
+    """Factory of served components; all of one test share one zenoh session."""
+    session = protocol.open_session()
+    made: list[Served] = []
+
+    def make(component=None, timeout: float = 5.0) -> Served:
+        made.append(Served(session, component or FakeComponent(), timeout))
+        return made[-1]
+
+    yield make
+    for each in made:
+        each.close()
+    session.close()
+
+
+def test_component_calls_round_trip(served) -> None:
+    node = served()
+    proxy = node.proxy
+    caps = proxy.instantiate({"geometry": {"elements": 16}})
+    assert caps["can_get_set_state"] is True
+    assert caps["config"] == {"geometry": {"elements": 16}}
+    assert proxy.initialize(0.0)["X"].shape == (3, 2)
+    T = np.linspace(-1.0, 1.0, 34).reshape(17, 2)
+    out = proxy.do_step(0.5, 0.25, {"traction": T, "target_volume": 3.0})
+    assert out["time"] == 0.75 and out["count"] == 1
+    assert_bit_exact(T, out["echo"]["traction"])
+    handle = proxy.get_state()
+    assert isinstance(handle, int)
+    proxy.do_step(0.75, 0.25, {})
+    proxy.set_state(handle)
+    assert proxy.do_step(0.75, 0.25, {})["count"] == 2
+    data = proxy.serialize_state()
+    assert data == (2).to_bytes(8, "little")
+    proxy.deserialize_state((9).to_bytes(8, "little"))
+    assert proxy.do_step(1.0, 0.25, {})["count"] == 10
+    assert proxy.messages_sent == 10
+    assert protocol.messages_sent(node.run_id) == {"fake": 10}
+
+
+def test_state_handles_are_bounded_and_unknown_handles_named(served) -> None:
+    proxy = served().proxy
+    handles = [proxy.get_state() for _ in range(protocol.STATE_HANDLES_KEPT + 2)]
+    proxy.set_state(handles[-1])
+    with pytest.raises(RemoteValueError, match=r"unknown state handle 0\b"):
+        proxy.set_state(handles[0])
+    with pytest.raises(RemoteValueError, match="unknown state handle 'x'"):
+        proxy.set_state("x")
+
+
+def test_version_mismatch_gets_a_clear_error_reply(served) -> None:
+    proxy = served().proxy
+    payload = encode({"version": PROTOCOL_VERSION + 41, "args": {"t0": 0.0}})
+    with pytest.raises(RemoteError) as caught:
+        proxy.request("initialize", payload)
+    assert caught.value.error_type == "VersionMismatch"
+    assert f"version {PROTOCOL_VERSION + 41} not understood" in caught.value.remote_message
+    assert f"speaks version {PROTOCOL_VERSION}" in caught.value.remote_message
+    with pytest.raises(RemoteError, match="VersionMismatch: protocol version None"):
+        proxy.request("initialize", encode({"args": {"t0": 0.0}}))
+    assert proxy.initialize(1.5)["t0"] == 1.5  # the node keeps serving
+
+
+def test_unknown_call_gets_a_clear_error_reply(served) -> None:
+    proxy = served().proxy
+    with pytest.raises(RemoteError) as caught:
+        proxy.request("explode", encode({"version": PROTOCOL_VERSION, "args": {}}))
+    assert caught.value.error_type == "UnknownCall"
+    assert "unknown call 'explode'" in caught.value.remote_message
+    assert "do_step" in caught.value.remote_message
+
+
+@pytest.mark.parametrize(
+    "payload, error_type, match",
+    [
+        (b"\xc1 not msgpack", "MalformedMessage", "malformed message"),
+        (encode([1, 2]), "MalformedMessage", "must be a msgpack map"),
+        (
+            encode({"version": PROTOCOL_VERSION, "args": {"t": 0.0}}),
+            "BadArguments",
+            r"do_step takes the arguments \['t', 'dt', 'inputs'\], got \['t'\]",
+        ),
+    ],
+)
+def test_malformed_requests_get_error_replies(served, payload, error_type, match) -> None:
+    proxy = served().proxy
+    with pytest.raises(RemoteError, match=match) as caught:
+        proxy.request("do_step", payload)
+    assert caught.value.error_type == error_type
+    assert proxy.do_step(0.0, 1.0, {})["status"] == "ok"
+
+
+def test_component_value_error_reaches_the_caller(served) -> None:
+    proxy = served().proxy
+    with pytest.raises(ValueError, match="structure.stiffness must be > 0, got -1") as caught:
+        proxy.do_step(0.0, 1.0, {"fail": "structure.stiffness must be > 0, got -1"})
+    error = caught.value
+    assert isinstance(error, RemoteValueError)
+    assert (error.component, error.call, error.error_type) == ("fake", "do_step", "ValueError")
+    assert error.remote_message == "structure.stiffness must be > 0, got -1"
+    assert "raise ValueError" in error.remote_traceback
+    assert proxy.do_step(0.0, 1.0, {})["count"] == 1
+
+
+def test_hung_node_raises_node_timeout(served) -> None:
+    proxy = served(timeout=0.3).proxy
+    start = time.monotonic()
+    with pytest.raises(NodeTimeout, match="no answer within 0.3 s"):
+        proxy.do_step(0.0, 1.0, {"sleep": 1.0})
+    assert 0.25 < time.monotonic() - start < 1.0
+
+
+def test_terminate_stops_serving_and_later_calls_raise_node_died(served) -> None:
+    node = served()
+    node.proxy.terminate()
+    node.thread.join(5.0)
+    assert not node.thread.is_alive()
+    deadline = time.monotonic() + 5.0
+    while node.proxy.alive and time.monotonic() < deadline:
+        time.sleep(0.01)
+    with pytest.raises(NodeDied, match="after terminate"):
+        node.proxy.initialize(0.0)
+
+
+def test_nothing_serving_raises_node_unavailable() -> None:
+    session = protocol.open_session()
+    try:
+        proxy = RemoteComponent(session, new_run_id(), "fluid", timeout=5.0)
+        start = time.monotonic()
+        with pytest.raises(NodeUnavailable, match="no node serves"):
+            proxy.initialize(0.0)
+        assert time.monotonic() - start < 1.0
+        proxy.close()
+    finally:
+        session.close()
+
+
+def test_two_run_ids_on_one_session_do_not_see_each_other(served) -> None:
+    first, second = served(), served()
+    first.proxy.do_step(0.0, 1.0, {})
+    first.proxy.do_step(1.0, 1.0, {})
+    assert second.proxy.do_step(0.0, 1.0, {})["count"] == 1
+    assert first.proxy.do_step(2.0, 1.0, {})["count"] == 3
+    assert protocol.messages_sent(first.run_id) == {"fake": 3}
+    assert protocol.messages_sent(second.run_id) == {"fake": 1}
+
+
+def test_bad_proxy_arguments() -> None:
+    session = protocol.open_session()
+    try:
+        with pytest.raises(ValueError, match="timeout must be a positive number"):
+            RemoteComponent(session, new_run_id(), "fluid", timeout=0)
+        with pytest.raises(ValueError, match="run_id"):
+            RemoteComponent(session, "bad/id", "fluid")
+    finally:
+        session.close()

@@ -1,0 +1,195 @@
+"""Closed-form integrals of the 2D Laplace and Stokes kernels over straight panels.
+
+Local coordinates
+-----------------
+A target point x and a straight panel from ``P`` to ``P + h t`` (unit tangent t,
+outward normal n = (t_y, -t_x)) give ``a = (x - P) . t`` and ``b = (x - P) . n``.
+The panel point at arc length s in [0, h] is ``y = P + s t``; with ``u = s - a``,
+
+    r = x - y = -u t + b n,    r^2 = u^2 + b^2,    r . n = b,
+
+and u runs over [u0, u1] = [-a, h - a]. The P1 shape functions are
+N0 = 1 - s/h, N1 = s/h, so every integral is assembled from the moments of the
+kernel against {1, u} (then s = u + a). All antiderivatives are elementary in
+log(r^2), 1/r^2 and the angle the panel subtends from the target,
+
+    theta = atan(u1/b) - atan(u0/b) = atan2(b h, b^2 + u0 u1),
+
+which is odd in b and tends to +-pi (target just off the panel interior) or 0
+(outside the panel's span). On the panel line (b = 0) every rational kernel
+below carries a factor b and vanishes: that is the principal value on the panel
+itself and the exact value at its end points; theta is set to 0 there, and
+0 * log 0 terms are evaluated as 0. No quadrature is used anywhere, so the
+integrals are exact at any distance (thin gaps included).
+
+Moments used (A_m = int u^m / r^2 du, B_m = int u^m / r^4 du):
+
+    int log r du        = (u1 L1 - u0 L0)/2 - h + b theta,        L = log r^2
+    int u log r du      = (r1^2 L1 - r0^2 L0 - u1^2 + u0^2) / 4
+    b A0 = theta,  b A1 = b (L1 - L0)/2,  A2 = h - b theta,
+    A3 = (u1^2 - u0^2)/2 - b^2 (L1 - L0)/2,
+    b^3 B0 = theta/2 + b (u1/r1^2 - u0/r0^2)/2,  b^2 B1 = -b^2 (1/r1^2 - 1/r0^2)/2,
+    b B2 = theta - b^3 B0,  b B3 = b A1 - b^3 B1.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = [
+    "PanelMoments",
+    "panel_moments",
+    "laplace_integrals",
+    "stokes_integrals",
+]
+
+
+@dataclass(frozen=True)
+class PanelMoments:
+    """Target-panel quantities shared by all kernels, arrays of shape (targets, panels)."""
+
+    a: np.ndarray
+    b: np.ndarray
+    h: np.ndarray
+    u0: np.ndarray
+    u1: np.ndarray
+    r0_sq: np.ndarray
+    r1_sq: np.ndarray
+    log_r0_sq: np.ndarray
+    log_r1_sq: np.ndarray
+    theta: np.ndarray
+    inv_r0_sq: np.ndarray
+    inv_r1_sq: np.ndarray
+
+
+def panel_moments(
+    targets: np.ndarray,
+    starts: np.ndarray,
+    tangents: np.ndarray,
+    normals: np.ndarray,
+    lengths: np.ndarray,
+    target_index: np.ndarray | None = None,
+) -> PanelMoments:
+    """Local coordinates of every target relative to every panel.
+
+    Parameters
+    ----------
+    targets : (m, 2) target points.
+    starts, tangents, normals : (p, 2) panel start points, unit tangents, outward normals.
+    lengths : (p,) panel lengths.
+    target_index : (m,) int, optional
+        Node index of each target when the targets are the polygon's own nodes
+        (panel j joins nodes j and j+1 mod p). The target's coordinates on its two
+        adjacent panels are then set exactly (a = 0 or h, b = 0) so round-off cannot
+        move a node off its own panel line.
+    """
+    dx = targets[:, None, 0] - starts[None, :, 0]
+    dy = targets[:, None, 1] - starts[None, :, 1]
+    a = dx * tangents[None, :, 0] + dy * tangents[None, :, 1]
+    b = dx * normals[None, :, 0] + dy * normals[None, :, 1]
+    h = np.broadcast_to(lengths[None, :], a.shape)
+    if target_index is not None:
+        p = len(lengths)
+        rows = np.arange(len(target_index))
+        own_start = target_index % p
+        own_end = (target_index - 1) % p
+        a[rows, own_start] = 0.0
+        b[rows, own_start] = 0.0
+        a[rows, own_end] = lengths[own_end]
+        b[rows, own_end] = 0.0
+    u0 = -a
+    u1 = h - a
+    b_sq = b * b
+    r0_sq = u0 * u0 + b_sq
+    r1_sq = u1 * u1 + b_sq
+    zero0 = r0_sq == 0.0
+    zero1 = r1_sq == 0.0
+    log_r0_sq = np.log(np.where(zero0, 1.0, r0_sq))
+    log_r1_sq = np.log(np.where(zero1, 1.0, r1_sq))
+    inv_r0_sq = np.where(zero0, 0.0, 1.0 / np.where(zero0, 1.0, r0_sq))
+    inv_r1_sq = np.where(zero1, 0.0, 1.0 / np.where(zero1, 1.0, r1_sq))
+    theta = np.where(b == 0.0, 0.0, np.arctan2(b * h, b_sq + u0 * u1))
+    return PanelMoments(
+        a, b, h, u0, u1, r0_sq, r1_sq, log_r0_sq, log_r1_sq, theta, inv_r0_sq, inv_r1_sq
+    )
+
+
+def _to_shape_functions(m: PanelMoments, zeroth: np.ndarray, first: np.ndarray):
+    """Moments against {1, u} -> integrals against (N0, N1), using s = u + a."""
+    against_n1 = (first + m.a * zeroth) / m.h
+    return zeroth - against_n1, against_n1
+
+
+def laplace_integrals(m: PanelMoments):
+    """Laplace single and double layer of P1 densities on each panel.
+
+    With G(x, y) = -log|x - y| / (2 pi) and its normal derivative
+    dG/dn_y = (x - y) . n(y) / (2 pi r^2) = b / (2 pi r^2):
+
+    Returns
+    -------
+    (single0, single1, double0, double1) : arrays (targets, panels)
+        single_k = int_panel G N_k ds,  double_k = int_panel dG/dn_y N_k ds.
+    """
+    log_moment0 = 0.5 * (m.u1 * m.log_r1_sq - m.u0 * m.log_r0_sq) - m.h + m.b * m.theta
+    log_moment1 = 0.25 * (
+        m.r1_sq * m.log_r1_sq - m.r0_sq * m.log_r0_sq - (m.u1 * m.u1 - m.u0 * m.u0)
+    )
+    s0, s1 = _to_shape_functions(m, log_moment0, log_moment1)
+    scale = -1.0 / (2.0 * np.pi)
+    d0, d1 = _to_shape_functions(m, m.theta, 0.5 * m.b * (m.log_r1_sq - m.log_r0_sq))
+    return scale * s0, scale * s1, -scale * d0, -scale * d1
+
+
+@dataclass(frozen=True)
+class StokesPanelIntegrals:
+    """Stokes panel integrals in the panel frame (t, n), each a pair (N0, N1).
+
+    Single layer (Stokeslet, without the 1/(4 pi mu) factor):
+        int (-delta_ij log r + r_i r_j / r^2) N_k ds
+        = log_part * delta_ij + tt t_i t_j + tn (t_i n_j + n_i t_j) + nn n_i n_j.
+    Double layer (stresslet, with its 1/pi factor):
+        (1/pi) int r_i r_j (r . n) / r^4 N_k ds = tt t t + tn (t n + n t) + nn n n.
+    """
+
+    single_log: tuple[np.ndarray, np.ndarray]
+    single_tt: tuple[np.ndarray, np.ndarray]
+    single_tn: tuple[np.ndarray, np.ndarray]
+    single_nn: tuple[np.ndarray, np.ndarray]
+    double_tt: tuple[np.ndarray, np.ndarray]
+    double_tn: tuple[np.ndarray, np.ndarray]
+    double_nn: tuple[np.ndarray, np.ndarray]
+
+
+def stokes_integrals(m: PanelMoments) -> StokesPanelIntegrals:
+    """Stokeslet and stresslet integrals of P1 densities on each panel (closed form).
+
+    r r = u^2 t t - u b (t n + n t) + b^2 n n with r = x - y (module docstring).
+    """
+    b, theta = m.b, m.theta
+    dlog = m.log_r1_sq - m.log_r0_sq
+    dinv = m.inv_r1_sq - m.inv_r0_sq
+    log_moment0 = 0.5 * (m.u1 * m.log_r1_sq - m.u0 * m.log_r0_sq) - m.h + b * theta
+    log_moment1 = 0.25 * (
+        m.r1_sq * m.log_r1_sq - m.r0_sq * m.log_r0_sq - (m.u1 * m.u1 - m.u0 * m.u0)
+    )
+    b_a1 = 0.5 * b * dlog
+    a2 = m.h - b * theta
+    a3 = 0.5 * (m.u1 * m.u1 - m.u0 * m.u0) - b * b_a1
+    b3_b0 = 0.5 * theta + 0.5 * b * (m.u1 * m.inv_r1_sq - m.u0 * m.inv_r0_sq)
+    b2_b1 = -0.5 * b * b * dinv
+    b_b2 = theta - b3_b0
+    b_b3 = b_a1 - b * b2_b1
+    shape = _to_shape_functions
+    inv_pi = 1.0 / np.pi
+    return StokesPanelIntegrals(
+        single_log=tuple(-c for c in shape(m, log_moment0, log_moment1)),
+        single_tt=shape(m, a2, a3),
+        single_tn=tuple(-c for c in shape(m, b_a1, b * a2)),
+        single_nn=shape(m, b * theta, b * b_a1),
+        double_tt=tuple(inv_pi * c for c in shape(m, b_b2, b_b3)),
+        double_tn=tuple(-inv_pi * c for c in shape(m, b2_b1, b * b_b2)),
+        double_nn=tuple(inv_pi * c for c in shape(m, b3_b0, b * b2_b1)),
+    )

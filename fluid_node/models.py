@@ -1,0 +1,360 @@
+"""Fluid models: uniform pressure, potential flow and Stokes flow (DESIGN 3.3).
+
+Every model maps the wall interface (nodes X, velocities U, hinge to hinge,
+counter-clockwise) and the inflow ``{"flux": Q}`` to the traction by the fluid on
+the wall at the nodes (force per current length, positive pressure along the
+outward normal), gauged so that its mean normal part over the whole closed fluid
+boundary (wall + inlet) vanishes:
+
+    sum_i T_i . m_i = 0,   m_i = (h_{i-1} n_{i-1} + h_i n_i) / 2,
+
+the exact integral of the piecewise linear traction against the panel normals.
+
+Closed fluid boundary
+---------------------
+The wall nodes are followed by the inlet, the straight segment from X[-1] back to
+X[0], split into ``inlet_panels`` equal panels (0: as many as make the inlet panels
+about as long as the mean wall panel, at least 4). On the inlet nodes the velocity
+is the parabola along the inward inlet normal,
+
+    u_in(s) = -alpha sigma(s) n_in,   sigma(s) = 4 s (r - s) / r^2,
+
+nominally alpha = Q / (2 r / 3), which carries the flux Q into the enclosure.
+
+Discrete compatibility (DESIGN 3.2): with P1 velocities the discrete outward flux
+of the closed boundary is F = sum_i m_i . V_i. Let F_wall be that flux with the
+inlet-interior velocities set to zero (the wall motion, including the wall nodes'
+share of the two inlet end panels) and Q_h = alpha_Q h_in sum_k sigma(s_k) the
+discrete inflow of the nominal profile. The inlet amplitude is rescaled to
+alpha = F_wall / (h_in sum_k sigma(s_k)), so that F = 0 to round-off. The
+reported mismatch is
+
+    flux_mismatch = |F_wall - Q_h| / max(|Q_h|, int_wall |U . n| ds)
+
+(0 when both are zero, e.g. at rest), and a mismatch above
+``compatibility_tolerance`` raises ValueError instead of solving an incompatible
+problem. :meth:`traction_on_closed_contour` has no inlet: its mismatch is
+|F| / int |V . n| ds with the same tolerance, and the data are used as given.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, ClassVar
+
+import numpy as np
+
+from .operators import laplace_operators, stokes_operators
+from .panels import Panels
+
+__all__ = [
+    "FluidModel",
+    "UniformPressure",
+    "PotentialFlow",
+    "StokesFlow",
+    "resolve_config",
+    "inlet_contour",
+]
+
+COMMON_DEFAULTS: dict[str, Any] = {
+    "viscosity": 5e-3,
+    "density": 1.0,
+    "inlet_panels": 0,
+    "compatibility_tolerance": 0.5,
+}
+
+
+def resolve_config(name: str, defaults: dict[str, Any], config: dict[str, Any]) -> dict[str, Any]:
+    """Fill ``config`` with ``defaults``; reject unknown keys (naming them and the accepted ones).
+
+    A ``model`` key is accepted when it equals ``name`` (a whole scene section).
+    """
+    config = dict(config or {})
+    if "model" in config:
+        if config.pop("model") != name:
+            raise ValueError(f"fluid config key 'model' does not match the model {name!r}")
+    unknown = sorted(set(config) - set(defaults))
+    if unknown:
+        raise ValueError(
+            f"unknown fluid config key(s) {unknown} for model {name!r}; "
+            f"accepted keys: {sorted(defaults)}"
+        )
+    return {**defaults, **config}
+
+
+def _positive(config: dict[str, Any], key: str) -> float:
+    value = config[key]
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ValueError(f"fluid config key {key!r} must be a number > 0, got {value!r}")
+    if not (math.isfinite(value) and value > 0):
+        raise ValueError(f"fluid config key {key!r} must be finite and > 0, got {value!r}")
+    return float(value)
+
+
+def _inlet_panel_count(config: dict[str, Any]) -> int:
+    value = config["inlet_panels"]
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise ValueError(
+            f"fluid config key 'inlet_panels' must be an integer >= 0 (0 = automatic), "
+            f"got {value!r}"
+        )
+    return value
+
+
+def _nodal_array(value: Any, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    array = np.asarray(value, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] != 2:
+        raise ValueError(f"{name} must have shape (n, 2), got {array.shape}")
+    if shape is not None and array.shape != shape:
+        raise ValueError(f"{name} must have the shape of the nodes {shape}, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError(f"{name} must be finite (found NaN or inf)")
+    return array
+
+
+def _flux(inflow: dict[str, Any]) -> float:
+    if not isinstance(inflow, dict) or "flux" not in inflow:
+        raise ValueError("inflow must be a dict with the key 'flux' (area per time, a number)")
+    flux = inflow["flux"]
+    if isinstance(flux, bool) or not isinstance(flux, (int, float, np.floating)):
+        raise ValueError(f"inflow key 'flux' must be a finite number, got {flux!r}")
+    if not math.isfinite(flux):
+        raise ValueError(f"inflow key 'flux' must be finite, got {flux!r}")
+    return float(flux)
+
+
+def _relative(mismatch: float, scale: float) -> float:
+    return 0.0 if scale == 0.0 else abs(mismatch) / scale
+
+
+def inlet_contour(
+    X: np.ndarray, U: np.ndarray, flux: float, inlet_panels: int = 0
+) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+    """Close the wall with the inlet and build compatible boundary velocities.
+
+    Parameters
+    ----------
+    X, U : (n, 2) wall nodes (lower hinge to upper hinge, counter-clockwise) and velocities.
+    flux : Q, area per time into the enclosure.
+    inlet_panels : number of inlet panels, 0 for automatic (module docstring).
+
+    Returns
+    -------
+    P, V : (n + m - 1, 2) closed polygon (wall nodes first) and its nodal velocities,
+        the inlet amplitude rescaled so that the discrete boundary flux vanishes.
+    diagnostics : flux_mismatch, wall_flux (F_wall), nominal_inflow (Q_h), inlet_panels.
+    """
+    chord = X[0] - X[-1]
+    r = float(np.hypot(*chord))
+    wall_lengths = np.hypot(*np.diff(X, axis=0).T)
+    if r == 0.0:
+        raise ValueError("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
+    m = inlet_panels or max(4, round(r / float(np.mean(wall_lengths))))
+    s = r * np.arange(1, m) / m
+    tangent = chord / r
+    normal = np.array([tangent[1], -tangent[0]])
+    profile = 4.0 * s * (r - s) / r**2
+    P = np.concatenate((X, X[-1] + s[:, None] * tangent))
+    V = np.concatenate((U, np.zeros((m - 1, 2))))
+    panels = Panels.from_polygon(P, "X (wall closed by the inlet)")
+    wall_flux = panels.normal_flux(V)
+    unit_inflow = (r / m) * float(profile.sum())
+    nominal_inflow = flux / (2.0 * r / 3.0) * unit_inflow
+    size = panels.absolute_normal_flux(V)
+    mismatch = _relative(wall_flux - nominal_inflow, max(abs(nominal_inflow), size))
+    V[len(X) :] = -(wall_flux / unit_inflow) * profile[:, None] * normal
+    diagnostics = {
+        "flux_mismatch": mismatch,
+        "wall_flux": wall_flux,
+        "nominal_inflow": nominal_inflow,
+        "inlet_panels": float(m),
+    }
+    return P, V, diagnostics
+
+
+class FluidModel:
+    """Common interface of the fluid models (plugins follow the same shape).
+
+    Parameters
+    ----------
+    config : dict
+        Model keys (see ``defaults``); missing keys take their defaults, unknown keys
+        raise ValueError.
+    """
+
+    name: ClassVar[str] = "base"
+    defaults: ClassVar[dict[str, Any]] = COMMON_DEFAULTS
+
+    def __init__(self, config: dict[str, Any] | None = None) -> None:
+        self.config = resolve_config(self.name, self.defaults, config or {})
+        self.viscosity = _positive(self.config, "viscosity")
+        self.density = _positive(self.config, "density")
+        self.compatibility_tolerance = _positive(self.config, "compatibility_tolerance")
+        self.inlet_panels = _inlet_panel_count(self.config)
+        self.last_diagnostics: dict[str, float] = {}
+
+    def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any]) -> np.ndarray:
+        """Traction (n, 2) by the fluid on the wall nodes X with velocities U.
+
+        The wall is closed by the inlet carrying ``inflow["flux"]`` (module docstring);
+        the gauge is taken over the whole closed boundary.
+        """
+        X = _nodal_array(X, "X")
+        U = _nodal_array(U, "U", X.shape)
+        P, V, diagnostics = inlet_contour(X, U, _flux(inflow), self.inlet_panels)
+        self._check_compatibility(diagnostics["flux_mismatch"], "wall flux vs inflow")
+        traction, core = self._closed_contour(Panels.from_polygon(P, "X"), V)
+        self.last_diagnostics = {**core, **diagnostics}
+        return traction[: len(X)]
+
+    def traction_on_closed_contour(self, P: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """Traction (n, 2) on a closed counter-clockwise polygon P with nodal velocities V.
+
+        No inlet logic; the gauge is sum_i T_i . m_i = 0 over the polygon.
+        """
+        panels = Panels.from_polygon(P, "P")
+        V = _nodal_array(V, "V", panels.nodes.shape)
+        mismatch = _relative(panels.normal_flux(V), panels.absolute_normal_flux(V))
+        self._check_compatibility(mismatch, "closed contour flux")
+        traction, core = self._closed_contour(panels, V)
+        self.last_diagnostics = {**core, "flux_mismatch": mismatch}
+        return traction
+
+    def _check_compatibility(self, mismatch: float, what: str) -> None:
+        if mismatch > self.compatibility_tolerance:
+            raise ValueError(
+                f"incompatible boundary flux ({what}): relative mismatch {mismatch:.3e} exceeds "
+                f"compatibility_tolerance = {self.compatibility_tolerance} (the enclosed fluid "
+                "is incompressible: the wall must move with the inflow)"
+            )
+
+    def _closed_contour(self, panels: Panels, V: np.ndarray) -> tuple[np.ndarray, dict]:
+        raise NotImplementedError
+
+
+class UniformPressure(FluidModel):
+    """No traction at all: the pressure is the structure's volume multiplier (paper 3.1)."""
+
+    name = "uniform"
+
+    def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any]) -> np.ndarray:
+        """Zero traction (n, 2); only the shapes are checked."""
+        X = _nodal_array(X, "X")
+        _nodal_array(U, "U", X.shape)
+        self.last_diagnostics = {"flux_mismatch": float("nan")}
+        return np.zeros_like(X)
+
+    def traction_on_closed_contour(self, P: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """Zero traction (n, 2)."""
+        return self.solve(P, V, {"flux": 0.0})
+
+
+class PotentialFlow(FluidModel):
+    """Quasi-steady potential flow, direct Laplace-Neumann BEM, Bernoulli traction.
+
+    (c + K) phi = V (dphi/dn) with dphi/dn = V . n_j linear on each panel j (the P1
+    velocity's normal component, exact for linear velocity fields); the constant
+    null space of c + K is removed by a bordered system (multiplier lambda),
+
+        [c + K    1] [phi   ]   [V q]
+        [w^T / L  0] [lambda] = [ 0 ],     w_i = (h_{i-1} + h_i) / 2,
+
+    i.e. the potential has zero mean. At node i,
+
+        grad phi = dphi/ds t_i + (V_i . n_i) n_i,
+
+    dphi/ds from the three-point (parabola) difference in chord length, second order
+    on smooth contours. Traction T_i = -(rho/2) |grad phi_i|^2 n_i minus its mean
+    normal part: T_i = -(rho/2) (g_i - gbar) n_i with gbar = sum g_i c_i / sum c_i,
+    c_i = n_i . m_i, so that sum_i T_i . m_i = 0.
+    """
+
+    name = "potential"
+
+    def _closed_contour(self, panels: Panels, V: np.ndarray) -> tuple[np.ndarray, dict]:
+        n = panels.n
+        single0, single1, double = laplace_operators(panels)
+        q_start = np.einsum("ij,ij->i", V, panels.normals)
+        q_end = np.einsum("ij,ij->i", np.roll(V, -1, axis=0), panels.normals)
+        system = np.empty((n + 1, n + 1))
+        system[:n, :n] = double
+        system[:n, n] = 1.0
+        system[n, :n] = panels.node_weights / panels.perimeter
+        system[n, n] = 0.0
+        rhs = np.zeros(n + 1)
+        rhs[:n] = single0 @ q_start + single1 @ q_end
+        solution = np.linalg.solve(system, rhs)
+        phi = solution[:n]
+        h_prev = np.roll(panels.lengths, 1)
+        h_next = panels.lengths
+        forward = np.roll(phi, -1) - phi
+        backward = phi - np.roll(phi, 1)
+        dphi_ds = (h_prev**2 * forward + h_next**2 * backward) / (
+            h_prev * h_next * (h_prev + h_next)
+        )
+        normals = panels.node_normals
+        dphi_dn = np.einsum("ij,ij->i", V, normals)
+        speed_sq = dphi_ds**2 + dphi_dn**2
+        weights = np.einsum("ij,ij->i", normals, panels.normal_weights)
+        gauge = float(np.dot(speed_sq, weights) / weights.sum())
+        traction = -0.5 * self.density * (speed_sq - gauge)[:, None] * normals
+        diagnostics = {
+            "potential_multiplier": float(solution[n]),
+            "mean_speed_sq": gauge,
+        }
+        return traction, diagnostics
+
+
+class StokesFlow(FluidModel):
+    """Stokes flow, direct BEM: boundary velocity in, traction by the fluid on the wall out.
+
+    With f = sigma n the traction ON the fluid (n outward of the fluid,
+    sigma = -p I + mu (grad u + grad u^T)), the boundary integral equation
+    (c + K_s) u = V_s f (see :mod:`fluid_node.operators`) is solved for the nodal f
+    in the bordered system
+
+        [V_s        s nu  s e_x  s e_y] [f       ]   [(c + K_s) u]
+        [m^T / L    0     0      0    ] [lambda_n]   [     0     ]
+        [w e_x^T/L  0     0      0    ] [omega_x ] = [     0     ]
+        [w e_y^T/L  0     0      0    ] [omega_y ]   [     0     ]
+
+    with s = L / (4 pi mu) (column scaling only), nu_i the nodal normals and L the
+    perimeter. The rows impose zero mean normal traction (the gauge: a constant
+    pressure is the null space of the interior problem) and zero net force on the
+    fluid (exact for Stokes flow, int sigma n = 0). Because the net force is zero,
+    the log-scale term of the Stokeslet drops out and the translation multiplier
+    omega replaces the constant-velocity mode that makes the plain V_s singular at
+    the logarithmic-capacity scale (a circle of radius e^{1/2} for this kernel): the
+    system is regular for contours of every size. The multipliers vanish in the
+    continuous problem; their size is a consistency diagnostic.
+
+    The traction on the wall is -f (positive pressure along the outward normal).
+    """
+
+    name = "stokes"
+
+    def _closed_contour(self, panels: Panels, V: np.ndarray) -> tuple[np.ndarray, dict]:
+        n = panels.n
+        single, double = stokes_operators(panels, self.viscosity)
+        length = panels.perimeter
+        scale = length / (4.0 * np.pi * self.viscosity)
+        system = np.zeros((2 * n + 3, 2 * n + 3))
+        system[: 2 * n, : 2 * n] = single
+        system[: 2 * n, 2 * n] = scale * panels.node_normals.reshape(-1)
+        system[0 : 2 * n : 2, 2 * n + 1] = scale
+        system[1 : 2 * n : 2, 2 * n + 2] = scale
+        weights = panels.node_weights / length
+        system[2 * n, : 2 * n] = panels.normal_weights.reshape(-1) / length
+        system[2 * n + 1, 0 : 2 * n : 2] = weights
+        system[2 * n + 2, 1 : 2 * n : 2] = weights
+        rhs = np.zeros(2 * n + 3)
+        rhs[: 2 * n] = double @ V.reshape(-1)
+        solution = np.linalg.solve(system, rhs)
+        traction = -solution[: 2 * n].reshape(n, 2)
+        speed = float(np.max(np.abs(V)))
+        multipliers = scale * np.abs(solution[2 * n :])
+        diagnostics = {
+            "normal_multiplier": _relative(multipliers[0], speed),
+            "translation_multiplier": _relative(float(np.max(multipliers[1:])), speed),
+        }
+        return traction, diagnostics

@@ -1,0 +1,130 @@
+"""Dense boundary-element operators on a closed polygon, P1 densities, nodal collocation.
+
+Conventions: ``n`` is the outward normal of the enclosed (fluid) region, ``r = x - y``
+with x the collocation node and y on the boundary. Densities are continuous and
+piecewise linear (P1) in the node values; the equations are collocated at the nodes.
+
+Laplace (G = -log r / (2 pi)); interior Green identity at a boundary node x,
+
+    c(x) phi(x) + int dG/dn_y phi dy = int G dphi/dn dy,          (K, V)
+
+Stokes (viscosity mu, traction on the fluid f = sigma n, sigma = -p I + mu (grad u + grad u^T)),
+
+    c(x) u(x) + (1/pi) int r (r r . n) / r^4 . u dy
+        = 1/(4 pi mu) int (-I log r + r r / r^2) f dy.            (K_s, V_s)
+
+The free terms c are not computed from corner angles: they follow from the rigid
+modes that the discrete operators reproduce exactly. A constant potential has
+zero flux, so c_i = -sum_j K_ij; a uniform translation has zero traction, so the
+2x2 block c_i = -sum_k (K_s)_ik. Both are then exactly consistent with the
+discretisation at smooth points and corners alike.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .kernels import laplace_integrals, panel_moments, stokes_integrals
+from .panels import Panels
+
+__all__ = [
+    "laplace_operators",
+    "stokes_operators",
+    "ASSEMBLY_BLOCK",
+]
+
+# Targets per block: bounds the (block x N) temporaries of the kernel integrals.
+ASSEMBLY_BLOCK = 256
+
+
+def _node_blocks(n: int):
+    for start in range(0, n, ASSEMBLY_BLOCK):
+        yield slice(start, min(start + ASSEMBLY_BLOCK, n))
+
+
+def _moments(panels: Panels, rows: slice):
+    index = np.arange(rows.start, rows.stop)
+    return panel_moments(
+        panels.nodes[rows],
+        panels.nodes,
+        panels.tangents,
+        panels.normals,
+        panels.lengths,
+        target_index=index,
+    )
+
+
+def _nodal(at_start: np.ndarray, at_end: np.ndarray) -> np.ndarray:
+    """Panel contributions (to the start and end node of each panel) -> node columns."""
+    return at_start + np.roll(at_end, 1, axis=-1)
+
+
+def laplace_operators(panels: Panels):
+    """Laplace single layer (panel-wise) and double layer with its free term.
+
+    Returns
+    -------
+    single0, single1 : (n, n)
+        ``single_k[i, j] = int_{panel j} G(x_i, y) N_k ds``: the single layer of a
+        density that is linear on each panel, possibly discontinuous at the nodes
+        (start value weight single0, end value weight single1).
+    double : (n, n)
+        ``c + K`` acting on the nodal values of a continuous P1 potential.
+    """
+    n = panels.n
+    single0 = np.empty((n, n))
+    single1 = np.empty((n, n))
+    double = np.empty((n, n))
+    for rows in _node_blocks(n):
+        s0, s1, d0, d1 = laplace_integrals(_moments(panels, rows))
+        single0[rows], single1[rows] = s0, s1
+        double[rows] = _nodal(d0, d1)
+    double[np.diag_indices(n)] -= double.sum(axis=1)
+    return single0, single1, double
+
+
+def stokes_operators(panels: Panels, viscosity: float):
+    """Stokes single layer V_s and double layer with free term c + K_s.
+
+    Both act on nodal vectors flattened as ``v.reshape(-1)`` from shape (n, 2), so
+    entry ``[2 i + j, 2 k + l]`` couples velocity component j at node i with density
+    component l at node k.
+
+    Returns
+    -------
+    single : (2n, 2n) V_s, including the factor 1 / (4 pi mu).
+    double : (2n, 2n) c + K_s.
+    """
+    n = panels.n
+    t, nrm = panels.tangents, panels.normals
+    frames = {
+        "tt": np.einsum("pi,pj->ijp", t, t),
+        "tn": np.einsum("pi,pj->ijp", t, nrm) + np.einsum("pi,pj->ijp", nrm, t),
+        "nn": np.einsum("pi,pj->ijp", nrm, nrm),
+    }
+    single = np.empty((n, 2, n, 2))
+    double = np.empty((n, 2, n, 2))
+    scale = 1.0 / (4.0 * np.pi * viscosity)
+    for rows in _node_blocks(n):
+        ints = stokes_integrals(_moments(panels, rows))
+        # Both kernels are symmetric in the two components: (0, 1) and (1, 0) coincide.
+        for i, j in ((0, 0), (0, 1), (1, 1)):
+            f_tt, f_tn, f_nn = frames["tt"][i, j], frames["tn"][i, j], frames["nn"][i, j]
+            sl = [
+                ints.single_tt[k] * f_tt + ints.single_tn[k] * f_tn + ints.single_nn[k] * f_nn
+                for k in (0, 1)
+            ]
+            if i == j:
+                sl = [sl[k] + ints.single_log[k] for k in (0, 1)]
+            dl = [
+                ints.double_tt[k] * f_tt + ints.double_tn[k] * f_tn + ints.double_nn[k] * f_nn
+                for k in (0, 1)
+            ]
+            single[rows, i, :, j] = scale * _nodal(*sl)
+            double[rows, i, :, j] = _nodal(*dl)
+        single[rows, 1, :, 0] = single[rows, 0, :, 1]
+        double[rows, 1, :, 0] = double[rows, 0, :, 1]
+    free = double.sum(axis=2)
+    node = np.arange(n)
+    double[node, :, node, :] -= free
+    return single.reshape(2 * n, 2 * n), double.reshape(2 * n, 2 * n)

@@ -1,0 +1,219 @@
+"""Straight panels of a closed counter-clockwise polygon.
+
+Panel ``j`` runs from node ``P[j]`` to node ``P[(j + 1) % n]``. For a
+counter-clockwise contour the outward normal of the enclosed region is the unit
+tangent turned clockwise, ``n = (t_y, -t_x)``.
+
+The nodal frame (used for nodal tractions) is the tangent of the parabola
+through three consecutive nodes, parametrised by chord length,
+
+    t_i ~ (h_{i-1} t_i^panel + h_i t_{i-1}^panel) / (h_{i-1} + h_i),
+
+normalised, with ``n_i = (t_i,y, -t_i,x)``. On smooth contours it approximates
+the curve's tangent to second order in the panel length, also for graded
+panels.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+__all__ = ["Panels", "validate_polygon"]
+
+# Orientation tests below treat |cross| < _COLLINEAR * diameter^2 as collinear.
+_COLLINEAR = 1e-13
+# Row block for the O(N^2) intersection test (bounds the temporaries).
+_BLOCK = 256
+
+
+@dataclass(frozen=True)
+class Panels:
+    """Geometry of the straight panels of a closed counter-clockwise polygon.
+
+    Attributes
+    ----------
+    nodes : (n, 2) polygon vertices, counter-clockwise.
+    lengths : (n,) panel lengths ``h_j = |P[j+1] - P[j]|``.
+    tangents : (n, 2) unit panel tangents.
+    normals : (n, 2) unit outward panel normals.
+    """
+
+    nodes: np.ndarray
+    lengths: np.ndarray
+    tangents: np.ndarray
+    normals: np.ndarray
+
+    @classmethod
+    def from_polygon(cls, polygon: np.ndarray, name: str = "polygon") -> Panels:
+        """Validate ``polygon`` (see :func:`validate_polygon`) and build its panels."""
+        nodes = validate_polygon(polygon, name)
+        edges = np.roll(nodes, -1, axis=0) - nodes
+        lengths = np.hypot(edges[:, 0], edges[:, 1])
+        tangents = edges / lengths[:, None]
+        normals = np.column_stack((tangents[:, 1], -tangents[:, 0]))
+        return cls(nodes, lengths, tangents, normals)
+
+    @property
+    def n(self) -> int:
+        """Number of nodes (= number of panels)."""
+        return self.nodes.shape[0]
+
+    @property
+    def perimeter(self) -> float:
+        """Total length of the contour."""
+        return float(self.lengths.sum())
+
+    @property
+    def node_weights(self) -> np.ndarray:
+        """(n,) P1 integration weights: integral of f = sum_i w_i f_i, w_i = (h_{i-1} + h_i)/2."""
+        return 0.5 * (self.lengths + np.roll(self.lengths, 1))
+
+    @property
+    def normal_weights(self) -> np.ndarray:
+        """(n, 2) weights m_i of the P1 normal flux: integral of f . n = sum_i m_i . f_i.
+
+        With f piecewise linear and n constant per panel,
+        m_i = (h_{i-1} n_{i-1} + h_i n_i) / 2.
+        """
+        weighted = self.lengths[:, None] * self.normals
+        return 0.5 * (weighted + np.roll(weighted, 1, axis=0))
+
+    @property
+    def node_tangents(self) -> np.ndarray:
+        """(n, 2) unit nodal tangents (second-order parabola tangents, module docstring)."""
+        h_prev = np.roll(self.lengths, 1)[:, None]
+        h_next = self.lengths[:, None]
+        t = h_prev * self.tangents + h_next * np.roll(self.tangents, 1, axis=0)
+        return t / np.hypot(t[:, 0], t[:, 1])[:, None]
+
+    @property
+    def node_normals(self) -> np.ndarray:
+        """(n, 2) unit outward nodal normals, the nodal tangents turned clockwise."""
+        t = self.node_tangents
+        return np.column_stack((t[:, 1], -t[:, 0]))
+
+    @property
+    def corner_angles(self) -> np.ndarray:
+        """(n,) interior angle at each node in (0, 2 pi): pi on a straight part."""
+        t_in = np.roll(self.tangents, 1, axis=0)
+        t_out = self.tangents
+        cross = t_in[:, 0] * t_out[:, 1] - t_in[:, 1] * t_out[:, 0]
+        dot = np.einsum("ij,ij->i", t_in, t_out)
+        return np.pi - np.arctan2(cross, dot)
+
+    def normal_flux(self, velocity: np.ndarray) -> float:
+        """Outward flux of the P1 velocity field: sum_i m_i . V_i (exact for P1 data)."""
+        return float(np.einsum("ij,ij->", self.normal_weights, velocity))
+
+    def absolute_normal_flux(self, velocity: np.ndarray) -> float:
+        """Integral of |V . n| with the trapezoid rule per panel (a size of the normal motion)."""
+        start = np.einsum("ij,ij->i", velocity, self.normals)
+        end = np.einsum("ij,ij->i", np.roll(velocity, -1, axis=0), self.normals)
+        return float(0.5 * np.sum(self.lengths * (np.abs(start) + np.abs(end))))
+
+
+def signed_area(polygon: np.ndarray) -> float:
+    """Shoelace area, positive for a counter-clockwise polygon."""
+    x, y = polygon[:, 0], polygon[:, 1]
+    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+
+
+def validate_polygon(polygon: np.ndarray, name: str = "polygon") -> np.ndarray:
+    """Check that ``polygon`` is a simple closed counter-clockwise polygon.
+
+    Parameters
+    ----------
+    polygon : array_like, shape (n, 2), n >= 3
+        Vertices; the closing panel from the last vertex back to the first is implied.
+    name : str
+        Argument name used in error messages.
+
+    Returns
+    -------
+    (n, 2) float64 array of the vertices.
+
+    Raises
+    ------
+    ValueError
+        Wrong shape, non-finite values, repeated points, clockwise orientation or
+        self-intersection; the message names ``name`` and the problem.
+    """
+    nodes = np.asarray(polygon, dtype=np.float64)
+    if nodes.ndim != 2 or nodes.shape[1] != 2 or nodes.shape[0] < 3:
+        raise ValueError(f"{name} must have shape (n, 2) with n >= 3, got {nodes.shape}")
+    if not np.all(np.isfinite(nodes)):
+        bad = int(np.argwhere(~np.isfinite(nodes))[0, 0])
+        raise ValueError(f"{name} must be finite (NaN or inf at node {bad})")
+    diameter = float(np.max(np.ptp(nodes, axis=0)))
+    edges = np.roll(nodes, -1, axis=0) - nodes
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    if diameter == 0.0 or np.min(lengths) <= 1e-14 * diameter:
+        j = int(np.argmin(lengths))
+        raise ValueError(
+            f"{name} has repeated points (nodes {j} and {(j + 1) % len(nodes)} coincide)"
+        )
+    if signed_area(nodes) <= 0.0:
+        raise ValueError(
+            f"{name} must be counter-clockwise (signed area > 0), got area "
+            f"{signed_area(nodes):.3e}"
+        )
+    _check_simple(nodes, edges, lengths, diameter, name)
+    return nodes
+
+
+def _check_simple(
+    nodes: np.ndarray, edges: np.ndarray, lengths: np.ndarray, diameter: float, name: str
+) -> None:
+    """Raise if two panels intersect or touch, or the contour doubles back at a node."""
+    n = len(nodes)
+    tangents = edges / lengths[:, None]
+    t_in = np.roll(tangents, 1, axis=0)
+    cross = t_in[:, 0] * tangents[:, 1] - t_in[:, 1] * tangents[:, 0]
+    dot = np.einsum("ij,ij->i", t_in, tangents)
+    folded = (np.abs(cross) < 1e-12) & (dot < 0.0)
+    if np.any(folded):
+        raise ValueError(
+            f"{name} is self-intersecting (it doubles back at node {int(np.argmax(folded))})"
+        )
+    tol = _COLLINEAR * diameter**2
+    start, end = nodes, nodes + edges
+    index = np.arange(n)
+    for row0 in range(0, n, _BLOCK):
+        rows = slice(row0, min(row0 + _BLOCK, n))
+        p1, p2 = start[rows, None, :], end[rows, None, :]
+        p3, p4 = start[None, :, :], end[None, :, :]
+        d1 = _orientation(p3, p4, p1, tol)
+        d2 = _orientation(p3, p4, p2, tol)
+        d3 = _orientation(p1, p2, p3, tol)
+        d4 = _orientation(p1, p2, p4, tol)
+        hit = ((d1 * d2) < 0) & ((d3 * d4) < 0)
+        hit |= (d1 == 0) & _within(p1, p3, p4, tol)
+        hit |= (d2 == 0) & _within(p2, p3, p4, tol)
+        hit |= (d3 == 0) & _within(p3, p1, p2, tol)
+        hit |= (d4 == 0) & _within(p4, p1, p2, tol)
+        gap = np.abs(index[rows, None] - index[None, :])
+        hit &= (gap > 1) & (gap < n - 1)
+        if np.any(hit):
+            i, j = np.argwhere(hit)[0]
+            raise ValueError(
+                f"{name} is self-intersecting (panels {row0 + i} and {j} meet); "
+                "a simple closed polygon is required"
+            )
+
+
+def _orientation(p: np.ndarray, q: np.ndarray, r: np.ndarray, tol: float) -> np.ndarray:
+    """Sign (-1, 0, 1) of cross(q - p, r - p), zero within ``tol``."""
+    cross = (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
+        r[..., 0] - p[..., 0]
+    )
+    return np.where(np.abs(cross) <= tol, 0, np.sign(cross))
+
+
+def _within(r: np.ndarray, p: np.ndarray, q: np.ndarray, tol: float) -> np.ndarray:
+    """Whether r (known collinear with p, q) lies in the segment's bounding box."""
+    slack = np.sqrt(tol)
+    lo = np.minimum(p, q) - slack
+    hi = np.maximum(p, q) + slack
+    return np.all((r >= lo) & (r <= hi), axis=-1)

@@ -25,10 +25,14 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import sparse
 
-__all__ = ["BANDWIDTH", "HermiteMesh"]
+__all__ = ["BANDWIDTH", "BAND_ROWS", "HermiteMesh"]
 
 BANDWIDTH = 7
 """Half bandwidth of the free-dof matrices (8 dofs per element, see `HermiteMesh`)."""
+
+BAND_ROWS = 3 * BANDWIDTH + 1
+"""Rows of LAPACK ``gbsv`` band storage: BANDWIDTH workspace rows for the pivoting fill-in,
+then the 2 BANDWIDTH + 1 diagonals; A[i, j] sits in row 2 BANDWIDTH + i - j."""
 
 
 def _shape_functions(xi: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, ...]:
@@ -130,7 +134,7 @@ class HermiteMesh:
         keep = (i >= 0) & (j >= 0)
         n = self.n_free
         self._band_keep = keep
-        self._band_index = ((BANDWIDTH + i - j) * n + j)[keep]
+        self._band_index = ((2 * BANDWIDTH + i - j) * n + j)[keep]
         self._dense_rows = rows[:, row_local]
         self._dense_cols = rows[:, col_local]
         self._vector_index = rows.ravel()
@@ -155,15 +159,15 @@ class HermiteMesh:
                            minlength=self.n_dofs)
 
     def assemble_banded(self, element_matrices: np.ndarray) -> np.ndarray:
-        """Free-dof matrix in LAPACK general band storage, shape (2 BANDWIDTH + 1, n_free).
+        """Free-dof matrix in LAPACK ``gbsv`` band storage, shape (BAND_ROWS, n_free).
 
         ``element_matrices`` has shape (E, 4, 4, 2, 2) in the order (e, a, b, k, m) and
-        entry A[i, j] goes to ``ab[BANDWIDTH + i - j, j]`` (scipy.linalg.solve_banded).
+        entry A[i, j] goes to ``ab[2 BANDWIDTH + i - j, j]``.
         """
         n = self.n_free
         values = element_matrices.reshape(self.elements, -1)[self._band_keep]
         return np.bincount(self._band_index, weights=values,
-                           minlength=(2 * BANDWIDTH + 1) * n).reshape(2 * BANDWIDTH + 1, n)
+                           minlength=BAND_ROWS * n).reshape(BAND_ROWS, n)
 
     def assemble_sparse(self, element_matrices: np.ndarray) -> sparse.csr_matrix:
         """Sparse (CSR) matrix over all dofs, hinge dofs included."""
@@ -178,5 +182,5 @@ class HermiteMesh:
         out = np.zeros((n, n))
         for offset in range(-BANDWIDTH, BANDWIDTH + 1):
             j = np.arange(max(0, -offset), min(n, n - offset))
-            out[j + offset, j] = ab[BANDWIDTH + offset, j]
+            out[j + offset, j] = ab[2 * BANDWIDTH + offset, j]
         return out

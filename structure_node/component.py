@@ -1,0 +1,205 @@
+"""FMU-style structure component (DESIGN 3.3, team contracts): the in-process API.
+
+    s = StructureComponent()
+    caps = s.instantiate({"geometry": {...}, "structure": {...}})
+    init = s.initialize(0.0)
+    out = s.do_step(t, dt, {"traction": T, "target_volume": v})
+    token = s.get_state(); s.set_state(token)
+    b = s.serialize_state(); s.deserialize_state(b)
+    s.terminate()
+
+The interface is the P1 node set: the element end points, hinge to hinge (DESIGN 3.1).
+On "discard" the state is unchanged, so a caller can retry with a smaller dt. Invalid
+configuration or inputs raise ValueError naming the key or argument.
+"""
+
+from __future__ import annotations
+
+import io
+import math
+from numbers import Real
+
+import numpy as np
+
+from structure_node.config import validate_geometry, validate_structure
+from structure_node.geometry import reference_curve
+from structure_node.solver import StructureSolver, StructureState
+
+__all__ = ["StructureComponent"]
+
+_STATE_FORMAT = "inflatables.structure.state/1"
+_TIME_TOLERANCE = 1e-9
+
+
+class StructureComponent:
+    """Hermite-FE membrane with the volume constraint, as a co-simulation component."""
+
+    def __init__(self) -> None:
+        self._solver: StructureSolver | None = None
+        self._state: StructureState | None = None
+
+    # -- life cycle ------------------------------------------------------------------
+
+    def instantiate(self, config: dict) -> dict:
+        """Build from the scene sections {"geometry": {...}, "structure": {...}}.
+
+        Returns the capabilities {"can_get_set_state": True, "n_nodes", "model"}.
+        """
+        if not isinstance(config, dict):
+            raise ValueError(f"config: expected a dict with sections geometry, structure; "
+                             f"got {type(config).__name__}")
+        unknown = sorted(set(config) - {"geometry", "structure"})
+        if unknown:
+            raise ValueError(f"config: unknown section(s) {', '.join(map(repr, unknown))}; "
+                             "accepted: geometry, structure")
+        geometry = validate_geometry(config.get("geometry"))
+        structure = validate_structure(config.get("structure"))
+        self._solver = StructureSolver(reference_curve(geometry), structure)
+        self._state = None
+        return {"can_get_set_state": True, "n_nodes": self._solver.mesh.n_nodes,
+                "model": structure["model"]}
+
+    def initialize(self, t0: float) -> dict:
+        """Start at rest on the reference curve at time t0.
+
+        Returns X, U (zeros), volume (discrete area of the initial Hermite curve + inlet),
+        hinges [lower, upper], s (node parameters) and dofs (n_nodes, 4).
+        """
+        solver = self._require_solver()
+        self._state = solver.initial_state(_finite_real("t0", t0))
+        state = self._state
+        return {"X": self._nodal(state.dofs)[:, :2].copy(),
+                "U": self._nodal(state.velocity)[:, :2].copy(),
+                "volume": solver.volume(state.dofs),
+                "hinges": solver.hinges.copy(),
+                "s": solver.mesh.node_parameters.copy(),
+                "dofs": self._nodal(state.dofs).copy()}
+
+    def do_step(self, t: float, dt: float, inputs: dict) -> dict:
+        """Advance from t to t + dt with inputs {"traction": (n, 2), "target_volume": v}.
+
+        ``t`` must be the current time of the component. Returns status ("ok" or
+        "discard"), message, X, U, pressure, volume, newton_iterations and dofs. On
+        "discard" the outputs describe the unchanged current state.
+        """
+        solver = self._require_state()
+        t = _finite_real("t", t)
+        dt = _finite_real("dt", dt)
+        if dt <= 0.0:
+            raise ValueError(f"dt = {dt!r}: expected a finite real number > 0")
+        if abs(t - self._state.time) > _TIME_TOLERANCE * max(1.0, abs(t)):
+            raise ValueError(f"t = {t!r}: the component is at time {self._state.time!r} "
+                             "(restore a state with set_state to step from another time)")
+        traction, target_volume = self._check_inputs(inputs)
+        result = solver.step(self._state, dt, traction, target_volume)
+        if result.status == "ok":
+            result.state.time = t + dt
+            self._state = result.state
+        state = self._state
+        return {"status": result.status, "message": result.message,
+                "X": self._nodal(state.dofs)[:, :2].copy(),
+                "U": self._nodal(state.velocity)[:, :2].copy(),
+                "pressure": float(state.pressure),
+                "volume": result.volume if result.status == "ok" else solver.volume(state.dofs),
+                "newton_iterations": int(result.newton_iterations),
+                "dofs": self._nodal(state.dofs).copy()}
+
+    def get_state(self) -> StructureState:
+        """Checkpoint: a deep copy of (dofs, velocity, time, pressure)."""
+        self._require_state()
+        return self._state.copy()
+
+    def set_state(self, token: StructureState) -> None:
+        """Roll back to a checkpoint from `get_state` (copied, the token stays valid)."""
+        solver = self._require_solver()
+        if not isinstance(token, StructureState):
+            raise ValueError(f"token: expected a state from get_state, got "
+                             f"{type(token).__name__}")
+        self._state = self._checked_state(solver, token.copy())
+
+    def serialize_state(self) -> bytes:
+        """The state as bytes (numpy .npz, no pickle)."""
+        state = self.get_state()
+        buffer = io.BytesIO()
+        np.savez(buffer, format=np.array(_STATE_FORMAT), dofs=state.dofs,
+                 velocity=state.velocity, time=np.array(state.time),
+                 pressure=np.array(state.pressure))
+        return buffer.getvalue()
+
+    def deserialize_state(self, data: bytes) -> None:
+        """Restore a state written by `serialize_state`."""
+        solver = self._require_solver()
+        try:
+            with np.load(io.BytesIO(data), allow_pickle=False) as archive:
+                if str(archive["format"]) != _STATE_FORMAT:
+                    raise ValueError(f"unknown format {str(archive['format'])!r}")
+                state = StructureState(archive["dofs"].astype(float),
+                                       archive["velocity"].astype(float),
+                                       float(archive["time"]), float(archive["pressure"]))
+        except (OSError, KeyError, ValueError, TypeError) as error:
+            raise ValueError(f"data: not a serialized structure state ({error})") from error
+        self._state = self._checked_state(solver, state)
+
+    def terminate(self) -> None:
+        """Release the solver and the state."""
+        self._solver = None
+        self._state = None
+
+    # -- helpers ---------------------------------------------------------------------
+
+    def _require_solver(self) -> StructureSolver:
+        if self._solver is None:
+            raise RuntimeError("StructureComponent: call instantiate first")
+        return self._solver
+
+    def _require_state(self) -> StructureSolver:
+        solver = self._require_solver()
+        if self._state is None:
+            raise RuntimeError("StructureComponent: call initialize first")
+        return solver
+
+    @staticmethod
+    def _nodal(vector: np.ndarray) -> np.ndarray:
+        return vector.reshape(-1, 4)
+
+    @staticmethod
+    def _checked_state(solver: StructureSolver, state: StructureState) -> StructureState:
+        n = solver.mesh.n_dofs
+        if state.dofs.shape != (n,) or state.velocity.shape != (n,):
+            raise ValueError(f"state: expected dofs and velocity of shape ({n},), got "
+                             f"{state.dofs.shape} and {state.velocity.shape}")
+        if not (np.isfinite(state.dofs).all() and np.isfinite(state.velocity).all()
+                and math.isfinite(state.time) and math.isfinite(state.pressure)):
+            raise ValueError("state: non-finite values")
+        return state
+
+    def _check_inputs(self, inputs: dict) -> tuple[np.ndarray, float]:
+        if not isinstance(inputs, dict):
+            raise ValueError("inputs: expected a dict with keys traction, target_volume")
+        unknown = sorted(set(inputs) - {"traction", "target_volume"})
+        if unknown:
+            raise ValueError(f"inputs: unknown key(s) {', '.join(map(repr, unknown))}; "
+                             "accepted: traction, target_volume")
+        if "target_volume" not in inputs:
+            raise ValueError("inputs: missing key 'target_volume'")
+        target_volume = _finite_real("target_volume", inputs["target_volume"])
+        if target_volume <= 0.0:
+            raise ValueError(f"target_volume = {target_volume!r}: expected a finite real "
+                             "number > 0")
+        n_nodes = self._solver.mesh.n_nodes
+        try:
+            traction = np.asarray(inputs.get("traction", np.zeros((n_nodes, 2))), dtype=float)
+        except (TypeError, ValueError) as error:
+            raise ValueError(f"traction: expected a float array of shape ({n_nodes}, 2) "
+                             f"({error})") from error
+        if traction.shape != (n_nodes, 2):
+            raise ValueError(f"traction: expected shape ({n_nodes}, 2), got {traction.shape}")
+        if not np.isfinite(traction).all():
+            raise ValueError("traction: contains non-finite values (NaN or inf)")
+        return traction, target_volume
+
+
+def _finite_real(name: str, value) -> float:
+    if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
+        raise ValueError(f"{name} = {value!r}: expected a finite real number")
+    return float(value)

@@ -1,0 +1,292 @@
+"""Volume-constrained Newton solver and backward Euler time step of the membrane.
+
+One step n -> n+1 of size dt solves for the Hermite dofs x = x_{n+1} (free dofs: all
+but the hinge positions) and the pressure lambda together::
+
+    R(x, lambda) = M (x - x_n - dt v_n) / dt^2 + a(x) - F(x) - lambda A'(x) = 0
+    A(x) = V                                       (V = target_volume)
+
+with a(x) the membrane plus bending form, F the fluid traction load (traction held
+fixed within the solve), A the enclosed area and M the consistent mass. This is backward
+Euler in first-order form: v_{n+1} = (x_{n+1} - x_n)/dt, a_{n+1} = (v_{n+1} - v_n)/dt.
+Quasi-static steps (inertia = false) drop the mass term; the velocity is still the
+difference quotient. lambda times the outward normal is the inflating load.
+
+Newton on the saddle-point system (K = dR/dx, a = A'(x) on free dofs)::
+
+    [ K    -a ] [dx     ]   [ -R    ]
+    [ -a^T  0 ] [dlambda] = [ A - V ]
+
+by bordering: one LAPACK banded LU of K (half bandwidth 7) with two right-hand sides,
+K z1 = R and K z2 = a, then dlambda = (a^T z1 - (A - V)) / (a^T z2), dx = -z1 + z2 dlambda.
+Each iteration costs O(elements). A backtracking line search on the merit
+phi = (|R| / s)^2 + ((A - V)/V)^2 (s the force scale of the current iterate) keeps Newton
+robust. Convergence: |R| <= newton_tolerance * s, where s = sum of the norms of the
+force terms (membrane + bending, inertia, traction, pressure), AND |A - V| <= 1e-12 V.
+Failure (iteration cap, failed line search, singular or non-finite system) returns a
+"discard" result and the caller's state is untouched.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.linalg import lapack
+
+from structure_node import forms
+from structure_node.geometry import ReferenceCurve
+from structure_node.hermite import BANDWIDTH, HermiteMesh
+
+__all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"]
+
+VOLUME_TOLERANCE = 1e-12
+"""Relative volume error |A - V| / V required at acceptance of a step."""
+
+_ARMIJO = 1e-4
+_MAX_BACKTRACKS = 30
+
+
+@dataclass
+class StructureState:
+    """Time-stepping state: dofs x_n, dof velocities v_n (both (4 (E+1),)), time, pressure.
+
+    The pressure of the last step is the multiplier's Newton start value, so it is state:
+    a step redone from a restored state is bit-identical.
+    """
+
+    dofs: np.ndarray
+    velocity: np.ndarray
+    time: float
+    pressure: float
+
+    def copy(self) -> StructureState:
+        """Deep copy."""
+        return StructureState(self.dofs.copy(), self.velocity.copy(), float(self.time),
+                              float(self.pressure))
+
+
+@dataclass
+class StepResult:
+    """Outcome of one step.
+
+    Attributes
+    ----------
+    status : {"ok", "discard"}
+    message : str
+        Empty when ok, else why the step was discarded.
+    state : StructureState or None
+        The new state (ok only).
+    volume : float
+        Enclosed area of the last iterate.
+    newton_iterations : int
+        Linear solves performed.
+    history : list of (float, float)
+        Relative force residual and relative volume error at each iterate.
+    """
+
+    status: str
+    message: str
+    state: StructureState | None
+    volume: float
+    newton_iterations: int
+    history: list[tuple[float, float]] = field(default_factory=list)
+
+
+@dataclass
+class _Evaluation:
+    residual: np.ndarray          # R on free dofs
+    volume_error: float           # A - V
+    volume: float
+    area_gradient: np.ndarray     # A'(x) on free dofs
+    scale: float                  # force scale s
+    slopes: np.ndarray            # Dx at the quadrature points
+
+    def relative(self, target_volume: float) -> tuple[float, float]:
+        return (float(np.linalg.norm(self.residual)) / self.scale,
+                abs(self.volume_error) / target_volume)
+
+    def finite(self) -> bool:
+        return bool(np.isfinite(self.residual).all() and np.isfinite(self.volume)
+                    and np.isfinite(self.scale))
+
+
+class StructureSolver:
+    """Hermite membrane with the volume constraint, for one validated configuration.
+
+    Parameters
+    ----------
+    curve : ReferenceCurve
+        Reference curve (nodes, hinges, exact initial dofs).
+    structure : dict
+        Validated structure section (see `config.validate_structure`).
+    """
+
+    def __init__(self, curve: ReferenceCurve, structure: dict) -> None:
+        self.curve = curve
+        self.structure = structure
+        self.mesh = mesh = HermiteMesh(curve.node_parameters, structure["quadrature_points"])
+        self.membrane = forms.MembraneForm(mesh, structure["model"], structure["stiffness"])
+        self.inertia = structure["inertia"]
+        self.tolerance = structure["newton_tolerance"]
+        self.max_iterations = structure["max_newton_iterations"]
+        self.hinges = curve.hinges
+        bending = forms.bending_matrix(mesh, structure["bending"])
+        hessian = forms.area_hessian(mesh)
+        self._bending = mesh.assemble_sparse(bending)
+        self._bending_band = mesh.assemble_banded(bending)
+        self._area_hessian = mesh.assemble_sparse(hessian)
+        self._area_hessian_band = mesh.assemble_banded(hessian)
+        if self.inertia:
+            mass = forms.mass_matrix(mesh, structure["density"])
+            self._mass = mesh.assemble_sparse(mass)
+            self._mass_band = mesh.assemble_banded(mass)
+        self._constant_band: tuple[float, np.ndarray] | None = None
+
+    # -- public ----------------------------------------------------------------------
+
+    def initial_state(self, time: float) -> StructureState:
+        """Exact-curve dofs at rest, pressure 0."""
+        dofs = self.curve.initial_dofs().ravel()
+        return StructureState(dofs, np.zeros_like(dofs), float(time), 0.0)
+
+    def volume(self, dofs: np.ndarray) -> float:
+        """Enclosed area of the Hermite curve plus the inlet chord."""
+        u = self.mesh.element_dofs(dofs)
+        return forms.area(self.mesh, np.matmul(self.mesh.N, u), np.matmul(self.mesh.DN, u),
+                          self.hinges)
+
+    def step(self, state: StructureState, dt: float, traction: np.ndarray | None,
+             target_volume: float) -> StepResult:
+        """Advance ``state`` by dt to the target volume (``state`` is not modified).
+
+        ``traction`` (n_nodes, 2) per current length, or None for none.
+        """
+        if traction is not None and not np.any(traction):
+            traction = None
+        predictor = state.dofs + dt * state.velocity
+        mass_predictor = self._mass @ predictor / dt**2 if self.inertia else None
+        problem = (dt, traction, target_volume, mass_predictor)
+        dofs = predictor.copy()
+        pressure = state.pressure
+        evaluation = self._evaluate(dofs, pressure, problem)
+        history: list[tuple[float, float]] = []
+        free = self.mesh.free
+        for iteration in range(self.max_iterations + 1):
+            if not evaluation.finite():
+                return self._discard(state, "non-finite residual", evaluation, iteration,
+                                     history)
+            relative_force, relative_volume = evaluation.relative(target_volume)
+            history.append((relative_force, relative_volume))
+            if relative_force <= self.tolerance and relative_volume <= VOLUME_TOLERANCE:
+                velocity = (dofs - state.dofs) / dt
+                new_state = StructureState(dofs, velocity, state.time + dt, pressure)
+                return StepResult("ok", "", new_state, evaluation.volume, iteration, history)
+            if iteration == self.max_iterations:
+                break
+            step = self._newton_direction(dofs, pressure, evaluation, problem)
+            if step is None:
+                return self._discard(state, "singular saddle-point system", evaluation,
+                                     iteration + 1, history)
+            increment, pressure_increment = step
+            merit = relative_force**2 + relative_volume**2
+            alpha = 1.0
+            for _ in range(_MAX_BACKTRACKS):
+                trial_dofs = dofs.copy()
+                trial_dofs[free] += alpha * increment
+                trial_pressure = pressure + alpha * pressure_increment
+                trial = self._evaluate(trial_dofs, trial_pressure, problem)
+                if trial.finite():
+                    force = float(np.linalg.norm(trial.residual)) / evaluation.scale
+                    volume = abs(trial.volume_error) / target_volume
+                    if force**2 + volume**2 <= (1.0 - 2.0 * _ARMIJO * alpha) * merit:
+                        break
+                alpha *= 0.5
+            else:
+                return self._discard(state, "line search failed", evaluation, iteration + 1,
+                                     history)
+            dofs, pressure, evaluation = trial_dofs, trial_pressure, trial
+        return self._discard(state, "iteration cap reached", evaluation, self.max_iterations,
+                             history)
+
+    # -- internals -------------------------------------------------------------------
+
+    def _evaluate(self, dofs: np.ndarray, pressure: float, problem: tuple) -> _Evaluation:
+        dt, traction, target_volume, mass_predictor = problem
+        mesh, free = self.mesh, self.mesh.free
+        u = mesh.element_dofs(dofs)
+        x = np.matmul(mesh.N, u)
+        slopes = np.matmul(mesh.DN, u)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            internal = mesh.assemble_vector(self.membrane.residual(slopes))
+        internal += self._bending @ dofs
+        gradient = (self._area_hessian @ dofs)[free]
+        residual = internal[free] - pressure * gradient
+        scale = float(np.linalg.norm(internal[free])) + abs(pressure) * float(
+            np.linalg.norm(gradient))
+        if mass_predictor is not None:
+            inertia = ((self._mass @ dofs) / dt**2 - mass_predictor)[free]
+            residual += inertia
+            scale += float(np.linalg.norm(inertia))
+        if traction is not None:
+            load = mesh.assemble_vector(forms.traction_load(mesh, slopes, traction))[free]
+            residual -= load
+            scale += float(np.linalg.norm(load))
+        volume = forms.area(mesh, x, slopes, self.hinges)
+        return _Evaluation(residual, volume - target_volume, volume, gradient,
+                           max(scale, np.finfo(float).tiny), slopes)
+
+    def _constant_tangent(self, dt: float) -> np.ndarray:
+        """Bending (+ mass / dt^2) in band storage, cached for the last dt."""
+        if self._constant_band is None or self._constant_band[0] != dt:
+            band = self._bending_band.copy()
+            if self.inertia:
+                band += self._mass_band / dt**2
+            self._constant_band = (dt, band)
+        return self._constant_band[1]
+
+    def _tangent(self, slopes: np.ndarray, pressure: float, problem: tuple) -> np.ndarray:
+        dt, traction = problem[0], problem[1]
+        band = self.mesh.assemble_banded(self.membrane.tangent(slopes))
+        band += self._constant_tangent(dt)
+        band -= pressure * self._area_hessian_band
+        if traction is not None:
+            band -= self.mesh.assemble_banded(
+                forms.traction_load_tangent(self.mesh, slopes, traction))
+        return band
+
+    def _newton_direction(self, dofs: np.ndarray, pressure: float, evaluation: _Evaluation,
+                          problem: tuple) -> tuple[np.ndarray, float] | None:
+        band = self._tangent(evaluation.slopes, pressure, problem)
+        rhs = np.column_stack([evaluation.residual, evaluation.area_gradient])
+        _, _, z, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, rhs, overwrite_ab=1,
+                                     overwrite_b=1)
+        if info != 0 or not np.isfinite(z).all():
+            return None
+        gradient = evaluation.area_gradient
+        schur = float(gradient @ z[:, 1])
+        if schur == 0.0 or not np.isfinite(schur):
+            return None
+        pressure_increment = (float(gradient @ z[:, 0]) - evaluation.volume_error) / schur
+        return -z[:, 0] + z[:, 1] * pressure_increment, pressure_increment
+
+    def _discard(self, state: StructureState, reason: str, evaluation: _Evaluation,
+                 iterations: int, history: list) -> StepResult:
+        force, volume = history[-1] if history else (float("nan"), float("nan"))
+        message = (f"structure Newton failed: {reason} after {iterations} iteration(s) "
+                   f"(relative residual {force:.3e}, relative volume error {volume:.3e})")
+        if not self.inertia:
+            tension = self._min_tension(state.dofs)
+            if tension <= 0.0:
+                message += (f"; the membrane is slack (min tension {tension:.3e} <= 0, only "
+                            "the bending regularisation resists): a quasi-static step needs "
+                            "a taut state, use structure.inertia = true")
+        volume_value = evaluation.volume if np.isfinite(evaluation.volume) else float("nan")
+        return StepResult("discard", message, None, volume_value, iterations, history)
+
+    def _min_tension(self, dofs: np.ndarray) -> float:
+        """Smallest membrane tension f(nu) nu over the quadrature points (< 0: compressed)."""
+        slopes = np.matmul(self.mesh.DN, self.mesh.element_dofs(dofs))
+        stretch = np.linalg.norm(slopes, axis=-1)
+        f, _ = self.membrane.coefficients(stretch)
+        return float(np.min(f * stretch))

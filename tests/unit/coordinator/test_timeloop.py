@@ -1,0 +1,439 @@
+"""The master algorithm with small fake components whose coupled solution is known.
+
+The fake structure moves its nodes linearly with the traction, X = X_ref + C T (C a
+diagonal compliance per entry), and keeps the target volume exactly; the fake fluid
+answers T = -B (X - X_ref) + Q p. The fixed point of one step is T* = Q p / (1 + B C)
+entry by entry, and the fluid-side map T -> -B C T + Q p contracts by max |B C|.
+"""
+
+import pickle
+
+import numpy as np
+import pytest
+
+from coordinator import timeloop
+from coordinator.timeloop import RunSummary, StepClock, run_coupled
+
+N_NODES = 5
+
+
+def make_scene(**sections):
+    scene = {
+        "run": {"t_end": 4.0, "dt": 1.0, "max_halvings": 3, "grow_after": 2},
+        "geometry": {"kind": "arc", "radius": 1.0, "chord": 1.0, "elements": N_NODES - 1},
+        "structure": {"model": "fake"},
+        "fluid": {"model": "fake"},
+        "inflow": {"t1": 1.0, "t2": 2.0, "final_volume": 4.0},
+        "coupling": {
+            "acceleration": "constant",
+            "tolerance": 1e-10,
+            "max_iterations": 100,
+            "relaxation": 0.5,
+            "reuse": 4,
+            "filter": 1e-10,
+        },
+        "output": {"checkpoint_every": 0},
+    }
+    for name, values in sections.items():
+        scene[name] = {**scene[name], **values}
+    return scene
+
+
+class FakeStructure:
+    """X = X_ref + compliance * T; discards when ``discard(t, dt)`` is true."""
+
+    def __init__(self, compliance=0.5, discard=None, can_get_set_state=True, pressure=0.0):
+        self.compliance = np.broadcast_to(compliance, (N_NODES, 2)).astype(float)
+        self.discard = discard or (lambda t, dt: False)
+        self.can_get_set_state = can_get_set_state
+        self.pressure = pressure
+        self.calls = []
+        self.reference = np.column_stack([np.linspace(0.0, 1.0, N_NODES), np.zeros(N_NODES)])
+
+    def instantiate(self, config):
+        self.calls.append(("instantiate", config))
+        return {"can_get_set_state": self.can_get_set_state, "n_nodes": N_NODES}
+
+    def initialize(self, t0):
+        self.calls.append(("initialize", t0))
+        self.state = {"time": t0, "X": self.reference.copy(), "steps": 0}
+        return {
+            "X": self.reference.copy(),
+            "U": np.zeros((N_NODES, 2)),
+            "volume": 1.0,
+            "hinges": self.reference[[0, -1]],
+            "s": self.reference[:, 0],
+            "dofs": np.zeros((N_NODES, 4)),
+        }
+
+    def do_step(self, t, dt, inputs):
+        self.calls.append(("do_step", t, dt))
+        # the coordinator must call from the state the step starts at (rollback works)
+        assert t == pytest.approx(self.state["time"], abs=1e-12)
+        if self.discard(t, dt):
+            return {"status": "discard", "message": f"fake discard at dt {dt}"}
+        X = self.reference + self.compliance * inputs["traction"]
+        U = (X - self.state["X"]) / dt
+        self.state = {"time": t + dt, "X": X, "steps": self.state["steps"] + 1}
+        return {
+            "status": "ok",
+            "message": "",
+            "X": X,
+            "U": U,
+            "pressure": self.pressure,
+            "volume": inputs["target_volume"],
+            "newton_iterations": 2,
+            "dofs": np.column_stack([X, np.zeros((N_NODES, 2))]),
+        }
+
+    def get_state(self):
+        self.calls.append(("get_state",))
+        return dict(self.state)
+
+    def set_state(self, token):
+        self.calls.append(("set_state",))
+        self.state = dict(token)
+
+    def serialize_state(self):
+        return pickle.dumps(self.state)
+
+    def terminate(self):
+        self.calls.append(("terminate",))
+
+
+class FakeFluid:
+    """T = -stiffness (X - X_ref) + Q pattern; returns an error when ``error(t, dt)``."""
+
+    def __init__(self, stiffness=1.0, error=None):
+        self.stiffness = np.broadcast_to(stiffness, (N_NODES, 2)).astype(float)
+        self.error = error or (lambda t, dt: False)
+        self.pattern = np.column_stack([np.linspace(1.0, 2.0, N_NODES), np.ones(N_NODES)])
+        self.calls = []
+
+    def instantiate(self, config):
+        self.calls.append(("instantiate", config))
+        return {"can_get_set_state": True, "model": "fake"}
+
+    def initialize(self, t0):
+        self.calls.append(("initialize", t0))
+        return {}
+
+    def do_step(self, t, dt, inputs):
+        self.calls.append(("do_step", t, dt, inputs["flux"]))
+        if self.error(t, dt):
+            return {"status": "error", "message": "fake fluid error", "diagnostics": {}}
+        reference = np.column_stack([np.linspace(0.0, 1.0, N_NODES), np.zeros(N_NODES)])
+        traction = -self.stiffness * (inputs["X"] - reference) + inputs["flux"] * self.pattern
+        return {
+            "status": "ok",
+            "message": "",
+            "traction": traction,
+            "diagnostics": {"flux_mismatch": 1e-3},
+        }
+
+    def get_state(self):
+        self.calls.append(("get_state",))
+        return None
+
+    def set_state(self, token):
+        self.calls.append(("set_state",))
+
+    def serialize_state(self):
+        return b"fluid"
+
+    def terminate(self):
+        self.calls.append(("terminate",))
+
+
+class ListRecorder:
+    def __init__(self):
+        self.calls = []
+
+    def record_initial(self, init, caps):
+        self.calls.append(("initial", init, caps))
+
+    def record_step(self, step):
+        self.calls.append(("step", step))
+
+    def record_checkpoint(self, step_index, time, states):
+        self.calls.append(("checkpoint", step_index, time, states))
+
+    def close(self, summary):
+        self.calls.append(("close", summary))
+
+    @property
+    def steps(self):
+        return [call[1] for call in self.calls if call[0] == "step"]
+
+
+def test_time_is_counted_in_integers_over_thousands_of_steps():
+    scene = make_scene(run={"t_end": 300.0, "dt": 0.1, "max_halvings": 10})
+    recorder = ListRecorder()
+    summary = run_coupled(scene, FakeStructure(), None, recorder)
+    times = [step["time"] for step in recorder.steps]
+    assert summary.status == "ok"
+    assert summary.steps == 3000 == len(times)
+    assert times[-1] == 300.0 == summary.final_time
+    assert times == [k * 0.1 for k in range(1, 3001)]
+    assert {step["dt"] for step in recorder.steps} == {0.1}
+    accumulated = 0.0
+    for _ in range(3000):
+        accumulated += 0.1
+    assert accumulated != 300.0  # what adding floats would have given
+
+
+def test_final_step_is_clipped_when_t_end_is_not_a_multiple_of_dt():
+    recorder = ListRecorder()
+    run_coupled(make_scene(run={"t_end": 1.0, "dt": 0.3}), FakeStructure(), None, recorder)
+    times = [step["time"] for step in recorder.steps]
+    dts = [step["dt"] for step in recorder.steps]
+    assert times == [0.3, 0.6, 0.8999999999999999, 1.0]
+    assert dts[:3] == [0.3, 0.3, 0.3]
+    assert dts[3] == pytest.approx(0.1, rel=1e-14)
+
+
+def test_step_clock_limits():
+    clock = StepClock(t_end=10.0, dt=1.0, max_halvings=4, grow_after=1, min_dt=0.2)
+    assert clock.max_level == 2  # 0.25 >= 0.2 > 0.125
+    assert clock.halve() and clock.halve() and not clock.halve()
+    assert clock.next_step() == (0.0, 0.25)
+    with pytest.raises(ValueError, match="run.max_halvings = 31"):
+        StepClock(10.0, 1.0, 31, 4)
+    with pytest.raises(ValueError, match="run.dt"):
+        StepClock(10.0, 0.0, 3, 4)
+
+
+def test_rejected_steps_are_halved_and_grow_back():
+    # discards any step longer than 0.5 that starts in [3, 4.5)
+    structure = FakeStructure(discard=lambda t, dt: 3.0 <= t < 4.5 and dt > 0.5)
+    recorder = ListRecorder()
+    summary = run_coupled(make_scene(run={"t_end": 7.0}), structure, None, recorder)
+    steps = recorder.steps
+    assert [(s["time"], s["dt"]) for s in steps] == [
+        (1.0, 1.0), (2.0, 1.0), (3.0, 1.0),
+        (3.5, 0.5), (4.0, 0.5),  # halved at 3; two successes, aligned: grows at 4
+        (4.5, 0.5), (5.0, 0.5),  # rejected again at 4 (t < 4.5), halved once more
+        (6.0, 1.0), (7.0, 1.0),
+    ]  # fmt: skip
+    assert [s["rejected"] for s in steps] == [0, 0, 0, 1, 0, 1, 0, 0, 0]
+    assert summary.status == "ok"
+    assert summary.rejected_steps == 2
+    assert summary.steps == 9
+    assert structure.state["steps"] == 9  # a discard leaves the state unchanged
+
+
+def test_failure_at_the_smallest_step_ends_the_run_with_a_summary():
+    structure = FakeStructure(discard=lambda t, dt: t >= 2.0)
+    recorder = ListRecorder()
+    summary = run_coupled(make_scene(), structure, FakeFluid(), recorder)
+    assert summary.status == "failed"
+    assert summary.steps == 2
+    assert summary.rejected_steps == 4  # dt 1, 1/2, 1/4, 1/8
+    assert summary.final_time == 2.0
+    assert "t = 2.0" in summary.message and "dt = 0.125" in summary.message
+    assert "fake discard" in summary.message
+    assert recorder.calls[-1] == ("close", summary)
+    assert structure.calls[-1] == ("terminate",)
+
+
+def test_fluid_error_is_rejected_and_retried_with_half_the_step():
+    fluid = FakeFluid(error=lambda t, dt: dt > 0.5)
+    recorder = ListRecorder()
+    structure = FakeStructure()
+    summary = run_coupled(make_scene(run={"t_end": 2.0}), structure, fluid, recorder)
+    assert summary.status == "ok"
+    assert [s["dt"] for s in recorder.steps] == [0.5, 0.5, 0.5, 0.5]
+    # rejected at t = 0 and after each growth at t = 1
+    assert summary.rejected_steps == 2
+    assert structure.state["steps"] == 4  # rolled back after each rejected attempt
+
+
+def test_coupling_that_does_not_converge_is_reported():
+    # B C = 3: the plain iteration diverges, relaxation 0.5 gives a factor of -0.5 and
+    # needs more than 3 iterations
+    scene = make_scene(coupling={"max_iterations": 3}, run={"max_halvings": 1})
+    summary = run_coupled(scene, FakeStructure(compliance=3.0), FakeFluid())
+    assert summary.status == "failed"
+    assert "coupling not converged in 3 iterations" in summary.message
+
+
+@pytest.mark.parametrize("acceleration", ["constant", "aitken", "iqn-ils"])
+def test_coupled_steps_reach_the_known_fixed_point(acceleration):
+    compliance = np.linspace(0.2, 0.9, 2 * N_NODES).reshape(N_NODES, 2)
+    structure, fluid, recorder = FakeStructure(compliance), FakeFluid(), ListRecorder()
+    scene = make_scene(coupling={"acceleration": acceleration}, run={"t_end": 3.0})
+    summary = run_coupled(scene, structure, fluid, recorder)
+    assert summary.status == "ok"
+    schedule = timeloop.InflowSchedule(scene["inflow"], scene["geometry"], 1.0)
+    for step in recorder.steps:
+        flux = schedule.flux(step["time"] - step["dt"], step["dt"])
+        exact = flux * fluid.pattern / (1 + compliance)
+        assert np.allclose(step["traction"], exact, rtol=1e-9, atol=1e-12)
+        # the committed interface is the structure's answer to the recorded traction
+        assert np.array_equal(step["X"], structure.reference + compliance * step["traction"])
+        assert step["residual"] <= 1e-10
+        assert step["newton_iterations"] == 2 * step["coupling_iterations"]
+        assert step["flux_mismatch"] == 1e-3
+    # one set_state per extra coupling iteration, one get_state per step
+    total = sum(step["coupling_iterations"] for step in recorder.steps)
+    assert structure.calls.count(("set_state",)) == total - summary.steps
+    assert structure.calls.count(("get_state",)) == summary.steps
+    assert summary.mean_coupling_iterations == total / summary.steps
+
+
+def test_iqn_ils_needs_fewer_iterations_than_aitken_and_constant():
+    compliance = np.linspace(0.2, 1.6, 2 * N_NODES).reshape(N_NODES, 2)  # B C up to 1.6
+    means = {}
+    for acceleration in ("constant", "aitken", "iqn-ils"):
+        scene = make_scene(coupling={"acceleration": acceleration}, run={"t_end": 8.0, "dt": 0.5})
+        summary = run_coupled(scene, FakeStructure(compliance), FakeFluid())
+        assert summary.status == "ok"
+        means[acceleration] = summary.mean_coupling_iterations
+    assert means["iqn-ils"] < means["aitken"] < means["constant"]
+    assert means["iqn-ils"] <= 4
+
+
+def test_recorder_calls_in_order_with_checkpoints_and_progress():
+    recorder, reports = ListRecorder(), []
+    scene = make_scene(run={"t_end": 5.0}, output={"checkpoint_every": 2})
+    summary = run_coupled(scene, FakeStructure(), FakeFluid(), recorder, reports.append)
+    kinds = [call[0] if call[0] != "checkpoint" else ("checkpoint", call[1])
+             for call in recorder.calls]  # fmt: skip
+    assert kinds == [
+        "initial", "step", "step", ("checkpoint", 2), "step", "step", ("checkpoint", 4),
+        "step", "close",
+    ]  # fmt: skip
+    initial, caps = recorder.calls[0][1], recorder.calls[0][2]
+    assert initial["volume"] == 1.0
+    assert caps["structure"]["can_get_set_state"] and caps["fluid"]["model"] == "fake"
+    checkpoint = recorder.calls[3]
+    assert checkpoint[2] == 2.0
+    assert set(checkpoint[3]) == {"structure", "fluid"}
+    assert pickle.loads(checkpoint[3]["structure"])["steps"] == 2
+    step = recorder.steps[0]
+    assert set(step) == {
+        "step", "time", "dt", "X", "U", "traction", "pressure", "volume", "target_volume",
+        "coupling_iterations", "newton_iterations", "residual", "rejected", "wall_time",
+        "dofs", "flux_mismatch",
+    }  # fmt: skip
+    assert [s["step"] for s in recorder.steps] == [1, 2, 3, 4, 5]
+    assert recorder.calls[-1][1] is summary
+    assert [r["step"] for r in reports] == [1, 2, 3, 4, 5]
+    assert set(reports[0]) == {"time", "dt", "t_end", "coupling_iterations", "volume_error", "step"}
+    assert reports[-1]["time"] == 5.0 and reports[-1]["t_end"] == 5.0
+    assert reports[-1]["volume_error"] == 0.0
+
+
+def test_target_volume_and_flux_come_from_the_inflow_schedule():
+    structure, fluid, recorder = FakeStructure(), FakeFluid(), ListRecorder()
+    scene = make_scene(run={"t_end": 3.0, "dt": 0.5})
+    run_coupled(scene, structure, fluid, recorder)
+    schedule = timeloop.InflowSchedule(scene["inflow"], scene["geometry"], 1.0)
+    for step in recorder.steps:
+        assert step["target_volume"] == schedule.volume(step["time"])
+    fluxes = {(call[1], call[2]): call[3] for call in fluid.calls if call[0] == "do_step"}
+    for (t, dt), flux in fluxes.items():
+        assert flux == schedule.flux(t, dt)
+    assert recorder.steps[-1]["target_volume"] == pytest.approx(4.0, rel=1e-14)
+
+
+def test_uniform_fluid_makes_one_structure_solve_per_step_with_zero_traction():
+    structure, recorder = FakeStructure(), ListRecorder()
+    traction_seen = []
+    original = structure.do_step
+
+    def spy(t, dt, inputs):
+        traction_seen.append(inputs["traction"].copy())
+        return original(t, dt, inputs)
+
+    structure.do_step = spy
+    summary = run_coupled(make_scene(), structure, None, recorder)
+    assert summary.steps == 4 and summary.mean_coupling_iterations == 1.0
+    assert len(traction_seen) == 4
+    assert all(not np.any(traction) for traction in traction_seen)
+    assert ("get_state",) not in structure.calls and ("set_state",) not in structure.calls
+    assert all(np.isnan(step["flux_mismatch"]) for step in recorder.steps)
+    assert "fluid" not in recorder.calls[0][2]
+
+
+def test_a_structure_that_cannot_roll_back_is_refused_for_coupling():
+    structure, fluid, recorder = FakeStructure(can_get_set_state=False), FakeFluid(), ListRecorder()
+    with pytest.raises(ValueError, match="can_get_set_state = False"):
+        run_coupled(make_scene(), structure, fluid, recorder)
+    assert fluid.calls == []  # never instantiated
+    assert structure.calls[-1] == ("terminate",)
+    closing = recorder.calls[-1]
+    assert closing[0] == "close" and closing[1].status == "failed"
+    assert "can_get_set_state" in closing[1].message
+    # without a fluid there is no iteration, so no rollback is needed
+    assert run_coupled(make_scene(), FakeStructure(can_get_set_state=False), None).status == "ok"
+
+
+def test_components_are_terminated_after_an_exception():
+    structure, fluid = FakeStructure(), FakeFluid()
+
+    def broken(t, dt, inputs):
+        raise RuntimeError("node died")
+
+    fluid.do_step = broken
+    with pytest.raises(RuntimeError, match="node died"):
+        run_coupled(make_scene(), structure, fluid)
+    assert fluid.calls[-1] == ("terminate",) and structure.calls[-1] == ("terminate",)
+
+
+class SerializingProxy:
+    """Every argument and result goes through pickle, as through a transport."""
+
+    def __init__(self, component):
+        self.component = component
+
+    def __getattr__(self, name):
+        method = getattr(self.component, name)
+
+        def call(*args):
+            result = method(*pickle.loads(pickle.dumps(args)))
+            return pickle.loads(pickle.dumps(result))
+
+        return call
+
+
+def test_results_are_bit_identical_through_a_serializing_proxy():
+    compliance = np.linspace(0.2, 1.4, 2 * N_NODES).reshape(N_NODES, 2)
+    scene = make_scene(coupling={"acceleration": "iqn-ils"}, run={"t_end": 6.0, "dt": 0.5})
+    direct, proxied = ListRecorder(), ListRecorder()
+    run_coupled(scene, FakeStructure(compliance), FakeFluid(), direct)
+    run_coupled(
+        scene, SerializingProxy(FakeStructure(compliance)), SerializingProxy(FakeFluid()), proxied
+    )
+    assert len(direct.steps) == len(proxied.steps) == 12
+    for a, b in zip(direct.steps, proxied.steps, strict=True):
+        for key in ("X", "U", "traction", "dofs"):
+            assert np.array_equal(a[key], b[key])
+        assert a["coupling_iterations"] == b["coupling_iterations"]
+        assert a["residual"] == b["residual"]
+
+
+def test_run_summary_fields():
+    summary = run_coupled(make_scene(), FakeStructure(), FakeFluid())
+    assert isinstance(summary, RunSummary)
+    assert summary.status == "ok" and summary.message == ""
+    assert summary.final_volume == pytest.approx(4.0) == summary.target_volume
+    assert summary.wall_time > 0
+
+
+def test_a_loaded_scene_and_the_hdf5_writer_work_with_the_time_loop(tmp_path):
+    h5py = pytest.importorskip("h5py")
+    from coordinator.results import ResultWriter
+    from coordinator.scene import load_scene
+
+    scene = load_scene(
+        None, ["run.t_end=2.2", "fluid.model=potential", "output.checkpoint_every=2"]
+    )
+    writer = ResultWriter(tmp_path / "run.h5", scene)
+    summary = run_coupled(scene, FakeStructure(), FakeFluid(), writer)
+    assert summary.status == "ok" and summary.steps == 5  # 2.2 / 0.44
+    assert summary.final_time == 2.2
+    with h5py.File(tmp_path / "run.h5", "r") as h5:
+        assert h5["steps/time"].shape == (5,)
+        assert h5["steps/traction"].shape == (5, N_NODES, 2)
+        assert sorted(h5["checkpoints"]) == ["2", "4"]

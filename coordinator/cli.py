@@ -161,6 +161,9 @@ def _run(args: argparse.Namespace) -> int:
         writer.fail(f"{type(error).__name__}: {error}")
         if args.traceback:
             raise
+        if _interrupted(error):
+            # Ctrl-C, then a clean-up error (e.g. a node that went away meanwhile)
+            raise KeyboardInterrupt from error
         # a node's failure carries its output tail on further lines: one line here,
         # the whole text with --traceback
         first, *more = str(error).splitlines() or [""]
@@ -173,6 +176,15 @@ def _run(args: argparse.Namespace) -> int:
     writer.close(summary)
     _print_summary(summary, out)
     return EXIT_OK if summary.status == "ok" else EXIT_FAILED
+
+
+def _interrupted(error: BaseException) -> bool:
+    """Whether ``error`` was raised while handling a KeyboardInterrupt."""
+    while error is not None:
+        if isinstance(error, KeyboardInterrupt):
+            return True
+        error = error.__context__
+    return False
 
 
 def _run_components(scene: Any, in_process: bool, writer: Any, progress: Any) -> Any:

@@ -13,15 +13,24 @@ from coordinator.results import ResultWriter, read_results
 from coordinator.scene import shipped_scenes, to_toml
 
 TINY_RUN = [
-    "--set", "fluid.model=uniform",
-    "--set", "geometry.kind=arc",
-    "--set", "geometry.elements=8",
-    "--set", "run.dt=0.5",
-    "--set", "run.t_end=2.0",
-    "--set", "inflow.t1=1.0",
-    "--set", "inflow.t2=1.0",
-    "--set", "inflow.final_volume=3.3",
-    "--set", "output.checkpoint_every=2",
+    "--set",
+    "fluid.model=uniform",
+    "--set",
+    "geometry.kind=arc",
+    "--set",
+    "geometry.elements=8",
+    "--set",
+    "run.dt=0.5",
+    "--set",
+    "run.t_end=2.0",
+    "--set",
+    "inflow.t1=1.0",
+    "--set",
+    "inflow.t2=1.0",
+    "--set",
+    "inflow.final_volume=3.3",
+    "--set",
+    "output.checkpoint_every=2",
 ]
 
 
@@ -90,16 +99,24 @@ def test_an_existing_results_file_is_not_replaced(capsys, tmp_path):
 def test_info_summarises_a_results_file(capsys, tmp_path):
     path = tmp_path / "run.h5"
     text = to_toml(
-        {"geometry": {"kind": "pancake", "elements": 4}, "structure": {"model": "string"},
-         "fluid": {"model": "uniform"}}
+        {
+            "geometry": {"kind": "pancake", "elements": 4},
+            "structure": {"model": "string"},
+            "fluid": {"model": "uniform"},
+        }
     )
     scene = SimpleNamespace(text=text, sections={})
     writer = ResultWriter(path, scene, fields=["volume", "target_volume"])
     writer.record_initial({"X": np.zeros((5, 2))}, {})
     for step in (1, 2):
         writer.record_step(
-            {"step": step, "time": 0.5 * step, "dt": 0.5, "volume": 1.0 + step,
-             "target_volume": 1.0 + step}
+            {
+                "step": step,
+                "time": 0.5 * step,
+                "dt": 0.5,
+                "volume": 1.0 + step,
+                "target_volume": 1.0 + step,
+            }
         )
     writer.close({"status": "ok", "message": "", "wall_time": 0.25})
     code, out, err = run_cli(capsys, "info", str(path))
@@ -138,9 +155,7 @@ def test_run_in_process_writes_a_results_file(capsys, tmp_path):
     assert results.steps["X"].shape == (n_steps, 9, 2)
     assert results.steps["dofs"].shape == (n_steps, 9, 4)
     assert results.initial["X"].shape == (9, 2)
-    np.testing.assert_allclose(
-        results.steps["volume"], results.steps["target_volume"], rtol=1e-8
-    )
+    np.testing.assert_allclose(results.steps["volume"], results.steps["target_volume"], rtol=1e-8)
     assert (results.steps["traction"] == 0).all()
     assert (results.steps["coupling_iterations"] == 1).all()
     assert results.checkpoints, "checkpoint_every = 2 over >= 4 steps gives checkpoints"
@@ -148,7 +163,13 @@ def test_run_in_process_writes_a_results_file(capsys, tmp_path):
     code, _, err = run_cli(capsys, "run", "--in-process", "--out", str(out_file), *TINY_RUN)
     assert code == cli.EXIT_BAD_INPUT and "exists" in err
     code, _, _ = run_cli(
-        capsys, "run", "--in-process", "--quiet", "--overwrite", "--out", str(out_file),
+        capsys,
+        "run",
+        "--in-process",
+        "--quiet",
+        "--overwrite",
+        "--out",
+        str(out_file),
         *TINY_RUN,
     )
     assert code == 0
@@ -159,17 +180,30 @@ def _fake_run_components(summary_status=None, error=None):
 
     def run_components(scene, in_process, writer, progress):
         writer.record_initial({"X": np.zeros((3, 2))}, {})
-        writer.record_step({name: 0.0 for name in writer.fields} | {"X": np.zeros((3, 2)),
-                            "U": np.zeros((3, 2)), "traction": np.zeros((3, 2)),
-                            "dofs": np.zeros((3, 4)), "step": 1})
+        writer.record_step(
+            {name: 0.0 for name in writer.fields}
+            | {
+                "X": np.zeros((3, 2)),
+                "U": np.zeros((3, 2)),
+                "traction": np.zeros((3, 2)),
+                "dofs": np.zeros((3, 4)),
+                "step": 1,
+            }
+        )
         if error is not None:
             raise error
         from coordinator.timeloop import RunSummary
 
         summary = RunSummary(
-            status=summary_status, message="step at t = 0.5 failed: structure discard",
-            steps=1, rejected_steps=11, mean_coupling_iterations=1.0, wall_time=0.1,
-            final_time=0.5, final_volume=1.0, target_volume=1.1,
+            status=summary_status,
+            message="step at t = 0.5 failed: structure discard",
+            steps=1,
+            rejected_steps=11,
+            mean_coupling_iterations=1.0,
+            wall_time=0.1,
+            final_time=0.5,
+            final_volume=1.0,
+            target_volume=1.1,
         )
         writer.close(summary)
         return summary
@@ -181,14 +215,19 @@ def _fake_run_components(summary_status=None, error=None):
     ("fake", "message"),
     [
         (_fake_run_components("failed"), "run failed: step at t = 0.5 failed"),
-        (_fake_run_components(error=RuntimeError("fluid node died")),
-         "run aborted: RuntimeError: fluid node died"),
-        (_fake_run_components(error=RuntimeError("fluid node exited\nits output ends:\nboom")),
-         "run aborted: RuntimeError: fluid node exited [...; --traceback shows all]"),
+        (
+            _fake_run_components(error=RuntimeError("fluid node died")),
+            "run aborted: RuntimeError: fluid node died",
+        ),
+        (
+            _fake_run_components(error=RuntimeError("fluid node exited\nits output ends:\nboom")),
+            "run aborted: RuntimeError: fluid node exited [...; --traceback shows all]",
+        ),
     ],
 )
-def test_a_failed_run_exits_non_zero_and_keeps_its_file(capsys, tmp_path, monkeypatch,
-                                                         fake, message):
+def test_a_failed_run_exits_non_zero_and_keeps_its_file(
+    capsys, tmp_path, monkeypatch, fake, message
+):
     pytest.importorskip("fluid_node.models")
     pytest.importorskip("coordinator.timeloop")
     monkeypatch.setattr(cli, "_run_components", fake)
@@ -201,19 +240,54 @@ def test_a_failed_run_exits_non_zero_and_keeps_its_file(capsys, tmp_path, monkey
     assert results.n_steps == 1
 
 
+def test_ctrl_c_then_a_clean_up_error_is_an_interruption(capsys, tmp_path, monkeypatch):
+    pytest.importorskip("fluid_node.models")
+
+    def interrupted_run(scene, in_process, writer, progress):
+        try:
+            raise KeyboardInterrupt
+        finally:
+            raise RuntimeError("structure node is gone")  # noqa: B012 - what a finally does
+
+    monkeypatch.setattr(cli, "_run_components", interrupted_run)
+    out_file = tmp_path / "int.h5"
+    code, _, err = run_cli(capsys, "run", "pancake-uniform", "--quiet", "--out", str(out_file))
+    assert code == cli.EXIT_INTERRUPTED
+    assert err == "inflatables: interrupted\n"
+    assert read_results(out_file).status == "failed"
+
+
 def test_node_delegates_to_the_node_main(monkeypatch):
     calls = []
     module = type(sys)("structure_node.node")
     module.main = lambda argv: calls.append(argv) or 0
     monkeypatch.setitem(sys.modules, "structure_node.node", module)
     code = cli.main(
-        ["node", "structure", "--run-id", "abc", "--connect", "tcp/10.0.0.2:7447",
-         "--listen", "tcp/0.0.0.0:7448", "--connect", "tcp/10.0.0.3:7447"]
+        [
+            "node",
+            "structure",
+            "--run-id",
+            "abc",
+            "--connect",
+            "tcp/10.0.0.2:7447",
+            "--listen",
+            "tcp/0.0.0.0:7448",
+            "--connect",
+            "tcp/10.0.0.3:7447",
+        ]
     )
     assert code == 0
     assert calls == [
-        ["--run-id", "abc", "--connect", "tcp/10.0.0.2:7447", "--connect", "tcp/10.0.0.3:7447",
-         "--listen", "tcp/0.0.0.0:7448"]
+        [
+            "--run-id",
+            "abc",
+            "--connect",
+            "tcp/10.0.0.2:7447",
+            "--connect",
+            "tcp/10.0.0.3:7447",
+            "--listen",
+            "tcp/0.0.0.0:7448",
+        ]
     ]
 
 
@@ -221,8 +295,16 @@ def test_bar_shows_time_dt_iterations_and_volume_error():
     stream = io.StringIO()
     with ProgressBar(10.0, stream=stream) as bar:
         for step in (1, 2):
-            bar({"time": 2.5 * step, "dt": 2.5, "t_end": 10.0, "coupling_iterations": 3,
-                 "volume_error": 1.5e-9, "step": step})
+            bar(
+                {
+                    "time": 2.5 * step,
+                    "dt": 2.5,
+                    "t_end": 10.0,
+                    "coupling_iterations": 3,
+                    "volume_error": 1.5e-9,
+                    "step": step,
+                }
+            )
     text = stream.getvalue()
     assert "t=5/10" in text
     assert "dt=2.5 it=3 vol.err=1.5e-09" in text
@@ -231,6 +313,14 @@ def test_bar_shows_time_dt_iterations_and_volume_error():
 def test_disabled_bar_prints_nothing():
     stream = io.StringIO()
     with ProgressBar(10.0, enabled=False, stream=stream) as bar:
-        bar({"time": 5.0, "dt": 2.5, "t_end": 10.0, "coupling_iterations": 1,
-             "volume_error": 0.0, "step": 1})
+        bar(
+            {
+                "time": 5.0,
+                "dt": 2.5,
+                "t_end": 10.0,
+                "coupling_iterations": 1,
+                "volume_error": 0.0,
+                "step": 1,
+            }
+        )
     assert stream.getvalue() == ""

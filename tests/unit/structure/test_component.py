@@ -1,0 +1,154 @@
+"""StructureComponent: life cycle, rollback, serialization, validation messages."""
+
+import numpy as np
+import pytest
+
+from structure_node.component import StructureComponent
+
+CONFIG = {"geometry": {"kind": "pancake", "elements": 16, "w": 3.0}, "structure": {}}
+
+
+@pytest.fixture
+def component():
+    structure = StructureComponent()
+    structure.instantiate(CONFIG)
+    return structure
+
+
+def _inputs(n_nodes, volume, scale=0.0):
+    rng = np.random.default_rng(11)
+    return {"traction": scale * rng.standard_normal((n_nodes, 2)), "target_volume": volume}
+
+
+def test_instantiate_and_initialize():
+    structure = StructureComponent()
+    caps = structure.instantiate(CONFIG)
+    assert caps == {"can_get_set_state": True, "n_nodes": 17, "model": "string"}
+    init = structure.initialize(0.0)
+    assert init["X"].shape == init["U"].shape == (17, 2)
+    assert init["dofs"].shape == (17, 4)
+    np.testing.assert_array_equal(init["X"][[0, -1]], init["hinges"])
+    np.testing.assert_array_equal(init["U"], 0.0)
+    assert init["s"][0] == 0.0 and init["s"].shape == (17,)
+    r, w = 1 / 3, 3.0
+    exact = 2 * r * w + np.pi * r**2 - 0.5 * r**2 * (np.pi / 3 - np.sin(np.pi / 3))
+    assert init["volume"] == pytest.approx(exact, rel=1e-2)
+
+
+def test_step_outputs_and_velocity(component):
+    init = component.initialize(0.0)
+    out = component.do_step(0.0, 0.5, _inputs(17, init["volume"] * 1.01, 1e-3))
+    assert out["status"] == "ok" and out["message"] == ""
+    assert out["volume"] == pytest.approx(init["volume"] * 1.01, rel=1e-12)
+    np.testing.assert_allclose(out["U"], (out["X"] - init["X"]) / 0.5, atol=1e-14)
+    np.testing.assert_array_equal(out["X"][[0, -1]], init["hinges"])
+    assert out["newton_iterations"] >= 1 and np.isfinite(out["pressure"])
+
+
+def test_rollback_redo_is_bit_identical(component):
+    init = component.initialize(0.0)
+    inputs = _inputs(17, init["volume"] * 1.02, 1e-3)
+    component.do_step(0.0, 0.5, inputs)
+    token = component.get_state()
+    first = component.do_step(0.5, 0.5, inputs)
+    after_first = component.get_state()
+    component.set_state(token)
+    second = component.do_step(0.5, 0.5, inputs)
+    for key in ("X", "U", "dofs"):
+        np.testing.assert_array_equal(first[key], second[key])
+    assert first["pressure"] == second["pressure"]
+    assert first["newton_iterations"] == second["newton_iterations"]
+    np.testing.assert_array_equal(component.get_state().velocity, after_first.velocity)
+    # the token is a copy: stepping did not change it
+    component.set_state(token)
+    assert component.get_state().time == 0.5
+
+
+def test_serialize_round_trip(component):
+    init = component.initialize(0.0)
+    inputs = _inputs(17, init["volume"] * 1.02)
+    component.do_step(0.0, 0.5, inputs)
+    data = component.serialize_state()
+    assert isinstance(data, bytes)
+    reference = component.do_step(0.5, 0.5, inputs)
+    other = StructureComponent()
+    other.instantiate(CONFIG)
+    other.deserialize_state(data)
+    again = other.do_step(0.5, 0.5, inputs)
+    np.testing.assert_array_equal(reference["dofs"], again["dofs"])
+    assert reference["pressure"] == again["pressure"]
+    with pytest.raises(ValueError, match="data"):
+        other.deserialize_state(b"not a state")
+
+
+def test_discard_leaves_state_unchanged():
+    structure = StructureComponent()
+    structure.instantiate({**CONFIG, "structure": {"max_newton_iterations": 1}})
+    init = structure.initialize(0.0)
+    before = structure.serialize_state()
+    out = structure.do_step(0.0, 0.5, _inputs(17, init["volume"] * 1.5))
+    assert out["status"] == "discard" and "Newton" in out["message"]
+    assert structure.serialize_state() == before
+    np.testing.assert_array_equal(out["X"], init["X"])
+
+
+@pytest.mark.parametrize("section, key, value, words", [
+    ("structure", "stiffness", 0.0, "structure.stiffness"),
+    ("structure", "stiffness", -1.0, "(0.0, inf)"),
+    ("structure", "bending", -1e-6, "structure.bending"),
+    ("structure", "density", 0.0, "structure.density"),
+    ("structure", "model", "rubber", "string, kirchhoff-love"),
+    ("structure", "quadrature_points", 1, "structure.quadrature_points"),
+    ("structure", "inertia", "yes", "structure.inertia"),
+    ("structure", "stiffnes", 1.0, "'stiffnes'"),
+    ("geometry", "elements", 1, "geometry.elements"),
+    ("geometry", "elements", 8.5, "integer"),
+    ("geometry", "r", 0.0, "geometry.r"),
+    ("geometry", "w", -1.0, "geometry.w"),
+    ("geometry", "grading", -0.5, "geometry.grading"),
+    ("geometry", "kind", "torus", "pancake, arc"),
+    ("geometry", "chord", 2.5, "geometry.chord"),
+    ("geometry", "radius", float("nan"), "geometry.radius"),
+])
+def test_invalid_configuration_names_the_key(section, key, value, words):
+    config = {"geometry": {}, "structure": {}}
+    config[section] = {key: value}
+    with pytest.raises(ValueError) as error:
+        StructureComponent().instantiate(config)
+    assert words in str(error.value)
+
+
+@pytest.mark.parametrize("inputs, words", [
+    ({"traction": np.zeros((16, 2)), "target_volume": 1.0}, "traction: expected shape (17, 2)"),
+    ({"traction": np.full((17, 2), np.nan), "target_volume": 1.0}, "traction: contains"),
+    ({"traction": np.zeros((17, 2)), "target_volume": -1.0}, "target_volume"),
+    ({"traction": np.zeros((17, 2)), "target_volume": float("inf")}, "target_volume"),
+    ({"traction": np.zeros((17, 2))}, "target_volume"),
+    ({"target_volume": 1.0, "flux": 2.0}, "'flux'"),
+])
+def test_invalid_step_inputs_name_the_argument(component, inputs, words):
+    component.initialize(0.0)
+    with pytest.raises(ValueError) as error:
+        component.do_step(0.0, 0.5, inputs)
+    assert words in str(error.value)
+
+
+def test_invalid_step_size_and_time(component):
+    init = component.initialize(0.0)
+    with pytest.raises(ValueError, match="dt"):
+        component.do_step(0.0, 0.0, _inputs(17, init["volume"]))
+    with pytest.raises(ValueError, match="t = 1.0"):
+        component.do_step(1.0, 0.5, _inputs(17, init["volume"]))
+
+
+def test_calls_out_of_order():
+    structure = StructureComponent()
+    with pytest.raises(RuntimeError, match="instantiate"):
+        structure.initialize(0.0)
+    structure.instantiate(CONFIG)
+    with pytest.raises(RuntimeError, match="initialize"):
+        structure.get_state()
+    structure.initialize(0.0)
+    structure.terminate()
+    with pytest.raises(RuntimeError):
+        structure.get_state()

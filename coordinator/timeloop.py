@@ -46,7 +46,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
@@ -102,6 +102,8 @@ class RunSummary:
         Seconds for the whole run, set-up and termination excluded.
     final_time, final_volume, target_volume : float
         Time, enclosed volume and target volume of the last accepted state.
+    rejections : list of dict
+        Every rejected attempt, in order: {"time", "dt", "reason"}.
     """
 
     status: str
@@ -113,6 +115,7 @@ class RunSummary:
     final_time: float
     final_volume: float
     target_volume: float
+    rejections: list[dict] = field(default_factory=list)
 
 
 class StepClock:
@@ -301,6 +304,7 @@ class _CoupledRun:
         self.total_coupling_iterations = 0
         self.volume = math.nan
         self.target_volume = math.nan
+        self.rejections: list[dict] = []
 
     def terminate(self) -> None:
         """Terminate every component that was instantiated (fluid first)."""
@@ -324,6 +328,7 @@ class _CoupledRun:
             final_time=self.clock.time(self.clock.ticks),
             final_volume=self.volume,
             target_volume=self.target_volume,
+            rejections=list(self.rejections),
         )
 
     def _instantiate(self) -> dict:
@@ -389,19 +394,26 @@ class _CoupledRun:
             if attempt.outcome == "reject":
                 self.rejected_steps += 1
                 rejected_here += 1
+                self.rejections.append({"time": t, "dt": dt, "reason": attempt.reason})
                 if not clock.halve():
-                    return self.summary(
-                        started,
-                        "failed",
-                        f"step at t = {t!r} failed with the smallest step dt = {dt!r} "
-                        f"(after {rejected_here} attempts): {attempt.reason}",
-                    )
+                    return self.summary(started, "failed", self._failure(rejected_here))
                 continue
             clock.accept()
             self._commit(attempt, t, dt, target_volume, rejected_here, step_started)
             rejected_here = 0
             step_started = time.perf_counter()
         return self.summary(started, "ok", "")
+
+    def _failure(self, attempts: int) -> str:
+        """Why the step failed: its last rejection and, if it differs, its first."""
+        first, last = self.rejections[-attempts], self.rejections[-1]
+        message = (
+            f"step at t = {last['time']!r} failed with the smallest step dt = "
+            f"{last['dt']!r} (after {attempts} attempts): {last['reason']}"
+        )
+        if first["reason"] != last["reason"]:
+            message += f"; first rejection (dt = {first['dt']!r}): {first['reason']}"
+        return message
 
     def _uniform_step(self, t: float, dt: float, target_volume: float) -> _Attempt:
         out = self.structure.do_step(

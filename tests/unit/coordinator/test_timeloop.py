@@ -218,6 +218,7 @@ def test_rejected_steps_are_halved_and_grow_back():
     assert [s["rejected"] for s in steps] == [0, 0, 0, 1, 0, 1, 0, 0, 0]
     assert summary.status == "ok"
     assert summary.rejected_steps == 2
+    assert [(r["time"], r["dt"]) for r in summary.rejections] == [(3.0, 1.0), (4.0, 1.0)]
     assert summary.steps == 9
     assert structure.state["steps"] == 9  # a discard leaves the state unchanged
 
@@ -231,7 +232,11 @@ def test_failure_at_the_smallest_step_ends_the_run_with_a_summary():
     assert summary.rejected_steps == 4  # dt 1, 1/2, 1/4, 1/8
     assert summary.final_time == 2.0
     assert "t = 2.0" in summary.message and "dt = 0.125" in summary.message
-    assert "fake discard" in summary.message
+    assert "fake discard at dt 0.125" in summary.message
+    assert "first rejection (dt = 1.0): structure discard" in summary.message
+    assert [(r["time"], r["dt"]) for r in summary.rejections] == [
+        (2.0, 1.0), (2.0, 0.5), (2.0, 0.25), (2.0, 0.125)
+    ]  # fmt: skip
     assert recorder.calls[-1] == ("close", summary)
     assert structure.calls[-1] == ("terminate",)
 

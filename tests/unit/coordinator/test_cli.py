@@ -324,3 +324,43 @@ def test_disabled_bar_prints_nothing():
             }
         )
     assert stream.getvalue() == ""
+
+
+def _processes_mentioning(text):
+    """Pids of live processes whose command line contains ``text``."""
+    from pathlib import Path
+
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                if text.encode() in (entry / "cmdline").read_bytes():
+                    pids.append(int(entry.name))
+            except OSError:
+                continue
+    return pids
+
+
+@pytest.mark.integration
+def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypatch):
+    pytest.importorskip("coordinator.launcher")
+    import coordinator.launcher
+
+    run_id = "clitest" + coordinator.launcher.new_run_id()[:5]
+    monkeypatch.setattr(coordinator.launcher, "new_run_id", lambda: run_id)
+    three = tmp_path / "three.h5"
+    code, out, err = run_cli(capsys, "run", "--quiet", "--out", str(three), *TINY_RUN)
+    assert code == 0, err
+    assert _processes_mentioning(run_id) == []
+    in_process = tmp_path / "in.h5"
+    code, _, err = run_cli(capsys, "run", "--in-process", "--quiet", "--out", str(in_process),
+                           *TINY_RUN)
+    assert code == 0, err
+    remote, local = read_results(three), read_results(in_process)
+    assert remote.n_steps == local.n_steps > 0
+    for name, values in local.steps.items():
+        if name != "wall_time":
+            np.testing.assert_array_equal(remote.steps[name], values, err_msg=name)
+    assert remote.checkpoints.keys() == local.checkpoints.keys()
+    for step, checkpoint in local.checkpoints.items():
+        assert remote.checkpoints[step]["states"] == checkpoint["states"]

@@ -381,7 +381,7 @@ def serve_component(
     component : object
         Any object with the component API (DESIGN 3.3).
     stop : threading.Event, optional
-        Serving also ends when this event is set (checked at least every 0.5 s).
+        Serving also ends when this event is set (checked at least every 0.1 s).
     watch_coordinator : bool
         Also stop when the coordinator's liveliness token of this run, once seen,
         disappears (a node outlives no coordinator).
@@ -412,7 +412,7 @@ def serve_component(
     try:
         while not server.terminated and not (stop is not None and stop.is_set()):
             try:
-                query = work.get(timeout=0.5)
+                query = work.get(timeout=0.1)
             except queue.Empty:
                 continue
             if query is None:
@@ -608,10 +608,15 @@ class RemoteComponent:
                     congestion_control=zenoh.CongestionControl.BLOCK,
                 )
                 answer = None
+                backstop = start + self.timeout + 1.0  # zenoh's own timeout comes first
                 while answer is None:
                     try:
-                        kind, item = replies.get(timeout=self.timeout + 1.0)
+                        # short waits: a signal (Ctrl-C) delivered to another thread is
+                        # handled within 0.1 s rather than at the end of the call
+                        kind, item = replies.get(timeout=0.1)
                     except queue.Empty:
+                        if time.monotonic() < backstop:
+                            continue
                         kind, item = "done", None
                     if kind == "died":
                         raise self._died_error(call)

@@ -131,6 +131,7 @@ def test_unencodable_objects_are_refused() -> None:
         ),
         (encode({"__ndarray__": True, "dtype": "<f8"}), "malformed array message"),
     ],
+    ids=["garbage", "short-bytes", "object-dtype", "missing-keys"],
 )
 def test_malformed_payloads_raise_protocol_error(payload: bytes, match: str) -> None:
     with pytest.raises(ProtocolError, match=match):
@@ -254,6 +255,7 @@ def test_unknown_call_gets_a_clear_error_reply(served) -> None:
             r"do_step takes the arguments \['t', 'dt', 'inputs'\], got \['t'\]",
         ),
     ],
+    ids=["garbage", "not-a-map", "missing-arguments"],
 )
 def test_malformed_requests_get_error_replies(served, payload, error_type, match) -> None:
     proxy = served().proxy

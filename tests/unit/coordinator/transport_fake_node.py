@@ -1,6 +1,6 @@
 """A small fake component and its node, to test the transport without the numerics.
 
-Run as a node: ``python transport_fake_node.py --run-id ID --connect ENDPOINT``.
+Run as a node: ``python transport_fake_node.py NAME --run-id ID --connect ENDPOINT``.
 """
 
 from __future__ import annotations
@@ -61,12 +61,12 @@ class FakeComponent:
         self.config = None
 
 
-def command() -> list[str]:
-    """argv prefix that starts this fake node (for ``launch_nodes(commands=...)``)."""
-    return [sys.executable, os.path.abspath(__file__)]
+def command(name: str = "fake") -> list[str]:
+    """argv prefix that starts this fake node serving as ``name`` (for ``commands=``)."""
+    return [sys.executable, os.path.abspath(__file__), name]
 
 
 if __name__ == "__main__":
     from coordinator.protocol import node_main
 
-    raise SystemExit(node_main("fake", FakeComponent))
+    raise SystemExit(node_main(sys.argv[1], FakeComponent, sys.argv[2:]))

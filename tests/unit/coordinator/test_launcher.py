@@ -1,0 +1,245 @@
+"""Launcher and node processes: start, liveliness, dead and hung nodes, clean-up.
+
+Every test starts real node processes serving the fake component of
+``transport_fake_node.py`` under its own fresh run id, so two test sessions can run at
+once; after each test no process of its runs may be left (checked in /proc).
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import transport_fake_node
+
+from coordinator import protocol
+from coordinator.launcher import NodeStartError, launch_nodes, new_run_id, socket_path
+from coordinator.protocol import NodeDied, NodeTimeout, RemoteComponent
+
+FAKE = {"fake": transport_fake_node.command()}
+
+
+def processes_of(run_id: str) -> list[int]:
+    """Pids of the live processes whose command line holds ``run_id``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if run_id.encode() in cmdline and state != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+@pytest.fixture
+def run_ids():
+    """Fresh run ids for a test; afterwards none of them has a process or socket left."""
+    made: list[str] = []
+
+    def make() -> str:
+        made.append(new_run_id())
+        return made[-1]
+
+    yield make
+    for run_id in made:
+        assert processes_of(run_id) == [], f"processes of run {run_id} left behind"
+        assert not socket_path(run_id).exists()
+        assert not Path(f"{socket_path(run_id)}.lock").exists()
+
+
+def test_run_ids_are_fresh_and_key_safe() -> None:
+    ids = {new_run_id() for _ in range(100)}
+    assert len(ids) == 100
+    for run_id in ids:
+        protocol.call_key(run_id, "fluid", "do_step")
+
+
+def test_launch_serve_and_stop(run_ids) -> None:
+    run_id = run_ids()
+    with launch_nodes(run_id, ["fake"], commands=FAKE) as nodes:
+        assert [p.name for p in nodes.processes] == ["fake"]
+        assert nodes.endpoint == f"unixsock-stream/{socket_path(run_id)}"
+        assert processes_of(run_id) == [nodes.processes[0].pid]
+        caps = nodes["fake"].instantiate({"a": 1})
+        assert caps["pid"] == nodes.processes[0].pid
+        X = np.random.default_rng(3).random((17, 2))
+        out = nodes["fake"].do_step(0.0, 0.44, {"X": X})
+        assert out["echo"]["X"].tobytes() == X.tobytes()
+        assert nodes.messages_sent() == {"fake": 2}
+        nodes["fake"].terminate()
+        # after terminate the node leaves on its own, with status 0
+        assert nodes.processes[0].popen.wait(5.0) == 0
+
+
+def test_processes_are_stopped_after_an_exception(run_ids) -> None:
+    run_id = run_ids()
+    with pytest.raises(RuntimeError, match="failing run"):
+        with launch_nodes(run_id, ["fake"], commands=FAKE) as nodes:
+            pid = nodes.processes[0].pid
+            raise RuntimeError("failing run")
+    with pytest.raises(ProcessLookupError):
+        os.kill(pid, 0)
+
+
+def test_processes_are_stopped_after_keyboard_interrupt_in_a_hung_call(run_ids) -> None:
+    run_id = run_ids()
+    start = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        with launch_nodes(
+            run_id,
+            ["fake", "other"],
+            commands={**FAKE, "other": transport_fake_node.command("other")},
+            grace=1.0,
+        ) as nodes:
+            assert len(nodes.processes) == 2
+            threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT)).start()  # Ctrl-C
+            nodes["fake"].do_step(0.0, 1.0, {"sleep": 30.0})
+    assert time.monotonic() - start < 5.0
+
+
+def test_node_that_exits_early_is_reported_with_its_output(run_ids) -> None:
+    run_id = run_ids()
+    broken = [
+        sys.executable,
+        "-c",
+        "import sys; sys.stderr.write('boom: no component'); sys.exit(3)",
+    ]
+    with pytest.raises(NodeStartError, match="exited with status 3") as caught:
+        with launch_nodes(run_id, ["fake"], commands={"fake": broken}):
+            pytest.fail("must not get here")
+    assert "boom: no component" in str(caught.value)
+
+
+def test_node_that_never_comes_alive_times_out(run_ids) -> None:
+    run_id = run_ids()
+    silent = [
+        sys.executable,
+        "-c",
+        "import time; print('waiting', flush=True); time.sleep(60)",
+        "--",
+    ]
+    with pytest.raises(NodeStartError, match=r"did not come alive within 0.5 s(.|\n)*waiting"):
+        with launch_nodes(run_id, ["fake"], commands={"fake": silent}, timeout=0.5, grace=0.5):
+            pytest.fail("must not get here")
+
+
+def test_killed_node_raises_node_died_at_once(run_ids) -> None:
+    run_id = run_ids()
+    with launch_nodes(run_id, ["fake"], commands=FAKE, call_timeout=30.0) as nodes:
+        fake = nodes["fake"]
+        pid = nodes.processes[0].pid
+        threading.Timer(0.3, os.kill, (pid, signal.SIGKILL)).start()
+        start = time.monotonic()
+        with pytest.raises(NodeDied, match="liveliness token disappeared"):
+            fake.do_step(0.0, 1.0, {"sleep": 20.0})
+        assert time.monotonic() - start < 2.0  # the timeout is 30 s
+        start = time.monotonic()
+        with pytest.raises(NodeDied):
+            fake.initialize(0.0)
+        assert time.monotonic() - start < 0.1
+
+
+def test_hung_node_times_out_and_is_still_stopped(run_ids) -> None:
+    run_id = run_ids()
+    with launch_nodes(run_id, ["fake"], commands=FAKE, call_timeout=0.5) as nodes:
+        start = time.monotonic()
+        with pytest.raises(NodeTimeout, match="no answer within 0.5 s"):
+            nodes["fake"].do_step(0.0, 1.0, {"sleep": 30.0})
+        assert time.monotonic() - start < 1.5
+        stop = time.monotonic()
+    # SIGTERM interrupts the hung call: no need to wait for the SIGKILL grace period
+    assert time.monotonic() - stop < 2.0
+    assert nodes.processes[0].popen.returncode == 0
+
+
+def test_node_leaves_when_the_coordinator_disappears(run_ids) -> None:
+    run_id = run_ids()
+    endpoint = f"unixsock-stream/{socket_path(run_id)}"
+    session = protocol.open_session(listen=[endpoint])
+    token = session.liveliness().declare_token(protocol.alive_key(run_id, protocol.COORDINATOR))
+    node = subprocess.Popen([*FAKE["fake"], "--run-id", run_id, "--connect", endpoint])
+    try:
+        proxy = RemoteComponent(session, run_id, "fake")
+        assert proxy.wait_alive(10.0)
+        token.undeclare()
+        assert node.wait(5.0) == 0
+        proxy.close()
+    finally:
+        if node.poll() is None:
+            node.kill()
+            node.wait()
+        session.close()
+        for leftover in (socket_path(run_id), Path(f"{socket_path(run_id)}.lock")):
+            leftover.unlink(missing_ok=True)
+
+
+def test_runs_on_one_network_do_not_see_each_other(run_ids) -> None:
+    """A node of run B on run A's socket answers only run B's calls, and vice versa."""
+    run_a, run_b = run_ids(), run_ids()
+    with launch_nodes(run_a, ["fake"], commands=FAKE) as nodes:
+        intruder = subprocess.Popen([*FAKE["fake"], "--run-id", run_b, "--connect", nodes.endpoint])
+        try:
+            proxy_b = RemoteComponent(nodes.session, run_b, "fake", timeout=5.0)
+            assert proxy_b.wait_alive(10.0)
+            pid_a = nodes["fake"].instantiate({})["pid"]
+            assert proxy_b.instantiate({})["pid"] == intruder.pid != pid_a
+            for step in range(3):
+                assert nodes["fake"].do_step(step, 1.0, {})["pid"] == pid_a
+            assert proxy_b.do_step(0.0, 1.0, {})["count"] == 1
+            assert nodes["fake"].do_step(3.0, 1.0, {})["count"] == 4
+            assert protocol.messages_sent(run_a) == {"fake": 5}
+            assert protocol.messages_sent(run_b) == {"fake": 2}
+            proxy_b.close()
+        finally:
+            intruder.terminate()
+            intruder.wait(5.0)
+
+
+def test_two_concurrent_launches(run_ids) -> None:
+    run_a, run_b = run_ids(), run_ids()
+    with (
+        launch_nodes(run_a, ["fake"], commands=FAKE) as a,
+        launch_nodes(run_b, ["fake"], commands=FAKE) as b,
+    ):
+        assert a.endpoint != b.endpoint
+        for step in range(3):
+            a["fake"].do_step(step, 1.0, {})
+        assert b["fake"].do_step(0.0, 1.0, {})["count"] == 1
+        assert a["fake"].do_step(3.0, 1.0, {})["count"] == 4
+
+
+def test_launch_argument_errors(run_ids) -> None:
+    run_id = run_ids()
+    with pytest.raises(ValueError, match="components must be a non-empty list"):
+        with launch_nodes(run_id, []):
+            pass
+    with pytest.raises(ValueError, match="distinct"):
+        with launch_nodes(run_id, ["fluid", "fluid"]):
+            pass
+    with pytest.raises(ValueError, match="run_id"):
+        with launch_nodes("bad/id", ["fluid"]):
+            pass
+    with pytest.raises(ValueError, match="timeout must be > 0"):
+        with launch_nodes(run_id, ["fluid"], timeout=0):
+            pass
+
+
+@pytest.mark.parametrize("module", ["structure_node.node", "fluid_node.node"])
+def test_node_main_command_line(module: str) -> None:
+    missing = subprocess.run([sys.executable, "-m", module], capture_output=True, text=True)
+    assert missing.returncode == 2 and "--run-id" in missing.stderr
+    bad = subprocess.run(
+        [sys.executable, "-m", module, "--run-id", "a/b"], capture_output=True, text=True
+    )
+    assert bad.returncode == 2 and "letters, digits" in bad.stderr

@@ -20,7 +20,10 @@ which is odd in b and tends to +-pi (target just off the panel interior) or 0
 below carries a factor b and vanishes: that is the principal value on the panel
 itself and the exact value at its end points; theta is set to 0 there, and
 0 * log 0 terms are evaluated as 0. No quadrature is used anywhere, so the
-integrals are exact at any distance (thin gaps included).
+integrals are exact at any distance (thin gaps included). A target within
+round-off of a panel's interior gets one of the two one-sided limits (theta = +-pi);
+collocation nodes never sit there: their own two panels are given exact local
+coordinates (``target_index``), every other panel is a finite distance away.
 
 Moments used (A_m = int u^m / r^2 du, B_m = int u^m / r^4 du):
 

@@ -316,6 +316,8 @@ class RelativeTractionResidual:
     ABSOLUTE_FLOOR = 1e-12
 
     def __init__(self, tolerance: float) -> None:
+        if not 0.0 < tolerance < 1.0:
+            raise ValueError(f"coupling.tolerance = {tolerance!r} is out of range: accepted (0, 1)")
         self.tolerance = float(tolerance)
 
     def relative_residual(

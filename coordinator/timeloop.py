@@ -99,7 +99,8 @@ class RunSummary:
         Coupling iterations (structure solves) per accepted step: the health figure of
         the coupling; 1 for the uniform fluid.
     wall_time : float
-        Seconds for the whole run, set-up and termination excluded.
+        Seconds for the whole run, from instantiate to the last step (terminate
+        excluded).
     final_time, final_volume, target_volume : float
         Time, enclosed volume and target volume of the last accepted state.
     rejections : list of dict
@@ -261,11 +262,7 @@ def run_coupled(
         fluid, or a fluid that can neither roll back nor declares itself stateless.
     """
     started = time.perf_counter()
-    run = scene["run"]
-    clock = StepClock(
-        run["t_end"], run["dt"], run["max_halvings"], run.get("grow_after", 4), run.get("min_dt")
-    )
-    loop = _CoupledRun(scene, structure, fluid, clock, recorder, progress)
+    loop = _CoupledRun(scene, structure, fluid, recorder, progress)
     summary: RunSummary | None = None
     try:
         try:
@@ -284,18 +281,13 @@ def run_coupled(
 class _CoupledRun:
     """State of one run_coupled call (components, schemes, clock, counters)."""
 
-    def __init__(self, scene, structure, fluid, clock, recorder, progress) -> None:
+    def __init__(self, scene, structure, fluid, recorder, progress) -> None:
         self.scene = scene
         self.structure = structure
         self.fluid = fluid
-        self.clock = clock
         self.recorder = recorder
         self.progress = progress
-        self.coupling = scene["coupling"]
-        self.criterion = RelativeTractionResidual(self.coupling["tolerance"])
-        self.max_iterations = int(self.coupling["max_iterations"])
-        self.acceleration = make_acceleration(self.coupling) if fluid is not None else None
-        self.checkpoint_every = int(scene["output"]["checkpoint_every"])
+        self.clock: StepClock | None = None
         self.structure_instantiated = False
         self.fluid_instantiated = False
         self.fluid_rolls_back = False
@@ -325,7 +317,7 @@ class _CoupledRun:
                 self.total_coupling_iterations / self.steps if self.steps else 0.0
             ),
             wall_time=time.perf_counter() - started,
-            final_time=self.clock.time(self.clock.ticks),
+            final_time=self.clock.time(self.clock.ticks) if self.clock else 0.0,
             final_volume=self.volume,
             target_volume=self.target_volume,
             rejections=list(self.rejections),
@@ -359,7 +351,28 @@ class _CoupledRun:
         self.fluid_rolls_back = not stateless
         return caps
 
+    def _configure(self) -> None:
+        """Clock and coupling schemes from the scene (raises ValueError on bad keys)."""
+        run, self.coupling = self.scene["run"], self.scene["coupling"]
+        self.clock = StepClock(
+            run["t_end"],
+            run["dt"],
+            run["max_halvings"],
+            run.get("grow_after", 4),
+            run.get("min_dt"),
+        )
+        self.criterion = RelativeTractionResidual(self.coupling["tolerance"])
+        self.max_iterations = int(self.coupling["max_iterations"])
+        if self.max_iterations < 1:
+            raise ValueError(
+                f"coupling.max_iterations = {self.max_iterations} is out of range: accepted >= 1"
+            )
+        if self.fluid is not None:
+            self.acceleration = make_acceleration(self.coupling)
+        self.checkpoint_every = int(self.scene["output"]["checkpoint_every"])
+
     def run(self, started: float) -> RunSummary:
+        self._configure()
         caps = self._instantiate()
         init = self.structure.initialize(0.0)
         if self.fluid is not None:

@@ -442,3 +442,20 @@ def test_a_loaded_scene_and_the_hdf5_writer_work_with_the_time_loop(tmp_path):
         assert h5["steps/time"].shape == (5,)
         assert h5["steps/traction"].shape == (5, N_NODES, 2)
         assert sorted(h5["checkpoints"]) == ["2", "4"]
+
+
+@pytest.mark.parametrize(
+    ("section", "values", "message"),
+    [
+        ("run", {"dt": -1.0}, "run.dt = -1.0"),
+        ("coupling", {"max_iterations": 0}, "coupling.max_iterations = 0"),
+        ("coupling", {"tolerance": 2.0}, "coupling.tolerance = 2.0"),
+        ("coupling", {"acceleration": "broyden"}, "coupling.acceleration = 'broyden'"),
+    ],
+)
+def test_bad_keys_are_named_and_the_recorder_is_closed(section, values, message):
+    recorder, structure = ListRecorder(), FakeStructure()
+    with pytest.raises(ValueError, match=message):
+        run_coupled(make_scene(**{section: values}), structure, FakeFluid(), recorder)
+    assert recorder.calls[-1][0] == "close" and recorder.calls[-1][1].status == "failed"
+    assert structure.calls == []  # refused before anything was instantiated

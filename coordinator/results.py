@@ -24,6 +24,8 @@ Layout (``LAYOUT_VERSION`` 1)::
         coupling_iterations, newton_iterations, rejected (N,) int64
     /checkpoints/<step>     one uint8 dataset per component (its serialized state,
                             opaque bytes); attrs: step, time
+    /rejections             on close, every rejected step attempt: time (R,), dt (R,),
+                            reason (R,) UTF-8 text; attrs: rows
 
 ``time``, ``dt`` and ``step`` are always recorded; the scene's ``[output] fields`` select
 the others (default: all).
@@ -334,7 +336,12 @@ class ResultWriter:
         else:
             values = dict(summary)
         for key, value in values.items():
-            self._file.attrs[key] = _attribute_value(value)
+            if _is_table(value):
+                # e.g. the rejections: one row per entry, which can outgrow the 64 KiB
+                # an HDF5 attribute may hold
+                _write_table(self._file, key, value)
+            else:
+                self._file.attrs[key] = _attribute_value(value)
         self._file.close()
         self._file = None
 
@@ -352,6 +359,39 @@ class ResultWriter:
             self.fail(f"{exc_type.__name__}: {exc}")
         else:
             self.close(None)
+
+
+def _is_table(value: Any) -> bool:
+    """Whether a summary entry is a list of records (dicts), stored as a group."""
+    return isinstance(value, list) and all(isinstance(row, Mapping) for row in value)
+
+
+def _write_table(h5: h5py.File, name: str, rows: list[Mapping[str, Any]]) -> None:
+    """Store records as group ``name`` with one dataset per key (strings: UTF-8 text)."""
+    if name in h5:
+        del h5[name]
+    group = h5.create_group(name)
+    group.attrs["rows"] = len(rows)
+    for key in dict.fromkeys(key for row in rows for key in row):
+        column = [row.get(key) for row in rows]
+        if all(isinstance(item, (int, float, np.number)) and not isinstance(item, bool)
+               for item in column):
+            group.create_dataset(key, data=np.asarray(column, dtype=np.float64))
+        else:
+            text = ["" if item is None else str(item) for item in column]
+            group.create_dataset(key, data=text, dtype=h5py.string_dtype())
+
+
+def _read_table(group: h5py.Group) -> list[dict[str, Any]]:
+    columns = {
+        key: (data.asstr()[()].tolist() if h5py.check_string_dtype(data.dtype)
+              else data[()].tolist())
+        for key, data in group.items()
+    }
+    return [
+        {key: values[row] for key, values in columns.items()}
+        for row in range(int(group.attrs["rows"]))
+    ]
 
 
 def _plain(value: Any) -> Any:
@@ -394,6 +434,9 @@ class Results:
         Arrays of ``/steps``, one row per committed step.
     checkpoints
         ``{step: {"time": float, "states": {component: bytes}}}``.
+    rejections
+        Every rejected step attempt of the run, ``{"time", "dt", "reason"}`` (empty
+        while the run goes: written with the summary).
     """
 
     path: Path
@@ -403,6 +446,7 @@ class Results:
     initial: dict[str, np.ndarray] = field(default_factory=dict)
     steps: dict[str, np.ndarray] = field(default_factory=dict)
     checkpoints: dict[int, dict[str, Any]] = field(default_factory=dict)
+    rejections: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def status(self) -> str:
@@ -460,6 +504,7 @@ def read_results(path: str | Path) -> Results:
                 "time": float(group.attrs["time"]),
                 "states": {name: data[()].tobytes() for name, data in group.items()},
             }
+        rejections = _read_table(h5["rejections"]) if "rejections" in h5 else []
     return Results(
         path=path,
         attrs=attrs,
@@ -468,6 +513,7 @@ def read_results(path: str | Path) -> Results:
         initial=initial,
         steps=steps,
         checkpoints=dict(sorted(checkpoints.items())),
+        rejections=rejections,
     )
 
 
@@ -516,6 +562,12 @@ def describe(results: Results) -> str:
             lines.append(f"pressure:  final {steps['pressure'][-1]:.6g}")
     else:
         lines.append("steps:     none committed")
+    if results.rejections:
+        last = results.rejections[-1]
+        lines.append(
+            f"last rejection of {len(results.rejections)}: t = {last['time']:.6g}, "
+            f"dt = {last['dt']:.6g}: {last['reason']}"
+        )
     if "wall_time" in attrs and attrs["wall_time"] != "":
         lines.append(f"wall time: {float(attrs['wall_time']):.3g} s")
     lines.append(f"fields:    {', '.join(attrs.get('fields', list(steps)))}")

@@ -7,7 +7,7 @@ no other part of the coordinator.
 import subprocess
 import sys
 import textwrap
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import h5py
@@ -58,6 +58,7 @@ class FakeSummary:
     final_time: float
     final_volume: float
     target_volume: float
+    rejections: list = field(default_factory=list)
 
 
 def fake_scene(fields=None, checkpoint_every=2):
@@ -124,7 +125,7 @@ def test_layout_shapes_and_values_of_a_finished_run(tmp_path):
     path = tmp_path / "run.h5"
     write_run(path, steps=4)
     with h5py.File(path, "r") as h5:
-        assert set(h5) == {"initial", "steps", "checkpoints"}
+        assert set(h5) == {"initial", "steps", "checkpoints", "rejections"}
         assert set(h5["steps"]) == set(ALWAYS_RECORDED) | set(SELECTABLE_FIELDS)
         for name, (dtype, shape) in SELECTABLE_FIELDS.items():
             row = tuple(N_NODES if axis == "n" else axis for axis in shape)
@@ -313,3 +314,24 @@ def test_selectable_fields_are_the_scene_output_fields():
     from coordinator.scene import OUTPUT_FIELDS
 
     assert tuple(SELECTABLE_FIELDS) == OUTPUT_FIELDS
+
+
+def test_rejections_are_stored_as_a_table_of_any_length(tmp_path):
+    path = tmp_path / "run.h5"
+    writer = write_run(path, summary=False)
+    reason = "structure discard: Newton iteration cap reached " * 10
+    rejections = [{"time": 0.25 * k, "dt": 0.5 ** k, "reason": f"{k}: {reason}"}
+                  for k in range(400)]  # ~200 KB of text: more than an attribute holds
+    writer.close(FakeSummary("failed", "gave up", 4, 400, 1.0, 0.1, 1.0, 2.5, 2.6,
+                             rejections))
+    results = read_results(path)
+    assert results.rejections == rejections
+    assert "rejections" not in results.attrs
+    assert "last rejection of 400: t = 99.75, dt = " in describe(results)
+    assert read_results(_finished_run(tmp_path)).rejections == []
+
+
+def _finished_run(tmp_path):
+    path = tmp_path / "ok.h5"
+    write_run(path)
+    return path

@@ -459,3 +459,21 @@ def test_bad_keys_are_named_and_the_recorder_is_closed(section, values, message)
         run_coupled(make_scene(**{section: values}), structure, FakeFluid(), recorder)
     assert recorder.calls[-1][0] == "close" and recorder.calls[-1][1].status == "failed"
     assert structure.calls == []  # refused before anything was instantiated
+
+
+def test_iqn_ils_needs_fewer_iterations_than_constant_relaxation_on_a_stokes_pancake():
+    from coordinator.scene import load_scene
+    from fluid_node.component import FluidComponent
+    from structure_node.component import StructureComponent
+
+    counts = {}
+    for acceleration in ("iqn-ils", "constant"):
+        scene = load_scene(None, ["run.t_end=2.2", f"coupling.acceleration={acceleration}"])
+        recorder = ListRecorder()
+        summary = run_coupled(scene, StructureComponent(), FluidComponent(), recorder)
+        assert summary.status == "ok" and summary.steps == 5 and summary.rejected_steps == 0
+        assert all(step["residual"] <= 1e-6 for step in recorder.steps)
+        counts[acceleration] = [step["coupling_iterations"] for step in recorder.steps]
+    # measured: iqn-ils [7, 5, 5, 5, 5], constant [18, 21, 19, 19, 19]
+    assert all(q < c / 2 for q, c in zip(counts["iqn-ils"], counts["constant"], strict=True))
+    assert counts["iqn-ils"][-1] < counts["iqn-ils"][0]  # columns reused from earlier steps

@@ -22,7 +22,9 @@ K z1 = R and K z2 = a, then dlambda = (a^T z1 - (A - V)) / (a^T z2), dx = -z1 + 
 Each iteration costs O(elements). A backtracking line search on the merit
 phi = (|R| / s)^2 + ((A - V)/V)^2 (s the force scale of the current iterate) keeps Newton
 robust. Convergence: |R| <= newton_tolerance * s, where s = sum of the norms of the
-force terms (membrane + bending, inertia, traction, pressure), AND |A - V| <= 1e-12 V.
+force terms (membrane + bending, inertia, traction, pressure), AND |A - V| <= 1e-12 V;
+or, when the forces are so small that |R| sits at its round-off floor eps |x| |K| above
+that tolerance, the volume test AND a Newton correction below 1e3 eps max|x|.
 Failure (iteration cap, failed line search, singular or non-finite system) returns a
 "discard" result and the caller's state is untouched.
 """
@@ -43,6 +45,7 @@ __all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"
 VOLUME_TOLERANCE = 1e-12
 """Relative volume error |A - V| / V required at acceptance of a step."""
 
+_ROUNDOFF_STEP = 1e3 * np.finfo(float).eps
 _ARMIJO = 1e-4
 _MAX_BACKTRACKS = 30
 
@@ -179,9 +182,7 @@ class StructureSolver:
             relative_force, relative_volume = evaluation.relative(target_volume)
             history.append((relative_force, relative_volume))
             if relative_force <= self.tolerance and relative_volume <= VOLUME_TOLERANCE:
-                velocity = (dofs - state.dofs) / dt
-                new_state = StructureState(dofs, velocity, state.time + dt, pressure)
-                return StepResult("ok", "", new_state, evaluation.volume, iteration, history)
+                return self._accept(state, dofs, pressure, dt, evaluation, iteration, history)
             if iteration == self.max_iterations:
                 break
             step = self._newton_direction(dofs, pressure, evaluation, problem)
@@ -189,6 +190,12 @@ class StructureSolver:
                 return self._discard(state, "singular saddle-point system", evaluation,
                                      iteration + 1, history)
             increment, pressure_increment = step
+            if (relative_volume <= VOLUME_TOLERANCE and np.max(np.abs(increment))
+                    <= _ROUNDOFF_STEP * np.max(np.abs(dofs))):
+                # The residual is at its round-off floor (eps |x| |K| can exceed
+                # tol * s when all forces are tiny, e.g. the floppy start of an
+                # inflation): the correction no longer changes x beyond round-off.
+                return self._accept(state, dofs, pressure, dt, evaluation, iteration, history)
             merit = relative_force**2 + relative_volume**2
             alpha = 1.0
             for _ in range(_MAX_BACKTRACKS):
@@ -269,6 +276,13 @@ class StructureSolver:
             return None
         pressure_increment = (float(gradient @ z[:, 0]) - evaluation.volume_error) / schur
         return -z[:, 0] + z[:, 1] * pressure_increment, pressure_increment
+
+    @staticmethod
+    def _accept(state: StructureState, dofs: np.ndarray, pressure: float, dt: float,
+                evaluation: _Evaluation, iterations: int, history: list) -> StepResult:
+        velocity = (dofs - state.dofs) / dt
+        new_state = StructureState(dofs, velocity, state.time + dt, pressure)
+        return StepResult("ok", "", new_state, evaluation.volume, iterations, history)
 
     def _discard(self, state: StructureState, reason: str, evaluation: _Evaluation,
                  iterations: int, history: list) -> StepResult:

@@ -1,0 +1,102 @@
+"""Full pancake inflation with no traction (the `uniform` fluid), in-process (slow).
+
+w = 9, r = 1/3, 64 elements, dt = 0.44 to t = 500, the paper's inflow schedule theta(t)
+with t1 = 100, t2 = 200 (normalised to unit time integral) from the initial area to the
+final area (1.05 (L + r))^2 / (4 pi). About 1 s per run on this machine, so it is in the
+default run.
+
+Damped breathing: once the inflow stops (t > t1 + t2 = 300) the volume is fixed, the
+pressure does no net work and the mechanical energy E = 1/2 v^T M v + int psi(|Dx|) ds +
+d/2 |D2x|^2 is only dissipated by backward Euler, so E decreases at every step while the
+kinetic energy oscillates (the breathing motion).
+"""
+
+import time
+
+import numpy as np
+import pytest
+
+from structure_node import forms
+from structure_node.component import StructureComponent
+from structure_node.hermite import HermiteMesh
+
+T1, T2, T_END, DT = 100.0, 200.0, 500.0, 0.44
+
+
+def injected_fraction(t: float) -> float:
+    """Theta(t) = int_0^t theta, theta the paper's schedule divided by t2 (integral 1)."""
+    if t <= T1:
+        value = t / 2 - T1 / (2 * np.pi) * np.sin(np.pi * t / T1)
+    elif t <= T2:
+        value = T1 / 2 + (t - T1)
+    elif t <= T1 + T2:
+        value = T2 - T1 / 2 + (t - T2) / 2 + T1 / (2 * np.pi) * np.sin(np.pi * (t - T2) / T1)
+    else:
+        value = T2
+    return value / T2
+
+
+def run_pancake(model: str = "string") -> dict:
+    """Run the inflation through the component API; return the time series."""
+    structure = StructureComponent()
+    caps = structure.instantiate({"geometry": {"kind": "pancake", "w": 9.0, "elements": 64},
+                                  "structure": {"model": model}})
+    init = structure.initialize(0.0)
+    r, w = 1 / 3, 9.0
+    length = 2 * w + 5 / 3 * np.pi * r
+    final_volume = (1.05 * (length + r)) ** 2 / (4 * np.pi)
+    start_volume = init["volume"]
+    traction = np.zeros((caps["n_nodes"], 2))
+    times, volumes, pressures, iterations = [0.0], [start_volume], [0.0], []
+    dofs, positions = [init["dofs"].ravel()], [init["X"]]
+    wall = time.perf_counter()
+    t = 0.0
+    for k in range(int(np.ceil(T_END / DT - 1e-9))):
+        t_next = min((k + 1) * DT, T_END)
+        target = start_volume + (final_volume - start_volume) * injected_fraction(t_next)
+        out = structure.do_step(t, t_next - t, {"traction": traction, "target_volume": target})
+        assert out["status"] == "ok", (t, out["message"])
+        assert np.all(np.isfinite(out["dofs"])) and np.isfinite(out["pressure"])
+        assert abs(out["volume"] - target) <= 1e-10 * target
+        t = t_next
+        times.append(t)
+        volumes.append(out["volume"])
+        pressures.append(out["pressure"])
+        iterations.append(out["newton_iterations"])
+        dofs.append(out["dofs"].ravel())
+        positions.append(out["X"])
+    wall = time.perf_counter() - wall
+
+    mesh = HermiteMesh(init["s"], 6)
+    mass = mesh.assemble_sparse(forms.mass_matrix(mesh, 1.0))
+    bending = mesh.assemble_sparse(forms.bending_matrix(mesh, 1e-6))
+    membrane = forms.MembraneForm(mesh, model, 1.0)
+    dofs, times = np.array(dofs), np.array(times)
+    velocity = np.diff(dofs, axis=0) / np.diff(times)[:, None]
+    kinetic = np.concatenate([[0.0], 0.5 * np.einsum("ni,ni->n", velocity, (mass @ velocity.T).T)])
+    potential = np.array([membrane.energy(mesh.interpolate(q)[1]) + 0.5 * q @ (bending @ q)
+                          for q in dofs])
+    return {"times": times, "volumes": np.array(volumes), "pressures": np.array(pressures),
+            "heights": np.ptp(np.array(positions)[:, :, 1], axis=1),
+            "iterations": np.array(iterations), "kinetic": kinetic, "potential": potential,
+            "final_volume": final_volume, "wall_time": wall}
+
+
+@pytest.mark.parametrize("model", ["string", "kirchhoff-love"])
+def test_pancake_inflation_and_damped_breathing(model):
+    run = run_pancake(model)
+    times, heights = run["times"], run["heights"]
+    assert run["volumes"][-1] == pytest.approx(run["final_volume"], rel=1e-10)
+    # inflation: the thickness grows from 2r to the size of the inflated shape
+    assert heights[0] == pytest.approx(2 / 3, rel=1e-12)
+    assert heights[-1] > 5.0
+    assert np.all(run["pressures"][times > 250] > 0)
+    # breathing: the kinetic energy oscillates (several maxima) ...
+    late = times > T1 + T2
+    kinetic = run["kinetic"][late]
+    maxima = np.count_nonzero((kinetic[1:-1] > kinetic[:-2]) & (kinetic[1:-1] > kinetic[2:]))
+    assert maxima >= 3
+    # ... and is damped: the total energy decreases at every step, by a few % overall
+    energy = kinetic + run["potential"][late]
+    assert np.all(np.diff(energy) < 1e-12 * energy[0])
+    assert 0.5 * energy[0] < energy[-1] < 0.97 * energy[0]

@@ -76,6 +76,9 @@ COORDINATOR = "coordinator"
 
 DEFAULT_CALL_TIMEOUT = 60.0
 
+DIED_GRACE = 0.25
+"""Seconds a call still waits for its reply after the node's token disappeared."""
+
 _NAME = re.compile(r"[A-Za-z0-9_-]+")
 
 _sent_messages: collections.Counter[tuple[str, str]] = collections.Counter()
@@ -609,21 +612,27 @@ class RemoteComponent:
                 )
                 answer = None
                 backstop = start + self.timeout + 1.0  # zenoh's own timeout comes first
+                died_at = None
                 while answer is None:
                     try:
                         # short waits: a signal (Ctrl-C) delivered to another thread is
                         # handled within 0.1 s rather than at the end of the call
                         kind, item = replies.get(timeout=0.1)
                     except queue.Empty:
+                        if died_at is not None and time.monotonic() > died_at + DIED_GRACE:
+                            raise self._died_error(call) from None
                         if time.monotonic() < backstop:
                             continue
                         kind, item = "done", None
                     if kind == "died":
-                        raise self._died_error(call)
-                    if kind == "reply":
+                        # A node that replied and then left (terminate) is not dead for
+                        # this call: zenoh may deliver the token's removal (control
+                        # priority) before the reply (data priority), so wait a little.
+                        died_at = time.monotonic()
+                    elif kind == "reply":
                         answer = item
                     elif kind == "done":
-                        if self._died.wait(0.05 if self.alive else 0.0):
+                        if died_at is not None or self._died.wait(0.05 if self.alive else 0.0):
                             raise self._died_error(call)
                         elapsed = time.monotonic() - start
                         if elapsed >= 0.9 * self.timeout:

@@ -364,3 +364,31 @@ def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypat
     assert remote.checkpoints.keys() == local.checkpoints.keys()
     for step, checkpoint in local.checkpoints.items():
         assert remote.checkpoints[step]["states"] == checkpoint["states"]
+
+
+def test_run_a_scene_file_writes_its_run_output_in_the_current_directory(
+    capsys, tmp_path, monkeypatch
+):
+    pytest.importorskip("coordinator.timeloop")
+    pytest.importorskip("structure_node.component")
+    scene_file = tmp_path / "tiny.toml"
+    scene_file.write_text(
+        '[run]\nt_end = 1.0\ndt = 0.5\noutput = "tiny-run.h5"\n\n'
+        '[geometry]\nkind = "arc"\nelements = 8\n\n[fluid]\nmodel = "uniform"\n\n'
+        "[inflow]\nt1 = 0.5\nt2 = 0.5\nfinal_volume = 3.3\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    code, out, err = run_cli(capsys, "run", str(scene_file), "--in-process", "--quiet")
+    assert code == 0, err
+    assert "results: tiny-run.h5" in out
+    results = read_results(tmp_path / "tiny-run.h5")
+    assert results.scene["run"]["output"] == "tiny-run.h5"
+    assert results.n_steps == 2
+
+
+def test_an_unwritable_output_is_a_one_line_error(capsys, tmp_path):
+    pytest.importorskip("fluid_node.models")
+    code, _, err = run_cli(capsys, "run", "pancake-uniform", "--out",
+                           str(tmp_path / "missing" / "x.h5"))
+    assert code == cli.EXIT_BAD_INPUT
+    assert "cannot write results file" in err and len(err.strip().splitlines()) == 1

@@ -484,6 +484,13 @@ class _CoupledRun:
                     f"{fluid_out.get('message', '')}",
                 )
             traction_out = np.asarray(fluid_out["traction"], dtype=float).ravel()
+            if not np.all(np.isfinite(traction_out)):
+                return self._rollback(
+                    token,
+                    fluid_token,
+                    "reject",
+                    f"fluid returned a non-finite traction in coupling iteration {iteration}",
+                )
             residual = self.criterion.relative_residual(traction_in, traction_out, out["pressure"])
             if self.criterion.converged(residual):
                 self.acceleration.end_step(True)

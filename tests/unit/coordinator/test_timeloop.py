@@ -253,6 +253,24 @@ def test_fluid_error_is_rejected_and_retried_with_half_the_step():
     assert structure.state["steps"] == 4  # rolled back after each rejected attempt
 
 
+def test_a_non_finite_traction_is_rejected_at_once():
+    fluid = FakeFluid()
+    original = fluid.do_step
+
+    def nan_when_long(t, dt, inputs):
+        out = original(t, dt, inputs)
+        if dt > 0.5:
+            out["traction"] = np.full_like(out["traction"], np.nan)
+        return out
+
+    fluid.do_step = nan_when_long
+    summary = run_coupled(make_scene(run={"t_end": 1.0}), FakeStructure(), fluid)
+    assert summary.status == "ok" and summary.steps == 2
+    assert summary.rejections[0]["reason"] == (
+        "fluid returned a non-finite traction in coupling iteration 1"
+    )
+
+
 def test_coupling_that_does_not_converge_is_reported():
     # B C = 3: the plain iteration diverges, relaxation 0.5 gives a factor of -0.5 and
     # needs more than 3 iterations

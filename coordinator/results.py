@@ -525,7 +525,9 @@ def describe(results: Results) -> str:
     lines = [
         f"file:      {results.path}",
         f"status:    {results.status}"
-        + (f" ({attrs['message']})" if attrs.get("message") else ""),
+        + (f" ({attrs['message']})" if attrs.get("message") else "")
+        + (" (the run is still going, or was cut off: the steps below are complete)"
+           if results.status == "running" else ""),
         f"created:   {attrs.get('created', '?')} with inflatables "
         f"{attrs.get('software_version', '?')}",
         "scene:     "

@@ -204,6 +204,7 @@ def test_file_is_readable_while_the_run_writes_it(tmp_path):
         mid_run = read_results(path)
         assert mid_run.n_steps == index
         assert mid_run.status == "running"
+        assert "still going, or was cut off" in describe(mid_run)
         np.testing.assert_array_equal(mid_run.steps["U"][-1], fake_step(index)["U"])
     writer.close(None)
     assert read_results(path).status == "failed"

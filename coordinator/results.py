@@ -41,12 +41,13 @@ import json
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field, is_dataclass
 from datetime import datetime, timezone
-from importlib import metadata
 from pathlib import Path
 from typing import Any
 
 import h5py
 import numpy as np
+
+from coordinator import __version__
 
 try:
     import tomllib
@@ -98,11 +99,8 @@ _STEPS_PER_CHUNK = 64
 
 
 def software_version() -> str:
-    """Version of the installed ``inflatables`` distribution ("unknown" if not installed)."""
-    try:
-        return metadata.version("inflatables")
-    except metadata.PackageNotFoundError:
-        return "unknown"
+    """Version of the installed ``inflatables`` package (``coordinator.__version__``)."""
+    return __version__
 
 
 def recorded_fields(fields: Iterable[str] | str | None) -> tuple[str, ...]:

@@ -1,0 +1,218 @@
+"""Three processes over zenoh give the in-process results (issue 4, DESIGN 2 and 3.4).
+
+A coarse pancake (16 elements, 20 steps of dt = 0.44, a fast inflow so the walls move)
+runs once with the components in this process and once as real structure and fluid
+node processes started by the launcher; every recorded step must agree to 1e-12. The
+uniform fluid starts no fluid process and sends no fluid message; two runs at the same
+time give the results they give alone; no node process survives a test.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from coordinator import protocol
+from coordinator.launcher import launch_nodes, new_run_id, socket_path
+from coordinator.scene import load_scene
+from coordinator.timeloop import run_coupled
+from fluid_node.component import FluidComponent
+from structure_node.component import StructureComponent
+
+pytestmark = pytest.mark.integration
+
+COARSE = ["geometry.elements=16", "run.t_end=8.8", "run.dt=0.44", "inflow.t1=1", "inflow.t2=2"]
+FIELDS = (
+    "X",
+    "U",
+    "traction",
+    "pressure",
+    "volume",
+    "target_volume",
+    "dofs",
+    "residual",
+    "coupling_iterations",
+    "newton_iterations",
+    "rejected",
+    "flux_mismatch",
+    "time",
+    "dt",
+)
+SUMMARY = (
+    "status",
+    "message",
+    "steps",
+    "rejected_steps",
+    "mean_coupling_iterations",
+    "final_time",
+    "final_volume",
+    "target_volume",
+)
+
+
+class Recorder:
+    """Keeps every recorded step in memory."""
+
+    def __init__(self) -> None:
+        self.steps: list[dict] = []
+
+    def record_initial(self, init: dict, caps: dict) -> None:
+        self.init = init
+
+    def record_step(self, step: dict) -> None:
+        self.steps.append(step)
+
+    def record_checkpoint(self, step_index: int, time: float, states: dict) -> None:
+        pass
+
+    def close(self, summary) -> None:
+        pass
+
+
+def processes_of(run_id: str) -> list[int]:
+    """Pids of live (non-zombie) processes whose command line holds ``run_id``."""
+    pids = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if run_id.encode() in cmdline and state != "Z":
+            pids.append(int(entry.name))
+    return pids
+
+
+def coarse_scene(model: str, *more: str):
+    return load_scene(None, [*COARSE, f"fluid.model={model}", *more])
+
+
+def run_in_process(scene):
+    recorder = Recorder()
+    fluid = None if scene["fluid"]["model"] == "uniform" else FluidComponent()
+    summary = run_coupled(scene, StructureComponent(), fluid, recorder=recorder)
+    return summary, recorder.steps
+
+
+def run_three_process(scene, run_id: str):
+    """Run over zenoh; returns summary, steps, started process names, messages sent."""
+    uniform = scene["fluid"]["model"] == "uniform"
+    recorder = Recorder()
+    try:
+        with launch_nodes(run_id, ["structure"] if uniform else ["structure", "fluid"]) as nodes:
+            names = [p.name for p in nodes.processes]
+            summary = run_coupled(
+                scene, nodes["structure"], None if uniform else nodes["fluid"], recorder=recorder
+            )
+    finally:
+        assert processes_of(run_id) == [], "node processes left behind"
+        assert not socket_path(run_id).exists()
+    return summary, recorder.steps, names, protocol.messages_sent(run_id)
+
+
+def assert_same_run(expected, got, tol: float = 1e-12) -> None:
+    (summary_a, steps_a), (summary_b, steps_b) = expected, got
+    for name in SUMMARY:
+        a, b = getattr(summary_a, name), getattr(summary_b, name)
+        if isinstance(a, float):
+            assert math.isclose(a, b, rel_tol=tol, abs_tol=tol), name
+        else:
+            assert a == b, name
+    assert len(steps_a) == len(steps_b) == summary_a.steps
+    for a, b in zip(steps_a, steps_b, strict=True):
+        for name in FIELDS:
+            np.testing.assert_allclose(b[name], a[name], rtol=tol, atol=tol, err_msg=name)
+
+
+@pytest.fixture(scope="module")
+def solo():
+    """In-process results of the coarse scene per fluid model (computed once)."""
+    cache: dict[str, tuple] = {}
+
+    def get(model: str):
+        if model not in cache:
+            cache[model] = run_in_process(coarse_scene(model))
+        return cache[model]
+
+    return get
+
+
+@pytest.mark.parametrize("model", ["uniform", "potential", "stokes"])
+def test_three_process_equals_in_process(model: str, solo) -> None:
+    expected = solo(model)
+    assert expected[0].steps >= 5, expected[0].message  # a comparison with substance
+    summary, steps, names, sent = run_three_process(coarse_scene(model), new_run_id())
+    assert_same_run(expected, (summary, steps))
+    if model == "uniform":
+        assert names == ["structure"]
+        assert "fluid" not in sent
+    else:
+        assert names == ["structure", "fluid"]
+        # one fluid solve per coupling iteration, plus instantiate/initialize/terminate
+        assert sent["fluid"] >= sum(s["coupling_iterations"] for s in steps) + 3
+
+
+def test_uniform_run_sends_no_fluid_message(solo) -> None:
+    run_id = new_run_id()
+    summary, steps, names, sent = run_three_process(coarse_scene("uniform"), run_id)
+    assert summary.status == "ok" and summary.mean_coupling_iterations == 1.0
+    assert names == ["structure"]
+    assert list(sent) == ["structure"]
+    assert protocol.messages_sent(run_id).get("fluid", 0) == 0
+    assert all(np.all(s["traction"] == 0.0) for s in steps)
+
+
+def test_two_concurrent_runs_give_their_solo_results(solo) -> None:
+    """A Stokes run and a uniform run at the same time, each equal to its solo run."""
+    results: dict[str, tuple] = {}
+    errors: list[BaseException] = []
+
+    def run(model: str) -> None:
+        try:
+            results[model] = run_three_process(coarse_scene(model), new_run_id())
+        except BaseException as error:  # reported by the main thread
+            errors.append(error)
+
+    threads = [threading.Thread(target=run, args=(m,)) for m in ("stokes", "uniform")]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(300.0)
+    assert not errors, errors
+    for model in ("stokes", "uniform"):
+        summary, steps, _, _ = results[model]
+        assert_same_run(solo(model), (summary, steps))
+
+
+@pytest.mark.slow
+def test_two_concurrent_stokes_runs_with_different_scenes() -> None:
+    scenes = {"16": coarse_scene("stokes"), "20": coarse_scene("stokes", "geometry.elements=20")}
+    expected = {k: run_in_process(s) for k, s in scenes.items()}
+    results: dict[str, tuple] = {}
+
+    def run(key: str) -> None:
+        results[key] = run_three_process(scenes[key], new_run_id())
+
+    threads = [threading.Thread(target=run, args=(k,)) for k in scenes]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(600.0)
+    for key in scenes:
+        assert_same_run(expected[key], results[key][:2])
+
+
+@pytest.mark.slow
+def test_paper_resolution_stokes_start_three_process_equals_in_process() -> None:
+    """64 elements and the paper's inflow, the first 20 steps."""
+    scene = load_scene(None, ["run.t_end=8.8", "fluid.model=stokes"])
+    expected = run_in_process(scene)
+    summary, steps, names, _ = run_three_process(scene, new_run_id())
+    assert names == ["structure", "fluid"]
+    assert_same_run(expected, (summary, steps))

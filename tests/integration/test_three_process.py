@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+from threadpoolctl import threadpool_limits
 
 from coordinator import protocol
 from coordinator.launcher import launch_nodes, new_run_id, socket_path
@@ -94,9 +95,11 @@ def coarse_scene(model: str, *more: str):
 
 
 def run_in_process(scene):
+    """Run with direct calls, BLAS on one thread like the nodes (same round-off)."""
     recorder = Recorder()
     fluid = None if scene["fluid"]["model"] == "uniform" else FluidComponent()
-    summary = run_coupled(scene, StructureComponent(), fluid, recorder=recorder)
+    with threadpool_limits(1):
+        summary = run_coupled(scene, StructureComponent(), fluid, recorder=recorder)
     return summary, recorder.steps
 
 

@@ -25,7 +25,7 @@ Every acceleration has the same life cycle, driven by the time loop::
         x_out = fluid(structure(x_in))
         if converged: break
         x_in = accel.update(x_in, x_out)
-    accel.end_step(converged)
+    accel.end_step(converged, x_in, x_out)
 
 Everything is deterministic (no randomness, no threads, fixed operation order), so the
 same inputs give bit-identical iterates whether the components run in process or over
@@ -73,8 +73,17 @@ class Acceleration:
         """The next input guess; subclasses implement it."""
         raise NotImplementedError
 
-    def end_step(self, converged: bool) -> None:
-        """Finish the step: ``converged`` False means the step is rolled back."""
+    def end_step(
+        self,
+        converged: bool,
+        x_in: np.ndarray | None = None,
+        x_out: np.ndarray | None = None,
+    ) -> None:
+        """Finish the step: ``converged`` False means the step is rolled back.
+
+        On convergence the time loop passes the final pair (x_in, x_out), for which no
+        ``update`` was asked: a scheme that learns across steps (IQN-ILS) keeps it.
+        """
 
 
 class ConstantRelaxation(Acceleration):
@@ -199,13 +208,22 @@ class InterfaceQuasiNewtonILS(Acceleration):
         self._step_residuals = []
         self._step_outputs = []
 
-    def end_step(self, converged: bool) -> None:
+    def end_step(
+        self,
+        converged: bool,
+        x_in: np.ndarray | None = None,
+        x_out: np.ndarray | None = None,
+    ) -> None:
         # A rejected step is retried with a different dt: its columns and those of the
         # steps before it describe a different map, and keeping them risks repeating the
         # failure, so the memory starts afresh.
         if not converged:
             self._history = []
         elif self.reuse > 0:
+            if x_in is not None and x_out is not None and np.any(x_out - x_in):
+                # the converged iterate gives the step's newest column (as in preCICE)
+                self._step_residuals.append(x_out - x_in)
+                self._step_outputs.append(np.array(x_out, dtype=float))
             columns = self._step_columns()
             if columns[0].shape[1] > 0:
                 self._history = [columns, *self._history][: self.reuse]

@@ -493,7 +493,7 @@ class _CoupledRun:
                 )
             residual = self.criterion.relative_residual(traction_in, traction_out, out["pressure"])
             if self.criterion.converged(residual):
-                self.acceleration.end_step(True)
+                self.acceleration.end_step(True, traction_in, traction_out)
                 return _Attempt(
                     "ok",
                     structure_out=out,

@@ -32,7 +32,7 @@ def iterate(accel, operator, offset, x0, tolerance=1e-12, max_iterations=200):
         x_out = operator @ x_in + offset
         errors.append(np.linalg.norm(x_in - solution))
         if np.linalg.norm(x_out - x_in) <= tolerance * np.linalg.norm(x_out):
-            accel.end_step(True)
+            accel.end_step(True, x_in, x_out)
             return x_in, evaluation, errors
         x_in = accel.update(x_in, x_out)
     accel.end_step(False)
@@ -138,6 +138,25 @@ def test_iqn_ils_reuses_columns_across_steps():
     # second evaluation of each later step confirms convergence
     assert with_reuse[1:] == [2, 2, 2]
     assert min(without[1:]) > 3
+
+
+def test_iqn_ils_keeps_the_converged_iterate_as_the_newest_column():
+    operator = np.diag([0.2, -0.4, 0.5])
+    offset = np.ones(3)
+    used = {}
+    for keep_final in (True, False):
+        accel = InterfaceQuasiNewtonILS(0.5, reuse=4, filter=1e-10)
+        accel.begin_step()
+        x_in = np.zeros(3)
+        for _ in range(3):  # three updates: residuals r0, r1, r2 -> two columns
+            x_out = operator @ x_in + offset
+            x_in = accel.update(x_in, x_out)
+        x_out = operator @ x_in + offset  # the 'converged' evaluation, r3
+        accel.end_step(True, *((x_in, x_out) if keep_final else ()))
+        accel.begin_step()
+        accel.update(np.zeros(3), offset)
+        used[keep_final] = accel.columns_used
+    assert used == {True: 3, False: 2}
 
 
 def test_iqn_ils_rejected_step_forgets_its_columns():

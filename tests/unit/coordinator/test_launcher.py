@@ -243,3 +243,34 @@ def test_node_main_command_line(module: str) -> None:
         [sys.executable, "-m", module, "--run-id", "a/b"], capture_output=True, text=True
     )
     assert bad.returncode == 2 and "letters, digits" in bad.stderr
+
+
+def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
+    """A SIGKILLed coordinator runs no clean-up: its nodes must notice and leave."""
+    run_id = run_ids()
+    script = (
+        "import sys, time; sys.path.insert(0, sys.argv[2]);"
+        "import transport_fake_node as f;"
+        "from coordinator.launcher import launch_nodes\n"
+        "with launch_nodes(sys.argv[1], ['fake'], commands={'fake': f.command()}) as n:\n"
+        "    print(n.processes[0].pid, flush=True); time.sleep(60)\n"
+    )
+    here = str(Path(transport_fake_node.__file__).parent)
+    coordinator = subprocess.Popen(
+        [sys.executable, "-c", script, run_id, here], stdout=subprocess.PIPE, text=True
+    )
+    try:
+        node_pid = int(coordinator.stdout.readline())
+        coordinator.kill()
+        coordinator.wait()
+        deadline = time.monotonic() + 10.0
+        while processes_of(run_id) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        assert node_pid not in processes_of(run_id) == []  # gone (or a zombie of init)
+    finally:
+        if coordinator.poll() is None:
+            coordinator.kill()
+        for pid in processes_of(run_id):
+            os.kill(pid, signal.SIGKILL)
+        for leftover in (socket_path(run_id), Path(f"{socket_path(run_id)}.lock")):
+            leftover.unlink(missing_ok=True)

@@ -94,26 +94,39 @@ def panel_moments(
     b = dx * normals[None, :, 0] + dy * normals[None, :, 1]
     h = np.broadcast_to(lengths[None, :], a.shape)
     if target_index is not None:
-        p = len(lengths)
         rows = np.arange(len(target_index))
-        own_start = target_index % p
-        own_end = (target_index - 1) % p
+        own_start = target_index % len(lengths)
+        own_end = (target_index - 1) % len(lengths)
         a[rows, own_start] = 0.0
-        b[rows, own_start] = 0.0
         a[rows, own_end] = lengths[own_end]
+        b[rows, own_start] = 0.0
         b[rows, own_end] = 0.0
     u0 = -a
     u1 = h - a
     b_sq = b * b
     r0_sq = u0 * u0 + b_sq
     r1_sq = u1 * u1 + b_sq
-    zero0 = r0_sq == 0.0
-    zero1 = r1_sq == 0.0
-    log_r0_sq = np.log(np.where(zero0, 1.0, r0_sq))
-    log_r1_sq = np.log(np.where(zero1, 1.0, r1_sq))
-    inv_r0_sq = np.where(zero0, 0.0, 1.0 / np.where(zero0, 1.0, r0_sq))
-    inv_r1_sq = np.where(zero1, 0.0, 1.0 / np.where(zero1, 1.0, r1_sq))
-    theta = np.where(b == 0.0, 0.0, np.arctan2(b * h, b_sq + u0 * u1))
+    if target_index is None:
+        zero0, zero1 = r0_sq == 0.0, r1_sq == 0.0
+        safe0, safe1 = np.where(zero0, 1.0, r0_sq), np.where(zero1, 1.0, r1_sq)
+    else:
+        # A node coincides only with the end points of its own two panels (exact zeros).
+        safe0, safe1 = r0_sq.copy(), r1_sq.copy()
+        safe0[rows, own_start] = 1.0
+        safe1[rows, own_end] = 1.0
+    log_r0_sq = np.log(safe0)
+    log_r1_sq = np.log(safe1)
+    inv_r0_sq = np.divide(1.0, safe0, out=safe0)
+    inv_r1_sq = np.divide(1.0, safe1, out=safe1)
+    if target_index is None:
+        inv_r0_sq[zero0] = 0.0
+        inv_r1_sq[zero1] = 0.0
+        theta = np.where(b == 0.0, 0.0, np.arctan2(b * h, b_sq + u0 * u1))
+    else:
+        inv_r0_sq[rows, own_start] = 0.0
+        inv_r1_sq[rows, own_end] = 0.0
+        # On the own panels b = +0.0 and b^2 + u0 u1 = +0.0 exactly: arctan2 gives 0.
+        theta = np.arctan2(b * h, b_sq + u0 * u1)
     return PanelMoments(
         a, b, h, u0, u1, r0_sq, r1_sq, log_r0_sq, log_r1_sq, theta, inv_r0_sq, inv_r1_sq
     )

@@ -34,7 +34,7 @@ __all__ = [
 ]
 
 # Targets per block: bounds the (block x N) temporaries of the kernel integrals.
-ASSEMBLY_BLOCK = 256
+ASSEMBLY_BLOCK = 64
 
 
 def _node_blocks(n: int):
@@ -55,8 +55,14 @@ def _moments(panels: Panels, rows: slice):
 
 
 def _nodal(at_start: np.ndarray, at_end: np.ndarray) -> np.ndarray:
-    """Panel contributions (to the start and end node of each panel) -> node columns."""
-    return at_start + np.roll(at_end, 1, axis=-1)
+    """Panel contributions (to the start and end node of each panel) -> node columns.
+
+    Column k gets the start value of panel k and the end value of panel k - 1.
+    """
+    nodal = at_start.copy()
+    nodal[:, 1:] += at_end[:, :-1]
+    nodal[:, 0] += at_end[:, -1]
+    return nodal
 
 
 def laplace_operators(panels: Panels):
@@ -86,9 +92,9 @@ def laplace_operators(panels: Panels):
 def stokes_operators(panels: Panels, viscosity: float):
     """Stokes single layer V_s and double layer with free term c + K_s.
 
-    Both act on nodal vectors flattened as ``v.reshape(-1)`` from shape (n, 2), so
-    entry ``[2 i + j, 2 k + l]`` couples velocity component j at node i with density
-    component l at node k.
+    Both act on nodal vectors in component-major order, ``v.T.reshape(-1)`` for v of
+    shape (n, 2): entry ``[j n + i, l n + k]`` couples velocity component j at node i
+    with density component l at node k.
 
     Returns
     -------
@@ -102,8 +108,8 @@ def stokes_operators(panels: Panels, viscosity: float):
         "tn": np.einsum("pi,pj->ijp", t, nrm) + np.einsum("pi,pj->ijp", nrm, t),
         "nn": np.einsum("pi,pj->ijp", nrm, nrm),
     }
-    single = np.empty((n, 2, n, 2))
-    double = np.empty((n, 2, n, 2))
+    single = np.empty((2, n, 2, n))
+    double = np.empty((2, n, 2, n))
     scale = 1.0 / (4.0 * np.pi * viscosity)
     for rows in _node_blocks(n):
         ints = stokes_integrals(_moments(panels, rows))
@@ -120,11 +126,12 @@ def stokes_operators(panels: Panels, viscosity: float):
                 ints.double_tt[k] * f_tt + ints.double_tn[k] * f_tn + ints.double_nn[k] * f_nn
                 for k in (0, 1)
             ]
-            single[rows, i, :, j] = scale * _nodal(*sl)
-            double[rows, i, :, j] = _nodal(*dl)
-        single[rows, 1, :, 0] = single[rows, 0, :, 1]
-        double[rows, 1, :, 0] = double[rows, 0, :, 1]
-    free = double.sum(axis=2)
+            single[i, rows, j] = _nodal(*sl)
+            double[i, rows, j] = _nodal(*dl)
+        single[1, rows, 0] = single[0, rows, 1]
+        double[1, rows, 0] = double[0, rows, 1]
+    single *= scale
+    free = double.sum(axis=3)
     node = np.arange(n)
-    double[node, :, node, :] -= free
+    double[:, node, :, node] -= free.transpose(1, 0, 2)
     return single.reshape(2 * n, 2 * n), double.reshape(2 * n, 2 * n)

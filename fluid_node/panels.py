@@ -24,8 +24,6 @@ __all__ = ["Panels", "validate_polygon"]
 
 # Orientation tests below treat |cross| < _COLLINEAR * diameter^2 as collinear.
 _COLLINEAR = 1e-13
-# Row block for the O(N^2) intersection test (bounds the temporaries).
-_BLOCK = 256
 
 
 @dataclass(frozen=True)
@@ -167,7 +165,6 @@ def _check_simple(
     nodes: np.ndarray, edges: np.ndarray, lengths: np.ndarray, diameter: float, name: str
 ) -> None:
     """Raise if two panels intersect or touch, or the contour doubles back at a node."""
-    n = len(nodes)
     tangents = edges / lengths[:, None]
     t_in = np.roll(tangents, 1, axis=0)
     cross = t_in[:, 0] * tangents[:, 1] - t_in[:, 1] * tangents[:, 0]
@@ -178,29 +175,36 @@ def _check_simple(
             f"{name} is self-intersecting (it doubles back at node {int(np.argmax(folded))})"
         )
     tol = _COLLINEAR * diameter**2
-    start, end = nodes, nodes + edges
-    index = np.arange(n)
-    for row0 in range(0, n, _BLOCK):
-        rows = slice(row0, min(row0 + _BLOCK, n))
-        p1, p2 = start[rows, None, :], end[rows, None, :]
-        p3, p4 = start[None, :, :], end[None, :, :]
-        d1 = _orientation(p3, p4, p1, tol)
-        d2 = _orientation(p3, p4, p2, tol)
-        d3 = _orientation(p1, p2, p3, tol)
-        d4 = _orientation(p1, p2, p4, tol)
-        hit = ((d1 * d2) < 0) & ((d3 * d4) < 0)
-        hit |= (d1 == 0) & _within(p1, p3, p4, tol)
-        hit |= (d2 == 0) & _within(p2, p3, p4, tol)
-        hit |= (d3 == 0) & _within(p3, p1, p2, tol)
-        hit |= (d4 == 0) & _within(p4, p1, p2, tol)
-        gap = np.abs(index[rows, None] - index[None, :])
-        hit &= (gap > 1) & (gap < n - 1)
-        if np.any(hit):
-            i, j = np.argwhere(hit)[0]
-            raise ValueError(
-                f"{name} is self-intersecting (panels {row0 + i} and {j} meet); "
-                "a simple closed polygon is required"
-            )
+    first, second = _candidate_pairs(nodes, edges, np.sqrt(tol))
+    p1, p2 = nodes[first], nodes[first] + edges[first]
+    p3, p4 = nodes[second], nodes[second] + edges[second]
+    d1 = _orientation(p3, p4, p1, tol)
+    d2 = _orientation(p3, p4, p2, tol)
+    d3 = _orientation(p1, p2, p3, tol)
+    d4 = _orientation(p1, p2, p4, tol)
+    hit = ((d1 * d2) < 0) & ((d3 * d4) < 0)
+    hit |= (d1 == 0) & _within(p1, p3, p4, tol)
+    hit |= (d2 == 0) & _within(p2, p3, p4, tol)
+    hit |= (d3 == 0) & _within(p3, p1, p2, tol)
+    hit |= (d4 == 0) & _within(p4, p1, p2, tol)
+    if np.any(hit):
+        k = int(np.argmax(hit))
+        raise ValueError(
+            f"{name} is self-intersecting (panels {first[k]} and {second[k]} meet); "
+            "a simple closed polygon is required"
+        )
+
+
+def _candidate_pairs(nodes: np.ndarray, edges: np.ndarray, slack: float):
+    """Non-adjacent panel pairs (i < j) whose bounding boxes overlap (O(N^2) boolean test)."""
+    n = len(nodes)
+    lo = np.minimum(nodes, nodes + edges) - slack
+    hi = np.maximum(nodes, nodes + edges) + slack
+    overlap = (lo[:, None, 0] <= hi[None, :, 0]) & (lo[None, :, 0] <= hi[:, None, 0])
+    overlap &= (lo[:, None, 1] <= hi[None, :, 1]) & (lo[None, :, 1] <= hi[:, None, 1])
+    first, second = np.nonzero(np.triu(overlap, 2))
+    keep = ~((first == 0) & (second == n - 1))
+    return first[keep], second[keep]
 
 
 def _orientation(p: np.ndarray, q: np.ndarray, r: np.ndarray, tol: float) -> np.ndarray:

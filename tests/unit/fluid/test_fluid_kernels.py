@@ -177,7 +177,7 @@ def test_double_layer_of_constant_and_translation(name):
     _, _, double = laplace_operators(panels)
     assert np.abs(double.sum(axis=1)).max() < 1e-13
     _, stokes_double = stokes_operators(panels, 1.0)
-    translation = np.tile([0.3, -1.1], panels.n)
+    translation = np.repeat([0.3, -1.1], panels.n)  # component-major
     assert np.abs(stokes_double @ translation).max() < 1e-13
 
 
@@ -189,7 +189,7 @@ def test_double_layer_of_rigid_rotation(name):
     rotation = np.column_stack((-polygon[:, 1], polygon[:, 0]))
     _, stokes_double = stokes_operators(panels, 1.0)
     scale = np.abs(rotation).max()
-    assert np.abs(stokes_double @ rotation.reshape(-1)).max() < 1e-12 * scale
+    assert np.abs(stokes_double @ rotation.T.reshape(-1)).max() < 1e-12 * scale
 
 
 @pytest.mark.parametrize("name", list(_polygons()))

@@ -23,8 +23,9 @@ Each iteration costs O(elements). A backtracking line search on the merit
 phi = (|R| / s)^2 + ((A - V)/V)^2 (s the force scale of the current iterate) keeps Newton
 robust. Convergence: |R| <= newton_tolerance * s, where s = sum of the norms of the
 force terms (membrane + bending, inertia, traction, pressure), AND |A - V| <= 1e-12 V;
-or, when the forces are so small that |R| sits at its round-off floor eps |x| |K| above
-that tolerance, the volume test AND a Newton correction below 1e3 eps max|x|.
+the force test is |R| <= newton_tolerance * s + F with the round-off floor
+F = eps |K|_1 max|x| sqrt(n) of the last tangent, because when all forces are tiny (the
+floppy start of an inflation, fine meshes) eps |x| |K| exceeds newton_tolerance * s.
 Failure (iteration cap, failed line search, singular or non-finite system) returns a
 "discard" result and the caller's state is untouched.
 """
@@ -45,7 +46,7 @@ __all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"
 VOLUME_TOLERANCE = 1e-12
 """Relative volume error |A - V| / V required at acceptance of a step."""
 
-_ROUNDOFF_STEP = 1e3 * np.finfo(float).eps
+_ROUNDOFF_FACTOR = 1.0
 _ARMIJO = 1e-4
 _MAX_BACKTRACKS = 30
 
@@ -175,27 +176,25 @@ class StructureSolver:
         evaluation = self._evaluate(dofs, pressure, problem)
         history: list[tuple[float, float]] = []
         free = self.mesh.free
+        floor = 0.0
         for iteration in range(self.max_iterations + 1):
             if not evaluation.finite():
                 return self._discard(state, "non-finite residual", evaluation, iteration,
                                      history)
             relative_force, relative_volume = evaluation.relative(target_volume)
             history.append((relative_force, relative_volume))
-            if relative_force <= self.tolerance and relative_volume <= VOLUME_TOLERANCE:
+            if (relative_force <= self.tolerance + floor / evaluation.scale
+                    and relative_volume <= VOLUME_TOLERANCE):
                 return self._accept(state, dofs, pressure, dt, evaluation, iteration, history)
             if iteration == self.max_iterations:
                 break
-            step = self._newton_direction(dofs, pressure, evaluation, problem)
+            band = self._tangent(evaluation.slopes, pressure, problem)
+            floor = self._roundoff_floor(band, dofs)
+            step = self._newton_direction(band, evaluation)
             if step is None:
                 return self._discard(state, "singular saddle-point system", evaluation,
                                      iteration + 1, history)
             increment, pressure_increment = step
-            if (relative_volume <= VOLUME_TOLERANCE and np.max(np.abs(increment))
-                    <= _ROUNDOFF_STEP * np.max(np.abs(dofs))):
-                # The residual is at its round-off floor (eps |x| |K| can exceed
-                # tol * s when all forces are tiny, e.g. the floppy start of an
-                # inflation): the correction no longer changes x beyond round-off.
-                return self._accept(state, dofs, pressure, dt, evaluation, iteration, history)
             merit = relative_force**2 + relative_volume**2
             alpha = 1.0
             for _ in range(_MAX_BACKTRACKS):
@@ -262,9 +261,17 @@ class StructureSolver:
                 forms.traction_load_tangent(self.mesh, slopes, traction))
         return band
 
-    def _newton_direction(self, dofs: np.ndarray, pressure: float, evaluation: _Evaluation,
-                          problem: tuple) -> tuple[np.ndarray, float] | None:
-        band = self._tangent(evaluation.slopes, pressure, problem)
+    @staticmethod
+    def _roundoff_floor(band: np.ndarray, dofs: np.ndarray) -> float:
+        """Round-off level of |R|: representing x to eps |x| moves R by up to
+        |K|_1 eps max|x| per entry (|K|_1 the largest absolute column sum)."""
+        column_sums = np.abs(band).sum(axis=0)
+        return float(_ROUNDOFF_FACTOR * np.finfo(float).eps * column_sums.max()
+                     * np.max(np.abs(dofs)) * np.sqrt(band.shape[1]))
+
+    def _newton_direction(self, band: np.ndarray,
+                          evaluation: _Evaluation) -> tuple[np.ndarray, float] | None:
+        """Bordered solve of the saddle-point system (overwrites ``band``)."""
         rhs = np.column_stack([evaluation.residual, evaluation.area_gradient])
         _, _, z, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, rhs, overwrite_ab=1,
                                      overwrite_b=1)

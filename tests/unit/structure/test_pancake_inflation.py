@@ -100,3 +100,30 @@ def test_pancake_inflation_and_damped_breathing(model):
     energy = kinetic + run["potential"][late]
     assert np.all(np.diff(energy) < 1e-12 * energy[0])
     assert 0.5 * energy[0] < energy[-1] < 0.97 * energy[0]
+
+
+def _positions_after(quadrature_points: int, steps: int) -> np.ndarray:
+    structure = StructureComponent()
+    structure.instantiate({"geometry": {"w": 9.0, "elements": 64},
+                           "structure": {"quadrature_points": quadrature_points}})
+    init = structure.initialize(0.0)
+    length = 18.0 + 5 / 9 * np.pi
+    final_volume = (1.05 * (length + 1 / 3)) ** 2 / (4 * np.pi)
+    t = 0.0
+    for k in range(steps):
+        fraction = injected_fraction((k + 1) * DT)
+        target = init["volume"] + (final_volume - init["volume"]) * fraction
+        out = structure.do_step(t, DT, {"target_volume": target})
+        t = (k + 1) * DT
+    return out["X"]
+
+
+def test_quadrature_convergence_in_the_floppy_phase():
+    """The string integrand 1 - 1/|Dx| is not polynomial: the early inflation (50 steps,
+    t = 22) amplifies quadrature errors. 4 Gauss points differ from 12 by ~1e-3, 6 by
+    ~1e-6 and 8 by ~1e-9 (DESIGN 5): 6 points, the default, are the cheapest adequate."""
+    reference = _positions_after(12, 50)
+    error = {q: np.max(np.abs(_positions_after(q, 50) - reference)) for q in (4, 6, 8)}
+    assert error[4] > 1e-4
+    assert error[6] < 1e-5
+    assert error[8] < 1e-8

@@ -495,3 +495,25 @@ def test_iqn_ils_needs_fewer_iterations_than_constant_relaxation_on_a_stokes_pan
     # measured: iqn-ils [7, 5, 5, 5, 5], constant [18, 21, 19, 19, 19]
     assert all(q < c / 2 for q, c in zip(counts["iqn-ils"], counts["constant"], strict=True))
     assert counts["iqn-ils"][-1] < counts["iqn-ils"][0]  # columns reused from earlier steps
+
+
+def test_fluid_rollback_follows_its_declared_capabilities():
+    class StatelessFluid(FakeFluid):
+        def instantiate(self, config):
+            return {"can_get_set_state": False, "stateless": True, "model": "fake"}
+
+    class StatefulFluidWithoutRollback(FakeFluid):
+        def instantiate(self, config):
+            return {"can_get_set_state": False, "model": "fake"}
+
+    stateless = StatelessFluid()
+    summary = run_coupled(
+        make_scene(coupling={"acceleration": "aitken"}), FakeStructure(), stateless
+    )
+    assert summary.status == "ok" and summary.mean_coupling_iterations > 1
+    assert ("get_state",) not in stateless.calls and ("set_state",) not in stateless.calls
+    rolled_back = FakeFluid()
+    run_coupled(make_scene(coupling={"acceleration": "aitken"}), FakeStructure(), rolled_back)
+    assert rolled_back.calls.count(("get_state",)) == 4
+    with pytest.raises(ValueError, match="fluid component declares can_get_set_state = False"):
+        run_coupled(make_scene(), FakeStructure(), StatefulFluidWithoutRollback())

@@ -38,6 +38,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import math
 import queue
 import re
 import signal
@@ -185,7 +186,7 @@ def _unpack_hook(obj: dict) -> Any:
         raise ProtocolError(f"malformed array message: dtype {dtype} is not allowed")
     if not isinstance(data, bytes) or any(n < 0 for n in shape):
         raise ProtocolError("malformed array message: 'bytes' must be bin, 'shape' >= 0")
-    if len(data) != dtype.itemsize * int(np.prod(shape, dtype=np.int64)):
+    if len(data) != dtype.itemsize * math.prod(shape):
         raise ProtocolError(
             f"malformed array message: {len(data)} bytes do not hold shape {shape} of dtype {dtype}"
         )

@@ -93,6 +93,7 @@ def _final_volume_ok(v: Any) -> bool:
 
 
 _ACCELERATIONS = _one_of("constant", "aitken", "iqn-ils")
+_PREDICTORS = _one_of("constant", "linear")
 _KINDS = _one_of("pancake", "arc")
 _STRUCTURE_MODELS = _one_of("string", "kirchhoff-love")
 
@@ -168,6 +169,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
         "reuse": Key(
             int, 8, lambda v: v >= 0, ">= 0", "IQN-ILS: time steps whose columns are kept"
+        ),
+        "predictor": Key(
+            str, "linear", *_PREDICTORS,
+            doc="first traction guess of a step: the last one, or linear extrapolation",
         ),
         "filter": Key(
             float, 1e-10, lambda v: 0 <= v < 1, "in [0, 1)",

@@ -152,12 +152,12 @@ def validate_polygon(polygon: np.ndarray, name: str = "polygon") -> np.ndarray:
         raise ValueError(
             f"{name} has repeated points (nodes {j} and {(j + 1) % len(nodes)} coincide)"
         )
+    _check_simple(nodes, edges, lengths, diameter, name)
     if signed_area(nodes) <= 0.0:
         raise ValueError(
             f"{name} must be counter-clockwise (signed area > 0), got area "
             f"{signed_area(nodes):.3e}"
         )
-    _check_simple(nodes, edges, lengths, diameter, name)
     return nodes
 
 

@@ -1,0 +1,195 @@
+"""Model registry, plugins, the component, and errors on bad input."""
+
+from __future__ import annotations
+
+import json
+from importlib.metadata import EntryPoint
+
+import numpy as np
+import pytest
+from fluid_shapes import ellipse, pancake_wall
+
+import fluid_node
+from fluid_node import available_models, load_model, model_defaults
+from fluid_node.component import FluidComponent
+from fluid_node.models import StokesFlow
+
+
+class ConstantPressurePlugin:
+    """A plugin as a user's package would write it: defaults, __init__(config), solve."""
+
+    defaults = {"level": 1.0}
+
+    def __init__(self, config):
+        self.level = config["level"]
+        self.last_diagnostics = {}
+
+    def solve(self, X, U, inflow):
+        return np.full_like(np.asarray(X, dtype=float), self.level)
+
+
+@pytest.fixture
+def plugin(monkeypatch):
+    entry = EntryPoint("constant-pressure", f"{__name__}:ConstantPressurePlugin",
+                       fluid_node.ENTRY_POINT_GROUP)
+    real = fluid_node.entry_points
+
+    def fake(group):
+        return [*real(group=group), entry] if group == fluid_node.ENTRY_POINT_GROUP else real(
+            group=group)
+
+    monkeypatch.setattr(fluid_node, "entry_points", fake)
+
+
+def test_built_in_models_and_defaults():
+    assert {"uniform", "potential", "stokes"} <= set(available_models())
+    assert available_models() == sorted(available_models())
+    assert model_defaults("stokes") == {"viscosity": 5e-3, "density": 1.0, "inlet_panels": 0,
+                                        "compatibility_tolerance": 0.5}
+    model = load_model("stokes", {"viscosity": 1e-2})
+    assert isinstance(model, StokesFlow) and model.viscosity == 1e-2 and model.density == 1.0
+
+
+def test_plugin_is_found_by_name(plugin):
+    assert "constant-pressure" in available_models()
+    assert model_defaults("constant-pressure") == {"level": 1.0}
+    model = load_model("constant-pressure", {"level": 2.5})
+    assert np.all(model.solve(np.zeros((3, 2)), np.zeros((3, 2)), {"flux": 0.0}) == 2.5)
+    with pytest.raises(ValueError, match="'viscosity'"):
+        load_model("constant-pressure", {"viscosity": 1.0})
+
+
+def test_unknown_model_lists_the_available_names(plugin):
+    with pytest.raises(ValueError, match="unknown fluid model 'navier'") as error:
+        load_model("navier", {})
+    for name in ("constant-pressure", "potential", "stokes", "uniform"):
+        assert name in str(error.value)
+
+
+@pytest.mark.parametrize(
+    "config, match",
+    [
+        ({"viscosity": -1.0}, "'viscosity' must be finite and > 0"),
+        ({"viscosity": 0.0}, "'viscosity' must be finite and > 0"),
+        ({"viscosity": "thick"}, "'viscosity' must be a number"),
+        ({"density": float("nan")}, "'density' must be finite and > 0"),
+        ({"inlet_panels": -2}, "'inlet_panels' must be an integer >= 0"),
+        ({"inlet_panels": 2.5}, "'inlet_panels' must be an integer >= 0"),
+        ({"compatibility_tolerance": 0.0}, "'compatibility_tolerance'"),
+        ({"viscosty": 1.0}, r"unknown fluid config key\(s\) \['viscosty'\]"),
+        ({"model": "potential"}, "'model' does not match"),
+    ],
+)
+def test_bad_config(config, match):
+    with pytest.raises(ValueError, match=match):
+        load_model("stokes", config)
+
+
+CIRCLE = ellipse(24, 1.0, 1.0)
+SHEAR = np.column_stack((CIRCLE[:, 1], 0 * CIRCLE[:, 0]))
+
+
+@pytest.mark.parametrize("model_name", ["stokes", "potential"])
+@pytest.mark.parametrize(
+    "polygon, match",
+    [
+        (CIRCLE[::-1], "counter-clockwise"),
+        (np.array([[0, 0], [1, 1], [1, 0], [0, 1]], dtype=float), "self-intersecting"),
+        (np.array([[0, 0], [2, 0], [2, 2], [1, 0], [0, 2]], dtype=float), "self-intersecting"),
+        (np.concatenate((CIRCLE[:5], CIRCLE[4:])), "repeated points"),
+        (np.where(np.arange(24)[:, None] == 3, np.nan, CIRCLE), "finite"),
+        (np.where(np.arange(24)[:, None] == 3, np.inf, CIRCLE), "finite"),
+        (CIRCLE[:, :1], r"shape \(n, 2\)"),
+        (CIRCLE[:2], r"n >= 3"),
+    ],
+)
+def test_bad_polygons(model_name, polygon, match):
+    model = load_model(model_name, {})
+    velocity = np.zeros((len(polygon), 2))
+    with pytest.raises(ValueError, match=match):
+        model.traction_on_closed_contour(polygon, velocity)
+
+
+def test_touching_polygon_is_self_intersecting():
+    """A vertex touching another panel (a pinched contour) is rejected."""
+    pinched = np.array([[0, 0], [2, 0], [2, 2], [1, 0.0], [0, 2]], dtype=float)
+    pinched[3] = [1.0, 0.0]
+    with pytest.raises(ValueError, match="self-intersecting"):
+        load_model("stokes", {}).traction_on_closed_contour(pinched, 0 * pinched)
+
+
+def test_bad_velocity_and_inflow():
+    model = load_model("stokes", {})
+    with pytest.raises(ValueError, match="V must have the shape of the nodes"):
+        model.traction_on_closed_contour(CIRCLE, SHEAR[:-1])
+    with pytest.raises(ValueError, match="V must be finite"):
+        model.traction_on_closed_contour(CIRCLE, np.where(SHEAR == SHEAR[2, 0], np.nan, SHEAR))
+    wall = pancake_wall(4)
+    with pytest.raises(ValueError, match="U must have the shape of the nodes"):
+        model.solve(wall, np.zeros((3, 2)), {"flux": 0.0})
+    with pytest.raises(ValueError, match="'flux'"):
+        model.solve(wall, 0 * wall, {"rate": 0.0})
+    with pytest.raises(ValueError, match="'flux' must be finite"):
+        model.solve(wall, 0 * wall, {"flux": float("inf")})
+
+
+def test_incompatible_flux_is_an_error_not_a_silent_solve():
+    wall = pancake_wall(4)
+    model = load_model("stokes", {"compatibility_tolerance": 0.5})
+    # The wall at rest but an inflow: the fluid has nowhere to go.
+    with pytest.raises(ValueError, match="incompatible boundary flux.*compatibility_tolerance"):
+        model.solve(wall, 0 * wall, {"flux": 1.0})
+    # A closed contour expanding uniformly without any inlet.
+    with pytest.raises(ValueError, match="incompatible boundary flux"):
+        model.traction_on_closed_contour(CIRCLE, CIRCLE.copy())
+    # At rest with no inflow the mismatch is 0 (not 0/0) and the traction vanishes.
+    assert np.all(model.solve(wall, 0 * wall, {"flux": 0.0}) == 0.0)
+    assert model.last_diagnostics["flux_mismatch"] == 0.0
+
+
+def test_uniform_model_does_nothing():
+    model = load_model("uniform", {"viscosity": 5e-3, "density": 1.0})
+    wall = pancake_wall(4)
+    assert np.all(model.solve(wall, 0 * wall, {"flux": 3.0}) == 0.0)
+    with pytest.raises(ValueError, match="U must have the shape"):
+        model.solve(wall, np.zeros((2, 2)), {"flux": 0.0})
+
+
+def test_component_life_cycle():
+    component = FluidComponent()
+    caps = component.instantiate({"fluid": {"model": "stokes", "viscosity": 5e-3,
+                                            "density": 1.0}})
+    assert caps == {"can_get_set_state": True, "model": "stokes"}
+    assert component.initialize(0.0) == {}
+    wall = pancake_wall(4)
+    out = component.do_step(0.0, 0.44, {"X": wall, "U": 0 * wall, "flux": 0.0})
+    assert out["status"] == "ok" and out["message"] == ""
+    assert out["traction"].shape == wall.shape and "flux_mismatch" in out["diagnostics"]
+    token = component.get_state()
+    component.set_state(token)
+    data = component.serialize_state()
+    assert json.loads(data) == token
+    component.deserialize_state(data)
+    with pytest.raises(ValueError, match="does not belong"):
+        component.set_state({"model": "potential"})
+    bad = component.do_step(0.0, 0.44, {"X": wall[::-1], "U": 0 * wall, "flux": 0.0})
+    assert bad["status"] == "error" and "counter-clockwise" in bad["message"]
+    assert bad["traction"].shape == wall.shape
+    component.terminate()
+
+
+def test_component_rejects_bad_config():
+    with pytest.raises(ValueError, match="unknown fluid model 'nope'"):
+        FluidComponent().instantiate({"fluid": {"model": "nope"}})
+    with pytest.raises(ValueError, match="'viscosity' must be finite and > 0"):
+        FluidComponent().instantiate({"fluid": {"model": "potential", "viscosity": -1.0}})
+
+
+def test_fluid_node_imports_no_transport():
+    import subprocess
+    import sys
+
+    code = ("import sys, fluid_node, fluid_node.component, fluid_node.models;"
+            "bad = [m for m in ('zenoh', 'msgpack', 'coordinator') if m in sys.modules];"
+            "print(bad); sys.exit(bool(bad))")
+    assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0

@@ -40,6 +40,7 @@ problem. :meth:`traction_on_closed_contour` has no inlet: its mismatch is
 from __future__ import annotations
 
 import math
+import time
 from typing import Any, ClassVar
 
 import numpy as np
@@ -273,7 +274,9 @@ class PotentialFlow(FluidModel):
 
     def _closed_contour(self, panels: Panels, V: np.ndarray) -> tuple[np.ndarray, dict]:
         n = panels.n
+        started = time.perf_counter()
         single0, single1, double = laplace_operators(panels)
+        assembled = time.perf_counter()
         q_start = np.einsum("ij,ij->i", V, panels.normals)
         q_end = np.einsum("ij,ij->i", np.roll(V, -1, axis=0), panels.normals)
         system = np.empty((n + 1, n + 1))
@@ -284,6 +287,7 @@ class PotentialFlow(FluidModel):
         rhs = np.zeros(n + 1)
         rhs[:n] = single0 @ q_start + single1 @ q_end
         solution = np.linalg.solve(system, rhs)
+        solved = time.perf_counter()
         phi = solution[:n]
         h_prev = np.roll(panels.lengths, 1)
         h_next = panels.lengths
@@ -301,6 +305,8 @@ class PotentialFlow(FluidModel):
         diagnostics = {
             "potential_multiplier": float(solution[n]),
             "mean_speed_sq": gauge,
+            "assembly_time": assembled - started,
+            "solve_time": solved - assembled,
         }
         return traction, diagnostics
 
@@ -335,7 +341,9 @@ class StokesFlow(FluidModel):
 
     def _closed_contour(self, panels: Panels, V: np.ndarray) -> tuple[np.ndarray, dict]:
         n = panels.n
+        started = time.perf_counter()
         single, double = stokes_operators(panels, self.viscosity)
+        assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
         # Unknowns in component-major order: f_x at all nodes, then f_y (see operators).
@@ -351,11 +359,14 @@ class StokesFlow(FluidModel):
         rhs = np.zeros(2 * n + 3)
         rhs[: 2 * n] = double @ V.T.reshape(-1)
         solution = np.linalg.solve(system, rhs)
+        solved = time.perf_counter()
         traction = -solution[: 2 * n].reshape(2, n).T
         speed = float(np.max(np.abs(V)))
         multipliers = scale * np.abs(solution[2 * n :])
         diagnostics = {
             "normal_multiplier": _relative(multipliers[0], speed),
             "translation_multiplier": _relative(float(np.max(multipliers[1:])), speed),
+            "assembly_time": assembled - started,
+            "solve_time": solved - assembled,
         }
         return traction, diagnostics

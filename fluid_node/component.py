@@ -64,7 +64,7 @@ class FluidComponent:
             "status": "ok",
             "message": "",
             "traction": traction,
-            "diagnostics": dict(model.last_diagnostics),
+            "diagnostics": {key: float(value) for key, value in model.last_diagnostics.items()},
         }
 
     def get_state(self) -> dict[str, Any]:

@@ -130,7 +130,7 @@ def _relative(mismatch: float, scale: float) -> float:
 
 def inlet_contour(
     X: np.ndarray, U: np.ndarray, flux: float, inlet_panels: int = 0
-) -> tuple[np.ndarray, np.ndarray, dict[str, float]]:
+) -> tuple[Panels, np.ndarray, dict[str, float]]:
     """Close the wall with the inlet and build compatible boundary velocities.
 
     Parameters
@@ -141,8 +141,9 @@ def inlet_contour(
 
     Returns
     -------
-    P, V : (n + m - 1, 2) closed polygon (wall nodes first) and its nodal velocities,
-        the inlet amplitude rescaled so that the discrete boundary flux vanishes.
+    panels : the closed polygon's panels, wall nodes first, then the m - 1 inlet nodes.
+    V : (n + m - 1, 2) nodal velocities, the inlet amplitude rescaled so that the
+        discrete boundary flux vanishes.
     diagnostics : flux_mismatch, wall_flux (F_wall), nominal_inflow (Q_h), inlet_panels.
     """
     chord = X[0] - X[-1]
@@ -170,7 +171,7 @@ def inlet_contour(
         "nominal_inflow": nominal_inflow,
         "inlet_panels": float(m),
     }
-    return P, V, diagnostics
+    return panels, V, diagnostics
 
 
 class FluidModel:
@@ -202,9 +203,9 @@ class FluidModel:
         """
         X = _nodal_array(X, "X")
         U = _nodal_array(U, "U", X.shape)
-        P, V, diagnostics = inlet_contour(X, U, _flux(inflow), self.inlet_panels)
+        panels, V, diagnostics = inlet_contour(X, U, _flux(inflow), self.inlet_panels)
         self._check_compatibility(diagnostics["flux_mismatch"], "wall flux vs inflow")
-        traction, core = self._closed_contour(Panels.from_polygon(P, "X"), V)
+        traction, core = self._closed_contour(panels, V)
         self.last_diagnostics = {**core, **diagnostics}
         return traction[: len(X)]
 

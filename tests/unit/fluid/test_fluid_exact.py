@@ -14,7 +14,6 @@ from fluid_shapes import ellipse, pancake_wall, potential_traction, rates, stoke
 
 from fluid_node import load_model
 from fluid_node.models import inlet_contour
-from fluid_node.panels import Panels
 
 MU = 0.2
 REFINEMENTS = (64, 128, 256, 512)
@@ -134,7 +133,7 @@ def _pancake_case(model_name: str, elements_per_unit: float):
             return A * np.column_stack((c - y**2 + x**2, -2 * x * y))
 
     traction = model.solve(wall, velocity(wall), {"flux": FLUX})
-    closed, _, _ = inlet_contour(wall, 0 * wall, FLUX)
+    closed = inlet_contour(wall, 0 * wall, FLUX)[0].nodes
     if model_name == "stokes":
         x, y = closed.T
         stress = np.zeros((len(closed), 2, 2))
@@ -184,8 +183,8 @@ def test_pancake_with_inlet_exact_flow(model_name):
 def test_pancake_inlet_rescaling_closes_the_discrete_flux():
     wall = pancake_wall(6)
     velocity = np.column_stack((A * (R**2 / 4 - wall[:, 1] ** 2), 0 * wall[:, 0]))
-    closed, closed_velocity, diagnostics = inlet_contour(wall, velocity, FLUX)
-    panels = Panels.from_polygon(closed)
+    panels, closed_velocity, diagnostics = inlet_contour(wall, velocity, FLUX)
+    closed = panels.nodes
     assert abs(panels.normal_flux(closed_velocity)) < 1e-14 * FLUX
     inlet = closed_velocity[len(wall):]
     assert np.all(inlet[:, 0] > 0) and np.abs(inlet[:, 1]).max() < 1e-15  # along +x
@@ -194,7 +193,7 @@ def test_pancake_inlet_rescaling_closes_the_discrete_flux():
     ratio = diagnostics["wall_flux"] / diagnostics["nominal_inflow"]
     assert inlet[:, 0] == pytest.approx(ratio * nominal, rel=1e-12)
     # Mismatch relative to the larger of the inflow and the wall's gross normal motion.
-    gross = Panels.from_polygon(closed).absolute_normal_flux(
+    gross = panels.absolute_normal_flux(
         np.concatenate((velocity, 0 * inlet)))
     assert diagnostics["flux_mismatch"] == pytest.approx(
         abs(diagnostics["wall_flux"] - diagnostics["nominal_inflow"])

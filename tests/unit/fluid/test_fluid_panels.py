@@ -1,0 +1,60 @@
+"""Panel geometry of closed counter-clockwise polygons."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from fluid_shapes import ellipse
+
+from fluid_node.operators import laplace_operators, stokes_operators
+from fluid_node.panels import Panels
+
+SQUARE = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+L_SHAPE = np.array([[0, 0], [2, 0], [2, 1], [1, 1], [1, 2], [0, 2]], dtype=float)
+
+
+def test_square_geometry():
+    panels = Panels.from_polygon(SQUARE)
+    assert np.all(panels.lengths == 2.0)
+    assert panels.tangents == pytest.approx(np.array([[1, 0], [0, 1], [-1, 0], [0, -1]]))
+    assert panels.normals == pytest.approx(np.array([[0, -1], [1, 0], [0, 1], [-1, 0]]))
+    assert panels.corner_angles == pytest.approx(np.full(4, np.pi / 2))
+    assert panels.perimeter == 8.0
+    assert panels.node_weights == pytest.approx(np.full(4, 2.0))
+    # The closed integral of n vanishes, and the P1 flux of x is the area (divergence 1).
+    assert np.abs(panels.normal_weights.sum(axis=0)).max() < 1e-15
+    assert panels.normal_flux(np.column_stack((SQUARE[:, 0], 0 * SQUARE[:, 0]))) == 4.0
+
+
+def test_reflex_corner_and_regular_polygon_angles():
+    angles = Panels.from_polygon(L_SHAPE).corner_angles
+    assert angles == pytest.approx(np.pi / 2 * np.array([1, 1, 1, 3, 1, 1]))
+    n = 12
+    assert Panels.from_polygon(ellipse(n, 1.0, 1.0)).corner_angles == pytest.approx(
+        np.full(n, np.pi - 2 * np.pi / n))
+
+
+def test_node_normals_are_second_order_on_smooth_contours():
+    errors = []
+    for n in (32, 64, 128):
+        s = 2 * np.pi * np.arange(n) / n
+        t = s + 0.3 * np.sin(s)  # smoothly graded nodes
+        polygon = np.column_stack((np.cos(t), 0.5 * np.sin(t)))
+        exact = np.column_stack((polygon[:, 0], 4 * polygon[:, 1]))
+        exact /= np.linalg.norm(exact, axis=1)[:, None]
+        errors.append(np.abs(Panels.from_polygon(polygon).node_normals - exact).max())
+    assert np.all(np.log2(np.array(errors[:-1]) / errors[1:]) > 1.9)
+
+
+@pytest.mark.parametrize("polygon", [SQUARE, L_SHAPE, ellipse(40, 1.0, 0.3)])
+def test_rigid_mode_free_terms_match_the_corner_angles(polygon):
+    """Laplace: c_i = interior angle / (2 pi); Stokes: the trace of the 2x2 block c_i is
+    2 alpha / (2 pi) as well (its deviatoric part depends on the corner's orientation)."""
+    panels = Panels.from_polygon(polygon)
+    _, _, double = laplace_operators(panels)
+    alpha = panels.corner_angles
+    assert np.diag(double) == pytest.approx(alpha / (2 * np.pi), abs=1e-13)
+    _, stokes = stokes_operators(panels, 1.0)
+    n = panels.n
+    blocks = stokes.reshape(2, n, 2, n)[:, np.arange(n), :, np.arange(n)]
+    assert np.trace(blocks, axis1=1, axis2=2) == pytest.approx(alpha / np.pi, abs=1e-12)

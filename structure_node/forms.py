@@ -1,10 +1,10 @@
 """Variational forms of the membrane, each with its residual and its exact tangent.
 
 Conventions: integrals run over the reference arc length s (DESIGN 3.1); D = d/ds;
-element vectors have shape (E, 4, 2) = (element, shape function a, component k) and
-element matrices (E, 4, 4, 2, 2) = (element, a, b, k, m), as `HermiteMesh` assembles
-them. The rotation J(a_x, a_y) = (a_y, -a_x) turns the counter-clockwise tangent into
-the outward normal, n |Dx| = J Dx.
+fields at the quadrature points are (Q, E, 2), element vectors (4, E, 2) and element
+matrices (4, 4, E, 2, 2), as `HermiteMesh` integrates and assembles them. The rotation
+J(a_x, a_y) = (a_y, -a_x) turns the counter-clockwise tangent into the outward normal,
+n |Dx| = J Dx.
 
 Forms (w a test function, u a tangent direction):
 
@@ -42,9 +42,14 @@ ROTATION = np.array([[0.0, 1.0], [-1.0, 0.0]])
 """J: (J a)_k = ROTATION[k, m] a_m = (a_y, -a_x), the outward normal of a CCW tangent."""
 
 
-def _identity_blocks(scalar: np.ndarray) -> np.ndarray:
-    """(E, 4, 4) scalar element matrices -> (E, 4, 4, 2, 2) with delta_km."""
-    return scalar[:, :, :, None, None] * np.eye(2)
+def _norm(vectors: np.ndarray) -> np.ndarray:
+    """|v| over the last axis of (Q, E, 2) (faster than linalg.norm for two components)."""
+    return np.sqrt(vectors[..., 0] * vectors[..., 0] + vectors[..., 1] * vectors[..., 1])
+
+
+def _times_identity(weights: np.ndarray) -> np.ndarray:
+    """(Q, E) weights -> (Q, E, 2, 2) densities weights * delta_km."""
+    return weights[:, :, None, None] * np.eye(2)
 
 
 class MembraneForm:
@@ -62,16 +67,13 @@ class MembraneForm:
         self.mesh = mesh
         self.model = model
         self.stiffness = stiffness
-        # W DN_a DN_b, flattened over (a, b) for a batched product with C over q.
-        self._weighted_pairs = (mesh.weights[:, :, None, None] * mesh.DN[:, :, :, None]
-                                * mesh.DN[:, :, None, :]).reshape(mesh.elements,
-                                                                  -1, 16).transpose(0, 2, 1)
 
     def coefficients(self, stretch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """f(nu) and g(nu) = f'(nu)/nu of the tension law at stretches nu."""
         c = self.stiffness
         if self.model == "string":
-            return c * (1.0 - 1.0 / stretch), c / stretch**3
+            inverse = 1.0 / stretch
+            return c * (1.0 - inverse), c * inverse * inverse * inverse
         ck = 0.5 * c
         return ck * (stretch**2 - 1.0), np.full_like(stretch, 2.0 * ck)
 
@@ -86,44 +88,39 @@ class MembraneForm:
         return float(np.sum(self.mesh.weights * density))
 
     def residual(self, Dx: np.ndarray) -> np.ndarray:
-        """Element vectors of (f Dx, Dw), shape (E, 4, 2)."""
-        f, _ = self.coefficients(np.linalg.norm(Dx, axis=-1))
-        flux = (self.mesh.weights * f)[:, :, None] * Dx                       # (E, Q, 2)
-        return np.matmul(self.mesh.DN.transpose(0, 2, 1), flux)
+        """Element vectors of (f Dx, Dw), (4, E, 2)."""
+        f, _ = self.coefficients(_norm(Dx))
+        return self.mesh.integrate_vector(1, (self.mesh.weights * f)[:, :, None] * Dx)
 
     def tangent(self, Dx: np.ndarray) -> np.ndarray:
-        """Element matrices of (C Du, Dw), C = f I + g Dx Dx^T, shape (E, 4, 4, 2, 2)."""
-        f, g = self.coefficients(np.linalg.norm(Dx, axis=-1))
-        material = g[:, :, None, None] * Dx[:, :, :, None] * Dx[:, :, None, :]
-        material[:, :, 0, 0] += f
-        material[:, :, 1, 1] += f
-        elements = self.mesh.elements
-        blocks = np.matmul(self._weighted_pairs, material.reshape(elements, -1, 4))
-        return blocks.reshape(elements, 4, 4, 2, 2)
+        """Element matrices of (C Du, Dw), C = f I + g Dx Dx^T, (4, 4, E, 2, 2)."""
+        f, g = self.coefficients(_norm(Dx))
+        wf, wg = self.mesh.weights * f, self.mesh.weights * g
+        dx, dy = Dx[..., 0], Dx[..., 1]
+        mixed = wg * dx * dy
+        density = np.stack([wg * dx * dx + wf, mixed, mixed, wg * dy * dy + wf], axis=-1)
+        return self.mesh.integrate_matrix(1, 1, density)
 
 
 def bending_matrix(mesh: HermiteMesh, bending: float) -> np.ndarray:
     """Element matrices of d (D2u, D2w)."""
-    scalar = np.einsum("eq,eqa,eqb->eab", mesh.weights, mesh.D2N, mesh.D2N)
-    return _identity_blocks(bending * scalar)
+    return mesh.integrate_matrix(2, 2, _times_identity(bending * mesh.weights))
 
 
 def mass_matrix(mesh: HermiteMesh, density: float) -> np.ndarray:
     """Element matrices of the consistent mass rho (u, w)."""
-    scalar = np.einsum("eq,eqa,eqb->eab", mesh.weights, mesh.N, mesh.N)
-    return _identity_blocks(density * scalar)
+    return mesh.integrate_matrix(0, 0, _times_identity(density * mesh.weights))
 
 
 def area_hessian(mesh: HermiteMesh) -> np.ndarray:
     """Element matrices of A''(u, w) = (w, J Du) (symmetric once assembled on free dofs)."""
-    scalar = np.einsum("eq,eqa,eqb->eab", mesh.weights, mesh.N, mesh.DN)
-    return scalar[:, :, :, None, None] * ROTATION
+    return mesh.integrate_matrix(0, 1, mesh.weights[:, :, None, None] * ROTATION)
 
 
 def area(mesh: HermiteMesh, x: np.ndarray, Dx: np.ndarray, hinges: np.ndarray) -> float:
     """Enclosed area 1/2 closed int (x dy - y dx), structure plus the inlet chord.
 
-    ``x``, ``Dx`` at the quadrature points (E, Q, 2); ``hinges`` = [lower, upper]: the
+    ``x``, ``Dx`` at the quadrature points (Q, E, 2); ``hinges`` = [lower, upper]: the
     chord runs from the upper hinge X_N to the lower hinge X_0.
     """
     cross = x[..., 0] * Dx[..., 1] - x[..., 1] * Dx[..., 0]
@@ -134,28 +131,26 @@ def area(mesh: HermiteMesh, x: np.ndarray, Dx: np.ndarray, hinges: np.ndarray) -
 
 def area_gradient(mesh: HermiteMesh, Dx: np.ndarray) -> np.ndarray:
     """Element vectors of A'(x; w) = (w, J Dx) = int w . n |Dx| ds."""
-    normal = (mesh.weights[:, :, None] * Dx) @ ROTATION.T                    # (E, Q, 2)
-    return np.matmul(mesh.N.transpose(0, 2, 1), normal)
+    return mesh.integrate_vector(0, mesh.weights[:, :, None] * (Dx @ ROTATION.T))
 
 
 def _traction_at_points(mesh: HermiteMesh, traction: np.ndarray) -> np.ndarray:
-    """Piecewise-linear nodal traction (n_nodes, 2) at the quadrature points (E, Q, 2)."""
-    xi = mesh.xi[None, :, None]
-    return traction[:-1, None, :] * (1.0 - xi) + traction[1:, None, :] * xi
+    """Piecewise-linear nodal traction (n_nodes, 2) at the quadrature points (Q, E, 2)."""
+    xi = mesh.xi[:, None, None]
+    return traction[None, :-1, :] * (1.0 - xi) + traction[None, 1:, :] * xi
 
 
 def traction_load(mesh: HermiteMesh, Dx: np.ndarray, traction: np.ndarray) -> np.ndarray:
     """Element vectors of F(x; w) = int T . w |Dx| ds (T per current length)."""
-    stretch = np.linalg.norm(Dx, axis=-1)
-    load = (mesh.weights * stretch)[:, :, None] * _traction_at_points(mesh, traction)
-    return np.matmul(mesh.N.transpose(0, 2, 1), load)
+    stretch = _norm(Dx)
+    return mesh.integrate_vector(
+        0, (mesh.weights * stretch)[:, :, None] * _traction_at_points(mesh, traction))
 
 
 def traction_load_tangent(mesh: HermiteMesh, Dx: np.ndarray,
                           traction: np.ndarray) -> np.ndarray:
     """Element matrices of F'(x; u, w) = int (T . w) (Dx . Du) / |Dx| ds (traction fixed)."""
-    stretch = np.linalg.norm(Dx, axis=-1)
+    weighted = mesh.weights / _norm(Dx)
     t = _traction_at_points(mesh, traction)
-    weighted = mesh.weights / stretch
-    return np.einsum("eq,eqa,eqb,eqk,eqm->eabkm", weighted, mesh.N, mesh.DN, t, Dx,
-                     optimize=True)
+    density = weighted[:, :, None, None] * t[:, :, :, None] * Dx[:, :, None, :]
+    return mesh.integrate_matrix(0, 1, density)

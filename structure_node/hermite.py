@@ -9,13 +9,18 @@ shape functions for the local dofs (x_e, Dx_e, x_{e+1}, Dx_{e+1}) are::
 where D = d/ds is the derivative with respect to the reference arc length, so the slope
 dofs are Dx at the nodes and the curve is C^1 in s.
 
-Global dof vector: per node [x, y, Dx_x, Dx_y], 4 dofs per node, so element e owns the
-contiguous global dofs 4 e ... 4 e + 7, in the local order l = 2 a + k (a = shape
-function, k = component). The hinges fix the position dofs of the first and last node;
-the slopes there are free (zero moment is the natural condition).
+Every derivative order factorises into a reference table on [0, 1] times a per-element
+scaling, D^j N_a(s) = hat_j[q, a] * scale_j[a, e] (scale_0 = [1, h, 1, h],
+scale_1 = [1/h, 1, 1/h, 1], scale_2 = [1/h^2, 1/h, 1/h^2, 1/h]), so interpolation and
+integration over all elements are single matrix products (BLAS), not loops or batched
+tiny products.
 
-Element arrays are vectorised over (element, quadrature point); assembly is `bincount`
-on index arrays built once.
+Layouts: fields at the quadrature points are (Q, E, 2) (point, element, component);
+element vectors are (4, E, 2) (shape function a, element, component k); element matrices
+(4, 4, E, 2, 2) (a, b, e, k, m). Global dof vector: per node [x, y, Dx_x, Dx_y], so the
+local dof (a, k) of element e is the global dof 4 e + 2 a + k. The hinges fix the
+position dofs of the first and last node; the slopes there are free (zero moment is the
+natural condition). Assembly is `bincount` on index arrays built once.
 """
 
 from __future__ import annotations
@@ -35,20 +40,14 @@ BAND_ROWS = 3 * BANDWIDTH + 1
 then the 2 BANDWIDTH + 1 diagonals; A[i, j] sits in row 2 BANDWIDTH + i - j."""
 
 
-def _shape_functions(xi: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, ...]:
-    """N, DN, D2N at reference points xi for element lengths h: shapes (E, Q, 4)."""
-    x = xi[None, :]
-    hh = h[:, None]
-    one = np.ones_like(hh * x)
-    values = np.stack(
-        [1 - 3 * x**2 + 2 * x**3 + 0 * hh, hh * (x - 2 * x**2 + x**3),
-         3 * x**2 - 2 * x**3 + 0 * hh, hh * (-(x**2) + x**3)], axis=-1)
-    first = np.stack(
-        [(-6 * x + 6 * x**2) / hh, (1 - 4 * x + 3 * x**2) * one,
-         (6 * x - 6 * x**2) / hh, (-2 * x + 3 * x**2) * one], axis=-1)
-    second = np.stack(
-        [(-6 + 12 * x) / hh**2, (-4 + 6 * x) / hh,
-         (6 - 12 * x) / hh**2, (-2 + 6 * x) / hh], axis=-1)
+def _reference_tables(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """hat_0, hat_1, hat_2 (Q, 4): shape functions and xi-derivatives with h = 1."""
+    x = xi[:, None]
+    values = np.hstack([1 - 3 * x**2 + 2 * x**3, x - 2 * x**2 + x**3,
+                        3 * x**2 - 2 * x**3, -(x**2) + x**3])
+    first = np.hstack([-6 * x + 6 * x**2, 1 - 4 * x + 3 * x**2,
+                       6 * x - 6 * x**2, -2 * x + 3 * x**2])
+    second = np.hstack([-6 + 12 * x, -4 + 6 * x, 6 - 12 * x, -2 + 6 * x])
     return values, first, second
 
 
@@ -65,9 +64,7 @@ class HermiteMesh:
 
     Attributes
     ----------
-    N, DN, D2N : ndarray, shape (E, Q, 4)
-        Shape functions and their first and second s-derivatives at the quadrature points.
-    weights : ndarray, shape (E, Q)
+    weights : ndarray, shape (Q, E)
         Quadrature weights times h_e (integrals over the reference parameter s).
     xi : ndarray, shape (Q,)
         Quadrature points on [0, 1] (for fields linear in xi, e.g. the traction).
@@ -77,9 +74,6 @@ class HermiteMesh:
 
     node_parameters: np.ndarray
     quadrature_points: int = 6
-    N: np.ndarray = field(init=False, repr=False)
-    DN: np.ndarray = field(init=False, repr=False)
-    D2N: np.ndarray = field(init=False, repr=False)
     weights: np.ndarray = field(init=False, repr=False)
     xi: np.ndarray = field(init=False, repr=False)
     free: np.ndarray = field(init=False, repr=False)
@@ -90,8 +84,12 @@ class HermiteMesh:
         h = np.diff(s)
         points, weights = np.polynomial.legendre.leggauss(self.quadrature_points)
         self.xi = 0.5 * (points + 1.0)
-        self.weights = 0.5 * weights[None, :] * h[:, None]
-        self.N, self.DN, self.D2N = _shape_functions(self.xi, h)
+        self.weights = 0.5 * weights[:, None] * h[None, :]
+        self._tables = _reference_tables(self.xi)
+        one = np.ones_like(h)
+        self._scales = (np.stack([one, h, one, h]), np.stack([1 / h, one, 1 / h, one]),
+                        np.stack([1 / h**2, 1 / h, 1 / h**2, 1 / h]))
+        self._pair_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         n_dofs = self.n_dofs
         fixed = np.array([0, 1, n_dofs - 4, n_dofs - 3])
         self.free = np.setdiff1d(np.arange(n_dofs), fixed)
@@ -119,65 +117,100 @@ class HermiteMesh:
 
     def _build_indices(self) -> None:
         elements = self.elements
-        local = np.arange(8)
-        rows = 4 * np.arange(elements)[:, None] + local[None, :]        # (E, 8) global
+        a, e, k = np.meshgrid(np.arange(4), np.arange(elements), np.arange(2), indexing="ij")
+        self._vector_index = (4 * e + 2 * a + k).ravel()
+        a, b, e, k, m = np.meshgrid(np.arange(4), np.arange(4), np.arange(elements),
+                                    np.arange(2), np.arange(2), indexing="ij")
+        rows = (4 * e + 2 * a + k).ravel()
+        cols = (4 * e + 2 * b + m).ravel()
+        self._matrix_rows, self._matrix_cols = rows, cols
         free_index = np.full(self.n_dofs, -1)
         free_index[self.free] = np.arange(self.n_free)
-        frows = free_index[rows]
-        # Element matrices are produced in the order (e, a, b, k, m); local l = 2 a + k.
-        a, b, k, m = np.meshgrid(np.arange(4), np.arange(4), np.arange(2), np.arange(2),
-                                 indexing="ij")
-        row_local = (2 * a + k).ravel()
-        col_local = (2 * b + m).ravel()
-        i = frows[:, row_local]
-        j = frows[:, col_local]
-        keep = (i >= 0) & (j >= 0)
+        i, j = free_index[rows], free_index[cols]
         n = self.n_free
-        self._band_keep = keep
-        self._band_index = ((2 * BANDWIDTH + i - j) * n + j)[keep]
-        self._dense_rows = rows[:, row_local]
-        self._dense_cols = rows[:, col_local]
-        self._vector_index = rows.ravel()
+        # Entries of a hinge row or column go to one extra bin past the band, dropped.
+        self._band_index = np.where((i >= 0) & (j >= 0), (2 * BANDWIDTH + i - j) * n + j,
+                                    BAND_ROWS * n)
 
     # -- fields ----------------------------------------------------------------------
 
     def element_dofs(self, dofs: np.ndarray) -> np.ndarray:
-        """Gather the global dof vector (4 (E+1),) into element dofs U[e, a, k], (E, 4, 2)."""
-        nodal = dofs.reshape(self.n_nodes, 4)
-        return np.concatenate([nodal[:-1], nodal[1:]], axis=1).reshape(self.elements, 4, 2)
+        """Gather the global dof vector (4 (E+1),) into element dofs u[a, e, k], (4, E, 2)."""
+        nodal = dofs.reshape(self.n_nodes, 2, 2).transpose(1, 0, 2)
+        return np.concatenate([nodal[:, :-1], nodal[:, 1:]], axis=0)
+
+    def field(self, order: int, dofs: np.ndarray) -> np.ndarray:
+        """D^order x at the quadrature points, (Q, E, 2)."""
+        scaled = self._scales[order][:, :, None] * self.element_dofs(dofs)
+        return (self._tables[order] @ scaled.reshape(4, -1)).reshape(
+            self.quadrature_points, self.elements, 2)
 
     def interpolate(self, dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """x, Dx, D2x at the quadrature points, each (E, Q, 2)."""
-        u = self.element_dofs(dofs)
-        return (np.matmul(self.N, u), np.matmul(self.DN, u), np.matmul(self.D2N, u))
+        """x, Dx, D2x at the quadrature points, each (Q, E, 2)."""
+        return self.field(0, dofs), self.field(1, dofs), self.field(2, dofs)
+
+    def shape_values(self, order: int) -> np.ndarray:
+        """D^order N_a at the quadrature points, (Q, E, 4) (for checks)."""
+        return self._tables[order][:, None, :] * self._scales[order].T[None, :, :]
+
+    # -- integration -----------------------------------------------------------------
+
+    def integrate_vector(self, order: int, density: np.ndarray) -> np.ndarray:
+        """Element vectors sum_q D^order N_a(q) density[q, e, k], (4, E, 2).
+
+        ``density`` (Q, E, 2) already includes the quadrature weights.
+        """
+        table = (self._tables[order].T @ density.reshape(self.quadrature_points, -1)).reshape(
+            4, self.elements, 2)
+        table *= self._scales[order][:, :, None]
+        return table
+
+    def integrate_matrix(self, order_test: int, order_trial: int,
+                         density: np.ndarray) -> np.ndarray:
+        """Element matrices sum_q D^i N_a D^j N_b density[q, e, k, m], (4, 4, E, 2, 2).
+
+        ``density`` (Q, E, 2, 2) already includes the quadrature weights; i = order_test
+        (rows, the test function), j = order_trial (columns).
+        """
+        key = (order_test, order_trial)
+        if key not in self._pair_cache:
+            pairs = (self._tables[order_test][:, :, None]
+                     * self._tables[order_trial][:, None, :]).reshape(-1, 16).T
+            scale = (self._scales[order_test][:, None, :]
+                     * self._scales[order_trial][None, :, :]).reshape(16, self.elements, 1)
+            self._pair_cache[key] = (np.ascontiguousarray(pairs), scale)
+        pairs, scale = self._pair_cache[key]
+        table = (pairs @ density.reshape(self.quadrature_points, -1)).reshape(
+            16, self.elements, 4)
+        table *= scale
+        return table.reshape(4, 4, self.elements, 2, 2)
 
     # -- assembly --------------------------------------------------------------------
 
     def assemble_vector(self, element_vectors: np.ndarray) -> np.ndarray:
-        """Sum element vectors (E, 4, 2) or (E, 8) into the global vector (4 (E+1),)."""
+        """Sum element vectors (4, E, 2) into the global vector (4 (E+1),)."""
         return np.bincount(self._vector_index, weights=element_vectors.ravel(),
                            minlength=self.n_dofs)
 
     def assemble_banded(self, element_matrices: np.ndarray) -> np.ndarray:
         """Free-dof matrix in LAPACK ``gbsv`` band storage, shape (BAND_ROWS, n_free).
 
-        ``element_matrices`` has shape (E, 4, 4, 2, 2) in the order (e, a, b, k, m) and
-        entry A[i, j] goes to ``ab[2 BANDWIDTH + i - j, j]``.
+        ``element_matrices`` (4, 4, E, 2, 2); entry A[i, j] goes to
+        ``ab[2 BANDWIDTH + i - j, j]``.
         """
         n = self.n_free
-        values = element_matrices.reshape(self.elements, -1)[self._band_keep]
-        return np.bincount(self._band_index, weights=values,
-                           minlength=BAND_ROWS * n).reshape(BAND_ROWS, n)
+        band = np.bincount(self._band_index, weights=element_matrices.ravel(),
+                           minlength=BAND_ROWS * n + 1)
+        return band[:-1].reshape(BAND_ROWS, n)
 
     def assemble_sparse(self, element_matrices: np.ndarray) -> sparse.csr_matrix:
         """Sparse (CSR) matrix over all dofs, hinge dofs included."""
-        return sparse.coo_matrix(
-            (element_matrices.reshape(self.elements, -1).ravel(),
-             (self._dense_rows.ravel(), self._dense_cols.ravel())),
-            shape=(self.n_dofs, self.n_dofs)).tocsr()
+        return sparse.coo_matrix((element_matrices.ravel(),
+                                  (self._matrix_rows, self._matrix_cols)),
+                                 shape=(self.n_dofs, self.n_dofs)).tocsr()
 
     def banded_to_dense(self, ab: np.ndarray) -> np.ndarray:
-        """Free-dof dense matrix from band storage (for tests)."""
+        """Free-dof dense matrix from band storage (for tests and comparisons)."""
         n = self.n_free
         out = np.zeros((n, n))
         for offset in range(-BANDWIDTH, BANDWIDTH + 1):

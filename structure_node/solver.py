@@ -156,8 +156,7 @@ class StructureSolver:
 
     def volume(self, dofs: np.ndarray) -> float:
         """Enclosed area of the Hermite curve plus the inlet chord."""
-        u = self.mesh.element_dofs(dofs)
-        return forms.area(self.mesh, np.matmul(self.mesh.N, u), np.matmul(self.mesh.DN, u),
+        return forms.area(self.mesh, self.mesh.field(0, dofs), self.mesh.field(1, dofs),
                           self.hinges)
 
     def step(self, state: StructureState, dt: float, traction: np.ndarray | None,
@@ -220,9 +219,8 @@ class StructureSolver:
     def _evaluate(self, dofs: np.ndarray, pressure: float, problem: tuple) -> _Evaluation:
         dt, traction, target_volume, mass_predictor = problem
         mesh, free = self.mesh, self.mesh.free
-        u = mesh.element_dofs(dofs)
-        x = np.matmul(mesh.N, u)
-        slopes = np.matmul(mesh.DN, u)
+        x = mesh.field(0, dofs)
+        slopes = mesh.field(1, dofs)
         with np.errstate(divide="ignore", invalid="ignore"):
             internal = mesh.assemble_vector(self.membrane.residual(slopes))
         internal += self._bending @ dofs
@@ -307,7 +305,7 @@ class StructureSolver:
 
     def _min_tension(self, dofs: np.ndarray) -> float:
         """Smallest membrane tension f(nu) nu over the quadrature points (< 0: compressed)."""
-        slopes = np.matmul(self.mesh.DN, self.mesh.element_dofs(dofs))
+        slopes = self.mesh.field(1, dofs)
         stretch = np.linalg.norm(slopes, axis=-1)
         f, _ = self.membrane.coefficients(stretch)
         return float(np.min(f * stretch))

@@ -88,7 +88,7 @@ def test_hermite_reproduces_cubics():
     slope = np.polynomial.polynomial.polyval(s, np.polynomial.polynomial.polyder(poly))
     dofs = np.stack([value, 2 * value, slope, 2 * slope], axis=1).ravel()
     x, Dx, D2x = mesh.interpolate(dofs)
-    sq = s[:-1, None] + mesh.xi[None, :] * np.diff(s)[:, None]
+    sq = s[None, :-1] + mesh.xi[:, None] * np.diff(s)[None, :]          # (Q, E)
     np.testing.assert_allclose(x[..., 0], np.polynomial.polynomial.polyval(sq, poly))
     d2 = np.polynomial.polynomial.polyder(poly, 2)
     np.testing.assert_allclose(D2x[..., 1], 2 * np.polynomial.polynomial.polyval(sq, d2))

@@ -303,7 +303,11 @@ def load_scene(
 
 
 def _fluid_keys(model: str) -> dict[str, Key]:
-    """The fluid section's keys: the common ones plus those the model declares."""
+    """The fluid section's keys: ``model`` plus the keys the model declares.
+
+    A declared key that the schema knows (viscosity, density) keeps the schema's range
+    check and default; any other takes the model's default and its type.
+    """
     from fluid_node import available_models, model_defaults
 
     names = available_models()
@@ -312,9 +316,11 @@ def _fluid_keys(model: str) -> dict[str, Key]:
             f"fluid.model = {model!r} is not an available fluid model; available: "
             + ", ".join(names)
         )
-    keys = dict(SCHEMA["fluid"])
+    keys = {"model": SCHEMA["fluid"]["model"]}
     for name, default in model_defaults(model).items():
-        if name not in keys:
+        if name in SCHEMA["fluid"]:
+            keys[name] = SCHEMA["fluid"][name]
+        else:
             kind = type(default) if type(default) in (bool, int, float, str, list) else object
             keys[name] = Key(kind, default, None, f"a {kind.__name__}", f"{model} setting")
     return keys
@@ -332,11 +338,14 @@ def _validate(raw: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         if not isinstance(given, Mapping):
             raise SceneError(f"[{name}] must be a table of keys")
         if name == "fluid":
-            keys = _fluid_keys(given.get("model", keys["model"].default))
+            given = {"model": keys["model"].default, **given}
+            keys = _fluid_keys(given["model"])
         for key in given:
             if key not in keys:
+                owner = f" for fluid model {given['model']!r}" if name == "fluid" else ""
                 raise SceneError(
-                    f"unknown key {name}.{key}; keys of [{name}] are: " + ", ".join(keys)
+                    f"unknown key {name}.{key}{owner}; keys of [{name}] are: "
+                    + ", ".join(keys)
                 )
         sections[name] = {
             key: _checked(name, key, spec, given.get(key, spec.default))

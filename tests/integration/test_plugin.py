@@ -1,0 +1,129 @@
+"""A fluid plugin defined here, installed as an entry point, selected by name in a scene.
+
+The plugin ``wall-shear`` returns a purely tangential traction of magnitude ``shear``
+along the wall's nodal tangents: it has no normal part, so it satisfies the gauge of
+DESIGN 3.1 as it is, and the recorded traction of every step must be exactly
+``shear * tangent(X)`` of that step's interface. The plugin reaches the fluid node
+process the way a user's package would: through a ``*.dist-info/entry_points.txt`` on
+the Python path.
+"""
+
+import os
+import sys
+import textwrap
+
+import numpy as np
+import pytest
+
+from coordinator.launcher import launch_nodes, new_run_id
+from coordinator.scene import load_scene
+from coordinator.timeloop import run_coupled
+from fluid_node import available_models
+from fluid_node.component import FluidComponent
+from structure_node.component import StructureComponent
+
+PLUGIN_SOURCE = '''
+import numpy as np
+
+
+class WallShear:
+    """Tangential traction shear * t at the wall nodes (t: central-difference tangent)."""
+
+    defaults = {"shear": 1e-3}
+
+    def __init__(self, config):
+        self.shear = float(config["shear"])
+        self.last_diagnostics = {"flux_mismatch": 0.0}
+
+    def solve(self, X, U, inflow):
+        return self.shear * tangents(np.asarray(X, dtype=float))
+
+
+def tangents(X):
+    forward = np.diff(X, axis=0)
+    t = np.vstack([forward[:1], forward[:-1] + forward[1:], forward[-1:]])
+    return t / np.linalg.norm(t, axis=1, keepdims=True)
+'''
+
+
+@pytest.fixture
+def wall_shear_plugin(tmp_path, monkeypatch):
+    """Install the plugin package and its entry point on sys.path and PYTHONPATH."""
+    package = tmp_path / "wall_shear_plugin"
+    package.mkdir()
+    (package / "__init__.py").write_text(textwrap.dedent(PLUGIN_SOURCE))
+    info = tmp_path / "wall_shear_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: wall-shear-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        "[inflatables.fluid]\nwall-shear = wall_shear_plugin:WallShear\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    path = os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")]))
+    monkeypatch.setenv("PYTHONPATH", path)
+    yield sys.modules.setdefault("wall_shear_plugin", __import__("wall_shear_plugin"))
+    sys.modules.pop("wall_shear_plugin", None)
+
+
+class Steps:
+    """A recorder that keeps the committed steps in memory."""
+
+    def __init__(self):
+        self.steps = []
+
+    def record_initial(self, init, caps):
+        self.caps = caps
+
+    def record_step(self, step):
+        self.steps.append(step)
+
+    def record_checkpoint(self, step_index, time, states):
+        pass
+
+    def close(self, summary):
+        self.summary = summary
+
+
+def _scene():
+    return load_scene(
+        {
+            "fluid": {"model": "wall-shear", "shear": 2e-3},
+            "geometry": {"elements": 16},
+            "run": {"t_end": 4.4},
+            "output": {"checkpoint_every": 0},
+        }
+    )
+
+
+def test_plugin_is_listed_and_its_keys_validated(wall_shear_plugin):
+    assert "wall-shear" in available_models()
+    scene = _scene()
+    assert scene["fluid"] == {"model": "wall-shear", "shear": 2e-3}
+    # the paper's scene sets a viscosity, which this model does not take
+    with pytest.raises(ValueError, match="fluid.viscosity for fluid model 'wall-shear'"):
+        load_scene(None, ["fluid.model=wall-shear"])
+
+
+@pytest.mark.integration
+def test_plugin_runs_in_process_and_as_a_node(wall_shear_plugin):
+    scene = _scene()
+    local = Steps()
+    run_coupled(scene, StructureComponent(), FluidComponent(), recorder=local)
+    assert local.summary.status == "ok", local.summary.message
+    assert len(local.steps) == 10
+    tolerance = scene["coupling"]["tolerance"]
+    for step in local.steps:
+        # the committed traction is the last coupling input; the convergence criterion
+        # bounds its distance to the plugin's answer for the committed interface
+        expected = 2e-3 * wall_shear_plugin.tangents(step["X"])
+        scale = max(np.linalg.norm(expected), np.sqrt(expected.size) * abs(step["pressure"]))
+        assert np.linalg.norm(step["traction"] - expected) <= tolerance * scale
+        assert np.linalg.norm(expected) > 0
+
+    remote = Steps()
+    with launch_nodes(new_run_id(), ["structure", "fluid"]) as nodes:
+        run_coupled(scene, nodes["structure"], nodes["fluid"], recorder=remote)
+    assert remote.summary.status == "ok", remote.summary.message
+    for mine, theirs in zip(local.steps, remote.steps, strict=True):
+        np.testing.assert_array_equal(mine["X"], theirs["X"])
+        np.testing.assert_array_equal(mine["traction"], theirs["traction"])

@@ -24,12 +24,13 @@ nominally alpha = Q / (2 r / 3), which carries the flux Q into the enclosure.
 Discrete compatibility (DESIGN 3.2): with P1 velocities the discrete outward flux
 of the closed boundary is F = sum_i m_i . V_i. Let F_wall be that flux with the
 inlet-interior velocities set to zero (the wall motion, including the wall nodes'
-share of the two inlet end panels) and Q_h = alpha_Q h_in sum_k sigma(s_k) the
-discrete inflow of the nominal profile. The inlet amplitude is rescaled to
-alpha = F_wall / (h_in sum_k sigma(s_k)), so that F = 0 to round-off. The
-reported mismatch is
+share of the two inlet end panels). The inlet amplitude is set to
+alpha = F_wall / (h_in sum_k sigma(s_k)), so that F = 0 to round-off (for
+F_wall = Q this differs from the nominal Q / (2 r / 3) only by the inlet's
+trapezoid-rule error). The reported mismatch compares the wall's discrete flux
+with the inflow the coordinator asked for,
 
-    flux_mismatch = |F_wall - Q_h| / max(|Q_h|, int_wall |U . n| ds)
+    flux_mismatch = |F_wall - Q| / max(|Q|, int_wall |U . n| ds)
 
 (0 when both are zero, e.g. at rest), and a mismatch above
 ``compatibility_tolerance`` raises ValueError instead of solving an incompatible
@@ -144,7 +145,8 @@ def inlet_contour(
     panels : the closed polygon's panels, wall nodes first, then the m - 1 inlet nodes.
     V : (n + m - 1, 2) nodal velocities, the inlet amplitude rescaled so that the
         discrete boundary flux vanishes.
-    diagnostics : flux_mismatch, wall_flux (F_wall), nominal_inflow (Q_h), inlet_panels.
+    diagnostics : flux_mismatch, wall_flux (F_wall), inflow (Q), inlet_amplitude (alpha,
+        the inlet's centre speed), inlet_panels.
     """
     chord = X[0] - X[-1]
     r = float(np.hypot(*chord))
@@ -160,15 +162,14 @@ def inlet_contour(
     V = np.concatenate((U, np.zeros((m - 1, 2))))
     panels = Panels.from_polygon(P, "X (wall closed by the inlet)")
     wall_flux = panels.normal_flux(V)
-    unit_inflow = (r / m) * float(profile.sum())
-    nominal_inflow = flux / (2.0 * r / 3.0) * unit_inflow
     size = panels.absolute_normal_flux(V)
-    mismatch = _relative(wall_flux - nominal_inflow, max(abs(nominal_inflow), size))
-    V[len(X) :] = -(wall_flux / unit_inflow) * profile[:, None] * normal
+    amplitude = wall_flux / ((r / m) * float(profile.sum()))
+    V[len(X) :] = -amplitude * profile[:, None] * normal
     diagnostics = {
-        "flux_mismatch": mismatch,
+        "flux_mismatch": _relative(wall_flux - flux, max(abs(flux), size)),
         "wall_flux": wall_flux,
-        "nominal_inflow": nominal_inflow,
+        "inflow": flux,
+        "inlet_amplitude": amplitude,
         "inlet_panels": float(m),
     }
     return panels, V, diagnostics

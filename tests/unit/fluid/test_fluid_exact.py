@@ -176,8 +176,8 @@ def test_pancake_with_inlet_exact_flow(model_name):
         assert np.all(rates(smooth_errors)[1:] >= 1.8), smooth_errors
         assert np.all(rates(errors)[1:] >= 0.9), errors
     assert smooth_errors[-1] < 3e-3
-    # The wall's P1 flux approaches the inflow; the inlet is rescaled to match it exactly.
-    assert mismatch[-1] < 1e-3 and mismatch[-1] < mismatch[0]
+    # The wall's P1 flux approaches the inflow (the inlet is rescaled to match it exactly).
+    assert mismatch[-1] < 2e-3 and np.all(np.diff(mismatch) < 0)
 
 
 def test_pancake_inlet_rescaling_closes_the_discrete_flux():
@@ -188,14 +188,15 @@ def test_pancake_inlet_rescaling_closes_the_discrete_flux():
     assert abs(panels.normal_flux(closed_velocity)) < 1e-14 * FLUX
     inlet = closed_velocity[len(wall):]
     assert np.all(inlet[:, 0] > 0) and np.abs(inlet[:, 1]).max() < 1e-15  # along +x
-    nominal = 3 * FLUX / (2 * R) * 4 * (closed[len(wall):, 1] + R / 2) * (R / 2 - closed[
-        len(wall):, 1]) / R**2
-    ratio = diagnostics["wall_flux"] / diagnostics["nominal_inflow"]
-    assert inlet[:, 0] == pytest.approx(ratio * nominal, rel=1e-12)
+    y = closed[len(wall):, 1]
+    profile = 4 * (y + R / 2) * (R / 2 - y) / R**2
+    assert inlet[:, 0] == pytest.approx(diagnostics["inlet_amplitude"] * profile, rel=1e-12)
+    # The amplitude makes the inlet's trapezoid flux h sum(sigma) alpha equal the wall's.
+    inlet_step = R / (len(y) + 1)
+    assert diagnostics["inlet_amplitude"] * inlet_step * profile.sum() == pytest.approx(
+        diagnostics["wall_flux"], rel=1e-12)
     # Mismatch relative to the larger of the inflow and the wall's gross normal motion.
-    gross = panels.absolute_normal_flux(
-        np.concatenate((velocity, 0 * inlet)))
+    gross = panels.absolute_normal_flux(np.concatenate((velocity, 0 * inlet)))
     assert diagnostics["flux_mismatch"] == pytest.approx(
-        abs(diagnostics["wall_flux"] - diagnostics["nominal_inflow"])
-        / max(gross, diagnostics["nominal_inflow"]), rel=1e-12)
+        abs(diagnostics["wall_flux"] - FLUX) / max(gross, FLUX), rel=1e-12)
     assert diagnostics["inlet_panels"] >= 4

@@ -47,6 +47,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from structure_node.config import validate_geometry
+
 __all__ = ["ReferenceCurve", "arc_curve", "graded_parameters", "pancake_curve", "reference_curve"]
 
 
@@ -214,8 +216,10 @@ def arc_curve(radius: float, chord: float, elements: int) -> ReferenceCurve:
     return ReferenceCurve("arc", length, area, nodes, hinges, position, tangent)
 
 
-def reference_curve(geometry: dict) -> ReferenceCurve:
-    """Build the reference curve of a validated geometry section (see `config`)."""
+def reference_curve(geometry: dict | None = None) -> ReferenceCurve:
+    """Build the reference curve of a geometry scene section (validated, defaults filled;
+    raises ValueError naming a bad key)."""
+    geometry = validate_geometry(geometry)
     if geometry["kind"] == "pancake":
         return pancake_curve(
             geometry["r"], geometry["w"], geometry["elements"], geometry["grading"]

@@ -152,3 +152,20 @@ def test_calls_out_of_order():
     structure.terminate()
     with pytest.raises(RuntimeError):
         structure.get_state()
+
+
+def test_graded_wide_pancake_steps():
+    """The w = 20 configuration of the paper: 153 elements graded towards the ends."""
+    structure = StructureComponent()
+    structure.instantiate({"geometry": {"w": 20.0, "elements": 153, "grading": 3.0},
+                           "structure": {"model": "kirchhoff-love"}})
+    init = structure.initialize(0.0)
+    h = np.diff(init["s"])
+    assert h.max() / h.min() > 2.5
+    t, volume = 0.0, init["volume"]
+    for _ in range(10):
+        volume *= 1.01
+        out = structure.do_step(t, 0.065, {"target_volume": volume})
+        assert out["status"] == "ok", out["message"]
+        assert out["volume"] == pytest.approx(volume, rel=1e-12)
+        t += 0.065

@@ -93,3 +93,13 @@ def test_hermite_reproduces_cubics():
     d2 = np.polynomial.polynomial.polyder(poly, 2)
     np.testing.assert_allclose(D2x[..., 1], 2 * np.polynomial.polynomial.polyval(sq, d2))
     np.testing.assert_allclose(mesh.weights.sum(), 1.5)
+
+
+def test_reference_curve_from_a_scene_section():
+    from structure_node.geometry import reference_curve
+
+    curve = reference_curve({"kind": "arc", "radius": 2.0, "chord": 1.0, "elements": 10})
+    assert curve.kind == "arc" and curve.elements == 10
+    assert reference_curve().length == pytest.approx(18 + 5 / 9 * np.pi)
+    with pytest.raises(ValueError, match="geometry.chord"):
+        reference_curve({"kind": "arc", "radius": 1.0, "chord": 2.0})

@@ -161,3 +161,35 @@ def test_iteration_cap_discards():
     result = solver.step(state, 0.44, None, solver.volume(state.dofs) * 1.5)
     assert result.status == "discard"
     assert "iteration cap" in result.message and result.newton_iterations == 1
+
+
+@pytest.mark.parametrize("model", ["string", "kirchhoff-love"])
+def test_assembled_step_tangent_against_finite_differences(model):
+    """The banded Newton matrix of a dynamic step (membrane + bending + mass / dt^2
+    - lambda A'' - traction load tangent, hinge rows and columns removed) is the
+    derivative of the step residual R(x, lambda) on the free dofs."""
+    solver = _pancake_solver(model=model)
+    state = solver.initial_state(0.0)
+    rng = np.random.default_rng(5)
+    dofs = state.dofs.copy()
+    dofs[solver.mesh.free] += 0.02 * rng.standard_normal(solver.mesh.n_free)
+    traction = 0.1 * rng.standard_normal((solver.mesh.n_nodes, 2))
+    dt, pressure = 0.3, 0.7
+    problem = (dt, traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2)
+    evaluation = solver._evaluate(dofs, pressure, problem)
+    tangent = solver.mesh.banded_to_dense(solver._tangent(evaluation.slopes, pressure, problem))
+    step = 1e-6
+    columns = []
+    for index in solver.mesh.free:
+        shift = np.zeros_like(dofs)
+        shift[index] = step
+        plus = solver._evaluate(dofs + shift, pressure, problem).residual
+        minus = solver._evaluate(dofs - shift, pressure, problem).residual
+        columns.append((plus - minus) / (2 * step))
+    finite_differences = np.array(columns).T
+    error = np.max(np.abs(tangent - finite_differences)) / np.max(np.abs(finite_differences))
+    assert error < 1e-6
+    # the multiplier column: dR/dlambda = -A'(x)
+    shifted = solver._evaluate(dofs, pressure + 1e-3, problem).residual
+    np.testing.assert_allclose((shifted - evaluation.residual) / 1e-3,
+                               -evaluation.area_gradient, atol=1e-9)

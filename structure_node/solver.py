@@ -21,11 +21,11 @@ by bordering: one LAPACK banded LU of K (half bandwidth 7) with two right-hand s
 K z1 = R and K z2 = a, then dlambda = (a^T z1 - (A - V)) / (a^T z2), dx = -z1 + z2 dlambda.
 Each iteration costs O(elements). A backtracking line search on the merit
 phi = (|R| / s)^2 + ((A - V)/V)^2 (s the force scale of the current iterate) keeps Newton
-robust. Convergence: |R| <= newton_tolerance * s, where s = sum of the norms of the
-force terms (membrane + bending, inertia, traction, pressure), AND |A - V| <= 1e-12 V;
-the force test is |R| <= newton_tolerance * s + F with the round-off floor
-F = eps |K|_1 max|x| sqrt(n) of the last tangent, because when all forces are tiny (the
-floppy start of an inflation, fine meshes) eps |x| |K| exceeds newton_tolerance * s.
+robust. Convergence: |R| <= newton_tolerance * s + F, where s = sum of the norms of the
+force terms (membrane + bending, inertia, traction, pressure) and F = eps |K|_1 max|x|
+sqrt(n) is the round-off floor of |R| estimated from the last tangent (when all forces
+are tiny, e.g. the floppy start of an inflation or fine meshes, eps |x| |K| exceeds
+newton_tolerance * s and the residual cannot go lower), AND |A - V| <= 1e-12 V.
 Failure (iteration cap, failed line search, singular or non-finite system) returns a
 "discard" result and the caller's state is untouched.
 """
@@ -46,7 +46,6 @@ __all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"
 VOLUME_TOLERANCE = 1e-12
 """Relative volume error |A - V| / V required at acceptance of a step."""
 
-_ROUNDOFF_FACTOR = 1.0
 _ARMIJO = 1e-4
 _MAX_BACKTRACKS = 30
 
@@ -264,7 +263,7 @@ class StructureSolver:
         """Round-off level of |R|: representing x to eps |x| moves R by up to
         |K|_1 eps max|x| per entry (|K|_1 the largest absolute column sum)."""
         column_sums = np.abs(band).sum(axis=0)
-        return float(_ROUNDOFF_FACTOR * np.finfo(float).eps * column_sums.max()
+        return float(np.finfo(float).eps * column_sums.max()
                      * np.max(np.abs(dofs)) * np.sqrt(band.shape[1]))
 
     def _newton_direction(self, band: np.ndarray,

@@ -60,10 +60,14 @@ def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max", type=int, default=PANELS[-1], help="largest panel count")
     args = parser.parse_args(argv)
-    models = {"potential": load_model("potential", {}),
-              "stokes": load_model("stokes", {"viscosity": 5e-3})}
-    header = (f"{'model':<10}{'N':>6}{'reps':>6}{'assembly ms':>13}{'solve ms':>11}"
-              f"{'total ms':>11}{'x per 2N':>10}{'matrices MB':>13}{'peak MB':>10}")
+    models = {
+        "potential": load_model("potential", {}),
+        "stokes": load_model("stokes", {"viscosity": 5e-3}),
+    }
+    header = (
+        f"{'model':<10}{'N':>6}{'reps':>6}{'assembly ms':>13}{'solve ms':>11}"
+        f"{'total ms':>11}{'x per 2N':>10}{'matrices MB':>13}{'peak MB':>10}"
+    )
     with threadpool_limits(limits=1):
         print(header)
         print("-" * len(header))
@@ -75,9 +79,12 @@ def main(argv=None) -> None:
                 # potential: V (two panel-wise parts) and c + K; Stokes: V_s and c + K_s
                 matrices = (3 if name == "potential" else 2) * 8 * unknowns**2
                 growth = f"{total / previous:.1f}" if previous else "-"
-                print(f"{name:<10}{n:>6}{_repeats(n):>6}{assembly * 1e3:>13.2f}"
-                      f"{solve * 1e3:>11.2f}{total * 1e3:>11.2f}{growth:>10}"
-                      f"{matrices / 1e6:>13.1f}{peak / 1e6:>10.1f}", flush=True)
+                print(
+                    f"{name:<10}{n:>6}{_repeats(n):>6}{assembly * 1e3:>13.2f}"
+                    f"{solve * 1e3:>11.2f}{total * 1e3:>11.2f}{growth:>10}"
+                    f"{matrices / 1e6:>13.1f}{peak / 1e6:>10.1f}",
+                    flush=True,
+                )
                 previous = total
 
 

@@ -155,8 +155,7 @@ def validate_polygon(polygon: np.ndarray, name: str = "polygon") -> np.ndarray:
     _check_simple(nodes, edges, lengths, diameter, name)
     if signed_area(nodes) <= 0.0:
         raise ValueError(
-            f"{name} must be counter-clockwise (signed area > 0), got area "
-            f"{signed_area(nodes):.3e}"
+            f"{name} must be counter-clockwise (signed area > 0), got area {signed_area(nodes):.3e}"
         )
     return nodes
 

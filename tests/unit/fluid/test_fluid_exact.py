@@ -33,10 +33,14 @@ def _stokes_flows():
         )
 
     return {
-        "shear": (lambda p: np.column_stack((p[:, 1], 0 * p[:, 0])),
-                  constant(MU * np.array([[0.0, 1.0], [1.0, 0.0]]))),
-        "extension": (lambda p: np.column_stack((p[:, 0], -p[:, 1])),
-                      constant(MU * np.array([[2.0, 0.0], [0.0, -2.0]]))),
+        "shear": (
+            lambda p: np.column_stack((p[:, 1], 0 * p[:, 0])),
+            constant(MU * np.array([[0.0, 1.0], [1.0, 0.0]])),
+        ),
+        "extension": (
+            lambda p: np.column_stack((p[:, 0], -p[:, 1])),
+            constant(MU * np.array([[2.0, 0.0], [0.0, -2.0]])),
+        ),
         "quadratic": (lambda p: np.column_stack((p[:, 1] ** 2, 0 * p[:, 0])), quadratic_stress),
         "rotation": (lambda p: np.column_stack((-p[:, 1], p[:, 0])), zero_stress),
     }
@@ -123,6 +127,7 @@ def _pancake_case(model_name: str, elements_per_unit: float):
     wall = pancake_wall(elements_per_unit)
     model = load_model(model_name, {"viscosity": MU})
     if model_name == "stokes":
+
         def velocity(p):
             return np.column_stack((A * (R**2 / 4 - p[:, 1] ** 2), 0 * p[:, 0]))
     else:
@@ -186,17 +191,19 @@ def test_pancake_inlet_rescaling_closes_the_discrete_flux():
     panels, closed_velocity, diagnostics = inlet_contour(wall, velocity, FLUX)
     closed = panels.nodes
     assert abs(panels.normal_flux(closed_velocity)) < 1e-14 * FLUX
-    inlet = closed_velocity[len(wall):]
+    inlet = closed_velocity[len(wall) :]
     assert np.all(inlet[:, 0] > 0) and np.abs(inlet[:, 1]).max() < 1e-15  # along +x
-    y = closed[len(wall):, 1]
+    y = closed[len(wall) :, 1]
     profile = 4 * (y + R / 2) * (R / 2 - y) / R**2
     assert inlet[:, 0] == pytest.approx(diagnostics["inlet_amplitude"] * profile, rel=1e-12)
     # The amplitude makes the inlet's trapezoid flux h sum(sigma) alpha equal the wall's.
     inlet_step = R / (len(y) + 1)
     assert diagnostics["inlet_amplitude"] * inlet_step * profile.sum() == pytest.approx(
-        diagnostics["wall_flux"], rel=1e-12)
+        diagnostics["wall_flux"], rel=1e-12
+    )
     # Mismatch relative to the larger of the inflow and the wall's gross normal motion.
     gross = panels.absolute_normal_flux(np.concatenate((velocity, 0 * inlet)))
     assert diagnostics["flux_mismatch"] == pytest.approx(
-        abs(diagnostics["wall_flux"] - FLUX) / max(gross, FLUX), rel=1e-12)
+        abs(diagnostics["wall_flux"] - FLUX) / max(gross, FLUX), rel=1e-12
+    )
     assert diagnostics["inlet_panels"] >= 4

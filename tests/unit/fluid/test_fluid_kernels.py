@@ -47,10 +47,13 @@ def _reference(kernel, x: np.ndarray, shape: int) -> float:
     b = abs(float(np.dot(x - START, NORMAL)))
     foot = float(np.clip(a, 0.0, LENGTH))
     offsets = max(b, 1e-12) * np.logspace(0, 12, 25)
-    breaks = np.unique(np.clip(np.concatenate(([0.0, LENGTH, foot], foot - offsets,
-                                               foot + offsets)), 0.0, LENGTH))
-    return sum(quad(integrand, lo, hi, limit=200, epsabs=1e-15, epsrel=1e-13)[0]
-               for lo, hi in zip(breaks[:-1], breaks[1:], strict=True))
+    breaks = np.unique(
+        np.clip(np.concatenate(([0.0, LENGTH, foot], foot - offsets, foot + offsets)), 0.0, LENGTH)
+    )
+    return sum(
+        quad(integrand, lo, hi, limit=200, epsabs=1e-15, epsrel=1e-13)[0]
+        for lo, hi in zip(breaks[:-1], breaks[1:], strict=True)
+    )
 
 
 def _kernels():
@@ -69,20 +72,25 @@ def _kernels():
 
 
 def _closed_forms(x: np.ndarray) -> dict[str, tuple[float, float]]:
-    m = panel_moments(x[None, :], START[None, :], TANGENT[None, :], NORMAL[None, :],
-                      np.array([LENGTH]))
+    m = panel_moments(
+        x[None, :], START[None, :], TANGENT[None, :], NORMAL[None, :], np.array([LENGTH])
+    )
     s0, s1, d0, d1 = (float(v[0, 0]) for v in laplace_integrals(m))
     ints = stokes_integrals(m)
-    frames = {"tt": np.outer(TANGENT, TANGENT),
-              "tn": np.outer(TANGENT, NORMAL) + np.outer(NORMAL, TANGENT),
-              "nn": np.outer(NORMAL, NORMAL)}
+    frames = {
+        "tt": np.outer(TANGENT, TANGENT),
+        "tn": np.outer(TANGENT, NORMAL) + np.outer(NORMAL, TANGENT),
+        "nn": np.outer(NORMAL, NORMAL),
+    }
     out = {"laplace_single": (s0, s1), "laplace_double": (d0, d1)}
     for i, j in ((0, 0), (0, 1), (1, 1)):
         for kind in ("single", "double"):
             values = []
             for k in (0, 1):
-                v = sum(float(getattr(ints, f"{kind}_{key}")[k][0, 0]) * frames[key][i, j]
-                        for key in frames)
+                v = sum(
+                    float(getattr(ints, f"{kind}_{key}")[k][0, 0]) * frames[key][i, j]
+                    for key in frames
+                )
                 if kind == "single" and i == j:
                     v += float(ints.single_log[k][0, 0])
                 values.append(v)
@@ -92,8 +100,16 @@ def _closed_forms(x: np.ndarray) -> dict[str, tuple[float, float]]:
 
 # (a, b) in panel coordinates: far, near the interior (thin gap), near and at the end
 # points, on the panel line outside the panel, and on the panel itself (principal value).
-TARGETS = [(2.0, 1.5), (-1.0, -0.3), (0.35, 1e-3), (0.35, -1e-6), (0.0, 1e-4),
-           (LENGTH + 1e-5, -2e-5), (-0.4, 0.0), (LENGTH + 0.3, 0.0)]
+TARGETS = [
+    (2.0, 1.5),
+    (-1.0, -0.3),
+    (0.35, 1e-3),
+    (0.35, -1e-6),
+    (0.0, 1e-4),
+    (LENGTH + 1e-5, -2e-5),
+    (-0.4, 0.0),
+    (LENGTH + 0.3, 0.0),
+]
 
 
 @pytest.mark.filterwarnings("ignore::scipy.integrate.IntegrationWarning")
@@ -110,8 +126,13 @@ def test_closed_forms_match_adaptive_quadrature(a, b):
 @pytest.mark.parametrize("a", [0.0, 0.35, LENGTH])
 def test_on_panel_values_are_the_principal_value(a):
     """On its own panel line (b = 0 exactly) the double layers vanish; the log is integrable."""
-    m = panel_moments(np.array([[a, 0.0]]), np.zeros((1, 2)), np.array([[1.0, 0.0]]),
-                      np.array([[0.0, -1.0]]), np.array([LENGTH]))
+    m = panel_moments(
+        np.array([[a, 0.0]]),
+        np.zeros((1, 2)),
+        np.array([[1.0, 0.0]]),
+        np.array([[0.0, -1.0]]),
+        np.array([LENGTH]),
+    )
     s0, s1, d0, d1 = (float(v[0, 0]) for v in laplace_integrals(m))
     assert (d0, d1) == (0.0, 0.0)
     ints = stokes_integrals(m)
@@ -167,11 +188,18 @@ def test_double_layer_of_constant_and_translation(name):
         t, n = panels.tangents, panels.normals
         for i in range(2):
             for j in range(2):
-                frame = {"tt": t[:, i] * t[:, j], "tn": t[:, i] * n[:, j] + n[:, i] * t[:, j],
-                         "nn": n[:, i] * n[:, j]}
-                total = sum(np.sum((getattr(ints, f"double_{k}")[0]
-                                    + getattr(ints, f"double_{k}")[1]) * f, axis=1)
-                            for k, f in frame.items())
+                frame = {
+                    "tt": t[:, i] * t[:, j],
+                    "tn": t[:, i] * n[:, j] + n[:, i] * t[:, j],
+                    "nn": n[:, i] * n[:, j],
+                }
+                total = sum(
+                    np.sum(
+                        (getattr(ints, f"double_{k}")[0] + getattr(ints, f"double_{k}")[1]) * f,
+                        axis=1,
+                    )
+                    for k, f in frame.items()
+                )
                 assert total == pytest.approx(expected * (i == j), abs=1e-12)
     # At the nodes: the free terms make c + K annihilate constants and translations.
     _, _, double = laplace_operators(panels)
@@ -200,17 +228,23 @@ def test_normal_is_in_the_null_space_of_the_stokes_single_layer(name):
     points = np.concatenate((inside, outside, polygon))
     index = np.concatenate((np.full(len(inside) + len(outside), -1), np.arange(panels.n)))
     for pts, idx in ((points[index < 0], None), (polygon, np.arange(panels.n))):
-        m = panel_moments(pts, panels.nodes, panels.tangents, panels.normals, panels.lengths,
-                          target_index=idx)
+        m = panel_moments(
+            pts, panels.nodes, panels.tangents, panels.normals, panels.lengths, target_index=idx
+        )
         ints = stokes_integrals(m)
         t, n = panels.tangents, panels.normals
         for i in range(2):
             # sum over j of int S_ij n_j: frames contracted with n_j
-            tn_j = {"tt": t[:, i] * np.sum(t * n, axis=1), "nn": n[:, i],
-                    "tn": t[:, i]}  # (t_i n_j + n_i t_j) n_j = t_i
+            tn_j = {
+                "tt": t[:, i] * np.sum(t * n, axis=1),
+                "nn": n[:, i],
+                "tn": t[:, i],
+            }  # (t_i n_j + n_i t_j) n_j = t_i
             log_part = (ints.single_log[0] + ints.single_log[1]) * n[:, i]
             total = np.sum(log_part, axis=1) + sum(
-                np.sum((getattr(ints, f"single_{k}")[0] + getattr(ints, f"single_{k}")[1]) * f,
-                       axis=1)
-                for k, f in tn_j.items())
+                np.sum(
+                    (getattr(ints, f"single_{k}")[0] + getattr(ints, f"single_{k}")[1]) * f, axis=1
+                )
+                for k, f in tn_j.items()
+            )
             assert np.abs(total).max() < 1e-12 * panels.perimeter

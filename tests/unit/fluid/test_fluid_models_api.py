@@ -30,13 +30,17 @@ class ConstantPressurePlugin:
 
 @pytest.fixture
 def plugin(monkeypatch):
-    entry = EntryPoint("constant-pressure", f"{__name__}:ConstantPressurePlugin",
-                       fluid_node.ENTRY_POINT_GROUP)
+    entry = EntryPoint(
+        "constant-pressure", f"{__name__}:ConstantPressurePlugin", fluid_node.ENTRY_POINT_GROUP
+    )
     real = fluid_node.entry_points
 
     def fake(group):
-        return [*real(group=group), entry] if group == fluid_node.ENTRY_POINT_GROUP else real(
-            group=group)
+        return (
+            [*real(group=group), entry]
+            if group == fluid_node.ENTRY_POINT_GROUP
+            else real(group=group)
+        )
 
     monkeypatch.setattr(fluid_node, "entry_points", fake)
 
@@ -44,8 +48,12 @@ def plugin(monkeypatch):
 def test_built_in_models_and_defaults():
     assert {"uniform", "potential", "stokes"} <= set(available_models())
     assert available_models() == sorted(available_models())
-    assert model_defaults("stokes") == {"viscosity": 5e-3, "density": 1.0, "inlet_panels": 0,
-                                        "compatibility_tolerance": 0.5}
+    assert model_defaults("stokes") == {
+        "viscosity": 5e-3,
+        "density": 1.0,
+        "inlet_panels": 0,
+        "compatibility_tolerance": 0.5,
+    }
     model = load_model("stokes", {"viscosity": 1e-2})
     assert isinstance(model, StokesFlow) and model.viscosity == 1e-2 and model.density == 1.0
 
@@ -157,8 +165,7 @@ def test_uniform_model_does_nothing():
 
 def test_component_life_cycle():
     component = FluidComponent()
-    caps = component.instantiate({"fluid": {"model": "stokes", "viscosity": 5e-3,
-                                            "density": 1.0}})
+    caps = component.instantiate({"fluid": {"model": "stokes", "viscosity": 5e-3, "density": 1.0}})
     assert caps == {"can_get_set_state": True, "model": "stokes"}
     assert component.initialize(0.0) == {}
     wall = pancake_wall(4)
@@ -189,7 +196,9 @@ def test_fluid_node_imports_no_transport():
     import subprocess
     import sys
 
-    code = ("import sys, fluid_node, fluid_node.component, fluid_node.models;"
-            "bad = [m for m in ('zenoh', 'msgpack', 'coordinator') if m in sys.modules];"
-            "print(bad); sys.exit(bool(bad))")
+    code = (
+        "import sys, fluid_node, fluid_node.component, fluid_node.models;"
+        "bad = [m for m in ('zenoh', 'msgpack', 'coordinator') if m in sys.modules];"
+        "print(bad); sys.exit(bool(bad))"
+    )
     assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0

@@ -31,7 +31,8 @@ def test_reflex_corner_and_regular_polygon_angles():
     assert angles == pytest.approx(np.pi / 2 * np.array([1, 1, 1, 3, 1, 1]))
     n = 12
     assert Panels.from_polygon(ellipse(n, 1.0, 1.0)).corner_angles == pytest.approx(
-        np.full(n, np.pi - 2 * np.pi / n))
+        np.full(n, np.pi - 2 * np.pi / n)
+    )
 
 
 def test_node_normals_are_second_order_on_smooth_contours():

@@ -42,7 +42,8 @@ PROPERTY_SETTINGS = settings(max_examples=30, deadline=None)
 def test_rigid_motion_gives_zero_stokes_traction(contour, ux, uy, spin):
     polygon, centre, size = contour
     velocity = np.array([ux, uy]) + spin * np.column_stack(
-        (-(polygon[:, 1] - centre[1]), polygon[:, 0] - centre[0]))
+        (-(polygon[:, 1] - centre[1]), polygon[:, 0] - centre[0])
+    )
     traction = stokes.traction_on_closed_contour(polygon, velocity)
     scale = 0.01 * (abs(ux) + abs(uy) + abs(spin) * size + 1e-300) / size
     assert np.abs(traction).max() <= 1e-9 * scale
@@ -67,7 +68,8 @@ def test_numbering_start_does_not_matter(contour, shift):
     shift %= len(polygon)
     for model in (stokes, potential):
         reference = model.traction_on_closed_contour(polygon, velocity)
-        rolled = model.traction_on_closed_contour(np.roll(polygon, shift, axis=0),
-                                                  np.roll(velocity, shift, axis=0))
+        rolled = model.traction_on_closed_contour(
+            np.roll(polygon, shift, axis=0), np.roll(velocity, shift, axis=0)
+        )
         scale = np.abs(reference).max()
         assert np.abs(np.roll(reference, shift, axis=0) - rolled).max() <= 1e-9 * scale

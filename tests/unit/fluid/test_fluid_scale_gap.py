@@ -30,13 +30,13 @@ def _translation_response(radius: float) -> float:
     """|V_s e| / (|e| |V_s|) for a uniform density e: zero where the log term cancels."""
     single = _plain_single_layer(radius)
     uniform = np.repeat([1.0, 0.0], len(single) // 2)
-    return np.linalg.norm(single @ uniform) / np.linalg.norm(uniform) / np.linalg.norm(
-        single, 2)
+    return np.linalg.norm(single @ uniform) / np.linalg.norm(uniform) / np.linalg.norm(single, 2)
 
 
 def _critical_radius() -> float:
-    return minimize_scalar(_translation_response, bounds=(1.3, 2.0), method="bounded",
-                           options={"xatol": 1e-12}).x
+    return minimize_scalar(
+        _translation_response, bounds=(1.3, 2.0), method="bounded", options={"xatol": 1e-12}
+    ).x
 
 
 def test_plain_single_layer_is_singular_at_the_capacity_scale():
@@ -64,8 +64,7 @@ def _stokes_error(scale: float, radius_critical: float | None = None) -> float:
     stress[:, 0, 0] = 2 * MU - 2 * MU * x / scale
     stress[:, 1, 1] = -2 * MU - 2 * MU * x / scale
     stress[:, 0, 1] = stress[:, 1, 0] = 2 * MU * y / scale
-    traction = load_model("stokes", {"viscosity": MU}).traction_on_closed_contour(
-        polygon, velocity)
+    traction = load_model("stokes", {"viscosity": MU}).traction_on_closed_contour(polygon, velocity)
     exact = stokes_traction(polygon, stress)
     return np.abs(traction - exact).max() / np.abs(exact).max()
 
@@ -79,11 +78,12 @@ def test_stokes_same_relative_accuracy_at_every_scale():
     model = load_model("stokes", {"viscosity": MU})
     circle = _critical_radius() * ellipse(64, 1.0, 1.0)
     shear = np.column_stack((circle[:, 1], 0 * circle[:, 0]))
-    exact = stokes_traction(circle, np.tile(MU * np.array([[0.0, 1.0], [1.0, 0.0]]),
-                                            (64, 1, 1)))
+    exact = stokes_traction(circle, np.tile(MU * np.array([[0.0, 1.0], [1.0, 0.0]]), (64, 1, 1)))
     unit = ellipse(64, 1.0, 1.0)
-    unit_error = np.abs(model.traction_on_closed_contour(
-        unit, np.column_stack((unit[:, 1], 0 * unit[:, 0]))) - exact).max()
+    unit_error = np.abs(
+        model.traction_on_closed_contour(unit, np.column_stack((unit[:, 1], 0 * unit[:, 0])))
+        - exact
+    ).max()
     critical_error = np.abs(model.traction_on_closed_contour(circle, shear) - exact).max()
     assert critical_error == pytest.approx(unit_error, rel=1e-6)
 
@@ -121,8 +121,9 @@ def test_thin_gap_sliding_walls():
     velocity = np.column_stack((polygon[:, 1], 0 * polygon[:, 0]))
     model = load_model("stokes", {"viscosity": MU})
     traction = model.traction_on_closed_contour(polygon, velocity)
-    exact = stokes_traction(polygon, np.tile(MU * np.array([[0.0, 1.0], [1.0, 0.0]]),
-                                             (len(polygon), 1, 1)))
+    exact = stokes_traction(
+        polygon, np.tile(MU * np.array([[0.0, 1.0], [1.0, 0.0]]), (len(polygon), 1, 1))
+    )
     assert np.abs(traction[middle] - exact[middle]).max() < 1e-5 * MU
 
 

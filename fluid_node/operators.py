@@ -30,16 +30,17 @@ from .panels import Panels
 __all__ = [
     "laplace_operators",
     "stokes_operators",
-    "ASSEMBLY_BLOCK",
+    "ASSEMBLY_PAIRS",
 ]
 
-# Targets per block: bounds the (block x N) temporaries of the kernel integrals.
-ASSEMBLY_BLOCK = 64
+# Target-panel pairs per block: keeps the kernel temporaries (block x N) cache-sized.
+ASSEMBLY_PAIRS = 16384
 
 
 def _node_blocks(n: int):
-    for start in range(0, n, ASSEMBLY_BLOCK):
-        yield slice(start, min(start + ASSEMBLY_BLOCK, n))
+    rows = max(8, ASSEMBLY_PAIRS // n)
+    for start in range(0, n, rows):
+        yield slice(start, min(start + rows, n))
 
 
 def _moments(panels: Panels, rows: slice):

@@ -4,7 +4,9 @@ Prints a table for the pancake (w = 9, uniform elements) at 64, 153, 512 and 204
 elements, in the middle of an inflation (dt = 0.44, no traction), median over repeated
 runs, with the ratio to the 64-element case. A breakdown per iteration (residual,
 tangent assembly, banded bordered solve) and, for comparison, a sparse LU (splu) of the
-same bordered saddle-point matrix are printed too. BLAS runs on one thread.
+same bordered saddle-point matrix are printed too, then the wall time of the whole
+paper inflation (w = 9, 64 elements, dt = 0.44, t = 0..500, no traction) through the
+component API. BLAS runs on one thread.
 
     python bench/structure.py [--repeats 5] [--steps 20]
 """
@@ -102,6 +104,40 @@ def measure(elements: int, repeats: int, steps: int) -> dict:
             "residual": residual, "tangent": tangent, "solve": solve, "splu": splu}
 
 
+def full_inflation_seconds() -> tuple[float, int, int]:
+    """Wall time, steps and Newton iterations of the paper's inflation, uniform fluid."""
+    from structure_node.component import StructureComponent
+
+    t1, t2, t_end = 100.0, 200.0, 500.0
+
+    def injected_fraction(t: float) -> float:
+        if t <= t1:
+            value = t / 2 - t1 / (2 * np.pi) * np.sin(np.pi * t / t1)
+        elif t <= t2:
+            value = t1 / 2 + (t - t1)
+        elif t <= t1 + t2:
+            value = t2 - t1 / 2 + (t - t2) / 2 + t1 / (2 * np.pi) * np.sin(np.pi * (t - t2) / t1)
+        else:
+            value = t2
+        return value / t2
+
+    structure = StructureComponent()
+    structure.instantiate({"geometry": {}, "structure": {}})
+    start = time.perf_counter()
+    initial = structure.initialize(0.0)["volume"]
+    final = (1.05 * (18.0 + 5.0 / 9.0 * np.pi + 1.0 / 3.0)) ** 2 / (4.0 * np.pi)
+    steps = int(np.ceil(t_end / DT - 1e-9))
+    t, iterations = 0.0, 0
+    for k in range(steps):
+        t_next = min((k + 1) * DT, t_end)
+        target = initial + (final - initial) * injected_fraction(t_next)
+        out = structure.do_step(t, t_next - t, {"target_volume": target})
+        if out["status"] != "ok":
+            raise RuntimeError(out["message"])
+        t, iterations = t_next, iterations + out["newton_iterations"]
+    return time.perf_counter() - start, steps, iterations
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5)
@@ -123,6 +159,10 @@ def main() -> None:
               f"{1e3 * row['solve']:>8.3f} {1e3 * row['splu']:>8.3f}")
     print("ratio = time / time at 64 elements (elements ratio: 1, 2.4, 8, 32); "
           "banded = bordered LAPACK gbsv solve, splu = sparse LU of the same saddle matrix")
+    with threadpool_limits(limits=1):
+        seconds, steps, iterations = full_inflation_seconds()
+    print(f"paper inflation (w = 9, 64 elements, dt = {DT}, t = 0..500, uniform fluid): "
+          f"{seconds:.2f} s, {steps} steps, {iterations / steps:.2f} Newton iterations/step")
 
 
 if __name__ == "__main__":

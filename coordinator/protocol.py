@@ -16,11 +16,16 @@ Messages
 --------
 A call is a zenoh query on ``inflatables/<run_id>/<component>/<call>`` whose payload is
 the msgpack map ``{"version": PROTOCOL_VERSION, "args": {name: value, ...}}`` with the
-argument names of :data:`CALLS`. The node answers with exactly one reply:
+argument names of :data:`CALLS`, and optionally ``"deferred": [[call, handle], ...]``:
+state commands (``"get_state"``: save the component's state as ``handle``;
+``"set_state"``: restore the state saved as ``handle``) that the node executes, in order,
+before the call itself. The node answers with exactly one reply:
 ``{"version", "ok": True, "result": ...}`` on success, or an error reply
 ``{"version", "ok": False, "error": <type name>, "message": str, "traceback": str}`` for
 an unknown call, a version mismatch, a malformed payload, wrong arguments, or an
-exception raised by the component. An error never stops the node.
+exception raised by the component. When a deferred command fails, the reply also has
+``"deferred": [call, handle]`` naming it, and neither the later deferred commands nor
+the call are executed. An error never stops the node.
 
 A numpy array travels as ``{"__ndarray__": True, "dtype": dtype.str, "shape": [...],
 "bytes": C-order raw bytes}`` (``"scalar": True`` for a numpy scalar), so every dtype
@@ -28,9 +33,12 @@ with a fixed item size round-trips bit-exactly, byte order included. Python floa
 msgpack float64 (bit-exact, NaN and -0.0 included); bytes pass through as msgpack bin;
 tuples arrive as lists.
 
-State tokens never leave the node: ``get_state`` stores the component's token in the
-node and answers an integer handle, ``set_state`` takes the handle. The node keeps the
-last :data:`STATE_HANDLES_KEPT` handles.
+State tokens never leave the node: the proxy numbers the states itself (0, 1, 2, ...),
+``get_state`` stores the component's token in the node under that integer handle and
+``set_state`` restores it. The node keeps the last :data:`STATE_HANDLES_KEPT` handles.
+Because the proxy chooses the handle, neither command needs an answer:
+:class:`RemoteComponent` sends them deferred, with its next call (no round trip of
+their own).
 """
 
 from __future__ import annotations
@@ -52,7 +60,7 @@ import msgpack
 import numpy as np
 import zenoh
 
-PROTOCOL_VERSION = 1
+PROTOCOL_VERSION = 2
 """Version of the message schema; a node rejects any other version with an error reply."""
 
 KEY_PREFIX = "inflatables"
@@ -61,13 +69,16 @@ CALLS: dict[str, tuple[str, ...]] = {
     "instantiate": ("config",),
     "initialize": ("t0",),
     "do_step": ("t", "dt", "inputs"),
-    "get_state": (),
-    "set_state": ("token",),
+    "get_state": ("handle",),
+    "set_state": ("handle",),
     "serialize_state": (),
     "deserialize_state": ("data",),
     "terminate": (),
 }
 """The component calls (DESIGN 3.3) and the names of their arguments, in order."""
+
+STATE_CALLS = ("get_state", "set_state")
+"""The calls that may travel deferred, as ``[call, handle]`` items of ``"deferred"``."""
 
 STATE_HANDLES_KEPT = 256
 """How many ``get_state`` handles a node keeps (the oldest are forgotten first)."""
@@ -103,7 +114,11 @@ class RemoteError(TransportError):
     Attributes
     ----------
     component, call : str
-        Where the error happened.
+        Where the error happened (``call`` is ``"set_state"`` or ``"get_state"`` for a
+        failed deferred state command).
+    sent_with : str or None
+        For a deferred state command, the call whose message carried it (the call that
+        raised this error, and which was not executed); else None.
     error_type : str
         The name of the exception type on the node (e.g. ``"ValueError"``), or one of the
         protocol error names (``"UnknownCall"``, ``"VersionMismatch"``,
@@ -121,10 +136,15 @@ class RemoteError(TransportError):
         error_type: str,
         remote_message: str,
         remote_traceback: str = "",
+        sent_with: str | None = None,
     ) -> None:
-        super().__init__(f"{component}.{call} failed on the node: {error_type}: {remote_message}")
+        where = f"{component}.{call}"
+        if sent_with is not None:
+            where += f" (deferred, executed by the node before {sent_with})"
+        super().__init__(f"{where} failed on the node: {error_type}: {remote_message}")
         self.component = component
         self.call = call
+        self.sent_with = sent_with
         self.error_type = error_type
         self.remote_message = remote_message
         self.remote_traceback = remote_traceback
@@ -302,7 +322,6 @@ class _Server:
     def __init__(self, component: Any) -> None:
         self.component = component
         self.states: collections.OrderedDict[int, Any] = collections.OrderedDict()
-        self.next_handle = 0
         self.terminated = False
 
     def answer(self, call: str, payload: bytes) -> dict:
@@ -330,6 +349,22 @@ class _Server:
             return _error_reply(
                 "BadArguments", f"{call} takes the arguments {list(expected)}, got {got}"
             )
+        deferred = request.get("deferred", [])
+        if not isinstance(deferred, list) or not all(
+            isinstance(item, list) and len(item) == 2 and item[0] in STATE_CALLS
+            for item in deferred
+        ):
+            return _error_reply(
+                "MalformedMessage",
+                f"'deferred' must be a list of [call, handle] with call in {list(STATE_CALLS)}",
+            )
+        for item in deferred:
+            try:
+                self.dispatch(item[0], item[1:])
+            except Exception as error:
+                reply = _error_reply(type(error).__name__, str(error), traceback.format_exc())
+                reply["deferred"] = item
+                return reply
         try:
             result = self.dispatch(call, [args[name] for name in expected])
         except Exception as error:
@@ -337,15 +372,17 @@ class _Server:
         return {"version": PROTOCOL_VERSION, "ok": True, "result": result}
 
     def dispatch(self, call: str, args: list) -> Any:
+        if call in STATE_CALLS:
+            (handle,) = args
+            if not isinstance(handle, int) or isinstance(handle, bool):
+                raise ValueError(f"{call}: a state handle is an integer, got {handle!r}")
         if call == "get_state":
-            handle = self.next_handle
             self.states[handle] = self.component.get_state()
-            self.next_handle += 1
+            self.states.move_to_end(handle)
             while len(self.states) > STATE_HANDLES_KEPT:
                 self.states.popitem(last=False)
             return handle
         if call == "set_state":
-            (handle,) = args
             if handle not in self.states:
                 raise ValueError(
                     f"set_state: unknown state handle {handle!r}; this node keeps the last "
@@ -504,9 +541,29 @@ def node_main(
 class RemoteComponent:
     """Proxy with the component API (DESIGN 3.3) for a component served by a node.
 
-    Every method is one zenoh query with a timeout; results are the node's results
-    (arrays bit-exact). ``get_state`` returns an integer handle to a state kept on the
-    node, which ``set_state`` accepts.
+    Every method but ``get_state`` and ``set_state`` is one zenoh query with a timeout;
+    results are the node's results (arrays bit-exact).
+
+    ``get_state`` and ``set_state`` cost no round trip of their own. ``get_state``
+    chooses the next integer handle (a counter of this proxy) and returns it at once;
+    ``set_state(handle)`` checks that this proxy issued the handle and returns at once.
+    Both only queue the command ("save the state as handle h", "restore the state h");
+    the queued commands travel in the message of the next call (any call:
+    ``do_step``, ``serialize_state``, ``terminate``, ...), and the node executes them in
+    order before that call. So the node's state is the same as if every command had
+    been a call of its own. A queued command is never dropped: the next call always
+    carries it, and :meth:`flush` sends the queue without another call (e.g. before
+    handing the node to someone else; ``terminate`` and ``serialize_state`` carry it
+    like every call). Commands that were sent with a call are no longer queued, even
+    when that call then fails in transport (timeout, dead node).
+
+    A failure of a queued command is raised by the call that carried it, as the same
+    exception type the command would have raised on its own (e.g. a
+    :class:`RemoteValueError` for an unknown handle, which is a ``ValueError``), with
+    ``call`` set to the command (``"set_state"``/``"get_state"``), ``sent_with`` set to
+    the carrying call and a message saying it was deferred; neither that call nor the
+    commands queued after the failed one were executed. The node keeps the last
+    :data:`STATE_HANDLES_KEPT` handles.
 
     Parameters
     ----------
@@ -544,6 +601,8 @@ class RemoteComponent:
         self.name = _check_name("component", name)
         self.timeout = float(timeout)
         self.messages_sent = 0
+        self._next_handle = 0
+        self._deferred: list[list] = []
         self._alive = threading.Event()
         self._died = threading.Event()
         self._terminated = False
@@ -585,64 +644,69 @@ class RemoteComponent:
     def request(self, call: str, payload: bytes) -> Any:
         """Send one raw query payload for ``call`` and return the decoded result.
 
-        The component methods use this; it is public so tests can send messages that
-        the methods would never build (wrong version, garbage).
+        The component methods build their payloads with :meth:`call`; this is public so
+        tests can send messages that the methods would never build (wrong version,
+        garbage). The payload goes as it is: it carries no queued state command.
         """
-        key = call_key(self.run_id, self.name, call)
         with self._lock:
-            if self._died.is_set():
-                raise self._died_error(call)
-            replies: queue.SimpleQueue = queue.SimpleQueue()
-            self._pending = replies
-            try:
-                with _sent_lock:
-                    _sent_messages[(self.run_id, self.name)] += 1
-                self.messages_sent += 1
-                start = time.monotonic()
-                self.session.get(
-                    key,
-                    zenoh.handlers.Callback(
-                        lambda reply: replies.put(("reply", reply)),
-                        lambda: replies.put(("done", None)),
-                        indirect=False,
-                    ),
-                    payload=payload,
-                    timeout=self.timeout,
-                    consolidation=zenoh.ConsolidationMode.NONE,
-                    congestion_control=zenoh.CongestionControl.BLOCK,
-                )
-                answer = None
-                backstop = start + self.timeout + 1.0  # zenoh's own timeout comes first
-                died_at = None
-                while answer is None:
-                    try:
-                        # short waits: a signal (Ctrl-C) delivered to another thread is
-                        # handled within 0.1 s rather than at the end of the call
-                        kind, item = replies.get(timeout=0.1)
-                    except queue.Empty:
-                        if died_at is not None and time.monotonic() > died_at + DIED_GRACE:
-                            raise self._died_error(call) from None
-                        if time.monotonic() < backstop:
-                            continue
-                        kind, item = "done", None
-                    if kind == "died":
-                        # A node that replied and then left (terminate) is not dead for
-                        # this call: zenoh may deliver the token's removal (control
-                        # priority) before the reply (data priority), so wait a little.
-                        died_at = time.monotonic()
-                    elif kind == "reply":
-                        answer = item
-                    elif kind == "done":
-                        if died_at is not None or self._died.wait(0.05 if self.alive else 0.0):
-                            raise self._died_error(call)
-                        elapsed = time.monotonic() - start
-                        if elapsed >= 0.9 * self.timeout:
-                            raise NodeTimeout(self._timeout_message(call))
-                        raise NodeUnavailable(
-                            f"{self.name}.{call} of run {self.run_id}: no node serves {key!r}"
-                        )
-            finally:
-                self._pending = None
+            return self._request(call, payload)
+
+    def _request(self, call: str, payload: bytes) -> Any:
+        """:meth:`request` with ``self._lock`` held."""
+        key = call_key(self.run_id, self.name, call)
+        if self._died.is_set():
+            raise self._died_error(call)
+        replies: queue.SimpleQueue = queue.SimpleQueue()
+        self._pending = replies
+        try:
+            with _sent_lock:
+                _sent_messages[(self.run_id, self.name)] += 1
+            self.messages_sent += 1
+            start = time.monotonic()
+            self.session.get(
+                key,
+                zenoh.handlers.Callback(
+                    lambda reply: replies.put(("reply", reply)),
+                    lambda: replies.put(("done", None)),
+                    indirect=False,
+                ),
+                payload=payload,
+                timeout=self.timeout,
+                consolidation=zenoh.ConsolidationMode.NONE,
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            answer = None
+            backstop = start + self.timeout + 1.0  # zenoh's own timeout comes first
+            died_at = None
+            while answer is None:
+                try:
+                    # short waits: a signal (Ctrl-C) delivered to another thread is
+                    # handled within 0.1 s rather than at the end of the call
+                    kind, item = replies.get(timeout=0.1)
+                except queue.Empty:
+                    if died_at is not None and time.monotonic() > died_at + DIED_GRACE:
+                        raise self._died_error(call) from None
+                    if time.monotonic() < backstop:
+                        continue
+                    kind, item = "done", None
+                if kind == "died":
+                    # A node that replied and then left (terminate) is not dead for
+                    # this call: zenoh may deliver the token's removal (control
+                    # priority) before the reply (data priority), so wait a little.
+                    died_at = time.monotonic()
+                elif kind == "reply":
+                    answer = item
+                elif kind == "done":
+                    if died_at is not None or self._died.wait(0.05 if self.alive else 0.0):
+                        raise self._died_error(call)
+                    elapsed = time.monotonic() - start
+                    if elapsed >= 0.9 * self.timeout:
+                        raise NodeTimeout(self._timeout_message(call))
+                    raise NodeUnavailable(
+                        f"{self.name}.{call} of run {self.run_id}: no node serves {key!r}"
+                    )
+        finally:
+            self._pending = None
         if answer.ok is not None:
             return self._result(call, decode(answer.ok.payload.to_bytes()))
         data = answer.err.payload.to_bytes()
@@ -662,6 +726,7 @@ class RemoteComponent:
         )
 
     def _result(self, call: str, message: Any) -> Any:
+        """The result of an answer to ``call``, or its error raised as an exception."""
         if not isinstance(message, dict) or "ok" not in message:
             raise ProtocolError(f"{self.name}.{call}: reply is not a protocol map")
         if message.get("version") != PROTOCOL_VERSION:
@@ -673,21 +738,52 @@ class RemoteComponent:
             return message.get("result")
         error_type = str(message.get("error", "RemoteError"))
         cls = RemoteValueError if error_type == "ValueError" else RemoteError
+        deferred = message.get("deferred")
+        failed, sent_with = call, None
+        if isinstance(deferred, list) and deferred:
+            failed, sent_with = str(deferred[0]), call
         raise cls(
             self.name,
-            call,
+            failed,
             error_type,
             str(message.get("message", "")),
             str(message.get("traceback", "")),
+            sent_with=sent_with,
         )
 
     def call(self, call: str, *args: Any) -> Any:
-        """Call ``call`` on the node with positional ``args`` (names from :data:`CALLS`)."""
+        """Call ``call`` on the node with positional ``args`` (names from :data:`CALLS`).
+
+        The message also carries the queued state commands (see the class docstring).
+        """
         names = CALLS[call]
         if len(args) != len(names):
             raise TypeError(f"{call} takes {len(names)} arguments {list(names)}")
-        payload = encode({"version": PROTOCOL_VERSION, "args": dict(zip(names, args, strict=True))})
-        return self.request(call, payload)
+        message = {"version": PROTOCOL_VERSION, "args": dict(zip(names, args, strict=True))}
+        with self._lock:
+            if self._deferred:
+                message["deferred"] = self._deferred
+            payload = encode(message)  # a TypeError here keeps the queue
+            self._deferred = []
+            return self._request(call, payload)
+
+    @property
+    def deferred(self) -> list[tuple[str, int]]:
+        """The queued state commands, oldest first, e.g. ``[("set_state", 3)]``."""
+        with self._lock:
+            return [(call, handle) for call, handle in self._deferred]
+
+    def flush(self) -> None:
+        """Send the queued state commands now (one round trip; nothing when none).
+
+        The last queued command goes as the call itself, the earlier ones ride with it.
+        """
+        with self._lock:
+            if not self._deferred:
+                return
+            *earlier, (call, handle) = self._deferred
+            self._deferred = earlier
+        self.call(call, handle)
 
     # The component API (DESIGN 3.3).
 
@@ -704,12 +800,38 @@ class RemoteComponent:
         return self.call("do_step", float(t), float(dt), dict(inputs))
 
     def get_state(self) -> int:
-        """Checkpoint the node's component; returns a handle for :meth:`set_state`."""
-        return self.call("get_state")
+        """Checkpoint the node's component; returns a handle for :meth:`set_state`.
+
+        No round trip: the command travels with the next call (class docstring).
+        """
+        with self._lock:
+            handle = self._next_handle
+            self._next_handle += 1
+            self._deferred.append(["get_state", handle])
+        return handle
 
     def set_state(self, token: int) -> None:
-        """Roll the node's component back to the state of a :meth:`get_state` handle."""
-        self.call("set_state", token)
+        """Roll the node's component back to the state of a :meth:`get_state` handle.
+
+        No round trip: the command travels with the next call (class docstring).
+
+        Raises
+        ------
+        ValueError
+            At once, for a token that is not a handle issued by this proxy's
+            :meth:`get_state`.
+        """
+        with self._lock:
+            if (
+                not isinstance(token, int)
+                or isinstance(token, bool)
+                or not 0 <= token < self._next_handle
+            ):
+                raise ValueError(
+                    f"set_state: {token!r} is not a state handle of {self!r}; accepted: the "
+                    f"integers 0..{self._next_handle - 1} returned by its get_state"
+                )
+            self._deferred.append(["set_state", token])
 
     def serialize_state(self) -> bytes:
         """The component's current state as bytes (for checkpoints and restart)."""

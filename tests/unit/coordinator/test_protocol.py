@@ -157,6 +157,7 @@ class Served:
     def __init__(self, session, component: object, timeout: float) -> None:
         self.run_id = new_run_id()
         self.stop = threading.Event()
+        self.served = component
         self.thread = threading.Thread(
             target=protocol.serve_component,
             args=(session, self.run_id, "fake", component, self.stop),
@@ -208,18 +209,113 @@ def test_component_calls_round_trip(served) -> None:
     assert data == (2).to_bytes(8, "little")
     proxy.deserialize_state((9).to_bytes(8, "little"))
     assert proxy.do_step(1.0, 0.25, {})["count"] == 10
-    assert proxy.messages_sent == 10
-    assert protocol.messages_sent(node.run_id) == {"fake": 10}
+    # get_state and set_state rode on the next do_step: 8 messages for 10 calls
+    assert proxy.messages_sent == 8
+    assert protocol.messages_sent(node.run_id) == {"fake": 8}
+
+
+def test_state_commands_cost_no_round_trip_and_run_in_order(served) -> None:
+    """A coupling iteration's set_state + do_step is one message; order is kept."""
+    proxy = served().proxy
+    proxy.do_step(0.0, 1.0, {})
+    sent = proxy.messages_sent
+    h0 = proxy.get_state()  # count 1
+    proxy.do_step(1.0, 1.0, {})  # count 2
+    h1 = proxy.get_state()
+    proxy.set_state(h0)
+    assert (h0, h1) == (0, 1) and proxy.deferred == [("get_state", 1), ("set_state", 0)]
+    assert proxy.messages_sent == sent + 1
+    assert proxy.do_step(1.0, 1.0, {})["count"] == 2  # restored to 1, then stepped
+    assert proxy.deferred == []
+    proxy.set_state(h1)
+    proxy.set_state(h0)
+    proxy.set_state(h1)
+    assert proxy.do_step(2.0, 1.0, {})["count"] == 3  # the last restore wins
+    assert proxy.messages_sent == sent + 3
+
+
+def test_queued_commands_are_flushed_by_flush_serialize_and_terminate(served) -> None:
+    node = served()
+    proxy = node.proxy
+    proxy.do_step(0.0, 1.0, {})
+    handle = proxy.get_state()
+    proxy.do_step(1.0, 1.0, {})
+    proxy.set_state(handle)
+    sent = proxy.messages_sent
+    proxy.flush()
+    assert proxy.deferred == [] and proxy.messages_sent == sent + 1
+    proxy.flush()  # nothing queued: no message
+    assert proxy.messages_sent == sent + 1
+    assert proxy.serialize_state() == (1).to_bytes(8, "little")
+    proxy.do_step(1.0, 1.0, {})
+    proxy.set_state(handle)
+    assert proxy.serialize_state() == (1).to_bytes(8, "little")  # restored first
+    proxy.do_step(1.0, 1.0, {})
+    proxy.set_state(handle)
+    proxy.terminate()  # the restore is executed before terminate
+    node.thread.join(5.0)
+    assert not node.thread.is_alive() and node.served.count == 1
 
 
 def test_state_handles_are_bounded_and_unknown_handles_named(served) -> None:
     proxy = served().proxy
     handles = [proxy.get_state() for _ in range(protocol.STATE_HANDLES_KEPT + 2)]
     proxy.set_state(handles[-1])
-    with pytest.raises(RemoteValueError, match=r"unknown state handle 0\b"):
-        proxy.set_state(handles[0])
-    with pytest.raises(RemoteValueError, match="unknown state handle 'x'"):
-        proxy.set_state("x")
+    proxy.flush()
+    proxy.set_state(handles[0])  # forgotten by the node: the next call says so
+    with pytest.raises(RemoteValueError, match=r"unknown state handle 0\b") as caught:
+        proxy.do_step(0.0, 1.0, {})
+    error = caught.value
+    assert isinstance(error, ValueError)
+    assert (error.call, error.sent_with, error.error_type) == ("set_state", "do_step", "ValueError")
+    assert "fake.set_state (deferred, executed by the node before do_step) failed" in str(error)
+    assert proxy.deferred == []
+    assert proxy.do_step(0.0, 1.0, {})["count"] == 1  # do_step was not executed before
+    for bad in ("x", -1, len(handles), True, 1.0):
+        with pytest.raises(ValueError, match=r"is not a state handle of .*0\.\.257"):
+            proxy.set_state(bad)
+    assert proxy.deferred == []
+
+
+def test_a_failed_deferred_command_stops_the_later_ones_and_the_call(served) -> None:
+    class BrokenCheckpoint(FakeComponent):
+        def get_state(self):
+            if self.count == 1:
+                raise RuntimeError("cannot checkpoint at count 1")
+            return super().get_state()
+
+    proxy = served(BrokenCheckpoint()).proxy
+    first = proxy.get_state()
+    proxy.do_step(0.0, 1.0, {})
+    proxy.get_state()
+    proxy.set_state(first)
+    with pytest.raises(RemoteError, match="cannot checkpoint at count 1") as caught:
+        proxy.serialize_state()
+    assert not isinstance(caught.value, ValueError)
+    assert (caught.value.call, caught.value.sent_with) == ("get_state", "serialize_state")
+    assert caught.value.error_type == "RuntimeError"
+    assert proxy.serialize_state() == (1).to_bytes(8, "little")  # the restore was skipped
+
+
+def test_an_unencodable_call_keeps_the_queue(served) -> None:
+    proxy = served().proxy
+    handle = proxy.get_state()
+    with pytest.raises(TypeError, match="object"):
+        proxy.do_step(0.0, 1.0, {"bad": object()})
+    assert proxy.deferred == [("get_state", handle)]
+    proxy.do_step(0.0, 1.0, {})
+    proxy.set_state(handle)
+    assert proxy.do_step(0.0, 1.0, {})["count"] == 1
+
+
+def test_malformed_deferred_commands_get_an_error_reply(served) -> None:
+    proxy = served().proxy
+    for deferred in ([["do_step", 0]], [["get_state"]], "get_state", [["set_state", "h"]]):
+        payload = encode({"version": PROTOCOL_VERSION, "args": {}, "deferred": deferred})
+        with pytest.raises(RemoteError) as caught:
+            proxy.request("serialize_state", payload)
+        assert caught.value.error_type in ("MalformedMessage", "ValueError")
+    assert proxy.serialize_state() == (0).to_bytes(8, "little")
 
 
 def test_version_mismatch_gets_a_clear_error_reply(served) -> None:

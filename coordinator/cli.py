@@ -188,7 +188,16 @@ def _interrupted(error: BaseException) -> bool:
 
 
 def _run_components(scene: Any, in_process: bool, writer: Any, progress: Any) -> Any:
-    """Build the components (in-process or as zenoh nodes) and run the time loop."""
+    """Build the components (in-process or as zenoh nodes) and run the time loop.
+
+    The BLAS of this process runs on one thread during the run, as in the nodes
+    (DESIGN 5): the small dense solves are faster so, and the coordinator's own
+    numerics (the IQN-ILS least squares) and, in-process, the components' give the
+    same round-off either way, so in-process and three-process results are
+    bit-identical.
+    """
+    from threadpoolctl import threadpool_limits
+
     from coordinator.timeloop import run_coupled
 
     uniform = scene["fluid"]["model"] == "uniform"
@@ -197,12 +206,13 @@ def _run_components(scene: Any, in_process: bool, writer: Any, progress: Any) ->
         from structure_node.component import StructureComponent
 
         fluid = None if uniform else FluidComponent()
-        return run_coupled(scene, StructureComponent(), fluid, recorder=writer,
-                           progress=progress)
+        with threadpool_limits(1):
+            return run_coupled(scene, StructureComponent(), fluid, recorder=writer,
+                               progress=progress)
     from coordinator.launcher import launch_nodes, new_run_id
 
     components = ["structure"] if uniform else ["structure", "fluid"]
-    with launch_nodes(new_run_id(), components) as nodes:
+    with launch_nodes(new_run_id(), components) as nodes, threadpool_limits(1):
         return run_coupled(scene, nodes["structure"], None if uniform else nodes["fluid"],
                            recorder=writer, progress=progress)
 

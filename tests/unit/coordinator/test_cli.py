@@ -175,6 +175,38 @@ def test_run_in_process_writes_a_results_file(capsys, tmp_path):
     assert code == 0
 
 
+@pytest.mark.parametrize("in_process", [True, False], ids=["in-process", "three-process"])
+def test_runs_use_one_blas_thread_and_restore_the_limit(capsys, tmp_path, monkeypatch,
+                                                        in_process):
+    """DESIGN 5: one BLAS thread during the run, whatever the process had before."""
+    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import coordinator.timeloop
+
+    seen = []
+
+    def blas_threads():
+        return {p["num_threads"] for p in threadpoolctl.threadpool_info()
+                if p["user_api"] == "blas"}
+
+    def run_coupled(scene, structure, fluid, recorder=None, progress=None):
+        seen.append(blas_threads())
+        structure.instantiate({"geometry": dict(scene["geometry"]),
+                               "structure": dict(scene["structure"])})
+        structure.terminate()
+        raise RuntimeError("stopped after the check")
+
+    monkeypatch.setattr(coordinator.timeloop, "run_coupled", run_coupled)
+    argv = ["--in-process"] if in_process else []
+    with threadpoolctl.threadpool_limits(2, user_api="blas"):
+        before = blas_threads()
+        code, _, err = run_cli(capsys, "run", "--quiet", "--out", str(tmp_path / "x.h5"),
+                               *argv, *TINY_RUN)
+        after = blas_threads()
+    assert "stopped after the check" in err and code == cli.EXIT_FAILED
+    assert seen == [{1}]
+    assert before == after == {2}
+
+
 def _fake_run_components(summary_status=None, error=None):
     """A stand-in for the time loop: records one step, then fails or raises."""
 

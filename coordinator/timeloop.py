@@ -43,6 +43,7 @@ results.
 
 from __future__ import annotations
 
+import logging
 import math
 import time
 from collections.abc import Callable
@@ -55,6 +56,8 @@ from .coupling import RelativeTractionResidual, make_acceleration, make_predicto
 from .inflow import InflowSchedule
 
 __all__ = ["RunSummary", "StepClock", "run_coupled"]
+
+_log = logging.getLogger(__name__)
 
 VOLUME_TOLERANCE = 1e-6
 """Relative volume error above which a structure reporting "ok" breaks its contract."""
@@ -260,21 +263,32 @@ def run_coupled(
     ValueError
         A structure that cannot roll back (``can_get_set_state`` False) coupled to a
         fluid, or a fluid that can neither roll back nor declares itself stateless.
+
+    Whatever ends the run (also an exception or Ctrl-C), every instantiated component
+    is terminated. When an exception is propagating, a failure of ``terminate`` (e.g. a
+    node that went away meanwhile) does not replace it: it is logged and added as a note
+    (``__notes__``) to the original exception, which is re-raised. Otherwise the first
+    ``terminate`` failure is raised after every component was terminated.
     """
     started = time.perf_counter()
     loop = _CoupledRun(scene, structure, fluid, recorder, progress)
     summary: RunSummary | None = None
+    propagating: BaseException | None = None
     try:
         try:
             summary = loop.run(started)
         except BaseException as error:
+            propagating = error
             summary = loop.summary(started, "failed", f"{type(error).__name__}: {error}")
             raise
         finally:
             if recorder is not None and summary is not None:
                 recorder.close(summary)
+    except BaseException as error:
+        propagating = error
+        raise
     finally:
-        loop.terminate()
+        loop.terminate(propagating)
     return summary
 
 
@@ -298,14 +312,34 @@ class _CoupledRun:
         self.target_volume = math.nan
         self.rejections: list[dict] = []
 
-    def terminate(self) -> None:
-        """Terminate every component that was instantiated (fluid first)."""
-        try:
-            if self.fluid_instantiated:
-                self.fluid.terminate()
-        finally:
-            if self.structure_instantiated:
-                self.structure.terminate()
+    def terminate(self, propagating: BaseException | None = None) -> None:
+        """Terminate every component that was instantiated (fluid first).
+
+        A ``terminate`` failure never stops the other component's ``terminate``. With
+        ``propagating`` (the exception that is ending the run) the failures are logged
+        and added to it as notes, and nothing is raised; without it the first failure
+        is raised (later ones as its notes).
+        """
+        first: Exception | None = None
+        for name, component, instantiated in (
+            ("fluid", self.fluid, self.fluid_instantiated),
+            ("structure", self.structure, self.structure_instantiated),
+        ):
+            if not instantiated:
+                continue
+            try:
+                component.terminate()
+            except Exception as failure:
+                note = f"while terminating the {name}: {type(failure).__name__}: {failure}"
+                if propagating is not None:
+                    _log.warning("%s (the run was ending with %r)", note, propagating)
+                    propagating.add_note(note)
+                elif first is None:
+                    first = failure
+                else:
+                    first.add_note(note)
+        if first is not None:
+            raise first
 
     def summary(self, started: float, status: str, message: str) -> RunSummary:
         return RunSummary(

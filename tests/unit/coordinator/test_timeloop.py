@@ -404,6 +404,49 @@ def test_components_are_terminated_after_an_exception():
     assert fluid.calls[-1] == ("terminate",) and structure.calls[-1] == ("terminate",)
 
 
+def test_a_terminate_failure_does_not_mask_the_original_exception(caplog):
+    """Ctrl-C in a step, then both nodes fail to terminate: Ctrl-C comes back, with notes."""
+    structure, fluid = FakeStructure(), FakeFluid()
+
+    def interrupted(t, dt, inputs):
+        raise KeyboardInterrupt
+
+    def gone(name):
+        def terminate():
+            {"fluid": fluid, "structure": structure}[name].calls.append(
+                ("terminate",)
+            )
+            raise RuntimeError(f"{name} node is gone")
+
+        return terminate
+
+    fluid.do_step = interrupted
+    fluid.terminate, structure.terminate = gone("fluid"), gone("structure")
+    recorder = ListRecorder()
+    with pytest.raises(KeyboardInterrupt) as caught:
+        run_coupled(make_scene(), structure, fluid, recorder)
+    assert caught.value.__notes__ == [
+        "while terminating the fluid: RuntimeError: fluid node is gone",
+        "while terminating the structure: RuntimeError: structure node is gone",
+    ]
+    assert fluid.calls[-1] == ("terminate",) and structure.calls[-1] == ("terminate",)
+    assert "while terminating the structure" in caplog.text
+    assert recorder.calls[-1][0] == "close"
+
+
+def test_a_terminate_failure_after_a_good_run_is_raised_after_both_terminate():
+    structure, fluid = FakeStructure(), FakeFluid()
+
+    def gone():
+        fluid.calls.append(("terminate",))
+        raise RuntimeError("fluid node is gone")
+
+    fluid.terminate = gone
+    with pytest.raises(RuntimeError, match="fluid node is gone"):
+        run_coupled(make_scene(), structure, fluid)
+    assert structure.calls[-1] == ("terminate",)
+
+
 class SerializingProxy:
     """Every argument and result goes through pickle, as through a transport."""
 

@@ -4,6 +4,8 @@ Subcommands::
 
     inflatables run [SCENE] [--out FILE] [--set section.key=value ...] [--in-process]
                     [--overwrite] [--quiet]
+                    [--listen EP ...] [--run-id ID] [--external COMPONENT ...]
+                    [--node-timeout SECONDS]
     inflatables info FILE
     inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
     inflatables scenes
@@ -16,6 +18,12 @@ traceback (``inflatables --traceback ...`` shows it).
 
 An existing results file is never replaced silently: ``run`` refuses to start when the
 output exists unless ``--overwrite`` is given.
+
+Nodes on another machine: ``inflatables run --listen tcp/0.0.0.0:7447 --external fluid``
+starts only the structure node here, prints the command that starts the fluid node
+(``inflatables node fluid --run-id ID --connect tcp/thishost:7447``) and waits up to
+``--node-timeout`` seconds for it (``--run-id`` fixes the id, so the command can be
+prepared in advance).
 """
 
 from __future__ import annotations
@@ -33,6 +41,9 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+
+DEFAULT_NODE_TIMEOUT = 120.0
+"""Seconds ``run`` waits for the nodes' liveliness (an external node is started by hand)."""
 
 
 class CommandError(Exception):
@@ -79,6 +90,26 @@ def _parser() -> argparse.ArgumentParser:
         "--overwrite", action="store_true", help="replace the results file if it exists"
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument(
+        "--listen", action="append", default=[], metavar="ENDPOINT",
+        help="also listen on this zenoh endpoint, for nodes on other machines, e.g. "
+        "tcp/0.0.0.0:7447 (repeatable)",
+    )
+    run.add_argument(
+        "--run-id", metavar="ID",
+        help="the run id (letters, digits, '_', '-'; default: a fresh random one)",
+    )
+    run.add_argument(
+        "--external", action="append", default=[], choices=("structure", "fluid"),
+        metavar="COMPONENT",
+        help="do not start this component's node: it is started by hand with "
+        "`inflatables node COMPONENT --run-id ID --connect ENDPOINT` (printed at start; "
+        "needs --listen; repeatable)",
+    )
+    run.add_argument(
+        "--node-timeout", type=float, default=DEFAULT_NODE_TIMEOUT, metavar="SECONDS",
+        help=f"seconds to wait for every node to come alive (default {DEFAULT_NODE_TIMEOUT:g})",
+    )
 
     info = commands.add_parser("info", help="summarise a results file")
     info.add_argument("file", metavar="FILE", help="an HDF5 results file")
@@ -138,6 +169,7 @@ def _run(args: argparse.Namespace) -> int:
         scene = load_scene(args.scene, args.overrides)
     except ValueError as error:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    nodes = _node_options(args, scene)
     out = Path(args.out if args.out else scene["run"]["output"])
     if out.exists() and not args.overwrite:
         raise CommandError(
@@ -153,7 +185,7 @@ def _run(args: argparse.Namespace) -> int:
     show_bar = not args.quiet and sys.stdout.isatty()
     try:
         with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
-            summary = _run_components(scene, args.in_process, writer, progress)
+            summary = _run_components(scene, args.in_process, writer, progress, nodes)
     except KeyboardInterrupt:
         writer.fail("interrupted")
         raise
@@ -187,8 +219,66 @@ def _interrupted(error: BaseException) -> bool:
     return False
 
 
-def _run_components(scene: Any, in_process: bool, writer: Any, progress: Any) -> Any:
+def _node_options(args: argparse.Namespace, scene: Any) -> dict[str, Any]:
+    """The launcher's options from ``run``'s node options, checked against the scene."""
+    from coordinator import launcher
+
+    given = [f"--{name}" for name, value in (
+        ("listen", args.listen), ("run-id", args.run_id), ("external", args.external)
+    ) if value]
+    if args.in_process and given:
+        raise CommandError(
+            f"--in-process runs no nodes: {', '.join(given)} do not apply", EXIT_BAD_INPUT
+        )
+    if not args.node_timeout > 0:
+        raise CommandError(
+            f"--node-timeout must be > 0 seconds, got {args.node_timeout:g}", EXIT_BAD_INPUT
+        )
+    needed = ["structure"] if scene["fluid"]["model"] == "uniform" else ["structure", "fluid"]
+    for name in args.external:
+        if name not in needed:
+            raise CommandError(
+                f"--external {name}: this scene runs no {name} node (fluid.model = "
+                f"{scene['fluid']['model']!r}); accepted: {', '.join(needed)}",
+                EXIT_BAD_INPUT,
+            )
+    if args.external and not args.listen:
+        raise CommandError(
+            "--external needs --listen ENDPOINT (e.g. --listen tcp/0.0.0.0:7447), an "
+            "endpoint the external nodes can connect to",
+            EXIT_BAD_INPUT,
+        )
+    run_id = args.run_id
+    if run_id is not None:
+        try:
+            path = launcher.socket_path(run_id)
+        except ValueError as error:
+            raise CommandError(f"--run-id: {error}", EXIT_BAD_INPUT) from error
+        if path.exists():
+            raise CommandError(f"--run-id {run_id}: in use ({path} exists)", EXIT_BAD_INPUT)
+    for endpoint in args.listen:
+        if "/" not in endpoint:
+            raise CommandError(
+                f"--listen {endpoint!r}: a zenoh endpoint is PROTOCOL/ADDRESS, e.g. "
+                "tcp/0.0.0.0:7447",
+                EXIT_BAD_INPUT,
+            )
+    return {
+        "components": needed,
+        "run_id": run_id,
+        "listen": list(args.listen),
+        "external": list(dict.fromkeys(args.external)),
+        "timeout": args.node_timeout,
+    }
+
+
+def _run_components(
+    scene: Any, in_process: bool, writer: Any, progress: Any, nodes: dict | None = None
+) -> Any:
     """Build the components (in-process or as zenoh nodes) and run the time loop.
+
+    ``nodes``: the launcher's options from :func:`_node_options` (default: local nodes
+    only, a fresh run id).
 
     The BLAS of this process runs on one thread during the run, as in the nodes
     (DESIGN 5): the small dense solves are faster so, and the coordinator's own
@@ -211,9 +301,11 @@ def _run_components(scene: Any, in_process: bool, writer: Any, progress: Any) ->
                                progress=progress)
     from coordinator.launcher import launch_nodes, new_run_id
 
-    components = ["structure"] if uniform else ["structure", "fluid"]
-    with launch_nodes(new_run_id(), components) as nodes, threadpool_limits(1):
-        return run_coupled(scene, nodes["structure"], None if uniform else nodes["fluid"],
+    options = dict(nodes or {})
+    components = options.pop("components", ["structure"] if uniform else ["structure", "fluid"])
+    run_id = options.pop("run_id", None) or new_run_id()
+    with launch_nodes(run_id, components, **options) as started, threadpool_limits(1):
+        return run_coupled(scene, started["structure"], None if uniform else started["fluid"],
                            recorder=writer, progress=progress)
 
 

@@ -15,13 +15,23 @@ process), and waits until every node's liveliness token is there. On leaving the
 normally, with an exception or with Ctrl-C, it terminates every process it started
 (SIGTERM, then SIGKILL after a grace period), closes the session and removes the socket
 and its ``.lock`` file.
+
+Nodes on another machine: ``launch_nodes(run_id, ["structure", "fluid"],
+listen=["tcp/0.0.0.0:7447"], external=["fluid"])`` also listens on the given endpoints,
+starts only the structure node, prints to standard error the command that starts the
+fluid node by hand (:func:`external_command`, e.g. ``inflatables node fluid --run-id ID
+--connect tcp/thishost:7447``) and waits for the fluid node's liveliness token like for
+the others. Such a node is not the launcher's process: the launcher never signals it;
+it leaves after ``terminate`` or when the coordinator's liveliness token disappears.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import shlex
 import signal
+import socket
 import subprocess
 import sys
 import tempfile
@@ -39,8 +49,36 @@ STDERR_TAIL_CHARS = 4000
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
+_UNSPECIFIED_HOSTS = ("0.0.0.0", "[::]")
+
+
 class NodeStartError(RuntimeError):
     """A node process exited or stayed silent before its liveliness token appeared."""
+
+
+def connect_endpoint(listen: str) -> str:
+    """The endpoint a node on another machine connects to for a listen endpoint.
+
+    An unspecified address (``tcp/0.0.0.0:7447``, ``tcp/[::]:7447``) becomes this
+    machine's host name (``tcp/thishost:7447``); any other endpoint is unchanged.
+    """
+    protocol_name, sep, address = listen.partition("/")
+    host, colon, port = address.rpartition(":")
+    if sep and colon and host in _UNSPECIFIED_HOSTS:
+        return f"{protocol_name}/{socket.gethostname()}:{port}"
+    return listen
+
+
+def external_command(name: str, run_id: str, listen: Sequence[str]) -> list[str]:
+    """argv that starts the node of component ``name`` by hand for run ``run_id``.
+
+    ``inflatables node NAME --run-id ID --connect EP ...`` with one ``--connect`` per
+    listen endpoint of the coordinator (see :func:`connect_endpoint`).
+    """
+    argv = ["inflatables", "node", name, "--run-id", run_id]
+    for endpoint in listen:
+        argv += ["--connect", connect_endpoint(endpoint)]
+    return argv
 
 
 def new_run_id() -> str:
@@ -79,6 +117,8 @@ class Nodes:
     session: Any
     components: dict[str, protocol.RemoteComponent]
     processes: list[NodeProcess]
+    listen: list[str] = field(default_factory=list)
+    external: list[str] = field(default_factory=list)
 
     def __getitem__(self, name: str) -> protocol.RemoteComponent:
         return self.components[name]
@@ -137,6 +177,8 @@ def launch_nodes(
     call_timeout: float = protocol.DEFAULT_CALL_TIMEOUT,
     grace: float = 3.0,
     commands: Mapping[str, Sequence[str]] | None = None,
+    listen: Sequence[str] = (),
+    external: Sequence[str] = (),
 ) -> Iterator[Nodes]:
     """Start one node process per component and yield their proxies; stop them on exit.
 
@@ -151,7 +193,7 @@ def launch_nodes(
         Endpoint the coordinator listens on and the nodes connect to. Default: the fresh
         unix socket ``unixsock-stream//tmp/inflatables-<run_id>.sock``.
     timeout : float
-        Seconds to wait for every node's liveliness token.
+        Seconds to wait for every node's liveliness token (external nodes included).
     call_timeout : float
         Timeout of each remote call (:class:`~coordinator.protocol.RemoteComponent`).
     grace : float
@@ -159,16 +201,26 @@ def launch_nodes(
     commands : mapping, optional
         Command (argv prefix) per component instead of ``python -m <c>_node.node``;
         ``--run-id`` and ``--connect`` are appended.
+    listen : sequence of str
+        More endpoints the coordinator listens on, for nodes on other machines, e.g.
+        ``["tcp/0.0.0.0:7447"]``.
+    external : sequence of str
+        Components (a subset of ``components``) whose nodes the user starts by hand,
+        elsewhere: not started here; the command that starts each is printed to
+        standard error (:func:`external_command`), then the launcher waits for its
+        token. Needs ``listen``.
 
     Raises
     ------
     ValueError
-        For an empty or repeated component list, a bad run id or a non-positive timeout.
+        For an empty or repeated component list, a bad run id, a non-positive timeout,
+        or an external component that is not in ``components`` or without ``listen``.
     FileExistsError
         If the run's socket exists already (the run id is in use).
     NodeStartError
         If a node exits before its liveliness token appears (with its output tail), or
-        the token does not appear within ``timeout``.
+        the token does not appear within ``timeout`` (for an external node, with the
+        command to start it).
     """
     names = list(components)
     if not names or len(set(names)) != len(names):
@@ -177,6 +229,19 @@ def launch_nodes(
         protocol.call_key(run_id, name, "check")
     if not timeout > 0 or not grace >= 0:
         raise ValueError(f"timeout must be > 0 and grace >= 0, got {timeout!r}, {grace!r}")
+    external = list(external)
+    listen = list(listen)
+    unknown = [name for name in external if name not in names]
+    if unknown or len(set(external)) != len(external):
+        raise ValueError(
+            f"external components {external} must be distinct names among the run's "
+            f"components {names}"
+        )
+    if external and not listen:
+        raise ValueError(
+            f"external components {external} need a listen endpoint that their nodes can "
+            "reach, e.g. listen=['tcp/0.0.0.0:7447']"
+        )
     if endpoint is None:
         path = socket_path(run_id)
         if path.exists():
@@ -187,12 +252,14 @@ def launch_nodes(
 
     processes: list[NodeProcess] = []
     proxies: dict[str, protocol.RemoteComponent] = {}
-    session = protocol.open_session(listen=[endpoint])
+    session = protocol.open_session(listen=[endpoint, *listen])
     token = None
     try:
         token = session.liveliness().declare_token(protocol.alive_key(run_id, protocol.COORDINATOR))
         for name in names:
             proxies[name] = protocol.RemoteComponent(session, run_id, name, timeout=call_timeout)
+            if name in external:
+                continue
             argv = list(commands.get(name, [sys.executable, "-m", f"{name}_node.node"]))
             argv += ["--run-id", run_id, "--connect", endpoint]
             log = tempfile.TemporaryFile(prefix=f"inflatables-{run_id}-{name}-")
@@ -206,6 +273,14 @@ def launch_nodes(
             )
             processes.append(NodeProcess(name, popen.pid, popen, log))
         deadline = time.monotonic() + timeout
+        for name in external:
+            print(
+                f"inflatables: run {run_id}: waiting up to {timeout:g} s for the {name} "
+                f"node; start it (on any machine that reaches {', '.join(listen)}) with:\n"
+                f"  {shlex.join(external_command(name, run_id, listen))}",
+                file=sys.stderr,
+                flush=True,
+            )
         for node in processes:
             while not proxies[node.name].wait_alive(0.02):
                 if node.popen.poll() is not None:
@@ -219,7 +294,18 @@ def launch_nodes(
                         f"{node.name} node (pid {node.pid}) did not come alive within "
                         f"{timeout:g} s; its output ends:\n{node.output_tail()}"
                     )
-        yield Nodes(run_id, endpoint, session, proxies, processes)
+        for name in external:
+            while not proxies[name].wait_alive(min(0.1, max(0.0, deadline - time.monotonic()))):
+                if time.monotonic() < deadline:
+                    continue
+                raise NodeStartError(
+                    f"external {name} node of run {run_id} did not come alive within "
+                    f"{timeout:g} s (no liveliness token from any node on "
+                    f"{', '.join(listen)}); start it with: "
+                    f"{shlex.join(external_command(name, run_id, listen))} "
+                    "(or allow more time: inflatables run --node-timeout SECONDS)"
+                )
+        yield Nodes(run_id, endpoint, session, proxies, processes, listen, external)
     finally:
         _stop(processes, grace)
         for proxy in proxies.values():
@@ -229,4 +315,5 @@ def launch_nodes(
         session.close()
         for node in processes:
             node.log.close()
-        _remove_socket(endpoint)
+        for listened in (endpoint, *listen):
+            _remove_socket(listened)

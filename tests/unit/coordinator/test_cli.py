@@ -210,7 +210,7 @@ def test_runs_use_one_blas_thread_and_restore_the_limit(capsys, tmp_path, monkey
 def _fake_run_components(summary_status=None, error=None):
     """A stand-in for the time loop: records one step, then fails or raises."""
 
-    def run_components(scene, in_process, writer, progress):
+    def run_components(scene, in_process, writer, progress, nodes=None):
         writer.record_initial({"X": np.zeros((3, 2))}, {})
         writer.record_step(
             {name: 0.0 for name in writer.fields}
@@ -275,7 +275,7 @@ def test_a_failed_run_exits_non_zero_and_keeps_its_file(
 def test_ctrl_c_then_a_clean_up_error_is_an_interruption(capsys, tmp_path, monkeypatch):
     pytest.importorskip("fluid_node.models")
 
-    def interrupted_run(scene, in_process, writer, progress):
+    def interrupted_run(scene, in_process, writer, progress, nodes=None):
         try:
             raise KeyboardInterrupt
         finally:
@@ -424,3 +424,126 @@ def test_an_unwritable_output_is_a_one_line_error(capsys, tmp_path):
                            str(tmp_path / "missing" / "x.h5"))
     assert code == cli.EXIT_BAD_INPUT
     assert "cannot write results file" in err and len(err.strip().splitlines()) == 1
+
+
+STOKES_RUN = [
+    "--set", "fluid.model=stokes",
+    "--set", "geometry.elements=16",
+    "--set", "run.t_end=2.2",
+    "--set", "inflow.t1=1.0",
+    "--set", "inflow.t2=2.0",
+    "--set", "output.checkpoint_every=2",
+]  # fmt: skip
+
+
+def _free_loopback_port():
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def _start_fluid_node_by_hand(run_id, endpoint):
+    """`python -m fluid_node.node --run-id ID --connect EP`, as a user elsewhere would."""
+    import os
+    import subprocess
+    from pathlib import Path
+
+    import coordinator
+
+    root = str(Path(coordinator.__file__).resolve().parents[1])
+    env = dict(os.environ, PYTHONPATH=os.pathsep.join([root, os.environ.get("PYTHONPATH", "")]))
+    return subprocess.Popen(
+        [sys.executable, "-m", "fluid_node.node", "--run-id", run_id, "--connect", endpoint],
+        env=env,
+        stdin=subprocess.DEVNULL,
+    )
+
+
+def _assert_same_results(got, expected):
+    remote, local = read_results(got), read_results(expected)
+    assert remote.n_steps == local.n_steps > 0
+    for name, values in local.steps.items():
+        if name != "wall_time":
+            np.testing.assert_array_equal(remote.steps[name], values, err_msg=name)
+    assert remote.checkpoints.keys() == local.checkpoints.keys()
+    for step, checkpoint in local.checkpoints.items():
+        assert remote.checkpoints[step]["states"] == checkpoint["states"]
+
+
+@pytest.mark.integration
+def test_an_external_fluid_node_gives_the_fully_local_results(capsys, tmp_path):
+    """--listen/--run-id/--external on tcp loopback: the user starts the fluid node."""
+    import coordinator.launcher
+
+    run_id = "ext" + coordinator.launcher.new_run_id()
+    endpoint = f"tcp/127.0.0.1:{_free_loopback_port()}"
+    node = _start_fluid_node_by_hand(run_id, endpoint)  # before the coordinator: it retries
+    try:
+        external = tmp_path / "external.h5"
+        code, out, err = run_cli(
+            capsys, "run", "--quiet", "--out", str(external), "--listen", endpoint,
+            "--run-id", run_id, "--external", "fluid", *STOKES_RUN,
+        )  # fmt: skip
+        assert code == 0, err
+        assert f"inflatables node fluid --run-id {run_id} --connect {endpoint}" in err
+        assert "waiting up to 120 s for the fluid node" in err
+        assert node.wait(10.0) == 0  # terminate ends it; the launcher never signals it
+    finally:
+        if node.poll() is None:
+            node.kill()
+            node.wait()
+    assert _processes_mentioning(run_id) == []
+    local = tmp_path / "local.h5"
+    code, _, err = run_cli(capsys, "run", "--quiet", "--out", str(local), *STOKES_RUN)
+    assert code == 0, err
+    assert read_results(external).status == "ok"
+    _assert_same_results(external, local)
+
+
+@pytest.mark.integration
+def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
+    import coordinator.launcher
+
+    run_id = "ext" + coordinator.launcher.new_run_id()
+    endpoint = f"tcp/127.0.0.1:{_free_loopback_port()}"
+    out_file = tmp_path / "x.h5"
+    code, _, err = run_cli(
+        capsys, "run", "--quiet", "--out", str(out_file), "--listen", endpoint,
+        "--run-id", run_id, "--external", "fluid", "--node-timeout", "1.5", *STOKES_RUN,
+    )  # fmt: skip
+    assert code == cli.EXIT_FAILED
+    last = err.strip().splitlines()[-1]
+    assert f"external fluid node of run {run_id} did not come alive within 1.5 s" in last
+    assert f"start it with: inflatables node fluid --run-id {run_id} --connect {endpoint}" in last
+    assert "--node-timeout" in last
+    assert read_results(out_file).status == "failed"
+    assert _processes_mentioning(run_id) == []  # the local structure node was stopped
+
+
+@pytest.mark.parametrize(
+    ("argv", "message"),
+    [
+        (["--external", "fluid", *STOKES_RUN], "--external needs --listen ENDPOINT"),
+        (
+            ["--listen", "tcp/127.0.0.1:1", "--external", "fluid", *TINY_RUN],
+            "--external fluid: this scene runs no fluid node (fluid.model = 'uniform'); "
+            "accepted: structure",
+        ),
+        (["--in-process", "--listen", "tcp/127.0.0.1:1", *TINY_RUN],
+         "--in-process runs no nodes: --listen do not apply"),
+        (["--run-id", "a/b", *TINY_RUN], "--run-id: run_id must be a non-empty string"),
+        (["--node-timeout", "0", *TINY_RUN], "--node-timeout must be > 0 seconds, got 0"),
+        (["--listen", "7447", *TINY_RUN], "--listen '7447': a zenoh endpoint is PROTOCOL/"),
+    ],
+    ids=["no-listen", "no-such-node", "in-process", "bad-run-id", "timeout", "endpoint"],
+)
+def test_bad_node_options_are_one_line_errors(capsys, tmp_path, argv, message):
+    pytest.importorskip("fluid_node.models")
+    out_file = tmp_path / "x.h5"
+    code, out, err = run_cli(capsys, "run", "--quiet", "--out", str(out_file), *argv)
+    assert code == cli.EXIT_BAD_INPUT
+    assert err.startswith("inflatables: error: ") and message in err
+    assert len(err.strip().splitlines()) == 1
+    assert not out_file.exists()

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import signal
+import socket
 import subprocess
 import sys
 import threading
@@ -20,7 +21,14 @@ import pytest
 import transport_fake_node
 
 from coordinator import protocol
-from coordinator.launcher import NodeStartError, launch_nodes, new_run_id, socket_path
+from coordinator.launcher import (
+    NodeStartError,
+    connect_endpoint,
+    external_command,
+    launch_nodes,
+    new_run_id,
+    socket_path,
+)
 from coordinator.protocol import NodeDied, NodeTimeout, RemoteComponent
 
 FAKE = {"fake": transport_fake_node.command()}
@@ -274,3 +282,52 @@ def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
             os.kill(pid, signal.SIGKILL)
         for leftover in (socket_path(run_id), Path(f"{socket_path(run_id)}.lock")):
             leftover.unlink(missing_ok=True)
+
+
+def test_an_external_node_is_waited_for_and_not_started(run_ids, capsys) -> None:
+    """The external node is started by hand on an extra listen endpoint (loopback)."""
+    run_id = run_ids()
+    extra = Path(f"{socket_path(run_id)}.external")
+    listen = f"unixsock-stream/{extra}"
+    by_hand = subprocess.Popen(
+        [*transport_fake_node.command("other"), "--run-id", run_id, "--connect", listen]
+    )
+    try:
+        with launch_nodes(
+            run_id,
+            ["fake", "other"],
+            commands={**FAKE, "other": ["false"]},  # never run: "other" is external
+            listen=[listen],
+            external=["other"],
+        ) as nodes:
+            assert [p.name for p in nodes.processes] == ["fake"]
+            assert (nodes.listen, nodes.external) == ([listen], ["other"])
+            assert nodes["other"].instantiate({})["pid"] == by_hand.pid
+            assert nodes["fake"].instantiate({})["pid"] == nodes.processes[0].pid
+        # the launcher does not signal it: it leaves with the coordinator's token
+        assert by_hand.wait(5.0) == 0
+    finally:
+        if by_hand.poll() is None:
+            by_hand.kill()
+            by_hand.wait()
+    err = capsys.readouterr().err
+    assert f"inflatables node other --run-id {run_id} --connect {listen}" in err
+    assert not extra.exists() and not Path(f"{extra}.lock").exists()
+
+
+def test_external_argument_errors_and_commands(run_ids) -> None:
+    run_id = run_ids()
+    with pytest.raises(ValueError, match=r"external components \['fluid'\] must be distinct"):
+        with launch_nodes(run_id, ["structure"], listen=["tcp/127.0.0.1:1"], external=["fluid"]):
+            pass
+    with pytest.raises(ValueError, match="need a listen endpoint"):
+        with launch_nodes(run_id, ["structure", "fluid"], external=["fluid"]):
+            pass
+    host = socket.gethostname()
+    assert connect_endpoint("tcp/0.0.0.0:7447") == f"tcp/{host}:7447"
+    assert connect_endpoint("tcp/[::]:7447") == f"tcp/{host}:7447"
+    assert connect_endpoint("tcp/10.0.0.2:7447") == "tcp/10.0.0.2:7447"
+    assert external_command("fluid", "abc", ["tcp/0.0.0.0:7447", "tcp/10.0.0.2:7448"]) == [
+        "inflatables", "node", "fluid", "--run-id", "abc",
+        "--connect", f"tcp/{host}:7447", "--connect", "tcp/10.0.0.2:7448",
+    ]  # fmt: skip

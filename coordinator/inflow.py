@@ -21,30 +21,22 @@ from typing import Any
 
 import numpy as np
 
+from structure_node.geometry import reference_curve
+
 from .scene import _FINAL_VOLUME
 
 __all__ = ["InflowSchedule", "contour_measures"]
 
 
 def contour_measures(geometry: Mapping[str, Any]) -> tuple[float, float, float]:
-    """Exact structure length, inlet length and enclosed area of a reference shape.
+    """Exact structure length, inlet length and enclosed area of the reference shape.
 
-    Pancake (DESIGN 4): L = 2 w + (5/3) pi r, inlet r, area
-    2 r w + pi r^2 / 2 + (pi r^2 / 2 - (r^2 / 2)(pi / 3 - sin(pi / 3))).
-    Arc: major arc of radius R cut by a chord c at half-angle a = asin(c / (2 R)):
-    L = R (2 pi - 2 a), area pi R^2 - (R^2 / 2)(2 a - sin 2 a).
+    The closed forms are the reference curve's (``structure_node.geometry``), e.g. for
+    the pancake L = 2 w + (5/3) pi r, an inlet of length r.
     """
-    if geometry["kind"] == "pancake":
-        r, w = geometry["r"], geometry["w"]
-        length = 2 * w + 5 / 3 * math.pi * r
-        segment = r**2 / 2 * (math.pi / 3 - math.sin(math.pi / 3))
-        area = 2 * r * w + math.pi * r**2 / 2 + (math.pi * r**2 / 2 - segment)
-        return length, r, area
-    radius, chord = geometry["radius"], geometry["chord"]
-    half_angle = math.asin(chord / (2 * radius))
-    length = radius * (2 * math.pi - 2 * half_angle)
-    area = math.pi * radius**2 - radius**2 / 2 * (2 * half_angle - math.sin(2 * half_angle))
-    return length, chord, area
+    curve = reference_curve(dict(geometry))
+    inlet = float(np.linalg.norm(curve.hinges[1] - curve.hinges[0]))
+    return float(curve.length), inlet, float(curve.exact_area)
 
 
 class InflowSchedule:

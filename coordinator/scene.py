@@ -120,6 +120,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
             float, 0.0, _non_negative, ">= 0",
             "0 = uniform elements; > 0 refines towards the curved ends",
         ),
+        "nodes_at_joins": Key(
+            bool, True, None, "true or false",
+            "pancake: element nodes on the four joins of arcs and straight edges",
+        ),
         "radius": Key(float, 1.0, _positive, "> 0", "arc: circle radius"),
         "chord": Key(float, 1.0, _positive, "> 0 and < 2 radius", "arc: inlet chord length"),
     },

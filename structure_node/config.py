@@ -23,6 +23,7 @@ GEOMETRY_DEFAULTS: dict = {
     "w": 9.0,
     "elements": 64,
     "grading": 0.0,
+    "nodes_at_joins": True,
     "radius": 1.0,
     "chord": 1.0,
 }
@@ -98,6 +99,10 @@ def validate_geometry(geometry: dict | None) -> dict:
     g["w"] = _real("geometry", "w", g["w"], 0.0, low_open=False)
     g["elements"] = _integer("geometry", "elements", g["elements"], 2)
     g["grading"] = _real("geometry", "grading", g["grading"], 0.0, low_open=False)
+    if not isinstance(g["nodes_at_joins"], bool):
+        raise ValueError(
+            f"geometry.nodes_at_joins = {g['nodes_at_joins']!r}: expected true or false"
+        )
     g["radius"] = _real("geometry", "radius", g["radius"], 0.0)
     g["chord"] = _real("geometry", "chord", g["chord"], 0.0, 2.0 * g["radius"])
     return g

@@ -101,9 +101,23 @@ class ReferenceCurve:
 
 
 def graded_parameters(
-    length: float, elements: int, grading: float, centres: np.ndarray, widths: np.ndarray
+    length: float,
+    elements: int,
+    grading: float,
+    centres: np.ndarray,
+    widths: np.ndarray,
+    joins: np.ndarray | None = None,
 ) -> np.ndarray:
     """Node parameters equidistributing m(s) = 1 + g sum_k sech^2((s - c_k)/l_k).
+
+    Without joins the nodes solve G(s_i) = (i / N) G(L). With joins b_1 < ... < b_J
+    (where the curvature of the curve jumps; placed symmetrically about the middle of
+    the curve, as the pancake's are) the N elements are first allotted to the J + 1
+    pieces in proportion to G(b_{k+1}) - G(b_k), rounded in mirrored pairs with the
+    middle piece taking the rest, and each piece equidistributes G on its own. Every
+    join is then a node, so no element straddles a curvature jump (which would cost the
+    initial Hermite curve an O(1) strain error in that element instead of O(h^4)). A
+    mesh too coarse to give every piece an element ignores the joins.
 
     Parameters
     ----------
@@ -112,43 +126,63 @@ def graded_parameters(
     elements : int
         Number of elements N.
     grading : float
-        g >= 0; 0 gives uniform nodes.
+        g >= 0; 0 gives uniform nodes (uniform within each piece with joins).
     centres, widths : ndarray
         Centres c_k and widths l_k of the refined zones.
+    joins : ndarray, optional
+        Interior parameters where pieces of the curve meet.
 
     Returns
     -------
     ndarray, shape (N + 1,)
-        Increasing parameters with s_0 = 0 and s_N = L exactly.
+        Increasing parameters with s_0 = 0 and s_N = L exactly, and the joins exactly.
     """
-    fractions = np.arange(elements + 1) / elements
+    centres = np.asarray(centres, dtype=float)
+    widths = np.asarray(widths, dtype=float)
+
+    def primitive(s: np.ndarray) -> np.ndarray:
+        zones = np.tanh((s[:, None] - centres) / widths) + np.tanh(centres / widths)
+        return s + grading * (widths * zones).sum(axis=1)
+
+    ends = np.concatenate([[0.0], np.zeros(0) if joins is None else joins, [length]])
+    measure = primitive(ends)
+    half = (len(ends) - 1) // 2
+    counts = np.rint(elements * np.diff(measure)[:half] / measure[-1]).astype(int)
+    counts = np.concatenate([counts, [elements - 2 * counts.sum()], counts[::-1]])
+    if len(ends) % 2 == 1:  # an even number of pieces has no middle piece
+        counts = np.delete(counts, half)
+    if counts.sum() != elements or not (counts > 0).all():
+        ends, measure, counts = ends[[0, -1]], measure[[0, -1]], np.array([elements])
+    piece = np.repeat(np.arange(len(counts)), counts)
+    first = np.repeat(np.cumsum(counts) - counts, counts)
+    fraction = (np.arange(elements) - first) / counts[piece]
+    goal = np.append(measure[piece] + fraction * np.diff(measure)[piece], measure[-1])
+    lower = np.repeat(ends[:-1], counts)
+    upper = np.repeat(ends[1:], counts)
+    s = ends[piece].copy()
+    interior = fraction > 0
     if grading == 0.0:
-        s = fractions * length
+        s[interior] = goal[:-1][interior]
     else:
-        centres = np.asarray(centres, dtype=float)
-        widths = np.asarray(widths, dtype=float)
-
-        def primitive(s: np.ndarray) -> np.ndarray:
-            zones = np.tanh((s[:, None] - centres) / widths) + np.tanh(centres / widths)
-            return s + grading * (widths * zones).sum(axis=1)
-
-        goal = fractions * primitive(np.array([length]))[0]
-        lower = np.zeros_like(goal)
-        upper = np.full_like(goal, length)
+        lower, upper, target = lower[interior], upper[interior], goal[:-1][interior]
         # G is strictly increasing (G' = m >= 1): bisection to machine precision.
         for _ in range(64):
             middle = 0.5 * (lower + upper)
-            below = primitive(middle) < goal
+            below = primitive(middle) < target
             lower = np.where(below, middle, lower)
             upper = np.where(below, upper, middle)
-        s = 0.5 * (lower + upper)
-    s[0] = 0.0
-    s[-1] = length
-    return s
+        s[interior] = 0.5 * (lower + upper)
+    return np.append(s, length)
 
 
-def pancake_curve(r: float, w: float, elements: int, grading: float = 0.0) -> ReferenceCurve:
-    """The pancake of DESIGN section 4 (see the module docstring for the pieces)."""
+def pancake_curve(
+    r: float, w: float, elements: int, grading: float = 0.0, nodes_at_joins: bool = True
+) -> ReferenceCurve:
+    """The pancake of DESIGN section 4 (see the module docstring for the pieces).
+
+    ``nodes_at_joins`` puts element nodes on the four points where the arcs meet the
+    straight edges (see :func:`graded_parameters`).
+    """
     root3 = np.sqrt(3.0)
     arc = np.pi * r / 3.0
     breaks = np.array([arc, arc + w, arc + w + np.pi * r, arc + 2.0 * w + np.pi * r])
@@ -190,6 +224,7 @@ def pancake_curve(r: float, w: float, elements: int, grading: float = 0.0) -> Re
         grading,
         centres=np.array([0.0, 0.5 * length, length]),
         widths=np.array([arc, 0.5 * np.pi * r, arc]),
+        joins=breaks if nodes_at_joins and w > 0 else None,
     )
     hinges = np.array([[-0.5 * root3 * r, -0.5 * r], [-0.5 * root3 * r, 0.5 * r]])
     return ReferenceCurve("pancake", length, area, nodes, hinges, position, tangent)
@@ -222,6 +257,7 @@ def reference_curve(geometry: dict | None = None) -> ReferenceCurve:
     geometry = validate_geometry(geometry)
     if geometry["kind"] == "pancake":
         return pancake_curve(
-            geometry["r"], geometry["w"], geometry["elements"], geometry["grading"]
+            geometry["r"], geometry["w"], geometry["elements"], geometry["grading"],
+            geometry["nodes_at_joins"],
         )
     return arc_curve(geometry["radius"], geometry["chord"], geometry["elements"])

@@ -59,12 +59,27 @@ def test_arc_discrete_area_converges_at_fourth_order():
     assert np.all(rates > 3.8), rates
 
 
-def test_pancake_discrete_area_close_to_exact():
-    """The pancake's curvature jumps where arcs meet edges; uniform nodes do not sit there,
-    so the initial area error is not O(h^4) but still small and decreasing overall."""
-    errors = [abs(_discrete_area(pancake_curve(1 / 3, 9.0, n)) - pancake_curve(1 / 3, 9.0, n)
-                  .exact_area) for n in (16, 64, 256)]
-    assert errors[1] < 1e-3 and errors[2] < errors[1] / 10 < errors[0] / 100
+def _initial_strain(curve, quadrature_points=6):
+    mesh = HermiteMesh(curve.node_parameters, quadrature_points)
+    _, Dx, _ = mesh.interpolate(curve.initial_dofs().ravel())
+    return np.abs(np.linalg.norm(Dx, axis=-1) - 1).max()
+
+
+def test_pancake_nodes_on_the_joins_make_the_initial_curve_fourth_order():
+    """With nodes on the four joins of arcs and edges every element interpolates a smooth
+    piece, so the initial strain and area error fall as h^4; with uniform nodes straddling
+    the curvature jumps the strain there is O(1) in the element and falls irregularly."""
+    sizes = (64, 128, 256)
+    curves = [pancake_curve(1 / 3, 9.0, n) for n in sizes]
+    joins = np.pi / 9 + np.array([0.0, 9.0, 9.0 + np.pi / 3, 18.0 + np.pi / 3])
+    for curve in curves:
+        assert np.min(np.abs(curve.node_parameters[:, None] - joins), axis=0).max() < 1e-12
+    strains = np.array([_initial_strain(c) for c in curves])
+    areas = np.array([abs(_discrete_area(c) - c.exact_area) for c in curves])
+    assert np.all(np.log2(strains[:-1] / strains[1:]) > 3.8), strains
+    assert np.all(np.log2(areas[:-1] / areas[1:]) > 3.5), areas
+    straddling = _initial_strain(pancake_curve(1 / 3, 9.0, 64, nodes_at_joins=False))
+    assert straddling > 5 * strains[0]
 
 
 def test_grading_refines_curved_ends():

@@ -1,8 +1,9 @@
 """HDF5 results of one coupled run: the recorder of the time loop and its reader.
 
-One file per run, written incrementally while the run goes and flushed after every
-committed step, so that a crash (an exception, a killed process, a dead node) leaves a
-readable file holding every step completed before it.
+One file per run, written incrementally while the run goes and flushed at least once a
+second (and at every checkpoint and at the end), so that a crash leaves a readable file:
+an exception or a dead node loses nothing (the time loop closes the recorder), a killed
+coordinator at most the last second of steps.
 
 Layout (``LAYOUT_VERSION`` 1)::
 
@@ -42,6 +43,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
+from time import monotonic
 from typing import Any
 
 import h5py
@@ -156,8 +158,9 @@ class ResultWriter:
 
     The file is created at ``path`` when the writer is constructed, with the scene text
     and software version as attributes and ``status = "running"``; each
-    ``record_step`` appends one row to every recorded dataset in ``/steps`` and flushes
-    the file. ``close(summary)`` stores the run summary and status and closes the file.
+    ``record_step`` appends one row to every recorded dataset in ``/steps``, written
+    and flushed in blocks at most ``flush_seconds`` apart. ``close(summary)`` stores the
+    run summary and status and closes the file.
 
     Parameters
     ----------
@@ -173,6 +176,9 @@ class ResultWriter:
     checkpoint_every
         Steps between checkpoints, kept as an attribute and answered by
         ``wants_checkpoint``; default: the scene's (0 = no checkpoints).
+    flush_seconds
+        Longest wall time a committed step waits in memory before it is written and
+        flushed (0: every step at once); a killed process loses at most these steps.
     """
 
     def __init__(
@@ -181,6 +187,7 @@ class ResultWriter:
         scene: Any,
         fields: Iterable[str] | str | None = None,
         checkpoint_every: int | None = None,
+        flush_seconds: float = 1.0,
     ) -> None:
         output = _scene_section(scene, "output")
         if fields is None:
@@ -195,7 +202,12 @@ class ResultWriter:
         self.path = Path(path)
         self.fields = recorded_fields(fields)
         self.checkpoint_every = checkpoint_every
+        self.flush_seconds = flush_seconds
         self.steps_written = 0
+        self.steps_recorded = 0
+        self._pending: list[dict[str, np.ndarray]] = []
+        self._layout: dict[str, tuple[Any, tuple[int, ...]]] = {}
+        self._last_write = monotonic()
         self._n_nodes: int | None = None
         self._file: h5py.File | None = h5py.File(self.path, "w", locking=False)
         attrs = self._file.attrs
@@ -258,6 +270,7 @@ class ResultWriter:
         for name in self.fields:
             dtype, shape = layout[name]
             row = _row_shape(shape, n_nodes)
+            self._layout[name] = (dtype, row)
             steps.create_dataset(
                 name,
                 shape=(0, *row),
@@ -268,30 +281,50 @@ class ResultWriter:
         h5.flush()
 
     def record_step(self, step: Mapping[str, Any]) -> None:
-        """Append one committed step (the time loop's step dict) and flush the file.
+        """Buffer one committed step (the time loop's step dict); write when due.
 
+        Rows are checked at once and written to the file in blocks: when a chunk's
+        worth of steps is buffered, when ``flush_seconds`` have passed since the last
+        write, at a checkpoint and at ``close``. Writing a row per step costs about a
+        millisecond in h5py's per-call overhead, as much as a whole structure solve.
         Only the recorded fields are read from ``step``; a missing one is an error.
         """
-        h5 = self._open_file()
+        self._open_file()
         if self._n_nodes is None:
             raise ValueError(f"results file {self.path}: record_step before record_initial")
         missing = [name for name in self.fields if name not in step]
         if missing:
             raise ValueError(f"step {step.get('step', '?')}: missing field {missing[0]!r}")
-        steps = h5["steps"]
-        row_index = self.steps_written
+        row = {}
         for name in self.fields:
-            dataset = steps[name]
-            value = np.asarray(step[name], dtype=dataset.dtype)
-            if value.shape != dataset.shape[1:]:
+            dtype, shape = self._layout[name]
+            value = np.asarray(step[name], dtype=dtype)
+            if value.shape != shape:
                 raise ValueError(
-                    f"step {step['step']} field {name!r}: expected shape "
-                    f"{dataset.shape[1:]}, got {value.shape}"
+                    f"step {step['step']} field {name!r}: expected shape {shape}, "
+                    f"got {value.shape}"
                 )
-            dataset.resize(row_index + 1, axis=0)
-            dataset[row_index] = value
-        self.steps_written = row_index + 1
+            row[name] = value.copy()
+        self._pending.append(row)
+        self.steps_recorded += 1
+        due = monotonic() - self._last_write >= self.flush_seconds
+        if len(self._pending) >= _STEPS_PER_CHUNK or due:
+            self.flush()
+
+    def flush(self) -> None:
+        """Write the buffered steps to ``/steps`` and flush the file."""
+        h5 = self._open_file()
+        if self._pending:
+            steps = h5["steps"]
+            start, count = self.steps_written, len(self._pending)
+            for name in self.fields:
+                dataset = steps[name]
+                dataset.resize(start + count, axis=0)
+                dataset[start:] = np.stack([row[name] for row in self._pending])
+            self.steps_written = start + count
+            self._pending.clear()
         h5.flush()
+        self._last_write = monotonic()
 
     def record_checkpoint(
         self, step_index: int, time: float, states: Mapping[str, bytes]
@@ -310,7 +343,7 @@ class ResultWriter:
         group.attrs["time"] = float(time)
         for component, state in states.items():
             group.create_dataset(component, data=np.frombuffer(bytes(state), dtype=np.uint8))
-        h5.flush()
+        self.flush()
 
     def close(self, summary: Any = None) -> None:
         """Store the run status and summary and close the file (idempotent).
@@ -324,6 +357,7 @@ class ResultWriter:
         """
         if self._file is None:
             return
+        self.flush()
         if summary is None:
             values: dict[str, Any] = {
                 "status": "failed",
@@ -346,7 +380,7 @@ class ResultWriter:
     def fail(self, message: str) -> None:
         """Close the file with status "failed" and ``message`` (a run that raised)."""
         self.close(
-            {"status": "failed", "message": message, "steps": self.steps_written}
+            {"status": "failed", "message": message, "steps": self.steps_recorded}
         )
 
     def __enter__(self) -> ResultWriter:

@@ -195,9 +195,28 @@ def test_a_checkpoint_recorded_again_replaces_the_earlier_one(tmp_path):
     assert results.checkpoints[2]["states"] == {"structure": b"new"}
 
 
+def test_steps_are_written_in_blocks_bounded_in_time_and_count(tmp_path):
+    path = tmp_path / "run.h5"
+    writer = ResultWriter(path, fake_scene(), flush_seconds=3600.0)
+    writer.record_initial(fake_initial(), {})
+    for index in range(1, 4):
+        writer.record_step(fake_step(index))
+    assert read_results(path).n_steps == 0  # buffered: within the time bound
+    writer.flush()
+    assert read_results(path).n_steps == 3
+    for index in range(4, 4 + 64):
+        writer.record_step(fake_step(index))
+    assert read_results(path).n_steps == 3 + 64  # a full chunk is written at once
+    writer.record_step(fake_step(68))
+    writer.close(None)
+    results = read_results(path)
+    assert results.n_steps == 68
+    np.testing.assert_array_equal(results.steps["step"], np.arange(1, 69))
+
+
 def test_file_is_readable_while_the_run_writes_it(tmp_path):
     path = tmp_path / "run.h5"
-    writer = ResultWriter(path, fake_scene())
+    writer = ResultWriter(path, fake_scene(), flush_seconds=0.0)
     writer.record_initial(fake_initial(), {})
     for index in (1, 2, 3):
         writer.record_step(fake_step(index))

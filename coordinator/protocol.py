@@ -634,7 +634,11 @@ class RemoteComponent:
         return self._alive.wait(timeout) and not self._died.is_set()
 
     def close(self) -> None:
-        """Stop watching the node's liveliness (the node itself is not touched)."""
+        """Stop watching the node's liveliness (the node itself is not touched).
+
+        Queued state commands are not sent: call :meth:`flush` first if the node's state
+        matters after this proxy (e.g. another proxy takes the node over).
+        """
         self._watch.undeclare()
 
     def _died_error(self, call: str) -> NodeDied:

@@ -35,7 +35,9 @@ class FluidComponent:
         name = fluid.pop("model", DEFAULT_MODEL)
         self._model = load_model(name, fluid)
         self._name = name
-        return {"can_get_set_state": True, "model": name}
+        # quasi-steady models: the traction depends on the interface alone, so the
+        # coupling never needs to roll the fluid back
+        return {"can_get_set_state": True, "stateless": True, "model": name}
 
     def initialize(self, t0: float) -> dict[str, Any]:
         """Nothing to initialise: returns an empty dict."""

@@ -166,7 +166,7 @@ def test_uniform_model_does_nothing():
 def test_component_life_cycle():
     component = FluidComponent()
     caps = component.instantiate({"fluid": {"model": "stokes", "viscosity": 5e-3, "density": 1.0}})
-    assert caps == {"can_get_set_state": True, "model": "stokes"}
+    assert caps == {"can_get_set_state": True, "stateless": True, "model": "stokes"}
     assert component.initialize(0.0) == {}
     wall = pancake_wall(4)
     out = component.do_step(0.0, 0.44, {"X": wall, "U": 0 * wall, "flux": 0.0})

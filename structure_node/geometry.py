@@ -147,8 +147,10 @@ def graded_parameters(
     ends = np.concatenate([[0.0], np.zeros(0) if joins is None else joins, [length]])
     measure = primitive(ends)
     half = (len(ends) - 1) // 2
-    counts = np.rint(elements * np.diff(measure)[:half] / measure[-1]).astype(int)
-    counts = np.concatenate([counts, [elements - 2 * counts.sum()], counts[::-1]])
+    counts = np.maximum(np.rint(elements * np.diff(measure)[:half] / measure[-1]), 1)
+    while half and elements - 2 * counts.sum() < 1 and counts.max() > 1:
+        counts[np.argmax(counts)] -= 1  # the middle piece needs an element too
+    counts = np.concatenate([counts, [elements - 2 * counts.sum()], counts[::-1]]).astype(int)
     if len(ends) % 2 == 1:  # an even number of pieces has no middle piece
         counts = np.delete(counts, half)
     if counts.sum() != elements or not (counts > 0).all():

@@ -82,6 +82,16 @@ def test_pancake_nodes_on_the_joins_make_the_initial_curve_fourth_order():
     assert straddling > 5 * strains[0]
 
 
+@pytest.mark.parametrize("elements", [5, 16, 24, 32, 153])
+def test_coarse_meshes_keep_the_joins_and_the_symmetry(elements):
+    curve = pancake_curve(1 / 3, 9.0, elements)
+    joins = np.pi / 9 + np.array([0.0, 9.0, 9.0 + np.pi / 3, 18.0 + np.pi / 3])
+    assert np.min(np.abs(curve.node_parameters[:, None] - joins), axis=0).max() < 1e-12
+    h = np.diff(curve.node_parameters)
+    assert len(h) == elements and np.all(h > 0)
+    np.testing.assert_allclose(h, h[::-1], rtol=1e-12)
+
+
 def test_grading_refines_curved_ends():
     curve = pancake_curve(1 / 3, 9.0, 153, grading=4.0)
     h = np.diff(curve.node_parameters)

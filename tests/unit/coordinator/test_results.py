@@ -7,7 +7,6 @@ no other part of the coordinator.
 import subprocess
 import sys
 import textwrap
-from dataclasses import dataclass, field
 from types import SimpleNamespace
 
 import h5py
@@ -23,6 +22,7 @@ from coordinator.results import (
     recorded_fields,
     software_version,
 )
+from coordinator.timeloop import RunSummary
 
 N_NODES = 9
 SCENE_TEXT = textwrap.dedent(
@@ -47,18 +47,6 @@ SCENE_TEXT = textwrap.dedent(
 )
 
 
-@dataclass
-class FakeSummary:
-    status: str
-    message: str
-    steps: int
-    rejected_steps: int
-    mean_coupling_iterations: float
-    wall_time: float
-    final_time: float
-    final_volume: float
-    target_volume: float
-    rejections: list = field(default_factory=list)
 
 
 def fake_scene(fields=None, checkpoint_every=2):
@@ -116,7 +104,7 @@ def write_run(path, steps=4, fields=None, summary=True):
             )
     if summary:
         writer.close(
-            FakeSummary("ok", "", steps, 2, 2.5, 0.01, 0.25 * steps, 2.54, 2.5404)
+            RunSummary("ok", "", steps, 2, 2.5, 0.01, 0.25 * steps, 2.54, 2.5404)
         )
     return writer
 
@@ -342,7 +330,7 @@ def test_rejections_are_stored_as_a_table_of_any_length(tmp_path):
     reason = "structure discard: Newton iteration cap reached " * 10
     rejections = [{"time": 0.25 * k, "dt": 0.5 ** k, "reason": f"{k}: {reason}"}
                   for k in range(400)]  # ~200 KB of text: more than an attribute holds
-    writer.close(FakeSummary("failed", "gave up", 4, 400, 1.0, 0.1, 1.0, 2.5, 2.6,
+    writer.close(RunSummary("failed", "gave up", 4, 400, 1.0, 0.1, 1.0, 2.5, 2.6,
                              rejections))
     results = read_results(path)
     assert results.rejections == rejections

@@ -142,6 +142,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "max_newton_iterations": Key(
             int, 25, lambda v: v >= 1, ">= 1", "Newton iterations before a discard"
         ),
+        "interface_points": Key(
+            int, 1, lambda v: 1 <= v <= 16, "1..16",
+            "P1 interface segments per element handed to the fluid",
+        ),
     },
     "fluid": {
         "model": Key(

@@ -8,7 +8,15 @@
     b = s.serialize_state(); s.deserialize_state(b)
     s.terminate()
 
-The interface is the P1 node set: the element end points, hinge to hinge (DESIGN 3.1).
+Interface convention (DESIGN 3.1): with k = structure.interface_points (default 1) the P1
+interface handed to the fluid has n_nodes = k * elements + 1 points, hinge to hinge in the
+order of s: the points at element coordinates xi = j/k, j = 0..k-1, of every element,
+then the last element end point (k = 1: the element end points). X and U are the Hermite
+curve x_{n+1} and (x_{n+1} - x_n)/dt evaluated at those points; the traction input is
+given at the same points, piecewise linear in s between them. The ``dofs`` output is
+always the Hermite dofs [x, y, Dx_x, Dx_y] of the element end points, shape
+(elements + 1, 4), whatever k (equal to n_nodes only for k = 1); ``s`` is the reference
+parameter of the interface points, (n_nodes,).
 On "discard" the state is unchanged, so a caller can retry with a smaller dt. Invalid
 configuration or inputs raise ValueError naming the key or argument.
 """
@@ -43,7 +51,8 @@ class StructureComponent:
     def instantiate(self, config: dict) -> dict:
         """Build from the scene sections {"geometry": {...}, "structure": {...}}.
 
-        Returns the capabilities {"can_get_set_state": True, "n_nodes", "model"}.
+        Returns the capabilities {"can_get_set_state": True, "n_nodes", "model"}; n_nodes
+        is the number of interface points, k * elements + 1.
         """
         if not isinstance(config, dict):
             raise ValueError(f"config: expected a dict with sections geometry, structure; "
@@ -56,31 +65,33 @@ class StructureComponent:
         structure = validate_structure(config.get("structure"))
         self._solver = StructureSolver(reference_curve(geometry), structure)
         self._state = None
-        return {"can_get_set_state": True, "n_nodes": self._solver.mesh.n_nodes,
+        return {"can_get_set_state": True, "n_nodes": self._solver.mesh.n_interface,
                 "model": structure["model"]}
 
     def initialize(self, t0: float) -> dict:
         """Start at rest on the reference curve at time t0.
 
-        Returns X, U (zeros), volume (discrete area of the initial Hermite curve + inlet),
-        hinges [lower, upper], s (node parameters) and dofs (n_nodes, 4).
+        Returns X, U (zeros) (n_nodes, 2) at the interface points, volume (discrete area
+        of the initial Hermite curve + inlet), hinges [lower, upper], s (n_nodes,) the
+        interface points' parameters and dofs (elements + 1, 4).
         """
         solver = self._require_solver()
         self._state = solver.initial_state(_finite_real("t0", t0))
         state = self._state
-        return {"X": self._nodal(state.dofs)[:, :2].copy(),
-                "U": self._nodal(state.velocity)[:, :2].copy(),
+        return {"X": solver.mesh.interface_values(state.dofs),
+                "U": solver.mesh.interface_values(state.velocity),
                 "volume": solver.volume(state.dofs),
                 "hinges": solver.hinges.copy(),
-                "s": solver.mesh.node_parameters.copy(),
+                "s": solver.mesh.interface_parameters.copy(),
                 "dofs": self._nodal(state.dofs).copy()}
 
     def do_step(self, t: float, dt: float, inputs: dict) -> dict:
-        """Advance from t to t + dt with inputs {"traction": (n, 2), "target_volume": v}.
+        """Advance from t to t + dt with inputs {"traction": (n_nodes, 2), "target_volume": v}.
 
         ``t`` must be the current time of the component. Returns status ("ok" or
-        "discard"), message, X, U, pressure, volume, newton_iterations and dofs. On
-        "discard" the outputs describe the unchanged current state.
+        "discard"), message, X, U (n_nodes, 2) at the interface points, pressure, volume,
+        newton_iterations and dofs (elements + 1, 4). On "discard" the outputs describe
+        the unchanged current state.
         """
         solver = self._require_state()
         t = _finite_real("t", t)
@@ -97,8 +108,8 @@ class StructureComponent:
             self._state = result.state
         state = self._state
         return {"status": result.status, "message": result.message,
-                "X": self._nodal(state.dofs)[:, :2].copy(),
-                "U": self._nodal(state.velocity)[:, :2].copy(),
+                "X": solver.mesh.interface_values(state.dofs),
+                "U": solver.mesh.interface_values(state.velocity),
                 "pressure": float(state.pressure),
                 "volume": result.volume if result.status == "ok" else solver.volume(state.dofs),
                 "newton_iterations": int(result.newton_iterations),
@@ -186,7 +197,7 @@ class StructureComponent:
         if target_volume <= 0.0:
             raise ValueError(f"target_volume = {target_volume!r}: expected a finite real "
                              "number > 0")
-        n_nodes = self._solver.mesh.n_nodes
+        n_nodes = self._solver.mesh.n_interface
         try:
             traction = np.asarray(inputs.get("traction", np.zeros((n_nodes, 2))), dtype=float)
         except (TypeError, ValueError) as error:

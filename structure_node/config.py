@@ -11,6 +11,7 @@ from numbers import Integral, Real
 
 __all__ = [
     "GEOMETRY_DEFAULTS",
+    "INTERFACE_POINTS_MAX",
     "STRUCTURE_DEFAULTS",
     "STRUCTURE_MODELS",
     "validate_geometry",
@@ -37,7 +38,11 @@ STRUCTURE_DEFAULTS: dict = {
     "quadrature_points": 6,
     "newton_tolerance": 1e-10,
     "max_newton_iterations": 25,
+    "interface_points": 1,
 }
+
+INTERFACE_POINTS_MAX = 16
+"""Largest accepted structure.interface_points (P1 interface segments per element)."""
 
 STRUCTURE_MODELS = ("string", "kirchhoff-love")
 GEOMETRY_KINDS = ("pancake", "arc")
@@ -113,7 +118,8 @@ def validate_structure(structure: dict | None) -> dict:
 
     model in {string, kirchhoff-love}; stiffness c > 0; bending d >= 0; density > 0;
     inertia a bool; quadrature_points an integer in [2, 20]; 0 < newton_tolerance < 1;
-    max_newton_iterations an integer >= 1.
+    max_newton_iterations an integer >= 1; interface_points an integer in 1..16 (P1
+    interface segments per element handed to the fluid, DESIGN 3.1).
     """
     s = _with_defaults("structure", structure, STRUCTURE_DEFAULTS)
     s["model"] = _choice("structure", "model", s["model"], STRUCTURE_MODELS)
@@ -130,4 +136,10 @@ def validate_structure(structure: dict | None) -> dict:
     s["max_newton_iterations"] = _integer(
         "structure", "max_newton_iterations", s["max_newton_iterations"], 1
     )
+    k = s["interface_points"]
+    if (isinstance(k, bool) or not isinstance(k, Integral)
+            or not 1 <= k <= INTERFACE_POINTS_MAX):
+        raise ValueError(f"structure.interface_points = {k!r}: expected an integer in "
+                         f"1..{INTERFACE_POINTS_MAX} (P1 interface segments per element)")
+    s["interface_points"] = int(k)
     return s

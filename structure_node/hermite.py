@@ -21,6 +21,14 @@ element vectors are (4, E, 2) (shape function a, element, component k); element 
 local dof (a, k) of element e is the global dof 4 e + 2 a + k. The hinges fix the
 position dofs of the first and last node; the slopes there are free (zero moment is the
 natural condition). Assembly is `bincount` on index arrays built once.
+
+Interface points (DESIGN 3.1): with k = ``interface_points`` the P1 interface handed to
+the fluid has the points xi = j/k, j = 0..k-1, of every element plus the last end point,
+n_interface = k E + 1, in the order of s (k = 1: the element end points). The fluid's
+traction is piecewise linear between consecutive interface points, so the load term
+integrates each of the k sub-intervals of an element with its own Q Gauss points: the
+load rule has k Q points per element (``load_*``; for k = 1 it IS the main rule, the same
+arrays, so results are bit-identical to the end-point interface).
 """
 
 from __future__ import annotations
@@ -61,6 +69,8 @@ class HermiteMesh:
         Reference arc-length parameters of the nodes.
     quadrature_points : int
         Gauss-Legendre points per element.
+    interface_points : int
+        k >= 1, P1 interface segments per element (module docstring).
 
     Attributes
     ----------
@@ -70,10 +80,20 @@ class HermiteMesh:
         Quadrature points on [0, 1] (for fields linear in xi, e.g. the traction).
     free : ndarray
         Global indices of the free dofs (all but the hinge positions).
+    load_points : int
+        Points per element of the load rule, k Q.
+    load_weights : ndarray, shape (k Q, E)
+        Weights of the load rule times h_e (Q Gauss points on each of the k sub-intervals).
+    load_segment, load_xi : ndarray, shape (k Q,)
+        Sub-interval j of each load point and its coordinate on that sub-interval, [0, 1]
+        (for the traction, linear on each sub-interval).
+    interface_parameters : ndarray, shape (k E + 1,)
+        Reference parameters s of the interface points.
     """
 
     node_parameters: np.ndarray
     quadrature_points: int = 6
+    interface_points: int = 1
     weights: np.ndarray = field(init=False, repr=False)
     xi: np.ndarray = field(init=False, repr=False)
     free: np.ndarray = field(init=False, repr=False)
@@ -86,10 +106,11 @@ class HermiteMesh:
         self.xi = 0.5 * (points + 1.0)
         self.weights = 0.5 * weights[:, None] * h[None, :]
         self._tables = _reference_tables(self.xi)
+        self._build_interface(s, h, points, weights)
         one = np.ones_like(h)
         self._scales = (np.stack([one, h, one, h]), np.stack([1 / h, one, 1 / h, one]),
                         np.stack([1 / h**2, 1 / h, 1 / h**2, 1 / h]))
-        self._pair_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._pair_cache: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
         n_dofs = self.n_dofs
         fixed = np.array([0, 1, n_dofs - 4, n_dofs - 3])
         self.free = np.setdiff1d(np.arange(n_dofs), fixed)
@@ -106,6 +127,11 @@ class HermiteMesh:
         return len(self.node_parameters)
 
     @property
+    def n_interface(self) -> int:
+        """Number of P1 interface points k E + 1."""
+        return self.interface_points * self.elements + 1
+
+    @property
     def n_dofs(self) -> int:
         """Total dofs 4 (E + 1), hinge positions included."""
         return 4 * self.n_nodes
@@ -114,6 +140,32 @@ class HermiteMesh:
     def n_free(self) -> int:
         """Free dofs (unknowns without the multiplier)."""
         return self.n_dofs - 4
+
+    def _build_interface(self, s: np.ndarray, h: np.ndarray, points: np.ndarray,
+                         weights: np.ndarray) -> None:
+        k = int(self.interface_points)
+        if k < 1:
+            raise ValueError(f"interface_points = {k}: expected an integer >= 1")
+        self.interface_points = k
+        Q = self.quadrature_points
+        if k == 1:
+            self.load_points = Q
+            self.load_weights = self.weights
+            self.load_segment = np.zeros(Q, dtype=int)
+            self.load_xi = self.xi
+            self._load_tables = self._tables
+            self.interface_parameters = s.copy()
+            self._interface_tables = None
+            return
+        self.load_points = k * Q
+        self.load_segment = np.repeat(np.arange(k), Q)
+        self.load_xi = np.tile(self.xi, k)
+        self.load_weights = np.tile(0.5 * weights / k, k)[:, None] * h[None, :]
+        self._load_tables = _reference_tables((self.load_segment + self.load_xi) / k)
+        corners = np.arange(k) / k
+        self._interface_tables = _reference_tables(corners)[0]          # (k, 4)
+        inner = s[:-1, None] + h[:, None] * corners[None, :]            # (E, k)
+        self.interface_parameters = np.append(inner.ravel(), s[-1])
 
     def _build_indices(self) -> None:
         elements = self.elements
@@ -141,9 +193,28 @@ class HermiteMesh:
 
     def field(self, order: int, dofs: np.ndarray) -> np.ndarray:
         """D^order x at the quadrature points, (Q, E, 2)."""
+        return self._field(self._tables[order], order, dofs)
+
+    def load_field(self, order: int, dofs: np.ndarray) -> np.ndarray:
+        """D^order x at the load rule's points, (k Q, E, 2) (= `field` for k = 1)."""
+        return self._field(self._load_tables[order], order, dofs)
+
+    def _field(self, table: np.ndarray, order: int, dofs: np.ndarray) -> np.ndarray:
         scaled = self._scales[order][:, :, None] * self.element_dofs(dofs)
-        return (self._tables[order] @ scaled.reshape(4, -1)).reshape(
-            self.quadrature_points, self.elements, 2)
+        return (table @ scaled.reshape(4, -1)).reshape(len(table), self.elements, 2)
+
+    def interface_values(self, dofs: np.ndarray) -> np.ndarray:
+        """The curve given by ``dofs`` at the interface points, (k E + 1, 2).
+
+        Linear in the dofs, so the dof velocity gives the interface velocity. k = 1: the
+        nodal positions themselves; k > 1: j = 0 and the last point are the nodal values
+        too (N_0 = 1 and the other shape functions vanish exactly at xi = 0).
+        """
+        nodal = dofs.reshape(self.n_nodes, 4)[:, :2]
+        if self._interface_tables is None:
+            return nodal.copy()
+        inner = self._field(self._interface_tables, 0, dofs)             # (k, E, 2)
+        return np.concatenate([inner.transpose(1, 0, 2).reshape(-1, 2), nodal[-1:]])
 
     def interpolate(self, dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """x, Dx, D2x at the quadrature points, each (Q, E, 2)."""
@@ -160,10 +231,17 @@ class HermiteMesh:
 
         ``density`` (Q, E, 2) already includes the quadrature weights.
         """
-        table = (self._tables[order].T @ density.reshape(self.quadrature_points, -1)).reshape(
-            4, self.elements, 2)
-        table *= self._scales[order][:, :, None]
-        return table
+        return self._integrate_vector(self._tables[order], order, density)
+
+    def integrate_load_vector(self, order: int, density: np.ndarray) -> np.ndarray:
+        """`integrate_vector` on the load rule, ``density`` (k Q, E, 2) with its weights."""
+        return self._integrate_vector(self._load_tables[order], order, density)
+
+    def _integrate_vector(self, table: np.ndarray, order: int,
+                          density: np.ndarray) -> np.ndarray:
+        out = (table.T @ density.reshape(len(table), -1)).reshape(4, self.elements, 2)
+        out *= self._scales[order][:, :, None]
+        return out
 
     def integrate_matrix(self, order_test: int, order_trial: int,
                          density: np.ndarray) -> np.ndarray:
@@ -172,16 +250,24 @@ class HermiteMesh:
         ``density`` (Q, E, 2, 2) already includes the quadrature weights; i = order_test
         (rows, the test function), j = order_trial (columns).
         """
-        key = (order_test, order_trial)
+        return self._integrate_matrix(self._tables, order_test, order_trial, density)
+
+    def integrate_load_matrix(self, order_test: int, order_trial: int,
+                              density: np.ndarray) -> np.ndarray:
+        """`integrate_matrix` on the load rule, ``density`` (k Q, E, 2, 2) with weights."""
+        return self._integrate_matrix(self._load_tables, order_test, order_trial, density)
+
+    def _integrate_matrix(self, tables: tuple, order_test: int, order_trial: int,
+                          density: np.ndarray) -> np.ndarray:
+        key = (id(tables), order_test, order_trial)
         if key not in self._pair_cache:
-            pairs = (self._tables[order_test][:, :, None]
-                     * self._tables[order_trial][:, None, :]).reshape(-1, 16).T
+            pairs = (tables[order_test][:, :, None]
+                     * tables[order_trial][:, None, :]).reshape(-1, 16).T
             scale = (self._scales[order_test][:, None, :]
                      * self._scales[order_trial][None, :, :]).reshape(16, self.elements, 1)
             self._pair_cache[key] = (np.ascontiguousarray(pairs), scale)
         pairs, scale = self._pair_cache[key]
-        table = (pairs @ density.reshape(self.quadrature_points, -1)).reshape(
-            16, self.elements, 4)
+        table = (pairs @ density.reshape(len(tables[0]), -1)).reshape(16, self.elements, 4)
         table *= scale
         return table.reshape(4, 4, self.elements, 2, 2)
 

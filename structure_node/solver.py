@@ -12,6 +12,12 @@ Euler in first-order form: v_{n+1} = (x_{n+1} - x_n)/dt, a_{n+1} = (v_{n+1} - v_
 Quasi-static steps (inertia = false) drop the mass term; the velocity is still the
 difference quotient. lambda times the outward normal is the inflating load.
 
+The traction is given at the k E + 1 interface points (k = structure.interface_points,
+the points xi = j/k of every element plus the last end point, see `HermiteMesh`),
+piecewise linear in s between them; its load and load tangent use Q Gauss points on each
+of the k sub-intervals of an element. The interface X, U are the Hermite curve x_{n+1}
+and (x_{n+1} - x_n)/dt at those points (k = 1: the element end points).
+
 Newton on the saddle-point system (K = dR/dx, a = A'(x) on free dofs)::
 
     [ K    -a ] [dx     ]   [ -R    ]
@@ -104,6 +110,7 @@ class _Evaluation:
     area_gradient: np.ndarray     # A'(x) on free dofs
     scale: float                  # force scale s
     slopes: np.ndarray            # Dx at the quadrature points
+    load_slopes: np.ndarray       # Dx at the load points (the same array for k = 1)
 
     def relative(self, target_volume: float) -> tuple[float, float]:
         return (float(np.linalg.norm(self.residual)) / self.scale,
@@ -128,7 +135,8 @@ class StructureSolver:
     def __init__(self, curve: ReferenceCurve, structure: dict) -> None:
         self.curve = curve
         self.structure = structure
-        self.mesh = mesh = HermiteMesh(curve.node_parameters, structure["quadrature_points"])
+        self.mesh = mesh = HermiteMesh(curve.node_parameters, structure["quadrature_points"],
+                                       structure.get("interface_points", 1))
         self.membrane = forms.MembraneForm(mesh, structure["model"], structure["stiffness"])
         self.inertia = structure["inertia"]
         self.tolerance = structure["newton_tolerance"]
@@ -162,7 +170,8 @@ class StructureSolver:
              target_volume: float) -> StepResult:
         """Advance ``state`` by dt to the target volume (``state`` is not modified).
 
-        ``traction`` (n_nodes, 2) per current length, or None for none.
+        ``traction`` (k E + 1, 2) per current length at the interface points
+        (``mesh.interface_parameters``), or None for none.
         """
         if traction is not None and not np.any(traction):
             traction = None
@@ -186,7 +195,7 @@ class StructureSolver:
                 return self._accept(state, dofs, pressure, dt, evaluation, iteration, history)
             if iteration == self.max_iterations:
                 break
-            band = self._tangent(evaluation.slopes, pressure, problem)
+            band = self._tangent(evaluation.slopes, pressure, problem, evaluation.load_slopes)
             floor = self._roundoff_floor(band, dofs)
             step = self._newton_direction(band, evaluation)
             if step is None:
@@ -220,6 +229,7 @@ class StructureSolver:
         mesh, free = self.mesh, self.mesh.free
         x = mesh.field(0, dofs)
         slopes = mesh.field(1, dofs)
+        load_slopes = slopes
         with np.errstate(divide="ignore", invalid="ignore"):
             internal = mesh.assemble_vector(self.membrane.residual(slopes))
         internal += self._bending @ dofs
@@ -232,12 +242,14 @@ class StructureSolver:
             residual += inertia
             scale += float(np.linalg.norm(inertia))
         if traction is not None:
-            load = mesh.assemble_vector(forms.traction_load(mesh, slopes, traction))[free]
+            if mesh.interface_points > 1:
+                load_slopes = mesh.load_field(1, dofs)
+            load = mesh.assemble_vector(forms.traction_load(mesh, load_slopes, traction))[free]
             residual -= load
             scale += float(np.linalg.norm(load))
         volume = forms.area(mesh, x, slopes, self.hinges)
         return _Evaluation(residual, volume - target_volume, volume, gradient,
-                           max(scale, np.finfo(float).tiny), slopes)
+                           max(scale, np.finfo(float).tiny), slopes, load_slopes)
 
     def _constant_tangent(self, dt: float) -> np.ndarray:
         """Bending (+ mass / dt^2) in band storage, cached for the last dt."""
@@ -248,14 +260,18 @@ class StructureSolver:
             self._constant_band = (dt, band)
         return self._constant_band[1]
 
-    def _tangent(self, slopes: np.ndarray, pressure: float, problem: tuple) -> np.ndarray:
+    def _tangent(self, slopes: np.ndarray, pressure: float, problem: tuple,
+                 load_slopes: np.ndarray | None = None) -> np.ndarray:
+        """Tangent in band storage; ``load_slopes`` = Dx at the load points (needed when
+        interface_points > 1 and there is a traction; for k = 1 they are ``slopes``)."""
         dt, traction = problem[0], problem[1]
         band = self.mesh.assemble_banded(self.membrane.tangent(slopes))
         band += self._constant_tangent(dt)
         band -= pressure * self._area_hessian_band
         if traction is not None:
             band -= self.mesh.assemble_banded(
-                forms.traction_load_tangent(self.mesh, slopes, traction))
+                forms.traction_load_tangent(
+                    self.mesh, slopes if load_slopes is None else load_slopes, traction))
         return band
 
     @staticmethod

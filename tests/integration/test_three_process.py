@@ -11,10 +11,10 @@ from __future__ import annotations
 
 import math
 import threading
-from pathlib import Path
 
 import numpy as np
 import pytest
+from process_table import processes_of
 from threadpoolctl import threadpool_limits
 
 from coordinator import protocol
@@ -72,22 +72,6 @@ class Recorder:
 
     def close(self, summary) -> None:
         pass
-
-
-def processes_of(run_id: str) -> list[int]:
-    """Pids of live (non-zombie) processes whose command line holds ``run_id``."""
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
-            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if run_id.encode() in cmdline and state != "Z":
-            pids.append(int(entry.name))
-    return pids
 
 
 def coarse_scene(model: str, *more: str):

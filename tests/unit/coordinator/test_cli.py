@@ -6,6 +6,7 @@ from types import SimpleNamespace
 
 import numpy as np
 import pytest
+from process_table import processes_of
 
 from coordinator import cli
 from coordinator.progress import ProgressBar
@@ -358,21 +359,6 @@ def test_disabled_bar_prints_nothing():
     assert stream.getvalue() == ""
 
 
-def _processes_mentioning(text):
-    """Pids of live processes whose command line contains ``text``."""
-    from pathlib import Path
-
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if entry.name.isdigit():
-            try:
-                if text.encode() in (entry / "cmdline").read_bytes():
-                    pids.append(int(entry.name))
-            except OSError:
-                continue
-    return pids
-
-
 @pytest.mark.integration
 def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypatch):
     pytest.importorskip("coordinator.launcher")
@@ -383,7 +369,7 @@ def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypat
     three = tmp_path / "three.h5"
     code, out, err = run_cli(capsys, "run", "--quiet", "--out", str(three), *TINY_RUN)
     assert code == 0, err
-    assert _processes_mentioning(run_id) == []
+    assert processes_of(run_id) == []
     in_process = tmp_path / "in.h5"
     code, _, err = run_cli(capsys, "run", "--in-process", "--quiet", "--out", str(in_process),
                            *TINY_RUN)
@@ -494,7 +480,7 @@ def test_an_external_fluid_node_gives_the_fully_local_results(capsys, tmp_path):
         if node.poll() is None:
             node.kill()
             node.wait()
-    assert _processes_mentioning(run_id) == []
+    assert processes_of(run_id) == []
     local = tmp_path / "local.h5"
     code, _, err = run_cli(capsys, "run", "--quiet", "--out", str(local), *STOKES_RUN)
     assert code == 0, err
@@ -519,7 +505,7 @@ def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
     assert f"start it with: inflatables node fluid --run-id {run_id} --connect {endpoint}" in last
     assert "--node-timeout" in last
     assert read_results(out_file).status == "failed"
-    assert _processes_mentioning(run_id) == []  # the local structure node was stopped
+    assert processes_of(run_id) == []  # the local structure node was stopped
 
 
 @pytest.mark.parametrize(

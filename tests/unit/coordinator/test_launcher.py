@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import transport_fake_node
+from process_table import processes_of
 
 from coordinator import protocol
 from coordinator.launcher import (
@@ -32,22 +33,6 @@ from coordinator.launcher import (
 from coordinator.protocol import NodeDied, NodeTimeout, RemoteComponent
 
 FAKE = {"fake": transport_fake_node.command()}
-
-
-def processes_of(run_id: str) -> list[int]:
-    """Pids of the live processes whose command line holds ``run_id``."""
-    pids = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit() or int(entry.name) == os.getpid():
-            continue
-        try:
-            cmdline = (entry / "cmdline").read_bytes().split(b"\0")
-            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if run_id.encode() in cmdline and state != "Z":
-            pids.append(int(entry.name))
-    return pids
 
 
 @pytest.fixture

@@ -13,14 +13,14 @@ Layout (``LAYOUT_VERSION`` 1)::
                             goes, then "ok" | "failed"), message, and on close the run
                             summary: steps, rejected_steps, mean_coupling_iterations,
                             wall_time, final_time, final_volume, target_volume
-    /initial                X (n, 2), U (n, 2), s (n,), dofs (n, 4), hinges (2, 2),
+    /initial                X (n, 2), U (n, 2), s (n,), dofs (m, 4), hinges (2, 2),
                             volume (); attrs: n_nodes, capabilities (JSON text)
     /steps                  one row per committed step, first axis resizable:
         step (N,) int64         index of the committed step (1, 2, ...)
         time (N,)               t_{n+1}, the time the step reached
         dt (N,)                 the step size taken
         X, U, traction (N, n, 2)
-        dofs (N, n, 4)          Hermite dofs [x, y, Dx_x, Dx_y] per node
+        dofs (N, m, 4)          Hermite dofs [x, y, Dx_x, Dx_y] per element end point
         pressure, volume, target_volume, residual, wall_time, flux_mismatch (N,)
         coupling_iterations, newton_iterations, rejected (N,) int64
     /checkpoints/<step>     one uint8 dataset per component (its serialized state,
@@ -62,7 +62,8 @@ LAYOUT_VERSION = 1
 ALWAYS_RECORDED = ("step", "time", "dt")
 
 #: Step fields that ``[output] fields`` may select, with their dtype and the shape of one
-#: row in units of the node count ``n`` ("n" for a node axis).
+#: row: "n" is the interface node axis (k * elements + 1 with k structure
+#: interface_points per element), "m" the element end points (elements + 1).
 SELECTABLE_FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {
     "X": ("f8", ("n", 2)),
     "U": ("f8", ("n", 2)),
@@ -75,7 +76,7 @@ SELECTABLE_FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {
     "residual": ("f8", ()),
     "rejected": ("i8", ()),
     "wall_time": ("f8", ()),
-    "dofs": ("f8", ("n", 4)),
+    "dofs": ("f8", ("m", 4)),
     "flux_mismatch": ("f8", ()),
 }
 
@@ -90,7 +91,7 @@ INITIAL_FIELDS: dict[str, tuple[int | str, ...]] = {
     "X": ("n", 2),
     "U": ("n", 2),
     "s": ("n",),
-    "dofs": ("n", 4),
+    "dofs": ("m", 4),
     "hinges": (2, 2),
     "volume": (),
 }
@@ -138,8 +139,8 @@ def recorded_fields(fields: Iterable[str] | str | None) -> tuple[str, ...]:
     return ALWAYS_RECORDED + tuple(name for name in SELECTABLE_FIELDS if name in names)
 
 
-def _row_shape(shape: tuple[int | str, ...], n_nodes: int) -> tuple[int, ...]:
-    return tuple(n_nodes if axis == "n" else int(axis) for axis in shape)
+def _row_shape(shape: tuple[int | str, ...], axes: Mapping[str, int]) -> tuple[int, ...]:
+    return tuple(axes[axis] if isinstance(axis, str) else int(axis) for axis in shape)
 
 
 def _attribute_value(value: Any) -> Any:
@@ -242,7 +243,7 @@ class ResultWriter:
         Parameters
         ----------
         init
-            The structure's ``initialize`` output: X, U (n, 2), s (n,), dofs (n, 4),
+            The structure's ``initialize`` output: X, U (n, 2), s (n,), dofs (m, 4),
             hinges (2, 2), volume; keys it lacks are left out of ``/initial``.
         caps
             Capabilities returned by ``instantiate`` (any JSON-able mapping), kept as
@@ -253,23 +254,26 @@ class ResultWriter:
             raise ValueError(f"results file {self.path}: record_initial called twice")
         n_nodes = int(np.asarray(init["X"]).shape[0])
         self._n_nodes = n_nodes
+        end_points = int(np.asarray(init["dofs"]).shape[0]) if "dofs" in init else n_nodes
+        axes = {"n": n_nodes, "m": end_points}
         initial = h5.create_group("initial")
         for name, shape in INITIAL_FIELDS.items():
             if name in init:
                 value = np.asarray(init[name], dtype=np.float64)
-                expected = _row_shape(shape, n_nodes)
+                expected = _row_shape(shape, axes)
                 if value.shape != expected:
                     raise ValueError(
                         f"initial {name}: expected shape {expected}, got {value.shape}"
                     )
                 initial.create_dataset(name, data=value)
         initial.attrs["n_nodes"] = n_nodes
+        initial.attrs["n_end_points"] = end_points
         initial.attrs["capabilities"] = json.dumps(_plain(caps), default=str)
         steps = h5.create_group("steps")
         layout = {**_ALWAYS_LAYOUT, **SELECTABLE_FIELDS}
         for name in self.fields:
             dtype, shape = layout[name]
-            row = _row_shape(shape, n_nodes)
+            row = _row_shape(shape, axes)
             self._layout[name] = (dtype, row)
             steps.create_dataset(
                 name,

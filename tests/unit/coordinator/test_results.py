@@ -25,6 +25,7 @@ from coordinator.results import (
 from coordinator.timeloop import RunSummary
 
 N_NODES = 9
+END_POINTS = 5  # two interface segments per element: dofs live on the end points
 SCENE_TEXT = textwrap.dedent(
     """\
     [run]
@@ -59,7 +60,7 @@ def fake_scene(fields=None, checkpoint_every=2):
 def fake_initial():
     s = np.linspace(0.0, 1.0, N_NODES)
     X = np.column_stack([np.cos(3 * s), np.sin(3 * s)])
-    dofs = np.column_stack([X, -3 * X[:, 1], 3 * X[:, 0]])
+    dofs = np.column_stack([X, -3 * X[:, 1], 3 * X[:, 0]])[::2]
     return {
         "X": X,
         "U": np.zeros_like(X),
@@ -88,7 +89,7 @@ def fake_step(index):
         "residual": 1e-7 * index,
         "rejected": index % 2,
         "wall_time": 0.001 * index,
-        "dofs": np.arange(N_NODES * 4, dtype=float).reshape(N_NODES, 4) + index,
+        "dofs": np.arange(END_POINTS * 4, dtype=float).reshape(END_POINTS, 4) + index,
         "flux_mismatch": float("nan"),
     }
 
@@ -116,12 +117,12 @@ def test_layout_shapes_and_values_of_a_finished_run(tmp_path):
         assert set(h5) == {"initial", "steps", "checkpoints", "rejections"}
         assert set(h5["steps"]) == set(ALWAYS_RECORDED) | set(SELECTABLE_FIELDS)
         for name, (dtype, shape) in SELECTABLE_FIELDS.items():
-            row = tuple(N_NODES if axis == "n" else axis for axis in shape)
+            row = tuple({"n": N_NODES, "m": END_POINTS}.get(axis, axis) for axis in shape)
             assert h5["steps"][name].shape == (4, *row), name
             assert h5["steps"][name].maxshape == (None, *row), name
             assert h5["steps"][name].dtype == np.dtype(dtype), name
         assert h5["initial/X"].shape == (N_NODES, 2)
-        assert h5["initial/dofs"].shape == (N_NODES, 4)
+        assert h5["initial/dofs"].shape == (END_POINTS, 4)
         assert h5["initial/hinges"].shape == (2, 2)
         assert h5.attrs["status"] == "ok"
     results = read_results(path)

@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from coordinator.launcher import launch_nodes, new_run_id
+from coordinator.results import MemoryRecorder
 from coordinator.scene import load_scene
 from coordinator.timeloop import run_coupled
 from fluid_node import available_models
@@ -65,25 +66,6 @@ def wall_shear_plugin(tmp_path, monkeypatch):
     sys.modules.pop("wall_shear_plugin", None)
 
 
-class Steps:
-    """A recorder that keeps the committed steps in memory."""
-
-    def __init__(self):
-        self.steps = []
-
-    def record_initial(self, init, caps):
-        self.caps = caps
-
-    def record_step(self, step):
-        self.steps.append(step)
-
-    def record_checkpoint(self, step_index, time, states):
-        pass
-
-    def close(self, summary):
-        self.summary = summary
-
-
 def _scene():
     return load_scene(
         {
@@ -107,7 +89,7 @@ def test_plugin_is_listed_and_its_keys_validated(wall_shear_plugin):
 @pytest.mark.integration
 def test_plugin_runs_in_process_and_as_a_node(wall_shear_plugin):
     scene = _scene()
-    local = Steps()
+    local = MemoryRecorder()
     run_coupled(scene, StructureComponent(), FluidComponent(), recorder=local)
     assert local.summary.status == "ok", local.summary.message
     assert len(local.steps) == 10
@@ -120,7 +102,7 @@ def test_plugin_runs_in_process_and_as_a_node(wall_shear_plugin):
         assert np.linalg.norm(step["traction"] - expected) <= tolerance * scale
         assert np.linalg.norm(expected) > 0
 
-    remote = Steps()
+    remote = MemoryRecorder()
     with launch_nodes(new_run_id(), ["structure", "fluid"]) as nodes:
         run_coupled(scene, nodes["structure"], nodes["fluid"], recorder=remote)
     assert remote.summary.status == "ok", remote.summary.message

@@ -19,6 +19,7 @@ from threadpoolctl import threadpool_limits
 
 from coordinator import protocol
 from coordinator.launcher import launch_nodes, new_run_id, socket_path
+from coordinator.results import MemoryRecorder
 from coordinator.scene import load_scene
 from coordinator.timeloop import run_coupled
 from fluid_node.component import FluidComponent
@@ -55,32 +56,13 @@ SUMMARY = (
 )
 
 
-class Recorder:
-    """Keeps every recorded step in memory."""
-
-    def __init__(self) -> None:
-        self.steps: list[dict] = []
-
-    def record_initial(self, init: dict, caps: dict) -> None:
-        self.init = init
-
-    def record_step(self, step: dict) -> None:
-        self.steps.append(step)
-
-    def record_checkpoint(self, step_index: int, time: float, states: dict) -> None:
-        pass
-
-    def close(self, summary) -> None:
-        pass
-
-
 def coarse_scene(model: str, *more: str):
     return load_scene(None, [*COARSE, f"fluid.model={model}", *more])
 
 
 def run_in_process(scene):
     """Run with direct calls, BLAS on one thread like the nodes (same round-off)."""
-    recorder = Recorder()
+    recorder = MemoryRecorder()
     fluid = None if scene["fluid"]["model"] == "uniform" else FluidComponent()
     with threadpool_limits(1):
         summary = run_coupled(scene, StructureComponent(), fluid, recorder=recorder)
@@ -90,7 +72,7 @@ def run_in_process(scene):
 def run_three_process(scene, run_id: str):
     """Run over zenoh; returns summary, steps, started process names, messages sent."""
     uniform = scene["fluid"]["model"] == "uniform"
-    recorder = Recorder()
+    recorder = MemoryRecorder()
     try:
         with launch_nodes(run_id, ["structure"] if uniform else ["structure", "fluid"]) as nodes:
             names = [p.name for p in nodes.processes]
@@ -202,4 +184,15 @@ def test_paper_resolution_stokes_start_three_process_equals_in_process() -> None
     expected = run_in_process(scene)
     summary, steps, names, _ = run_three_process(scene, new_run_id())
     assert names == ["structure", "fluid"]
+    assert_same_run(expected, (summary, steps))
+
+
+def test_two_interface_points_per_element_over_the_wire() -> None:
+    """k = 2: the fluid gets 2 * 16 + 1 interface nodes, the Hermite dofs stay 17."""
+    scene = coarse_scene("stokes", "structure.interface_points=2")
+    expected = run_in_process(scene)
+    summary, steps, _, _ = run_three_process(scene, new_run_id())
+    assert expected[0].status == "ok", expected[0].message
+    assert steps[0]["X"].shape == (33, 2) and steps[0]["traction"].shape == (33, 2)
+    assert steps[0]["dofs"].shape == (17, 4)
     assert_same_run(expected, (summary, steps))

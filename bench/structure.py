@@ -106,32 +106,20 @@ def measure(elements: int, repeats: int, steps: int) -> dict:
 
 def full_inflation_seconds() -> tuple[float, int, int]:
     """Wall time, steps and Newton iterations of the paper's inflation, uniform fluid."""
+    from coordinator.inflow import InflowSchedule
     from structure_node.component import StructureComponent
 
-    t1, t2, t_end = 100.0, 200.0, 500.0
-
-    def injected_fraction(t: float) -> float:
-        if t <= t1:
-            value = t / 2 - t1 / (2 * np.pi) * np.sin(np.pi * t / t1)
-        elif t <= t2:
-            value = t1 / 2 + (t - t1)
-        elif t <= t1 + t2:
-            value = t2 - t1 / 2 + (t - t2) / 2 + t1 / (2 * np.pi) * np.sin(np.pi * (t - t2) / t1)
-        else:
-            value = t2
-        return value / t2
-
+    t_end = 500.0
     structure = StructureComponent()
     structure.instantiate({"geometry": {}, "structure": {}})
     start = time.perf_counter()
-    initial = structure.initialize(0.0)["volume"]
-    final = (1.05 * (18.0 + 5.0 / 9.0 * np.pi + 1.0 / 3.0)) ** 2 / (4.0 * np.pi)
+    schedule = InflowSchedule({"t1": 100.0, "t2": 200.0, "final_volume": "circle+5%"},
+                              {"kind": "pancake"}, structure.initialize(0.0)["volume"])
     steps = int(np.ceil(t_end / DT - 1e-9))
     t, iterations = 0.0, 0
     for k in range(steps):
         t_next = min((k + 1) * DT, t_end)
-        target = initial + (final - initial) * injected_fraction(t_next)
-        out = structure.do_step(t, t_next - t, {"target_volume": target})
+        out = structure.do_step(t, t_next - t, {"target_volume": schedule.volume(t_next)})
         if out["status"] != "ok":
             raise RuntimeError(out["message"])
         t, iterations = t_next, iterations + out["newton_iterations"]

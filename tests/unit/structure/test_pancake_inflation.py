@@ -16,6 +16,7 @@ import time
 import numpy as np
 import pytest
 
+from coordinator.inflow import InflowSchedule
 from structure_node import forms
 from structure_node.component import StructureComponent
 from structure_node.hermite import HermiteMesh
@@ -23,17 +24,10 @@ from structure_node.hermite import HermiteMesh
 T1, T2, T_END, DT = 100.0, 200.0, 500.0, 0.44
 
 
-def injected_fraction(t: float) -> float:
-    """Theta(t) = int_0^t theta, theta the paper's schedule divided by t2 (integral 1)."""
-    if t <= T1:
-        value = t / 2 - T1 / (2 * np.pi) * np.sin(np.pi * t / T1)
-    elif t <= T2:
-        value = T1 / 2 + (t - T1)
-    elif t <= T1 + T2:
-        value = T2 - T1 / 2 + (t - T2) / 2 + T1 / (2 * np.pi) * np.sin(np.pi * (t - T2) / T1)
-    else:
-        value = T2
-    return value / T2
+def paper_schedule(initial_volume: float) -> InflowSchedule:
+    """The paper's inflow (t1, t2) from ``initial_volume`` to the circle+5% area."""
+    return InflowSchedule({"t1": T1, "t2": T2, "final_volume": "circle+5%"},
+                          {"kind": "pancake", "w": 9.0}, initial_volume)
 
 
 def run_pancake(model: str = "string") -> dict:
@@ -46,6 +40,7 @@ def run_pancake(model: str = "string") -> dict:
     length = 2 * w + 5 / 3 * np.pi * r
     final_volume = (1.05 * (length + r)) ** 2 / (4 * np.pi)
     start_volume = init["volume"]
+    schedule = paper_schedule(start_volume)
     traction = np.zeros((caps["n_nodes"], 2))
     times, volumes, pressures, iterations = [0.0], [start_volume], [0.0], []
     dofs, positions = [init["dofs"].ravel()], [init["X"]]
@@ -53,7 +48,7 @@ def run_pancake(model: str = "string") -> dict:
     t = 0.0
     for k in range(int(np.ceil(T_END / DT - 1e-9))):
         t_next = min((k + 1) * DT, T_END)
-        target = start_volume + (final_volume - start_volume) * injected_fraction(t_next)
+        target = schedule.volume(t_next)
         out = structure.do_step(t, t_next - t, {"traction": traction, "target_volume": target})
         assert out["status"] == "ok", (t, out["message"])
         assert np.all(np.isfinite(out["dofs"])) and np.isfinite(out["pressure"])
@@ -106,14 +101,10 @@ def _positions_after(quadrature_points: int, steps: int) -> np.ndarray:
     structure = StructureComponent()
     structure.instantiate({"geometry": {"w": 9.0, "elements": 64},
                            "structure": {"quadrature_points": quadrature_points}})
-    init = structure.initialize(0.0)
-    length = 18.0 + 5 / 9 * np.pi
-    final_volume = (1.05 * (length + 1 / 3)) ** 2 / (4 * np.pi)
+    schedule = paper_schedule(structure.initialize(0.0)["volume"])
     t = 0.0
     for k in range(steps):
-        fraction = injected_fraction((k + 1) * DT)
-        target = init["volume"] + (final_volume - init["volume"]) * fraction
-        out = structure.do_step(t, DT, {"target_volume": target})
+        out = structure.do_step(t, DT, {"target_volume": schedule.volume((k + 1) * DT)})
         t = (k + 1) * DT
     return out["X"]
 

@@ -20,7 +20,7 @@ from threadpoolctl import threadpool_limits
 from coordinator import protocol
 from coordinator.launcher import launch_nodes, new_run_id, socket_path
 from coordinator.results import MemoryRecorder
-from coordinator.scene import load_scene
+from coordinator.scene import OUTPUT_FIELDS, load_scene
 from coordinator.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
@@ -28,22 +28,7 @@ from structure_node.component import StructureComponent
 pytestmark = pytest.mark.integration
 
 COARSE = ["geometry.elements=16", "run.t_end=8.8", "run.dt=0.44", "inflow.t1=1", "inflow.t2=2"]
-FIELDS = (
-    "X",
-    "U",
-    "traction",
-    "pressure",
-    "volume",
-    "target_volume",
-    "dofs",
-    "residual",
-    "coupling_iterations",
-    "newton_iterations",
-    "rejected",
-    "flux_mismatch",
-    "time",
-    "dt",
-)
+FIELDS = (*(name for name in OUTPUT_FIELDS if name != "wall_time"), "time", "dt")
 SUMMARY = (
     "status",
     "message",

@@ -7,12 +7,11 @@ tangent matrix (or gradient), which must be below 1e-6.
 
 import numpy as np
 import pytest
+from finite_differences import fd_jacobian, relative_error
 
 from structure_node import forms
 from structure_node.geometry import pancake_curve
 from structure_node.hermite import HermiteMesh
-
-STEP = 1e-6
 
 
 @pytest.fixture(scope="module")
@@ -27,19 +26,6 @@ def setup():
     return mesh, dofs, traction, curve.hinges
 
 
-def _fd_jacobian(function, dofs):
-    columns = []
-    for i in range(dofs.size):
-        e = np.zeros_like(dofs)
-        e[i] = STEP
-        columns.append((function(dofs + e) - function(dofs - e)) / (2 * STEP))
-    return np.array(columns).T
-
-
-def _relative_error(exact, approx):
-    return np.max(np.abs(exact - approx)) / np.max(np.abs(exact))
-
-
 @pytest.mark.parametrize("model", ["string", "kirchhoff-love"])
 def test_membrane_tangent_and_residual(setup, model):
     mesh, dofs, _, _ = setup
@@ -49,11 +35,11 @@ def test_membrane_tangent_and_residual(setup, model):
         return mesh.assemble_vector(form.residual(mesh.interpolate(q)[1]))
 
     tangent = mesh.assemble_sparse(form.tangent(mesh.interpolate(dofs)[1])).toarray()
-    assert _relative_error(tangent, _fd_jacobian(residual, dofs)) < 1e-6
+    assert relative_error(tangent, fd_jacobian(residual, dofs)) < 1e-6
     np.testing.assert_allclose(tangent, tangent.T, atol=1e-12 * np.abs(tangent).max())
-    energy_gradient = _fd_jacobian(
+    energy_gradient = fd_jacobian(
         lambda q: np.array([form.energy(mesh.interpolate(q)[1])]), dofs)[0]
-    assert _relative_error(residual(dofs), energy_gradient) < 1e-6
+    assert relative_error(residual(dofs), energy_gradient) < 1e-6
 
 
 def test_kirchhoff_love_uses_half_stiffness(setup):
@@ -72,7 +58,7 @@ def test_linear_forms(setup, matrix):
     mesh, dofs, _, _ = setup
     a = mesh.assemble_sparse(matrix(mesh, 0.7)).toarray()
     np.testing.assert_allclose(a, a.T, atol=1e-14 * np.abs(a).max())
-    assert _relative_error(a, _fd_jacobian(lambda q: a @ q, dofs)) < 1e-9
+    assert relative_error(a, fd_jacobian(lambda q: a @ q, dofs)) < 1e-9
     # mass: (x, x) equals rho int |x|^2 by direct quadrature; bending: rho int |D2x|^2
     x, _, d2x = mesh.interpolate(dofs)
     field = x if matrix is forms.mass_matrix else d2x
@@ -87,7 +73,7 @@ def test_traction_load_tangent(setup):
 
     tangent = mesh.assemble_sparse(
         forms.traction_load_tangent(mesh, mesh.interpolate(dofs)[1], traction)).toarray()
-    assert _relative_error(tangent, _fd_jacobian(load, dofs)) < 1e-6
+    assert relative_error(tangent, fd_jacobian(load, dofs)) < 1e-6
 
 
 def test_uniform_normal_traction_is_pressure():
@@ -124,9 +110,9 @@ def test_area_first_and_second_variation(setup):
         return mesh.assemble_vector(forms.area_gradient(mesh, mesh.interpolate(q)[1]))[free]
 
     gradient = gradient_of_free(dofs[free])
-    assert _relative_error(gradient, _fd_jacobian(area_of_free, dofs[free])[0]) < 1e-6
+    assert relative_error(gradient, fd_jacobian(area_of_free, dofs[free])[0]) < 1e-6
     hessian = mesh.assemble_sparse(forms.area_hessian(mesh)).toarray()[np.ix_(free, free)]
-    assert _relative_error(hessian, _fd_jacobian(gradient_of_free, dofs[free])) < 1e-6
+    assert relative_error(hessian, fd_jacobian(gradient_of_free, dofs[free])) < 1e-6
     np.testing.assert_allclose(hessian, hessian.T, atol=1e-13)
     # the gradient is linear in the dofs: A'(x) = A'' x on free rows (all columns)
     full = mesh.assemble_sparse(forms.area_hessian(mesh)).toarray()

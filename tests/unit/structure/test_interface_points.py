@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from finite_differences import STEP, fd_jacobian
 
 from structure_node import forms
 from structure_node.component import StructureComponent
@@ -18,8 +19,6 @@ from structure_node.geometry import pancake_curve, reference_curve
 from structure_node.hermite import HermiteMesh
 from structure_node.solver import StructureSolver
 
-STEP = 1e-6
-
 
 def _perturbed_pancake(elements=6, seed=7):
     curve = pancake_curve(0.4, 1.0, elements)
@@ -27,15 +26,6 @@ def _perturbed_pancake(elements=6, seed=7):
     dofs = curve.initial_dofs().ravel() + 0.05 * rng.standard_normal(4 * (elements + 1))
     dofs[[0, 1, -4, -3]] = curve.hinges.ravel()
     return curve, dofs, rng
-
-
-def _fd_jacobian(function, dofs):
-    columns = []
-    for i in range(dofs.size):
-        e = np.zeros_like(dofs)
-        e[i] = STEP
-        columns.append((function(dofs + e) - function(dofs - e)) / (2 * STEP))
-    return np.array(columns).T
 
 
 def _hermite_at(mesh, dofs, s):
@@ -111,7 +101,7 @@ def test_traction_load_tangent_with_sub_intervals(k):
 
     tangent = mesh.assemble_sparse(
         forms.traction_load_tangent(mesh, mesh.load_field(1, dofs), traction)).toarray()
-    fd = _fd_jacobian(load, dofs)
+    fd = fd_jacobian(load, dofs)
     assert np.max(np.abs(tangent - fd)) / np.max(np.abs(fd)) < 1e-6
 
 

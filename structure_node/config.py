@@ -117,7 +117,8 @@ def validate_structure(structure: dict | None) -> dict:
     """Return the structure section with defaults filled, checked key by key.
 
     model in {string, kirchhoff-love}; stiffness c > 0; bending d >= 0; density > 0;
-    inertia a bool; quadrature_points an integer in [2, 20]; 0 < newton_tolerance < 1;
+    inertia a bool; quadrature_points an integer in [4, 20] (the consistent mass matrix,
+    of degree 6 on an element, needs 4 Gauss points to be exact); 0 < newton_tolerance < 1;
     max_newton_iterations an integer >= 1; interface_points an integer in 1..16 (P1
     interface segments per element handed to the fluid, DESIGN 3.1).
     """
@@ -129,7 +130,7 @@ def validate_structure(structure: dict | None) -> dict:
     if not isinstance(s["inertia"], bool):
         raise ValueError(f"structure.inertia = {s['inertia']!r}: expected true or false")
     s["quadrature_points"] = _integer(
-        "structure", "quadrature_points", s["quadrature_points"], 2, 20
+        "structure", "quadrature_points", s["quadrature_points"], 4, 20
     )
     s["newton_tolerance"] = _real("structure", "newton_tolerance", s["newton_tolerance"],
                                   0.0, 1.0)

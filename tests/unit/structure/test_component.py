@@ -32,7 +32,8 @@ def test_instantiate_and_initialize():
     assert init["s"][0] == 0.0 and init["s"].shape == (17,)
     r, w = 1 / 3, 3.0
     exact = 2 * r * w + np.pi * r**2 - 0.5 * r**2 * (np.pi / 3 - np.sin(np.pi / 3))
-    assert init["volume"] == pytest.approx(exact, rel=1e-2)
+    # 16 elements, 2 of them on the right semicircle: the Hermite area is 1.3e-3 low
+    assert init["volume"] == pytest.approx(exact, rel=2e-3)
 
 
 def test_step_outputs_and_velocity(component):
@@ -99,6 +100,7 @@ def test_discard_leaves_state_unchanged():
     ("structure", "density", 0.0, "structure.density"),
     ("structure", "model", "rubber", "string, kirchhoff-love"),
     ("structure", "quadrature_points", 1, "structure.quadrature_points"),
+    ("structure", "quadrature_points", 3, "an integer >= 4 and <= 20"),
     ("structure", "inertia", "yes", "structure.inertia"),
     ("structure", "stiffnes", 1.0, "'stiffnes'"),
     ("geometry", "elements", 1, "geometry.elements"),

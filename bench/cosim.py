@@ -33,15 +33,16 @@ def run_once(fluid: str, mode: str, t_end: float) -> tuple[RunSummary, float]:
                               "output.checkpoint_every=0"])
     uniform = fluid == "uniform"
     started = time.perf_counter()
-    if mode == "in-process":
-        with threadpool_limits(1):
+    # one BLAS thread in every process, as `inflatables run` does (DESIGN 5)
+    with threadpool_limits(1):
+        if mode == "in-process":
             summary = run_coupled(scene, StructureComponent(),
                                   None if uniform else FluidComponent())
-    else:
-        components = ["structure"] if uniform else ["structure", "fluid"]
-        with launch_nodes(new_run_id(), components) as nodes:
-            summary = run_coupled(scene, nodes["structure"],
-                                  None if uniform else nodes["fluid"])
+        else:
+            components = ["structure"] if uniform else ["structure", "fluid"]
+            with launch_nodes(new_run_id(), components) as nodes:
+                summary = run_coupled(scene, nodes["structure"],
+                                      None if uniform else nodes["fluid"])
     return summary, time.perf_counter() - started
 
 

@@ -576,10 +576,16 @@ def read_results(path: str | Path) -> Results:
                 "states": {name: data[()].tobytes() for name, data in group.items()},
             }
         rejections = _read_table(h5["rejections"]) if "rejections" in h5 else []
+    try:
+        scene = tomllib.loads(scene_text)
+    except tomllib.TOMLDecodeError as error:
+        raise ValueError(
+            f"results file {path}: the stored scene text is not valid TOML ({error})"
+        ) from None
     return Results(
         path=path,
         attrs=attrs,
-        scene=tomllib.loads(scene_text),
+        scene=scene,
         scene_text=scene_text,
         initial=initial,
         steps=steps,

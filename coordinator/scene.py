@@ -307,7 +307,26 @@ def load_scene(
             raise SceneError(f"[{section}] is not a section")
         raw[section][key] = value
     sections = _validate(raw)
-    return Scene(sections, text=to_toml(sections), path=path, overrides=tuple(overrides))
+    text = to_toml(sections)
+    _check_round_trip(sections, text)
+    return Scene(sections, text=text, path=path, overrides=tuple(overrides))
+
+
+def _check_round_trip(sections: dict[str, dict[str, Any]], text: str) -> None:
+    """Raise SceneError unless ``text`` (stored in the results file) reads back ``sections``."""
+    try:
+        back = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"the scene cannot be stored as TOML: {exc}") from None
+    for name, values in sections.items():
+        for key, value in values.items():
+            if back.get(name, {}).get(key, object()) != value:
+                raise SceneError(
+                    f"{name}.{key} = {value!r} does not read back from the stored scene "
+                    "text; use a finite number or plain text"
+                )
+    if back != sections:
+        raise SceneError("the stored scene text does not read back the same sections")
 
 
 def _fluid_keys(model: str) -> dict[str, Key]:
@@ -405,11 +424,28 @@ def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
         )
 
 
+_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\n": "\\n", "\t": "\\t", "\r": "\\r",
+                 "\b": "\\b", "\f": "\\f"}
+
+
+def _toml_string(text: str) -> str:
+    """``text`` as a TOML basic string: quotes, backslashes and control characters escaped."""
+    out = []
+    for char in text:
+        if char in _TOML_ESCAPES:
+            out.append(_TOML_ESCAPES[char])
+        elif ord(char) < 0x20 or ord(char) == 0x7F:
+            out.append(f"\\u{ord(char):04X}")
+        else:
+            out.append(char)
+    return '"' + "".join(out) + '"'
+
+
 def _toml_value(value: Any) -> str:
     if isinstance(value, bool):
         return "true" if value else "false"
     if isinstance(value, str):
-        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+        return _toml_string(value)
     if isinstance(value, float):
         return repr(value)  # validated finite; repr round-trips exactly
     if isinstance(value, list):

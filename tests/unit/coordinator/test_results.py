@@ -307,6 +307,14 @@ def test_read_results_rejects_other_files(tmp_path):
         read_results(tmp_path / "other.h5")
 
 
+def test_a_bad_stored_scene_is_a_value_error_naming_the_file(tmp_path):
+    path = _finished_run(tmp_path)
+    with h5py.File(path, "a") as h5:
+        h5.attrs["scene"] = '[run]\noutput = "a\nb.h5"\n'  # a raw newline: bad TOML
+    with pytest.raises(ValueError, match=f"results file {path}: the stored scene text"):
+        read_results(path)
+
+
 def test_describe_summarises_the_run(tmp_path):
     path = tmp_path / "run.h5"
     write_run(path, steps=4)

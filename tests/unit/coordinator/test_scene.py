@@ -1,5 +1,6 @@
 """Scene parsing: defaults, validation by name, overrides, shipped scenes."""
 
+import json
 import math
 
 import pytest
@@ -100,3 +101,22 @@ def test_missing_file_and_bad_toml(tmp_path):
         load_scene(bad)
     with pytest.raises(SceneError, match="no shipped scene named 'nope'"):
         load_scene("nope")
+
+
+@pytest.mark.parametrize(
+    "name", ["a\nb.h5", "tab\there.h5", 'quote"and\\back.h5', "bell\x07\x7f\r\b\f.h5"]
+)
+def test_control_characters_in_strings_survive_the_stored_text(name):
+    scene = load_scene(None, [f"run.output={json.dumps(name)}"])
+    assert scene["run"]["output"] == name
+    assert tomllib.loads(scene.text)["run"]["output"] == name
+    assert load_scene(tomllib.loads(scene.text)).sections == scene.sections
+
+
+def test_a_value_that_does_not_read_back_is_a_scene_error():
+    from coordinator import scene as scene_module
+
+    sections = load_scene().sections
+    sections["fluid"]["viscosity"] = math.nan
+    with pytest.raises(SceneError, match="fluid.viscosity = nan does not read back"):
+        scene_module._check_round_trip(sections, scene_module.to_toml(sections))

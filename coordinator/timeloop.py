@@ -205,10 +205,21 @@ class StepClock:
             self.successes = 0
 
     def halve(self) -> bool:
-        """Halve the step for a retry; False when it is already the smallest allowed."""
-        if self.level >= self.max_level:
-            return False
-        self.level += 1
+        """Halve the step for a retry; False when it is already the smallest allowed.
+
+        The retry is always shorter than the step just attempted: the level rises until
+        the power-of-two step is below the attempted ticks. (A clipped final step has
+        fewer ticks than the power-of-two step, so one level more may change nothing:
+        t_end = 1, dt = 0.3 attempts 3 ticks of 0.0375 at t = 0.9, and the retry is 2
+        ticks, not min(4, 3) = 3 again.)
+        """
+        attempted = self.step_ticks
+        level = self.level
+        while 2 ** (self.max_halvings - level) >= attempted:
+            if level >= self.max_level:
+                return False
+            level += 1
+        self.level = level
         self.successes = 0
         return True
 

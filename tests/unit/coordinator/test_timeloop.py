@@ -192,6 +192,33 @@ def test_final_step_is_clipped_when_t_end_is_not_a_multiple_of_dt():
     assert dts[3] == pytest.approx(0.1, rel=1e-14)
 
 
+def test_a_rejected_clipped_final_step_is_retried_with_a_shorter_step():
+    # t_end = 1, dt = 0.3: the last step is 0.1 (3 ticks of 0.0375); every retry must be
+    # shorter than the attempt before it (2 ticks, then 1), never the same 0.1 again;
+    # the structure discards the final step while it is longer than 0.05
+    structure = FakeStructure(discard=lambda t, dt: t > 0.85 and dt > 0.05)
+    recorder = ListRecorder()
+    scene = make_scene(run={"t_end": 1.0, "dt": 0.3})
+    summary = run_coupled(scene, structure, None, recorder)
+    assert summary.status == "ok"
+    rejections = [(r["time"], r["dt"]) for r in summary.rejections]
+    assert rejections == [(0.8999999999999999, pytest.approx(0.1, rel=1e-14)),
+                              (0.8999999999999999, 0.075)]  # fmt: skip
+    assert [step["dt"] for step in recorder.steps][-3:] == [
+        0.0375, 0.0375, pytest.approx(0.025, rel=1e-12)
+    ]  # fmt: skip
+    assert recorder.steps[-1]["time"] == 1.0
+
+
+def test_halving_a_clipped_step_always_shortens_it():
+    clock = StepClock(t_end=1.0, dt=0.3, max_halvings=3, grow_after=2)
+    clock.ticks = 24  # t = 0.9, 3 ticks left
+    sizes = [clock.step_ticks]
+    while clock.halve():
+        sizes.append(clock.step_ticks)
+    assert sizes == [3, 2, 1]
+
+
 def test_step_clock_limits():
     clock = StepClock(t_end=10.0, dt=1.0, max_halvings=4, grow_after=1, min_dt=0.2)
     assert clock.max_level == 2  # 0.25 >= 0.2 > 0.125
@@ -413,9 +440,7 @@ def test_a_terminate_failure_does_not_mask_the_original_exception(caplog):
 
     def gone(name):
         def terminate():
-            {"fluid": fluid, "structure": structure}[name].calls.append(
-                ("terminate",)
-            )
+            {"fluid": fluid, "structure": structure}[name].calls.append(("terminate",))
             raise RuntimeError(f"{name} node is gone")
 
         return terminate

@@ -33,7 +33,9 @@ the others (default: all).
 
 The file is written in place at its final path with ``status = "running"``; a reader
 tells a finished run from an interrupted one by ``status``. Neither writer nor reader
-takes the HDF5 file lock, so a second process can read a file while a run writes it.
+takes the HDF5 file lock, so a second process can read a file while a run writes it;
+a read that catches a flush half done sees an inconsistent file and is retried
+(``read_results``).
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from time import monotonic
+from time import monotonic, sleep
 from typing import Any
 
 import h5py
@@ -541,24 +543,92 @@ def _attribute_to_python(value: Any) -> Any:
     return value
 
 
+#: ``read_results`` tries this often, ``READ_RETRY_DELAY`` s apart, before it gives up on
+#: a file that a run is writing meanwhile.
+READ_ATTEMPTS = 8
+READ_RETRY_DELAY = 0.05
+
+_HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
+
+
+class _NotResults(ValueError):
+    """The file is not (or does not hold) a readable results file.
+
+    ``retry``: the answer may change (an empty file the writer has only just created).
+    """
+
+    def __init__(self, message: str, retry: bool = False) -> None:
+        super().__init__(message)
+        self.retry = retry
+
+
+def _has_hdf5_signature(path: Path) -> bool:
+    """Whether the file has the HDF5 superblock signature (at 0, 512, 1024, 2048, ...)."""
+    size = path.stat().st_size
+    with path.open("rb") as handle:
+        offset = 0
+        while offset + len(_HDF5_SIGNATURE) <= size:
+            handle.seek(offset)
+            if handle.read(len(_HDF5_SIGNATURE)) == _HDF5_SIGNATURE:
+                return True
+            offset = 512 if offset == 0 else 2 * offset
+    return False
+
+
 def read_results(path: str | Path) -> Results:
     """Read a results file, finished or still being written, into a ``Results``.
+
+    A file that a run writes meanwhile can be caught in the middle of a flush, where
+    HDF5 sees an inconsistent file (h5py raises OSError, RuntimeError, TypeError, ...):
+    the read is then tried again, up to ``READ_ATTEMPTS`` times ``READ_RETRY_DELAY`` s
+    apart. The steps read are the complete rows at that moment.
 
     Raises
     ------
     ValueError
-        If ``path`` is not an ``inflatables`` results file.
+        Naming the file: if ``path`` is not an ``inflatables`` results file, if its
+        stored scene text is not valid TOML, or if it is being written and could not be
+        read consistently in ``READ_ATTEMPTS`` tries.
     """
     path = Path(path)
+    if path.is_dir():
+        raise ValueError(f"results file {path}: is a directory")
     if not path.is_file():
         raise ValueError(f"results file {path}: no such file")
-    try:
-        h5 = h5py.File(path, "r", locking=False)
-    except OSError as error:
-        raise ValueError(f"results file {path}: not a readable HDF5 file ({error})") from None
-    with h5:
+    last: Exception | None = None
+    for attempt in range(READ_ATTEMPTS):
+        if attempt:
+            sleep(READ_RETRY_DELAY)
+        try:
+            if not _has_hdf5_signature(path):
+                raise _NotResults(
+                    f"results file {path}: not a readable HDF5 file (no HDF5 signature)",
+                    retry=path.stat().st_size == 0,  # created, nothing written yet
+                )
+            return _read_once(path)
+        except _NotResults as error:
+            last = error
+            if not error.retry:
+                raise ValueError(str(error)) from None
+        except Exception as error:  # h5py's errors on a file caught mid-flush
+            last = error
+    if isinstance(last, _NotResults):
+        raise ValueError(str(last)) from None
+    raise ValueError(
+        f"results file {path}: is being written and could not be read consistently in "
+        f"{READ_ATTEMPTS} tries ({type(last).__name__}: {last}); try again"
+    ) from last
+
+
+def _read_once(path: Path) -> Results:
+    """One read of a results file; h5py errors pass through (the caller retries)."""
+    with h5py.File(path, "r", locking=False) as h5:
         if "layout_version" not in h5.attrs:
-            raise ValueError(f"results file {path}: not an inflatables results file")
+            # an empty root may be a file the writer has just created: worth a retry
+            fresh = not h5.attrs.keys() and not h5.keys()
+            raise _NotResults(
+                f"results file {path}: not an inflatables results file", retry=fresh
+            )
         attrs = {key: _attribute_to_python(value) for key, value in h5.attrs.items()}
         scene_text = str(attrs.get("scene", ""))
         initial = {name: data[()] for name, data in h5.get("initial", {}).items()}
@@ -579,7 +649,7 @@ def read_results(path: str | Path) -> Results:
     try:
         scene = tomllib.loads(scene_text)
     except tomllib.TOMLDecodeError as error:
-        raise ValueError(
+        raise _NotResults(
             f"results file {path}: the stored scene text is not valid TOML ({error})"
         ) from None
     return Results(

@@ -7,6 +7,7 @@ no other part of the coordinator.
 import subprocess
 import sys
 import textwrap
+import time
 from types import SimpleNamespace
 
 import h5py
@@ -215,6 +216,62 @@ def test_file_is_readable_while_the_run_writes_it(tmp_path):
         assert "still going, or was cut off" in describe(mid_run)
         np.testing.assert_array_equal(mid_run.steps["U"][-1], fake_step(index)["U"])
     writer.close(None)
+    assert read_results(path).status == "failed"
+
+
+def test_reads_while_another_process_writes_are_retried(tmp_path):
+    """A reader catching the writer mid-flush retries; it never sees a raw h5py error."""
+    path = tmp_path / "run.h5"
+    ready = tmp_path / "ready"
+    script = textwrap.dedent(
+        f"""
+        import time
+        from pathlib import Path
+        from types import SimpleNamespace
+        import numpy as np
+        from coordinator.results import ResultWriter
+        n = 257
+        X = np.arange(n * 2, dtype=float).reshape(n, 2)
+        scene = SimpleNamespace(text="", sections={{"output": {{"checkpoint_every": 0}}}})
+        writer = ResultWriter({str(path)!r}, scene, flush_seconds=0.0)
+        writer.record_initial({{"X": X, "volume": 1.0}}, {{}})
+        Path({str(ready)!r}).touch()
+        end = time.monotonic() + 2.5
+        index = 0
+        while time.monotonic() < end:
+            index += 1
+            writer.record_step(dict(
+                step=index, time=0.25 * index, dt=0.25, X=X + index, U=X, traction=X,
+                pressure=0.0, volume=1.0, target_volume=1.0, coupling_iterations=1,
+                newton_iterations=1, residual=0.0, rejected=0, wall_time=0.0,
+                dofs=np.zeros((n, 4)), flux_mismatch=0.0))
+            if index % 20 == 0:
+                writer.record_checkpoint(index, 0.25 * index, {{"structure": b"s" * 1000}})
+        writer.close(None)
+        """
+    )
+    writer = subprocess.Popen([sys.executable, "-c", script])
+    try:
+        deadline = time.monotonic() + 60
+        while not ready.exists():
+            assert writer.poll() is None and time.monotonic() < deadline
+            time.sleep(0.01)
+        running_reads, inconsistent = 0, 0
+        while writer.poll() is None and time.monotonic() < deadline:
+            try:
+                results = read_results(path)
+            except ValueError as error:  # every retry caught a flush: named, not raw
+                assert "is being written and could not be read consistently" in str(error)
+                inconsistent += 1
+                continue
+            running_reads += results.status == "running"
+            assert results.n_steps == 0 or results.steps["step"][-1] == results.n_steps
+        assert writer.wait(timeout=60) == 0
+    finally:
+        if writer.poll() is None:
+            writer.kill()
+            writer.wait()
+    assert running_reads > 0 and inconsistent <= running_reads // 10
     assert read_results(path).status == "failed"
 
 

@@ -19,23 +19,34 @@ is the parabola along the inward inlet normal,
 
     u_in(s) = -alpha sigma(s) n_in,   sigma(s) = 4 s (r - s) / r^2,
 
-nominally alpha = Q / (2 r / 3), which carries the flux Q into the enclosure.
+with alpha = Q / (h_in sum_k sigma(s_k)) (h_in = r / m), so that the inlet's discrete
+P1 flux is exactly Q (alpha = Q / ((2 r / 3) (1 - 1 / m^2)), the nominal Q / (2 r / 3)
+up to the trapezoid rule's error). The inlet velocity depends on Q alone, never on
+the wall's motion.
 
 Discrete compatibility (DESIGN 3.2): with P1 velocities the discrete outward flux
 of the closed boundary is F = sum_i m_i . V_i. Let F_wall be that flux with the
 inlet-interior velocities set to zero (the wall motion, including the wall nodes'
-share of the two inlet end panels). The inlet amplitude is set to
-alpha = F_wall / (h_in sum_k sigma(s_k)), so that F = 0 to round-off (for
-F_wall = Q this differs from the nominal Q / (2 r / 3) only by the inlet's
-trapezoid-rule error). The reported mismatch compares the wall's discrete flux
-with the inflow the coordinator asked for,
+share of the two inlet end panels). The P1 polygon cannot carry the motion of the
+Hermite curve between the nodes (early in an inflation the curve bulges out between
+nodes that move in, and F_wall can even have the wrong sign), so the balance is
+closed on the WALL: a uniform normal velocity u_c along the nodal normals n_i is
+added at the interior wall nodes (the hinges are fixed and keep their velocity),
+
+    V_i = U_i + u_c n_i,   u_c = (Q - F_wall) / sum_{i interior} m_i . n_i,
+
+the denominator being the P1 flux of a unit normal velocity field, so that the
+corrected wall flux is exactly Q and F = 0 to round-off; u_c = 0 when F_wall = Q.
+The reported mismatch compares the wall's discrete flux with the inflow the
+coordinator asked for,
 
     flux_mismatch = |F_wall - Q| / max(|Q|, int_wall |U . n| ds)
 
 (0 when both are zero, e.g. at rest), and a mismatch above
-``compatibility_tolerance`` raises ValueError instead of solving an incompatible
-problem. :meth:`traction_on_closed_contour` has no inlet: its mismatch is
-|F| / int |V . n| ds with the same tolerance, and the data are used as given.
+``compatibility_tolerance`` raises :class:`StepRejected` instead of solving an
+incompatible problem. :meth:`FluidModel.traction_on_closed_contour` has no inlet:
+its mismatch is |F| / int |V . n| ds with the same tolerance, and the data are used
+as given.
 """
 
 from __future__ import annotations
@@ -56,6 +67,7 @@ __all__ = [
     "StokesFlow",
     "resolve_config",
     "inlet_contour",
+    "StepRejected",
 ]
 
 COMMON_DEFAULTS: dict[str, Any] = {
@@ -103,6 +115,14 @@ def _inlet_panel_count(config: dict[str, Any]) -> int:
     return value
 
 
+class StepRejected(ValueError):
+    """Per-step data a smaller time step can cure (an FMI ``discard``, DESIGN 3.3).
+
+    Non-finite or invalid (self-intersecting, clockwise, ...) interface geometry,
+    incompatible boundary flux, non-finite solver results.
+    """
+
+
 def _nodal_array(value: Any, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
     array = np.asarray(value, dtype=np.float64)
     if array.ndim != 2 or array.shape[1] != 2:
@@ -143,16 +163,24 @@ def inlet_contour(
     Returns
     -------
     panels : the closed polygon's panels, wall nodes first, then the m - 1 inlet nodes.
-    V : (n + m - 1, 2) nodal velocities, the inlet amplitude rescaled so that the
-        discrete boundary flux vanishes.
-    diagnostics : flux_mismatch, wall_flux (F_wall), inflow (Q), inlet_amplitude (alpha,
-        the inlet's centre speed), inlet_panels.
+    V : (n + m - 1, 2) nodal velocities: the inlet parabola carrying exactly Q, the wall
+        velocities U plus the normal correction u_c n_i at the interior wall nodes, so
+        that the discrete boundary flux vanishes (module docstring).
+    diagnostics : flux_mismatch, wall_flux (F_wall, uncorrected), inflow (Q),
+        inlet_amplitude (alpha, the inlet's centre speed), wall_correction (u_c),
+        inlet_panels.
+
+    Raises
+    ------
+    StepRejected
+        Coinciding hinges, an invalid or self-intersecting closed polygon, or a closed
+        polygon without any wall node that could carry the correction.
     """
     chord = X[0] - X[-1]
     r = float(np.hypot(*chord))
     wall_lengths = np.hypot(*np.diff(X, axis=0).T)
     if r == 0.0:
-        raise ValueError("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
+        raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
     m = inlet_panels or max(4, round(r / float(np.mean(wall_lengths))))
     s = r * np.arange(1, m) / m
     tangent = chord / r
@@ -160,16 +188,30 @@ def inlet_contour(
     profile = 4.0 * s * (r - s) / r**2
     P = np.concatenate((X, X[-1] + s[:, None] * tangent))
     V = np.concatenate((U, np.zeros((m - 1, 2))))
-    panels = Panels.from_polygon(P, "X (wall closed by the inlet)")
+    try:
+        panels = Panels.from_polygon(P, "X (wall closed by the inlet)")
+    except ValueError as error:
+        raise StepRejected(str(error)) from error
     wall_flux = panels.normal_flux(V)
     size = panels.absolute_normal_flux(V)
-    amplitude = wall_flux / ((r / m) * float(profile.sum()))
+    amplitude = flux / ((r / m) * float(profile.sum()))
     V[len(X) :] = -amplitude * profile[:, None] * normal
+    interior = slice(1, len(X) - 1)
+    normals = panels.node_normals[interior]
+    unit_flux = float(np.einsum("ij,ij->", panels.normal_weights[interior], normals))
+    if not unit_flux > 0.0:
+        raise StepRejected(
+            f"X: the wall's interior nodes carry no outward normal flux (P1 flux of a unit "
+            f"normal velocity = {unit_flux:.3e}); the wall flux cannot be corrected"
+        )
+    correction = (flux - wall_flux) / unit_flux
+    V[interior] += correction * normals
     diagnostics = {
         "flux_mismatch": _relative(wall_flux - flux, max(abs(flux), size)),
         "wall_flux": wall_flux,
         "inflow": flux,
         "inlet_amplitude": amplitude,
+        "wall_correction": correction,
         "inlet_panels": float(m),
     }
     return panels, V, diagnostics

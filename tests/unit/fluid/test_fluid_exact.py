@@ -181,29 +181,100 @@ def test_pancake_with_inlet_exact_flow(model_name):
         assert np.all(rates(smooth_errors)[1:] >= 1.8), smooth_errors
         assert np.all(rates(errors)[1:] >= 0.9), errors
     assert smooth_errors[-1] < 3e-3
-    # The wall's P1 flux approaches the inflow (the inlet is rescaled to match it exactly).
+    # The wall's P1 flux approaches the inflow (the wall correction u_c closes the rest).
     assert mismatch[-1] < 2e-3 and np.all(np.diff(mismatch) < 0)
 
 
-def test_pancake_inlet_rescaling_closes_the_discrete_flux():
+def _poiseuille(wall):
+    return np.column_stack((A * (R**2 / 4 - wall[:, 1] ** 2), 0 * wall[:, 0]))
+
+
+def _inlet_profile(panels, wall):
+    """Q sigma / (h sum sigma) along +x at the inlet nodes: exactly Q in the P1 flux."""
+    y = panels.nodes[len(wall) :, 1]
+    sigma = 4 * (y + R / 2) * (R / 2 - y) / R**2
+    m = len(y) + 1
+    return FLUX * sigma / ((R / m) * sigma.sum()), sigma, m
+
+
+def _reversed_wall_velocity(wall, ratio=-123.0):
+    """Poiseuille plus a normal motion alternating in/out node by node with an inward bias,
+    scaled so that the wall's P1 flux is ``ratio`` Q (like the first inflation step of the
+    paper's case, where the Hermite curve grows between nodes that move in)."""
+    panels = inlet_contour(wall, 0 * wall, 0.0)[0]
+    normals = panels.node_normals[: len(wall)]
+    weights = np.einsum("ij,ij->i", panels.normal_weights[: len(wall)], normals)
+    wiggle = np.where(np.arange(len(wall)) % 2 == 0, 1.0, -1.0)
+    wiggle[[0, -1]] = 0.0
+    base = _poiseuille(wall)
+    flux_base = panels.normal_flux(np.concatenate((base, np.zeros((panels.n - len(wall), 2)))))
+    bias = (ratio * FLUX - flux_base - np.dot(wiggle, weights) * 0.2) / weights[1:-1].sum()
+    normal_speed = 0.2 * wiggle + np.where(wiggle != 0, bias, 0.0)
+    return base + normal_speed[:, None] * normals
+
+
+@pytest.mark.parametrize("kind", ["poiseuille", "reversed", "rest"])
+def test_inlet_carries_exactly_q_and_the_wall_closes_the_balance(kind):
+    """The inlet velocity depends on Q alone (never reversed by the wall's P1 flux); the
+    uniform normal correction u_c n_i at the interior wall nodes makes the total P1 flux
+    vanish to round-off, with u_c = (Q - F_wall) / sum_i m_i . n_i."""
     wall = pancake_wall(6)
-    velocity = np.column_stack((A * (R**2 / 4 - wall[:, 1] ** 2), 0 * wall[:, 0]))
+    velocity = {
+        "poiseuille": _poiseuille(wall),
+        "reversed": _reversed_wall_velocity(wall),
+        "rest": 0 * wall,
+    }[kind]
     panels, closed_velocity, diagnostics = inlet_contour(wall, velocity, FLUX)
-    closed = panels.nodes
-    assert abs(panels.normal_flux(closed_velocity)) < 1e-14 * FLUX
-    inlet = closed_velocity[len(wall) :]
-    assert np.all(inlet[:, 0] > 0) and np.abs(inlet[:, 1]).max() < 1e-15  # along +x
-    y = closed[len(wall) :, 1]
-    profile = 4 * (y + R / 2) * (R / 2 - y) / R**2
-    assert inlet[:, 0] == pytest.approx(diagnostics["inlet_amplitude"] * profile, rel=1e-12)
-    # The amplitude makes the inlet's trapezoid flux h sum(sigma) alpha equal the wall's.
-    inlet_step = R / (len(y) + 1)
-    assert diagnostics["inlet_amplitude"] * inlet_step * profile.sum() == pytest.approx(
-        diagnostics["wall_flux"], rel=1e-12
-    )
-    # Mismatch relative to the larger of the inflow and the wall's gross normal motion.
+    n = len(wall)
+    expected, sigma, m = _inlet_profile(panels, wall)
+    inlet = closed_velocity[n:]
+    assert inlet[:, 0] == pytest.approx(expected, rel=1e-12)  # inward = +x
+    assert np.abs(inlet[:, 1]).max() < 1e-15
+    # the nominal Q sigma / (2 r / 3) up to the trapezoid rule's factor 1 / (1 - 1/m^2)
+    assert expected == pytest.approx(FLUX * sigma / (2 * R / 3) / (1 - 1 / m**2), rel=1e-12)
+    assert diagnostics["inlet_amplitude"] == pytest.approx(expected.max() / sigma.max())
+    # the corrected total flux is zero to round-off
+    scale = FLUX + panels.absolute_normal_flux(closed_velocity)
+    assert abs(panels.normal_flux(closed_velocity)) < 1e-14 * scale
+    # the correction: uniform along the nodal normals, interior wall nodes only
+    normals = panels.node_normals[1 : n - 1]
+    unit_flux = np.sum(panels.normal_weights[1 : n - 1] * normals)
+    correction = (FLUX - diagnostics["wall_flux"]) / unit_flux
+    assert diagnostics["wall_correction"] == pytest.approx(correction, rel=1e-12)
+    added = closed_velocity[:n] - velocity
+    assert np.abs(added[[0, -1]]).max() == 0.0
+    assert np.abs(added[1:-1] - correction * normals).max() <= 1e-15 * np.abs(closed_velocity).max()
+    # the mismatch diagnostic: relative to the larger of Q and the gross normal motion
     gross = panels.absolute_normal_flux(np.concatenate((velocity, 0 * inlet)))
     assert diagnostics["flux_mismatch"] == pytest.approx(
         abs(diagnostics["wall_flux"] - FLUX) / max(gross, FLUX), rel=1e-12
     )
-    assert diagnostics["inlet_panels"] >= 4
+    assert diagnostics["inlet_panels"] == m >= 4
+    if kind == "reversed":
+        assert diagnostics["wall_flux"] / FLUX == pytest.approx(-123.0)
+        assert diagnostics["flux_mismatch"] < 0.5  # accepted, yet the inlet runs forwards
+
+
+def test_compatible_wall_velocity_gets_no_correction():
+    """Wall velocities whose P1 flux is already Q (the corrected ones fed back) are kept."""
+    wall = pancake_wall(6)
+    for velocity in (_poiseuille(wall), _reversed_wall_velocity(wall)):
+        _, corrected, first = inlet_contour(wall, velocity, FLUX)
+        _, again, second = inlet_contour(wall, corrected[: len(wall)], FLUX)
+        assert abs(first["wall_correction"]) > 0
+        assert abs(second["wall_correction"]) <= 1e-14 * np.abs(velocity).max()
+        assert second["flux_mismatch"] < 1e-12
+        assert np.abs(again - corrected).max() <= 1e-15 * np.abs(velocity).max()
+
+
+@pytest.mark.parametrize("model_name", ["stokes", "potential"])
+def test_reversed_wall_flux_does_not_reverse_the_inlet(model_name):
+    """Both models solve through the same inlet path: the inlet keeps the requested Q."""
+    wall = pancake_wall(6)
+    model = load_model(model_name, {"viscosity": MU})
+    traction = model.solve(wall, _reversed_wall_velocity(wall), {"flux": FLUX})
+    diagnostics = model.last_diagnostics
+    assert np.all(np.isfinite(traction)) and traction.shape == wall.shape
+    assert diagnostics["wall_flux"] / FLUX == pytest.approx(-123.0)
+    assert diagnostics["inlet_amplitude"] > 0
+    assert diagnostics["wall_correction"] > 0

@@ -135,14 +135,38 @@ def _nodal_array(value: Any, name: str, shape: tuple[int, ...] | None = None) ->
 
 
 def _flux(inflow: dict[str, Any]) -> float:
-    if not isinstance(inflow, dict) or "flux" not in inflow:
-        raise ValueError("inflow must be a dict with the key 'flux' (area per time, a number)")
+    if not isinstance(inflow, dict):
+        raise ValueError(
+            "inflow must be a dict with the key 'flux' (area per time), got "
+            f"{type(inflow).__name__}"
+        )
+    if "flux" not in inflow:
+        raise ValueError(
+            f"inflow lacks the key 'flux' (area per time into the enclosure); got keys "
+            f"{sorted(map(str, inflow))}"
+        )
     flux = inflow["flux"]
     if isinstance(flux, bool) or not isinstance(flux, (int, float, np.floating)):
         raise ValueError(f"inflow key 'flux' must be a finite number, got {flux!r}")
     if not math.isfinite(flux):
         raise ValueError(f"inflow key 'flux' must be finite, got {flux!r}")
     return float(flux)
+
+
+def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str) -> np.ndarray:
+    """np.linalg.solve, with a singular system or a non-finite solution (the traction or the
+    constraint multipliers) raised as :class:`StepRejected` instead of returned."""
+    try:
+        solution = np.linalg.solve(system, rhs)
+    except np.linalg.LinAlgError as error:
+        raise StepRejected(f"{model} boundary-element system is singular ({error})") from error
+    if not np.isfinite(solution).all():
+        bad = int(np.count_nonzero(~np.isfinite(solution)))
+        raise StepRejected(
+            f"{model} boundary-element solve gave {bad} non-finite value(s) in the traction "
+            "or the constraint multipliers (a near-singular system)"
+        )
+    return solution
 
 
 def _relative(mismatch: float, scale: float) -> float:
@@ -330,7 +354,7 @@ class PotentialFlow(FluidModel):
         system[n, n] = 0.0
         rhs = np.zeros(n + 1)
         rhs[:n] = single0 @ q_start + single1 @ q_end
-        solution = np.linalg.solve(system, rhs)
+        solution = _solve_checked(system, rhs, self.name)
         solved = time.perf_counter()
         phi = solution[:n]
         h_prev = np.roll(panels.lengths, 1)
@@ -346,6 +370,8 @@ class PotentialFlow(FluidModel):
         weights = np.einsum("ij,ij->i", normals, panels.normal_weights)
         gauge = float(np.dot(speed_sq, weights) / weights.sum())
         traction = -0.5 * self.density * (speed_sq - gauge)[:, None] * normals
+        if not np.isfinite(traction).all():
+            raise StepRejected("potential: non-finite traction (overflow in |grad phi|^2)")
         diagnostics = {
             "potential_multiplier": float(solution[n]),
             "mean_speed_sq": gauge,
@@ -402,7 +428,7 @@ class StokesFlow(FluidModel):
         system[2 * n + 2, n : 2 * n] = weights
         rhs = np.zeros(2 * n + 3)
         rhs[: 2 * n] = double @ V.T.reshape(-1)
-        solution = np.linalg.solve(system, rhs)
+        solution = _solve_checked(system, rhs, self.name)
         solved = time.perf_counter()
         traction = -solution[: 2 * n].reshape(2, n).T
         speed = float(np.max(np.abs(V)))

@@ -12,7 +12,7 @@ from fluid_shapes import ellipse, pancake_wall
 import fluid_node
 from fluid_node import available_models, load_model, model_defaults
 from fluid_node.component import FluidComponent
-from fluid_node.models import StokesFlow
+from fluid_node.models import StepRejected, StokesFlow
 
 
 class ConstantPressurePlugin:
@@ -135,10 +135,36 @@ def test_bad_velocity_and_inflow():
     wall = pancake_wall(4)
     with pytest.raises(ValueError, match="U must have the shape of the nodes"):
         model.solve(wall, np.zeros((3, 2)), {"flux": 0.0})
-    with pytest.raises(ValueError, match="'flux'"):
+    with pytest.raises(ValueError, match=r"inflow lacks the key 'flux'.*\['rate'\]"):
         model.solve(wall, 0 * wall, {"rate": 0.0})
+    with pytest.raises(ValueError, match="inflow must be a dict with the key 'flux'"):
+        model.solve(wall, 0 * wall, 0.0)
     with pytest.raises(ValueError, match="'flux' must be finite"):
         model.solve(wall, 0 * wall, {"flux": float("inf")})
+
+
+@pytest.mark.parametrize("model_name", ["stokes", "potential"])
+@pytest.mark.parametrize("where", ["traction", "multiplier", "singular"])
+def test_non_finite_or_singular_solve_is_rejected(monkeypatch, model_name, where):
+    """np.linalg.solve returns non-finite values (near-singular system) without raising:
+    the models check the traction and the constraint multipliers."""
+    real = np.linalg.solve
+
+    def broken(system, rhs):
+        if where == "singular":
+            raise np.linalg.LinAlgError("Singular matrix")
+        solution = real(system, rhs)
+        solution[2 if where == "traction" else -1] = np.inf if where == "traction" else np.nan
+        return solution
+
+    monkeypatch.setattr(fluid_node.models.np.linalg, "solve", broken)
+    model = load_model(model_name, {})
+    match = "singular" if where == "singular" else "non-finite value"
+    with pytest.raises(StepRejected, match=match):
+        model.traction_on_closed_contour(CIRCLE, SHEAR)
+    wall = pancake_wall(4)
+    with pytest.raises(StepRejected, match=match):
+        model.solve(wall, 0 * wall, {"flux": 0.0})
 
 
 def test_incompatible_flux_is_an_error_not_a_silent_solve():

@@ -62,6 +62,9 @@ OUTPUT_FIELDS = (
 
 _FINAL_VOLUME = re.compile(r"^circle\+(\d+(?:\.\d*)?)%$")
 
+MAX_ELEMENTS = 100_000
+"""Upper bound of ``geometry.elements`` (a typo guard: the paper's cases use <= 153)."""
+
 
 @dataclass(frozen=True)
 class Key:
@@ -115,7 +118,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "kind": Key(str, "pancake", *_KINDS, doc="reference shape (DESIGN 4)"),
         "r": Key(float, 1.0 / 3.0, _positive, "> 0", "pancake half-thickness"),
         "w": Key(float, 9.0, _non_negative, ">= 0", "pancake straight length"),
-        "elements": Key(int, 64, lambda v: v >= 2, ">= 2", "number of Hermite elements"),
+        "elements": Key(
+            int, 64, lambda v: 2 <= v <= MAX_ELEMENTS, f"2..{MAX_ELEMENTS}",
+            "number of Hermite elements",
+        ),
         "grading": Key(
             float, 0.0, _non_negative, ">= 0",
             "0 = uniform elements; > 0 refines towards the curved ends",
@@ -134,7 +140,8 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "density": Key(float, 1.0, _positive, "> 0", "fabric density per reference length"),
         "inertia": Key(bool, True, None, "true or false", "false: quasi-static steps"),
         "quadrature_points": Key(
-            int, 6, lambda v: 2 <= v <= 20, "2..20", "Gauss points per element"
+            int, 6, lambda v: 4 <= v <= 20, "4..20",
+            "Gauss points per element (4 at least: the mass matrix is then exact)",
         ),
         "newton_tolerance": Key(
             float, 1e-10, lambda v: 0 < v < 1, "in (0, 1)", "relative Newton residual"
@@ -379,7 +386,30 @@ def _validate(raw: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
             for key, spec in keys.items()
         }
     _check_relations(sections)
+    _check_fluid_model(sections["fluid"])
     return sections
+
+
+def _check_fluid_model(fluid: Mapping[str, Any]) -> None:
+    """Build the fluid model once, so that its own range checks name the key now.
+
+    A model checks its settings when it is built (``fluid_node.load_model``); without
+    this the run would fail on the first fluid call, after the results file exists.
+    """
+    from fluid_node import load_model
+
+    settings = {key: value for key, value in fluid.items() if key != "model"}
+    try:
+        load_model(fluid["model"], settings)
+    except ValueError as error:
+        message = str(error)
+        named = [key for key in settings if f"'{key}'" in message] or [
+            key for key in settings if re.search(rf"\b{re.escape(key)}\b", message)
+        ]
+        where = f"fluid.{named[0]} = {settings[named[0]]!r}" if named else "[fluid]"
+        raise SceneError(
+            f"{where} is rejected by fluid model {fluid['model']!r}: {error}"
+        ) from None
 
 
 def _checked(section: str, key: str, spec: Key, value: Any) -> Any:
@@ -422,6 +452,16 @@ def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
             f"geometry.chord = {geometry['chord']} is out of range: accepted "
             f"< 2 * geometry.radius = {2 * geometry['radius']}"
         )
+    final = inflow["final_volume"]
+    if not isinstance(final, str):
+        from coordinator.inflow import contour_measures
+
+        initial = contour_measures(geometry)[2]
+        if not final > initial:
+            raise SceneError(
+                f"inflow.final_volume = {final!r} is out of range: accepted > the initial "
+                f"enclosed area {initial:.6g} of this geometry (the inflow inflates)"
+            )
 
 
 _TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\n": "\\n", "\t": "\\t", "\r": "\\r",

@@ -62,7 +62,17 @@ def test_overrides(override, value):
 @pytest.mark.parametrize(
     ("override", "message"),
     [
-        ("geometry.elements=1", "geometry.elements = 1 is out of range: accepted >= 2"),
+        ("geometry.elements=1", "geometry.elements = 1 is out of range: accepted 2..100000"),
+        ("geometry.elements=100001", "geometry.elements = 100001 is out of range"),
+        ("structure.quadrature_points=3", "structure.quadrature_points = 3 is out of range: "
+         "accepted 4..20"),
+        ("structure.quadrature_points=21", "structure.quadrature_points"),
+        ("fluid.inlet_panels=-1", "fluid.inlet_panels = -1 is rejected by fluid model "
+         "'stokes'"),
+        ("fluid.compatibility_tolerance=-1", "fluid.compatibility_tolerance = -1.0 is "
+         "rejected"),
+        ("inflow.final_volume=6", "inflow.final_volume = 6 is out of range: accepted > the "
+         "initial enclosed area 6.339"),
         ("geometry.elements=2.5", "geometry.elements must be an integer"),
         ("structure.stiffness=0", "structure.stiffness = 0.0 is out of range: accepted > 0"),
         ("structure.stiffness=-1", "structure.stiffness"),
@@ -120,3 +130,24 @@ def test_a_value_that_does_not_read_back_is_a_scene_error():
     sections["fluid"]["viscosity"] = math.nan
     with pytest.raises(SceneError, match="fluid.viscosity = nan does not read back"):
         scene_module._check_round_trip(sections, scene_module.to_toml(sections))
+
+
+def test_numeric_final_volume_above_the_initial_area_and_quadrature_limits_pass():
+    assert load_scene(None, ["inflow.final_volume=6.4"])["inflow"]["final_volume"] == 6.4
+    arc = load_scene({"geometry": {"kind": "arc"}, "inflow": {"final_volume": 3.3}})
+    assert arc["inflow"]["final_volume"] == 3.3
+    for points in (4, 20):
+        overrides = [f"structure.quadrature_points={points}"]
+        assert load_scene(None, overrides)["structure"]["quadrature_points"] == points
+
+
+def test_fluid_model_errors_without_a_key_name_the_section(monkeypatch):
+    import fluid_node
+
+    def refuse(name, config=None):
+        raise ValueError("this model needs a GPU")
+
+    monkeypatch.setattr(fluid_node, "load_model", refuse)
+    with pytest.raises(SceneError, match=r"\[fluid\] is rejected by fluid model 'stokes': "
+                       "this model needs a GPU"):
+        load_scene()

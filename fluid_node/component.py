@@ -1,7 +1,23 @@
 """FMU-style fluid component (DESIGN 3.3): a stateless wrapper around a fluid model.
 
 The fluid is quasi-steady: its traction depends only on the current interface and
-inflow, so the component has no time-dependent state. ``get_state`` and
+inflow, so the component has no time-dependent state.
+
+Statuses of ``do_step`` (FMI 3.0, DESIGN 3.3); ``do_step`` never raises:
+
+- ``"ok"``: the traction is finite and belongs to the inputs;
+- ``"discard"``: the inputs of this step cannot be solved, but a smaller time step
+  can cure it: the model raised ValueError (an invalid, clockwise or
+  self-intersecting interface polygon, non-finite X or U, an incompatible boundary
+  flux, a singular or non-finite boundary-element solve; the built-in models raise
+  :class:`fluid_node.models.StepRejected`), or the traction is not finite. The
+  coordinator rejects the step and retries it;
+- ``"error"``: anything else, which no step size cures: inputs that break the
+  contract (missing keys, arrays that are not (n, 2) or differ in shape, a
+  non-numeric or non-finite flux, a traction of the wrong shape) or an unexpected exception in
+  the model (a bug). The coordinator stops.
+
+The reason is in ``"message"``; on ``discard`` and ``error`` the traction is zero. ``get_state`` and
 ``serialize_state`` still exist (the master checkpoints every component) and
 return the model name, which ``set_state`` checks.
 """
@@ -47,26 +63,63 @@ class FluidComponent:
     def do_step(self, t: float, dt: float, inputs: dict[str, Any]) -> dict[str, Any]:
         """Traction for ``inputs`` = {"X", "U", "flux"} at the end of the step.
 
-        Returns ``{"status": "ok", "message": "", "traction", "diagnostics"}``, or
-        status ``"error"`` with the reason (bad geometry, incompatible flux, ...) and
-        a zero traction.
+        Returns ``{"status", "message", "traction", "diagnostics"}``: status ``"ok"``
+        with an empty message, or ``"discard"`` / ``"error"`` with the reason and a
+        zero traction (module docstring). Never raises.
         """
         model = self._require()
         try:
-            traction = model.solve(inputs["X"], inputs["U"], {"flux": inputs["flux"]})
-        except (ValueError, KeyError, np.linalg.LinAlgError) as error:
-            shape = np.shape(inputs.get("X", np.zeros((0, 2))))
-            return {
-                "status": "error",
-                "message": f"fluid model {self._name!r}: {error}",
-                "traction": np.zeros(shape if len(shape) == 2 else (0, 2)),
-                "diagnostics": {},
-            }
+            X, U, flux = self._inputs(inputs)
+        except (TypeError, ValueError) as error:
+            return self._failed("error", f"bad do_step inputs: {error}", inputs)
+        try:
+            traction = model.solve(X, U, {"flux": flux})
+        except (ValueError, np.linalg.LinAlgError) as error:
+            return self._failed("discard", str(error), inputs)
+        except Exception as error:  # a bug in the model: fatal, but reported, not raised
+            return self._failed("error", f"unexpected {type(error).__name__}: {error}", inputs)
+        try:
+            traction = np.asarray(traction, dtype=np.float64)
+            diagnostics = {key: float(value) for key, value in model.last_diagnostics.items()}
+        except (TypeError, ValueError) as error:
+            return self._failed("error", f"model output is not numeric: {error}", inputs)
+        if traction.shape != X.shape:
+            return self._failed(
+                "error", f"traction has shape {traction.shape}, expected {X.shape}", inputs
+            )
+        if not np.isfinite(traction).all():
+            return self._failed("discard", "non-finite traction", inputs)
+        return {"status": "ok", "message": "", "traction": traction, "diagnostics": diagnostics}
+
+    @staticmethod
+    def _inputs(inputs: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, float]:
+        """X, U, flux from ``inputs``; TypeError/ValueError naming what breaks the contract."""
+        if not isinstance(inputs, dict):
+            raise TypeError(f"inputs must be a dict with keys X, U, flux, got {type(inputs)}")
+        missing = [key for key in ("X", "U", "flux") if key not in inputs]
+        if missing:
+            raise ValueError(f"missing key(s) {missing} (expected X, U, flux)")
+        X = np.asarray(inputs["X"], dtype=np.float64)
+        U = np.asarray(inputs["U"], dtype=np.float64)
+        if X.ndim != 2 or X.shape[1] != 2 or U.shape != X.shape:
+            raise ValueError(f"X and U must have the same shape (n, 2), got {X.shape}, {U.shape}")
+        flux = inputs["flux"]
+        if isinstance(flux, bool) or not isinstance(flux, (int, float, np.number)):
+            raise TypeError(f"'flux' must be a number, got {flux!r}")
+        if not np.isfinite(flux):
+            raise ValueError(f"'flux' must be finite, got {flux!r}")
+        return X, U, float(flux)
+
+    def _failed(self, status: str, reason: str, inputs: Any) -> dict[str, Any]:
+        try:
+            shape = np.shape(inputs.get("X", ())) if isinstance(inputs, dict) else ()
+        except ValueError:  # ragged
+            shape = ()
         return {
-            "status": "ok",
-            "message": "",
-            "traction": traction,
-            "diagnostics": {key: float(value) for key, value in model.last_diagnostics.items()},
+            "status": status,
+            "message": f"fluid model {self._name!r}: {reason}",
+            "traction": np.zeros(shape if len(shape) == 2 else (0, 2)),
+            "diagnostics": {},
         }
 
     def get_state(self) -> dict[str, Any]:

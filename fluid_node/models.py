@@ -130,7 +130,7 @@ def _nodal_array(value: Any, name: str, shape: tuple[int, ...] | None = None) ->
     if shape is not None and array.shape != shape:
         raise ValueError(f"{name} must have the shape of the nodes {shape}, got {array.shape}")
     if not np.all(np.isfinite(array)):
-        raise ValueError(f"{name} must be finite (found NaN or inf)")
+        raise StepRejected(f"{name} must be finite (found NaN or inf)")
     return array
 
 
@@ -281,7 +281,10 @@ class FluidModel:
 
         No inlet logic; the gauge is sum_i T_i . m_i = 0 over the polygon.
         """
-        panels = Panels.from_polygon(P, "P")
+        try:
+            panels = Panels.from_polygon(P, "P")
+        except ValueError as error:
+            raise StepRejected(str(error)) from error
         V = _nodal_array(V, "V", panels.nodes.shape)
         mismatch = _relative(panels.normal_flux(V), panels.absolute_normal_flux(V))
         self._check_compatibility(mismatch, "closed contour flux")
@@ -291,7 +294,7 @@ class FluidModel:
 
     def _check_compatibility(self, mismatch: float, what: str) -> None:
         if mismatch > self.compatibility_tolerance:
-            raise ValueError(
+            raise StepRejected(
                 f"incompatible boundary flux ({what}): relative mismatch {mismatch:.3e} exceeds "
                 f"compatibility_tolerance = {self.compatibility_tolerance} (the enclosed fluid "
                 "is incompressible: the wall must move with the inflow)"

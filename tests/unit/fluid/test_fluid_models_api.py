@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from importlib.metadata import EntryPoint
 
 import numpy as np
@@ -205,10 +206,73 @@ def test_component_life_cycle():
     component.deserialize_state(data)
     with pytest.raises(ValueError, match="does not belong"):
         component.set_state({"model": "potential"})
-    bad = component.do_step(0.0, 0.44, {"X": wall[::-1], "U": 0 * wall, "flux": 0.0})
-    assert bad["status"] == "error" and "counter-clockwise" in bad["message"]
-    assert bad["traction"].shape == wall.shape
     component.terminate()
+
+
+def _component(model="stokes"):
+    component = FluidComponent()
+    component.instantiate({"fluid": {"model": model}})
+    return component
+
+
+WALL = pancake_wall(4)
+CROSSED = WALL.copy()
+CROSSED[5] = CROSSED[len(WALL) // 2 + 5]  # a wall node thrown across the pancake
+
+
+@pytest.mark.parametrize("model_name", ["stokes", "potential"])
+@pytest.mark.parametrize(
+    "X, U, flux, match",
+    [
+        (WALL[::-1], 0 * WALL, 0.0, "counter-clockwise"),
+        (CROSSED, 0 * WALL, 0.0, "self-intersecting"),
+        (np.where(np.arange(len(WALL))[:, None] == 3, np.nan, WALL), 0 * WALL, 0.0, "finite"),
+        (WALL, np.full_like(WALL, np.inf), 0.0, "U must be finite"),
+        (WALL, 0 * WALL, 1.0, "incompatible boundary flux"),
+    ],
+)
+def test_component_discards_what_a_smaller_step_can_cure(model_name, X, U, flux, match):
+    out = _component(model_name).do_step(0.0, 0.44, {"X": X, "U": U, "flux": flux})
+    assert out["status"] == "discard", out
+    assert match in out["message"] and model_name in out["message"]
+    assert out["traction"].shape == WALL.shape and np.all(out["traction"] == 0.0)
+
+
+def test_component_discards_a_non_finite_solve(monkeypatch):
+    monkeypatch.setattr(fluid_node.models.np.linalg, "solve", lambda a, b: np.full(len(b), np.nan))
+    out = _component().do_step(0.0, 0.44, {"X": WALL, "U": 0 * WALL, "flux": 0.0})
+    assert out["status"] == "discard" and "non-finite" in out["message"]
+
+
+@pytest.mark.parametrize(
+    "inputs, match",
+    [
+        ({"X": WALL, "U": 0 * WALL}, r"missing key\(s\) \['flux'\]"),
+        ({"U": 0 * WALL, "flux": 0.0}, r"missing key\(s\) \['X'\]"),
+        ({"X": WALL, "U": WALL[:-1], "flux": 0.0}, "same shape"),
+        ({"X": WALL[:, :1], "U": WALL[:, :1], "flux": 0.0}, "same shape"),
+        ({"X": WALL, "U": 0 * WALL, "flux": "fast"}, "'flux' must be a number"),
+        ({"X": WALL, "U": 0 * WALL, "flux": float("nan")}, "'flux' must be finite"),
+        ([WALL, 0 * WALL, 0.0], "must be a dict"),
+    ],
+)
+def test_component_reports_broken_inputs_as_error(inputs, match):
+    out = _component().do_step(0.0, 0.44, inputs)
+    assert out["status"] == "error"
+    assert re.search(match, out["message"]), out["message"]
+
+
+def test_component_reports_a_model_bug_as_error_without_raising(monkeypatch):
+    def bug(*args):
+        raise ZeroDivisionError("a bug")
+
+    component = _component()
+    monkeypatch.setattr(component._model, "solve", bug)
+    out = component.do_step(0.0, 0.44, {"X": WALL, "U": 0 * WALL, "flux": 0.0})
+    assert out["status"] == "error" and "unexpected ZeroDivisionError: a bug" in out["message"]
+    monkeypatch.setattr(component._model, "solve", lambda X, U, inflow: np.zeros((3, 2)))
+    out = component.do_step(0.0, 0.44, {"X": WALL, "U": 0 * WALL, "flux": 0.0})
+    assert out["status"] == "error" and "traction has shape" in out["message"]
 
 
 def test_component_rejects_bad_config():

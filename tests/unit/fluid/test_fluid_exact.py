@@ -10,19 +10,24 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from fluid_shapes import ellipse, pancake_wall, potential_traction, rates, stokes_traction
+from fluid_shapes import (
+    ellipse,
+    gauged,
+    pancake_wall,
+    potential_traction,
+    rates,
+    stokes_traction,
+)
 
 from fluid_node import load_model
 from fluid_node.models import inlet_contour
+from fluid_node.panels import Panels
 
 MU = 0.2
 REFINEMENTS = (64, 128, 256, 512)
 
 
 def _stokes_flows():
-    def zero_stress(p):
-        return np.zeros((len(p), 2, 2))
-
     def constant(matrix):
         return lambda p: np.tile(matrix, (len(p), 1, 1))
 
@@ -42,7 +47,6 @@ def _stokes_flows():
             constant(MU * np.array([[2.0, 0.0], [0.0, -2.0]])),
         ),
         "quadratic": (lambda p: np.column_stack((p[:, 1] ** 2, 0 * p[:, 0])), quadratic_stress),
-        "rotation": (lambda p: np.column_stack((-p[:, 1], p[:, 0])), zero_stress),
     }
 
 
@@ -69,13 +73,25 @@ def test_stokes_polynomial_flows_converge_at_second_order(contour, flow):
 
 
 @pytest.mark.parametrize("contour", list(CONTOURS))
-def test_stokes_rigid_motion_and_constant_pressure_give_zero_traction(contour):
+def test_stokes_rigid_motion_gives_zero_traction_and_the_pressure_level_is_gauged(contour):
     model = load_model("stokes", {"viscosity": MU})
     polygon = ellipse(96, *CONTOURS[contour])
     velocity = np.array([0.7, -1.3]) + 0.9 * np.column_stack((-polygon[:, 1], polygon[:, 0]))
     assert np.abs(model.traction_on_closed_contour(polygon, velocity)).max() < 1e-12
-    # A constant pressure p0 (u = 0) exerts p0 n: gauge-free traction zero.
-    assert np.all(model.traction_on_closed_contour(polygon, 0 * polygon) == 0.0)
+    # The quadratic flow has a pressure p = 2 mu x + p0 for any level p0: the model's
+    # traction is the gauged one (removing the mean normal part again changes nothing,
+    # so any p0 added to it is taken out) and exerts no net force on the fluid.
+    velocity, _ = _stokes_flows()["quadratic"]
+    traction = model.traction_on_closed_contour(polygon, velocity(polygon))
+    scale = np.abs(traction).max()
+    assert scale > 0.1 * MU
+    normals = Panels.from_polygon(polygon).node_normals
+    for p0 in (0.0, 3.0, -50.0):
+        assert np.abs(gauged(polygon, traction + p0 * normals) - traction).max() < 1e-12 * (
+            scale + abs(p0)
+        )
+    weights = Panels.from_polygon(polygon).node_weights
+    assert np.abs(weights @ traction).max() < 1e-12 * scale
 
 
 def _harmonic(p):

@@ -177,9 +177,10 @@ def test_incompatible_flux_is_an_error_not_a_silent_solve():
     # A closed contour expanding uniformly without any inlet.
     with pytest.raises(ValueError, match="incompatible boundary flux"):
         model.traction_on_closed_contour(CIRCLE, CIRCLE.copy())
-    # At rest with no inflow the mismatch is 0 (not 0/0) and the traction vanishes.
-    assert np.all(model.solve(wall, 0 * wall, {"flux": 0.0}) == 0.0)
+    # At rest with no inflow the mismatch is 0 (not 0/0) and nothing is corrected.
+    model.solve(wall, 0 * wall, {"flux": 0.0})
     assert model.last_diagnostics["flux_mismatch"] == 0.0
+    assert model.last_diagnostics["wall_correction"] == 0.0
 
 
 def test_uniform_model_does_nothing():

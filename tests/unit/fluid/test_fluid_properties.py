@@ -4,8 +4,10 @@ r(t) = R (1 + sum_{k=2..4} a_k cos k t + b_k sin k t), |a_k|, |b_k| <= 0.08, sam
 uniform t with a random phase, random size and centre.
 - rigid motion U0 + w x (x - c) gives zero Stokes traction (to round-off: the discrete
   operators reproduce rigid modes exactly);
-- a pure pressure (u = 0 for Stokes; a uniform stream, |grad phi| constant, for the
-  potential model) gives zero gauge-free traction (Stokes exactly; potential to O(h^2));
+- the Stokes traction of a divergence-free flow is gauged (zero mean normal part: any
+  pressure level is removed) and exerts no net force, to round-off;
+- a uniform stream (|grad phi| constant, a pure pressure) gives zero gauge-free
+  potential traction to O(h^2);
 - renumbering the nodes from another start index only renumbers the traction.
 """
 
@@ -16,6 +18,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from fluid_node import load_model
+from fluid_node.panels import Panels
 
 coefficient = st.floats(-0.08, 0.08)
 
@@ -51,9 +54,15 @@ def test_rigid_motion_gives_zero_stokes_traction(contour, ux, uy, spin):
 
 @PROPERTY_SETTINGS
 @given(star_contours())
-def test_pure_pressure_gives_zero_gauge_free_traction(contour):
-    polygon, _, _ = contour
-    assert np.all(stokes.traction_on_closed_contour(polygon, 0 * polygon) == 0.0)
+def test_pressure_level_is_gauged_and_net_force_vanishes(contour):
+    polygon, centre, size = contour
+    x, y = (polygon - centre).T / size
+    traction = stokes.traction_on_closed_contour(polygon, np.column_stack((y + x**2, -2 * x * y)))
+    panels = Panels.from_polygon(polygon)
+    scale = np.abs(traction).max()
+    assert scale > 0
+    assert abs(np.sum(traction * panels.normal_weights)) <= 1e-11 * scale * panels.perimeter
+    assert np.abs(panels.node_weights @ traction).max() <= 1e-11 * scale * panels.perimeter
     stream = np.tile([0.6, -0.8], (len(polygon), 1))  # |grad phi| = 1
     traction = potential.traction_on_closed_contour(polygon, stream)
     assert np.abs(traction).max() <= 0.05 * 0.5  # O(h^2) of the dynamic pressure 1/2

@@ -558,9 +558,17 @@ class _CoupledRun:
         )
 
     def _rollback(self, token, fluid_token, outcome: str, reason: str) -> _Attempt:
-        self.structure.set_state(token)
-        if self.fluid_rolls_back:
-            self.fluid.set_state(fluid_token)
+        """End a failed attempt: roll back for a retry ("reject"), not when "fatal".
+
+        After a fatal outcome (a component reported "error") the run ends and nothing
+        is retried, so no set_state is sent: a component that cannot go on is not asked
+        to restore a state, and over the wire that deferred command would travel with
+        terminate and, failing, keep terminate from being executed.
+        """
+        if outcome != "fatal":
+            self.structure.set_state(token)
+            if self.fluid_rolls_back:
+                self.fluid.set_state(fluid_token)
         self.acceleration.end_step(False)
         return _Attempt(outcome, reason)
 

@@ -268,6 +268,27 @@ def test_failure_at_the_smallest_step_ends_the_run_with_a_summary():
     assert structure.calls[-1] == ("terminate",)
 
 
+def test_a_fatal_structure_error_ends_the_run_without_a_rollback():
+    structure, fluid = FakeStructure(), FakeFluid()
+    original = structure.do_step
+
+    def error_at_two(t, dt, inputs):
+        if t >= 2.0:
+            structure.calls.append(("do_step", t, dt))
+            return {"status": "error", "message": "fake structure error"}
+        return original(t, dt, inputs)
+
+    structure.do_step = error_at_two
+    summary = run_coupled(make_scene(), structure, fluid)
+    assert summary.status == "failed" and summary.steps == 2 and summary.rejected_steps == 0
+    assert "structure error in coupling iteration 1: fake structure error" in summary.message
+    # after the failing do_step: no set_state (structure or fluid), only terminate
+    last_step = max(i for i, call in enumerate(structure.calls) if call[0] == "do_step")
+    assert structure.calls[last_step + 1 :] == [("terminate",)]
+    assert fluid.calls[-1] == ("terminate",)
+    assert fluid.calls.count(("set_state",)) == structure.calls.count(("set_state",))
+
+
 def test_fluid_error_is_rejected_and_retried_with_half_the_step():
     fluid = FakeFluid(error=lambda t, dt: dt > 0.5)
     recorder = ListRecorder()

@@ -159,6 +159,11 @@ def _stop(processes: Sequence[NodeProcess], grace: float) -> None:
                 node.popen.wait()
 
 
+def _close_logs(processes: Sequence[NodeProcess]) -> None:
+    for node in processes:
+        node.log.close()
+
+
 def _remove_socket(endpoint: str) -> None:
     prefix = "unixsock-stream/"
     if endpoint.startswith(prefix):
@@ -252,25 +257,40 @@ def launch_nodes(
 
     processes: list[NodeProcess] = []
     proxies: dict[str, protocol.RemoteComponent] = {}
-    session = protocol.open_session(listen=[endpoint, *listen])
-    token = None
-    try:
+    # Clean-up runs in reverse order of registration, each step also when an earlier
+    # one raised (e.g. a second Ctrl-C while _stop waits): stop the processes, close
+    # the proxies, undeclare the token, close the session and the logs, and last of
+    # all remove the sockets.
+    with contextlib.ExitStack() as cleanup:
+        for listened in (endpoint, *listen):
+            cleanup.callback(_remove_socket, listened)
+        cleanup.callback(_close_logs, processes)
+        session = protocol.open_session(listen=[endpoint, *listen])
+        cleanup.callback(session.close)
         token = session.liveliness().declare_token(protocol.alive_key(run_id, protocol.COORDINATOR))
+        cleanup.callback(token.undeclare)
+        closing_proxies = cleanup.enter_context(contextlib.ExitStack())
+        cleanup.callback(_stop, processes, grace)
         for name in names:
             proxies[name] = protocol.RemoteComponent(session, run_id, name, timeout=call_timeout)
+            closing_proxies.callback(proxies[name].close)
             if name in external:
                 continue
             argv = list(commands.get(name, [sys.executable, "-m", f"{name}_node.node"]))
             argv += ["--run-id", run_id, "--connect", endpoint]
             log = tempfile.TemporaryFile(prefix=f"inflatables-{run_id}-{name}-")
-            popen = subprocess.Popen(
-                argv,
-                env=env,
-                stdin=subprocess.DEVNULL,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
+            try:
+                popen = subprocess.Popen(
+                    argv,
+                    env=env,
+                    stdin=subprocess.DEVNULL,
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                    start_new_session=True,
+                )
+            except BaseException:
+                log.close()
+                raise
             processes.append(NodeProcess(name, popen.pid, popen, log))
         deadline = time.monotonic() + timeout
         for name in external:
@@ -306,14 +326,3 @@ def launch_nodes(
                     "(or allow more time: inflatables run --node-timeout SECONDS)"
                 )
         yield Nodes(run_id, endpoint, session, proxies, processes, listen, external)
-    finally:
-        _stop(processes, grace)
-        for proxy in proxies.values():
-            proxy.close()
-        if token is not None:
-            token.undeclare()
-        session.close()
-        for node in processes:
-            node.log.close()
-        for listened in (endpoint, *listen):
-            _remove_socket(listened)

@@ -85,6 +85,35 @@ def test_processes_are_stopped_after_an_exception(run_ids) -> None:
         os.kill(pid, 0)
 
 
+def test_cleanup_goes_on_when_stopping_the_nodes_raises(run_ids, monkeypatch) -> None:
+    """A second Ctrl-C during the grace wait still closes everything and the socket."""
+    from coordinator import launcher
+
+    real_stop = launcher._stop
+
+    def stop_then_interrupted(processes, grace):
+        real_stop(processes, grace)  # the nodes are gone (as _stop's own finally ensures)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(launcher, "_stop", stop_then_interrupted)
+    closed: list[str] = []
+    real_close = RemoteComponent.close
+
+    def close(self):
+        closed.append(self.name)
+        real_close(self)
+
+    monkeypatch.setattr(RemoteComponent, "close", close)
+    run_id = run_ids()
+    with pytest.raises(KeyboardInterrupt):
+        with launch_nodes(run_id, ["fake"], commands=FAKE) as nodes:
+            assert socket_path(run_id).exists()
+            node = nodes.processes[0]
+    assert closed == ["fake"]
+    assert node.log.closed
+    assert not socket_path(run_id).exists()  # the run_ids fixture checks the .lock too
+
+
 def test_processes_are_stopped_after_keyboard_interrupt_in_a_hung_call(run_ids) -> None:
     run_id = run_ids()
     start = time.monotonic()

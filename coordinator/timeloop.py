@@ -20,13 +20,15 @@ With the ``uniform`` fluid (``fluid=None``) the traction is zero, there is one s
 solve per step and no coupling iteration.
 
 Step control. A step fails when the structure discards it (Newton failure), when the
-fluid returns an error, or when the coupling does not converge in ``max_iterations``;
-it is then rolled back and retried with half the step. After ``run.grow_after``
+fluid discards it (a recoverable per-step problem: invalid polygon, incompatible flux,
+non-finite traction; also a traction that is not a finite (n, 2) array, whatever status
+came with it), or when the coupling does not converge in ``max_iterations``; it is then
+rolled back and retried with a shorter step. After ``run.grow_after``
 accepted steps at a reduced size the step doubles again, once the time is a multiple of
 the doubled step (so the run returns to the nominal time grid). A step that still fails
 after ``run.max_halvings`` halvings (or below ``run.min_dt`` when a scene gives it) ends
-the run with status "failed". A structure ``error`` (FMI: the instance cannot go on)
-ends it at once.
+the run with status "failed". An ``error`` of either component (FMI: the instance
+cannot go on; any status other than "ok" and "discard" counts as one) ends it at once.
 
 Time is counted in integers: the tick is dt_unit = dt / 2**max_halvings (a power-of-two
 scaling, so 2**max_halvings ticks are exactly dt), every step is a power of two of
@@ -236,6 +238,23 @@ class _Attempt:
     coupling_iterations: int = 0
     newton_iterations: int = 0
     residual: float = 0.0
+
+
+def _checked_traction(traction: Any, shape: tuple[int, int]) -> tuple[np.ndarray, str]:
+    """The fluid's traction flattened, and what is wrong with it ("" when nothing).
+
+    A plugin may return anything: a traction that is not a finite float array of the
+    interface's shape (n, 2) is treated as a discard of the step.
+    """
+    try:
+        array = np.asarray(traction, dtype=float)
+    except (TypeError, ValueError) as error:
+        return np.empty(0), f"the fluid's traction is not a float array ({error})"
+    if array.shape != shape:
+        return array, (f"the fluid's traction has shape {array.shape}, the interface needs {shape}")
+    if not np.all(np.isfinite(array)):
+        return array, "the fluid returned a non-finite traction"
+    return array.ravel(), ""
 
 
 def run_coupled(
@@ -524,17 +543,17 @@ class _CoupledRun:
                 return self._rollback(
                     token,
                     fluid_token,
-                    "reject",
+                    "reject" if fluid_out["status"] == "discard" else "fatal",
                     f"fluid {fluid_out['status']} in coupling iteration {iteration}: "
                     f"{fluid_out.get('message', '')}",
                 )
-            traction_out = np.asarray(fluid_out["traction"], dtype=float).ravel()
-            if not np.all(np.isfinite(traction_out)):
+            traction_out, problem = _checked_traction(fluid_out.get("traction"), shape)
+            if problem:
                 return self._rollback(
                     token,
                     fluid_token,
                     "reject",
-                    f"fluid returned a non-finite traction in coupling iteration {iteration}",
+                    f"fluid discard in coupling iteration {iteration}: {problem}",
                 )
             residual = self.criterion.relative_residual(traction_in, traction_out, out["pressure"])
             if self.criterion.converged(residual):

@@ -102,11 +102,13 @@ class FakeStructure:
 
 
 class FakeFluid:
-    """T = -stiffness (X - X_ref) + Q pattern; returns an error when ``error(t, dt)``."""
+    """T = -stiffness (X - X_ref) + Q pattern; discards when ``discard(t, dt)``, returns an
+    error when ``error(t, dt)``."""
 
-    def __init__(self, stiffness=1.0, error=None):
+    def __init__(self, stiffness=1.0, error=None, discard=None):
         self.stiffness = np.broadcast_to(stiffness, (N_NODES, 2)).astype(float)
         self.error = error or (lambda t, dt: False)
+        self.discard = discard or (lambda t, dt: False)
         self.pattern = np.column_stack([np.linspace(1.0, 2.0, N_NODES), np.ones(N_NODES)])
         self.calls = []
 
@@ -122,6 +124,8 @@ class FakeFluid:
         self.calls.append(("do_step", t, dt, inputs["flux"]))
         if self.error(t, dt):
             return {"status": "error", "message": "fake fluid error", "diagnostics": {}}
+        if self.discard(t, dt):
+            return {"status": "discard", "message": "fake fluid discard", "diagnostics": {}}
         reference = np.column_stack([np.linspace(0.0, 1.0, N_NODES), np.zeros(N_NODES)])
         traction = -self.stiffness * (inputs["X"] - reference) + inputs["flux"] * self.pattern
         return {
@@ -289,8 +293,8 @@ def test_a_fatal_structure_error_ends_the_run_without_a_rollback():
     assert fluid.calls.count(("set_state",)) == structure.calls.count(("set_state",))
 
 
-def test_fluid_error_is_rejected_and_retried_with_half_the_step():
-    fluid = FakeFluid(error=lambda t, dt: dt > 0.5)
+def test_fluid_discard_is_rejected_and_retried_with_half_the_step():
+    fluid = FakeFluid(discard=lambda t, dt: dt > 0.5)
     recorder = ListRecorder()
     structure = FakeStructure()
     summary = run_coupled(make_scene(run={"t_end": 2.0}), structure, fluid, recorder)
@@ -299,6 +303,20 @@ def test_fluid_error_is_rejected_and_retried_with_half_the_step():
     # rejected at t = 0 and after each growth at t = 1
     assert summary.rejected_steps == 2
     assert structure.state["steps"] == 4  # rolled back after each rejected attempt
+    assert summary.rejections[0]["reason"] == (
+        "fluid discard in coupling iteration 1: fake fluid discard"
+    )
+
+
+def test_fluid_error_ends_the_run_at_once():
+    fluid = FakeFluid(error=lambda t, dt: t >= 1.0)
+    recorder = ListRecorder()
+    summary = run_coupled(make_scene(), FakeStructure(), fluid, recorder)
+    assert summary.status == "failed" and summary.steps == 1 and summary.rejected_steps == 0
+    assert summary.message == (
+        "step at t = 1.0, dt = 1.0: fluid error in coupling iteration 1: fake fluid error"
+    )
+    assert recorder.calls[-1] == ("close", summary)
 
 
 def test_a_non_finite_traction_is_rejected_at_once():
@@ -315,8 +333,35 @@ def test_a_non_finite_traction_is_rejected_at_once():
     summary = run_coupled(make_scene(run={"t_end": 1.0}), FakeStructure(), fluid)
     assert summary.status == "ok" and summary.steps == 2
     assert summary.rejections[0]["reason"] == (
-        "fluid returned a non-finite traction in coupling iteration 1"
+        "fluid discard in coupling iteration 1: the fluid returned a non-finite traction"
     )
+
+
+@pytest.mark.parametrize(
+    ("garbage", "problem"),
+    [
+        (np.zeros(2 * N_NODES), "the fluid's traction has shape (10,), the interface needs (5, 2)"),
+        (np.zeros((N_NODES + 1, 2)), "has shape (6, 2), the interface needs (5, 2)"),
+        (None, "has shape (), the interface needs (5, 2)"),
+        ("garbage", "the fluid's traction is not a float array"),
+        ({"a": 1}, "the fluid's traction is not a float array"),
+    ],
+)
+def test_a_traction_of_the_wrong_shape_or_type_is_a_discard(garbage, problem):
+    fluid = FakeFluid()
+    original = fluid.do_step
+
+    def garbage_when_long(t, dt, inputs):
+        out = original(t, dt, inputs)
+        if dt > 0.5:
+            out["traction"] = garbage
+        return out
+
+    fluid.do_step = garbage_when_long
+    summary = run_coupled(make_scene(run={"t_end": 1.0}), FakeStructure(), fluid)
+    assert summary.status == "ok" and summary.steps == 2 and summary.rejected_steps == 1
+    assert summary.rejections[0]["reason"].startswith("fluid discard in coupling iteration 1: ")
+    assert problem in summary.rejections[0]["reason"]
 
 
 def test_coupling_that_does_not_converge_is_reported():

@@ -182,7 +182,7 @@ def _run(args: argparse.Namespace) -> int:
     except (OSError, ValueError) as error:
         raise CommandError(f"cannot write results file {str(out)!r}: {error}",
                            EXIT_BAD_INPUT) from error
-    show_bar = not args.quiet and sys.stdout.isatty()
+    show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
     try:
         with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
             summary = _run_components(scene, args.in_process, writer, progress, nodes)

@@ -23,7 +23,8 @@ class ProgressBar:
     t_end
         End of the simulated interval (the bar's total).
     enabled
-        False: the bar prints nothing (``--quiet``, or output that is not a terminal).
+        False: the bar prints nothing (``--quiet``, or a ``stream`` that is not a
+        terminal).
     stream
         Where the bar is drawn (default: standard error, so standard output keeps only
         the summary).

@@ -343,6 +343,27 @@ def test_bar_shows_time_dt_iterations_and_volume_error():
     assert "dt=2.5 it=3 vol.err=1.5e-09" in text
 
 
+@pytest.mark.parametrize(("stdout_tty", "stderr_tty"), [(True, False), (False, True)])
+def test_the_bar_follows_whether_standard_error_is_a_terminal(
+    capsys, tmp_path, monkeypatch, stdout_tty, stderr_tty
+):
+    pytest.importorskip("fluid_node.models")
+    pytest.importorskip("coordinator.timeloop")
+    enabled = []
+    fake = _fake_run_components("ok")
+
+    def run_components(scene, in_process, writer, progress, nodes=None):
+        enabled.append(not progress._bar.disable)
+        return fake(scene, in_process, writer, progress, nodes)
+
+    monkeypatch.setattr(cli, "_run_components", run_components)
+    monkeypatch.setattr(sys.stdout, "isatty", lambda: stdout_tty, raising=False)
+    monkeypatch.setattr(sys.stderr, "isatty", lambda: stderr_tty, raising=False)
+    code, _, err = run_cli(capsys, "run", "pancake-uniform", "--out", str(tmp_path / "a.h5"))
+    assert code == cli.EXIT_OK, err
+    assert enabled == [stderr_tty]
+
+
 def test_disabled_bar_prints_nothing():
     stream = io.StringIO()
     with ProgressBar(10.0, enabled=False, stream=stream) as bar:

@@ -664,6 +664,18 @@ def _read_once(path: Path) -> Results:
     )
 
 
+def _summary_number(attrs: Mapping[str, Any], name: str) -> float | None:
+    """A numeric run-summary attribute, or None (absent, or empty: no summary yet)."""
+    value = attrs.get(name)
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        return None
+    return value if np.isfinite(value) else None
+
+
+def _plural(count: float) -> str:
+    return "" if count == 1 else "s"
+
+
 def describe(results: Results) -> str:
     """A few lines summarising a results file (the ``inflatables info`` text)."""
     attrs = results.attrs
@@ -692,12 +704,26 @@ def describe(results: Results) -> str:
             f"steps:     {results.n_steps} committed, t = {time[0]:.6g} .. {time[-1]:.6g}"
             f", dt = {steps['dt'].min():.6g} .. {steps['dt'].max():.6g}"
         )
-        if "rejected" in steps:
-            lines.append(f"rejected:  {int(steps['rejected'].sum())} step attempts")
-        if "coupling_iterations" in steps:
+    else:
+        lines.append("steps:     none committed")
+    # The run summary's counts (written at the end) include the attempts of a last
+    # step that failed for good, which /steps (committed steps only) cannot show.
+    rejected = _summary_number(attrs, "rejected_steps")
+    if rejected is None and "rejected" in steps and results.n_steps:
+        rejected = int(steps["rejected"].sum())
+    if rejected is not None:
+        rejected = int(rejected)
+        lines.append(f"rejected:  {rejected} step attempt{_plural(rejected)}")
+    if results.n_steps:
+        mean = _summary_number(attrs, "mean_coupling_iterations")
+        if mean is None and "coupling_iterations" in steps:
+            mean = float(steps["coupling_iterations"].mean())
+        if mean is not None:
+            most = (f" (max {int(steps['coupling_iterations'].max())})"
+                    if "coupling_iterations" in steps else "")
             lines.append(
-                f"coupling:  {steps['coupling_iterations'].mean():.3g} iterations per step "
-                f"(max {int(steps['coupling_iterations'].max())})"
+                f"coupling:  {mean:.3g} iteration{_plural(float(f'{mean:.3g}'))} per "
+                f"step{most}"
             )
         if "volume" in steps and "target_volume" in steps:
             error = np.abs(steps["volume"] - steps["target_volume"]) / np.abs(
@@ -709,8 +735,6 @@ def describe(results: Results) -> str:
             )
         if "pressure" in steps:
             lines.append(f"pressure:  final {steps['pressure'][-1]:.6g}")
-    else:
-        lines.append("steps:     none committed")
     if results.rejections:
         last = results.rejections[-1]
         lines.append(

@@ -379,8 +379,28 @@ def test_describe_summarises_the_run(tmp_path):
     assert "status:    ok" in text
     assert "steps:     4 committed, t = 0.25 .. 1" in text
     assert "rejected:  2 step attempts" in text
-    assert "coupling:  3.5 iterations per step (max 5)" in text
+    # the summary's mean (2.5), not the mean of /steps (3.5)
+    assert "coupling:  2.5 iterations per step (max 5)" in text
     assert "checkpoints: 2, 4" in text
+
+
+def test_describe_counts_the_rejections_of_the_summary_and_says_one_iteration(tmp_path):
+    path = tmp_path / "run.h5"
+    writer = write_run(path, steps=2, summary=False)
+    rejections = [{"time": 0.75, "dt": 0.25 / 2**k, "reason": "structure discard"}
+                  for k in range(5)]  # the last step failed for good: in no /steps row
+    writer.close(RunSummary("failed", "gave up", 2, 6, 1.0, 0.1, 0.5, 2.52, 2.5202,
+                            rejections))
+    text = describe(read_results(path))
+    assert "rejected:  6 step attempts" in text
+    assert "coupling:  1 iteration per step (max 3)" in text
+    cut_off = tmp_path / "cut.h5"
+    writer = ResultWriter(cut_off, fake_scene(), flush_seconds=0.0)
+    writer.record_initial(fake_initial(), {})
+    writer.record_step(fake_step(1))  # rejected = 1, no summary yet
+    text = describe(read_results(cut_off))
+    assert "rejected:  1 step attempt\n" in text
+    writer.close(None)
 
 
 

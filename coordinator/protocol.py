@@ -46,6 +46,7 @@ from __future__ import annotations
 import argparse
 import collections
 import json
+import logging
 import math
 import queue
 import re
@@ -95,6 +96,7 @@ _NAME = re.compile(r"[A-Za-z0-9_-]+")
 
 _sent_messages: collections.Counter[tuple[str, str]] = collections.Counter()
 _sent_lock = threading.Lock()
+_log = logging.getLogger(__name__)
 
 
 # --------------------------------------------------------------------------- errors
@@ -587,6 +589,9 @@ class RemoteComponent:
         No node serves this component under this run id.
     """
 
+    TERMINATE_TIMEOUT = 2.0
+    """Seconds ``terminate`` waits for its answer (the launcher cleans up anyway)."""
+
     def __init__(
         self,
         session: zenoh.Session,
@@ -606,6 +611,7 @@ class RemoteComponent:
         self._alive = threading.Event()
         self._died = threading.Event()
         self._terminated = False
+        self._timed_out = False
         self._pending: queue.SimpleQueue | None = None
         self._lock = threading.Lock()
         self._watch = session.liveliness().declare_subscriber(
@@ -655,8 +661,24 @@ class RemoteComponent:
         with self._lock:
             return self._request(call, payload)
 
-    def _request(self, call: str, payload: bytes) -> Any:
-        """:meth:`request` with ``self._lock`` held."""
+    @property
+    def unreachable(self) -> bool:
+        """True once the node died (its token went away) or a call of it timed out.
+
+        Such a node is not sent ``terminate``: a dead node cannot answer it and a hung
+        one would queue it behind the stuck call; the launcher ends both processes.
+        """
+        return self._died.is_set() or self._timed_out
+
+    def _request(self, call: str, payload: bytes, timeout: float | None = None) -> Any:
+        """:meth:`request` with ``self._lock`` held (``timeout`` defaults to the proxy's)."""
+        try:
+            return self._request_once(call, payload, self.timeout if timeout is None else timeout)
+        except NodeTimeout:
+            self._timed_out = True
+            raise
+
+    def _request_once(self, call: str, payload: bytes, timeout: float) -> Any:
         key = call_key(self.run_id, self.name, call)
         if self._died.is_set():
             raise self._died_error(call)
@@ -675,12 +697,12 @@ class RemoteComponent:
                     indirect=False,
                 ),
                 payload=payload,
-                timeout=self.timeout,
+                timeout=timeout,
                 consolidation=zenoh.ConsolidationMode.NONE,
                 congestion_control=zenoh.CongestionControl.BLOCK,
             )
             answer = None
-            backstop = start + self.timeout + 1.0  # zenoh's own timeout comes first
+            backstop = start + timeout + 1.0  # zenoh's own timeout comes first
             died_at = None
             while answer is None:
                 try:
@@ -704,8 +726,8 @@ class RemoteComponent:
                     if died_at is not None or self._died.wait(0.05 if self.alive else 0.0):
                         raise self._died_error(call)
                     elapsed = time.monotonic() - start
-                    if elapsed >= 0.9 * self.timeout:
-                        raise NodeTimeout(self._timeout_message(call))
+                    if elapsed >= 0.9 * timeout:
+                        raise NodeTimeout(self._timeout_message(call, timeout))
                     raise NodeUnavailable(
                         f"{self.name}.{call} of run {self.run_id}: no node serves {key!r}"
                     )
@@ -718,14 +740,14 @@ class RemoteComponent:
             message = decode(data)
         except ProtocolError:  # an error made by zenoh itself, e.g. b"Timeout"
             text = data.decode(errors="replace")
-            if time.monotonic() - start >= 0.9 * self.timeout:
-                raise NodeTimeout(self._timeout_message(call)) from None
+            if time.monotonic() - start >= 0.9 * timeout:
+                raise NodeTimeout(self._timeout_message(call, timeout)) from None
             raise ProtocolError(f"{self.name}.{call}: zenoh error reply {text!r}") from None
         return self._result(call, message)
 
-    def _timeout_message(self, call: str) -> str:
+    def _timeout_message(self, call: str, timeout: float) -> str:
         return (
-            f"{self.name}.{call} of run {self.run_id}: no answer within {self.timeout:g} s "
+            f"{self.name}.{call} of run {self.run_id}: no answer within {timeout:g} s "
             "(the node is alive but hung or busy)"
         )
 
@@ -755,10 +777,11 @@ class RemoteComponent:
             sent_with=sent_with,
         )
 
-    def call(self, call: str, *args: Any) -> Any:
+    def call(self, call: str, *args: Any, timeout: float | None = None) -> Any:
         """Call ``call`` on the node with positional ``args`` (names from :data:`CALLS`).
 
         The message also carries the queued state commands (see the class docstring).
+        ``timeout`` (s) replaces the proxy's call timeout for this call.
         """
         names = CALLS[call]
         if len(args) != len(names):
@@ -769,7 +792,7 @@ class RemoteComponent:
                 message["deferred"] = self._deferred
             payload = encode(message)  # a TypeError here keeps the queue
             self._deferred = []
-            return self._request(call, payload)
+            return self._request(call, payload, timeout)
 
     @property
     def deferred(self) -> list[tuple[str, int]]:
@@ -846,6 +869,15 @@ class RemoteComponent:
         self.call("deserialize_state", bytes(data))
 
     def terminate(self) -> None:
-        """Terminate the component; the node stops serving and exits afterwards."""
-        self.call("terminate")
+        """Terminate the component; the node stops serving and exits afterwards.
+
+        Nothing is sent to an :attr:`unreachable` node (dead, or a call timed out: the
+        terminate would wait behind the stuck call); the launcher's SIGTERM/SIGKILL
+        ends its process. Otherwise the call waits at most :attr:`TERMINATE_TIMEOUT`
+        seconds (then :class:`NodeTimeout`), not the proxy's call timeout.
+        """
+        if self.unreachable:
+            _log.info("%s node of run %s unreachable: terminate not sent", self.name, self.run_id)
+            return
+        self.call("terminate", timeout=min(self.TERMINATE_TIMEOUT, self.timeout))
         self._terminated = True

@@ -7,6 +7,7 @@ process-level behaviour (dead nodes, clean-up) is in ``test_launcher.py``.
 
 from __future__ import annotations
 
+import logging
 import threading
 import time
 
@@ -379,6 +380,48 @@ def test_hung_node_raises_node_timeout(served) -> None:
     with pytest.raises(NodeTimeout, match="no answer within 0.3 s"):
         proxy.do_step(0.0, 1.0, {"sleep": 1.0})
     assert 0.25 < time.monotonic() - start < 1.0
+
+
+def test_terminate_is_not_sent_to_a_node_that_timed_out(served) -> None:
+    node = served(timeout=0.3)
+    proxy = node.proxy
+    with pytest.raises(NodeTimeout):
+        proxy.do_step(0.0, 1.0, {"sleep": 1.5})
+    assert proxy.unreachable and proxy.alive
+    sent = proxy.messages_sent
+    start = time.monotonic()
+    proxy.terminate()  # would queue behind the sleeping do_step
+    assert time.monotonic() - start < 0.1
+    assert proxy.messages_sent == sent
+
+
+def test_terminate_is_not_sent_to_a_dead_node(served, caplog) -> None:
+    node = served()
+    node.stop.set()  # the node stops serving: its liveliness token goes away
+    node.thread.join(10.0)
+    deadline = time.monotonic() + 5.0
+    while node.proxy.alive and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert node.proxy.unreachable
+    sent = node.proxy.messages_sent
+    node.proxy.terminate()  # no NodeDied, no long warning
+    assert node.proxy.messages_sent == sent
+    assert not [r for r in caplog.records if r.levelno >= logging.WARNING]
+
+
+def test_terminate_waits_only_a_short_time(served) -> None:
+    class SlowTerminate(FakeComponent):
+        def terminate(self):
+            time.sleep(1.0)
+
+    proxy = served(SlowTerminate(), timeout=30.0).proxy
+    proxy.TERMINATE_TIMEOUT = 0.3
+    assert protocol.RemoteComponent.TERMINATE_TIMEOUT == 2.0
+    start = time.monotonic()
+    with pytest.raises(NodeTimeout, match="terminate of run .* no answer within 0.3 s"):
+        proxy.terminate()
+    assert time.monotonic() - start < 1.0
+    assert proxy.unreachable
 
 
 def test_terminate_stops_serving_and_later_calls_raise_node_died(served) -> None:

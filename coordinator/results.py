@@ -108,34 +108,32 @@ def software_version() -> str:
     return __version__
 
 
-def recorded_fields(fields: Iterable[str] | str | None) -> tuple[str, ...]:
+def recorded_fields(fields: Iterable[str] | None) -> tuple[str, ...]:
     """The step fields a run records, in layout order.
 
     Parameters
     ----------
     fields
-        The scene's ``[output] fields``: ``None``, ``"all"`` or a list containing
-        ``"all"`` select every field; otherwise a list of names from
-        ``SELECTABLE_FIELDS`` (``step``, ``time`` and ``dt`` may be listed and are
-        recorded anyway).
+        The scene's ``[output] fields``: a list of names from ``SELECTABLE_FIELDS``
+        (``step``, ``time`` and ``dt`` may be listed and are recorded anyway), or
+        ``None`` for every field (the scene's default lists them all).
 
     Raises
     ------
     ValueError
-        Naming ``output.fields`` and the accepted names, for an unknown name.
+        Naming ``output.fields`` and the accepted names, for an unknown name or a
+        value that is not a list of names.
     """
-    if fields is None or fields == "all":
+    if fields is None:
         return ALWAYS_RECORDED + tuple(SELECTABLE_FIELDS)
     if isinstance(fields, str):
-        fields = [fields]
+        raise ValueError(f"output.fields: must be a list of field names, got {fields!r}")
     names = list(fields)
-    if "all" in names:
-        return ALWAYS_RECORDED + tuple(SELECTABLE_FIELDS)
     accepted = set(ALWAYS_RECORDED) | set(SELECTABLE_FIELDS)
     unknown = [name for name in names if name not in accepted]
     if unknown:
         raise ValueError(
-            f"output.fields: unknown field {unknown[0]!r}; accepted: 'all', "
+            f"output.fields: unknown field {unknown[0]!r}; accepted: "
             + ", ".join(repr(name) for name in (*ALWAYS_RECORDED, *SELECTABLE_FIELDS))
         )
     return ALWAYS_RECORDED + tuple(name for name in SELECTABLE_FIELDS if name in names)
@@ -207,13 +205,12 @@ class ResultWriter:
         may be replaced is the caller's decision, see ``coordinator.cli``).
     scene
         The run's scene: an object with ``.text`` (effective TOML text) and item access
-        to its sections; ``scene["output"]`` supplies ``fields`` and
-        ``checkpoint_every`` unless they are given here.
+        to its sections; ``scene["output"]`` supplies ``fields`` (unless given here)
+        and ``checkpoint_every``, which is stored as an attribute (the time loop
+        schedules the checkpoints from the same scene key and calls
+        ``record_checkpoint``).
     fields
         Recorded step fields (see ``recorded_fields``); default: the scene's.
-    checkpoint_every
-        Steps between checkpoints, kept as an attribute and answered by
-        ``wants_checkpoint``; default: the scene's (0 = no checkpoints).
     flush_seconds
         Longest wall time a committed step waits in memory before it is written and
         flushed (0: every step at once); a killed process loses at most these steps.
@@ -223,15 +220,13 @@ class ResultWriter:
         self,
         path: str | Path,
         scene: Any,
-        fields: Iterable[str] | str | None = None,
-        checkpoint_every: int | None = None,
+        fields: Iterable[str] | None = None,
         flush_seconds: float = 1.0,
     ) -> None:
         output = _scene_section(scene, "output")
         if fields is None:
             fields = output.get("fields")
-        if checkpoint_every is None:
-            checkpoint_every = int(output.get("checkpoint_every", 0))
+        checkpoint_every = int(output.get("checkpoint_every", 0))
         if checkpoint_every < 0:
             raise ValueError(
                 f"output.checkpoint_every: must be >= 0 (0 = no checkpoints), "
@@ -269,10 +264,6 @@ class ResultWriter:
         if self._file is None:
             raise ValueError(f"results file {self.path}: the writer is already closed")
         return self._file
-
-    def wants_checkpoint(self, step_index: int) -> bool:
-        """Whether committed step ``step_index`` is due for a checkpoint."""
-        return self.checkpoint_every > 0 and step_index % self.checkpoint_every == 0
 
     def record_initial(self, init: Mapping[str, Any], caps: Mapping[str, Any]) -> None:
         """Store the initial interface and create the per-step datasets.

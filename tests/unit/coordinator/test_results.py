@@ -100,7 +100,7 @@ def write_run(path, steps=4, fields=None, summary=True):
     writer.record_initial(fake_initial(), {"can_get_set_state": True, "n_nodes": N_NODES})
     for index in range(1, steps + 1):
         writer.record_step(fake_step(index))
-        if writer.wants_checkpoint(index):
+        if index % 2 == 0:  # fake_scene's checkpoint_every
             writer.record_checkpoint(
                 index, 0.25 * index, {"structure": bytes([index, 0, 255]) * 5}
             )
@@ -163,7 +163,11 @@ def test_field_selection_keeps_step_time_dt(tmp_path):
 def test_unknown_field_names_the_key():
     with pytest.raises(ValueError, match=r"output\.fields: unknown field 'preasure'"):
         recorded_fields(["volume", "preasure"])
-    assert recorded_fields("all") == recorded_fields(None) == recorded_fields(["all"])
+    assert recorded_fields(None) == ALWAYS_RECORDED + tuple(SELECTABLE_FIELDS)
+    with pytest.raises(ValueError, match="unknown field 'all'"):
+        recorded_fields(["all"])  # the scene schema rejects it too
+    with pytest.raises(ValueError, match="must be a list of field names"):
+        recorded_fields("volume")
 
 
 def test_checkpoints_round_trip_bytes(tmp_path):
@@ -344,12 +348,14 @@ def test_wrong_shapes_and_missing_fields_are_rejected(tmp_path):
     writer.close(None)
 
 
-def test_checkpoint_schedule():
-    writer = SimpleNamespace(checkpoint_every=3)
-    due = [index for index in range(1, 10) if ResultWriter.wants_checkpoint(writer, index)]
-    assert due == [3, 6, 9]
-    writer.checkpoint_every = 0
-    assert not any(ResultWriter.wants_checkpoint(writer, index) for index in range(1, 10))
+def test_checkpoint_every_is_the_scenes(tmp_path):
+    for every in (0, 3):
+        writer = ResultWriter(tmp_path / f"every{every}.h5", fake_scene(checkpoint_every=every))
+        assert writer.checkpoint_every == every
+        writer.close(None)
+        assert read_results(tmp_path / f"every{every}.h5").attrs["checkpoint_every"] == every
+    with pytest.raises(TypeError):
+        ResultWriter(tmp_path / "x.h5", fake_scene(), checkpoint_every=5)
 
 
 def test_read_results_rejects_other_files(tmp_path):

@@ -294,6 +294,9 @@ def run_coupled(
         A structure that cannot roll back (``can_get_set_state`` False) coupled to a
         fluid, or a fluid that can neither roll back nor declares itself stateless.
 
+    On Ctrl-C (KeyboardInterrupt) the summary given to the recorder has status "failed"
+    and message "interrupted"; on another exception "<type>: <message>".
+
     Whatever ends the run (also an exception or Ctrl-C), every instantiated component
     is terminated. When an exception is propagating, a failure of ``terminate`` (e.g. a
     node that went away meanwhile) does not replace it: it is logged and added as a note
@@ -309,7 +312,11 @@ def run_coupled(
             summary = loop.run(started)
         except BaseException as error:
             propagating = error
-            summary = loop.summary(started, "failed", f"{type(error).__name__}: {error}")
+            if isinstance(error, KeyboardInterrupt):
+                message = "interrupted"  # what the CLI and the README promise for Ctrl-C
+            else:
+                message = f"{type(error).__name__}: {error}"
+            summary = loop.summary(started, "failed", message)
             raise
         finally:
             if recorder is not None and summary is not None:

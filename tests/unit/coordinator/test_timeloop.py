@@ -497,6 +497,24 @@ def test_components_are_terminated_after_an_exception():
     assert fluid.calls[-1] == ("terminate",) and structure.calls[-1] == ("terminate",)
 
 
+def test_ctrl_c_closes_the_recorder_with_the_message_interrupted():
+    structure, fluid, recorder = FakeStructure(), FakeFluid(), ListRecorder()
+    original = fluid.do_step
+
+    def interrupted_at_two(t, dt, inputs):
+        if t >= 2.0:
+            raise KeyboardInterrupt
+        return original(t, dt, inputs)
+
+    fluid.do_step = interrupted_at_two
+    with pytest.raises(KeyboardInterrupt):
+        run_coupled(make_scene(), structure, fluid, recorder)
+    kind, summary = recorder.calls[-1]
+    assert kind == "close"
+    assert (summary.status, summary.message, summary.steps) == ("failed", "interrupted", 2)
+    assert fluid.calls[-1] == ("terminate",) and structure.calls[-1] == ("terminate",)
+
+
 def test_a_terminate_failure_does_not_mask_the_original_exception(caplog):
     """Ctrl-C in a step, then both nodes fail to terminate: Ctrl-C comes back, with notes."""
     structure, fluid = FakeStructure(), FakeFluid()

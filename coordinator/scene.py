@@ -298,13 +298,20 @@ def load_scene(
     if isinstance(source, Mapping):
         raw = {name: dict(values) for name, values in source.items()}
     else:
-        path = Path(source)
-        if not path.is_file():
-            if path.suffix or path.parent != Path("."):
-                raise SceneError(f"scene file {str(source)!r} does not exist")
-            path = shipped_scene_path(str(source))
+        path = _scene_file(Path(source))
         try:
-            raw = tomllib.loads(path.read_text(encoding="utf-8"))
+            text = path.read_text(encoding="utf-8")
+        except UnicodeDecodeError as exc:
+            raise SceneError(
+                f"scene file {str(path)!r} is not UTF-8 text ({exc.reason} at byte "
+                f"{exc.start}); a scene is a TOML file"
+            ) from None
+        except OSError as exc:
+            raise SceneError(
+                f"scene file {str(path)!r} cannot be read: {exc.strerror or exc}"
+            ) from None
+        try:
+            raw = tomllib.loads(text)
         except tomllib.TOMLDecodeError as exc:
             raise SceneError(f"scene file {str(path)!r} is not valid TOML: {exc}") from None
     for item in overrides:
@@ -334,6 +341,27 @@ def _check_round_trip(sections: dict[str, dict[str, Any]], text: str) -> None:
                 )
     if back != sections:
         raise SceneError("the stored scene text does not read back the same sections")
+
+
+def _scene_file(path: Path) -> Path:
+    """The file a scene argument names: a file, else a shipped scene's (bare name)."""
+    if path.is_file():
+        return path
+    bare = not path.suffix and path.parent == Path(".")
+    shipped = shipped_scenes()
+    if bare and str(path) in shipped:
+        return shipped_scene_path(str(path))
+    if path.is_dir():
+        raise SceneError(f"scene file {str(path)!r} is a directory, not a TOML file")
+    if bare:
+        return shipped_scene_path(str(path))  # raises, listing the shipped scenes
+    hint = ""
+    if path.suffix == ".toml" and path.stem in shipped:
+        hint = (
+            f"; there is a shipped scene {path.stem!r}: run it by name "
+            f"(`inflatables run {path.stem}`)"
+        )
+    raise SceneError(f"scene file {str(path)!r} does not exist{hint}")
 
 
 def _fluid_keys(model: str) -> dict[str, Key]:

@@ -2,6 +2,7 @@
 
 import json
 import math
+import re
 
 import pytest
 import tomllib
@@ -151,3 +152,23 @@ def test_fluid_model_errors_without_a_key_name_the_section(monkeypatch):
     with pytest.raises(SceneError, match=r"\[fluid\] is rejected by fluid model 'stokes': "
                        "this model needs a GPU"):
         load_scene()
+
+
+def test_scene_path_mistakes_are_explained(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    with pytest.raises(SceneError, match="'pancake.toml' does not exist; there is a shipped "
+                       "scene 'pancake': run it by name"):
+        load_scene("pancake.toml")
+    with pytest.raises(SceneError, match="'nope.toml' does not exist$"):
+        load_scene("nope.toml")
+    (tmp_path / "scenes").mkdir()
+    with pytest.raises(SceneError, match="'scenes' is a directory"):
+        load_scene("scenes")
+    with pytest.raises(SceneError, match="is a directory"):
+        load_scene(tmp_path / "scenes")
+    (tmp_path / "pancake").mkdir()  # a bare shipped name still means the shipped scene
+    assert load_scene("pancake").path.name == "pancake.toml"
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes('[run]\noutput = "caf\u00e9.h5"\n'.encode("latin-1"))
+    with pytest.raises(SceneError, match=re.escape(f"scene file {str(latin)!r} is not UTF-8")):
+        load_scene(latin)

@@ -26,7 +26,7 @@ came with it), or when the coupling does not converge in ``max_iterations``; it 
 rolled back and retried with a shorter step. After ``run.grow_after``
 accepted steps at a reduced size the step doubles again, once the time is a multiple of
 the doubled step (so the run returns to the nominal time grid). A step that still fails
-after ``run.max_halvings`` halvings (or below ``run.min_dt`` when a scene gives it) ends
+after ``run.max_halvings`` halvings ends
 the run with status "failed". An ``error`` of either component (FMI: the instance
 cannot go on; any status other than "ok" and "discard" counts as one) ends it at once.
 
@@ -135,8 +135,6 @@ class StepClock:
         How often a step may be halved (run.max_halvings).
     grow_after : int
         Accepted steps at a reduced size before the step doubles (run.grow_after).
-    min_dt : float, optional
-        Smallest step (run.min_dt); limits the halvings further when given.
     """
 
     def __init__(
@@ -145,7 +143,6 @@ class StepClock:
         dt: float,
         max_halvings: int,
         grow_after: int,
-        min_dt: float | None = None,
     ) -> None:
         if not (dt > 0 and math.isfinite(dt)):
             raise ValueError(f"run.dt = {dt!r} is out of range: accepted > 0")
@@ -161,9 +158,6 @@ class StepClock:
         self.grow_after = int(grow_after)
         self.unit = self.dt / 2**self.max_halvings
         self.max_level = self.max_halvings
-        if min_dt is not None:
-            while self.max_level > 0 and self.dt / 2**self.max_level < min_dt * (1 - 1e-12):
-                self.max_level -= 1
         ratio = self.t_end / self.unit
         whole = round(ratio)
         self.whole = abs(ratio - whole) <= 1e-12 * ratio
@@ -184,6 +178,11 @@ class StepClock:
     def step_ticks(self) -> int:
         """Size of the next step in ticks (clipped at the end)."""
         return min(2 ** (self.max_halvings - self.level), self.end_ticks - self.ticks)
+
+    @property
+    def next_time(self) -> float:
+        """t_{n+1}: the time at the end of the next step (exactly t_end for the last)."""
+        return self.time(self.ticks + self.step_ticks)
 
     def next_step(self) -> tuple[float, float]:
         """(t, dt) of the next step.
@@ -430,7 +429,6 @@ class _CoupledRun:
             run["dt"],
             run["max_halvings"],
             run.get("grow_after", 4),
-            run.get("min_dt"),
         )
         self.criterion = RelativeTractionResidual(self.coupling["tolerance"])
         self.max_iterations = int(self.coupling["max_iterations"])
@@ -463,8 +461,10 @@ class _CoupledRun:
         step_started = time.perf_counter()
         while not clock.finished:
             t, dt = clock.next_step()
-            target_volume = float(self.schedule.volume(clock.time(clock.ticks + clock.step_ticks)))
-            flux = float(self.schedule.flux(t, dt))
+            # both from the clock's times: the flux carries exactly the volume change
+            # v(t_{n+1}) - v(t_n) over the step that the target volume asks for
+            target_volume = float(self.schedule.volume(clock.next_time))
+            flux = (target_volume - float(self.schedule.volume(t))) / dt
             if self.fluid is None:
                 attempt = self._uniform_step(t, dt, target_volume)
             else:

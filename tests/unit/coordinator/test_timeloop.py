@@ -224,10 +224,9 @@ def test_halving_a_clipped_step_always_shortens_it():
 
 
 def test_step_clock_limits():
-    clock = StepClock(t_end=10.0, dt=1.0, max_halvings=4, grow_after=1, min_dt=0.2)
-    assert clock.max_level == 2  # 0.25 >= 0.2 > 0.125
+    clock = StepClock(t_end=10.0, dt=1.0, max_halvings=2, grow_after=1)
     assert clock.halve() and clock.halve() and not clock.halve()
-    assert clock.next_step() == (0.0, 0.25)
+    assert clock.next_step() == (0.0, 0.25) and clock.next_time == 0.25
     with pytest.raises(ValueError, match="run.max_halvings = 31"):
         StepClock(10.0, 1.0, 31, 4)
     with pytest.raises(ValueError, match="run.dt"):
@@ -449,7 +448,10 @@ def test_target_volume_and_flux_come_from_the_inflow_schedule():
         assert step["target_volume"] == schedule.volume(step["time"])
     fluxes = {(call[1], call[2]): call[3] for call in fluid.calls if call[0] == "do_step"}
     for (t, dt), flux in fluxes.items():
-        assert flux == schedule.flux(t, dt)
+        # the volume change to the step's end on the clock's grid, over dt
+        t_next = min(round((t + dt) / 0.5) * 0.5, 3.0)
+        assert flux == (schedule.volume(t_next) - schedule.volume(t)) / dt
+        assert flux == pytest.approx(schedule.flux(t, dt), rel=1e-12)
     assert recorder.steps[-1]["target_volume"] == pytest.approx(4.0, rel=1e-14)
 
 

@@ -19,7 +19,7 @@ the three small, swappable parts of that iteration, each chosen by name in the s
 
 Every acceleration has the same life cycle, driven by the time loop::
 
-    accel.begin_step()
+    accel.begin_step(dt)
     x_in = predictor.predict(dt)
     while True:
         x_out = fluid(structure(x_in))
@@ -66,8 +66,11 @@ class Acceleration:
 
     name = ""
 
-    def begin_step(self) -> None:
-        """Start the iteration of a new time step (or of a retried one)."""
+    def begin_step(self, dt: float | None = None) -> None:
+        """Start the iteration of a new time step (or of a retried one) of size ``dt``.
+
+        ``dt`` None: the step size is unknown (a scheme then assumes it unchanged).
+        """
 
     def update(self, x_in: np.ndarray, x_out: np.ndarray) -> np.ndarray:
         """The next input guess; subclasses implement it."""
@@ -135,7 +138,7 @@ class AitkenRelaxation(Acceleration):
         self.omega = self.relaxation
         self._previous_residual: np.ndarray | None = None
 
-    def begin_step(self) -> None:
+    def begin_step(self, dt: float | None = None) -> None:
         self.omega = self.relaxation
         self._previous_residual = None
 
@@ -178,8 +181,17 @@ class InterfaceQuasiNewtonILS(Acceleration):
     singular. A zero difference column (a repeated residual) is never stored, and a zero
     residual is returned unchanged (there is nothing to correct).
 
+    Reused columns are kept only while dt stays the same: the map H of a step depends on
+    dt (the structure's inertia and the fluid's velocities scale with it), so columns of
+    steps of another dt describe a different map and mislead the least squares (the
+    paper's case run to t = 2.36: the clipped last step, dt = 0.16 after steps of 0.44,
+    needed 8 iterations with them and 6 without; the steps before it needed 4).
+    ``begin_step(dt)`` with a dt other than that of the stored columns clears them; the
+    columns of the step's own iterations are always kept.
+
     Without any column (the first iteration of a run, or of every step when
-    ``reuse = 0``, or after a rejected step) the update is constant relaxation.
+    ``reuse = 0``, or after a rejected step or a change of dt) the update is constant
+    relaxation.
 
     Parameters
     ----------
@@ -203,10 +215,15 @@ class InterfaceQuasiNewtonILS(Acceleration):
         self._step_residuals: list[np.ndarray] = []
         self._step_outputs: list[np.ndarray] = []
         self.columns_used = 0
+        self._history_dt: float | None = None  # the dt of the steps in _history
+        self._step_dt: float | None = None
 
-    def begin_step(self) -> None:
+    def begin_step(self, dt: float | None = None) -> None:
         self._step_residuals = []
         self._step_outputs = []
+        self._step_dt = self._history_dt if dt is None else float(dt)
+        if self._step_dt != self._history_dt:
+            self._history = []  # columns of another dt: another map
 
     def end_step(
         self,
@@ -227,6 +244,7 @@ class InterfaceQuasiNewtonILS(Acceleration):
             columns = self._step_columns()
             if columns[0].shape[1] > 0:
                 self._history = [columns, *self._history][: self.reuse]
+            self._history_dt = self._step_dt
         self._step_residuals = []
         self._step_outputs = []
 

@@ -521,7 +521,7 @@ class _CoupledRun:
         structure, fluid = self.structure, self.fluid
         token = structure.get_state()
         fluid_token = fluid.get_state() if self.fluid_rolls_back else None
-        self.acceleration.begin_step()
+        self.acceleration.begin_step(dt)
         traction_in = self.predictor.predict(dt)
         shape = self.zero_traction.shape
         newton_iterations = 0

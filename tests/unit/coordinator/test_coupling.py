@@ -22,10 +22,10 @@ from coordinator.coupling import (
 COUPLING = {"acceleration": "iqn-ils", "relaxation": 0.5, "reuse": 8, "filter": 1e-10}
 
 
-def iterate(accel, operator, offset, x0, tolerance=1e-12, max_iterations=200):
+def iterate(accel, operator, offset, x0, tolerance=1e-12, max_iterations=200, dt=None):
     """Run one coupling 'step'; return (x, number of evaluations of H, errors)."""
     solution = np.linalg.solve(np.eye(len(offset)) - operator, offset)
-    accel.begin_step()
+    accel.begin_step(dt)
     x_in = x0.copy()
     errors = []
     for evaluation in range(1, max_iterations + 1):
@@ -261,3 +261,37 @@ def test_factories_choose_by_name_and_name_bad_keys():
     )
     with pytest.raises(ValueError, match="coupling.predictor = 'cubic'"):
         make_predictor({**COUPLING, "predictor": "cubic"}, np.zeros(2))
+
+
+def test_iqn_ils_forgets_reused_columns_when_dt_changes():
+    """A map that depends on dt, H_dt(x) = dt A x + b: columns of another dt mislead."""
+    dim = 6
+    rng = np.random.default_rng(7)
+    basis = np.linalg.qr(rng.normal(size=(dim, dim)))[0]
+    base = basis @ np.diag(np.linspace(-1.6, 1.2, dim)) @ basis.T
+    offset = np.linspace(1.0, 2.0, dim)
+
+    def step(accel, dt, x0):
+        return iterate(accel, dt * base, offset, x0, tolerance=1e-10, dt=dt)[1]
+
+    accel = InterfaceQuasiNewtonILS(0.5, reuse=4, filter=1e-10)
+    for _ in range(3):
+        step(accel, 1.0, np.zeros(dim))
+    assert step(accel, 1.0, np.zeros(dim)) == 2  # same dt: the reused columns are exact
+    # a new dt: no reused column in the first update (constant relaxation), and the
+    # step converges exactly as on a fresh scheme
+    accel.begin_step(0.4)
+    assert np.array_equal(accel.update(np.zeros(dim), offset), 0.5 * offset)
+    assert accel.columns_used == 0
+    accel.end_step(False)
+    fresh = step(InterfaceQuasiNewtonILS(0.5, reuse=4, filter=1e-10), 0.4, np.zeros(dim))
+    accel = InterfaceQuasiNewtonILS(0.5, reuse=4, filter=1e-10)
+    for _ in range(3):
+        step(accel, 1.0, np.zeros(dim))
+    assert step(accel, 0.4, np.zeros(dim)) == fresh  # measured: 8 (14 with stale columns)
+    # within the step its own columns are used; the next step of the same dt reuses them
+    assert step(accel, 0.4, np.zeros(dim)) == 2
+    # dt None (size unknown): the stored columns are kept
+    accel.begin_step(None)
+    accel.update(np.zeros(dim), offset)
+    assert accel.columns_used > 0

@@ -40,6 +40,8 @@ from typing import Any
 import numpy as np
 from scipy.linalg import solve_triangular
 
+from .scene import SCHEMA
+
 __all__ = [
     "ACCELERATIONS",
     "PREDICTORS",
@@ -50,6 +52,7 @@ __all__ = [
     "InterfaceQuasiNewtonILS",
     "LinearPredictor",
     "RelativeTractionResidual",
+    "checked_scene_key",
     "make_acceleration",
     "make_predictor",
     "qr_filtered",
@@ -292,6 +295,32 @@ class InterfaceQuasiNewtonILS(Acceleration):
         return x_out + w[:, kept] @ coefficients
 
 
+def checked_scene_key(section: str, key: str, values: Mapping[str, Any]) -> Any:
+    """``values[key]`` (else the scene schema's default), checked against the schema.
+
+    For the classes and factories here (and the time loop), which can be used with a
+    plain dict that no scene validation has seen: the range and its description come
+    from ``coordinator.scene.SCHEMA``, so they are written down once.
+
+    Raises
+    ------
+    ValueError
+        ``"<section>.<key> = <value> is out of range: accepted <range>"``.
+    """
+    spec = SCHEMA[section][key]
+    value = values.get(key, spec.default)
+    ok = True
+    if spec.kind is int:
+        ok = not isinstance(value, bool) and int(value) == value
+    elif spec.kind is float:
+        ok = not isinstance(value, bool) and isinstance(value, int | float)
+    if ok and spec.check is not None:
+        ok = bool(spec.check(value))
+    if not ok:
+        raise ValueError(f"{section}.{key} = {value!r} is out of range: accepted {spec.accepted}")
+    return spec.kind(value) if spec.kind in (int, float) else value
+
+
 def qr_filtered(columns: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Thin QR of ``columns`` dropping nearly dependent ones, left to right.
 
@@ -352,9 +381,7 @@ class RelativeTractionResidual:
     ABSOLUTE_FLOOR = 1e-12
 
     def __init__(self, tolerance: float) -> None:
-        if not 0.0 < tolerance < 1.0:
-            raise ValueError(f"coupling.tolerance = {tolerance!r} is out of range: accepted (0, 1)")
-        self.tolerance = float(tolerance)
+        self.tolerance = checked_scene_key("coupling", "tolerance", {"tolerance": tolerance})
 
     def relative_residual(
         self, x_in: np.ndarray, x_out: np.ndarray, pressure: float = 0.0
@@ -425,7 +452,7 @@ ACCELERATIONS: dict[str, Callable[[Mapping[str, Any]], Acceleration]] = {
 PREDICTORS: dict[str, type] = {"constant": ConstantPredictor, "linear": LinearPredictor}
 """Predictors by the name used in ``coupling.predictor``."""
 
-DEFAULT_PREDICTOR = "linear"
+DEFAULT_PREDICTOR = SCHEMA["coupling"]["predictor"].default
 
 
 def make_acceleration(coupling: Mapping[str, Any]) -> Acceleration:
@@ -435,7 +462,7 @@ def make_acceleration(coupling: Mapping[str, Any]) -> Acceleration:
     ----------
     coupling : mapping
         The scene's ``[coupling]`` section: acceleration, relaxation and, for IQN-ILS,
-        reuse and filter.
+        reuse and filter (a missing key takes the scene schema's default).
 
     Raises
     ------
@@ -448,19 +475,8 @@ def make_acceleration(coupling: Mapping[str, Any]) -> Acceleration:
             f"coupling.acceleration = {name!r} is unknown: accepted one of "
             + ", ".join(repr(n) for n in ACCELERATIONS)
         )
-    relaxation = coupling["relaxation"]
-    if not 0.0 < relaxation <= 1.0:
-        raise ValueError(f"coupling.relaxation = {relaxation!r} is out of range: accepted (0, 1]")
-    if name == "iqn-ils":
-        if int(coupling["reuse"]) != coupling["reuse"] or coupling["reuse"] < 0:
-            raise ValueError(
-                f"coupling.reuse = {coupling['reuse']!r} is out of range: accepted an int >= 0"
-            )
-        if not 0.0 <= coupling["filter"] < 1.0:
-            raise ValueError(
-                f"coupling.filter = {coupling['filter']!r} is out of range: accepted [0, 1)"
-            )
-    return ACCELERATIONS[name](coupling)
+    keys = ("relaxation", "reuse", "filter") if name == "iqn-ils" else ("relaxation",)
+    return ACCELERATIONS[name]({key: checked_scene_key("coupling", key, coupling) for key in keys})
 
 
 def make_predictor(

@@ -54,7 +54,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .coupling import RelativeTractionResidual, make_acceleration, make_predictor
+from .coupling import (
+    RelativeTractionResidual,
+    checked_scene_key,
+    make_acceleration,
+    make_predictor,
+)
 from .inflow import InflowSchedule
 
 __all__ = ["RunSummary", "StepClock", "run_coupled"]
@@ -144,18 +149,12 @@ class StepClock:
         max_halvings: int,
         grow_after: int,
     ) -> None:
-        if not (dt > 0 and math.isfinite(dt)):
-            raise ValueError(f"run.dt = {dt!r} is out of range: accepted > 0")
-        if not (t_end > 0 and math.isfinite(t_end)):
-            raise ValueError(f"run.t_end = {t_end!r} is out of range: accepted > 0")
-        if not 0 <= max_halvings <= 30:
-            raise ValueError(f"run.max_halvings = {max_halvings!r} is out of range: accepted 0..30")
-        if grow_after < 1:
-            raise ValueError(f"run.grow_after = {grow_after!r} is out of range: accepted >= 1")
-        self.t_end = float(t_end)
-        self.dt = float(dt)
-        self.max_halvings = int(max_halvings)
-        self.grow_after = int(grow_after)
+        # usable without a validated scene: the ranges are the scene schema's
+        run = {"t_end": t_end, "dt": dt, "max_halvings": max_halvings, "grow_after": grow_after}
+        self.t_end = checked_scene_key("run", "t_end", run)
+        self.dt = checked_scene_key("run", "dt", run)
+        self.max_halvings = checked_scene_key("run", "max_halvings", run)
+        self.grow_after = checked_scene_key("run", "grow_after", run)
         self.unit = self.dt / 2**self.max_halvings
         self.max_level = self.max_halvings
         ratio = self.t_end / self.unit
@@ -427,15 +426,11 @@ class _CoupledRun:
         self.clock = StepClock(
             run["t_end"],
             run["dt"],
-            run["max_halvings"],
-            run.get("grow_after", 4),
+            checked_scene_key("run", "max_halvings", run),
+            checked_scene_key("run", "grow_after", run),  # schema defaults when missing
         )
         self.criterion = RelativeTractionResidual(self.coupling["tolerance"])
-        self.max_iterations = int(self.coupling["max_iterations"])
-        if self.max_iterations < 1:
-            raise ValueError(
-                f"coupling.max_iterations = {self.max_iterations} is out of range: accepted >= 1"
-            )
+        self.max_iterations = checked_scene_key("coupling", "max_iterations", self.coupling)
         if self.fluid is not None:
             self.acceleration = make_acceleration(self.coupling)
         self.checkpoint_every = int(self.scene["output"]["checkpoint_every"])

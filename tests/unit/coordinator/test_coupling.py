@@ -295,3 +295,20 @@ def test_iqn_ils_forgets_reused_columns_when_dt_changes():
     accel.begin_step(None)
     accel.update(np.zeros(dim), offset)
     assert accel.columns_used > 0
+
+
+def test_missing_keys_take_the_scene_schemas_defaults_and_ranges():
+    from coordinator.coupling import DEFAULT_PREDICTOR, checked_scene_key
+    from coordinator.scene import SCHEMA
+
+    accel = make_acceleration({"acceleration": "iqn-ils"})
+    coupling = SCHEMA["coupling"]
+    assert (accel.relaxation, accel.reuse, accel.filter) == (
+        coupling["relaxation"].default, coupling["reuse"].default, coupling["filter"].default
+    )  # fmt: skip
+    assert DEFAULT_PREDICTOR == coupling["predictor"].default
+    assert checked_scene_key("run", "grow_after", {}) == SCHEMA["run"]["grow_after"].default
+    with pytest.raises(ValueError, match=r"coupling.reuse = 2.5 is out of range: accepted >= 0"):
+        make_acceleration({**COUPLING, "reuse": 2.5})
+    with pytest.raises(ValueError, match=r"coupling.tolerance = True"):
+        RelativeTractionResidual(True)

@@ -488,7 +488,8 @@ class _CoupledRun:
         first, last = self.rejections[-attempts], self.rejections[-1]
         message = (
             f"step at t = {last['time']!r} failed with the smallest step dt = "
-            f"{last['dt']!r} (after {attempts} attempts): {last['reason']}"
+            f"{last['dt']!r} (after {attempts} attempt{'s' if attempts != 1 else ''}): "
+            f"{last['reason']}"
         )
         if first["reason"] != last["reason"]:
             message += f"; first rejection (dt = {first['dt']!r}): {first['reason']}"

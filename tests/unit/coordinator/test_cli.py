@@ -395,14 +395,7 @@ def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypat
     code, _, err = run_cli(capsys, "run", "--in-process", "--quiet", "--out", str(in_process),
                            *TINY_RUN)
     assert code == 0, err
-    remote, local = read_results(three), read_results(in_process)
-    assert remote.n_steps == local.n_steps > 0
-    for name, values in local.steps.items():
-        if name != "wall_time":
-            np.testing.assert_array_equal(remote.steps[name], values, err_msg=name)
-    assert remote.checkpoints.keys() == local.checkpoints.keys()
-    for step, checkpoint in local.checkpoints.items():
-        assert remote.checkpoints[step]["states"] == checkpoint["states"]
+    _assert_same_results(three, in_process)
 
 
 def test_run_a_scene_file_writes_its_run_output_in_the_current_directory(

@@ -74,6 +74,7 @@ def panel_moments(
     normals: np.ndarray,
     lengths: np.ndarray,
     target_index: np.ndarray | None = None,
+    target_panel: np.ndarray | None = None,
 ) -> PanelMoments:
     """Local coordinates of every target relative to every panel.
 
@@ -87,12 +88,17 @@ def panel_moments(
         (panel j joins nodes j and j+1 mod p). The target's coordinates on its two
         adjacent panels are then set exactly (a = 0 or h, b = 0) so round-off cannot
         move a node off its own panel line.
+    target_panel : (m,) int, optional
+        Panel whose interior each target lies on (a collocation point between nodes):
+        its normal coordinate there is set to exactly 0 (the principal value, theta = 0).
     """
     dx = targets[:, None, 0] - starts[None, :, 0]
     dy = targets[:, None, 1] - starts[None, :, 1]
     a = dx * tangents[None, :, 0] + dy * tangents[None, :, 1]
     b = dx * normals[None, :, 0] + dy * normals[None, :, 1]
     h = np.broadcast_to(lengths[None, :], a.shape)
+    if target_panel is not None:
+        b[np.arange(len(target_panel)), target_panel] = 0.0
     if target_index is not None:
         rows = np.arange(len(target_index))
         own_start = target_index % len(lengths)

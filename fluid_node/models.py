@@ -57,7 +57,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .operators import laplace_operators, stokes_operators
+from .operators import laplace_operators, stokes_operators, stokes_panel_point_operators
 from .panels import Panels
 
 __all__ = [
@@ -272,7 +272,8 @@ class FluidModel:
         U = _nodal_array(U, "U", X.shape)
         panels, V, diagnostics = inlet_contour(X, U, _flux(inflow), self.inlet_panels)
         self._check_compatibility(diagnostics["flux_mismatch"], "wall flux vs inflow")
-        traction, core = self._closed_contour(panels, V)
+        hinges = ((0, panels.n - 1), (len(X) - 1, len(X) - 1))  # (node, inlet-side panel)
+        traction, core = self._closed_contour(panels, V, hinges)
         self.last_diagnostics = {**core, **diagnostics}
         return traction[: len(X)]
 
@@ -300,7 +301,7 @@ class FluidModel:
                 "is incompressible: the wall must move with the inflow)"
             )
 
-    def _closed_contour(self, panels: Panels, V: np.ndarray) -> tuple[np.ndarray, dict]:
+    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=()) -> tuple[np.ndarray, dict]:
         raise NotImplementedError
 
 
@@ -343,7 +344,7 @@ class PotentialFlow(FluidModel):
 
     name = "potential"
 
-    def _closed_contour(self, panels: Panels, V: np.ndarray) -> tuple[np.ndarray, dict]:
+    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=()) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
         single0, single1, double = laplace_operators(panels)
@@ -371,7 +372,18 @@ class PotentialFlow(FluidModel):
         dphi_dn = np.einsum("ij,ij->i", V, normals)
         speed_sq = dphi_ds**2 + dphi_dn**2
         weights = np.einsum("ij,ij->i", normals, panels.normal_weights)
-        gauge = float(np.dot(speed_sq, weights) / weights.sum())
+        split = np.asarray(hinges, dtype=int).reshape(-1, 2)
+        if len(split):
+            node, extra = split[:, 0], split[:, 1]
+            wall = np.where(extra == node, (node - 1) % n, node)
+            side_sq, side_normal, side_weight = _one_sided(panels, phi, V, node, wall)
+            extra_sq, _, extra_weight = _one_sided(panels, phi, V, node, extra)
+            speed_sq[node], normals[node], weights[node] = side_sq, side_normal, side_weight
+            # the gauge integrates both sides of the corners (the traction jumps there)
+            total = np.dot(speed_sq, weights) + np.dot(extra_sq, extra_weight)
+            gauge = float(total / (weights.sum() + extra_weight.sum()))
+        else:
+            gauge = float(np.dot(speed_sq, weights) / weights.sum())
         traction = -0.5 * self.density * (speed_sq - gauge)[:, None] * normals
         if not np.isfinite(traction).all():
             raise StepRejected("potential: non-finite traction (overflow in |grad phi|^2)")
@@ -382,6 +394,35 @@ class PotentialFlow(FluidModel):
             "solve_time": solved - assembled,
         }
         return traction, diagnostics
+
+
+def _one_sided(panels: Panels, phi: np.ndarray, V: np.ndarray, node: np.ndarray, panel):
+    """|grad phi|^2, the outward normal and the gauge weight at the corner ``node`` on the
+    side of its ``panel`` alone (PotentialFlow at the hinges).
+
+    The derivative at the node of the parabola through the node and the next two nodes
+    on that side (chord length), second order: for the positions it gives the side's
+    tangent (and normal), for phi the tangential derivative. The weight is
+    n . n_panel h_panel / 2, the node's share of the integral of the P1 traction's
+    normal part on that panel.
+    """
+    n = panels.n
+    step = np.where(panel == node, 1, -1)
+    first, second = (node + step) % n, (node + 2 * step) % n
+    h1 = panels.lengths[np.where(step > 0, node, first)]
+    h2 = panels.lengths[np.where(step > 0, first, second)]
+    c0 = -(2.0 * h1 + h2) / (h1 * (h1 + h2))
+    c1 = (h1 + h2) / (h1 * h2)
+    c2 = -h1 / (h2 * (h1 + h2))
+    P = panels.nodes
+    dx = c0[:, None] * P[node] + c1[:, None] * P[first] + c2[:, None] * P[second]
+    size = np.hypot(dx[:, 0], dx[:, 1])
+    tangent = step[:, None] * dx / size[:, None]  # along the contour's orientation
+    normal = np.column_stack((tangent[:, 1], -tangent[:, 0]))
+    dphi_ds = (c0 * phi[node] + c1 * phi[first] + c2 * phi[second]) / size
+    speed_sq = dphi_ds**2 + np.einsum("ij,ij->i", V[node], normal) ** 2
+    weight = 0.5 * panels.lengths[panel] * np.einsum("ij,ij->i", normal, panels.normals[panel])
+    return speed_sq, normal, weight
 
 
 class StokesFlow(FluidModel):
@@ -412,34 +453,84 @@ class StokesFlow(FluidModel):
 
     name = "stokes"
 
-    def _closed_contour(self, panels: Panels, V: np.ndarray) -> tuple[np.ndarray, dict]:
+    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=()) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
-        single, double = stokes_operators(panels, self.viscosity)
+        split = np.asarray(hinges, dtype=int).reshape(-1, 2)
+        k = len(split)
+        single, double = stokes_operators(panels, self.viscosity, split)
+        # Equation rows: x components, then y components (see operators).
+        row_normals = panels.node_normals
+        if k:
+            point_panel, point_fraction, kept = _hinge_points(panels, split)
+            point_single, point_double = stokes_panel_point_operators(
+                panels, self.viscosity, point_panel, point_fraction, split
+            )
+            p = len(point_panel)
+            m = len(kept)
+            # rows: x at the kept nodes, x at the points, y at the kept nodes, y at the points
+            single = np.concatenate(
+                (single[kept], point_single[:p], single[n + kept], point_single[p:])
+            )
+            double = np.concatenate(
+                (double[kept], point_double[:p], double[n + kept], point_double[p:])
+            )
+            row_normals = np.concatenate((row_normals[kept], panels.normals[point_panel]))
+            assert m + p == n + k
         assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
-        # Unknowns in component-major order: f_x at all nodes, then f_y (see operators).
-        system = np.zeros((2 * n + 3, 2 * n + 3))
-        system[: 2 * n, : 2 * n] = single
-        system[: 2 * n, 2 * n] = scale * panels.node_normals.T.reshape(-1)
-        system[:n, 2 * n + 1] = scale
-        system[n : 2 * n, 2 * n + 2] = scale
-        weights = panels.node_weights / length
-        system[2 * n, : 2 * n] = panels.normal_weights.T.reshape(-1) / length
-        system[2 * n + 1, :n] = weights
-        system[2 * n + 2, n : 2 * n] = weights
-        rhs = np.zeros(2 * n + 3)
-        rhs[: 2 * n] = double @ V.T.reshape(-1)
+        unknowns = 2 * (n + k)
+        half = n + k
+        # Unknowns: f_x at all nodes, f_y, then the split values g_x, g_y (see operators).
+        system = np.zeros((unknowns + 3, unknowns + 3))
+        system[:unknowns, :unknowns] = single
+        system[:unknowns, unknowns] = scale * row_normals.T.reshape(-1)
+        system[:half, unknowns + 1] = scale
+        system[half:unknowns, unknowns + 2] = scale
+        node_weights = panels.node_weights.copy()
+        normal_weights = panels.normal_weights.copy()
+        extra_weights = 0.5 * panels.lengths[split[:, 1]]
+        extra_normal = extra_weights[:, None] * panels.normals[split[:, 1]]
+        node_weights[split[:, 0]] -= extra_weights
+        normal_weights[split[:, 0]] -= extra_normal
+        system[unknowns, :unknowns] = (
+            np.concatenate((normal_weights.T, extra_normal.T), axis=1).reshape(-1) / length
+        )
+        system[unknowns + 1, :n] = node_weights / length
+        system[unknowns + 1, 2 * n : 2 * n + k] = extra_weights / length
+        system[unknowns + 2, n : 2 * n] = node_weights / length
+        system[unknowns + 2, 2 * n + k : 2 * n + 2 * k] = extra_weights / length
+        rhs = np.zeros(unknowns + 3)
+        rhs[:unknowns] = double @ V.T.reshape(-1)
         solution = _solve_checked(system, rhs, self.name)
         solved = time.perf_counter()
         traction = -solution[: 2 * n].reshape(2, n).T
         speed = float(np.max(np.abs(V)))
-        multipliers = scale * np.abs(solution[2 * n :])
+        multipliers = scale * np.abs(solution[unknowns:])
         diagnostics = {
             "normal_multiplier": _relative(multipliers[0], speed),
             "translation_multiplier": _relative(float(np.max(multipliers[1:])), speed),
             "assembly_time": assembled - started,
             "solve_time": solved - assembled,
         }
+        self.last_split_traction = -solution[2 * n : unknowns].reshape(2, k).T
         return traction, diagnostics
+
+
+# Collocation points of the double nodes, at this fraction of the panel length from the corner.
+HINGE_FRACTION = 0.5
+
+
+def _hinge_points(panels: Panels, split: np.ndarray):
+    """Collocation of the double nodes (StokesFlow): the corner node's own equation is
+    replaced by one at a smooth point inside each of its two panels, HINGE_FRACTION of
+    the panel length from the corner. Returns the points' panels, their fractions along
+    the panels and the nodes whose equations are kept."""
+    n = panels.n
+    node, extra = split[:, 0], split[:, 1]
+    other = np.where(extra == node, (node - 1) % n, node)
+    panel = np.concatenate((other, extra))
+    fraction = np.where(panel == np.tile(node, 2), HINGE_FRACTION, 1.0 - HINGE_FRACTION)
+    kept = np.setdiff1d(np.arange(n), node)
+    return panel, fraction, kept

@@ -294,3 +294,74 @@ def test_reversed_wall_flux_does_not_reverse_the_inlet(model_name):
     assert diagnostics["wall_flux"] / FLUX == pytest.approx(-123.0)
     assert diagnostics["inlet_amplitude"] > 0
     assert diagnostics["wall_correction"] > 0
+
+
+def _hinge_errors(model_name: str, elements_per_unit: float):
+    """Errors of the wall-side traction at the two hinges (relative to max |T_exact|).
+
+    The exact wall-side value uses the arc's own outward normal x / r at the hinge and
+    the same pressure shift p0 as the gauged exact traction of ``_pancake_case``.
+    """
+    wall, traction, exact, _ = _pancake_case(model_name, elements_per_unit)
+    closed_panels = inlet_contour(wall, 0 * wall, FLUX)[0]
+    normals = closed_panels.node_normals
+    k = len(wall) // 2  # a smooth wall node, to read off the gauge shift p0
+    if model_name == "stokes":
+
+        def raw(p, n):
+            x, y = p
+            stress = 2 * MU * A * np.array([[x, -y], [-y, x]])
+            return -stress @ n
+    else:
+        c = R**2 / 4 - X_INLET**2
+
+        def raw(p, n):
+            x, y = p
+            return -0.5 * float(np.sum((A * np.array([c - y**2 + x**2, -2 * x * y])) ** 2)) * n
+
+    p0 = float(np.dot(raw(wall[k], normals[k]) - exact[k], normals[k]))
+    errors = []
+    for i in (0, -1):
+        n_wall = wall[i] / R
+        errors.append(np.linalg.norm(traction[i] - (raw(wall[i], n_wall) - p0 * n_wall)))
+    return np.array(errors) / np.abs(exact).max()
+
+
+@pytest.mark.parametrize("model_name", ["stokes", "potential"])
+def test_hinge_traction_is_the_wall_side_value_and_converges(model_name):
+    """The traction jumps at the hinges (wall normal vs inlet normal): Stokes carries
+    double nodes there (a wall-side and an inlet-side value, collocated inside the two
+    panels), the potential model takes the wall-side normal and a one-sided derivative.
+
+    Measured (relative to max |T|, at 4/8/16/32/64 elements per unit): Stokes
+    0.35, 0.040, 0.015, 0.0081, 0.0041 (first order; the single nodal value before
+    was 0.44, 0.20, 0.25, 0.24, 0.25 off the wall-side value); potential 0.067, 2.9e-3,
+    5.1e-4, 1.2e-4, 4e-5 (before 0.084, 0.060, 0.051, 0.063, 0.064).
+    """
+    errors = np.array([_hinge_errors(model_name, e) for e in (8, 16, 32, 64)])
+    assert np.allclose(errors[:, 0], errors[:, 1], rtol=1e-6), errors  # the mirror image
+    observed = rates(errors[:, 0])
+    if model_name == "stokes":
+        assert np.all(observed >= 0.8) and errors[-1, 0] < 6e-3, (errors, observed)
+    else:
+        assert np.all(observed >= 1.5) and errors[-1, 0] < 1e-4, (errors, observed)
+
+
+def test_stokes_inlet_side_hinge_traction_converges():
+    """The inlet-side values of the double nodes approach -sigma n_inlet (n_inlet = -e_x)."""
+    errors = []
+    for elements_per_unit in (8, 16, 32, 64):
+        wall, traction, exact, _ = _pancake_case("stokes", elements_per_unit)
+        model = load_model("stokes", {"viscosity": MU})
+        model.solve(wall, _poiseuille(wall), {"flux": FLUX})
+        inlet_side = model.last_split_traction
+        normals = inlet_contour(wall, 0 * wall, FLUX)[0].node_normals
+        k = len(wall) // 2
+        x, y = wall[k]
+        p0 = np.dot(-2 * MU * A * np.array([[x, -y], [-y, x]]) @ normals[k] - exact[k], normals[k])
+        n_in = np.array([-1.0, 0.0])
+        expected = [
+            -2 * MU * A * np.array([[x, -y], [-y, x]]) @ n_in - p0 * n_in for x, y in wall[[0, -1]]
+        ]
+        errors.append(np.linalg.norm(inlet_side - expected, axis=1).max() / np.abs(exact).max())
+    assert np.all(rates(errors) >= 0.9) and errors[-1] < 1e-2, errors

@@ -327,6 +327,12 @@ def run_coupled(
     return summary
 
 
+def _outcome(status: str) -> str:
+    """The loop's outcome for a component status other than ok (FMI 3.0 semantics):
+    ``discard`` rejects the step, to be retried shorter; anything else ends the run."""
+    return "reject" if status == "discard" else "fatal"
+
+
 class _CoupledRun:
     """State of one run_coupled call (components, schemes, clock, counters)."""
 
@@ -501,10 +507,7 @@ class _CoupledRun:
         )
         status = out["status"]
         if status != "ok":
-            return _Attempt(
-                "reject" if status == "discard" else "fatal",
-                f"structure {status}: {out.get('message', '')}",
-            )
+            return _Attempt(_outcome(status), f"structure {status}: {out.get('message', '')}")
         return _Attempt(
             "ok",
             structure_out=out,
@@ -533,23 +536,11 @@ class _CoupledRun:
                 {"traction": traction_in.reshape(shape).copy(), "target_volume": target_volume},
             )
             if out["status"] != "ok":
-                return self._rollback(
-                    token,
-                    fluid_token,
-                    "reject" if out["status"] == "discard" else "fatal",
-                    f"structure {out['status']} in coupling iteration {iteration}: "
-                    f"{out.get('message', '')}",
-                )
+                return self._failed("structure", out, iteration, token, fluid_token)
             newton_iterations += int(out["newton_iterations"])
             fluid_out = fluid.do_step(t, dt, {"X": out["X"], "U": out["U"], "flux": flux})
             if fluid_out["status"] != "ok":
-                return self._rollback(
-                    token,
-                    fluid_token,
-                    "reject" if fluid_out["status"] == "discard" else "fatal",
-                    f"fluid {fluid_out['status']} in coupling iteration {iteration}: "
-                    f"{fluid_out.get('message', '')}",
-                )
+                return self._failed("fluid", fluid_out, iteration, token, fluid_token)
             traction_out, problem = _checked_traction(fluid_out.get("traction"), shape)
             if problem:
                 return self._rollback(
@@ -577,6 +568,18 @@ class _CoupledRun:
             "reject",
             f"coupling not converged in {self.max_iterations} iterations "
             f"(relative traction residual {residual:.3e}, tolerance {self.criterion.tolerance:g})",
+        )
+
+    def _failed(
+        self, name: str, out: dict, iteration: int, token: Any, fluid_token: Any
+    ) -> _Attempt:
+        """Roll back after component ``name`` answered a status other than ok."""
+        status = out["status"]
+        return self._rollback(
+            token,
+            fluid_token,
+            _outcome(status),
+            f"{name} {status} in coupling iteration {iteration}: {out.get('message', '')}",
         )
 
     def _rollback(self, token, fluid_token, outcome: str, reason: str) -> _Attempt:

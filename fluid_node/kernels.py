@@ -46,6 +46,9 @@ __all__ = [
     "panel_moments",
     "laplace_integrals",
     "stokes_integrals",
+    "stokes_moments",
+    "stokes_single_integrals",
+    "DOUBLE_FACTORS",
 ]
 
 
@@ -87,10 +90,13 @@ def panel_moments(
         Node index of each target when the targets are the polygon's own nodes
         (panel j joins nodes j and j+1 mod p). The target's coordinates on its two
         adjacent panels are then set exactly (a = 0 or h, b = 0) so round-off cannot
-        move a node off its own panel line.
+        move a node off its own panel line. A negative entry marks a target that is
+        not a node (e.g. a collocation point given in ``target_panel``).
     target_panel : (m,) int, optional
         Panel whose interior each target lies on (a collocation point between nodes):
         its normal coordinate there is set to exactly 0 (the principal value, theta = 0).
+        A negative entry marks a target that lies on no panel's interior. Node rows and
+        panel-point rows can thus be evaluated together in one call.
     """
     dx = targets[:, None, 0] - starts[None, :, 0]
     dy = targets[:, None, 1] - starts[None, :, 1]
@@ -98,11 +104,16 @@ def panel_moments(
     b = dx * normals[None, :, 0] + dy * normals[None, :, 1]
     h = np.broadcast_to(lengths[None, :], a.shape)
     if target_panel is not None:
-        b[np.arange(len(target_panel)), target_panel] = 0.0
+        target_panel = np.asarray(target_panel)
+        on_panel = np.flatnonzero(target_panel >= 0)
+        b[on_panel, target_panel[on_panel]] = 0.0
     if target_index is not None:
-        rows = np.arange(len(target_index))
-        own_start = target_index % len(lengths)
-        own_end = (target_index - 1) % len(lengths)
+        target_index = np.asarray(target_index)
+        rows = np.flatnonzero(target_index >= 0)
+        own = target_index[rows]
+        free = np.flatnonzero(target_index < 0)  # rows that are not nodes
+        own_start = own % len(lengths)
+        own_end = (own - 1) % len(lengths)
         a[rows, own_start] = 0.0
         a[rows, own_end] = lengths[own_end]
         b[rows, own_start] = 0.0
@@ -120,6 +131,10 @@ def panel_moments(
         safe0, safe1 = r0_sq.copy(), r1_sq.copy()
         safe0[rows, own_start] = 1.0
         safe1[rows, own_end] = 1.0
+        if len(free):
+            zero0, zero1 = r0_sq[free] == 0.0, r1_sq[free] == 0.0
+            safe0[free] = np.where(zero0, 1.0, r0_sq[free])
+            safe1[free] = np.where(zero1, 1.0, r1_sq[free])
     log_r0_sq = np.log(safe0)
     log_r1_sq = np.log(safe1)
     inv_r0_sq = np.divide(1.0, safe0, out=safe0)
@@ -133,6 +148,10 @@ def panel_moments(
         inv_r1_sq[rows, own_end] = 0.0
         # On the own panels b = +0.0 and b^2 + u0 u1 = +0.0 exactly: arctan2 gives 0.
         theta = np.arctan2(b * h, b_sq + u0 * u1)
+        if len(free):
+            inv_r0_sq[free] = np.where(zero0, 0.0, inv_r0_sq[free])
+            inv_r1_sq[free] = np.where(zero1, 0.0, inv_r1_sq[free])
+            theta[free] = np.where(b[free] == 0.0, 0.0, theta[free])
     return PanelMoments(
         a, b, h, u0, u1, r0_sq, r1_sq, log_r0_sq, log_r1_sq, theta, inv_r0_sq, inv_r1_sq
     )
@@ -185,8 +204,15 @@ class StokesPanelIntegrals:
     double_nn: tuple[np.ndarray, np.ndarray]
 
 
-def stokes_integrals(m: PanelMoments) -> StokesPanelIntegrals:
-    """Stokeslet and stresslet integrals of P1 densities on each panel (closed form).
+def stokes_moments(m: PanelMoments):
+    """Moments of the Stokes kernels against {1, u} (before :func:`_to_shape_functions`).
+
+    Returns
+    -------
+    single : dict kind -> (zeroth, first) for log, tt, tn, nn, with the signs of
+        :class:`StokesPanelIntegrals` still to be applied (-1, 1, -1, 1).
+    double : dict kind -> (zeroth, first) for tt, tn, nn, factors (1/pi, -1/pi, 1/pi)
+        still to be applied (``DOUBLE_FACTORS``).
 
     r r = u^2 t t - u b (t n + n t) + b^2 n n with r = x - y (module docstring).
     """
@@ -204,14 +230,47 @@ def stokes_integrals(m: PanelMoments) -> StokesPanelIntegrals:
     b2_b1 = -0.5 * b * b * dinv
     b_b2 = theta - b3_b0
     b_b3 = b_a1 - b * b2_b1
+    single = {
+        "log": (log_moment0, log_moment1),
+        "tt": (a2, a3),
+        "tn": (b_a1, b * a2),
+        "nn": (b * theta, b * b_a1),
+    }
+    double = {"tt": (b_b2, b_b3), "tn": (b2_b1, b * b_b2), "nn": (b3_b0, b * b2_b1)}
+    return single, double
+
+
+DOUBLE_FACTORS = {"tt": 1.0 / np.pi, "tn": -1.0 / np.pi, "nn": 1.0 / np.pi}
+
+
+def stokes_single_integrals(m: PanelMoments, single=None):
+    """The single-layer fields of :func:`stokes_integrals` (log, tt, tn, nn pairs)."""
+    if single is None:
+        single = stokes_moments(m)[0]
+    shape = _to_shape_functions
+    return (
+        tuple(-c for c in shape(m, *single["log"])),
+        shape(m, *single["tt"]),
+        tuple(-c for c in shape(m, *single["tn"])),
+        shape(m, *single["nn"]),
+    )
+
+
+def stokes_integrals(m: PanelMoments) -> StokesPanelIntegrals:
+    """Stokeslet and stresslet integrals of P1 densities on each panel (closed form).
+
+    r r = u^2 t t - u b (t n + n t) + b^2 n n with r = x - y (module docstring).
+    """
+    single, double = stokes_moments(m)
+    log, tt, tn, nn = stokes_single_integrals(m, single)
     shape = _to_shape_functions
     inv_pi = 1.0 / np.pi
     return StokesPanelIntegrals(
-        single_log=tuple(-c for c in shape(m, log_moment0, log_moment1)),
-        single_tt=shape(m, a2, a3),
-        single_tn=tuple(-c for c in shape(m, b_a1, b * a2)),
-        single_nn=shape(m, b * theta, b * b_a1),
-        double_tt=tuple(inv_pi * c for c in shape(m, b_b2, b_b3)),
-        double_tn=tuple(-inv_pi * c for c in shape(m, b2_b1, b * b_b2)),
-        double_nn=tuple(inv_pi * c for c in shape(m, b3_b0, b * b2_b1)),
+        single_log=log,
+        single_tt=tt,
+        single_tn=tn,
+        single_nn=nn,
+        double_tt=tuple(inv_pi * c for c in shape(m, *double["tt"])),
+        double_tn=tuple(-inv_pi * c for c in shape(m, *double["tn"])),
+        double_nn=tuple(inv_pi * c for c in shape(m, *double["nn"])),
     )

@@ -57,8 +57,8 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .operators import laplace_operators, stokes_operators, stokes_panel_point_operators
-from .panels import Panels
+from .operators import laplace_operators, stokes_collocation_system
+from .panels import Panels, _following, _previous
 
 __all__ = [
     "FluidModel",
@@ -350,7 +350,7 @@ class PotentialFlow(FluidModel):
         single0, single1, double = laplace_operators(panels)
         assembled = time.perf_counter()
         q_start = np.einsum("ij,ij->i", V, panels.normals)
-        q_end = np.einsum("ij,ij->i", np.roll(V, -1, axis=0), panels.normals)
+        q_end = np.einsum("ij,ij->i", _following(V), panels.normals)
         system = np.empty((n + 1, n + 1))
         system[:n, :n] = double
         system[:n, n] = 1.0
@@ -361,10 +361,10 @@ class PotentialFlow(FluidModel):
         solution = _solve_checked(system, rhs, self.name)
         solved = time.perf_counter()
         phi = solution[:n]
-        h_prev = np.roll(panels.lengths, 1)
+        h_prev = _previous(panels.lengths)
         h_next = panels.lengths
-        forward = np.roll(phi, -1) - phi
-        backward = phi - np.roll(phi, 1)
+        forward = _following(phi) - phi
+        backward = phi - _previous(phi)
         dphi_ds = (h_prev**2 * forward + h_next**2 * backward) / (
             h_prev * h_next * (h_prev + h_next)
         )
@@ -458,25 +458,20 @@ class StokesFlow(FluidModel):
         started = time.perf_counter()
         split = np.asarray(hinges, dtype=int).reshape(-1, 2)
         k = len(split)
-        single, double = stokes_operators(panels, self.viscosity, split)
         # Equation rows: x components, then y components (see operators).
-        row_normals = panels.node_normals
         if k:
             point_panel, point_fraction, kept = _hinge_points(panels, split)
-            point_single, point_double = stokes_panel_point_operators(
-                panels, self.viscosity, point_panel, point_fraction, split
-            )
-            p = len(point_panel)
-            m = len(kept)
             # rows: x at the kept nodes, x at the points, y at the kept nodes, y at the points
-            single = np.concatenate(
-                (single[kept], point_single[:p], single[n + kept], point_single[p:])
+            single, applied = stokes_collocation_system(
+                panels, self.viscosity, V, kept, point_panel, point_fraction, split
             )
-            double = np.concatenate(
-                (double[kept], point_double[:p], double[n + kept], point_double[p:])
+            row_normals = np.concatenate((panels.node_normals[kept], panels.normals[point_panel]))
+            assert len(kept) + len(point_panel) == n + k
+        else:
+            single, applied = stokes_collocation_system(
+                panels, self.viscosity, V, np.arange(n), split=split
             )
-            row_normals = np.concatenate((row_normals[kept], panels.normals[point_panel]))
-            assert m + p == n + k
+            row_normals = panels.node_normals
         assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
@@ -502,7 +497,7 @@ class StokesFlow(FluidModel):
         system[unknowns + 2, n : 2 * n] = node_weights / length
         system[unknowns + 2, 2 * n + k : 2 * n + 2 * k] = extra_weights / length
         rhs = np.zeros(unknowns + 3)
-        rhs[:unknowns] = double @ V.T.reshape(-1)
+        rhs[:unknowns] = applied
         solution = _solve_checked(system, rhs, self.name)
         solved = time.perf_counter()
         traction = -solution[: 2 * n].reshape(2, n).T
@@ -532,5 +527,6 @@ def _hinge_points(panels: Panels, split: np.ndarray):
     other = np.where(extra == node, (node - 1) % n, node)
     panel = np.concatenate((other, extra))
     fraction = np.where(panel == np.tile(node, 2), HINGE_FRACTION, 1.0 - HINGE_FRACTION)
-    kept = np.setdiff1d(np.arange(n), node)
-    return panel, fraction, kept
+    keep = np.ones(n, dtype=bool)
+    keep[node] = False
+    return panel, fraction, np.flatnonzero(keep)

@@ -24,13 +24,22 @@ from __future__ import annotations
 
 import numpy as np
 
-from .kernels import laplace_integrals, panel_moments, stokes_integrals
+from .kernels import (
+    DOUBLE_FACTORS,
+    _to_shape_functions,
+    laplace_integrals,
+    panel_moments,
+    stokes_moments,
+    stokes_single_integrals,
+)
 from .panels import Panels
 
 __all__ = [
     "laplace_operators",
     "stokes_operators",
     "stokes_panel_point_operators",
+    "stokes_collocation_operators",
+    "stokes_collocation_system",
     "ASSEMBLY_PAIRS",
 ]
 
@@ -62,8 +71,8 @@ def _nodal(at_start: np.ndarray, at_end: np.ndarray) -> np.ndarray:
     Column k gets the start value of panel k and the end value of panel k - 1.
     """
     nodal = at_start.copy()
-    nodal[:, 1:] += at_end[:, :-1]
-    nodal[:, 0] += at_end[:, -1]
+    nodal[..., 1:] += at_end[..., :-1]
+    nodal[..., 0] += at_end[..., -1]
     return nodal
 
 
@@ -91,21 +100,6 @@ def laplace_operators(panels: Panels):
     return single0, single1, double
 
 
-def _on_panel_moments(panels: Panels, panel: np.ndarray, fraction: np.ndarray):
-    """Moments for targets inside panels: panel[p] at fraction[p] of its length."""
-    points = (
-        panels.nodes[panel] + (fraction * panels.lengths[panel])[:, None] * panels.tangents[panel]
-    )
-    return points, panel_moments(
-        points,
-        panels.nodes,
-        panels.tangents,
-        panels.normals,
-        panels.lengths,
-        target_panel=panel,
-    )
-
-
 def _stokes_frames(panels: Panels):
     t, nrm = panels.tangents, panels.normals
     return {
@@ -115,35 +109,74 @@ def _stokes_frames(panels: Panels):
     }
 
 
-def _stokes_block(moments, frames, split_node, split_panel, single, double, extra, rows):
+def _stokes_block(
+    moments, frames, split_node, split_panel, single, double, extra, rows, weights=None
+):
     """Fill single[:, rows], double[:, rows] (nodal, (2, *, 2, n)) and the split columns
-    extra[:, rows] ((2, *, 2, k)) from the panel integrals at the block's targets."""
-    ints = stokes_integrals(moments)
+    extra[:, rows] ((2, *, 2, k)) from the panel integrals at the block's targets.
+
+    With ``double`` None the stresslet matrix is not formed: the ``weights`` of
+    :func:`_double_weights` are contracted with its panel moments instead and the
+    (rows, 6) result is returned."""
+    single_moments, double_moments = stokes_moments(moments)
+    log, s_tt, s_tn, s_nn = stokes_single_integrals(moments, single_moments)
+    if double is not None:
+        inv_pi = 1.0 / np.pi
+        shape = _to_shape_functions
+        d_tt = tuple(inv_pi * c for c in shape(moments, *double_moments["tt"]))
+        d_tn = tuple(-inv_pi * c for c in shape(moments, *double_moments["tn"]))
+        d_nn = tuple(inv_pi * c for c in shape(moments, *double_moments["nn"]))
     at_end = split_panel != split_node  # the split value is the end value of its panel
     # Both kernels are symmetric in the two components: (0, 1) and (1, 0) coincide.
     for i, j in ((0, 0), (0, 1), (1, 1)):
         f_tt, f_tn, f_nn = frames["tt"][i, j], frames["tn"][i, j], frames["nn"][i, j]
-        sl = [
-            ints.single_tt[k] * f_tt + ints.single_tn[k] * f_tn + ints.single_nn[k] * f_nn
-            for k in (0, 1)
-        ]
+        sl = [s_tt[k] * f_tt + s_tn[k] * f_tn + s_nn[k] * f_nn for k in (0, 1)]
         if i == j:
-            sl = [sl[k] + ints.single_log[k] for k in (0, 1)]
-        dl = [
-            ints.double_tt[k] * f_tt + ints.double_tn[k] * f_tn + ints.double_nn[k] * f_nn
-            for k in (0, 1)
-        ]
+            sl = [sl[k] + log[k] for k in (0, 1)]
         nodal = _nodal(*sl)
         if len(split_node):
             piece = np.where(at_end, sl[1][:, split_panel], sl[0][:, split_panel])
             nodal[:, split_node] -= piece
             extra[i, rows, j] = piece
         single[i, rows, j] = nodal
-        double[i, rows, j] = _nodal(*dl)
+        if double is not None:
+            dl = [d_tt[k] * f_tt + d_tn[k] * f_tn + d_nn[k] * f_nn for k in (0, 1)]
+            double[i, rows, j] = _nodal(*dl)
     single[1, rows, 0] = single[0, rows, 1]
-    double[1, rows, 0] = double[0, rows, 1]
     if len(split_node):
         extra[1, rows, 0] = extra[0, rows, 1]
+    if double is not None:
+        double[1, rows, 0] = double[0, rows, 1]
+        return None
+    # sum_k int K N_k w_k = zeroth @ w_0 + (first + a zeroth) @ ((w_1 - w_0) / h)
+    applied = 0.0
+    for c, key in enumerate(("tt", "tn", "nn")):
+        zeroth, first = double_moments[key]
+        applied = applied + zeroth @ weights[0, c] + (first + moments.a * zeroth) @ weights[1, c]
+    return applied
+
+
+def _double_weights(panels: Panels, frames, velocity: np.ndarray) -> np.ndarray:
+    """(2, 3, n, 6) weights that contract the stresslet moments of frame kind c (tt, tn,
+    nn; :func:`fluid_node.kernels.stokes_moments`) with the velocity without forming
+    K_s: columns 0, 1 give (K_s u)_x, (K_s u)_y at the targets, columns 2..5 the row
+    sums (K_s e_j)_i at (i, j) = (0, 0), (0, 1), (1, 0), (1, 1) (the free term).
+    Index 0: weights of the zeroth moment, w_0; index 1: (w_1 - w_0) / h for the
+    N1 combination (see :func:`_stokes_block`), w_k those of the shape function N_k,
+    including the kind's factor."""
+    n = velocity.shape[0]
+    ends = (velocity, np.concatenate((velocity[1:], velocity[:1])))  # start, end node
+    per_shape = np.empty((2, 3, n, 6))
+    for c, key in enumerate(("tt", "tn", "nn")):
+        f = DOUBLE_FACTORS[key] * frames[key]
+        for k, v in enumerate(ends):
+            per_shape[k, c, :, 0] = f[0, 0] * v[:, 0] + f[0, 1] * v[:, 1]
+            per_shape[k, c, :, 1] = f[1, 0] * v[:, 0] + f[1, 1] * v[:, 1]
+            per_shape[k, c, :, 2:] = f.reshape(4, n).T
+    weights = np.empty_like(per_shape)
+    weights[0] = per_shape[0]
+    weights[1] = (per_shape[1] - per_shape[0]) / panels.lengths[:, None]
+    return weights
 
 
 def _split_arrays(panels: Panels, split):
@@ -176,22 +209,7 @@ def stokes_operators(panels: Panels, viscosity: float, split=()):
     single : (2n, 2n + 2k) V_s, including the factor 1 / (4 pi mu).
     double : (2n, 2n) c + K_s (the velocity stays continuous).
     """
-    n = panels.n
-    split_node, split_panel = _split_arrays(panels, split)
-    k = len(split_node)
-    frames = _stokes_frames(panels)
-    single = np.empty((2, n, 2, n))
-    double = np.empty((2, n, 2, n))
-    extra = np.empty((2, n, 2, k))
-    for rows in _node_blocks(n):
-        moments = _moments(panels, rows)
-        _stokes_block(moments, frames, split_node, split_panel, single, double, extra, rows)
-    scale = 1.0 / (4.0 * np.pi * viscosity)
-    free = double.sum(axis=3)
-    node = np.arange(n)
-    double[:, node, :, node] -= free.transpose(1, 0, 2)
-    single = np.concatenate((single.reshape(2 * n, 2 * n), extra.reshape(2 * n, 2 * k)), axis=1)
-    return scale * single, double.reshape(2 * n, 2 * n)
+    return stokes_collocation_operators(panels, viscosity, np.arange(panels.n), split=split)
 
 
 def stokes_panel_point_operators(
@@ -210,24 +228,101 @@ def stokes_panel_point_operators(
     -------
     single : (2p, 2n + 2k), double : (2p, 2n).
     """
+    return stokes_collocation_operators(panels, viscosity, (), panel, fraction, split)
+
+
+def stokes_collocation_operators(
+    panels: Panels, viscosity: float, nodes, panel=(), fraction=(), split=()
+):
+    """Rows of V_s and c + K_s at the nodes ``nodes`` followed by the points inside
+    panels (``panel``, ``fraction``), assembled together in one pass.
+
+    The node rows are those of :func:`stokes_operators`, the point rows those of
+    :func:`stokes_panel_point_operators` (same values, same ``split`` columns). Rows are
+    component-major over the combined row set: x at the nodes, x at the points, y at
+    the nodes, y at the points.
+
+    Returns
+    -------
+    single : (2r, 2n + 2k), double : (2r, 2n), with r = len(nodes) + len(panel).
+    """
+    return _stokes_rows(panels, viscosity, nodes, panel, fraction, split, None)
+
+
+def stokes_collocation_system(
+    panels: Panels, viscosity: float, velocity: np.ndarray, nodes, panel=(), fraction=(), split=()
+):
+    """:func:`stokes_collocation_operators` with the double layer applied to the nodal
+    ``velocity`` (n, 2) instead of formed: returns ``single`` and ``(c + K_s) u`` (2r,),
+    the same rows (equal to ``double @ velocity.T.reshape(-1)`` up to round-off)."""
+    velocity = np.asarray(velocity, dtype=np.float64)
+    return _stokes_rows(panels, viscosity, nodes, panel, fraction, split, velocity)
+
+
+def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity):
     n = panels.n
-    panel = np.asarray(panel, dtype=int)
-    fraction = np.asarray(fraction, dtype=np.float64)
-    p = len(panel)
+    nodes = np.asarray(nodes, dtype=int).reshape(-1)
+    panel = np.asarray(panel, dtype=int).reshape(-1)
+    fraction = np.asarray(fraction, dtype=np.float64).reshape(-1)
+    m, p = len(nodes), len(panel)
+    count = m + p
     split_node, split_panel = _split_arrays(panels, split)
     k = len(split_node)
-    single = np.empty((2, p, 2, n))
-    double = np.empty((2, p, 2, n))
-    extra = np.empty((2, p, 2, k))
-    _, moments = _on_panel_moments(panels, panel, fraction)
-    rows = slice(0, p)
-    _stokes_block(
-        moments, _stokes_frames(panels), split_node, split_panel, single, double, extra, rows
-    )
-    free = double.sum(axis=3)  # (2, p, 2)
-    point = np.arange(p)
-    double[:, point, :, panel] -= (1.0 - fraction)[:, None, None] * free.transpose(1, 0, 2)
-    double[:, point, :, (panel + 1) % n] -= fraction[:, None, None] * free.transpose(1, 0, 2)
-    scale = 1.0 / (4.0 * np.pi * viscosity)
-    single = np.concatenate((single.reshape(2 * p, 2 * n), extra.reshape(2 * p, 2 * k)), axis=1)
-    return scale * single, double.reshape(2 * p, 2 * n)
+    if p:
+        points = (
+            panels.nodes[panel]
+            + (fraction * panels.lengths[panel])[:, None] * panels.tangents[panel]
+        )
+        targets = np.concatenate((panels.nodes[nodes], points))
+    else:
+        targets = panels.nodes[nodes]
+    target_index = np.concatenate((nodes, np.full(p, -1)))
+    target_panel = np.concatenate((np.full(m, -1), panel)) if p else None
+    frames = _stokes_frames(panels)
+    # V_s with its split columns, filled through two views of one array
+    out = np.empty((2 * count, 2 * n + 2 * k))
+    # (only the row and the column axis are split: always views, never copies)
+    single = out[:, : 2 * n].reshape(2, count, 2, n)
+    extra = out[:, 2 * n :].reshape(2, count, 2, k)
+    assert np.may_share_memory(single, out) and (k == 0 or np.may_share_memory(extra, out))
+    if velocity is None:
+        double = np.empty((2, count, 2, n))
+        weights = None
+    else:
+        double = None
+        weights = _double_weights(panels, frames, velocity)
+        applied = np.empty((count, 6))
+    for rows in _node_blocks(count):
+        moments = panel_moments(
+            targets[rows],
+            panels.nodes,
+            panels.tangents,
+            panels.normals,
+            panels.lengths,
+            target_index=target_index[rows],
+            target_panel=None if target_panel is None else target_panel[rows],
+        )
+        block = _stokes_block(
+            moments, frames, split_node, split_panel, single, double, extra, rows, weights
+        )
+        if velocity is not None:
+            applied[rows] = block
+    out *= 1.0 / (4.0 * np.pi * viscosity)
+    if velocity is not None:
+        # the free term acts on the velocity at the collocation point
+        at_point = velocity[nodes]
+        if p:
+            xi = fraction[:, None]
+            inside = (1.0 - xi) * velocity[panel] + xi * velocity[(panel + 1) % n]
+            at_point = np.concatenate((at_point, inside))
+        free = applied[:, 2:].reshape(count, 2, 2)
+        result = applied[:, :2] - np.einsum("rij,rj->ri", free, at_point)
+        return out, result.T.reshape(-1)
+    free = double.sum(axis=3).transpose(1, 0, 2)  # (rows, 2, 2)
+    row = np.arange(m)
+    double[:, row, :, nodes] -= free[:m]
+    if p:
+        point = np.arange(m, count)
+        double[:, point, :, panel] -= (1.0 - fraction)[:, None, None] * free[m:]
+        double[:, point, :, (panel + 1) % n] -= fraction[:, None, None] * free[m:]
+    return out, double.reshape(2 * count, 2 * n)

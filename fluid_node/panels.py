@@ -17,6 +17,7 @@ panels.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cached_property
 
 import numpy as np
 
@@ -24,6 +25,21 @@ __all__ = ["Panels", "validate_polygon"]
 
 # Orientation tests below treat |cross| < _COLLINEAR * diameter^2 as collinear.
 _COLLINEAR = 1e-13
+
+
+def _previous(values: np.ndarray) -> np.ndarray:
+    """``values`` shifted by one along axis 0, cyclic: row i holds row i - 1 (np.roll by 1)."""
+    return np.concatenate((values[-1:], values[:-1]))
+
+
+def _following(values: np.ndarray) -> np.ndarray:
+    """``values`` shifted by one along axis 0, cyclic: row i holds row i + 1 (np.roll by -1)."""
+    return np.concatenate((values[1:], values[:1]))
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
 
 
 @dataclass(frozen=True)
@@ -46,10 +62,7 @@ class Panels:
     @classmethod
     def from_polygon(cls, polygon: np.ndarray, name: str = "polygon") -> Panels:
         """Validate ``polygon`` (see :func:`validate_polygon`) and build its panels."""
-        nodes = validate_polygon(polygon, name)
-        edges = np.roll(nodes, -1, axis=0) - nodes
-        lengths = np.hypot(edges[:, 0], edges[:, 1])
-        tangents = edges / lengths[:, None]
+        nodes, _, lengths, tangents = _validated(polygon, name)
         normals = np.column_stack((tangents[:, 1], -tangents[:, 0]))
         return cls(nodes, lengths, tangents, normals)
 
@@ -63,12 +76,14 @@ class Panels:
         """Total length of the contour."""
         return float(self.lengths.sum())
 
-    @property
+    # The derived arrays below are computed once per Panels and returned read-only
+    # (copy them to modify).
+    @cached_property
     def node_weights(self) -> np.ndarray:
         """(n,) P1 integration weights: integral of f = sum_i w_i f_i, w_i = (h_{i-1} + h_i)/2."""
-        return 0.5 * (self.lengths + np.roll(self.lengths, 1))
+        return _read_only(0.5 * (self.lengths + _previous(self.lengths)))
 
-    @property
+    @cached_property
     def normal_weights(self) -> np.ndarray:
         """(n, 2) weights m_i of the P1 normal flux: integral of f . n = sum_i m_i . f_i.
 
@@ -76,15 +91,15 @@ class Panels:
         m_i = (h_{i-1} n_{i-1} + h_i n_i) / 2.
         """
         weighted = self.lengths[:, None] * self.normals
-        return 0.5 * (weighted + np.roll(weighted, 1, axis=0))
+        return _read_only(0.5 * (weighted + _previous(weighted)))
 
-    @property
+    @cached_property
     def node_tangents(self) -> np.ndarray:
         """(n, 2) unit nodal tangents (second-order parabola tangents, module docstring)."""
-        h_prev = np.roll(self.lengths, 1)[:, None]
+        h_prev = _previous(self.lengths)[:, None]
         h_next = self.lengths[:, None]
-        t = h_prev * self.tangents + h_next * np.roll(self.tangents, 1, axis=0)
-        return t / np.hypot(t[:, 0], t[:, 1])[:, None]
+        t = h_prev * self.tangents + h_next * _previous(self.tangents)
+        return _read_only(t / np.hypot(t[:, 0], t[:, 1])[:, None])
 
     @property
     def node_normals(self) -> np.ndarray:
@@ -95,7 +110,7 @@ class Panels:
     @property
     def corner_angles(self) -> np.ndarray:
         """(n,) interior angle at each node in (0, 2 pi): pi on a straight part."""
-        t_in = np.roll(self.tangents, 1, axis=0)
+        t_in = _previous(self.tangents)
         t_out = self.tangents
         cross = t_in[:, 0] * t_out[:, 1] - t_in[:, 1] * t_out[:, 0]
         dot = np.einsum("ij,ij->i", t_in, t_out)
@@ -108,14 +123,14 @@ class Panels:
     def absolute_normal_flux(self, velocity: np.ndarray) -> float:
         """Integral of |V . n| with the trapezoid rule per panel (a size of the normal motion)."""
         start = np.einsum("ij,ij->i", velocity, self.normals)
-        end = np.einsum("ij,ij->i", np.roll(velocity, -1, axis=0), self.normals)
+        end = np.einsum("ij,ij->i", _following(velocity), self.normals)
         return float(0.5 * np.sum(self.lengths * (np.abs(start) + np.abs(end))))
 
 
 def signed_area(polygon: np.ndarray) -> float:
     """Shoelace area, positive for a counter-clockwise polygon."""
     x, y = polygon[:, 0], polygon[:, 1]
-    return 0.5 * float(np.dot(x, np.roll(y, -1)) - np.dot(np.roll(x, -1), y))
+    return 0.5 * float(np.dot(x, _following(y)) - np.dot(_following(x), y))
 
 
 def validate_polygon(polygon: np.ndarray, name: str = "polygon") -> np.ndarray:
@@ -138,6 +153,11 @@ def validate_polygon(polygon: np.ndarray, name: str = "polygon") -> np.ndarray:
         Wrong shape, non-finite values, repeated points, clockwise orientation or
         self-intersection; the message names ``name`` and the problem.
     """
+    return _validated(polygon, name)[0]
+
+
+def _validated(polygon: np.ndarray, name: str):
+    """:func:`validate_polygon`, also returning the panels' edges, lengths and unit tangents."""
     nodes = np.asarray(polygon, dtype=np.float64)
     if nodes.ndim != 2 or nodes.shape[1] != 2 or nodes.shape[0] < 3:
         raise ValueError(f"{name} must have shape (n, 2) with n >= 3, got {nodes.shape}")
@@ -145,27 +165,27 @@ def validate_polygon(polygon: np.ndarray, name: str = "polygon") -> np.ndarray:
         bad = int(np.argwhere(~np.isfinite(nodes))[0, 0])
         raise ValueError(f"{name} must be finite (NaN or inf at node {bad})")
     diameter = float(np.max(np.ptp(nodes, axis=0)))
-    edges = np.roll(nodes, -1, axis=0) - nodes
+    edges = _following(nodes) - nodes
     lengths = np.hypot(edges[:, 0], edges[:, 1])
     if diameter == 0.0 or np.min(lengths) <= 1e-14 * diameter:
         j = int(np.argmin(lengths))
         raise ValueError(
             f"{name} has repeated points (nodes {j} and {(j + 1) % len(nodes)} coincide)"
         )
-    _check_simple(nodes, edges, lengths, diameter, name)
+    tangents = edges / lengths[:, None]
+    _check_simple(nodes, edges, tangents, diameter, name)
     if signed_area(nodes) <= 0.0:
         raise ValueError(
             f"{name} must be counter-clockwise (signed area > 0), got area {signed_area(nodes):.3e}"
         )
-    return nodes
+    return nodes, edges, lengths, tangents
 
 
 def _check_simple(
-    nodes: np.ndarray, edges: np.ndarray, lengths: np.ndarray, diameter: float, name: str
+    nodes: np.ndarray, edges: np.ndarray, tangents: np.ndarray, diameter: float, name: str
 ) -> None:
     """Raise if two panels intersect or touch, or the contour doubles back at a node."""
-    tangents = edges / lengths[:, None]
-    t_in = np.roll(tangents, 1, axis=0)
+    t_in = _previous(tangents)
     cross = t_in[:, 0] * tangents[:, 1] - t_in[:, 1] * tangents[:, 0]
     dot = np.einsum("ij,ij->i", t_in, tangents)
     folded = (np.abs(cross) < 1e-12) & (dot < 0.0)

@@ -20,3 +20,12 @@ def fd_jacobian(function, dofs: np.ndarray, step: float = STEP) -> np.ndarray:
 def relative_error(exact: np.ndarray, approx: np.ndarray) -> float:
     """Largest entry error relative to the largest exact entry."""
     return np.max(np.abs(exact - approx)) / np.max(np.abs(exact))
+
+
+def step_residual(solver, dofs: np.ndarray, free_values: np.ndarray, pressure: float,
+                  problem) -> np.ndarray:
+    """The solver's step residual with the free dofs of ``dofs`` set to ``free_values``
+    (the function whose Jacobian the assembled step tangent must be)."""
+    shifted = dofs.copy()
+    shifted[solver.mesh.free] = free_values
+    return solver._evaluate(shifted, pressure, problem).residual

@@ -10,7 +10,7 @@ import math
 
 import numpy as np
 import pytest
-from finite_differences import STEP, fd_jacobian
+from finite_differences import fd_jacobian, relative_error, step_residual
 
 from structure_node import forms
 from structure_node.component import StructureComponent
@@ -153,15 +153,9 @@ def test_solver_tangent_with_traction_and_k3():
     assert evaluation.load_slopes.shape == (3 * 6, mesh.elements, 2)
     tangent = mesh.banded_to_dense(solver._tangent(evaluation.slopes, pressure, problem,
                                                    evaluation.load_slopes))
-    columns = []
-    for index in mesh.free:
-        shift = np.zeros_like(dofs)
-        shift[index] = STEP
-        plus = solver._evaluate(dofs + shift, pressure, problem).residual
-        minus = solver._evaluate(dofs - shift, pressure, problem).residual
-        columns.append((plus - minus) / (2 * STEP))
-    fd = np.array(columns).T
-    assert np.max(np.abs(tangent - fd)) / np.max(np.abs(fd)) < 1e-6
+    fd = fd_jacobian(lambda free: step_residual(solver, dofs, free, pressure, problem),
+                     dofs[mesh.free])
+    assert relative_error(fd, tangent) < 1e-6
 
 
 # -- component -------------------------------------------------------------------------

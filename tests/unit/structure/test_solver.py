@@ -23,6 +23,7 @@ an exact solution, so the comparison uses d = 0 (the taut arc is stable without 
 
 import numpy as np
 import pytest
+from finite_differences import fd_jacobian, relative_error, step_residual
 from scipy.optimize import brentq
 
 from structure_node.config import validate_geometry, validate_structure
@@ -178,17 +179,11 @@ def test_assembled_step_tangent_against_finite_differences(model):
     problem = (dt, traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2)
     evaluation = solver._evaluate(dofs, pressure, problem)
     tangent = solver.mesh.banded_to_dense(solver._tangent(evaluation.slopes, pressure, problem))
-    step = 1e-6
-    columns = []
-    for index in solver.mesh.free:
-        shift = np.zeros_like(dofs)
-        shift[index] = step
-        plus = solver._evaluate(dofs + shift, pressure, problem).residual
-        minus = solver._evaluate(dofs - shift, pressure, problem).residual
-        columns.append((plus - minus) / (2 * step))
-    finite_differences = np.array(columns).T
-    error = np.max(np.abs(tangent - finite_differences)) / np.max(np.abs(finite_differences))
-    assert error < 1e-6
+    finite_differences = fd_jacobian(
+        lambda free: step_residual(solver, dofs, free, pressure, problem),
+        dofs[solver.mesh.free],
+    )
+    assert relative_error(finite_differences, tangent) < 1e-6
     # the multiplier column: dR/dlambda = -A'(x)
     shifted = solver._evaluate(dofs, pressure + 1e-3, problem).residual
     np.testing.assert_allclose((shifted - evaluation.residual) / 1e-3,

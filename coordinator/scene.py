@@ -130,6 +130,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
             bool, True, None, "true or false",
             "pancake: element nodes on the four joins of arcs and straight edges",
         ),
+        "hinge_refinement": Key(
+            int, 0, lambda v: 0 <= v <= 12, "0..12",
+            "the element at each hinge split geometrically into 1 + this many elements",
+        ),
         "radius": Key(float, 1.0, _positive, "> 0", "arc: circle radius"),
         "chord": Key(float, 1.0, _positive, "> 0 and < 2 radius", "arc: inlet chord length"),
     },

@@ -538,7 +538,10 @@ class _CoupledRun:
             if out["status"] != "ok":
                 return self._failed("structure", out, iteration, token, fluid_token)
             newton_iterations += int(out["newton_iterations"])
-            fluid_out = fluid.do_step(t, dt, {"X": out["X"], "U": out["U"], "flux": flux})
+            interface = {"X": out["X"], "U": out["U"], "flux": flux}
+            if "panel_flux" in out:  # the membrane's flux between the interface points
+                interface["panel_flux"] = out["panel_flux"]
+            fluid_out = fluid.do_step(t, dt, interface)
             if fluid_out["status"] != "ok":
                 return self._failed("fluid", fluid_out, iteration, token, fluid_token)
             traction_out, problem = _checked_traction(fluid_out.get("traction"), shape)

@@ -24,6 +24,7 @@ return the model name, which ``set_state`` checks.
 
 from __future__ import annotations
 
+import inspect
 import json
 from typing import Any
 
@@ -51,6 +52,8 @@ class FluidComponent:
         name = fluid.pop("model", DEFAULT_MODEL)
         self._model = load_model(name, fluid)
         self._name = name
+        # a plugin written against solve(X, U, inflow) is served without the panel fluxes
+        self._takes_panel_flux = "panel_flux" in inspect.signature(self._model.solve).parameters
         # quasi-steady models: the traction depends on the interface alone, so the
         # coupling never needs to roll the fluid back
         return {"can_get_set_state": True, "stateless": True, "model": name}
@@ -61,7 +64,8 @@ class FluidComponent:
         return {}
 
     def do_step(self, t: float, dt: float, inputs: dict[str, Any]) -> dict[str, Any]:
-        """Traction for ``inputs`` = {"X", "U", "flux"} at the end of the step.
+        """Traction for ``inputs`` = {"X", "U", "flux"} (and optionally "panel_flux", the
+        membrane's flux between consecutive nodes) at the end of the step.
 
         Returns ``{"status", "message", "traction", "diagnostics"}``: status ``"ok"``
         with an empty message, or ``"discard"`` / ``"error"`` with the reason and a
@@ -69,11 +73,13 @@ class FluidComponent:
         """
         model = self._require()
         try:
-            X, U, flux = self._inputs(inputs)
+            X, U, flux, panel_flux = self._inputs(inputs)
         except (TypeError, ValueError) as error:
             return self._failed("error", f"bad do_step inputs: {error}", inputs)
+        wanted = self._takes_panel_flux and panel_flux is not None
+        extra = {"panel_flux": panel_flux} if wanted else {}
         try:
-            traction = model.solve(X, U, {"flux": flux})
+            traction = model.solve(X, U, {"flux": flux}, **extra)
         except (ValueError, np.linalg.LinAlgError) as error:
             return self._failed("discard", str(error), inputs)
         except Exception as error:  # a bug in the model: fatal, but reported, not raised
@@ -92,8 +98,9 @@ class FluidComponent:
         return {"status": "ok", "message": "", "traction": traction, "diagnostics": diagnostics}
 
     @staticmethod
-    def _inputs(inputs: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, float]:
-        """X, U, flux from ``inputs``; TypeError/ValueError naming what breaks the contract."""
+    def _inputs(inputs: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, float, Any]:
+        """X, U, flux, panel_flux (None when absent) from ``inputs``; TypeError/ValueError
+        naming what breaks the contract."""
         if not isinstance(inputs, dict):
             raise TypeError(f"inputs must be a dict with keys X, U, flux, got {type(inputs)}")
         missing = [key for key in ("X", "U", "flux") if key not in inputs]
@@ -108,7 +115,13 @@ class FluidComponent:
             raise TypeError(f"'flux' must be a number, got {flux!r}")
         if not np.isfinite(flux):
             raise ValueError(f"'flux' must be finite, got {flux!r}")
-        return X, U, float(flux)
+        panel_flux = inputs.get("panel_flux")
+        if panel_flux is not None:
+            panel_flux = np.asarray(panel_flux, dtype=np.float64)
+            if panel_flux.shape != (len(X) - 1,):
+                raise ValueError(f"'panel_flux' must have shape ({len(X) - 1},) (one value "
+                                 f"per wall panel), got {panel_flux.shape}")
+        return X, U, float(flux), panel_flux
 
     def _failed(self, status: str, reason: str, inputs: Any) -> dict[str, Any]:
         try:

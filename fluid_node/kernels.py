@@ -33,6 +33,15 @@ Moments used (A_m = int u^m / r^2 du, B_m = int u^m / r^4 du):
     A3 = (u1^2 - u0^2)/2 - b^2 (L1 - L0)/2,
     b^3 B0 = theta/2 + b (u1/r1^2 - u0/r0^2)/2,  b^2 B1 = -b^2 (1/r1^2 - 1/r0^2)/2,
     b B2 = theta - b^3 B0,  b B3 = b A1 - b^3 B1.
+
+The normal bubble of a panel (the flux the P1 velocity misses, docs/design.md#interface-transfer)
+is quadratic, 6 xi (1 - xi) with xi = s / h, so its integrals also need the second moments
+(``bubble_weights``):
+
+    int u^2 log r du    = (u1^3 L1 - u0^3 L0)/6 - (u1^3 - u0^3)/9 + b^2 h/3 - b^3 theta/3,
+    b B4 = b A2 - b^2 (b B2),   b^2 B3 = b (b B3),   b^3 B2 = b^2 (b B2)
+
+(from B_{m+2} = A_m - b^2 B_m), and 6 s (h - s) / h^2 = 6 (-u^2 + (h - 2a) u + a (h - a)) / h^2.
 """
 
 from __future__ import annotations
@@ -49,6 +58,9 @@ __all__ = [
     "stokes_moments",
     "stokes_single_integrals",
     "DOUBLE_FACTORS",
+    "bubble_combination",
+    "laplace_bubble_single",
+    "stokes_double_second_moments",
 ]
 
 
@@ -174,14 +186,39 @@ def laplace_integrals(m: PanelMoments):
     (single0, single1, double0, double1) : arrays (targets, panels)
         single_k = int_panel G N_k ds,  double_k = int_panel dG/dn_y N_k ds.
     """
-    log_moment0 = 0.5 * (m.u1 * m.log_r1_sq - m.u0 * m.log_r0_sq) - m.h + m.b * m.theta
-    log_moment1 = 0.25 * (
-        m.r1_sq * m.log_r1_sq - m.r0_sq * m.log_r0_sq - (m.u1 * m.u1 - m.u0 * m.u0)
-    )
-    s0, s1 = _to_shape_functions(m, log_moment0, log_moment1)
+    s0, s1 = _to_shape_functions(m, *_log_moments(m))
     scale = -1.0 / (2.0 * np.pi)
     d0, d1 = _to_shape_functions(m, m.theta, 0.5 * m.b * (m.log_r1_sq - m.log_r0_sq))
     return scale * s0, scale * s1, -scale * d0, -scale * d1
+
+
+def bubble_combination(m: PanelMoments, zeroth, first, second) -> np.ndarray:
+    """int K 6 xi (1 - xi) ds from the moments of K against {1, u, u^2} (s = u + a)."""
+    return 6.0 * (-second + (m.h - 2.0 * m.a) * first + m.a * (m.h - m.a) * zeroth) / m.h**2
+
+
+def _log_moments(m: PanelMoments):
+    zeroth = 0.5 * (m.u1 * m.log_r1_sq - m.u0 * m.log_r0_sq) - m.h + m.b * m.theta
+    first = 0.25 * (m.r1_sq * m.log_r1_sq - m.r0_sq * m.log_r0_sq - (m.u1 * m.u1 - m.u0 * m.u0))
+    return zeroth, first
+
+
+def laplace_bubble_single(m: PanelMoments) -> np.ndarray:
+    """int_panel G(x, y) 6 xi (1 - xi) ds, G = -log r / (2 pi), (targets, panels)."""
+    zeroth, first = _log_moments(m)
+    cube0, cube1 = m.u0**3, m.u1**3
+    second = ((cube1 * m.log_r1_sq - cube0 * m.log_r0_sq) / 6.0 - (cube1 - cube0) / 9.0
+              + m.b * m.b * (m.h - m.b * m.theta) / 3.0)
+    return -bubble_combination(m, zeroth, first, second) / (2.0 * np.pi)
+
+
+def stokes_double_second_moments(m: PanelMoments, double) -> dict:
+    """Second moments (against u^2) of the stresslet parts tt, tn, nn, from the zeroth
+    and first of :func:`stokes_moments` (``double``); factors ``DOUBLE_FACTORS`` still to
+    be applied."""
+    b = m.b
+    b_b2, b_b3 = double["tt"]
+    return {"tt": b * (m.h - b * m.theta) - b * b * b_b2, "tn": b * b_b3, "nn": b * b * b_b2}
 
 
 @dataclass(frozen=True)
@@ -219,10 +256,7 @@ def stokes_moments(m: PanelMoments):
     b, theta = m.b, m.theta
     dlog = m.log_r1_sq - m.log_r0_sq
     dinv = m.inv_r1_sq - m.inv_r0_sq
-    log_moment0 = 0.5 * (m.u1 * m.log_r1_sq - m.u0 * m.log_r0_sq) - m.h + b * theta
-    log_moment1 = 0.25 * (
-        m.r1_sq * m.log_r1_sq - m.r0_sq * m.log_r0_sq - (m.u1 * m.u1 - m.u0 * m.u0)
-    )
+    log_moment0, log_moment1 = _log_moments(m)
     b_a1 = 0.5 * b * dlog
     a2 = m.h - b * theta
     a3 = 0.5 * (m.u1 * m.u1 - m.u0 * m.u0) - b * b_a1

@@ -13,40 +13,48 @@ the exact integral of the piecewise linear traction against the panel normals.
 Closed fluid boundary
 ---------------------
 The wall nodes are followed by the inlet, the straight segment from X[-1] back to
-X[0], split into ``inlet_panels`` equal panels (0: as many as make the inlet panels
-about as long as the mean wall panel, at least 4). On the inlet nodes the velocity
-is the parabola along the inward inlet normal,
+X[0], split into ``inlet_panels`` panels whose lengths grow by the factor
+``inlet_grading`` from both hinges towards the middle (:func:`inlet_fractions`; 1 gives
+equal panels). The node distribution is fixed when the model is built, never derived
+from the wall. On the inlet nodes the velocity is the parabola along the inward inlet
+normal,
 
     u_in(s) = -alpha sigma(s) n_in,   sigma(s) = 4 s (r - s) / r^2,
 
-with alpha = Q / (h_in sum_k sigma(s_k)) (h_in = r / m), so that the inlet's discrete
-P1 flux is exactly Q (alpha = Q / ((2 r / 3) (1 - 1 / m^2)), the nominal Q / (2 r / 3)
-up to the trapezoid rule's error). The inlet velocity depends on Q alone, never on
-the wall's motion.
+with alpha = Q / sum_k sigma(s_k) w_k (w_k = (h_{k-1} + h_k) / 2 the nodal weights of
+the inlet panels), so that the inlet's discrete P1 flux is exactly Q (the nominal
+Q / (2 r / 3) up to the trapezoid rule's error). The inlet velocity depends on Q alone,
+never on the wall's motion.
 
-Discrete compatibility (DESIGN 3.2): with P1 velocities the discrete outward flux
-of the closed boundary is F = sum_i m_i . V_i. Let F_wall be that flux with the
-inlet-interior velocities set to zero (the wall motion, including the wall nodes'
-share of the two inlet end panels). The P1 polygon cannot carry the motion of the
-Hermite curve between the nodes (early in an inflation the curve bulges out between
-nodes that move in, and F_wall can even have the wrong sign), so the balance is
-closed on the WALL: a uniform normal velocity u_c along the nodal normals n_i is
-added at the interior wall nodes (the hinges are fixed and keep their velocity),
+Discrete compatibility (docs/design.md#interface-transfer). With P1 velocities the
+discrete outward flux of panel j is Phi_j = h_j n_j . (V_j + V_{j+1}) / 2. The polygon
+through the wall nodes misses the motion of the membrane between them (early in an
+inflation the curve bulges out between nodes that move in, and the P1 wall flux can
+even have the wrong sign), so the structure also sends the exact flux F_j of its piece
+of membrane between the nodes of every wall panel (``panel_flux``). Each wall panel then
+carries a normal bubble that makes up the difference,
+
+    V(xi) = (1 - xi) V_j + xi V_{j+1} + beta_j n_j 6 xi (1 - xi),   h_j beta_j = F_j - Phi_j,
+
+so the fluid's wall flux equals the membrane's panel by panel. Without ``panel_flux``
+(a plain polygon from a script) beta = 0. The wall flux F_wall (the sum of the panel
+fluxes, including the wall nodes' share of the two inlet end panels) then differs from
+the inflow Q by round-off in a coupled run (the structure meets the target volume to
+1e-12); whatever the difference, it is closed on the WALL by a uniform normal velocity
+u_c along the nodal normals n_i at the interior wall nodes (the hinges are fixed),
 
     V_i = U_i + u_c n_i,   u_c = (Q - F_wall) / sum_{i interior} m_i . n_i,
 
-the denominator being the P1 flux of a unit normal velocity field, so that the
-corrected wall flux is exactly Q and F = 0 to round-off; u_c = 0 when F_wall = Q.
-The reported mismatch compares the wall's discrete flux with the inflow the
-coordinator asked for,
+the denominator being the P1 flux of a unit normal velocity field, so that the closed
+boundary's flux vanishes to round-off. The reported mismatch is against the inflow,
 
-    flux_mismatch = |F_wall - Q| / max(|Q|, int_wall |U . n| ds)
+    flux_mismatch = |F_wall - Q| / |Q|
 
-(0 when both are zero, e.g. at rest), and a mismatch above
-``compatibility_tolerance`` raises :class:`StepRejected` instead of solving an
-incompatible problem. :meth:`FluidModel.traction_on_closed_contour` has no inlet:
-its mismatch is |F| / int |V . n| ds with the same tolerance, and the data are used
-as given.
+(against the gross wall motion int_wall |U . n| ds when Q = 0; 0 at rest), and a
+mismatch above ``compatibility_tolerance`` raises :class:`StepRejected` instead of
+solving an incompatible problem. :meth:`FluidModel.traction_on_closed_contour` has no
+inlet: its mismatch is |F| / int |V . n| ds with the same tolerance, and the data are
+used as given.
 """
 
 from __future__ import annotations
@@ -73,7 +81,8 @@ __all__ = [
 COMMON_DEFAULTS: dict[str, Any] = {
     "viscosity": 5e-3,
     "density": 1.0,
-    "inlet_panels": 0,
+    "inlet_panels": 16,
+    "inlet_grading": 1.0,
     "compatibility_tolerance": 0.5,
 }
 
@@ -105,14 +114,29 @@ def _positive(config: dict[str, Any], key: str) -> float:
     return float(value)
 
 
+INLET_PANELS_MAX = 4096
+
+
 def _inlet_panel_count(config: dict[str, Any]) -> int:
     value = config["inlet_panels"]
-    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+    if (isinstance(value, bool) or not isinstance(value, int)
+            or not 2 <= value <= INLET_PANELS_MAX):
         raise ValueError(
-            f"fluid config key 'inlet_panels' must be an integer >= 0 (0 = automatic), "
+            f"fluid config key 'inlet_panels' must be an integer in 2..{INLET_PANELS_MAX}, "
             f"got {value!r}"
         )
     return value
+
+
+def _inlet_ratio(config: dict[str, Any]) -> float:
+    value = config["inlet_grading"]
+    if (isinstance(value, bool) or not isinstance(value, (int, float))
+            or not (math.isfinite(value) and 1.0 <= value <= 4.0)):
+        raise ValueError(
+            f"fluid config key 'inlet_grading' must be a number in [1, 4] (the growth "
+            f"ratio of the inlet panels from the hinges to the middle), got {value!r}"
+        )
+    return float(value)
 
 
 class StepRejected(ValueError):
@@ -173,16 +197,30 @@ def _relative(mismatch: float, scale: float) -> float:
     return 0.0 if scale == 0.0 else abs(mismatch) / scale
 
 
+def inlet_fractions(m: int, ratio: float) -> np.ndarray:
+    """Fractions 0 = f_0 < ... < f_m = 1 of the inlet nodes along the chord, from the
+    upper hinge X[-1] to the lower X[0]: m panels whose lengths grow geometrically by
+    ``ratio`` from both hinges towards the middle (1: equal panels). Why: the traction
+    is singular at the hinges, docs/design.md#hinges."""
+    k = np.arange(m)
+    sizes = ratio ** np.minimum(k, m - 1 - k).astype(float)
+    return np.concatenate(([0.0], np.cumsum(sizes) / sizes.sum()))
+
+
 def inlet_contour(
-    X: np.ndarray, U: np.ndarray, flux: float, inlet_panels: int = 0
-) -> tuple[Panels, np.ndarray, dict[str, float]]:
+    X: np.ndarray, U: np.ndarray, flux: float, fractions: np.ndarray | None = None,
+    panel_flux: np.ndarray | None = None,
+) -> tuple[Panels, np.ndarray, np.ndarray, dict[str, float]]:
     """Close the wall with the inlet and build compatible boundary velocities.
 
     Parameters
     ----------
     X, U : (n, 2) wall nodes (lower hinge to upper hinge, counter-clockwise) and velocities.
     flux : Q, area per time into the enclosure.
-    inlet_panels : number of inlet panels, 0 for automatic (module docstring).
+    fractions : (m + 1,) inlet node positions along the chord, :func:`inlet_fractions`
+        (default: the model defaults, 16 equal panels).
+    panel_flux : (n - 1,), optional
+        F_j, the membrane's flux between wall nodes j and j + 1 (module docstring).
 
     Returns
     -------
@@ -190,6 +228,7 @@ def inlet_contour(
     V : (n + m - 1, 2) nodal velocities: the inlet parabola carrying exactly Q, the wall
         velocities U plus the normal correction u_c n_i at the interior wall nodes, so
         that the discrete boundary flux vanishes (module docstring).
+    bubble : (n + m - 1,) beta_j of every panel of the closed polygon (0 on the inlet).
     diagnostics : flux_mismatch, wall_flux (F_wall, uncorrected), inflow (Q),
         inlet_amplitude (alpha, the inlet's centre speed), wall_correction (u_c),
         inlet_panels.
@@ -202,11 +241,13 @@ def inlet_contour(
     """
     chord = X[0] - X[-1]
     r = float(np.hypot(*chord))
-    wall_lengths = np.hypot(*np.diff(X, axis=0).T)
     if r == 0.0:
         raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
-    m = inlet_panels or max(4, round(r / float(np.mean(wall_lengths))))
-    s = r * np.arange(1, m) / m
+    if fractions is None:
+        fractions = inlet_fractions(COMMON_DEFAULTS["inlet_panels"],
+                                    COMMON_DEFAULTS["inlet_grading"])
+    m = len(fractions) - 1
+    s = r * fractions[1:-1]
     tangent = chord / r
     normal = np.array([tangent[1], -tangent[0]])
     profile = 4.0 * s * (r - s) / r**2
@@ -216,9 +257,22 @@ def inlet_contour(
         panels = Panels.from_polygon(P, "X (wall closed by the inlet)")
     except ValueError as error:
         raise StepRejected(str(error)) from error
-    wall_flux = panels.normal_flux(V)
+    bubble = np.zeros(panels.n)
+    if panel_flux is not None:
+        panel_flux = np.asarray(panel_flux, dtype=np.float64)
+        if panel_flux.shape != (len(X) - 1,):
+            raise ValueError(f"panel_flux must have one value per wall panel, shape "
+                             f"({len(X) - 1},), got {panel_flux.shape}")
+        if not np.isfinite(panel_flux).all():
+            raise StepRejected("panel_flux must be finite (found NaN or inf)")
+        wall = slice(0, len(X) - 1)
+        nodal_flux = panels.lengths[wall] * np.einsum(
+            "ij,ij->i", panels.normals[wall], 0.5 * (U[:-1] + U[1:]))
+        bubble[wall] = (panel_flux - nodal_flux) / panels.lengths[wall]
+    wall_flux = panels.normal_flux(V) + float(np.dot(panels.lengths, bubble))
     size = panels.absolute_normal_flux(V)
-    amplitude = flux / ((r / m) * float(profile.sum()))
+    half_lengths = 0.5 * r * np.diff(fractions)
+    amplitude = flux / float(np.dot(profile, half_lengths[:-1] + half_lengths[1:]))
     V[len(X) :] = -amplitude * profile[:, None] * normal
     interior = slice(1, len(X) - 1)
     normals = panels.node_normals[interior]
@@ -231,14 +285,14 @@ def inlet_contour(
     correction = (flux - wall_flux) / unit_flux
     V[interior] += correction * normals
     diagnostics = {
-        "flux_mismatch": _relative(wall_flux - flux, max(abs(flux), size)),
+        "flux_mismatch": _relative(wall_flux - flux, abs(flux) if flux else size),
         "wall_flux": wall_flux,
         "inflow": flux,
         "inlet_amplitude": amplitude,
         "wall_correction": correction,
         "inlet_panels": float(m),
     }
-    return panels, V, diagnostics
+    return panels, V, bubble, diagnostics
 
 
 class FluidModel:
@@ -259,21 +313,26 @@ class FluidModel:
         self.viscosity = _positive(self.config, "viscosity")
         self.density = _positive(self.config, "density")
         self.compatibility_tolerance = _positive(self.config, "compatibility_tolerance")
-        self.inlet_panels = _inlet_panel_count(self.config)
+        self.inlet_fractions = inlet_fractions(_inlet_panel_count(self.config),
+                                               _inlet_ratio(self.config))
         self.last_diagnostics: dict[str, float] = {}
 
-    def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any]) -> np.ndarray:
+    def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any],
+              panel_flux: np.ndarray | None = None) -> np.ndarray:
         """Traction (n, 2) by the fluid on the wall nodes X with velocities U.
 
-        The wall is closed by the inlet carrying ``inflow["flux"]`` (module docstring);
-        the gauge is taken over the whole closed boundary.
+        The wall is closed by the inlet carrying ``inflow["flux"]``; ``panel_flux``
+        (n - 1,), the membrane's flux between consecutive wall nodes, adds the normal
+        bubbles that make every wall panel carry it (module docstring). The gauge is
+        taken over the whole closed boundary.
         """
         X = _nodal_array(X, "X")
         U = _nodal_array(U, "U", X.shape)
-        panels, V, diagnostics = inlet_contour(X, U, _flux(inflow), self.inlet_panels)
+        panels, V, bubble, diagnostics = inlet_contour(
+            X, U, _flux(inflow), self.inlet_fractions, panel_flux)
         self._check_compatibility(diagnostics["flux_mismatch"], "wall flux vs inflow")
         hinges = ((0, panels.n - 1), (len(X) - 1, len(X) - 1))  # (node, inlet-side panel)
-        traction, core = self._closed_contour(panels, V, hinges)
+        traction, core = self._closed_contour(panels, V, hinges, bubble)
         self.last_diagnostics = {**core, **diagnostics}
         return traction[: len(X)]
 
@@ -301,7 +360,10 @@ class FluidModel:
                 "is incompressible: the wall must move with the inflow)"
             )
 
-    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=()) -> tuple[np.ndarray, dict]:
+    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
+                        bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+        """Traction at the nodes of the closed polygon and the model's diagnostics, for
+        nodal velocities V plus the panels' normal bubbles (amplitudes ``bubble``)."""
         raise NotImplementedError
 
 
@@ -310,7 +372,8 @@ class UniformPressure(FluidModel):
 
     name = "uniform"
 
-    def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any]) -> np.ndarray:
+    def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any],
+              panel_flux: np.ndarray | None = None) -> np.ndarray:
         """Zero traction (n, 2); only the shapes are checked."""
         X = _nodal_array(X, "X")
         _nodal_array(U, "U", X.shape)
@@ -326,7 +389,8 @@ class PotentialFlow(FluidModel):
     """Quasi-steady potential flow, direct Laplace-Neumann BEM, Bernoulli traction.
 
     (c + K) phi = V (dphi/dn) with dphi/dn = V . n_j linear on each panel j (the P1
-    velocity's normal component, exact for linear velocity fields); the constant
+    velocity's normal component, exact for linear velocity fields) plus the panel's
+    bubble beta_j 6 xi (1 - xi) (module docstring); the constant
     null space of c + K is removed by a bordered system (multiplier lambda),
 
         [c + K    1] [phi   ]   [V q]
@@ -344,10 +408,11 @@ class PotentialFlow(FluidModel):
 
     name = "potential"
 
-    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=()) -> tuple[np.ndarray, dict]:
+    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
+                        bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
-        single0, single1, double = laplace_operators(panels)
+        single0, single1, double, single_bubble = laplace_operators(panels)
         assembled = time.perf_counter()
         q_start = np.einsum("ij,ij->i", V, panels.normals)
         q_end = np.einsum("ij,ij->i", _following(V), panels.normals)
@@ -358,6 +423,8 @@ class PotentialFlow(FluidModel):
         system[n, n] = 0.0
         rhs = np.zeros(n + 1)
         rhs[:n] = single0 @ q_start + single1 @ q_end
+        if bubble is not None:
+            rhs[:n] += single_bubble @ bubble
         solution = _solve_checked(system, rhs, self.name)
         solved = time.perf_counter()
         phi = solution[:n]
@@ -453,7 +520,8 @@ class StokesFlow(FluidModel):
 
     name = "stokes"
 
-    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=()) -> tuple[np.ndarray, dict]:
+    def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
+                        bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
         split = np.asarray(hinges, dtype=int).reshape(-1, 2)
@@ -463,13 +531,13 @@ class StokesFlow(FluidModel):
             point_panel, point_fraction, kept = _hinge_points(panels, split)
             # rows: x at the kept nodes, x at the points, y at the kept nodes, y at the points
             single, applied = stokes_collocation_system(
-                panels, self.viscosity, V, kept, point_panel, point_fraction, split
+                panels, self.viscosity, V, kept, point_panel, point_fraction, split, bubble
             )
             row_normals = np.concatenate((panels.node_normals[kept], panels.normals[point_panel]))
             assert len(kept) + len(point_panel) == n + k
         else:
             single, applied = stokes_collocation_system(
-                panels, self.viscosity, V, np.arange(n), split=split
+                panels, self.viscosity, V, np.arange(n), split=split, bubble=bubble
             )
             row_normals = panels.node_normals
         assembled = time.perf_counter()

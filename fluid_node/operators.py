@@ -2,7 +2,11 @@
 
 Conventions: ``n`` is the outward normal of the enclosed (fluid) region, ``r = x - y``
 with x the collocation node and y on the boundary. Densities are continuous and
-piecewise linear (P1) in the node values; the equations are collocated at the nodes.
+piecewise linear (P1) in the node values; the equations are collocated at the nodes. The
+boundary velocity may carry, on top of its P1 interpolant, a normal bubble
+beta_j n_j 6 xi (1 - xi) on each panel j (the flux of the membrane between the nodes,
+docs/design.md#interface-transfer): its double layer (Stokes) or its single layer
+(Laplace: a normal flux) is integrated in closed form too.
 
 Laplace (G = -log r / (2 pi)); interior Green identity at a boundary node x,
 
@@ -27,8 +31,11 @@ import numpy as np
 from .kernels import (
     DOUBLE_FACTORS,
     _to_shape_functions,
+    bubble_combination,
+    laplace_bubble_single,
     laplace_integrals,
     panel_moments,
+    stokes_double_second_moments,
     stokes_moments,
     stokes_single_integrals,
 )
@@ -87,17 +94,23 @@ def laplace_operators(panels: Panels):
         (start value weight single0, end value weight single1).
     double : (n, n)
         ``c + K`` acting on the nodal values of a continuous P1 potential.
+    bubble : (n, n)
+        ``bubble[i, j] = int_{panel j} G(x_i, y) 6 xi (1 - xi) ds``, the single layer of
+        the panels' normal-flux bubbles.
     """
     n = panels.n
     single0 = np.empty((n, n))
     single1 = np.empty((n, n))
     double = np.empty((n, n))
+    bubble = np.empty((n, n))
     for rows in _node_blocks(n):
-        s0, s1, d0, d1 = laplace_integrals(_moments(panels, rows))
+        moments = _moments(panels, rows)
+        s0, s1, d0, d1 = laplace_integrals(moments)
         single0[rows], single1[rows] = s0, s1
         double[rows] = _nodal(d0, d1)
+        bubble[rows] = laplace_bubble_single(moments)
     double[np.diag_indices(n)] -= double.sum(axis=1)
-    return single0, single1, double
+    return single0, single1, double, bubble
 
 
 def _stokes_frames(panels: Panels):
@@ -110,14 +123,16 @@ def _stokes_frames(panels: Panels):
 
 
 def _stokes_block(
-    moments, frames, split_node, split_panel, single, double, extra, rows, weights=None
+    moments, frames, split_node, split_panel, single, double, extra, rows, weights=None,
+    bubble_weights=None,
 ):
     """Fill single[:, rows], double[:, rows] (nodal, (2, *, 2, n)) and the split columns
     extra[:, rows] ((2, *, 2, k)) from the panel integrals at the block's targets.
 
     With ``double`` None the stresslet matrix is not formed: the ``weights`` of
     :func:`_double_weights` are contracted with its panel moments instead and the
-    (rows, 6) result is returned."""
+    (rows, 6) result is returned; ``bubble_weights`` (3, n, 2) of :func:`_bubble_weights`
+    add the stresslet of the panels' normal bubbles to its first two columns."""
     single_moments, double_moments = stokes_moments(moments)
     log, s_tt, s_tn, s_nn = stokes_single_integrals(moments, single_moments)
     if double is not None:
@@ -153,7 +168,22 @@ def _stokes_block(
     for c, key in enumerate(("tt", "tn", "nn")):
         zeroth, first = double_moments[key]
         applied = applied + zeroth @ weights[0, c] + (first + moments.a * zeroth) @ weights[1, c]
+    if bubble_weights is not None:
+        second = stokes_double_second_moments(moments, double_moments)
+        for c, key in enumerate(("tt", "tn", "nn")):
+            combination = bubble_combination(moments, *double_moments[key], second[key])
+            applied[:, :2] += combination @ bubble_weights[c]
     return applied
+
+
+def _bubble_weights(frames, panels: Panels, bubble: np.ndarray) -> np.ndarray:
+    """(3, n, 2): the stresslet frames of kind c (with their factors) applied to the
+    bubble vector beta_j n_j of every panel j."""
+    vector = bubble[:, None] * panels.normals
+    return np.stack([
+        np.einsum("ijp,pj->pi", DOUBLE_FACTORS[key] * frames[key], vector)
+        for key in ("tt", "tn", "nn")
+    ])
 
 
 def _double_weights(panels: Panels, frames, velocity: np.ndarray) -> np.ndarray:
@@ -250,16 +280,22 @@ def stokes_collocation_operators(
 
 
 def stokes_collocation_system(
-    panels: Panels, viscosity: float, velocity: np.ndarray, nodes, panel=(), fraction=(), split=()
+    panels: Panels, viscosity: float, velocity: np.ndarray, nodes, panel=(), fraction=(), split=(),
+    bubble=None,
 ):
     """:func:`stokes_collocation_operators` with the double layer applied to the nodal
     ``velocity`` (n, 2) instead of formed: returns ``single`` and ``(c + K_s) u`` (2r,),
-    the same rows (equal to ``double @ velocity.T.reshape(-1)`` up to round-off)."""
+    the same rows (equal to ``double @ velocity.T.reshape(-1)`` up to round-off).
+
+    ``bubble`` (n,), optional: the amplitudes beta_j of the panels' normal bubbles
+    (module docstring), added to the velocity (also in the free term at points inside
+    panels, where the bubble does not vanish)."""
     velocity = np.asarray(velocity, dtype=np.float64)
-    return _stokes_rows(panels, viscosity, nodes, panel, fraction, split, velocity)
+    return _stokes_rows(panels, viscosity, nodes, panel, fraction, split, velocity, bubble)
 
 
-def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity):
+def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity,
+                 bubble=None):
     n = panels.n
     nodes = np.asarray(nodes, dtype=int).reshape(-1)
     panel = np.asarray(panel, dtype=int).reshape(-1)
@@ -287,10 +323,11 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     assert np.may_share_memory(single, out) and (k == 0 or np.may_share_memory(extra, out))
     if velocity is None:
         double = np.empty((2, count, 2, n))
-        weights = None
+        weights = bubble_weights = None
     else:
         double = None
         weights = _double_weights(panels, frames, velocity)
+        bubble_weights = None if bubble is None else _bubble_weights(frames, panels, bubble)
         applied = np.empty((count, 6))
     for rows in _node_blocks(count):
         moments = panel_moments(
@@ -303,7 +340,8 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
             target_panel=None if target_panel is None else target_panel[rows],
         )
         block = _stokes_block(
-            moments, frames, split_node, split_panel, single, double, extra, rows, weights
+            moments, frames, split_node, split_panel, single, double, extra, rows, weights,
+            bubble_weights,
         )
         if velocity is not None:
             applied[rows] = block
@@ -314,6 +352,8 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
         if p:
             xi = fraction[:, None]
             inside = (1.0 - xi) * velocity[panel] + xi * velocity[(panel + 1) % n]
+            if bubble is not None:
+                inside += (6.0 * xi * (1.0 - xi) * bubble[panel, None]) * panels.normals[panel]
             at_point = np.concatenate((at_point, inside))
         free = applied[:, 2:].reshape(count, 2, 2)
         result = applied[:, :2] - np.einsum("rij,rj->ri", free, at_point)

@@ -8,15 +8,18 @@
     b = s.serialize_state(); s.deserialize_state(b)
     s.terminate()
 
-Interface convention (DESIGN 3.1): with k = structure.interface_points (default 1) the P1
-interface handed to the fluid has n_nodes = k * elements + 1 points, hinge to hinge in the
-order of s: the points at element coordinates xi = j/k, j = 0..k-1, of every element,
-then the last element end point (k = 1: the element end points). X and U are the Hermite
-curve x_{n+1} and (x_{n+1} - x_n)/dt evaluated at those points; the traction input is
-given at the same points, piecewise linear in s between them. The ``dofs`` output is
-always the Hermite dofs [x, y, Dx_x, Dx_y] of the element end points, shape
-(elements + 1, 4), whatever k (equal to n_nodes only for k = 1); ``s`` is the reference
-parameter of the interface points, (n_nodes,).
+Interface convention (docs/design.md#interface-transfer): with
+k = structure.interface_points (default 1) the P1 interface handed to the fluid has
+n_nodes = k * elements + 1 points, hinge to hinge in the order of s: the points at
+element coordinates xi = j/k, j = 0..k-1, of every element, then the last element end
+point (k = 1: the element end points). X and U are the Hermite curve x_{n+1} and
+(x_{n+1} - x_n)/dt evaluated at those points, ``panel_flux`` the exact swept-area rate
+of the membrane between consecutive points; the traction input is given at the same
+points, piecewise linear along the fluid's polygon, and its load is the power conjugate
+of what the fluid sees (``structure_node.transfer``). The ``dofs`` output is always the
+Hermite dofs [x, y, Dx_x, Dx_y] of the element end points, shape (elements + 1, 4),
+whatever k (equal to n_nodes only for k = 1); ``s`` is the reference parameter of the
+interface points, (n_nodes,).
 On "discard" the state is unchanged, so a caller can retry with a smaller dt. Invalid
 configuration or inputs raise ValueError naming the key or argument.
 """
@@ -80,6 +83,7 @@ class StructureComponent:
         state = self._state
         return {"X": solver.mesh.interface_values(state.dofs),
                 "U": solver.mesh.interface_values(state.velocity),
+                "panel_flux": np.zeros(solver.mesh.n_interface - 1),
                 "volume": solver.volume(state.dofs),
                 "hinges": solver.hinges.copy(),
                 "s": solver.mesh.interface_parameters.copy(),
@@ -89,9 +93,11 @@ class StructureComponent:
         """Advance from t to t + dt with inputs {"traction": (n_nodes, 2), "target_volume": v}.
 
         ``t`` must be the current time of the component. Returns status ("ok" or
-        "discard"), message, X, U (n_nodes, 2) at the interface points, pressure, volume,
-        newton_iterations and dofs (elements + 1, 4). On "discard" the outputs describe
-        the unchanged current state.
+        "discard"), message, X, U (n_nodes, 2) at the interface points, panel_flux
+        (n_nodes - 1,) the swept-area rate of the membrane between consecutive interface
+        points (``structure_node.transfer``), pressure, volume, newton_iterations and
+        dofs (elements + 1, 4). On "discard" the outputs describe the unchanged current
+        state (its panel fluxes on its own curve, as the step that led there is not kept).
         """
         solver = self._require_state()
         t = _finite_real("t", t)
@@ -102,6 +108,7 @@ class StructureComponent:
             raise ValueError(f"t = {t!r}: the component is at time {self._state.time!r} "
                              "(restore a state with set_state to step from another time)")
         traction, target_volume = self._check_inputs(inputs)
+        previous = self._state.dofs
         result = solver.step(self._state, dt, traction, target_volume)
         if result.status == "ok":
             result.state.time = t + dt
@@ -110,6 +117,7 @@ class StructureComponent:
         return {"status": result.status, "message": result.message,
                 "X": solver.mesh.interface_values(state.dofs),
                 "U": solver.mesh.interface_values(state.velocity),
+                "panel_flux": solver.transfer.panel_flux(state.dofs, previous, state.velocity),
                 "pressure": float(state.pressure),
                 "volume": result.volume if result.status == "ok" else solver.volume(state.dofs),
                 "newton_iterations": int(result.newton_iterations),

@@ -11,6 +11,7 @@ from numbers import Integral, Real
 
 __all__ = [
     "GEOMETRY_DEFAULTS",
+    "HINGE_REFINEMENT_MAX",
     "INTERFACE_POINTS_MAX",
     "STRUCTURE_DEFAULTS",
     "STRUCTURE_MODELS",
@@ -25,6 +26,7 @@ GEOMETRY_DEFAULTS: dict = {
     "elements": 64,
     "grading": 0.0,
     "nodes_at_joins": True,
+    "hinge_refinement": 0,
     "radius": 1.0,
     "chord": 1.0,
 }
@@ -40,6 +42,9 @@ STRUCTURE_DEFAULTS: dict = {
     "max_newton_iterations": 25,
     "interface_points": 1,
 }
+
+HINGE_REFINEMENT_MAX = 12
+"""Largest accepted geometry.hinge_refinement (the hinge element split into 2^-12 pieces)."""
 
 INTERFACE_POINTS_MAX = 16
 """Largest accepted structure.interface_points (P1 interface segments per element)."""
@@ -95,8 +100,8 @@ def validate_geometry(geometry: dict | None) -> dict:
     """Return the geometry section with defaults filled, checked key by key.
 
     kind in {pancake, arc}; r > 0; w >= 0; integer elements >= 2; grading >= 0;
-    radius > 0; 0 < chord < 2 radius. Keys of the other kind are checked too (they
-    must be valid numbers) but otherwise ignored.
+    hinge_refinement an integer in 0..12; radius > 0; 0 < chord < 2 radius. Keys of the
+    other kind are checked too (they must be valid numbers) but otherwise ignored.
     """
     g = _with_defaults("geometry", geometry, GEOMETRY_DEFAULTS)
     g["kind"] = _choice("geometry", "kind", g["kind"], GEOMETRY_KINDS)
@@ -108,6 +113,8 @@ def validate_geometry(geometry: dict | None) -> dict:
         raise ValueError(
             f"geometry.nodes_at_joins = {g['nodes_at_joins']!r}: expected true or false"
         )
+    g["hinge_refinement"] = _integer("geometry", "hinge_refinement", g["hinge_refinement"],
+                                     0, HINGE_REFINEMENT_MAX)
     g["radius"] = _real("geometry", "radius", g["radius"], 0.0)
     g["chord"] = _real("geometry", "chord", g["chord"], 0.0, 2.0 * g["radius"])
     return g

@@ -14,10 +14,8 @@ Forms (w a test function, u a tangent direction):
   tangent (C Du, Dw) with C = f I + g Dx Dx^T, g = f'(nu)/nu (c/nu^3 resp. 2 c_k).
 - bending   d (D2x, D2w)                      (linear: constant matrix)
 - mass      rho (x, w)                        (linear: constant matrix)
-- traction  F(x; w) = (T w, |Dx|) with T(s) piecewise linear between the interface
-  points (k per element, `HermiteMesh`), force per current length; tangent
-  (T . w, Dx . Du / |Dx|). Integrated with the load rule (Q Gauss points on each of the
-  k sub-intervals), so its Dx argument is taken at the load points.
+- traction  the fluid's load, the power conjugate of what the fluid sees
+  (`structure_node.transfer`).
 - area      A(x) = 1/2 int (x Dy - y Dx) ds + 1/2 (X_N x X_0) (inlet chord, fixed),
   first variation A'(x; w) = (w, J Dx) (integrated by parts; w = 0 at the hinges),
   second variation A''(u, w) = (w, J Du), constant.
@@ -36,8 +34,6 @@ __all__ = [
     "area_hessian",
     "bending_matrix",
     "mass_matrix",
-    "traction_load",
-    "traction_load_tangent",
 ]
 
 ROTATION = np.array([[0.0, 1.0], [-1.0, 0.0]])
@@ -134,42 +130,3 @@ def area(mesh: HermiteMesh, x: np.ndarray, Dx: np.ndarray, hinges: np.ndarray) -
 def area_gradient(mesh: HermiteMesh, Dx: np.ndarray) -> np.ndarray:
     """Element vectors of A'(x; w) = (w, J Dx) = int w . n |Dx| ds."""
     return mesh.integrate_vector(0, mesh.weights[:, :, None] * (Dx @ ROTATION.T))
-
-
-def _traction_at_points(mesh: HermiteMesh, traction: np.ndarray) -> np.ndarray:
-    """Piecewise-linear interface traction (k E + 1, 2) at the load points (k Q, E, 2).
-
-    Load point (j, q) of element e lies on the interface segment i = k e + j at the
-    sub-interval coordinate load_xi[q]: T = T_i (1 - xi) + T_{i+1} xi.
-    """
-    k = mesh.interface_points
-    xi = mesh.load_xi[:, None, None]
-    if k == 1:
-        return traction[None, :-1, :] * (1.0 - xi) + traction[None, 1:, :] * xi
-    elements = mesh.elements
-    start = traction[:-1].reshape(elements, k, 2)[:, mesh.load_segment].transpose(1, 0, 2)
-    end = traction[1:].reshape(elements, k, 2)[:, mesh.load_segment].transpose(1, 0, 2)
-    return start * (1.0 - xi) + end * xi
-
-
-def traction_load(mesh: HermiteMesh, Dx: np.ndarray, traction: np.ndarray) -> np.ndarray:
-    """Element vectors of F(x; w) = int T . w |Dx| ds (T per current length).
-
-    ``traction`` (k E + 1, 2) at the interface points; ``Dx`` at the LOAD points,
-    ``mesh.load_field(1, dofs)`` (k Q, E, 2), which for k = 1 is ``mesh.field(1, dofs)``.
-    """
-    stretch = _norm(Dx)
-    return mesh.integrate_load_vector(
-        0, (mesh.load_weights * stretch)[:, :, None] * _traction_at_points(mesh, traction))
-
-
-def traction_load_tangent(mesh: HermiteMesh, Dx: np.ndarray,
-                          traction: np.ndarray) -> np.ndarray:
-    """Element matrices of F'(x; u, w) = int (T . w) (Dx . Du) / |Dx| ds (traction fixed).
-
-    Same arguments as `traction_load` (``Dx`` at the load points).
-    """
-    weighted = mesh.load_weights / _norm(Dx)
-    t = _traction_at_points(mesh, traction)
-    density = weighted[:, :, None, None] * t[:, :, :, None] * Dx[:, :, None, :]
-    return mesh.integrate_load_matrix(0, 1, density)

@@ -49,7 +49,14 @@ import numpy as np
 
 from structure_node.config import validate_geometry
 
-__all__ = ["ReferenceCurve", "arc_curve", "graded_parameters", "pancake_curve", "reference_curve"]
+__all__ = [
+    "ReferenceCurve",
+    "arc_curve",
+    "graded_parameters",
+    "pancake_curve",
+    "reference_curve",
+    "refined_at_hinges",
+]
 
 
 @dataclass(frozen=True)
@@ -177,13 +184,33 @@ def graded_parameters(
     return np.append(s, length)
 
 
+def refined_at_hinges(nodes: np.ndarray, levels: int) -> np.ndarray:
+    """Split the element at each hinge geometrically: nodes added at s_1 / 2^j and
+    L - (L - s_{N-1}) / 2^j, j = 1..levels, so the hinge element becomes levels + 1
+    elements of lengths h/2^levels, h/2^levels, h/2^(levels-1), ..., h/2.
+
+    Why: the fluid's traction is singular at the hinges (the corners where the moving
+    inlet meets the fixed membrane), and the fluid sees the membrane through its
+    element end points; docs/design.md#hinges.
+    """
+    if levels == 0:
+        return nodes
+    halves = 0.5 ** np.arange(levels, 0, -1)
+    lower = (nodes[1] - nodes[0]) * halves
+    upper = nodes[-1] - (nodes[-1] - nodes[-2]) * halves[::-1]
+    return np.concatenate(([nodes[0]], lower, nodes[1:-1], upper, [nodes[-1]]))
+
+
 def pancake_curve(
-    r: float, w: float, elements: int, grading: float = 0.0, nodes_at_joins: bool = True
+    r: float, w: float, elements: int, grading: float = 0.0, nodes_at_joins: bool = True,
+    hinge_refinement: int = 0,
 ) -> ReferenceCurve:
-    """The pancake of DESIGN section 4 (see the module docstring for the pieces).
+    """The pancake of docs/design.md#pancake (see the module docstring for the pieces).
 
     ``nodes_at_joins`` puts element nodes on the four points where the arcs meet the
-    straight edges (see :func:`graded_parameters`).
+    straight edges (see :func:`graded_parameters`); ``hinge_refinement`` splits the
+    elements at the hinges (:func:`refined_at_hinges`), so the mesh has
+    elements + 2 hinge_refinement elements.
     """
     root3 = np.sqrt(3.0)
     arc = np.pi * r / 3.0
@@ -228,12 +255,15 @@ def pancake_curve(
         widths=np.array([arc, 0.5 * np.pi * r, arc]),
         joins=breaks if nodes_at_joins and w > 0 else None,
     )
+    nodes = refined_at_hinges(nodes, hinge_refinement)
     hinges = np.array([[-0.5 * root3 * r, -0.5 * r], [-0.5 * root3 * r, 0.5 * r]])
     return ReferenceCurve("pancake", length, area, nodes, hinges, position, tangent)
 
 
-def arc_curve(radius: float, chord: float, elements: int) -> ReferenceCurve:
-    """The major circular arc of DESIGN section 4 (see the module docstring)."""
+def arc_curve(radius: float, chord: float, elements: int,
+              hinge_refinement: int = 0) -> ReferenceCurve:
+    """The major circular arc of docs/design.md#pancake (see the module docstring);
+    ``hinge_refinement`` as for :func:`pancake_curve`."""
     alpha = np.arcsin(0.5 * chord / radius)
     length = radius * (2.0 * np.pi - 2.0 * alpha)
     area = np.pi * radius**2 - 0.5 * radius**2 * (2.0 * alpha - np.sin(2.0 * alpha))
@@ -247,7 +277,8 @@ def arc_curve(radius: float, chord: float, elements: int) -> ReferenceCurve:
         angle = start + s / radius
         return np.stack([-np.sin(angle), np.cos(angle)], axis=-1)
 
-    nodes = graded_parameters(length, elements, 0.0, np.zeros(0), np.zeros(0))
+    nodes = refined_at_hinges(
+        graded_parameters(length, elements, 0.0, np.zeros(0), np.zeros(0)), hinge_refinement)
     half_gap = np.sqrt(radius**2 - 0.25 * chord**2)
     hinges = np.array([[-half_gap, -0.5 * chord], [-half_gap, 0.5 * chord]])
     return ReferenceCurve("arc", length, area, nodes, hinges, position, tangent)
@@ -260,6 +291,7 @@ def reference_curve(geometry: dict | None = None) -> ReferenceCurve:
     if geometry["kind"] == "pancake":
         return pancake_curve(
             geometry["r"], geometry["w"], geometry["elements"], geometry["grading"],
-            geometry["nodes_at_joins"],
+            geometry["nodes_at_joins"], geometry["hinge_refinement"],
         )
-    return arc_curve(geometry["radius"], geometry["chord"], geometry["elements"])
+    return arc_curve(geometry["radius"], geometry["chord"], geometry["elements"],
+                     geometry["hinge_refinement"])

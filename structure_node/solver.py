@@ -14,9 +14,11 @@ difference quotient. lambda times the outward normal is the inflating load.
 
 The traction is given at the k E + 1 interface points (k = structure.interface_points,
 the points xi = j/k of every element plus the last end point, see `HermiteMesh`),
-piecewise linear in s between them; its load and load tangent use Q Gauss points on each
-of the k sub-intervals of an element. The interface X, U are the Hermite curve x_{n+1}
-and (x_{n+1} - x_n)/dt at those points (k = 1: the element end points).
+piecewise linear along the fluid's polygon through them; its load F(x) is the exact
+conjugate of the power the fluid receives (`structure_node.transfer`: it depends on x
+and on x_n through the panel fluxes), with its exact tangent. The interface X, U are the
+Hermite curve x_{n+1} and (x_{n+1} - x_n)/dt at those points (k = 1: the element end
+points), plus the panel fluxes.
 
 Newton on the saddle-point system (K = dR/dx, a = A'(x) on free dofs)::
 
@@ -46,6 +48,7 @@ from scipy.linalg import lapack
 from structure_node import forms
 from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import BANDWIDTH, HermiteMesh
+from structure_node.transfer import InterfaceTransfer
 
 __all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"]
 
@@ -110,7 +113,6 @@ class _Evaluation:
     area_gradient: np.ndarray     # A'(x) on free dofs
     scale: float                  # force scale s
     slopes: np.ndarray            # Dx at the quadrature points
-    load_slopes: np.ndarray       # Dx at the load points (the same array for k = 1)
 
     def relative(self, target_volume: float) -> tuple[float, float]:
         return (float(np.linalg.norm(self.residual)) / self.scale,
@@ -138,6 +140,7 @@ class StructureSolver:
         self.mesh = mesh = HermiteMesh(curve.node_parameters, structure["quadrature_points"],
                                        structure.get("interface_points", 1))
         self.membrane = forms.MembraneForm(mesh, structure["model"], structure["stiffness"])
+        self.transfer = InterfaceTransfer(mesh)
         self.inertia = structure["inertia"]
         self.tolerance = structure["newton_tolerance"]
         self.max_iterations = structure["max_newton_iterations"]
@@ -177,7 +180,7 @@ class StructureSolver:
             traction = None
         predictor = state.dofs + dt * state.velocity
         mass_predictor = self._mass @ predictor / dt**2 if self.inertia else None
-        problem = (dt, traction, target_volume, mass_predictor)
+        problem = (dt, traction, target_volume, mass_predictor, state.dofs)
         dofs = predictor.copy()
         pressure = state.pressure
         evaluation = self._evaluate(dofs, pressure, problem)
@@ -195,7 +198,7 @@ class StructureSolver:
                 return self._accept(state, dofs, pressure, dt, evaluation, iteration, history)
             if iteration == self.max_iterations:
                 break
-            band = self._tangent(evaluation.slopes, pressure, problem, evaluation.load_slopes)
+            band = self._tangent(dofs, evaluation.slopes, pressure, problem)
             floor = self._roundoff_floor(band, dofs)
             step = self._newton_direction(band, evaluation)
             if step is None:
@@ -225,11 +228,10 @@ class StructureSolver:
     # -- internals -------------------------------------------------------------------
 
     def _evaluate(self, dofs: np.ndarray, pressure: float, problem: tuple) -> _Evaluation:
-        dt, traction, target_volume, mass_predictor = problem
+        dt, traction, target_volume, mass_predictor, previous = problem
         mesh, free = self.mesh, self.mesh.free
         x = mesh.field(0, dofs)
         slopes = mesh.field(1, dofs)
-        load_slopes = slopes
         with np.errstate(divide="ignore", invalid="ignore"):
             internal = mesh.assemble_vector(self.membrane.residual(slopes))
         internal += self._bending @ dofs
@@ -242,14 +244,12 @@ class StructureSolver:
             residual += inertia
             scale += float(np.linalg.norm(inertia))
         if traction is not None:
-            if mesh.interface_points > 1:
-                load_slopes = mesh.load_field(1, dofs)
-            load = mesh.assemble_vector(forms.traction_load(mesh, load_slopes, traction))[free]
+            load = mesh.assemble_vector(self.transfer.load(dofs, previous, traction))[free]
             residual -= load
             scale += float(np.linalg.norm(load))
         volume = forms.area(mesh, x, slopes, self.hinges)
         return _Evaluation(residual, volume - target_volume, volume, gradient,
-                           max(scale, np.finfo(float).tiny), slopes, load_slopes)
+                           max(scale, np.finfo(float).tiny), slopes)
 
     def _constant_tangent(self, dt: float) -> np.ndarray:
         """Bending (+ mass / dt^2) in band storage, cached for the last dt."""
@@ -260,18 +260,16 @@ class StructureSolver:
             self._constant_band = (dt, band)
         return self._constant_band[1]
 
-    def _tangent(self, slopes: np.ndarray, pressure: float, problem: tuple,
-                 load_slopes: np.ndarray | None = None) -> np.ndarray:
-        """Tangent in band storage; ``load_slopes`` = Dx at the load points (needed when
-        interface_points > 1 and there is a traction; for k = 1 they are ``slopes``)."""
-        dt, traction = problem[0], problem[1]
+    def _tangent(self, dofs: np.ndarray, slopes: np.ndarray, pressure: float,
+                 problem: tuple) -> np.ndarray:
+        """Tangent in band storage (exact; the traction load's from the transfer)."""
+        dt, traction, previous = problem[0], problem[1], problem[4]
         band = self.mesh.assemble_banded(self.membrane.tangent(slopes))
         band += self._constant_tangent(dt)
         band -= pressure * self._area_hessian_band
         if traction is not None:
             band -= self.mesh.assemble_banded(
-                forms.traction_load_tangent(
-                    self.mesh, slopes if load_slopes is None else load_slopes, traction))
+                self.transfer.load_tangent(dofs, previous, traction))
         return band
 
     @staticmethod

@@ -202,7 +202,7 @@ def test_double_layer_of_constant_and_translation(name):
                 )
                 assert total == pytest.approx(expected * (i == j), abs=1e-12)
     # At the nodes: the free terms make c + K annihilate constants and translations.
-    _, _, double = laplace_operators(panels)
+    _, _, double, _ = laplace_operators(panels)
     assert np.abs(double.sum(axis=1)).max() < 1e-13
     _, stokes_double = stokes_operators(panels, 1.0)
     translation = np.repeat([0.3, -1.1], panels.n)  # component-major

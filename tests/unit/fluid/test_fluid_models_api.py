@@ -52,7 +52,8 @@ def test_built_in_models_and_defaults():
     assert model_defaults("stokes") == {
         "viscosity": 5e-3,
         "density": 1.0,
-        "inlet_panels": 0,
+        "inlet_panels": 16,
+        "inlet_grading": 1.0,
         "compatibility_tolerance": 0.5,
     }
     model = load_model("stokes", {"viscosity": 1e-2})
@@ -82,8 +83,9 @@ def test_unknown_model_lists_the_available_names(plugin):
         ({"viscosity": 0.0}, "'viscosity' must be finite and > 0"),
         ({"viscosity": "thick"}, "'viscosity' must be a number"),
         ({"density": float("nan")}, "'density' must be finite and > 0"),
-        ({"inlet_panels": -2}, "'inlet_panels' must be an integer >= 0"),
-        ({"inlet_panels": 2.5}, "'inlet_panels' must be an integer >= 0"),
+        ({"inlet_panels": 1}, r"'inlet_panels' must be an integer in 2\.\.4096"),
+        ({"inlet_panels": 2.5}, r"'inlet_panels' must be an integer in 2\.\.4096"),
+        ({"inlet_grading": 0.5}, r"'inlet_grading' must be a number in \[1, 4\]"),
         ({"compatibility_tolerance": 0.0}, "'compatibility_tolerance'"),
         ({"viscosty": 1.0}, r"unknown fluid config key\(s\) \['viscosty'\]"),
         ({"model": "potential"}, "'model' does not match"),

@@ -52,7 +52,7 @@ def test_rigid_mode_free_terms_match_the_corner_angles(polygon):
     """Laplace: c_i = interior angle / (2 pi); Stokes: the trace of the 2x2 block c_i is
     2 alpha / (2 pi) as well (its deviatoric part depends on the corner's orientation)."""
     panels = Panels.from_polygon(polygon)
-    _, _, double = laplace_operators(panels)
+    _, _, double, _ = laplace_operators(panels)
     alpha = panels.corner_angles
     assert np.diag(double) == pytest.approx(alpha / (2 * np.pi), abs=1e-13)
     _, stokes = stokes_operators(panels, 1.0)

@@ -65,35 +65,6 @@ def test_linear_forms(setup, matrix):
     assert dofs @ a @ dofs == pytest.approx(0.7 * np.sum(mesh.weights * (field**2).sum(-1)))
 
 
-def test_traction_load_tangent(setup):
-    mesh, dofs, traction, _ = setup
-
-    def load(q):
-        return mesh.assemble_vector(forms.traction_load(mesh, mesh.interpolate(q)[1], traction))
-
-    tangent = mesh.assemble_sparse(
-        forms.traction_load_tangent(mesh, mesh.interpolate(dofs)[1], traction)).toarray()
-    assert relative_error(tangent, fd_jacobian(load, dofs)) < 1e-6
-
-
-def test_uniform_normal_traction_is_pressure():
-    """T = p n per current length gives the load p A'(x) (a circle), up to the O(h^2)
-    error of interpolating the normal linearly between the nodes."""
-    from structure_node.geometry import arc_curve
-
-    errors = []
-    for elements in (50, 100):
-        curve = arc_curve(1.0, 1.0, elements)
-        mesh = HermiteMesh(curve.node_parameters, 6)
-        _, Dx, _ = mesh.interpolate(curve.initial_dofs().ravel())
-        normal = curve.positions(curve.node_parameters)          # outward unit normal
-        load = mesh.assemble_vector(forms.traction_load(mesh, Dx, 0.3 * normal))[mesh.free]
-        pressure = 0.3 * mesh.assemble_vector(forms.area_gradient(mesh, Dx))[mesh.free]
-        errors.append(np.max(np.abs(load - pressure)) / np.max(np.abs(pressure)))
-    assert errors[1] < 1e-3
-    assert np.log2(errors[0] / errors[1]) == pytest.approx(2.0, abs=0.1)
-
-
 def test_area_first_and_second_variation(setup):
     mesh, dofs, _, hinges = setup
     free = mesh.free

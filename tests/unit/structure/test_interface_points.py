@@ -1,9 +1,9 @@
 """structure.interface_points = k: P1 interface with k segments per element (DESIGN 3.1).
 
 The interface points are xi = j/k, j = 0..k-1, of every element plus the last end point
-(n_nodes = k E + 1); the traction is piecewise linear between them and its load is
-integrated with Q Gauss points on each of the k sub-intervals. k = 1 is the element end
-point interface of before, bit for bit.
+(n_nodes = k E + 1); the traction is piecewise linear between them and its load
+(``structure_node.transfer``, tested in test_transfer.py) uses Q Gauss points on each of
+the k sub-intervals. k = 1 is the element end point interface.
 """
 
 import math
@@ -12,7 +12,6 @@ import numpy as np
 import pytest
 from finite_differences import fd_jacobian, relative_error, step_residual
 
-from structure_node import forms
 from structure_node.component import StructureComponent
 from structure_node.config import validate_geometry, validate_structure
 from structure_node.geometry import pancake_curve, reference_curve
@@ -73,69 +72,6 @@ def test_load_rule_integrates_each_sub_interval():
 
 # -- traction load ---------------------------------------------------------------------
 
-def test_k1_load_is_the_end_point_load_bit_for_bit():
-    """The k = 1 path is the code of before (nodal traction linear on each element)."""
-    curve, dofs, rng = _perturbed_pancake()
-    mesh = HermiteMesh(curve.node_parameters, 6)
-    traction = rng.standard_normal((mesh.n_nodes, 2))
-    Dx = mesh.field(1, dofs)
-    xi = mesh.xi[:, None, None]
-    t = traction[None, :-1, :] * (1.0 - xi) + traction[None, 1:, :] * xi
-    stretch = np.linalg.norm(Dx, axis=-1)
-    before = mesh.integrate_vector(0, (mesh.weights * stretch)[:, :, None] * t)
-    np.testing.assert_array_equal(forms.traction_load(mesh, mesh.load_field(1, dofs),
-                                                      traction), before)
-    density = (mesh.weights / stretch)[:, :, None, None] * t[:, :, :, None] * Dx[:, :, None, :]
-    np.testing.assert_array_equal(forms.traction_load_tangent(mesh, Dx, traction),
-                                  mesh.integrate_matrix(0, 1, density))
-
-
-@pytest.mark.parametrize("k", [2, 3])
-def test_traction_load_tangent_with_sub_intervals(k):
-    curve, dofs, rng = _perturbed_pancake()
-    mesh = HermiteMesh(curve.node_parameters, 6, k)
-    traction = rng.standard_normal((mesh.n_interface, 2))
-
-    def load(q):
-        return mesh.assemble_vector(forms.traction_load(mesh, mesh.load_field(1, q), traction))
-
-    tangent = mesh.assemble_sparse(
-        forms.traction_load_tangent(mesh, mesh.load_field(1, dofs), traction)).toarray()
-    fd = fd_jacobian(load, dofs)
-    assert np.max(np.abs(tangent - fd)) / np.max(np.abs(fd)) < 1e-6
-
-
-def test_traction_linear_along_the_element_gives_the_same_load_for_k1_and_k3():
-    """Exactness: a traction linear on each whole element, sampled at the k = 3 points,
-    is the same function, so the load is the same as with k = 1. On a straight curve with
-    a non-uniform parametrisation (|Dx| a positive quadratic) the integrand is a
-    polynomial of degree 6, integrated exactly by both rules (Q = 4, degree 7)."""
-    elements = 5
-    s = np.linspace(0.0, 2.0, elements + 1)
-    rng = np.random.default_rng(3)
-    slopes = 0.5 + rng.random(elements + 1)          # x' > 0, y = 0: |Dx| = x'
-    positions = np.concatenate([[0.0], np.cumsum(np.diff(s) * 0.5 * (slopes[1:] + slopes[:-1]))])
-    dofs = np.column_stack([positions, np.zeros_like(s), slopes, np.zeros_like(s)]).ravel()
-    one, three = HermiteMesh(s, 4, 1), HermiteMesh(s, 4, 3)
-    nodal = rng.standard_normal((elements + 1, 2))
-    sampled = np.array([np.interp(three.interface_parameters, s, nodal[:, m])
-                        for m in range(2)]).T
-    for function in (forms.traction_load, forms.traction_load_tangent):
-        a = function(one, one.load_field(1, dofs), nodal)
-        b = function(three, three.load_field(1, dofs), sampled)
-        np.testing.assert_allclose(b, a, rtol=0, atol=1e-14 * np.abs(a).max())
-    # on a curved element |Dx| is not polynomial: agreement to the quadrature error only
-    curve, dofs, _ = _perturbed_pancake(seed=4)
-    one = HermiteMesh(curve.node_parameters, 8, 1)
-    three = HermiteMesh(curve.node_parameters, 8, 3)
-    nodal = rng.standard_normal((one.n_nodes, 2))
-    sampled = np.array([np.interp(three.interface_parameters, curve.node_parameters,
-                                  nodal[:, m]) for m in range(2)]).T
-    a = forms.traction_load(one, one.load_field(1, dofs), nodal)
-    b = forms.traction_load(three, three.load_field(1, dofs), sampled)
-    assert np.max(np.abs(a - b)) < 1e-6 * np.abs(a).max()
-
-
 def test_solver_tangent_with_traction_and_k3():
     """The step tangent (membrane, bending, mass, pressure, load on the sub-intervals)
     against central differences of the step residual."""
@@ -148,11 +84,10 @@ def test_solver_tangent_with_traction_and_k3():
     dofs[mesh.free] += 0.02 * rng.standard_normal(mesh.n_free)
     traction = 0.1 * rng.standard_normal((mesh.n_interface, 2))
     dt, pressure = 0.3, 0.7
-    problem = (dt, traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2)
+    previous = dofs - 0.01
+    problem = (dt, traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2, previous)
     evaluation = solver._evaluate(dofs, pressure, problem)
-    assert evaluation.load_slopes.shape == (3 * 6, mesh.elements, 2)
-    tangent = mesh.banded_to_dense(solver._tangent(evaluation.slopes, pressure, problem,
-                                                   evaluation.load_slopes))
+    tangent = mesh.banded_to_dense(solver._tangent(dofs, evaluation.slopes, pressure, problem))
     fd = fd_jacobian(lambda free: step_residual(solver, dofs, free, pressure, problem),
                      dofs[mesh.free])
     assert relative_error(fd, tangent) < 1e-6

@@ -81,8 +81,8 @@ __all__ = [
 COMMON_DEFAULTS: dict[str, Any] = {
     "viscosity": 5e-3,
     "density": 1.0,
-    "inlet_panels": 16,
-    "inlet_grading": 1.0,
+    "inlet_panels": 24,
+    "inlet_grading": 1.4,
     "compatibility_tolerance": 0.5,
 }
 
@@ -218,7 +218,7 @@ def inlet_contour(
     X, U : (n, 2) wall nodes (lower hinge to upper hinge, counter-clockwise) and velocities.
     flux : Q, area per time into the enclosure.
     fractions : (m + 1,) inlet node positions along the chord, :func:`inlet_fractions`
-        (default: the model defaults, 16 equal panels).
+        (default: the models' default inlet).
     panel_flux : (n - 1,), optional
         F_j, the membrane's flux between wall nodes j and j + 1 (module docstring).
 

@@ -31,7 +31,6 @@ import numpy as np
 from .kernels import (
     DOUBLE_FACTORS,
     _to_shape_functions,
-    bubble_combination,
     laplace_bubble_single,
     laplace_integrals,
     panel_moments,
@@ -163,27 +162,36 @@ def _stokes_block(
     if double is not None:
         double[1, rows, 0] = double[0, rows, 1]
         return None
-    # sum_k int K N_k w_k = zeroth @ w_0 + (first + a zeroth) @ ((w_1 - w_0) / h)
+    # In the moments against s = u + a, S_1 = first + a zeroth, S_2 = second + a (first + S_1):
+    # sum_k int K N_k w_k = zeroth @ w_0 + S_1 @ ((w_1 - w_0) / h), and the bubble
+    # int K 6 s (h - s) / h^2 b = S_1 @ (6 b / h) - S_2 @ (6 b / h^2), its first part
+    # already folded into the weights of S_1 (:func:`_bubble_weights`).
     applied = 0.0
+    second = None if bubble_weights is None else stokes_double_second_moments(
+        moments, double_moments)
+    a = moments.a
     for c, key in enumerate(("tt", "tn", "nn")):
         zeroth, first = double_moments[key]
-        applied = applied + zeroth @ weights[0, c] + (first + moments.a * zeroth) @ weights[1, c]
-    if bubble_weights is not None:
-        second = stokes_double_second_moments(moments, double_moments)
-        for c, key in enumerate(("tt", "tn", "nn")):
-            combination = bubble_combination(moments, *double_moments[key], second[key])
-            applied[:, :2] += combination @ bubble_weights[c]
+        along = first + a * zeroth
+        applied = applied + zeroth @ weights[0, c] + along @ weights[1, c]
+        if second is not None:
+            applied[:, :2] -= (second[key] + a * (first + along)) @ bubble_weights[c]
     return applied
 
 
-def _bubble_weights(frames, panels: Panels, bubble: np.ndarray) -> np.ndarray:
-    """(3, n, 2): the stresslet frames of kind c (with their factors) applied to the
-    bubble vector beta_j n_j of every panel j."""
+def _bubble_weights(frames, panels: Panels, bubble: np.ndarray, weights: np.ndarray):
+    """Fold the panels' normal bubbles beta_j n_j into the stresslet weights: adds
+    6 b_c / h to the S_1 weights of the velocity columns of ``weights`` (in place) and
+    returns the (3, n, 2) S_2 weights -6 b_c / h^2 ... with the sign applied by the
+    caller, b_c the frame of kind c (with its factor) applied to beta_j n_j."""
     vector = bubble[:, None] * panels.normals
-    return np.stack([
+    frame_applied = np.stack([
         np.einsum("ijp,pj->pi", DOUBLE_FACTORS[key] * frames[key], vector)
         for key in ("tt", "tn", "nn")
     ])
+    h = panels.lengths[None, :, None]
+    weights[1, :, :, :2] += 6.0 * frame_applied / h
+    return 6.0 * frame_applied / h**2
 
 
 def _double_weights(panels: Panels, frames, velocity: np.ndarray) -> np.ndarray:
@@ -327,7 +335,8 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     else:
         double = None
         weights = _double_weights(panels, frames, velocity)
-        bubble_weights = None if bubble is None else _bubble_weights(frames, panels, bubble)
+        bubble_weights = (None if bubble is None
+                          else _bubble_weights(frames, panels, bubble, weights))
         applied = np.empty((count, 6))
     for rows in _node_blocks(count):
         moments = panel_moments(

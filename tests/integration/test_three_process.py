@@ -173,11 +173,14 @@ def test_paper_resolution_stokes_start_three_process_equals_in_process() -> None
 
 
 def test_two_interface_points_per_element_over_the_wire() -> None:
-    """k = 2: the fluid gets 2 * 16 + 1 interface nodes, the Hermite dofs stay 17."""
+    """k = 2: the fluid gets 2 E + 1 interface nodes, the Hermite dofs stay E + 1 (E = 16
+    elements plus the hinge refinement's 2 per level)."""
     scene = coarse_scene("stokes", "structure.interface_points=2")
+    elements = 16 + 2 * scene["geometry"]["hinge_refinement"]
     expected = run_in_process(scene)
     summary, steps, _, _ = run_three_process(scene, new_run_id())
     assert expected[0].status == "ok", expected[0].message
-    assert steps[0]["X"].shape == (33, 2) and steps[0]["traction"].shape == (33, 2)
-    assert steps[0]["dofs"].shape == (17, 4)
+    nodes = 2 * elements + 1
+    assert steps[0]["X"].shape == (nodes, 2) and steps[0]["traction"].shape == (nodes, 2)
+    assert steps[0]["dofs"].shape == (elements + 1, 4)
     assert_same_run(expected, (summary, steps))

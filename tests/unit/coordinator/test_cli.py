@@ -153,9 +153,10 @@ def test_run_in_process_writes_a_results_file(capsys, tmp_path):
     n_steps = results.n_steps
     assert n_steps == results.attrs["steps"] >= 4
     np.testing.assert_allclose(results.steps["time"][-1], 2.0, rtol=0, atol=1e-12)
-    assert results.steps["X"].shape == (n_steps, 9, 2)
-    assert results.steps["dofs"].shape == (n_steps, 9, 4)
-    assert results.initial["X"].shape == (9, 2)
+    nodes = 8 + 2 * results.scene["geometry"]["hinge_refinement"] + 1
+    assert results.steps["X"].shape == (n_steps, nodes, 2)
+    assert results.steps["dofs"].shape == (n_steps, nodes, 4)
+    assert results.initial["X"].shape == (nodes, 2)
     np.testing.assert_allclose(results.steps["volume"], results.steps["target_volume"], rtol=1e-8)
     assert (results.steps["traction"] == 0).all()
     assert (results.steps["coupling_iterations"] == 1).all()

@@ -151,7 +151,8 @@ def _closed(wall, velocity=None, flux=FLUX, panel_flux=None):
 
 
 def _model(model_name, wall):
-    return load_model(model_name, {"viscosity": MU, "inlet_panels": _inlet_panels(wall)})
+    return load_model(model_name, {"viscosity": MU, "inlet_panels": _inlet_panels(wall),
+                                   "inlet_grading": 1.0})
 
 
 def exact_panel_flux(wall, velocity):

@@ -52,8 +52,8 @@ def test_built_in_models_and_defaults():
     assert model_defaults("stokes") == {
         "viscosity": 5e-3,
         "density": 1.0,
-        "inlet_panels": 16,
-        "inlet_grading": 1.0,
+        "inlet_panels": 24,
+        "inlet_grading": 1.4,
         "compatibility_tolerance": 0.5,
     }
     model = load_model("stokes", {"viscosity": 1e-2})

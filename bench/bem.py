@@ -9,7 +9,8 @@ smooth velocity, the median over repeats of
 
 with the operator memory (bytes of the dense matrices) and the tracemalloc peak of one
 call, and the growth factor of the total time per doubling of N (O(N^2) is 4, O(N^3)
-is 8). BLAS runs on one thread (DESIGN 5). Usage: ``python bench/bem.py [--max N]``.
+is 8). BLAS runs on one thread (docs/design.md#linear-algebra-and-threads).
+Usage: ``python bench/bem.py [--max N]``.
 """
 
 from __future__ import annotations

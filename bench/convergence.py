@@ -62,9 +62,7 @@ from structure_node.component import StructureComponent
 from structure_node.geometry import reference_curve
 
 REFERENCE = Path(__file__).with_name("data") / "pancake_reference.npz"
-REFERENCE_SETTINGS = ("geometry.elements=1024", "geometry.grading=4.0",
-                      "geometry.hinge_refinement=7", "fluid.inlet_panels=128",
-                      "fluid.inlet_grading=1.05")
+REFERENCE_SETTINGS = ("geometry.elements=512", "fluid.inlet_panels=96")
 SAMPLE_TIMES = (50.0, 100.0, 150.0, 200.0)
 ERROR_TIMES = (100.0, 150.0)
 T_END = 200.0

@@ -33,7 +33,8 @@ def run_once(fluid: str, mode: str, t_end: float) -> tuple[RunSummary, float]:
                               "output.checkpoint_every=0"])
     uniform = fluid == "uniform"
     started = time.perf_counter()
-    # one BLAS thread in every process, as `inflatables run` does (DESIGN 5)
+    # one BLAS thread in every process, as `inflatables run` does
+    # (docs/design.md#linear-algebra-and-threads)
     with threadpool_limits(1):
         if mode == "in-process":
             summary = run_coupled(scene, StructureComponent(),

@@ -281,10 +281,10 @@ def _run_components(
     only, a fresh run id).
 
     The BLAS of this process runs on one thread during the run, as in the nodes
-    (DESIGN 5): the small dense solves are faster so, and the coordinator's own
-    numerics (the IQN-ILS least squares) and, in-process, the components' give the
-    same round-off either way, so in-process and three-process results are
-    bit-identical.
+    (docs/design.md#linear-algebra-and-threads): the small dense solves are faster so, and
+    the coordinator's own numerics (the IQN-ILS least squares) and, in-process, the
+    components' give the same round-off either way, so in-process and three-process results
+    are bit-identical.
     """
     from threadpoolctl import threadpool_limits
 

@@ -1,8 +1,8 @@
 """Coupling schemes for the implicit structure-fluid iteration of one time step.
 
-The serial (Gauss-Seidel) coupling of DESIGN 2 is a fixed-point problem on the interface
-traction. With the structure S (traction -> interface X, U) and the fluid F (interface ->
-traction), the fluid-side map is
+The serial (Gauss-Seidel) coupling (docs/design.md#coupling) is a fixed-point problem on the
+interface traction. With the structure S (traction -> interface X, U) and the fluid F
+(interface -> traction), the fluid-side map is
 
     x_out = H(x_in) = F(S(x_in)),     x = the traction (n_nodes, 2) flattened,
 
@@ -362,12 +362,13 @@ class RelativeTractionResidual:
 
         scale = max(|pressure|, ABSOLUTE_FLOOR).
 
-    Why the floor: the fluid's traction has its mean normal part removed (DESIGN 2); the
-    structure carries the uniform pressure level lambda itself, so the load it sees is
-    (lambda n + T). When the traction is tiny (the fluid at rest, zero flux, a settled
-    structure) a tolerance relative to |T| alone would ask for digits below round-off and
-    never converge. Measuring it against the pressure level as well asks the traction
-    to be correct to ``tolerance`` of the load the wall actually carries.
+    Why the floor: the fluid's traction has its mean normal part removed
+    (docs/design.md#coupling); the structure carries the uniform pressure level lambda
+    itself, so the load it sees is (lambda n + T). When the traction is tiny (the fluid at
+    rest, zero flux, a settled structure) a tolerance relative to |T| alone would ask for
+    digits below round-off and never converge. Measuring it against the pressure level as
+    well asks the traction to be correct to ``tolerance`` of the load the wall actually
+    carries.
     ABSOLUTE_FLOOR (1e-12, in the scenes' dimensionless traction units) handles a problem
     with zero pressure and zero traction: there both sides are zero and the test (with
     <=) passes at the first iteration.

@@ -1,6 +1,6 @@
 """The volume budget: the inflow schedule theta(t) and the target volume in closed form.
 
-The coordinator owns the volume budget (DESIGN 2). The paper's schedule (section 4),
+The coordinator owns the volume budget (docs/design.md#coupling). The paper's schedule (section 4),
 
     theta(t) = 1/t2 * { (1 - cos(pi t / t1)) / 2          0 < t <= t1
                       { 1                                  t1 < t <= t2

@@ -1,4 +1,6 @@
-"""Start the node processes of a run, wait for them, and always stop them (DESIGN 3.4).
+"""Start the node processes of a run, wait for them, and always stop them.
+
+See docs/design.md#wire-protocol.
 
 ::
 

@@ -1,4 +1,4 @@
-"""Wire protocol between the coordinator and the component nodes (DESIGN 3.4).
+"""Wire protocol between the coordinator and the component nodes (docs/design.md#wire-protocol).
 
 This is the only module of the project that imports ``zenoh`` and ``msgpack``. It holds
 
@@ -9,8 +9,8 @@ This is the only module of the project that imports ``zenoh`` and ``msgpack``. I
 - the node side: :func:`serve_component` answers the component calls of one component,
   :func:`node_main` is the whole body of a node's ``main``;
 - the coordinator side: :class:`RemoteComponent`, a proxy with the component API
-  (DESIGN 3.3) whose every call is a zenoh query with a timeout, and which notices a dead
-  node at once through the node's liveliness token.
+  (docs/design.md#components) whose every call is a zenoh query with a timeout, and
+  which notices a dead node at once through the node's liveliness token.
 
 Messages
 --------
@@ -76,7 +76,7 @@ CALLS: dict[str, tuple[str, ...]] = {
     "deserialize_state": ("data",),
     "terminate": (),
 }
-"""The component calls (DESIGN 3.3) and the names of their arguments, in order."""
+"""The component calls (docs/design.md#components) and the names of their arguments, in order."""
 
 STATE_CALLS = ("get_state", "set_state")
 """The calls that may travel deferred, as ``[call, handle]`` items of ``"deferred"``."""
@@ -422,7 +422,7 @@ def serve_component(
     run_id, name : str
         The run and the component name in the key expressions.
     component : object
-        Any object with the component API (DESIGN 3.3).
+        Any object with the component API (docs/design.md#components).
     stop : threading.Event, optional
         Serving also ends when this event is set (checked at least every 0.1 s).
     watch_coordinator : bool
@@ -541,7 +541,7 @@ def node_main(
 
 
 class RemoteComponent:
-    """Proxy with the component API (DESIGN 3.3) for a component served by a node.
+    """Proxy with the component API (docs/design.md#components) for a component served by a node.
 
     Every method but ``get_state`` and ``set_state`` is one zenoh query with a timeout;
     results are the node's results (arrays bit-exact).
@@ -812,7 +812,7 @@ class RemoteComponent:
             self._deferred = earlier
         self.call(call, handle)
 
-    # The component API (DESIGN 3.3).
+    # The component API (docs/design.md#components).
 
     def instantiate(self, config: Mapping[str, Any]) -> dict:
         """Build the component from its scene sections; returns its capabilities."""

@@ -1,9 +1,9 @@
 """Scene files: the TOML description of one run, validated key by key.
 
 A scene has the sections ``run``, ``geometry``, ``structure``, ``fluid``, ``inflow``,
-``coupling`` and ``output`` (DESIGN 3.6). Every key has a documented default (the table
-``SCHEMA`` below is the documentation), unknown keys and sections are errors that name
-the key, and ``--set section.key=value`` overrides pass through the same validation.
+``coupling`` and ``output`` (docs/design.md#scene-files). Every key has a documented default
+(the table ``SCHEMA`` below is the documentation), unknown keys and sections are errors that
+name the key, and ``--set section.key=value`` overrides pass through the same validation.
 The sections are plain dicts: the same dicts are the components' ``instantiate``
 configs and the HDF5 attributes.
 
@@ -115,7 +115,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
         ),
     },
     "geometry": {
-        "kind": Key(str, "pancake", *_KINDS, doc="reference shape (DESIGN 4)"),
+        "kind": Key(str, "pancake", *_KINDS, doc="reference shape (docs/design.md#pancake)"),
         "r": Key(float, 1.0 / 3.0, _positive, "> 0", "pancake half-thickness"),
         "w": Key(float, 9.0, _non_negative, ">= 0", "pancake straight length"),
         "elements": Key(
@@ -138,7 +138,9 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "chord": Key(float, 1.0, _positive, "> 0 and < 2 radius", "arc: inlet chord length"),
     },
     "structure": {
-        "model": Key(str, "string", *_STRUCTURE_MODELS, doc="membrane model (DESIGN 1)"),
+        "model": Key(
+            str, "string", *_STRUCTURE_MODELS, doc="membrane model (docs/design.md#models)"
+        ),
         "stiffness": Key(float, 1.0, _positive, "> 0", "c, small-strain membrane stiffness"),
         "bending": Key(float, 1e-6, _non_negative, ">= 0", "d, flexural regularisation"),
         "density": Key(float, 1.0, _positive, "> 0", "fabric density per reference length"),

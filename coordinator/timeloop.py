@@ -1,8 +1,8 @@
 """The master algorithm: time stepping, implicit coupling and step control.
 
 ``run_coupled`` drives a structure and (unless the fluid is ``uniform``) a fluid
-component through their FMU-style life cycle (DESIGN 3.3). Per step t_n -> t_{n+1}
-(DESIGN 2):
+component through their FMU-style life cycle (docs/design.md#components). Per step t_n -> t_{n+1}
+(docs/design.md#coupling):
 
 1. target volume v(t_{n+1}) and step-average flux Q = (v(t_{n+1}) - v(t_n)) / dt from
    the closed-form inflow schedule; the structure (and a stateful fluid) checkpoint;

@@ -1,4 +1,4 @@
-"""Boundary-element fluid models for inflatables (DESIGN 3.3, 3.5).
+"""Boundary-element fluid models for inflatables (docs/design.md#components, #plugins).
 
 A model is looked up by name among the built-ins (``uniform``, ``potential``,
 ``stokes``) and the classes registered under the entry point group

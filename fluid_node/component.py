@@ -1,9 +1,9 @@
-"""FMU-style fluid component (DESIGN 3.3): a stateless wrapper around a fluid model.
+"""FMU-style fluid component (docs/design.md#components): a stateless wrapper around a fluid model.
 
 The fluid is quasi-steady: its traction depends only on the current interface and
 inflow, so the component has no time-dependent state.
 
-Statuses of ``do_step`` (FMI 3.0, DESIGN 3.3); ``do_step`` never raises:
+Statuses of ``do_step`` (FMI 3.0, docs/design.md#components); ``do_step`` never raises:
 
 - ``"ok"``: the traction is finite and belongs to the inputs;
 - ``"discard"``: the inputs of this step cannot be solved, but a smaller time step
@@ -86,7 +86,8 @@ class FluidComponent:
             return self._failed("error", f"unexpected {type(error).__name__}: {error}", inputs)
         try:
             traction = np.asarray(traction, dtype=np.float64)
-            diagnostics = {key: float(value) for key, value in model.last_diagnostics.items()}
+            diagnostics = {key: float(value)
+                           for key, value in getattr(model, "last_diagnostics", {}).items()}
         except (TypeError, ValueError) as error:
             return self._failed("error", f"model output is not numeric: {error}", inputs)
         if traction.shape != X.shape:

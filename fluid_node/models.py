@@ -1,4 +1,4 @@
-"""Fluid models: uniform pressure, potential flow and Stokes flow (DESIGN 3.3).
+"""Fluid models: uniform pressure, potential flow and Stokes flow (docs/design.md#models).
 
 Every model maps the wall interface (nodes X, velocities U, hinge to hinge,
 counter-clockwise) and the inflow ``{"flux": Q}`` to the traction by the fluid on
@@ -12,11 +12,12 @@ the exact integral of the piecewise linear traction against the panel normals.
 
 Closed fluid boundary
 ---------------------
-The wall nodes are followed by the inlet, the straight segment from X[-1] back to
-X[0], split into ``inlet_panels`` panels whose lengths grow by the factor
-``inlet_grading`` from both hinges towards the middle (:func:`inlet_fractions`; 1 gives
-equal panels). The node distribution is fixed when the model is built, never derived
-from the wall. On the inlet nodes the velocity is the parabola along the inward inlet
+The wall nodes are followed by the inlet, the straight segment from X[-1] back to X[0],
+split into ``inlet_panels`` equal panels whose two end panels (at the hinges) are split
+geometrically ``inlet_refinement`` times (:func:`inlet_fractions`), as the membrane's hinge
+elements are (``geometry.hinge_refinement``). The node distribution is fixed when the model
+is built, never derived from the wall. On the inlet nodes the velocity is the parabola along
+the inward inlet
 normal,
 
     u_in(s) = -alpha sigma(s) n_in,   sigma(s) = 4 s (r - s) / r^2,
@@ -81,8 +82,8 @@ __all__ = [
 COMMON_DEFAULTS: dict[str, Any] = {
     "viscosity": 5e-3,
     "density": 1.0,
-    "inlet_panels": 24,
-    "inlet_grading": 1.4,
+    "inlet_panels": 12,
+    "inlet_refinement": 6,
     "compatibility_tolerance": 0.5,
 }
 
@@ -128,19 +129,23 @@ def _inlet_panel_count(config: dict[str, Any]) -> int:
     return value
 
 
-def _inlet_ratio(config: dict[str, Any]) -> float:
-    value = config["inlet_grading"]
-    if (isinstance(value, bool) or not isinstance(value, (int, float))
-            or not (math.isfinite(value) and 1.0 <= value <= 4.0)):
+INLET_REFINEMENT_MAX = 12
+
+
+def _inlet_levels(config: dict[str, Any]) -> int:
+    value = config["inlet_refinement"]
+    if (isinstance(value, bool) or not isinstance(value, int)
+            or not 0 <= value <= INLET_REFINEMENT_MAX):
         raise ValueError(
-            f"fluid config key 'inlet_grading' must be a number in [1, 4] (the growth "
-            f"ratio of the inlet panels from the hinges to the middle), got {value!r}"
+            f"fluid config key 'inlet_refinement' must be an integer in "
+            f"0..{INLET_REFINEMENT_MAX} (how often the inlet's end panels are halved), "
+            f"got {value!r}"
         )
-    return float(value)
+    return value
 
 
 class StepRejected(ValueError):
-    """Per-step data a smaller time step can cure (an FMI ``discard``, DESIGN 3.3).
+    """Per-step data a smaller time step can cure (an FMI ``discard``, docs/design.md#components).
 
     Non-finite or invalid (self-intersecting, clockwise, ...) interface geometry,
     incompatible boundary flux, non-finite solver results.
@@ -197,14 +202,15 @@ def _relative(mismatch: float, scale: float) -> float:
     return 0.0 if scale == 0.0 else abs(mismatch) / scale
 
 
-def inlet_fractions(m: int, ratio: float) -> np.ndarray:
-    """Fractions 0 = f_0 < ... < f_m = 1 of the inlet nodes along the chord, from the
-    upper hinge X[-1] to the lower X[0]: m panels whose lengths grow geometrically by
-    ``ratio`` from both hinges towards the middle (1: equal panels). Why: the traction
-    is singular at the hinges, docs/design.md#hinges."""
-    k = np.arange(m)
-    sizes = ratio ** np.minimum(k, m - 1 - k).astype(float)
-    return np.concatenate(([0.0], np.cumsum(sizes) / sizes.sum()))
+def inlet_fractions(m: int, levels: int) -> np.ndarray:
+    """Fractions 0 = f_0 < ... < f_M = 1 of the inlet nodes along the chord, from the
+    upper hinge X[-1] to the lower X[0]: m equal panels, the two end panels split at
+    2^-j of their length from the hinge, j = 1..levels (M = m + 2 levels panels, the
+    smallest 1 / (m 2^levels)). Why: the traction is singular at the hinges,
+    docs/design.md#hinges."""
+    halves = 0.5 ** np.arange(levels, 0, -1) / m
+    uniform = np.arange(1, m) / m
+    return np.concatenate(([0.0], halves, uniform, 1.0 - halves[::-1], [1.0]))
 
 
 def inlet_contour(
@@ -245,7 +251,7 @@ def inlet_contour(
         raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
     if fractions is None:
         fractions = inlet_fractions(COMMON_DEFAULTS["inlet_panels"],
-                                    COMMON_DEFAULTS["inlet_grading"])
+                                    COMMON_DEFAULTS["inlet_refinement"])
     m = len(fractions) - 1
     s = r * fractions[1:-1]
     tangent = chord / r
@@ -314,7 +320,7 @@ class FluidModel:
         self.density = _positive(self.config, "density")
         self.compatibility_tolerance = _positive(self.config, "compatibility_tolerance")
         self.inlet_fractions = inlet_fractions(_inlet_panel_count(self.config),
-                                               _inlet_ratio(self.config))
+                                               _inlet_levels(self.config))
         self.last_diagnostics: dict[str, float] = {}
 
     def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any],

@@ -1,4 +1,4 @@
-"""FMU-style structure component (DESIGN 3.3, team contracts): the in-process API.
+"""FMU-style structure component (docs/design.md#components): the in-process API.
 
     s = StructureComponent()
     caps = s.instantiate({"geometry": {...}, "structure": {...}})

@@ -1,4 +1,4 @@
-"""Validation of the `geometry` and `structure` scene sections (contracts, DESIGN 3.6).
+"""Validation of the `geometry` and `structure` scene sections (docs/design.md#scene-files).
 
 Every key has a default; an unknown key or a value out of range raises `ValueError`
 whose message names the section, the key and the accepted range.
@@ -127,7 +127,7 @@ def validate_structure(structure: dict | None) -> dict:
     inertia a bool; quadrature_points an integer in [4, 20] (the consistent mass matrix,
     of degree 6 on an element, needs 4 Gauss points to be exact); 0 < newton_tolerance < 1;
     max_newton_iterations an integer >= 1; interface_points an integer in 1..16 (P1
-    interface segments per element handed to the fluid, DESIGN 3.1).
+    interface segments per element handed to the fluid, docs/design.md#interface-transfer).
     """
     s = _with_defaults("structure", structure, STRUCTURE_DEFAULTS)
     s["model"] = _choice("structure", "model", s["model"], STRUCTURE_MODELS)

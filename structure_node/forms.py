@@ -1,6 +1,6 @@
 """Variational forms of the membrane, each with its residual and its exact tangent.
 
-Conventions: integrals run over the reference arc length s (DESIGN 3.1); D = d/ds;
+Conventions: integrals run over the reference arc length s (docs/design.md#units); D = d/ds;
 fields at the quadrature points are (Q, E, 2), element vectors (4, E, 2) and element
 matrices (4, 4, E, 2, 2), as `HermiteMesh` integrates and assembles them. The rotation
 J(a_x, a_y) = (a_y, -a_x) turns the counter-clockwise tangent into the outward normal,

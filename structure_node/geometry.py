@@ -1,4 +1,4 @@
-"""Reference curves of the structure: the `pancake` and the `arc` (DESIGN section 4).
+"""Reference curves of the structure: the `pancake` and the `arc` (docs/design.md#pancake).
 
 Both curves run from the lower hinge counter-clockwise to the upper hinge; the fixed
 straight inlet chord from the upper hinge back to the lower hinge closes the contour.

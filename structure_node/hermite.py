@@ -22,11 +22,11 @@ local dof (a, k) of element e is the global dof 4 e + 2 a + k. The hinges fix th
 position dofs of the first and last node; the slopes there are free (zero moment is the
 natural condition). Assembly is `bincount` on index arrays built once.
 
-Interface points (DESIGN 3.1): with k = ``interface_points`` the P1 interface handed to
-the fluid has the points xi = j/k, j = 0..k-1, of every element plus the last end point,
-n_interface = k E + 1, in the order of s (k = 1: the element end points). The fluid's
-traction is piecewise linear between consecutive interface points, so the load term
-integrates each of the k sub-intervals of an element with its own Q Gauss points: the
+Interface points (docs/design.md#interface-transfer): with k = ``interface_points`` the P1
+interface handed to the fluid has the points xi = j/k, j = 0..k-1, of every element plus the
+last end point, n_interface = k E + 1, in the order of s (k = 1: the element end points).
+The fluid's traction is piecewise linear between consecutive interface points, so the load
+term integrates each of the k sub-intervals of an element with its own Q Gauss points: the
 load rule has k Q points per element (``load_*``; for k = 1 it IS the main rule, the same
 arrays, so results are bit-identical to the end-point interface).
 """

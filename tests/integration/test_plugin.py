@@ -2,7 +2,7 @@
 
 The plugin ``wall-shear`` returns a purely tangential traction of magnitude ``shear``
 along the wall's nodal tangents: it has no normal part, so it satisfies the gauge of
-DESIGN 3.1 as it is, and the recorded traction of every step must be exactly
+docs/design.md#plugins as it is, and the recorded traction of every step must be exactly
 ``shear * tangent(X)`` of that step's interface. The plugin reaches the fluid node
 process the way a user's package would: through a ``*.dist-info/entry_points.txt`` on
 the Python path.

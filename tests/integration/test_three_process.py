@@ -1,4 +1,4 @@
-"""Three processes over zenoh give the in-process results (issue 4, DESIGN 2 and 3.4).
+"""Three processes over zenoh give the in-process results (docs/design.md#coupling, #wire-protocol).
 
 A coarse pancake (16 elements, 20 steps of dt = 0.44, a fast inflow so the walls move)
 runs once with the components in this process and once as real structure and fluid

@@ -180,7 +180,8 @@ def test_run_in_process_writes_a_results_file(capsys, tmp_path):
 @pytest.mark.parametrize("in_process", [True, False], ids=["in-process", "three-process"])
 def test_runs_use_one_blas_thread_and_restore_the_limit(capsys, tmp_path, monkeypatch,
                                                         in_process):
-    """DESIGN 5: one BLAS thread during the run, whatever the process had before."""
+    """One BLAS thread during the run, whatever the process had before
+    (docs/design.md#linear-algebra-and-threads)."""
     threadpoolctl = pytest.importorskip("threadpoolctl")
     import coordinator.timeloop
 

@@ -46,7 +46,7 @@ def stadium(n_side: int, length: float, half_gap: float, n_end: int) -> np.ndarr
 
 
 def pancake_wall(elements_per_unit: float, r: float = 1.0 / 3.0, w: float = 9.0) -> np.ndarray:
-    """Wall nodes of the pancake of DESIGN 4, lower hinge to upper hinge (counter-clockwise).
+    """Wall nodes of the pancake (docs/design.md#pancake), lower hinge to upper hinge.
 
     Each of the five pieces (left arc below the inlet, bottom, right semicircle, top,
     left arc above) gets round(elements_per_unit * length) uniform elements, so the

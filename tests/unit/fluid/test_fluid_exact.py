@@ -146,13 +146,13 @@ def _inlet_panels(wall):
 def _closed(wall, velocity=None, flux=FLUX, panel_flux=None):
     """inlet_contour with equal inlet panels about as long as the wall's."""
     velocity = 0 * wall if velocity is None else velocity
-    return inlet_contour(wall, velocity, flux, inlet_fractions(_inlet_panels(wall), 1.0),
+    return inlet_contour(wall, velocity, flux, inlet_fractions(_inlet_panels(wall), 0),
                          panel_flux)
 
 
 def _model(model_name, wall):
     return load_model(model_name, {"viscosity": MU, "inlet_panels": _inlet_panels(wall),
-                                   "inlet_grading": 1.0})
+                                   "inlet_refinement": 0})
 
 
 def exact_panel_flux(wall, velocity):

@@ -52,8 +52,8 @@ def test_built_in_models_and_defaults():
     assert model_defaults("stokes") == {
         "viscosity": 5e-3,
         "density": 1.0,
-        "inlet_panels": 24,
-        "inlet_grading": 1.4,
+        "inlet_panels": 12,
+        "inlet_refinement": 6,
         "compatibility_tolerance": 0.5,
     }
     model = load_model("stokes", {"viscosity": 1e-2})
@@ -85,7 +85,7 @@ def test_unknown_model_lists_the_available_names(plugin):
         ({"density": float("nan")}, "'density' must be finite and > 0"),
         ({"inlet_panels": 1}, r"'inlet_panels' must be an integer in 2\.\.4096"),
         ({"inlet_panels": 2.5}, r"'inlet_panels' must be an integer in 2\.\.4096"),
-        ({"inlet_grading": 0.5}, r"'inlet_grading' must be a number in \[1, 4\]"),
+        ({"inlet_refinement": 13}, r"'inlet_refinement' must be an integer in 0\.\.12"),
         ({"compatibility_tolerance": 0.0}, "'compatibility_tolerance'"),
         ({"viscosty": 1.0}, r"unknown fluid config key\(s\) \['viscosty'\]"),
         ({"model": "potential"}, "'model' does not match"),
@@ -295,3 +295,20 @@ def test_fluid_node_imports_no_transport():
         "print(bad); sys.exit(bool(bad))"
     )
     assert subprocess.run([sys.executable, "-c", code], capture_output=True).returncode == 0
+
+
+def test_component_serves_a_model_without_diagnostics():
+    """A plugin need not keep ``last_diagnostics`` (nor take ``panel_flux``): its traction is
+    served with empty diagnostics."""
+
+    class Bare:
+        def solve(self, X, U, inflow):
+            return np.ones_like(X)
+
+    component = _component()
+    component._model = Bare()
+    component._takes_panel_flux = False
+    out = component.do_step(0.0, 0.44, {"X": WALL, "U": 0 * WALL, "flux": 0.0,
+                                        "panel_flux": np.zeros(len(WALL) - 1)})
+    assert out["status"] == "ok", out["message"]
+    assert out["diagnostics"] == {} and np.all(out["traction"] == 1.0)

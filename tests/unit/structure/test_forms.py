@@ -43,7 +43,7 @@ def test_membrane_tangent_and_residual(setup, model):
 
 
 def test_kirchhoff_love_uses_half_stiffness(setup):
-    """Both tension laws have slope c at nu = 1 (small-strain agreement, DESIGN 1)."""
+    """Both tension laws have slope c at nu = 1 (small-strain agreement, docs/design.md#models)."""
     mesh = setup[0]
     nu = 1.0 + np.array([-1e-7, 1e-7])
     for model in ("string", "kirchhoff-love"):

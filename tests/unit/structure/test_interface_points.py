@@ -1,4 +1,6 @@
-"""structure.interface_points = k: P1 interface with k segments per element (DESIGN 3.1).
+"""structure.interface_points = k: P1 interface with k segments per element.
+
+See docs/design.md#interface-transfer.
 
 The interface points are xi = j/k, j = 0..k-1, of every element plus the last end point
 (n_nodes = k E + 1); the traction is piecewise linear between them and its load

@@ -112,7 +112,8 @@ def _positions_after(quadrature_points: int, steps: int) -> np.ndarray:
 def test_quadrature_convergence_in_the_floppy_phase():
     """The string integrand 1 - 1/|Dx| is not polynomial: the early inflation (50 steps,
     t = 22) amplifies quadrature errors. 4 Gauss points differ from 12 by ~1e-3, 6 by
-    ~1e-6 and 8 by ~1e-9 (DESIGN 5): 6 points, the default, are the cheapest adequate."""
+    ~1e-6 and 8 by ~1e-9 (docs/design.md#discretisation): 6 points, the default, are the
+    cheapest adequate."""
     reference = _positions_after(12, 50)
     error = {q: np.max(np.abs(_positions_after(q, 50) - reference)) for q in (4, 6, 8)}
     assert error[4] > 1e-4

@@ -47,7 +47,7 @@ def _fluid_view(mesh, transfer, x0, x1, v):
     X, U = mesh.interface_values(x1), mesh.interface_values(v)
     flux = transfer.panel_flux(x1, x0, v)
     panels, V, bubble, diagnostics = inlet_contour(
-        X, U, float(flux.sum()), inlet_fractions(8, 1.3), flux)
+        X, U, float(flux.sum()), inlet_fractions(8, 3), flux)
     return X, flux, panels, V, bubble, diagnostics
 
 

@@ -1,0 +1,52 @@
+"""Coupled self-convergence of a coarse Stokes inflation (in-process, a few seconds).
+
+A short pancake (w = 2, the paper's r, string membrane, Stokes) inflated for t = 0..20 at
+dt = 0.44 with the shipped accuracy settings (grading 4, hinge refinement 4 here), the
+inlet panels refined with the elements. The differences between successive meshes in
+the paper's measure ||x_N - x_2N||_{L2(S)} / m(S) at t = 20 must fall at least at
+second order on the finest pair; measured (2026-12-16): 5.8e-4, 2.3e-4, 2.4e-5 for
+16/32, 32/64, 64/128 elements, observed orders 1.35 (pre-asymptotic) and 3.2.
+"""
+
+import math
+
+import numpy as np
+from threadpoolctl import threadpool_limits
+
+from coordinator.compare import l2_difference
+from coordinator.results import MemoryRecorder
+from coordinator.scene import load_scene
+from coordinator.timeloop import run_coupled
+from fluid_node.component import FluidComponent
+from structure_node.component import StructureComponent
+from structure_node.geometry import reference_curve
+
+T_END = 20.0
+
+
+def _membrane(elements: int):
+    scene = load_scene(None, ["geometry.w=2.0", "geometry.hinge_refinement=4",
+                              f"geometry.elements={elements}",
+                              f"fluid.inlet_panels={elements // 2}", f"run.t_end={T_END}",
+                              "output.checkpoint_every=0"])
+    recorder = MemoryRecorder()
+    with threadpool_limits(1):
+        summary = run_coupled(scene, StructureComponent(), FluidComponent(), recorder)
+    assert summary.status == "ok", summary.message
+    assert recorder.steps[-1]["time"] == T_END
+    nodes = reference_curve(scene["geometry"]).node_parameters
+    return nodes, recorder.steps[-1]["dofs"], recorder.init["dofs"]
+
+
+def test_mesh_refinement_converges_at_second_order_at_least():
+    membranes = {n: _membrane(n) for n in (32, 64, 128)}
+    differences = [l2_difference(*membranes[a][:2], *membranes[b][:2])
+                   for a, b in ((32, 64), (64, 128))]
+    assert np.all(np.isfinite(differences)) and differences[1] > 0
+    order = math.log2(differences[0] / differences[1])
+    assert order >= 2.0, (differences, order)
+    # and the finest difference is small against the motion itself (measured: 1.1 % of
+    # the membrane's displacement since t = 0, 2.3e-3 in the same measure)
+    nodes, final, initial = membranes[128]
+    motion = l2_difference(nodes, final, nodes, initial)
+    assert differences[1] < 2e-2 * motion, (differences, motion)

@@ -2,7 +2,8 @@
 
 Runs the shipped ``pancake`` scene (string membrane, Stokes, dt = 0.44) in-process with
 one BLAS thread, to t = 200, under a list of settings, and prints per run the wall time
-and the errors at t = 100 and t = 150 against the stored reference
+and the errors at t = 100 and t = 150 (the step times 100.32 and 150.04) against the
+stored reference
 (``bench/data/pancake_reference.npz``) in three measures:
 
 - ``shape``: the symmetric Hausdorff distance between the two membranes
@@ -17,15 +18,17 @@ Tables:
    grading, no hinge refinement) to the shipped defaults and beyond;
 2. ``space``: the mesh family of the defaults (elements doubled, inlet panels with them),
    with the observed order of each error, log2(e(N) / e(2N));
-3. ``time``: dt halved at 64 elements; the reference is at dt = 0.44, so the table gives
-   the differences between successive step sizes and their observed order (first for
-   backward Euler), at the same times.
+3. ``time``: dt halved at 64 elements, for backward Euler and BDF2
+   (``structure.time_scheme``); the reference is at dt = 0.44, so the table gives the
+   differences between successive step sizes and their observed orders.
 
-The reference: 1024 elements graded towards the curved ends (grading 4), the hinge
-elements split 7 times, 128 inlet panels growing by 1.05 towards the middle, dt = 0.44;
-it agrees with the same family at 512 elements (6 splits, 64 inlet panels) to
-8e-5 / 2e-4 / 4e-4 in shape and 0.3 / 0.6 / 0.7 % in pressure at t = 50 / 100 / 150. It
-took 13 minutes on the 2-core machine; recompute it with
+The reference: the defaults' mesh family at 512 elements (grading 4, the hinge elements
+split 8 times, 96 inlet panels whose end panels are split 6 times), dt = 0.44. An
+independent fine run (1024 elements, grading 4, 7 splits, 128 inlet panels growing
+geometrically by 1.05 towards the middle: another inlet family, 13 minutes) differs from
+it by 2.6e-5 / 8.1e-5 / 2.0e-4 in shape and 0.4 / 0.9 / 1.0 % in pressure at
+t = 50 / 100 / 150: the pressure level is known to about 1 %, the shape to 1e-4. The
+reference took 144 s on the 2-core machine; recompute it with
 
     python bench/convergence.py --make-reference
 
@@ -63,27 +66,35 @@ from structure_node.geometry import reference_curve
 
 REFERENCE = Path(__file__).with_name("data") / "pancake_reference.npz"
 REFERENCE_SETTINGS = ("geometry.elements=512", "fluid.inlet_panels=96")
-SAMPLE_TIMES = (50.0, 100.0, 150.0, 200.0)
-ERROR_TIMES = (100.0, 150.0)
+# Comparisons at step times of every dt = 0.44 / 2^k (the pressure lambda carries the
+# discrete acceleration and moves by up to 1 % within a step of the breathing phase, so it
+# is compared where every run has a step, not interpolated across one): steps 114, 228,
+# 341 and 454 of 0.44, t = 50.16, 100.32, 150.04, 199.76.
+SAMPLE_TIMES = tuple(0.44 * k for k in (114, 228, 341, 454))
+ERROR_TIMES = SAMPLE_TIMES[1:3]
 T_END = 200.0
 
 BEFORE = ("geometry.grading=0.0", "geometry.hinge_refinement=0", "fluid.inlet_panels=4",
-          "fluid.inlet_grading=1.0")
+          "fluid.inlet_refinement=0")
 SETTINGS = {
-    "before (4 equal inlet panels)": BEFORE,
-    "+ graded (grading 4)": BEFORE[1:3] + ("geometry.grading=4.0", BEFORE[3]),
-    "+ hinge refinement 8": ("geometry.grading=4.0", "geometry.hinge_refinement=8",
-                             "fluid.inlet_panels=4", "fluid.inlet_grading=1.0"),
-    "+ 24 graded inlet panels (defaults)": (),
+    "before (uniform, 4 equal inlet panels)": BEFORE,
+    "+ graded (grading 4)": ("geometry.hinge_refinement=0", "fluid.inlet_panels=4",
+                             "fluid.inlet_refinement=0"),
+    "+ hinge refinement 8": ("fluid.inlet_panels=4", "fluid.inlet_refinement=0"),
+    "+ 12 inlet panels refined 6 (defaults)": (),
+    "defaults, 8 inlet panels": ("fluid.inlet_panels=8",),
     "defaults, 16 inlet panels": ("fluid.inlet_panels=16",),
-    "defaults, 32 inlet panels": ("fluid.inlet_panels=32", "fluid.inlet_grading=1.25"),
+    "defaults, inlet refinement 8": ("fluid.inlet_refinement=8",),
+    "defaults, hinge refinement 6": ("geometry.hinge_refinement=6",),
     "defaults, interface_points 2": ("structure.interface_points=2",),
     "defaults, 80 elements": ("geometry.elements=80",),
-    "defaults, 96 elements": ("geometry.elements=96",),
+    "defaults, 96 elements": ("geometry.elements=96", "fluid.inlet_panels=18"),
 }
-SPACE = {f"{n} elements": (f"geometry.elements={n}", f"fluid.inlet_panels={24 * n // 64}")
+SPACE = {f"{n} elements": (f"geometry.elements={n}", f"fluid.inlet_panels={12 * n // 64}")
          for n in (64, 128, 256)}
-TIME = {f"dt = {dt:g}": (f"run.dt={dt}",) for dt in (0.44, 0.22, 0.11)}
+TIME = {scheme: {f"{scheme}, dt = {dt:g}": (f"run.dt={dt}", f"structure.time_scheme={scheme}")
+                 for dt in (0.44, 0.22, 0.11)}
+        for scheme in ("backward-euler", "bdf2")}
 
 
 def run(overrides: tuple[str, ...], t_end: float = T_END) -> tuple[Trajectory, float, dict]:
@@ -117,11 +128,12 @@ def make_reference(results_file: str | None = None) -> None:
     else:
         results = read_results(results_file)
         wanted = load_scene(None, [*REFERENCE_SETTINGS, f"run.t_end={T_END}"]).sections
+        given = load_scene(results.scene).sections          # with today's defaults filled
         for section in ("geometry", "structure", "fluid", "inflow", "coupling"):
-            if results.scene[section] != wanted[section]:
+            if given[section] != wanted[section]:
                 raise SystemExit(f"{results_file}: [{section}] is not the reference's "
-                                 f"({results.scene[section]} != {wanted[section]})")
-        if results.scene["run"]["dt"] != wanted["run"]["dt"] or results.status != "ok":
+                                 f"({given[section]} != {wanted[section]})")
+        if given["run"]["dt"] != wanted["run"]["dt"] or results.status != "ok":
             raise SystemExit(f"{results_file}: not a finished run at dt = {wanted['run']['dt']}")
         trajectory = compare.trajectory(results)
         seconds = float(results.attrs["wall_time"])
@@ -156,7 +168,7 @@ def errors(trajectory: Trajectory, reference: dict, times=ERROR_TIMES) -> list[t
     """(shape, L2, pressure) at each of ``times`` against the reference."""
     out = []
     for t in times:
-        k = int(np.flatnonzero(reference["times"] == t)[0])
+        k = int(np.argmin(np.abs(reference["times"] - t)))
         dofs, pressure = trajectory.at(t)
         ref_nodes, ref_dofs = reference["node_parameters"], reference["dofs"][k]
         out.append((curve_distance(trajectory.node_parameters, dofs, ref_nodes, ref_dofs),
@@ -171,7 +183,7 @@ def _timed(overrides, repeats):
 
 
 HEADER = (f"{'run':<38} {'wall s':>7} {'/ first':>7} {'coupl':>5}"
-          + "".join(f" | {'shape':>8} {'L2':>8} {'press.':>7} (t={t:g})" for t in ERROR_TIMES))
+          + "".join(f" | {'shape':>8} {'L2':>8} {'press.':>7} (t={t:.1f})" for t in ERROR_TIMES))
 
 
 def _row(name, seconds, first, summary, errs):
@@ -200,34 +212,33 @@ def settings_table(reference, repeats, table=SETTINGS, orders=False):
         previous = errs
 
 
-def time_table(repeats):
-    """Differences between successive step sizes (the reference is at dt = 0.44)."""
+def time_table(repeats, runs):
+    """Differences between successive step sizes of one scheme (the reference is at
+    dt = 0.44), with their observed orders."""
     print(f"{'run':<38} {'wall s':>7}"
-          + "".join(f" | {'shape':>8} {'L2':>8} {'press.':>7} (t={t:g})" for t in ERROR_TIMES))
-    results = [(name, *_timed(overrides, repeats)) for name, overrides in TIME.items()]
-    previous = None
-    for name, trajectory, seconds, _ in results:
+          + "".join(f" | {'shape':>8} {'L2':>8} {'press.':>7} (t={t:.1f})" for t in ERROR_TIMES)
+          + "   orders (shape, L2, pressure)")
+    previous = previous_differences = None
+    for name, overrides in runs.items():
+        trajectory, seconds, _ = _timed(overrides, repeats)
         samples = {t: trajectory.at(t) for t in ERROR_TIMES}
         line = f"{name:<38} {seconds:7.1f}"
         if previous is not None:
-            differences = []
-            for t in ERROR_TIMES:
-                (a, pa), (b, pb) = previous[1][t], samples[t]
-                nodes = trajectory.node_parameters
-                differences.append((curve_distance(nodes, a, nodes, b),
-                                    l2_difference(nodes, a, nodes, b), abs(pa - pb) / abs(pb)))
-            line += "".join(f" | {d:8.1e} {l2:8.1e} {100 * p:6.2f}%        "
+            nodes = trajectory.node_parameters
+            differences = [(curve_distance(nodes, previous[t][0], nodes, samples[t][0]),
+                            l2_difference(nodes, previous[t][0], nodes, samples[t][0]),
+                            abs(previous[t][1] - samples[t][1]) / abs(samples[t][1]))
+                           for t in ERROR_TIMES]
+            line += "".join(f" | {d:8.1e} {l2:8.1e} {100 * p:6.2f}%         "
                             for d, l2, p in differences)
-            if previous[2] is not None:
-                rates = [math.log2(x / y) for old, new in zip(previous[2], differences,
-                                                               strict=True)
-                         for x, y in zip(old, new, strict=True)]
-                line += "   order " + " ".join(f"{r:.2f}" for r in rates)
-            previous = (name, samples, differences)
-        else:
-            previous = (name, samples, None)
-        print(line + ("   (difference to the previous dt)" if previous[2] is not None
-                      and name == results[1][0] else ""))
+            if previous_differences is not None:
+                line += "   " + " ".join(
+                    f"{math.log2(old / new):.2f}"
+                    for old_t, new_t in zip(previous_differences, differences, strict=True)
+                    for old, new in zip(old_t, new_t, strict=True))
+            previous_differences = differences
+        print(line)
+        previous = samples
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -256,8 +267,9 @@ def main(argv: list[str] | None = None) -> None:
         settings_table(reference, args.repeats, SPACE, orders=True)
         print()
     if "time" in args.tables:
-        print("3. time: backward Euler, 64 elements, differences between successive dt")
-        time_table(args.repeats)
+        print("3. time: 64 elements, differences to the previous dt (same scheme)")
+        for runs in TIME.values():
+            time_table(args.repeats, runs)
 
 
 if __name__ == "__main__":

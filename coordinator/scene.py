@@ -22,6 +22,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from structure_node.config import STRUCTURE_MODELS, TIME_SCHEMES
+
 if sys.version_info >= (3, 11):
     import tomllib
 else:  # pragma: no cover - exercised on Python 3.10 only
@@ -98,7 +100,8 @@ def _final_volume_ok(v: Any) -> bool:
 _ACCELERATIONS = _one_of("constant", "aitken", "iqn-ils")
 _PREDICTORS = _one_of("constant", "linear")
 _KINDS = _one_of("pancake", "arc")
-_STRUCTURE_MODELS = _one_of("string", "kirchhoff-love")
+_STRUCTURE_MODELS = _one_of(*STRUCTURE_MODELS)
+_TIME_SCHEMES = _one_of(*TIME_SCHEMES)
 
 SCHEMA: dict[str, dict[str, Key]] = {
     "run": {
@@ -145,6 +148,10 @@ SCHEMA: dict[str, dict[str, Key]] = {
         "bending": Key(float, 1e-6, _non_negative, ">= 0", "d, flexural regularisation"),
         "density": Key(float, 1.0, _positive, "> 0", "fabric density per reference length"),
         "inertia": Key(bool, True, None, "true or false", "false: quasi-static steps"),
+        "time_scheme": Key(
+            str, "backward-euler", *_TIME_SCHEMES,
+            doc="backward-euler (first order, the paper's damping) or bdf2 (second order)",
+        ),
         "quadrature_points": Key(
             int, 6, lambda v: 4 <= v <= 20, "4..20",
             "Gauss points per element (4 at least: the mass matrix is then exact)",

@@ -4,8 +4,9 @@
 component through their FMU-style life cycle (docs/design.md#components). Per step t_n -> t_{n+1}
 (docs/design.md#coupling):
 
-1. target volume v(t_{n+1}) and step-average flux Q = (v(t_{n+1}) - v(t_n)) / dt from
-   the closed-form inflow schedule; the structure (and a stateful fluid) checkpoint;
+1. target volume v(t_{n+1}) and the flux Q = (v(t_{n+1}) - v(t_n)) / dt (backward Euler;
+   BDF2: its three-point form, ``structure.time_scheme``) from the closed-form inflow
+   schedule; the structure (and a stateful fluid) checkpoint;
 2. iterate k = 1, 2, ...: the structure solves the step from its checkpoint with the
    traction guess T_k and the target volume; the fluid returns the traction T_fluid on
    that interface; converged when |T_fluid - T_k| <= tol max(|T_fluid|, sqrt(m)|lambda|)
@@ -53,6 +54,8 @@ from dataclasses import dataclass, field
 from typing import Any, Protocol
 
 import numpy as np
+
+from structure_node.solver import time_derivative_weights
 
 from .coupling import (
     RelativeTractionResidual,
@@ -435,6 +438,8 @@ class _CoupledRun:
             checked_scene_key("run", "max_halvings", run),
             checked_scene_key("run", "grow_after", run),  # schema defaults when missing
         )
+        self.time_scheme = checked_scene_key("structure", "time_scheme", self.scene["structure"])
+        self.previous_dt = 0.0  # the last accepted step (0: none yet)
         self.criterion = RelativeTractionResidual(self.coupling["tolerance"])
         self.max_iterations = checked_scene_key("coupling", "max_iterations", self.coupling)
         if self.fluid is not None:
@@ -462,10 +467,14 @@ class _CoupledRun:
         step_started = time.perf_counter()
         while not clock.finished:
             t, dt = clock.next_step()
-            # both from the clock's times: the flux carries exactly the volume change
-            # v(t_{n+1}) - v(t_n) over the step that the target volume asks for
+            # both from the clock's times: the flux is the structure's time derivative of
+            # the target volumes (backward Euler: the volume change over the step that the
+            # target volume asks for, (v(t_{n+1}) - v(t_n)) / dt; BDF2: its three-point form)
             target_volume = float(self.schedule.volume(clock.next_time))
-            flux = (target_volume - float(self.schedule.volume(t))) / dt
+            c0, c1, c2 = time_derivative_weights(self.time_scheme, dt, self.previous_dt)
+            flux = c0 * target_volume + c1 * float(self.schedule.volume(t))
+            if c2:
+                flux += c2 * float(self.schedule.volume(t - self.previous_dt))
             if self.fluid is None:
                 attempt = self._uniform_step(t, dt, target_volume)
             else:
@@ -621,6 +630,7 @@ class _CoupledRun:
         step_started: float,
     ) -> None:
         out = attempt.structure_out
+        self.previous_dt = dt
         self.steps += 1
         self.total_coupling_iterations += attempt.coupling_iterations
         self.predictor.commit(attempt.traction.ravel(), dt)

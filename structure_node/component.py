@@ -38,7 +38,7 @@ from structure_node.solver import StructureSolver, StructureState
 
 __all__ = ["StructureComponent"]
 
-_STATE_FORMAT = "inflatables.structure.state/1"
+_STATE_FORMAT = "inflatables.structure.state/2"
 _TIME_TOLERANCE = 1e-9
 
 
@@ -124,7 +124,8 @@ class StructureComponent:
                 "dofs": self._nodal(state.dofs).copy()}
 
     def get_state(self) -> StructureState:
-        """Checkpoint: a deep copy of (dofs, velocity, time, pressure)."""
+        """Checkpoint: a deep copy of the state (dofs, velocity, time, pressure and the
+        state one step back, for BDF2)."""
         self._require_state()
         return self._state.copy()
 
@@ -142,7 +143,9 @@ class StructureComponent:
         buffer = io.BytesIO()
         np.savez(buffer, format=np.array(_STATE_FORMAT), dofs=state.dofs,
                  velocity=state.velocity, time=np.array(state.time),
-                 pressure=np.array(state.pressure))
+                 pressure=np.array(state.pressure), previous_dofs=state.previous_dofs,
+                 previous_velocity=state.previous_velocity,
+                 previous_dt=np.array(state.previous_dt))
         return buffer.getvalue()
 
     def deserialize_state(self, data: bytes) -> None:
@@ -154,7 +157,10 @@ class StructureComponent:
                     raise ValueError(f"unknown format {str(archive['format'])!r}")
                 state = StructureState(archive["dofs"].astype(float),
                                        archive["velocity"].astype(float),
-                                       float(archive["time"]), float(archive["pressure"]))
+                                       float(archive["time"]), float(archive["pressure"]),
+                                       archive["previous_dofs"].astype(float),
+                                       archive["previous_velocity"].astype(float),
+                                       float(archive["previous_dt"]))
         except (OSError, KeyError, ValueError, TypeError) as error:
             raise ValueError(f"data: not a serialized structure state ({error})") from error
         self._state = self._checked_state(solver, state)
@@ -184,12 +190,14 @@ class StructureComponent:
     @staticmethod
     def _checked_state(solver: StructureSolver, state: StructureState) -> StructureState:
         n = solver.mesh.n_dofs
-        if state.dofs.shape != (n,) or state.velocity.shape != (n,):
-            raise ValueError(f"state: expected dofs and velocity of shape ({n},), got "
-                             f"{state.dofs.shape} and {state.velocity.shape}")
-        if not (np.isfinite(state.dofs).all() and np.isfinite(state.velocity).all()
-                and math.isfinite(state.time) and math.isfinite(state.pressure)):
-            raise ValueError("state: non-finite values")
+        arrays = (state.dofs, state.velocity, state.previous_dofs, state.previous_velocity)
+        if any(array.shape != (n,) for array in arrays):
+            raise ValueError(f"state: expected dofs and velocities of shape ({n},), got "
+                             f"{[array.shape for array in arrays]}")
+        if not (all(np.isfinite(array).all() for array in arrays)
+                and math.isfinite(state.time) and math.isfinite(state.pressure)
+                and math.isfinite(state.previous_dt) and state.previous_dt >= 0.0):
+            raise ValueError("state: non-finite values (or a negative previous step)")
         return state
 
     def _check_inputs(self, inputs: dict) -> tuple[np.ndarray, float]:

@@ -15,6 +15,7 @@ __all__ = [
     "INTERFACE_POINTS_MAX",
     "STRUCTURE_DEFAULTS",
     "STRUCTURE_MODELS",
+    "TIME_SCHEMES",
     "validate_geometry",
     "validate_structure",
 ]
@@ -37,6 +38,7 @@ STRUCTURE_DEFAULTS: dict = {
     "bending": 1e-6,
     "density": 1.0,
     "inertia": True,
+    "time_scheme": "backward-euler",
     "quadrature_points": 6,
     "newton_tolerance": 1e-10,
     "max_newton_iterations": 25,
@@ -50,6 +52,7 @@ INTERFACE_POINTS_MAX = 16
 """Largest accepted structure.interface_points (P1 interface segments per element)."""
 
 STRUCTURE_MODELS = ("string", "kirchhoff-love")
+TIME_SCHEMES = ("backward-euler", "bdf2")
 GEOMETRY_KINDS = ("pancake", "arc")
 
 
@@ -124,10 +127,11 @@ def validate_structure(structure: dict | None) -> dict:
     """Return the structure section with defaults filled, checked key by key.
 
     model in {string, kirchhoff-love}; stiffness c > 0; bending d >= 0; density > 0;
-    inertia a bool; quadrature_points an integer in [4, 20] (the consistent mass matrix,
-    of degree 6 on an element, needs 4 Gauss points to be exact); 0 < newton_tolerance < 1;
-    max_newton_iterations an integer >= 1; interface_points an integer in 1..16 (P1
-    interface segments per element handed to the fluid, docs/design.md#interface-transfer).
+    inertia a bool; time_scheme in {backward-euler, bdf2}; quadrature_points an integer
+    in [4, 20] (the consistent mass matrix, of degree 6 on an element, needs 4 Gauss
+    points to be exact); 0 < newton_tolerance < 1; max_newton_iterations an integer >=
+    1; interface_points an integer in 1..16 (P1 interface segments per element handed to
+    the fluid, docs/design.md#interface-transfer).
     """
     s = _with_defaults("structure", structure, STRUCTURE_DEFAULTS)
     s["model"] = _choice("structure", "model", s["model"], STRUCTURE_MODELS)
@@ -136,6 +140,7 @@ def validate_structure(structure: dict | None) -> dict:
     s["density"] = _real("structure", "density", s["density"], 0.0)
     if not isinstance(s["inertia"], bool):
         raise ValueError(f"structure.inertia = {s['inertia']!r}: expected true or false")
+    s["time_scheme"] = _choice("structure", "time_scheme", s["time_scheme"], TIME_SCHEMES)
     s["quadrature_points"] = _integer(
         "structure", "quadrature_points", s["quadrature_points"], 4, 20
     )

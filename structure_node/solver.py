@@ -8,7 +8,12 @@ but the hinge positions) and the pressure lambda together::
 
 with a(x) the membrane plus bending form, F the fluid traction load (traction held
 fixed within the solve), A the enclosed area and M the consistent mass. This is backward
-Euler in first-order form: v_{n+1} = (x_{n+1} - x_n)/dt, a_{n+1} = (v_{n+1} - v_n)/dt.
+Euler in first-order form: v_{n+1} = (x_{n+1} - x_n)/dt, a_{n+1} = (v_{n+1} - v_n)/dt
+(``structure.time_scheme = "backward-euler"``, the paper's). With ``"bdf2"`` both
+derivatives take the variable-step BDF2 weights of :func:`time_derivative_weights`,
+v_{n+1} = c0 x_{n+1} + c1 x_n + c2 x_{n-1} and a_{n+1} = c0 v_{n+1} + c1 v_n + c2 v_{n-1},
+so the mass term is M (c0^2 x - known) with the tangent c0^2 M (second order, with far
+less numerical damping).
 Quasi-static steps (inertia = false) drop the mass term; the velocity is still the
 difference quotient. lambda times the outward normal is the inflating load.
 
@@ -50,7 +55,8 @@ from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import BANDWIDTH, HermiteMesh
 from structure_node.transfer import InterfaceTransfer
 
-__all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"]
+__all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE",
+           "time_derivative_weights"]
 
 VOLUME_TOLERANCE = 1e-12
 """Relative volume error |A - V| / V required at acceptance of a step."""
@@ -59,9 +65,30 @@ _ARMIJO = 1e-4
 _MAX_BACKTRACKS = 30
 
 
+def time_derivative_weights(scheme: str, dt: float,
+                            previous_dt: float = 0.0) -> tuple[float, float, float]:
+    """Weights (c0, c1, c2) of y'(t_{n+1}) ~ c0 y_{n+1} + c1 y_n + c2 y_{n-1}.
+
+    Backward Euler: (1, -1, 0) / dt. BDF2 with the step ratio w = dt / previous_dt,
+
+        c0 = (1 + 2 w) / ((1 + w) dt),  c1 = -(1 + w) / dt,  c2 = w^2 / ((1 + w) dt)
+
+    ((3/2, -2, 1/2) / dt for equal steps; zero-stable for w < 1 + sqrt 2, and a doubled
+    step after halvings has w = 2). Without a previous step (previous_dt = 0, the first
+    step) BDF2 starts with backward Euler. The weights of every scheme sum to zero.
+    """
+    if scheme == "backward-euler" or previous_dt <= 0.0:
+        return 1.0 / dt, -1.0 / dt, 0.0
+    ratio = dt / previous_dt
+    return ((1.0 + 2.0 * ratio) / ((1.0 + ratio) * dt), -(1.0 + ratio) / dt,
+            ratio**2 / ((1.0 + ratio) * dt))
+
+
 @dataclass
 class StructureState:
-    """Time-stepping state: dofs x_n, dof velocities v_n (both (4 (E+1),)), time, pressure.
+    """Time-stepping state: dofs x_n, dof velocities v_n (both (4 (E+1),)), time, pressure,
+    and the state one step back (x_{n-1}, v_{n-1} and the step dt_{n-1} from there to
+    here; zeros and 0.0 before the first step), which BDF2 needs.
 
     The pressure of the last step is the multiplier's Newton start value, so it is state:
     a step redone from a restored state is bit-identical.
@@ -71,11 +98,21 @@ class StructureState:
     velocity: np.ndarray
     time: float
     pressure: float
+    previous_dofs: np.ndarray | None = None
+    previous_velocity: np.ndarray | None = None
+    previous_dt: float = 0.0
+
+    def __post_init__(self) -> None:
+        if self.previous_dofs is None:
+            self.previous_dofs = np.zeros_like(self.dofs)
+        if self.previous_velocity is None:
+            self.previous_velocity = np.zeros_like(self.velocity)
 
     def copy(self) -> StructureState:
         """Deep copy."""
         return StructureState(self.dofs.copy(), self.velocity.copy(), float(self.time),
-                              float(self.pressure))
+                              float(self.pressure), self.previous_dofs.copy(),
+                              self.previous_velocity.copy(), float(self.previous_dt))
 
 
 @dataclass
@@ -142,6 +179,7 @@ class StructureSolver:
         self.membrane = forms.MembraneForm(mesh, structure["model"], structure["stiffness"])
         self.transfer = InterfaceTransfer(mesh)
         self.inertia = structure["inertia"]
+        self.time_scheme = structure["time_scheme"]
         self.tolerance = structure["newton_tolerance"]
         self.max_iterations = structure["max_newton_iterations"]
         self.hinges = curve.hinges
@@ -178,10 +216,17 @@ class StructureSolver:
         """
         if traction is not None and not np.any(traction):
             traction = None
-        predictor = state.dofs + dt * state.velocity
-        mass_predictor = self._mass @ predictor / dt**2 if self.inertia else None
-        problem = (dt, traction, target_volume, mass_predictor, state.dofs)
-        dofs = predictor.copy()
+        weights = time_derivative_weights(self.time_scheme, dt, state.previous_dt)
+        mass_predictor = None
+        if self.inertia:
+            # a_{n+1} = c0 v_{n+1} + c1 v_n + c2 v_{n-1}, v_{n+1} = c0 x + c1 x_n + c2 x_{n-1}:
+            # M a = c0^2 M x - M (the known part), the tangent c0^2 M
+            c0, c1, c2 = weights
+            known = (c0 * (c1 * state.dofs + c2 * state.previous_dofs)
+                     + c1 * state.velocity + c2 * state.previous_velocity)
+            mass_predictor = -(self._mass @ known)
+        problem = (weights, traction, target_volume, mass_predictor, state.dofs)
+        dofs = state.dofs + dt * state.velocity  # Newton's start: the state extrapolated
         pressure = state.pressure
         evaluation = self._evaluate(dofs, pressure, problem)
         history: list[tuple[float, float]] = []
@@ -195,7 +240,8 @@ class StructureSolver:
             history.append((relative_force, relative_volume))
             if (relative_force <= self.tolerance + floor / evaluation.scale
                     and relative_volume <= VOLUME_TOLERANCE):
-                return self._accept(state, dofs, pressure, dt, evaluation, iteration, history)
+                return self._accept(state, dofs, pressure, dt, weights, evaluation, iteration,
+                                    history)
             if iteration == self.max_iterations:
                 break
             band = self._tangent(dofs, evaluation.slopes, pressure, problem)
@@ -228,7 +274,7 @@ class StructureSolver:
     # -- internals -------------------------------------------------------------------
 
     def _evaluate(self, dofs: np.ndarray, pressure: float, problem: tuple) -> _Evaluation:
-        dt, traction, target_volume, mass_predictor, previous = problem
+        weights, traction, target_volume, mass_predictor, previous = problem
         mesh, free = self.mesh, self.mesh.free
         x = mesh.field(0, dofs)
         slopes = mesh.field(1, dofs)
@@ -240,7 +286,7 @@ class StructureSolver:
         scale = float(np.linalg.norm(internal[free])) + abs(pressure) * float(
             np.linalg.norm(gradient))
         if mass_predictor is not None:
-            inertia = ((self._mass @ dofs) / dt**2 - mass_predictor)[free]
+            inertia = (weights[0] ** 2 * (self._mass @ dofs) - mass_predictor)[free]
             residual += inertia
             scale += float(np.linalg.norm(inertia))
         if traction is not None:
@@ -251,21 +297,22 @@ class StructureSolver:
         return _Evaluation(residual, volume - target_volume, volume, gradient,
                            max(scale, np.finfo(float).tiny), slopes)
 
-    def _constant_tangent(self, dt: float) -> np.ndarray:
-        """Bending (+ mass / dt^2) in band storage, cached for the last dt."""
-        if self._constant_band is None or self._constant_band[0] != dt:
+    def _constant_tangent(self, c0: float) -> np.ndarray:
+        """Bending (+ c0^2 mass; c0 = 1 / dt for backward Euler) in band storage, cached
+        for the last c0."""
+        if self._constant_band is None or self._constant_band[0] != c0:
             band = self._bending_band.copy()
             if self.inertia:
-                band += self._mass_band / dt**2
-            self._constant_band = (dt, band)
+                band += c0**2 * self._mass_band
+            self._constant_band = (c0, band)
         return self._constant_band[1]
 
     def _tangent(self, dofs: np.ndarray, slopes: np.ndarray, pressure: float,
                  problem: tuple) -> np.ndarray:
         """Tangent in band storage (exact; the traction load's from the transfer)."""
-        dt, traction, previous = problem[0], problem[1], problem[4]
+        weights, traction, previous = problem[0], problem[1], problem[4]
         band = self.mesh.assemble_banded(self.membrane.tangent(slopes))
-        band += self._constant_tangent(dt)
+        band += self._constant_tangent(weights[0])
         band -= pressure * self._area_hessian_band
         if traction is not None:
             band -= self.mesh.assemble_banded(
@@ -297,9 +344,12 @@ class StructureSolver:
 
     @staticmethod
     def _accept(state: StructureState, dofs: np.ndarray, pressure: float, dt: float,
-                evaluation: _Evaluation, iterations: int, history: list) -> StepResult:
-        velocity = (dofs - state.dofs) / dt
-        new_state = StructureState(dofs, velocity, state.time + dt, pressure)
+                weights: tuple, evaluation: _Evaluation, iterations: int,
+                history: list) -> StepResult:
+        c0, c1, c2 = weights
+        velocity = c0 * dofs + c1 * state.dofs + c2 * state.previous_dofs
+        new_state = StructureState(dofs, velocity, state.time + dt, pressure, state.dofs.copy(),
+                                   state.velocity.copy(), dt)
         return StepResult("ok", "", new_state, evaluation.volume, iterations, history)
 
     def _discard(self, state: StructureState, reason: str, evaluation: _Evaluation,

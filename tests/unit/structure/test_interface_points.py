@@ -87,7 +87,8 @@ def test_solver_tangent_with_traction_and_k3():
     traction = 0.1 * rng.standard_normal((mesh.n_interface, 2))
     dt, pressure = 0.3, 0.7
     previous = dofs - 0.01
-    problem = (dt, traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2, previous)
+    problem = ((1 / dt, -1 / dt, 0.0), traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2,
+               previous)
     evaluation = solver._evaluate(dofs, pressure, problem)
     tangent = mesh.banded_to_dense(solver._tangent(dofs, evaluation.slopes, pressure, problem))
     fd = fd_jacobian(lambda free: step_residual(solver, dofs, free, pressure, problem),

@@ -176,7 +176,8 @@ def test_assembled_step_tangent_against_finite_differences(model):
     dofs[solver.mesh.free] += 0.02 * rng.standard_normal(solver.mesh.n_free)
     traction = 0.1 * rng.standard_normal((solver.mesh.n_nodes, 2))
     dt, pressure = 0.3, 0.7
-    problem = (dt, traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2, dofs - 0.01)
+    problem = ((1 / dt, -1 / dt, 0.0), traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2,
+               dofs - 0.01)
     evaluation = solver._evaluate(dofs, pressure, problem)
     tangent = solver.mesh.banded_to_dense(
         solver._tangent(dofs, evaluation.slopes, pressure, problem))

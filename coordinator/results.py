@@ -686,7 +686,9 @@ def describe(results: Results) -> str:
             for section, name in (("structure", "structure"), ("fluid", "fluid"))
         )
         + f", geometry {geometry.get('kind', '?')} with {geometry.get('elements', '?')} "
-        "elements",
+        "elements"
+        + (f" (+ {2 * geometry['hinge_refinement']} at the hinges)"
+           if geometry.get("hinge_refinement") else ""),
     ]
     steps = results.steps
     if results.n_steps:

@@ -101,7 +101,7 @@ def test_info_summarises_a_results_file(capsys, tmp_path):
     path = tmp_path / "run.h5"
     text = to_toml(
         {
-            "geometry": {"kind": "pancake", "elements": 4},
+            "geometry": {"kind": "pancake", "elements": 4, "hinge_refinement": 2},
             "structure": {"model": "string"},
             "fluid": {"model": "uniform"},
         }
@@ -123,7 +123,8 @@ def test_info_summarises_a_results_file(capsys, tmp_path):
     code, out, err = run_cli(capsys, "info", str(path))
     assert code == 0 and err == ""
     assert "status:    ok" in out
-    assert "structure string, fluid uniform, geometry pancake with 4 elements" in out
+    assert ("structure string, fluid uniform, geometry pancake with 4 elements "
+            "(+ 4 at the hinges)") in out
     assert "steps:     2 committed, t = 0.5 .. 1" in out
     assert "max relative error 0.00e+00" in out
     assert "wall time: 0.25 s" in out

@@ -7,6 +7,7 @@ Subcommands::
                     [--listen EP ...] [--run-id ID] [--external COMPONENT ...]
                     [--node-timeout SECONDS]
     inflatables info FILE
+    inflatables compare A.h5 B.h5 [--plot FILE.png]
     inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
     inflatables scenes
     inflatables fluids
@@ -114,6 +115,19 @@ def _parser() -> argparse.ArgumentParser:
     info = commands.add_parser("info", help="summarise a results file")
     info.add_argument("file", metavar="FILE", help="an HDF5 results file")
 
+    compare = commands.add_parser(
+        "compare", help="the difference of two runs' membranes over time",
+        description="The difference of two runs' membranes at the first run's step times: "
+        "the paper's ||x_A - x_B||_{L2(S)} / m(S), exact on the Hermite curves, and the "
+        "largest distance between the two curves. Runs on different meshes are compared "
+        "on the reference parameter, different time steps by linear interpolation of the "
+        "second run in time.",
+    )
+    compare.add_argument("first", metavar="A.h5", help="a results file")
+    compare.add_argument("second", metavar="B.h5", help="a results file of the same geometry")
+    compare.add_argument("--plot", metavar="FILE.png",
+                         help="also plot both differences against time (log scale)")
+
     node = commands.add_parser(
         "node", help="run one node by hand (e.g. on another machine)",
         description="Serve one component over zenoh for the coordinator of run ID.",
@@ -140,6 +154,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     handlers = {
         "run": _run,
         "info": _info,
+        "compare": _compare,
         "node": _node,
         "scenes": _scenes,
         "fluids": _fluids,
@@ -340,6 +355,82 @@ def _info(args: argparse.Namespace) -> int:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
     print(describe(results))
     return EXIT_OK
+
+
+MESH_KEYS = ("elements", "grading", "hinge_refinement", "nodes_at_joins")
+"""Geometry keys that change the mesh, not the shape: runs differing only in them compare."""
+
+
+def _compare(args: argparse.Namespace) -> int:
+    import numpy as np
+
+    from coordinator.compare import compare_runs, trajectory
+    from coordinator.results import read_results
+
+    runs = []
+    for path in (args.first, args.second):
+        try:
+            results = read_results(path)
+            runs.append((results, trajectory(results)))
+        except ValueError as error:
+            raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    shapes = [{key: value for key, value in results.scene.get("geometry", {}).items()
+               if key not in MESH_KEYS} for results, _ in runs]
+    if shapes[0] != shapes[1]:
+        raise CommandError(f"{args.first} and {args.second} are not the same geometry "
+                           f"({shapes[0]} and {shapes[1]})", EXIT_BAD_INPUT)
+    try:
+        comparison = compare_runs(runs[0][1], runs[1][1])
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    print(f"compare {args.first} (A) with {args.second} (B): {comparison.mapping}")
+    print(f"times: {len(comparison.times)} of A's steps, t = {comparison.times[0]:.6g} .. "
+          f"{comparison.times[-1]:.6g}")
+    for name, times, values in (
+        ("L2(S)/m(S)", comparison.times, comparison.l2),
+        ("distance", comparison.distance_times, comparison.distance),
+    ):
+        k = int(np.argmax(values))
+        print(f"{name + ':':<12}max {values[k]:.3e} at t = {times[k]:.6g}, "
+              f"final {values[-1]:.3e}")
+    pressure = comparison.pressure[np.isfinite(comparison.pressure)]
+    if len(pressure):
+        print(f"{'pressure:':<12}max |lambda_A - lambda_B| {pressure.max():.3e}, "
+              f"final {pressure[-1]:.3e}")
+    if args.plot:
+        _plot_comparison(comparison, args, Path(args.plot))
+        print(f"plot: {args.plot}")
+    return EXIT_OK
+
+
+def _plot_comparison(comparison, args: argparse.Namespace, path: Path) -> None:
+    import matplotlib
+    import numpy as np
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(8, 4.5))
+    floor = np.finfo(float).tiny  # a zero difference on a log scale
+    axis.semilogy(comparison.times, np.maximum(comparison.l2, floor), label="L2(S) / m(S)")
+    axis.semilogy(comparison.distance_times, np.maximum(comparison.distance, floor),
+                  label="largest distance between the curves")
+    axis.set_xlabel("t")
+    axis.set_ylabel("difference")
+    import textwrap
+
+    axis.set_title(f"{Path(args.first).name} (A) vs {Path(args.second).name} (B)\n"
+                   + "\n".join(textwrap.wrap(comparison.mapping, 90)), fontsize=9)
+    axis.grid(True, which="both", alpha=0.3)
+    axis.legend()
+    figure.tight_layout()
+    try:
+        figure.savefig(path, dpi=110)
+    except OSError as error:
+        raise CommandError(f"cannot write the plot {str(path)!r}: {error}",
+                           EXIT_BAD_INPUT) from error
+    finally:
+        plt.close(figure)
 
 
 def _node(args: argparse.Namespace) -> int:

@@ -28,7 +28,8 @@ from scipy.spatial import cKDTree
 
 from structure_node.geometry import reference_curve
 
-__all__ = ["Trajectory", "curve_distance", "hermite_curve", "l2_difference", "trajectory"]
+__all__ = ["Comparison", "Trajectory", "compare_runs", "curve_distance", "hermite_curve",
+           "l2_difference", "trajectory"]
 
 SAMPLES_PER_LENGTH = 400
 """Curve samples per unit length in ``curve_distance``: with spacing 2.5e-3 the chord of a
@@ -148,3 +149,62 @@ def trajectory(results) -> Trajectory:
     pressure = results.steps.get("pressure", np.full(len(times) - 1, np.nan))
     return Trajectory(curve.node_parameters, times, dofs,
                       np.concatenate(([np.nan], pressure)))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Differences of two runs' membranes over their common time span.
+
+    Attributes
+    ----------
+    times : (K,) the first run's step times within the common span (and its start).
+    l2 : (K,) ||x_a - x_b||_{L2(S)} / m(S) at those times.
+    distance_times, distance : the curve distance at (a subset of, at most
+        ``max_distances``) those times.
+    pressure : (K,) |lambda_a - lambda_b| (nan before the first step).
+    mapping : how the runs were put on common times and parameters, in words.
+    """
+
+    times: np.ndarray
+    l2: np.ndarray
+    distance_times: np.ndarray
+    distance: np.ndarray
+    pressure: np.ndarray
+    mapping: str
+
+
+def compare_runs(a: Trajectory, b: Trajectory, max_distances: int = 300) -> Comparison:
+    """Compare the membranes of run ``b`` with those of run ``a`` at ``a``'s step times.
+
+    Both share the reference parameter s (the same geometry; different meshes are
+    compared exactly on their Hermite curves); ``b`` is interpolated linearly in time
+    between its own steps where the time grids differ (``Trajectory.at``).
+    """
+    start, end = max(a.times[0], b.times[0]), min(a.times[-1], b.times[-1])
+    if end <= start:
+        raise ValueError(f"the runs share no time span ([{a.times[0]:g}, {a.times[-1]:g}] and "
+                         f"[{b.times[0]:g}, {b.times[-1]:g}])")
+    times = a.times[(a.times >= start) & (a.times <= end)]
+    same_mesh = (len(a.node_parameters) == len(b.node_parameters)
+                 and np.allclose(a.node_parameters, b.node_parameters, rtol=0, atol=1e-12))
+    nearest = np.clip(np.searchsorted(b.times, times), 1, len(b.times) - 1)
+    gaps = np.minimum(np.abs(b.times[nearest] - times), np.abs(b.times[nearest - 1] - times))
+    same_times = bool(np.all(gaps <= 1e-9 * max(1.0, float(end))))
+    mapping = ("same mesh" if same_mesh else
+               f"meshes of {len(a.node_parameters) - 1} and {len(b.node_parameters) - 1} "
+               "elements compared on the reference parameter s")
+    mapping += (", at common step times" if same_times else
+                ", the second run interpolated linearly in time to the first run's steps")
+    l2 = np.empty(len(times))
+    pressure = np.empty(len(times))
+    states = []
+    for k, t in enumerate(times):
+        dofs_a, pressure_a = a.at(t)
+        dofs_b, pressure_b = b.at(t)
+        states.append((dofs_a, dofs_b))
+        l2[k] = l2_difference(a.node_parameters, dofs_a, b.node_parameters, dofs_b)
+        pressure[k] = abs(pressure_a - pressure_b)
+    picks = np.unique(np.linspace(0, len(times) - 1, min(max_distances, len(times))).astype(int))
+    distance = np.array([curve_distance(a.node_parameters, states[k][0],
+                                        b.node_parameters, states[k][1]) for k in picks])
+    return Comparison(times, l2, times[picks], distance, pressure, mapping)

@@ -1,0 +1,111 @@
+"""Differences between runs: the exact L2(S) measure, the curve distance, `inflatables compare`."""
+
+import math
+
+import numpy as np
+import pytest
+from test_cli import TINY_RUN, run_cli
+
+from coordinator.compare import (
+    Trajectory,
+    compare_runs,
+    curve_distance,
+    hermite_curve,
+    l2_difference,
+)
+from structure_node.geometry import arc_curve
+
+
+def test_l2_of_a_translation_is_exact():
+    """x_b = x_a + d: ||d||_{L2(S)} / m(S) = |d| sqrt(L) / L, whatever the two meshes."""
+    fine, coarse = arc_curve(1.0, 1.0, 16), arc_curve(1.0, 1.0, 7)
+    shift = np.array([0.3, -0.4, 0.0, 0.0])
+    a = fine.initial_dofs()
+    b = coarse.initial_dofs() + shift
+    # the coarse curve is not the fine one: compare both with themselves shifted
+    length = fine.length
+    assert l2_difference(fine.node_parameters, a, fine.node_parameters, a + shift) == (
+        pytest.approx(0.5 * math.sqrt(length) / length, rel=1e-13))
+    assert l2_difference(coarse.node_parameters, coarse.initial_dofs(),
+                         coarse.node_parameters, b) == pytest.approx(
+        0.5 * math.sqrt(length) / length, rel=1e-13)
+
+
+def test_two_meshes_of_the_same_circle_differ_by_the_interpolation_error():
+    """Hermite interpolants of one circle on 8 and 16 elements: the difference falls as h^4
+    and the curve distance is the largest radial error."""
+    differences, distances = [], []
+    for elements in (8, 16, 32):
+        coarse, fine = arc_curve(1.0, 1.0, elements), arc_curve(1.0, 1.0, 8 * elements)
+        differences.append(l2_difference(coarse.node_parameters, coarse.initial_dofs(),
+                                         fine.node_parameters, fine.initial_dofs()))
+        distances.append(curve_distance(coarse.node_parameters, coarse.initial_dofs(),
+                                        fine.node_parameters, fine.initial_dofs()))
+        s = np.linspace(0.0, coarse.length, 20001)
+        radial = np.abs(np.hypot(*hermite_curve(coarse.node_parameters, coarse.initial_dofs(),
+                                                s).T) - 1.0).max()
+        assert distances[-1] == pytest.approx(radial, rel=0.05)
+    for errors in (differences, distances):
+        assert all(math.log2(a / b) > 3.7 for a, b in zip(errors[:-1], errors[1:], strict=True))
+
+
+def test_a_straight_membrane_moved_sideways():
+    """Segment y = 0, x in [0, 2] against y = 0.1: distance 0.1 exactly, L2 0.1 / sqrt(2)."""
+    nodes = np.linspace(0.0, 2.0, 5)
+    flat = np.column_stack((nodes, 0 * nodes, np.ones(5), np.zeros(5)))
+    moved = flat + [0.0, 0.1, 0.0, 0.0]
+    assert curve_distance(nodes, flat, nodes, moved) == pytest.approx(0.1, rel=1e-12)
+    assert l2_difference(nodes, flat, nodes, moved) == pytest.approx(0.1 / math.sqrt(2.0))
+
+
+def test_compare_runs_maps_time_grids_and_meshes():
+    curve = arc_curve(1.0, 1.0, 8)
+    dofs = curve.initial_dofs()
+    times = np.array([0.0, 1.0, 2.0])
+    a = Trajectory(curve.node_parameters, times, np.array([dofs, dofs + 0.1, dofs + 0.2]),
+                   np.array([np.nan, 1.0, 2.0]))
+    halves = np.array([0.0, 0.5, 1.0, 1.5, 2.0])
+    b = Trajectory(curve.node_parameters, halves, np.array([dofs + 0.05 * k for k in range(5)]),
+                   np.array([np.nan, 0.5, 1.0, 1.5, 2.0]))
+    assert compare_runs(a, b).mapping == "same mesh, at common step times"
+    comparison = compare_runs(b, a)      # at b's half steps, a is interpolated
+    assert "same mesh" in comparison.mapping and "interpolated" in comparison.mapping
+    assert len(comparison.times) == 5
+    np.testing.assert_allclose(comparison.l2, 0.0, atol=1e-15)       # the same motion
+    # (lambda is undefined before the first step, so also within a's first step)
+    np.testing.assert_allclose(comparison.pressure[2:], 0.0, atol=1e-15)
+    with pytest.raises(ValueError, match="share no time span"):
+        compare_runs(a, Trajectory(b.node_parameters, halves + 5.0, b.dofs, b.pressure))
+
+
+def _tiny(capsys, path, *more):
+    code, _, err = run_cli(capsys, "run", "--in-process", "--quiet", "--out", str(path),
+                           *TINY_RUN, *more)
+    assert code == 0, err
+    return path
+
+
+def test_inflatables_compare_prints_a_summary_and_plots(capsys, tmp_path):
+    pytest.importorskip("structure_node.component")
+    a = _tiny(capsys, tmp_path / "a.h5")
+    b = _tiny(capsys, tmp_path / "b.h5", "--set", "geometry.elements=16")
+    plot = tmp_path / "difference.png"
+    code, out, err = run_cli(capsys, "compare", str(a), str(b), "--plot", str(plot))
+    assert code == 0, err
+    assert "meshes of 24 and 32 elements compared on the reference parameter s" in out
+    assert "at common step times" in out
+    assert "L2(S)/m(S): max " in out and "distance:   max " in out
+    assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    code, out, _ = run_cli(capsys, "compare", str(a), str(a))
+    assert code == 0 and "same mesh, at common step times" in out
+    assert "L2(S)/m(S): max 0.000e+00" in out and "distance:   max 0.000e+00" in out
+
+
+def test_inflatables_compare_refuses_different_geometries(capsys, tmp_path):
+    pytest.importorskip("structure_node.component")
+    a = _tiny(capsys, tmp_path / "a.h5")
+    b = _tiny(capsys, tmp_path / "b.h5", "--set", "geometry.chord=0.8")
+    code, _, err = run_cli(capsys, "compare", str(a), str(b))
+    assert code == 2 and "are not the same geometry" in err
+    code, _, err = run_cli(capsys, "compare", str(a), str(tmp_path / "missing.h5"))
+    assert code == 2 and "missing.h5" in err

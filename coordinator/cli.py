@@ -8,6 +8,7 @@ Subcommands::
                     [--node-timeout SECONDS]
     inflatables info FILE
     inflatables compare A.h5 B.h5 [--plot FILE.png]
+    inflatables plot FILE.h5 [MORE.h5 ...] [--times T ...] [--out DIR]
     inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
     inflatables scenes
     inflatables fluids
@@ -30,7 +31,6 @@ prepared in advance).
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import sys
@@ -128,6 +128,18 @@ def _parser() -> argparse.ArgumentParser:
     compare.add_argument("--plot", metavar="FILE.png",
                          help="also plot both differences against time (log scale)")
 
+    plot = commands.add_parser(
+        "plot", help="membrane snapshots and histories of one or more runs",
+        description="Write FILE_snapshots.png (the membranes at the chosen times, every run "
+        "overlaid, equal axis scaling) and FILE_history.png (volume, pressure level, "
+        "coupling iterations and dt against time) for the first run's name FILE.",
+    )
+    plot.add_argument("files", nargs="+", metavar="FILE.h5", help="results files")
+    plot.add_argument("--times", nargs="+", type=float, metavar="T",
+                      help="snapshot times (default: 6 from t = 0 to the end)")
+    plot.add_argument("--out", metavar="DIR", default=".",
+                      help="directory for the figures (default: the current one)")
+
     node = commands.add_parser(
         "node", help="run one node by hand (e.g. on another machine)",
         description="Serve one component over zenoh for the coordinator of run ID.",
@@ -155,6 +167,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "run": _run,
         "info": _info,
         "compare": _compare,
+        "plot": _plot,
         "node": _node,
         "scenes": _scenes,
         "fluids": _fluids,
@@ -337,13 +350,7 @@ def _print_summary(summary: Any, out: Path) -> None:
     quoted = shlex.quote(str(out))
     print(f"results: {out}")
     print(f"inspect: inflatables info {quoted}")
-    plot = (
-        "import matplotlib.pyplot as plt; from coordinator.results import read_results; "
-        f"r = read_results({json.dumps(str(out))}); "
-        'plt.plot(r.steps["time"], r.steps["volume"]); plt.xlabel("t"); '
-        'plt.ylabel("volume"); plt.show()'
-    )
-    print(f"plot:    python -c {shlex.quote(plot)}")
+    print(f"plot:    inflatables plot {quoted}")
 
 
 def _info(args: argparse.Namespace) -> int:
@@ -431,6 +438,36 @@ def _plot_comparison(comparison, args: argparse.Namespace, path: Path) -> None:
                            EXIT_BAD_INPUT) from error
     finally:
         plt.close(figure)
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from coordinator import plots
+    from coordinator.results import read_results
+
+    try:
+        runs = [read_results(path) for path in args.files]
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    empty = [path for path, run in zip(args.files, runs, strict=True) if not run.n_steps]
+    if empty:
+        raise CommandError(f"{empty[0]} has no committed step to plot", EXIT_BAD_INPUT)
+    out = Path(args.out)
+    if not out.is_dir():
+        raise CommandError(f"--out {args.out!r} is not a directory", EXIT_BAD_INPUT)
+    labels = [Path(path).stem for path in args.files]
+    times = args.times or plots.default_times(runs)
+    stem = out / labels[0]
+    try:
+        plots.snapshots(runs, labels, times, Path(f"{stem}_snapshots.png"))
+        plots.histories(runs, labels, Path(f"{stem}_history.png"))
+    except ValueError as error:  # a time outside a run, a run without dofs
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    except OSError as error:
+        raise CommandError(f"cannot write the figures in {str(out)!r}: {error}",
+                           EXIT_BAD_INPUT) from error
+    print(f"snapshots: {stem}_snapshots.png (t = {', '.join(f'{t:.4g}' for t in times)})")
+    print(f"history:   {stem}_history.png")
+    return EXIT_OK
 
 
 def _node(args: argparse.Namespace) -> int:

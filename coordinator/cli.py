@@ -8,7 +8,7 @@ Subcommands::
                     [--node-timeout SECONDS]
     inflatables info FILE
     inflatables compare A.h5 B.h5 [--plot FILE.png]
-    inflatables plot FILE.h5 [MORE.h5 ...] [--times T ...] [--out DIR]
+    inflatables plot FILE.h5 [MORE.h5 ...] [--times T ...] [--out DIR] [--animate]
     inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
     inflatables scenes
     inflatables fluids
@@ -139,6 +139,8 @@ def _parser() -> argparse.ArgumentParser:
                       help="snapshot times (default: 6 from t = 0 to the end)")
     plot.add_argument("--out", metavar="DIR", default=".",
                       help="directory for the figures (default: the current one)")
+    plot.add_argument("--animate", action="store_true",
+                      help="also write FILE_membrane.gif: the membranes from t = 0 to the end")
 
     node = commands.add_parser(
         "node", help="run one node by hand (e.g. on another machine)",
@@ -460,6 +462,8 @@ def _plot(args: argparse.Namespace) -> int:
     try:
         plots.snapshots(runs, labels, times, Path(f"{stem}_snapshots.png"))
         plots.histories(runs, labels, Path(f"{stem}_history.png"))
+        if args.animate:
+            plots.animation(runs, labels, Path(f"{stem}_membrane.gif"))
     except ValueError as error:  # a time outside a run, a run without dofs
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
     except OSError as error:
@@ -467,6 +471,8 @@ def _plot(args: argparse.Namespace) -> int:
                            EXIT_BAD_INPUT) from error
     print(f"snapshots: {stem}_snapshots.png (t = {', '.join(f'{t:.4g}' for t in times)})")
     print(f"history:   {stem}_history.png")
+    if args.animate:
+        print(f"animation: {stem}_membrane.gif")
     return EXIT_OK
 
 

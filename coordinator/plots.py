@@ -2,7 +2,8 @@
 
 ``snapshots`` draws the membranes of one or more runs at chosen times, one panel per time
 with equal axis scaling (the inlet chord closing each curve), the runs overlaid in every
-panel as in the paper's right-hand figures. ``histories`` draws enclosed volume and
+panel as in the paper's right-hand figures; ``animation`` writes them as a GIF (Pillow,
+matplotlib's own dependency). ``histories`` draws enclosed volume and
 pressure level against time, and the coupling iterations and the step size per step.
 Both read what ``coordinator.results.read_results`` returns; the membrane is the Hermite
 curve of the recorded dofs (``coordinator.compare.hermite_curve``), interpolated
@@ -19,7 +20,7 @@ import numpy as np
 
 from coordinator.compare import hermite_curve, trajectory
 
-__all__ = ["default_times", "histories", "snapshots"]
+__all__ = ["animation", "default_times", "histories", "snapshots"]
 
 SAMPLES_PER_ELEMENT = 12
 """Points per element where a membrane is drawn (a cubic looks smooth with 12)."""
@@ -56,11 +57,7 @@ def snapshots(runs: Sequence, labels: Sequence[str], times: Sequence[float],
     for index, t in enumerate(times):
         axis = axes.flat[index]
         for k, (membrane, label) in enumerate(zip(trajectories, labels, strict=True)):
-            dofs, _ = membrane.at(t)
-            nodes = membrane.node_parameters
-            s = np.linspace(nodes[0], nodes[-1], SAMPLES_PER_ELEMENT * (len(nodes) - 1) + 1)
-            curve = hermite_curve(nodes, dofs, s)
-            closed = np.vstack((curve, curve[:1]))          # the inlet chord back to the start
+            closed = _curve(membrane, t)
             axis.plot(closed[:, 0], closed[:, 1], styles[k % len(styles)],
                       color=f"C{k}", lw=1.3, label=label)
         axis.set_aspect("equal", adjustable="datalim")
@@ -71,6 +68,51 @@ def snapshots(runs: Sequence, labels: Sequence[str], times: Sequence[float],
     axes.flat[0].legend(fontsize=8, loc="best")
     figure.tight_layout()
     _save(figure, path)
+
+
+def _curve(membrane, t: float) -> np.ndarray:
+    """The membrane of a trajectory at time t, closed by the inlet chord, (M, 2)."""
+    dofs, _ = membrane.at(t)
+    nodes = membrane.node_parameters
+    s = np.linspace(nodes[0], nodes[-1], SAMPLES_PER_ELEMENT * (len(nodes) - 1) + 1)
+    curve = hermite_curve(nodes, dofs, s)
+    return np.vstack((curve, curve[:1]))
+
+
+def animation(runs: Sequence, labels: Sequence[str], path: Path, frames: int = 100,
+              fps: int = 12) -> None:
+    """A GIF of the membranes of every run from t = 0 to the last time all reached
+    (``frames`` frames, fixed axes around everything the runs cover), with Pillow."""
+    plt = _pyplot()
+    from matplotlib.animation import FuncAnimation, PillowWriter
+
+    trajectories = [trajectory(r) for r in runs]
+    times = np.linspace(0.0, default_times(runs, 2)[-1], frames)
+    curves = [[_curve(membrane, t) for t in times] for membrane in trajectories]
+    everything = np.concatenate([c for run in curves for c in run])
+    low, high = everything.min(axis=0), everything.max(axis=0)
+    margin = 0.05 * float((high - low).max())
+    figure, axis = plt.subplots(figsize=(7, 5))
+    axis.set_xlim(low[0] - margin, high[0] + margin)
+    axis.set_ylim(low[1] - margin, high[1] + margin)
+    axis.set_aspect("equal")
+    axis.grid(True, alpha=0.3)
+    lines = [axis.plot([], [], color=f"C{k}", lw=1.4, label=label)[0]
+             for k, label in enumerate(labels)]
+    axis.legend(fontsize=8, loc="upper right")
+    title = axis.set_title("")
+
+    def draw(frame: int):
+        for line, run in zip(lines, curves, strict=True):
+            line.set_data(run[frame][:, 0], run[frame][:, 1])
+        title.set_text(f"t = {times[frame]:.4g}")
+        return [*lines, title]
+
+    movie = FuncAnimation(figure, draw, frames=frames, blit=False)
+    try:
+        movie.save(path, writer=PillowWriter(fps=fps))
+    finally:
+        plt.close(figure)
 
 
 def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:

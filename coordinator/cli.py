@@ -141,6 +141,8 @@ def _parser() -> argparse.ArgumentParser:
                       help="directory for the figures (default: the current one)")
     plot.add_argument("--animate", action="store_true",
                       help="also write FILE_membrane.gif: the membranes from t = 0 to the end")
+    plot.add_argument("--frames", type=int, default=100, metavar="N",
+                      help="frames of the animation (default 100)")
 
     node = commands.add_parser(
         "node", help="run one node by hand (e.g. on another machine)",
@@ -453,6 +455,8 @@ def _plot(args: argparse.Namespace) -> int:
     empty = [path for path, run in zip(args.files, runs, strict=True) if not run.n_steps]
     if empty:
         raise CommandError(f"{empty[0]} has no committed step to plot", EXIT_BAD_INPUT)
+    if args.frames < 2:
+        raise CommandError(f"--frames {args.frames}: expected at least 2", EXIT_BAD_INPUT)
     out = Path(args.out)
     if not out.is_dir():
         raise CommandError(f"--out {args.out!r} is not a directory", EXIT_BAD_INPUT)
@@ -463,7 +467,7 @@ def _plot(args: argparse.Namespace) -> int:
         plots.snapshots(runs, labels, times, Path(f"{stem}_snapshots.png"))
         plots.histories(runs, labels, Path(f"{stem}_history.png"))
         if args.animate:
-            plots.animation(runs, labels, Path(f"{stem}_membrane.gif"))
+            plots.animation(runs, labels, Path(f"{stem}_membrane.gif"), frames=args.frames)
     except ValueError as error:  # a time outside a run, a run without dofs
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
     except OSError as error:

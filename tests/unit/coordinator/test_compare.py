@@ -116,7 +116,7 @@ def test_inflatables_plot_writes_snapshots_and_histories(capsys, tmp_path):
     a = _tiny(capsys, tmp_path / "a.h5")
     b = _tiny(capsys, tmp_path / "b.h5", "--set", "geometry.elements=16")
     code, out, err = run_cli(capsys, "plot", str(a), str(b), "--times", "0", "1", "2",
-                             "--out", str(tmp_path), "--animate")
+                             "--out", str(tmp_path), "--animate", "--frames", "5")
     assert code == 0, err
     assert "(t = 0, 1, 2)" in out
     for name in ("a_snapshots.png", "a_history.png"):
@@ -124,7 +124,7 @@ def test_inflatables_plot_writes_snapshots_and_histories(capsys, tmp_path):
     from PIL import Image
 
     with Image.open(tmp_path / "a_membrane.gif") as movie:
-        assert movie.format == "GIF" and movie.n_frames == 100
+        assert movie.format == "GIF" and movie.n_frames == 5
     code, _, err = run_cli(capsys, "plot", str(a), "--times", "3", "--out", str(tmp_path))
     assert code == 2 and "t = 3.0 is outside the run's time span [0, 2]" in err
     code, _, err = run_cli(capsys, "plot", str(a), "--out", str(tmp_path / "nowhere"))

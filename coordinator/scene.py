@@ -22,7 +22,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from structure_node.config import STRUCTURE_MODELS, TIME_SCHEMES
+from structure_node.config import HINGE_REFINEMENT_MAX, STRUCTURE_MODELS, TIME_SCHEMES
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -134,7 +134,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "pancake: element nodes on the four joins of arcs and straight edges",
         ),
         "hinge_refinement": Key(
-            int, 0, lambda v: 0 <= v <= 12, "0..12",
+            int, 0, lambda v: 0 <= v <= HINGE_REFINEMENT_MAX, f"0..{HINGE_REFINEMENT_MAX}",
             "the element at each hinge split geometrically into 1 + this many elements",
         ),
         "radius": Key(float, 1.0, _positive, "> 0", "arc: circle radius"),

@@ -129,7 +129,10 @@ def _inlet_panel_count(config: dict[str, Any]) -> int:
     return value
 
 
-INLET_REFINEMENT_MAX = 12
+INLET_REFINEMENT_MAX = 10
+"""Largest accepted inlet_refinement. Measured (2026-12-16): at 12 the traction's
+sensitivity to round-off in X (4e-6 relative) exceeds the coupling tolerance 1e-6 and the
+coupling stalls; up to 10 it stays below 1e-6."""
 
 
 def _inlet_levels(config: dict[str, Any]) -> int:

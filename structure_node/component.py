@@ -34,7 +34,7 @@ import numpy as np
 
 from structure_node.config import validate_geometry, validate_structure
 from structure_node.geometry import reference_curve
-from structure_node.solver import StructureSolver, StructureState
+from structure_node.solver import StructureSolver, StructureState, time_derivative_weights
 
 __all__ = ["StructureComponent"]
 
@@ -108,16 +108,22 @@ class StructureComponent:
             raise ValueError(f"t = {t!r}: the component is at time {self._state.time!r} "
                              "(restore a state with set_state to step from another time)")
         traction, target_volume = self._check_inputs(inputs)
-        previous = self._state.dofs
-        result = solver.step(self._state, dt, traction, target_volume)
+        before = self._state
+        result = solver.step(before, dt, traction, target_volume)
         if result.status == "ok":
             result.state.time = t + dt
             self._state = result.state
         state = self._state
+        if result.status == "ok":
+            c2 = time_derivative_weights(solver.time_scheme, dt, before.previous_dt)[2]
+            panel_flux = solver.transfer.panel_flux(state.dofs, before.dofs, state.velocity,
+                                                    before.previous_dofs, c2)
+        else:
+            panel_flux = solver.transfer.panel_flux(state.dofs, state.dofs, state.velocity)
         return {"status": result.status, "message": result.message,
                 "X": solver.mesh.interface_values(state.dofs),
                 "U": solver.mesh.interface_values(state.velocity),
-                "panel_flux": solver.transfer.panel_flux(state.dofs, previous, state.velocity),
+                "panel_flux": panel_flux,
                 "pressure": float(state.pressure),
                 "volume": result.volume if result.status == "ok" else solver.volume(state.dofs),
                 "newton_iterations": int(result.newton_iterations),

@@ -196,7 +196,7 @@ def refined_at_hinges(nodes: np.ndarray, levels: int) -> np.ndarray:
     if levels == 0:
         return nodes
     halves = 0.5 ** np.arange(levels, 0, -1)
-    lower = (nodes[1] - nodes[0]) * halves
+    lower = nodes[0] + (nodes[1] - nodes[0]) * halves
     upper = nodes[-1] - (nodes[-1] - nodes[-2]) * halves[::-1]
     return np.concatenate(([nodes[0]], lower, nodes[1:-1], upper, [nodes[-1]]))
 

@@ -101,13 +101,25 @@ class InterfaceTransfer:
 
     # -- what the fluid sees ---------------------------------------------------------
 
-    def panel_flux(self, dofs: np.ndarray, previous: np.ndarray,
-                   velocity: np.ndarray) -> np.ndarray:
-        """F_j = int v x D xbar ds over every panel, (k E,), in the order of s."""
+    def panel_flux(self, dofs: np.ndarray, previous: np.ndarray, velocity: np.ndarray,
+                   older: np.ndarray | None = None, c2: float = 0.0) -> np.ndarray:
+        """F_j = int v x D xbar ds over every panel, (k E,), in the order of s.
+
+        With BDF2 (v = c0 x_{n+1} + c1 x_n + c2 x_{n-1}, ``older`` = x_{n-1}) the sum of
+        these is not the coordinator's c0 A_{n+1} + c1 A_n + c2 A_{n-1}: each panel then
+        also gets c2 int (x_n - x_{n-1}) x D(x_{n+1} - x_{n-1}) / 2 ds, which makes the sum
+        exact again (A is quadratic). The term does not depend on v, so the load
+        f = dP/dv is the same; the power balance f . v = P then holds up to
+        sum_j tau_j times that term, O(dt) (docs/design.md#interface-transfer).
+        """
         mesh = self.mesh
         v = mesh.load_field(0, velocity)
         mean = self._mean_slopes(dofs, previous)
         cross = v[..., 0] * mean[..., 1] - v[..., 1] * mean[..., 0]
+        if c2:
+            moved = mesh.load_field(0, previous - older)
+            spread = 0.5 * mesh.load_field(1, dofs - older)
+            cross = cross + c2 * (moved[..., 0] * spread[..., 1] - moved[..., 1] * spread[..., 0])
         return self._segment_integral(mesh.load_weights * cross).ravel()
 
     # -- the load back ---------------------------------------------------------------

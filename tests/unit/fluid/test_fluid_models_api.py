@@ -85,7 +85,7 @@ def test_unknown_model_lists_the_available_names(plugin):
         ({"density": float("nan")}, "'density' must be finite and > 0"),
         ({"inlet_panels": 1}, r"'inlet_panels' must be an integer in 2\.\.4096"),
         ({"inlet_panels": 2.5}, r"'inlet_panels' must be an integer in 2\.\.4096"),
-        ({"inlet_refinement": 13}, r"'inlet_refinement' must be an integer in 0\.\.12"),
+        ({"inlet_refinement": 11}, r"'inlet_refinement' must be an integer in 0\.\.10"),
         ({"compatibility_tolerance": 0.0}, "'compatibility_tolerance'"),
         ({"viscosty": 1.0}, r"unknown fluid config key\(s\) \['viscosty'\]"),
         ({"model": "potential"}, "'model' does not match"),

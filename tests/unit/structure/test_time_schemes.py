@@ -85,3 +85,22 @@ def test_bdf2_state_round_trips_through_serialization():
     again = component.do_step(0.2, 0.1, {"target_volume": init["volume"] * 1.03})
     np.testing.assert_array_equal(again["dofs"], expected["dofs"])
     np.testing.assert_array_equal(again["U"], expected["U"])
+
+
+@pytest.mark.parametrize("scheme", ["backward-euler", "bdf2"])
+def test_the_fluid_sees_the_inflow_exactly_with_either_scheme(scheme):
+    """Coupled Stokes steps (a short pancake): the panel fluxes sum to the coordinator's
+    flux Q (for BDF2 its three-point derivative of the target volumes) to round-off, so
+    no wall correction is needed. Measured: at most 5.6e-9 (the first step, where Q is
+    smallest); without the BDF2 term of the panel fluxes 2.8e-2 from the second step on."""
+    from fluid_node.component import FluidComponent
+
+    scene = load_scene(None, [f"structure.time_scheme={scheme}", "geometry.w=2.0",
+                              "geometry.elements=24", "geometry.hinge_refinement=4",
+                              "run.t_end=4.4", "output.checkpoint_every=0"])
+    recorder = MemoryRecorder()
+    with threadpool_limits(1):
+        summary = run_coupled(scene, StructureComponent(), FluidComponent(), recorder)
+    assert summary.status == "ok", summary.message
+    mismatch = [step["flux_mismatch"] for step in recorder.steps]
+    assert len(mismatch) == 10 and max(mismatch) < 1e-7, mismatch

@@ -169,6 +169,9 @@ def errors(trajectory: Trajectory, reference: dict, times=ERROR_TIMES) -> list[t
     out = []
     for t in times:
         k = int(np.argmin(np.abs(reference["times"] - t)))
+        if abs(reference["times"][k] - t) > 1e-9 * t:
+            raise ValueError(f"t = {t!r} is not a time of the reference "
+                             f"({', '.join(f'{r:g}' for r in reference['times'])})")
         dofs, pressure = trajectory.at(t)
         ref_nodes, ref_dofs = reference["node_parameters"], reference["dofs"][k]
         out.append((curve_distance(trajectory.node_parameters, dofs, ref_nodes, ref_dofs),

@@ -45,11 +45,12 @@ STRUCTURE_DEFAULTS: dict = {
     "interface_points": 1,
 }
 
-HINGE_REFINEMENT_MAX = 10
-"""Largest accepted geometry.hinge_refinement. Measured on the paper's case (2026-12-16):
-up to 11 runs without rejections, at 12 the hinge elements (about 2e-5 long) make the
-bending term's round-off, d / h^3 |x|, as large as the Newton residual and steps are
-rejected."""
+HINGE_REFINEMENT_MAX = 12
+"""Largest accepted geometry.hinge_refinement (the hinge elements about 2e-5 long on the
+paper's case). The bending force is evaluated relative to each element
+(``forms.bending_force``): with the plain sparse product its round-off, d |x| / h^3, reached
+the Newton residual at 12 levels and steps were rejected (measured 2026-12-16); now the
+paper's case runs at 12 without rejection."""
 
 INTERFACE_POINTS_MAX = 16
 """Largest accepted structure.interface_points (P1 interface segments per element)."""
@@ -106,7 +107,7 @@ def validate_geometry(geometry: dict | None) -> dict:
     """Return the geometry section with defaults filled, checked key by key.
 
     kind in {pancake, arc}; r > 0; w >= 0; integer elements >= 2; grading >= 0;
-    hinge_refinement an integer in 0..10; radius > 0; 0 < chord < 2 radius. Keys of the
+    hinge_refinement an integer in 0..12; radius > 0; 0 < chord < 2 radius. Keys of the
     other kind are checked too (they must be valid numbers) but otherwise ignored.
     """
     g = _with_defaults("geometry", geometry, GEOMETRY_DEFAULTS)

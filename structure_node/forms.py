@@ -32,6 +32,7 @@ __all__ = [
     "area",
     "area_gradient",
     "area_hessian",
+    "bending_force",
     "bending_matrix",
     "mass_matrix",
 ]
@@ -103,6 +104,22 @@ class MembraneForm:
 def bending_matrix(mesh: HermiteMesh, bending: float) -> np.ndarray:
     """Element matrices of d (D2u, D2w)."""
     return mesh.integrate_matrix(2, 2, _times_identity(bending * mesh.weights))
+
+
+def bending_force(mesh: HermiteMesh, bending: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+    """Global vector of d (D2x, D2w) for the element matrices ``bending`` of
+    :func:`bending_matrix`, evaluated element by element on positions relative to the
+    element's first node.
+
+    Why: D2 of a translation vanishes, so this is the same force as ``B @ dofs`` in exact
+    arithmetic, but its round-off is eps d / h^2 instead of eps d |x| / h^3, which on the
+    tiny hinge elements (h ~ 1e-5) is the difference between a Newton residual that
+    converges and one that stalls at the round-off of the bending term.
+    """
+    local = mesh.element_dofs(dofs).copy()               # (4, E, 2): x_e, Dx_e, x_e+1, Dx_e+1
+    local[2] -= local[0]
+    local[0] = 0.0
+    return mesh.assemble_vector(np.einsum("abekm,bem->aek", bending, local))
 
 
 def mass_matrix(mesh: HermiteMesh, density: float) -> np.ndarray:

@@ -50,3 +50,16 @@ def test_mesh_refinement_converges_at_second_order_at_least():
     nodes, final, initial = membranes[128]
     motion = l2_difference(nodes, final, nodes, initial)
     assert differences[1] < 2e-2 * motion, (differences, motion)
+
+
+def test_the_largest_refinements_run():
+    """The paper's case with the largest hinge and inlet refinements accepted (12 and 10):
+    the first 12 steps complete. Measured: 1 rejected attempt; at 12 inlet levels the
+    traction's round-off sensitivity exceeds the coupling tolerance and the run fails,
+    hence the cap."""
+    scene = load_scene(None, ["geometry.hinge_refinement=12", "fluid.inlet_refinement=10",
+                              "run.t_end=4.4", "output.checkpoint_every=0"])
+    with threadpool_limits(1):
+        summary = run_coupled(scene, StructureComponent(), FluidComponent())
+    assert summary.status == "ok", summary.message
+    assert summary.rejected_steps <= 2

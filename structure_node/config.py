@@ -48,7 +48,7 @@ STRUCTURE_DEFAULTS: dict = {
 HINGE_REFINEMENT_MAX = 12
 """Largest accepted geometry.hinge_refinement (the hinge elements about 2e-5 long on the
 paper's case). The bending force is evaluated relative to each element
-(``forms.bending_force``): with the plain sparse product its round-off, d |x| / h^3, reached
+(``forms.BendingForce``): with the plain sparse product its round-off, d |x| / h^3, reached
 the Newton residual at 12 levels and steps were rejected (measured 2026-12-16); now the
 paper's case runs at 12 without rejection."""
 

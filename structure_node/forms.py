@@ -32,7 +32,7 @@ __all__ = [
     "area",
     "area_gradient",
     "area_hessian",
-    "bending_force",
+    "BendingForce",
     "bending_matrix",
     "mass_matrix",
 ]
@@ -106,20 +106,36 @@ def bending_matrix(mesh: HermiteMesh, bending: float) -> np.ndarray:
     return mesh.integrate_matrix(2, 2, _times_identity(bending * mesh.weights))
 
 
-def bending_force(mesh: HermiteMesh, bending: np.ndarray, dofs: np.ndarray) -> np.ndarray:
-    """Global vector of d (D2x, D2w) for the element matrices ``bending`` of
-    :func:`bending_matrix`, evaluated element by element on positions relative to the
-    element's first node.
+class BendingForce:
+    """The global vector of d (D2x, D2w), evaluated element by element on positions
+    relative to the element's first node.
 
     Why: D2 of a translation vanishes, so this is the same force as ``B @ dofs`` in exact
     arithmetic, but its round-off is eps d / h^2 instead of eps d |x| / h^3, which on the
     tiny hinge elements (h ~ 1e-5) is the difference between a Newton residual that
     converges and one that stalls at the round-off of the bending term.
+
+    Parameters
+    ----------
+    mesh : HermiteMesh
+    matrices : (4, 4, E, 2, 2) element matrices of :func:`bending_matrix`.
     """
-    local = mesh.element_dofs(dofs).copy()               # (4, E, 2): x_e, Dx_e, x_e+1, Dx_e+1
-    local[2] -= local[0]
-    local[0] = 0.0
-    return mesh.assemble_vector(np.einsum("abekm,bem->aek", bending, local))
+
+    def __init__(self, mesh: HermiteMesh, matrices: np.ndarray) -> None:
+        self.mesh = mesh
+        elements = mesh.elements
+        # (a, b, e, k, m) -> (e, (a, k), (b, m)): one 8 x 8 matrix per element
+        self._stacked = np.ascontiguousarray(
+            matrices.transpose(2, 0, 3, 1, 4).reshape(elements, 8, 8))
+
+    def __call__(self, dofs: np.ndarray) -> np.ndarray:
+        mesh = self.mesh
+        local = mesh.element_dofs(dofs).copy()         # (4, E, 2): x_e, Dx_e, x_e+1, Dx_e+1
+        local[2] -= local[0]
+        local[0] = 0.0
+        vectors = local.transpose(1, 0, 2).reshape(mesh.elements, 8, 1)
+        forces = np.matmul(self._stacked, vectors).reshape(mesh.elements, 4, 2)
+        return mesh.assemble_vector(forces.transpose(1, 0, 2))
 
 
 def mass_matrix(mesh: HermiteMesh, density: float) -> np.ndarray:

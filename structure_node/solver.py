@@ -185,7 +185,7 @@ class StructureSolver:
         self.hinges = curve.hinges
         bending = forms.bending_matrix(mesh, structure["bending"])
         hessian = forms.area_hessian(mesh)
-        self._bending = bending
+        self._bending = forms.BendingForce(mesh, bending)
         self._bending_band = mesh.assemble_banded(bending)
         self._area_hessian = mesh.assemble_sparse(hessian)
         self._area_hessian_band = mesh.assemble_banded(hessian)
@@ -280,7 +280,7 @@ class StructureSolver:
         slopes = mesh.field(1, dofs)
         with np.errstate(divide="ignore", invalid="ignore"):
             internal = mesh.assemble_vector(self.membrane.residual(slopes))
-        internal += forms.bending_force(mesh, self._bending, dofs)
+        internal += self._bending(dofs)
         gradient = (self._area_hessian @ dofs)[free]
         residual = internal[free] - pressure * gradient
         scale = float(np.linalg.norm(internal[free])) + abs(pressure) * float(

@@ -91,7 +91,7 @@ def test_area_first_and_second_variation(setup):
 
 
 def test_bending_force_is_the_bending_matrix_and_translation_invariant():
-    """forms.bending_force equals B @ x, and translating the membrane far away changes it by
+    """forms.BendingForce equals B @ x, and translating the membrane far away changes it by
     less than the sparse product's round-off does (positions relative to each element;
     measured with elements of 9e-5 at the hinges: 4e-11 against 1.4e-10 of max |f|)."""
     from structure_node.geometry import pancake_curve
@@ -102,10 +102,11 @@ def test_bending_force_is_the_bending_matrix_and_translation_invariant():
     matrix = mesh.assemble_sparse(elements)
     dofs = curve.initial_dofs().ravel() + 1e-3 * np.random.default_rng(0).standard_normal(
         4 * mesh.n_nodes)
-    force = forms.bending_force(mesh, elements, dofs)
+    bending = forms.BendingForce(mesh, elements)
+    force = bending(dofs)
     scale = np.abs(force).max()
     assert np.abs(force - matrix @ dofs).max() < 1e-12 * scale
     far = dofs + np.tile([1e3, -2e3, 0.0, 0.0], mesh.n_nodes)
-    moved = np.abs(forms.bending_force(mesh, elements, far) - force).max()
+    moved = np.abs(bending(far) - force).max()
     before = np.abs(matrix @ far - matrix @ dofs).max()
     assert moved < 1e-10 * scale and moved < before

@@ -64,8 +64,8 @@ LAYOUT_VERSION = 1
 ALWAYS_RECORDED = ("step", "time", "dt")
 
 #: Step fields that ``[output] fields`` may select, with their dtype and the shape of one
-#: row: "n" is the interface node axis (k * elements + 1 with k structure
-#: interface_points per element), "m" the element end points (elements + 1).
+#: row: "n" is the interface node axis (k E + 1 with k structure interface_points per
+#: element and E = elements + 2 hinge_refinement), "m" the element end points (E + 1).
 SELECTABLE_FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {
     "X": ("f8", ("n", 2)),
     "U": ("f8", ("n", 2)),

@@ -72,7 +72,8 @@ def measure(elements: int, repeats: int, steps: int) -> dict:
 
     # breakdown of one iteration at the start state
     predictor = start.dofs + DT * start.velocity
-    problem = (DT, None, volume * 1.015, solver._mass @ predictor / DT**2)
+    problem = ((1.0 / DT, -1.0 / DT, 0.0), None, volume * 1.015,
+               solver._mass @ predictor / DT**2, start.dofs)
     evaluation = solver._evaluate(predictor, start.pressure, problem)
     loops = max(10, 20000 // elements)
 
@@ -81,9 +82,10 @@ def measure(elements: int, repeats: int, steps: int) -> dict:
 
     residual = _median_time(repeat(lambda: solver._evaluate(predictor, start.pressure,
                                                             problem)), repeats) / loops
-    tangent = _median_time(repeat(lambda: solver._tangent(evaluation.slopes, start.pressure,
-                                                          problem)), repeats) / loops
-    band = solver._tangent(evaluation.slopes, start.pressure, problem)
+    tangent = _median_time(repeat(lambda: solver._tangent(predictor, evaluation.slopes,
+                                                          start.pressure, problem)),
+                           repeats) / loops
+    band = solver._tangent(predictor, evaluation.slopes, start.pressure, problem)
     samples = []
     for _ in range(repeats):
         bands = [band.copy() for _ in range(loops)]

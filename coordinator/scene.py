@@ -126,7 +126,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "number of Hermite elements",
         ),
         "grading": Key(
-            float, 0.0, _non_negative, ">= 0",
+            float, 4.0, _non_negative, ">= 0",
             "0 = uniform elements; > 0 refines towards the curved ends",
         ),
         "nodes_at_joins": Key(
@@ -134,7 +134,7 @@ SCHEMA: dict[str, dict[str, Key]] = {
             "pancake: element nodes on the four joins of arcs and straight edges",
         ),
         "hinge_refinement": Key(
-            int, 0, lambda v: 0 <= v <= HINGE_REFINEMENT_MAX, f"0..{HINGE_REFINEMENT_MAX}",
+            int, 8, lambda v: 0 <= v <= HINGE_REFINEMENT_MAX, f"0..{HINGE_REFINEMENT_MAX}",
             "the element at each hinge split geometrically into 1 + this many elements",
         ),
         "radius": Key(float, 1.0, _positive, "> 0", "arc: circle radius"),

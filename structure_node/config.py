@@ -25,9 +25,9 @@ GEOMETRY_DEFAULTS: dict = {
     "r": 1.0 / 3.0,
     "w": 9.0,
     "elements": 64,
-    "grading": 0.0,
+    "grading": 4.0,
     "nodes_at_joins": True,
-    "hinge_refinement": 0,
+    "hinge_refinement": 8,
     "radius": 1.0,
     "chord": 1.0,
 }

@@ -5,7 +5,8 @@ import pytest
 
 from structure_node.component import StructureComponent
 
-CONFIG = {"geometry": {"kind": "pancake", "elements": 16, "w": 3.0}, "structure": {}}
+CONFIG = {"geometry": {"kind": "pancake", "elements": 16, "w": 3.0, "grading": 0.0,
+                       "hinge_refinement": 0}, "structure": {}}
 
 
 @pytest.fixture

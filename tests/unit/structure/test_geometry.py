@@ -124,7 +124,8 @@ def test_reference_curve_from_a_scene_section():
     from structure_node.geometry import reference_curve
 
     curve = reference_curve({"kind": "arc", "radius": 2.0, "chord": 1.0, "elements": 10})
-    assert curve.kind == "arc" and curve.elements == 10
+    # the default hinge refinement (8) splits the two hinge elements: 10 + 2 * 8
+    assert curve.kind == "arc" and curve.elements == 26
     assert reference_curve().length == pytest.approx(18 + 5 / 9 * np.pi)
     with pytest.raises(ValueError, match="geometry.chord"):
         reference_curve({"kind": "arc", "radius": 1.0, "chord": 2.0})

@@ -77,7 +77,7 @@ def test_load_rule_integrates_each_sub_interval():
 def test_solver_tangent_with_traction_and_k3():
     """The step tangent (membrane, bending, mass, pressure, load on the sub-intervals)
     against central differences of the step residual."""
-    geometry = validate_geometry({"elements": 8, "w": 2.0})
+    geometry = validate_geometry({"elements": 8, "w": 2.0, "hinge_refinement": 0})
     solver = StructureSolver(reference_curve(geometry),
                              validate_structure({"interface_points": 3}))
     mesh = solver.mesh
@@ -98,7 +98,8 @@ def test_solver_tangent_with_traction_and_k3():
 
 # -- component -------------------------------------------------------------------------
 
-CONFIG = {"geometry": {"kind": "pancake", "elements": 16, "w": 3.0}}
+CONFIG = {"geometry": {"kind": "pancake", "elements": 16, "w": 3.0, "grading": 0.0,
+                       "hinge_refinement": 0}}
 
 
 def _component(k=None, **structure):

@@ -99,7 +99,8 @@ def test_pancake_inflation_and_damped_breathing(model):
 
 def _positions_after(quadrature_points: int, steps: int) -> np.ndarray:
     structure = StructureComponent()
-    structure.instantiate({"geometry": {"w": 9.0, "elements": 64},
+    structure.instantiate({"geometry": {"w": 9.0, "elements": 64, "grading": 0.0,
+                                        "hinge_refinement": 0},
                            "structure": {"quadrature_points": quadrature_points}})
     schedule = paper_schedule(structure.initialize(0.0)["volume"])
     t = 0.0

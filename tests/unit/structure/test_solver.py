@@ -101,7 +101,8 @@ def test_small_strain_limit_of_the_two_models():
 
 
 def _pancake_solver(**structure):
-    geometry = validate_geometry({"elements": 32, "w": 3.0})
+    geometry = validate_geometry({"elements": 32, "w": 3.0, "grading": 0.0,
+                                  "hinge_refinement": 0})
     return StructureSolver(reference_curve(geometry), validate_structure(structure))
 
 

@@ -42,7 +42,8 @@ def test_backward_euler_weights_and_the_bdf2_start():
 def _final_membrane(scheme: str, dt: float):
     scene = load_scene("arc-uniform", [f"structure.time_scheme={scheme}", f"run.dt={dt}",
                                        "run.t_end=2.0", "inflow.t1=2.0", "inflow.t2=2.0",
-                                       "geometry.elements=16", "output.checkpoint_every=0"])
+                                       "geometry.elements=16", "geometry.hinge_refinement=0",
+                                       "output.checkpoint_every=0"])
     recorder = MemoryRecorder()
     with threadpool_limits(1):
         summary = run_coupled(scene, StructureComponent(), None, recorder)

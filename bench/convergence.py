@@ -62,7 +62,6 @@ from coordinator.scene import load_scene
 from coordinator.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
-from structure_node.geometry import reference_curve
 
 REFERENCE = Path(__file__).with_name("data") / "pancake_reference.npz"
 REFERENCE_SETTINGS = ("geometry.elements=512", "fluid.inlet_panels=96")
@@ -108,14 +107,11 @@ def run(overrides: tuple[str, ...], t_end: float = T_END) -> tuple[Trajectory, f
     seconds = time.perf_counter() - started
     if summary.status != "ok":
         raise RuntimeError(f"run {overrides} failed: {summary.message}")
-    curve = reference_curve(scene["geometry"])
     steps = recorder.steps
-    trajectory = Trajectory(
-        curve.node_parameters,
-        np.array([0.0] + [step["time"] for step in steps]),
-        np.array([recorder.init["dofs"]] + [step["dofs"] for step in steps]),
-        np.array([math.nan] + [step["pressure"] for step in steps]),
-    )
+    trajectory = Trajectory.of_run(scene["geometry"], recorder.init["dofs"],
+                                   [step["time"] for step in steps],
+                                   [step["dofs"] for step in steps],
+                                   [step["pressure"] for step in steps])
     return trajectory, seconds, {"coupling": summary.mean_coupling_iterations,
                                  "steps": summary.steps}
 

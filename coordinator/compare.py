@@ -122,6 +122,18 @@ class Trajectory:
     dofs: np.ndarray
     pressure: np.ndarray
 
+    @classmethod
+    def of_run(cls, geometry: dict, initial_dofs: np.ndarray, times: np.ndarray,
+               dofs: np.ndarray, pressure: np.ndarray | None = None) -> Trajectory:
+        """From a run's geometry section, its initial dofs and the time, dofs and pressure
+        of its steps (pressure None: not recorded, nan)."""
+        times = np.asarray(times, dtype=float)
+        pressure = np.full(len(times), np.nan) if pressure is None else np.asarray(pressure)
+        return cls(reference_curve(geometry).node_parameters,
+                   np.concatenate(([0.0], times)),
+                   np.concatenate((np.asarray(initial_dofs)[None], np.asarray(dofs))),
+                   np.concatenate(([np.nan], pressure)))
+
     def at(self, t: float) -> tuple[np.ndarray, float]:
         """Dofs (N + 1, 4) and pressure at time t, linear in time between steps."""
         if not self.times[0] <= t <= self.times[-1]:
@@ -143,12 +155,9 @@ def trajectory(results) -> Trajectory:
     if "dofs" not in results.steps:
         raise ValueError(f"{results.path}: the run did not record the 'dofs' field "
                          "([output] fields), which the comparison needs")
-    curve = reference_curve(results.scene.get("geometry", {}))
-    dofs = np.concatenate((results.initial["dofs"][None], results.steps["dofs"]))
-    times = np.concatenate(([0.0], results.steps["time"]))
-    pressure = results.steps.get("pressure", np.full(len(times) - 1, np.nan))
-    return Trajectory(curve.node_parameters, times, dofs,
-                      np.concatenate(([np.nan], pressure)))
+    return Trajectory.of_run(results.scene.get("geometry", {}), results.initial["dofs"],
+                             results.steps["time"], results.steps["dofs"],
+                             results.steps.get("pressure"))
 
 
 @dataclass(frozen=True)

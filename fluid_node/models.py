@@ -118,14 +118,12 @@ def _positive(config: dict[str, Any], key: str) -> float:
 INLET_PANELS_MAX = 4096
 
 
-def _inlet_panel_count(config: dict[str, Any]) -> int:
-    value = config["inlet_panels"]
-    if (isinstance(value, bool) or not isinstance(value, int)
-            or not 2 <= value <= INLET_PANELS_MAX):
-        raise ValueError(
-            f"fluid config key 'inlet_panels' must be an integer in 2..{INLET_PANELS_MAX}, "
-            f"got {value!r}"
-        )
+def _integer_in(config: dict[str, Any], key: str, low: int, high: int, what: str = "") -> int:
+    """config[key] if it is an integer in low..high, else ValueError naming the key."""
+    value = config[key]
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
+        raise ValueError(f"fluid config key {key!r} must be an integer in {low}..{high}"
+                         f"{what}, got {value!r}")
     return value
 
 
@@ -133,18 +131,6 @@ INLET_REFINEMENT_MAX = 10
 """Largest accepted inlet_refinement. Measured (2026-12-16): at 12 the traction's
 sensitivity to round-off in X (4e-6 relative) exceeds the coupling tolerance 1e-6 and the
 coupling stalls; up to 10 it stays below 1e-6."""
-
-
-def _inlet_levels(config: dict[str, Any]) -> int:
-    value = config["inlet_refinement"]
-    if (isinstance(value, bool) or not isinstance(value, int)
-            or not 0 <= value <= INLET_REFINEMENT_MAX):
-        raise ValueError(
-            f"fluid config key 'inlet_refinement' must be an integer in "
-            f"0..{INLET_REFINEMENT_MAX} (how often the inlet's end panels are halved), "
-            f"got {value!r}"
-        )
-    return value
 
 
 class StepRejected(ValueError):
@@ -322,8 +308,10 @@ class FluidModel:
         self.viscosity = _positive(self.config, "viscosity")
         self.density = _positive(self.config, "density")
         self.compatibility_tolerance = _positive(self.config, "compatibility_tolerance")
-        self.inlet_fractions = inlet_fractions(_inlet_panel_count(self.config),
-                                               _inlet_levels(self.config))
+        self.inlet_fractions = inlet_fractions(
+            _integer_in(self.config, "inlet_panels", 2, INLET_PANELS_MAX),
+            _integer_in(self.config, "inlet_refinement", 0, INLET_REFINEMENT_MAX,
+                        " (how often the inlet's end panels are halved)"))
         self.last_diagnostics: dict[str, float] = {}
 
     def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any],

@@ -180,10 +180,11 @@ def _stokes_block(
 
 
 def _bubble_weights(frames, panels: Panels, bubble: np.ndarray, weights: np.ndarray):
-    """Fold the panels' normal bubbles beta_j n_j into the stresslet weights: adds
-    6 b_c / h to the S_1 weights of the velocity columns of ``weights`` (in place) and
-    returns the (3, n, 2) S_2 weights -6 b_c / h^2 ... with the sign applied by the
-    caller, b_c the frame of kind c (with its factor) applied to beta_j n_j."""
+    """Fold the panels' normal bubbles into the stresslet weights (see
+    :func:`_stokes_block`): with b_c the frame of kind c (and its factor) applied to
+    beta_j n_j, adds 6 b_c / h to the S_1 weights of the velocity columns of ``weights``
+    (in place) and returns the (3, n, 2) weights 6 b_c / h^2 of S_2, which the caller
+    subtracts."""
     vector = bubble[:, None] * panels.normals
     frame_applied = np.stack([
         np.einsum("ijp,pj->pi", DOUBLE_FACTORS[key] * frames[key], vector)

@@ -200,11 +200,6 @@ def test_uniform_normal_traction_is_the_pressure_load():
     the traction is linear along the panels and the difference is O(h^2)."""
     from structure_node.geometry import arc_curve
 
-    curve = arc_curve(1.0, 1.0, 12)
-    mesh = HermiteMesh(curve.node_parameters, 6)
-    transfer = InterfaceTransfer(mesh)
-    dofs = curve.initial_dofs().ravel()
-    pressure = 0.3 * mesh.assemble_vector(forms.area_gradient(mesh, mesh.field(1, dofs)))
     errors = []
     for elements in (40, 80):
         curve = arc_curve(1.0, 1.0, elements)

@@ -9,6 +9,10 @@ Subcommands::
     inflatables info FILE
     inflatables compare A.h5 B.h5 [--plot FILE.png]
     inflatables plot FILE.h5 [MORE.h5 ...] [--times T ...] [--out DIR] [--animate]
+    inflatables study accuracy [SCENE] [--elements N ...] [--interface-points K ...]
+                    [--dt DT ...] [--tolerance TOL ...] [--fluid NAME ...] [--out DIR]
+                    [--reference FILE] [--workers N | --scheduler tcp://HOST:PORT]
+    inflatables study paper [--out DIR] [--workers N | --scheduler tcp://HOST:PORT]
     inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
     inflatables scenes
     inflatables fluids
@@ -144,6 +148,8 @@ def _parser() -> argparse.ArgumentParser:
     plot.add_argument("--frames", type=int, default=100, metavar="N",
                       help="frames of the animation (default 100)")
 
+    _study_parser(commands)
+
     node = commands.add_parser(
         "node", help="run one node by hand (e.g. on another machine)",
         description="Serve one component over zenoh for the coordinator of run ID.",
@@ -164,6 +170,61 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _study_parser(commands) -> None:
+    study = commands.add_parser(
+        "study", help="sweeps of runs: accuracy against cost, the paper's experiments",
+        description="Run a set of independent runs (in parallel on the local cores, or as "
+        "tasks of a Dask distributed cluster) and write their files, figures and a report.",
+    )
+    kinds = study.add_subparsers(dest="study", required=True, metavar="STUDY")
+    common = argparse.ArgumentParser(add_help=False)
+    common.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="SECTION.KEY=VALUE", help="override a key of every run "
+                        "(repeatable)")
+    common.add_argument("--workers", type=int, metavar="N",
+                        help="local worker processes (default: the cores; 1: one run after "
+                        "the other in this process)")
+    common.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                        help="run each case as a task of this Dask distributed scheduler")
+    accuracy = kinds.add_parser(
+        "accuracy", parents=[common], help="errors against a reference and wall times",
+        description="Vary each given setting alone around the scene; measure every run "
+        "against a reference (the run with every setting at its finest, or --reference) in "
+        "the L2(S)/m(S) measure, the largest curve distance and the pressure level; write "
+        "accuracy.md, accuracy.csv and accuracy_front.png (error against wall time).",
+    )
+    accuracy.add_argument("scene", nargs="?", metavar="SCENE",
+                          help="a scene file or shipped scene (default: the paper's case)")
+    accuracy.add_argument("--elements", nargs="+", type=int, default=[], metavar="N",
+                          help="structure elements (the inlet panels grow with them)")
+    accuracy.add_argument("--interface-points", nargs="+", type=int, default=[],
+                          metavar="K", help="interface points per element")
+    accuracy.add_argument("--dt", nargs="+", type=float, default=[], metavar="DT",
+                          help="time steps")
+    accuracy.add_argument("--tolerance", nargs="+", type=float, default=[], metavar="TOL",
+                          help="coupling tolerances")
+    accuracy.add_argument("--fluid", nargs="+", default=[], metavar="NAME",
+                          help="fluid models, each swept with its own reference")
+    accuracy.add_argument("--reference", metavar="FILE",
+                          help="the reference: a results file (.h5) or a stored sample "
+                          "(.npz of bench/convergence.py)")
+    accuracy.add_argument("--at", nargs="+", type=float, metavar="T",
+                          help="comparison times (default: 8 step times up to t_end)")
+    accuracy.add_argument("--out", metavar="DIR", default="study-accuracy",
+                          help="directory for the runs and the report (default "
+                          "study-accuracy)")
+    paper = kinds.add_parser(
+        "paper", parents=[common], help="the paper's experiments, figures and a report",
+        description="Run the paper's model comparisons (string vs Kirchhoff-Love under "
+        "Stokes; Stokes, potential flow and uniform pressure; w = 20) and write the "
+        "figures and report.md with the measured numbers.",
+    )
+    paper.add_argument("--out", metavar="DIR", default="study-paper",
+                       help="directory for the runs, figures and report (default study-paper)")
+    paper.add_argument("--parts", nargs="+", type=int, default=[1, 2, 3], choices=(1, 2, 3),
+                       help="which experiments (default all three)")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``inflatables`` console script; returns the exit code."""
     args = _parser().parse_args(argv)
@@ -172,6 +233,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         "info": _info,
         "compare": _compare,
         "plot": _plot,
+        "study": _study,
         "node": _node,
         "scenes": _scenes,
         "fluids": _fluids,
@@ -217,7 +279,7 @@ def _run(args: argparse.Namespace) -> int:
     show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
     try:
         with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
-            summary = _run_components(scene, args.in_process, writer, progress, nodes)
+            summary = run_components(scene, args.in_process, writer, progress, nodes)
     except KeyboardInterrupt:
         writer.fail("interrupted")
         raise
@@ -304,7 +366,7 @@ def _node_options(args: argparse.Namespace, scene: Any) -> dict[str, Any]:
     }
 
 
-def _run_components(
+def run_components(
     scene: Any, in_process: bool, writer: Any, progress: Any, nodes: dict | None = None
 ) -> Any:
     """Build the components (in-process or as zenoh nodes) and run the time loop.
@@ -477,6 +539,39 @@ def _plot(args: argparse.Namespace) -> int:
     print(f"history:   {stem}_history.png")
     if args.animate:
         print(f"animation: {stem}_membrane.gif")
+    return EXIT_OK
+
+
+def _study(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise CommandError(f"--workers {args.workers}: expected at least 1", EXIT_BAD_INPUT)
+    if args.workers is not None and args.scheduler:
+        raise CommandError("--workers and --scheduler exclude each other (the cluster "
+                           "decides how many runs go at once)", EXIT_BAD_INPUT)
+    if args.scheduler and not args.scheduler.startswith(("tcp://", "tls://", "inproc://")):
+        raise CommandError(f"--scheduler {args.scheduler!r}: expected a Dask scheduler "
+                           "address such as tcp://HOST:8786", EXIT_BAD_INPUT)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {args.out!r} exists and is not a directory", EXIT_BAD_INPUT)
+    try:
+        if args.study == "accuracy":
+            from coordinator.study import accuracy_study
+
+            sweeps = {"elements": args.elements, "interface_points": args.interface_points,
+                      "dt": args.dt, "tolerance": args.tolerance}
+            accuracy_study(args.scene, sweeps, out, args.fluid, args.overrides,
+                           args.reference, args.at, args.scheduler, args.workers)
+            report = out / "accuracy.md"
+        else:
+            from coordinator.paper import paper_study
+
+            report = paper_study(out, args.parts, args.overrides, args.scheduler, args.workers)
+    except (ValueError, FileNotFoundError) as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    except RuntimeError as error:
+        raise CommandError(str(error), EXIT_FAILED) from error
+    print(f"report: {report}")
     return EXIT_OK
 
 

@@ -266,7 +266,7 @@ def test_a_failed_run_exits_non_zero_and_keeps_its_file(
 ):
     pytest.importorskip("fluid_node.models")
     pytest.importorskip("coordinator.timeloop")
-    monkeypatch.setattr(cli, "_run_components", fake)
+    monkeypatch.setattr(cli, "run_components", fake)
     out_file = tmp_path / "failed.h5"
     code, out, err = run_cli(capsys, "run", "pancake-uniform", "--quiet", "--out", str(out_file))
     assert code == cli.EXIT_FAILED
@@ -285,7 +285,7 @@ def test_ctrl_c_then_a_clean_up_error_is_an_interruption(capsys, tmp_path, monke
         finally:
             raise RuntimeError("structure node is gone")  # noqa: B012 - what a finally does
 
-    monkeypatch.setattr(cli, "_run_components", interrupted_run)
+    monkeypatch.setattr(cli, "run_components", interrupted_run)
     out_file = tmp_path / "int.h5"
     code, _, err = run_cli(capsys, "run", "pancake-uniform", "--quiet", "--out", str(out_file))
     assert code == cli.EXIT_INTERRUPTED
@@ -359,7 +359,7 @@ def test_the_bar_follows_whether_standard_error_is_a_terminal(
         enabled.append(not progress._bar.disable)
         return fake(scene, in_process, writer, progress, nodes)
 
-    monkeypatch.setattr(cli, "_run_components", run_components)
+    monkeypatch.setattr(cli, "run_components", run_components)
     monkeypatch.setattr(sys.stdout, "isatty", lambda: stdout_tty, raising=False)
     monkeypatch.setattr(sys.stderr, "isatty", lambda: stderr_tty, raising=False)
     code, _, err = run_cli(capsys, "run", "pancake-uniform", "--out", str(tmp_path / "a.h5"))

@@ -36,6 +36,11 @@ or store it from a results file of such a run (``inflatables run --in-process --
 
     python bench/convergence.py --make-reference ref.h5
 
+The runs and the error measures are those of ``coordinator.study`` (``inflatables study
+accuracy`` is the general sweep; ``--reference bench/data/pancake_reference.npz`` measures
+it against this reference); this benchmark adds the fixed tables, repeated timings and
+the reference itself.
+
 Usage:
 
     python bench/convergence.py                     # all tables (about 10 minutes)
@@ -49,19 +54,17 @@ import argparse
 import math
 import statistics
 import subprocess
-import time
+import tempfile
 from pathlib import Path
 
 import numpy as np
-from threadpoolctl import threadpool_limits
 
 from coordinator import compare
-from coordinator.compare import Trajectory, curve_distance, l2_difference
-from coordinator.results import MemoryRecorder, read_results, software_version
+from coordinator.compare import Trajectory, curve_distance, l2_difference, trajectory
+from coordinator.results import read_results, software_version
 from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
-from fluid_node.component import FluidComponent
-from structure_node.component import StructureComponent
+from coordinator.study import Case, Reference, reference_from_file, run_cases
+from coordinator.study import errors as study_errors
 
 REFERENCE = Path(__file__).with_name("data") / "pancake_reference.npz"
 REFERENCE_SETTINGS = ("geometry.elements=512", "fluid.inlet_panels=96")
@@ -97,23 +100,20 @@ TIME = {scheme: {f"{scheme}, dt = {dt:g}": (f"run.dt={dt}", f"structure.time_sch
 
 
 def run(overrides: tuple[str, ...], t_end: float = T_END) -> tuple[Trajectory, float, dict]:
-    """One in-process run of the pancake scene with ``overrides``; its trajectory, wall
-    time (the time loop's) and summary."""
-    scene = load_scene(None, [*overrides, f"run.t_end={t_end}", "output.checkpoint_every=0"])
-    recorder = MemoryRecorder()
-    started = time.perf_counter()
-    with threadpool_limits(1):
-        summary = run_coupled(scene, StructureComponent(), FluidComponent(), recorder)
-    seconds = time.perf_counter() - started
-    if summary.status != "ok":
-        raise RuntimeError(f"run {overrides} failed: {summary.message}")
-    steps = recorder.steps
-    trajectory = Trajectory.of_run(scene["geometry"], recorder.init["dofs"],
-                                   [step["time"] for step in steps],
-                                   [step["dofs"] for step in steps],
-                                   [step["pressure"] for step in steps])
-    return trajectory, seconds, {"coupling": summary.mean_coupling_iterations,
-                                 "steps": summary.steps}
+    """One in-process run of the pancake scene with ``overrides`` (``coordinator.study``,
+    in this process); its trajectory, wall time (the time loop's) and summary."""
+    case = Case("run", None, (*overrides, f"run.t_end={t_end}", "output.checkpoint_every=0"))
+    with tempfile.TemporaryDirectory() as directory:
+        results = read_results(run_cases([case], directory, workers=1, log=_quiet)["run"])
+    if results.status != "ok":
+        raise RuntimeError(f"run {overrides} failed: {results.attrs['message']}")
+    return trajectory(results), float(results.attrs["wall_time"]), {
+        "coupling": float(results.attrs["mean_coupling_iterations"]),
+        "steps": results.n_steps}
+
+
+def _quiet(_message: str) -> None:
+    pass
 
 
 def make_reference(results_file: str | None = None) -> None:
@@ -153,27 +153,17 @@ def make_reference(results_file: str | None = None) -> None:
           f"{summary['coupling']:.2f} coupling iterations per step)")
 
 
-def load_reference() -> dict:
+def load_reference() -> Reference:
     if not REFERENCE.exists():
         raise SystemExit(f"{REFERENCE} is missing: python bench/convergence.py --make-reference")
-    with np.load(REFERENCE) as data:
-        return {key: data[key] for key in data.files}
+    return reference_from_file(REFERENCE)
 
 
-def errors(trajectory: Trajectory, reference: dict, times=ERROR_TIMES) -> list[tuple]:
-    """(shape, L2, pressure) at each of ``times`` against the reference."""
-    out = []
-    for t in times:
-        k = int(np.argmin(np.abs(reference["times"] - t)))
-        if abs(reference["times"][k] - t) > 1e-9 * t:
-            raise ValueError(f"t = {t!r} is not a time of the reference "
-                             f"({', '.join(f'{r:g}' for r in reference['times'])})")
-        dofs, pressure = trajectory.at(t)
-        ref_nodes, ref_dofs = reference["node_parameters"], reference["dofs"][k]
-        out.append((curve_distance(trajectory.node_parameters, dofs, ref_nodes, ref_dofs),
-                    l2_difference(trajectory.node_parameters, dofs, ref_nodes, ref_dofs),
-                    abs(pressure - reference["pressure"][k]) / abs(reference["pressure"][k])))
-    return out
+def errors(run_trajectory: Trajectory, reference: Reference, times=ERROR_TIMES) -> list[tuple]:
+    """(shape, L2, pressure) at each of ``times`` against the reference (``study.errors``,
+    the pressure relative to the reference's at the same time)."""
+    measured = study_errors(run_trajectory, reference, times)
+    return list(zip(measured["distance"], measured["l2"], measured["pressure"], strict=True))
 
 
 def _timed(overrides, repeats):
@@ -253,8 +243,9 @@ def main(argv: list[str] | None = None) -> None:
         make_reference(args.make_reference or None)
         return
     reference = load_reference()
-    print(f"reference: {', '.join(map(str, reference['settings']))} "
-          f"({float(reference['wall_time']):.0f} s, commit {reference['commit']})")
+    with np.load(REFERENCE) as stored:
+        print(f"reference: {reference.description}, {float(stored['wall_time']):.0f} s, "
+              f"commit {stored['commit']}")
     print(f"runs: the pancake scene to t = {T_END:g}, in-process, 1 BLAS thread, "
           f"median wall time of {args.repeats} run(s)\n")
     if "settings" in args.tables:

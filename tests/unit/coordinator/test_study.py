@@ -88,7 +88,7 @@ def test_a_finished_run_is_reused_and_a_changed_one_rerun(tmp_path):
 
 
 def test_the_dask_path_gives_the_local_results(tmp_path):
-    distributed = pytest.importorskip("distributed")
+    import distributed  # a test dependency: the Dask path is always exercised
     cases = [Case(f"arc-{n}", "arc-uniform", ("run.t_end=20", f"geometry.elements={n}"))
              for n in (8, 16)]
     local = run_cases(cases, tmp_path / "local", workers=2, log=_quiet)

@@ -61,6 +61,8 @@ __all__ = [
     "bubble_combination",
     "laplace_bubble_single",
     "stokes_double_second_moments",
+    "ray_moments",
+    "dipole_moments",
 ]
 
 
@@ -308,3 +310,57 @@ def stokes_integrals(m: PanelMoments) -> StokesPanelIntegrals:
         double_tn=tuple(-inv_pi * c for c in shape(m, *double["tn"])),
         double_nn=tuple(inv_pi * c for c in shape(m, *double["nn"])),
     )
+
+
+def ray_moments(m: PanelMoments) -> dict:
+    """Moments of the ray kernel r / r^2 against {1, u, u^2}, split along the panel frame.
+
+    r / r^2 = (-u t + b n) / r^2, so with A_m = int u^m / r^2 du (module docstring)
+
+        t part: (-A1, -A2, -A3),    n part: (b A0, b A1, b A2),
+
+    all free of a division by b (b A0 = theta). Used for the gradient of the Laplace
+    single layer, grad_x G = -r / (2 pi r^2), and the pressure of the Stokeslet,
+    p = r . F / (2 pi r^2) (docs/design.md#interior-flow).
+
+    Returns
+    -------
+    {"t": (zeroth, first, second), "n": (zeroth, first, second)}, arrays (targets, panels).
+    """
+    b, theta = m.b, m.theta
+    b_a1 = 0.5 * b * (m.log_r1_sq - m.log_r0_sq)
+    a2 = m.h - b * theta
+    a3 = 0.5 * (m.u1 * m.u1 - m.u0 * m.u0) - b * b_a1
+    return {"t": (-0.5 * (m.log_r1_sq - m.log_r0_sq), -a2, -a3),
+            "n": (theta, b_a1, b * a2)}
+
+
+def dipole_moments(m: PanelMoments) -> dict:
+    """Moments of the dipole kernel D = grad_x ((r . n) / r^2) against {1, u, u^2}.
+
+    D = n / r^2 - 2 (r . n) r / r^4 = n (1 / r^2 - 2 b^2 / r^4) + t 2 b u / r^4, and with
+    B_m = int u^m / r^4 du (module docstring; dinv = 1/r1^2 - 1/r0^2)
+
+        n part: A0 - 2 b^2 B0 = -(u1 / r1^2 - u0 / r0^2),
+                A1 - 2 b^2 B1 = (L1 - L0) / 2 + b^2 dinv,
+                A2 - 2 b^2 B2 = h - 3 b theta + 2 b (b^3 B0),
+        t part: 2 b B1 = -b dinv,   2 b B2 = 2 (theta - b^3 B0),   2 b B3 = 2 (b A1 - b (b^2 B1)),
+
+    where the 1/b of A0 = theta / b and of b^2 B0 cancel exactly, so targets on a
+    panel's line outside the panel (b = 0) are exact too. It is the gradient of the
+    Laplace double-layer kernel (times 2 pi) and the pressure kernel of the stresslet
+    (docs/design.md#interior-flow).
+
+    Returns
+    -------
+    {"t": (zeroth, first, second), "n": (zeroth, first, second)}, arrays (targets, panels).
+    """
+    b, theta = m.b, m.theta
+    dlog = m.log_r1_sq - m.log_r0_sq
+    dinv = m.inv_r1_sq - m.inv_r0_sq
+    b3_b0 = 0.5 * theta + 0.5 * b * (m.u1 * m.inv_r1_sq - m.u0 * m.inv_r0_sq)
+    b_a1 = 0.5 * b * dlog
+    b2_b1 = -0.5 * b * b * dinv
+    return {"n": (-(m.u1 * m.inv_r1_sq - m.u0 * m.inv_r0_sq), 0.5 * dlog + b * b * dinv,
+                  m.h - 3.0 * b * theta + 2.0 * b * b3_b0),
+            "t": (-b * dinv, 2.0 * (theta - b3_b0), 2.0 * (b_a1 - b * b2_b1))}

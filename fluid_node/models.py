@@ -66,7 +66,12 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from .operators import laplace_operators, stokes_collocation_system
+from .operators import (
+    laplace_interior_field,
+    laplace_operators,
+    stokes_collocation_system,
+    stokes_interior_field,
+)
 from .panels import Panels, _following, _previous
 
 __all__ = [
@@ -149,6 +154,16 @@ def _nodal_array(value: Any, name: str, shape: tuple[int, ...] | None = None) ->
         raise ValueError(f"{name} must have the shape of the nodes {shape}, got {array.shape}")
     if not np.all(np.isfinite(array)):
         raise StepRejected(f"{name} must be finite (found NaN or inf)")
+    return array
+
+
+def _points(points: Any) -> np.ndarray:
+    """Evaluation points as a finite (m, 2) float array (ValueError otherwise)."""
+    array = np.asarray(points, dtype=np.float64)
+    if array.ndim != 2 or array.shape[1] != 2:
+        raise ValueError(f"points must have shape (m, 2), got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError("points must be finite (found NaN or inf)")
     return array
 
 
@@ -323,21 +338,64 @@ class FluidModel:
         bubbles that make every wall panel carry it (module docstring). The gauge is
         taken over the whole closed boundary.
         """
+        panels, V, bubble, hinges, diagnostics = self._wall_problem(X, U, inflow, panel_flux)
+        traction, core, _ = self._closed_contour(panels, V, hinges, bubble)
+        self.last_diagnostics = {**core, **diagnostics}
+        return traction[: len(U)]
+
+    def interior(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any], points: np.ndarray,
+                 panel_flux: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Velocity and pressure inside the enclosure (docs/design.md#interior-flow).
+
+        Solves the boundary problem of :meth:`solve` (same arguments, same checks) and
+        evaluates the representation formula of the model at ``points`` (m, 2), every
+        panel integral in closed form, so points a small fraction of a panel length from
+        the wall are accurate. The pressure is in the gauge of the wall traction.
+
+        Returns
+        -------
+        dict with ``velocity`` (m, 2), ``pressure`` (m,), ``traction`` (n, 2) (what
+        :meth:`solve` returns) and, for potential flow, ``potential`` (m,). Points that
+        are not inside the closed contour (wall + inlet), or lie on it (within
+        ``fluid_node.operators.ON_BOUNDARY`` of its perimeter), get NaN.
+
+        Raises
+        ------
+        StepRejected, ValueError
+            As :meth:`solve`, and for ``points`` that are not a finite (m, 2) array.
+        """
+        panels, V, bubble, hinges, diagnostics = self._wall_problem(X, U, inflow, panel_flux)
+        points = _points(points)
+        traction, core, density = self._closed_contour(panels, V, hinges, bubble)
+        self.last_diagnostics = {**core, **diagnostics}
+        field = self._field(panels, V, bubble, density, points)
+        return {**field, "traction": traction[: len(U)]}
+
+    def interior_on_closed_contour(self, P: np.ndarray, V: np.ndarray,
+                                   points: np.ndarray) -> dict[str, np.ndarray]:
+        """:meth:`interior` for a closed counter-clockwise polygon P with nodal velocities
+        V (the data of :meth:`traction_on_closed_contour`, no inlet); ``traction`` (n, 2)
+        is the traction on the polygon's nodes."""
+        panels, V, mismatch = self._closed_problem(P, V)
+        points = _points(points)
+        traction, core, density = self._closed_contour(panels, V)
+        self.last_diagnostics = {**core, "flux_mismatch": mismatch}
+        return {**self._field(panels, V, np.zeros(panels.n), density, points),
+                "traction": traction}
+
+    def _wall_problem(self, X, U, inflow, panel_flux):
+        """Checked inputs of :meth:`solve` -> the closed polygon's panels, nodal velocities,
+        bubbles, the (node, inlet-side panel) pairs of the hinges, and the diagnostics of
+        :func:`inlet_contour`."""
         X = _nodal_array(X, "X")
         U = _nodal_array(U, "U", X.shape)
         panels, V, bubble, diagnostics = inlet_contour(
             X, U, _flux(inflow), self.inlet_fractions, panel_flux)
         self._check_compatibility(diagnostics["flux_mismatch"], "wall flux vs inflow")
         hinges = ((0, panels.n - 1), (len(X) - 1, len(X) - 1))  # (node, inlet-side panel)
-        traction, core = self._closed_contour(panels, V, hinges, bubble)
-        self.last_diagnostics = {**core, **diagnostics}
-        return traction[: len(X)]
+        return panels, V, bubble, hinges, diagnostics
 
-    def traction_on_closed_contour(self, P: np.ndarray, V: np.ndarray) -> np.ndarray:
-        """Traction (n, 2) on a closed counter-clockwise polygon P with nodal velocities V.
-
-        No inlet logic; the gauge is sum_i T_i . m_i = 0 over the polygon.
-        """
+    def _closed_problem(self, P, V):
         try:
             panels = Panels.from_polygon(P, "P")
         except ValueError as error:
@@ -345,7 +403,15 @@ class FluidModel:
         V = _nodal_array(V, "V", panels.nodes.shape)
         mismatch = _relative(panels.normal_flux(V), panels.absolute_normal_flux(V))
         self._check_compatibility(mismatch, "closed contour flux")
-        traction, core = self._closed_contour(panels, V)
+        return panels, V, mismatch
+
+    def traction_on_closed_contour(self, P: np.ndarray, V: np.ndarray) -> np.ndarray:
+        """Traction (n, 2) on a closed counter-clockwise polygon P with nodal velocities V.
+
+        No inlet logic; the gauge is sum_i T_i . m_i = 0 over the polygon.
+        """
+        panels, V, mismatch = self._closed_problem(P, V)
+        traction, core, _ = self._closed_contour(panels, V)
         self.last_diagnostics = {**core, "flux_mismatch": mismatch}
         return traction
 
@@ -358,9 +424,16 @@ class FluidModel:
             )
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
-                        bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
-        """Traction at the nodes of the closed polygon and the model's diagnostics, for
-        nodal velocities V plus the panels' normal bubbles (amplitudes ``bubble``)."""
+                        bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict, dict]:
+        """Traction at the nodes of the closed polygon, the model's diagnostics and the
+        boundary densities it solved for (what :meth:`_field` needs), for nodal
+        velocities V plus the panels' normal bubbles (amplitudes ``bubble``)."""
+        raise NotImplementedError
+
+    def _field(self, panels: Panels, V: np.ndarray, bubble: np.ndarray, density: dict,
+               points: np.ndarray) -> dict[str, np.ndarray]:
+        """The representation formula at ``points`` from the densities of
+        :meth:`_closed_contour`."""
         raise NotImplementedError
 
 
@@ -380,6 +453,20 @@ class UniformPressure(FluidModel):
     def traction_on_closed_contour(self, P: np.ndarray, V: np.ndarray) -> np.ndarray:
         """Zero traction (n, 2)."""
         return self.solve(P, V, {"flux": 0.0})
+
+    def interior(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any], points: np.ndarray,
+                 panel_flux: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Raises ValueError: the uniform pressure has no flow field."""
+        raise ValueError(NO_FLOW_FIELD)
+
+    def interior_on_closed_contour(self, P: np.ndarray, V: np.ndarray,
+                                   points: np.ndarray) -> dict[str, np.ndarray]:
+        """Raises ValueError: the uniform pressure has no flow field."""
+        raise ValueError(NO_FLOW_FIELD)
+
+
+NO_FLOW_FIELD = ("the fluid model 'uniform' has no flow field (a uniform pressure, the "
+                 "structure's volume multiplier); use 'potential' or 'stokes'")
 
 
 class PotentialFlow(FluidModel):
@@ -457,7 +544,21 @@ class PotentialFlow(FluidModel):
             "assembly_time": assembled - started,
             "solve_time": solved - assembled,
         }
-        return traction, diagnostics
+        density = {"potential": (phi, _following(phi)), "flux": (q_start, q_end),
+                   "mean_speed_sq": gauge}
+        return traction, diagnostics, density
+
+    def _field(self, panels: Panels, V: np.ndarray, bubble: np.ndarray, density: dict,
+               points: np.ndarray) -> dict[str, np.ndarray]:
+        """phi and u = grad phi from Green's representation
+        (:func:`fluid_node.operators.laplace_interior_field`), and the quasi-steady
+        Bernoulli pressure p = -(rho/2) (|grad phi|^2 - gbar) with the gauge gbar of the
+        wall traction (``mean_speed_sq``), so that p on the wall is T . n."""
+        field = laplace_interior_field(panels, density["potential"], density["flux"],
+                                       bubble, points)
+        speed_sq = np.einsum("ij,ij->i", field["velocity"], field["velocity"])
+        field["pressure"] = -0.5 * self.density * (speed_sq - density["mean_speed_sq"])
+        return field
 
 
 def _one_sided(panels: Panels, phi: np.ndarray, V: np.ndarray, node: np.ndarray, panel):
@@ -575,7 +676,24 @@ class StokesFlow(FluidModel):
             "solve_time": solved - assembled,
         }
         self.last_split_traction = -solution[2 * n : unknowns].reshape(2, k).T
-        return traction, diagnostics
+        # f at the start and the end of every panel, the inlet-side values at the hinges
+        start, end = -traction, -_following(traction)
+        node, panel = split[:, 0], split[:, 1]
+        own = panel == node
+        start[panel[own]] = -self.last_split_traction[own]
+        end[panel[~own]] = -self.last_split_traction[~own]
+        return traction, diagnostics, {"traction": (start, end)}
+
+    def _field(self, panels: Panels, V: np.ndarray, bubble: np.ndarray, density: dict,
+               points: np.ndarray) -> dict[str, np.ndarray]:
+        """u = V_s f - K_s u and the pressure of the Stokeslet and stresslet
+        (:func:`fluid_node.operators.stokes_interior_field`), with f the traction on the
+        fluid the model solved for (split at the hinges) and u the boundary velocity
+        (P1 plus the bubbles). The pressure is the one whose wall limit gives the wall
+        traction -f: its gauge is that of the wall traction, zero mean normal traction
+        over the closed boundary, int (p - 2 mu du_n/dn) ds = 0."""
+        return stokes_interior_field(panels, self.viscosity, density["traction"],
+                                     (V, _following(V)), bubble, points)
 
 
 # Collocation points of the double nodes, at this fraction of the panel length from the corner.

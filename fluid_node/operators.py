@@ -31,9 +31,12 @@ import numpy as np
 from .kernels import (
     DOUBLE_FACTORS,
     _to_shape_functions,
+    bubble_combination,
+    dipole_moments,
     laplace_bubble_single,
     laplace_integrals,
     panel_moments,
+    ray_moments,
     stokes_double_second_moments,
     stokes_moments,
     stokes_single_integrals,
@@ -46,7 +49,11 @@ __all__ = [
     "stokes_panel_point_operators",
     "stokes_collocation_operators",
     "stokes_collocation_system",
+    "stokes_interior_field",
+    "laplace_interior_field",
     "ASSEMBLY_PAIRS",
+    "INTERIOR_PAIRS",
+    "ON_BOUNDARY",
 ]
 
 # Target-panel pairs per block: keeps the kernel temporaries (block x N) cache-sized.
@@ -376,3 +383,171 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
         double[:, point, :, panel] -= (1.0 - fraction)[:, None, None] * free[m:]
         double[:, point, :, (panel + 1) % n] -= fraction[:, None, None] * free[m:]
     return out, double.reshape(2 * count, 2 * n)
+
+
+# ----------------------------------------------------------------- interior evaluation
+#
+# Representation formulas at points x inside the contour (free term 1), every panel
+# integral in closed form (fluid_node/kernels.py, targets off the panels), so that points
+# a small fraction of a panel length from the wall are as exact as distant ones
+# (docs/design.md#interior-flow). Panel densities are given per panel as (start, end)
+# values, so double-valued densities at corners need no special case.
+
+INTERIOR_PAIRS = 65536
+"""Point-panel pairs per block of the interior evaluation (bounds the temporaries)."""
+
+ON_BOUNDARY = 1e-10
+"""Points closer to the contour than this fraction of its perimeter count as on it (NaN)."""
+
+
+def _framed(panels: Panels, vectors: np.ndarray) -> dict:
+    """The frame kinds of the Stokes kernels applied to per-panel vectors (p, 2):
+    tt: t (t . v), tn: t (n . v) + n (t . v), nn: n (n . v)."""
+    t, n = panels.tangents, panels.normals
+    along = np.einsum("pi,pi->p", t, vectors)[:, None]
+    across = np.einsum("pi,pi->p", n, vectors)[:, None]
+    return {"tt": t * along, "tn": t * across + n * along, "nn": n * across}
+
+
+def _shape_pairs(moments, three) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
+    """Moments (zeroth, first, second) -> the integrals against (N0, N1) and the bubble
+    6 xi (1 - xi)."""
+    return (_to_shape_functions(moments, three[0], three[1]),
+            bubble_combination(moments, *three))
+
+
+def _interior_pass(panels: Panels, points: np.ndarray, evaluate, fields: dict) -> dict:
+    """Evaluate ``evaluate(moments) -> {name: (block, ...) array}`` on blocks of the points
+    and set NaN at the points that are not inside the contour.
+
+    Inside means winding number -1: with the outward normals, sum_j theta_j = 2 pi
+    int dG/dn_y = -2 pi inside and 0 outside (theta_j the signed angle panel j subtends,
+    :mod:`fluid_node.kernels`); points within ``ON_BOUNDARY`` times the perimeter of the
+    contour count as on it and are NaN as well.
+    """
+    count = len(points)
+    out = {name: np.full((count, *shape), np.nan) for name, shape in fields.items()}
+    tolerance_sq = (ON_BOUNDARY * panels.perimeter) ** 2
+    rows = max(8, INTERIOR_PAIRS // panels.n)
+    for start in range(0, count, rows):
+        block = slice(start, min(start + rows, count))
+        m = panel_moments(points[block], panels.nodes, panels.tangents, panels.normals,
+                          panels.lengths)
+        winding = m.theta.sum(axis=1) / (2.0 * np.pi)
+        along = (m.a >= 0.0) & (m.a <= m.h)
+        distance_sq = np.where(along, m.b * m.b, np.minimum(m.r0_sq, m.r1_sq)).min(axis=1)
+        inside = (winding < -0.5) & (distance_sq > tolerance_sq)
+        values = evaluate(m)
+        for name, value in values.items():
+            out[name][block][inside] = value[inside]
+    return out
+
+
+def stokes_interior_field(panels: Panels, viscosity: float, traction: tuple, velocity: tuple,
+                          bubble: np.ndarray, points: np.ndarray) -> dict:
+    """Velocity and pressure of the Stokes representation formula at interior points.
+
+    With f the traction on the fluid, u the boundary velocity (n outward, r = x - y,
+    module docstring) and x inside the contour (free term 1),
+
+        u(x) = V_s f (x) - K_s u (x),
+        p(x) = 1/(2 pi) int r . f / r^2 dy + mu/pi int u . D dy,
+        D = n / r^2 - 2 (r . n) r / r^4:
+
+    the Stokeslet (1/(4 pi mu)) (-I log r + r r / r^2) F has the pressure r . F /
+    (2 pi r^2), and the stresslet velocity (1/pi) r_i r_j r_k / r^4 q_jk (q = u n^T)
+    has the pressure (mu/pi) (-q_kk / r^2 + 2 r . q r / r^4) = -(mu/pi) u . D, which
+    enters with the minus sign of the double layer. The pressure is the one whose wall
+    limit gives the traction f: a constant c added to p changes f by -c n, and the
+    representation then adds c (int r . n / r^2 dy = -2 pi inside).
+
+    Parameters
+    ----------
+    traction, velocity : pairs (start, end) of (p, 2) arrays: f and u at the start and
+        the end of every panel (linear in between).
+    bubble : (p,) beta_j: the velocity also has beta_j n_j 6 xi (1 - xi) on panel j.
+    points : (m, 2).
+
+    Returns
+    -------
+    {"velocity": (m, 2), "pressure": (m,)}, NaN at the points not inside
+    (:func:`_interior_pass`).
+    """
+    f_framed = [_framed(panels, f) for f in traction]
+    u_framed = [_framed(panels, u) for u in velocity]
+    f_along = [np.einsum("pi,pi->p", panels.tangents, f) for f in traction]
+    f_across = [np.einsum("pi,pi->p", panels.normals, f) for f in traction]
+    u_along = [np.einsum("pi,pi->p", panels.tangents, u) for u in velocity]
+    u_across = [np.einsum("pi,pi->p", panels.normals, u) for u in velocity]
+    b_framed = _framed(panels, bubble[:, None] * panels.normals)
+    single_scale = 1.0 / (4.0 * np.pi * viscosity)
+
+    def evaluate(m):
+        single_moments, double_moments = stokes_moments(m)
+        log, s_tt, s_tn, s_nn = stokes_single_integrals(m, single_moments)
+        second = stokes_double_second_moments(m, double_moments)
+        single = {"tt": s_tt, "tn": s_tn, "nn": s_nn}
+        u = sum(log[k] @ traction[k] for k in (0, 1))
+        for kind in ("tt", "tn", "nn"):
+            u = u + sum(single[kind][k] @ f_framed[k][kind] for k in (0, 1))
+        u = single_scale * u
+        for kind in ("tt", "tn", "nn"):
+            factor = DOUBLE_FACTORS[kind]
+            pair, bubbled = _shape_pairs(m, (*double_moments[kind], second[kind]))
+            u = u - factor * (sum(pair[k] @ u_framed[k][kind] for k in (0, 1))
+                              + bubbled @ b_framed[kind])
+        ray, dipole = ray_moments(m), dipole_moments(m)
+        ray_t, _ = _shape_pairs(m, ray["t"])
+        ray_n, _ = _shape_pairs(m, ray["n"])
+        dip_t, _ = _shape_pairs(m, dipole["t"])
+        dip_n, dip_bubble = _shape_pairs(m, dipole["n"])
+        p = sum(ray_t[k] @ f_along[k] + ray_n[k] @ f_across[k] for k in (0, 1)) / (2.0 * np.pi)
+        p = p + viscosity / np.pi * (sum(dip_t[k] @ u_along[k] + dip_n[k] @ u_across[k]
+                                         for k in (0, 1)) + dip_bubble @ bubble)
+        return {"velocity": u, "pressure": p}
+
+    return _interior_pass(panels, points, evaluate, {"velocity": (2,), "pressure": ()})
+
+
+def laplace_interior_field(panels: Panels, potential: tuple, flux: tuple, bubble: np.ndarray,
+                           points: np.ndarray) -> dict:
+    """Potential and velocity of Green's representation formula at interior points.
+
+    With q = dphi/dn (n outward) and x inside the contour (free term 1),
+
+        phi(x) = int G q dy - int dG/dn_y phi dy,         G = -log r / (2 pi),
+        grad phi(x) = -1/(2 pi) int q r / r^2 dy - 1/(2 pi) int phi D dy,
+
+    D = grad_x ((r . n) / r^2) = n / r^2 - 2 (r . n) r / r^4 (:func:`fluid_node.kernels.
+    dipole_moments`).
+
+    Parameters
+    ----------
+    potential, flux : pairs (start, end) of (p,) arrays: phi and q at the start and the
+        end of every panel (linear in between).
+    bubble : (p,) beta_j: q also has beta_j 6 xi (1 - xi) on panel j.
+    points : (m, 2).
+
+    Returns
+    -------
+    {"potential": (m,), "velocity": (m, 2)}, NaN at the points not inside.
+    """
+    t, n = panels.tangents, panels.normals
+    scale = -1.0 / (2.0 * np.pi)
+
+    def evaluate(m):
+        s0, s1, d0, d1 = laplace_integrals(m)
+        phi = (s0 @ flux[0] + s1 @ flux[1] + laplace_bubble_single(m) @ bubble
+               - d0 @ potential[0] - d1 @ potential[1])
+        ray, dipole = ray_moments(m), dipole_moments(m)
+        ray_t, ray_t_bubble = _shape_pairs(m, ray["t"])
+        ray_n, ray_n_bubble = _shape_pairs(m, ray["n"])
+        dip_t, _ = _shape_pairs(m, dipole["t"])
+        dip_n, _ = _shape_pairs(m, dipole["n"])
+        grad = sum(ray_t[k] @ (flux[k][:, None] * t) + ray_n[k] @ (flux[k][:, None] * n)
+                   + dip_t[k] @ (potential[k][:, None] * t) + dip_n[k] @ (potential[k][:, None] * n)
+                   for k in (0, 1))
+        grad = grad + ray_t_bubble @ (bubble[:, None] * t) + ray_n_bubble @ (bubble[:, None] * n)
+        return {"potential": phi, "velocity": scale * grad}
+
+    return _interior_pass(panels, points, evaluate, {"potential": (), "velocity": (2,)})

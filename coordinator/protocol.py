@@ -70,6 +70,7 @@ CALLS: dict[str, tuple[str, ...]] = {
     "instantiate": ("config",),
     "initialize": ("t0",),
     "do_step": ("t", "dt", "inputs"),
+    "flow_field": ("inputs",),
     "get_state": ("handle",),
     "set_state": ("handle",),
     "serialize_state": (),
@@ -825,6 +826,11 @@ class RemoteComponent:
     def do_step(self, t: float, dt: float, inputs: Mapping[str, Any]) -> dict:
         """Advance from ``t`` to ``t + dt`` with ``inputs``; returns outputs and status."""
         return self.call("do_step", float(t), float(dt), dict(inputs))
+
+    def flow_field(self, inputs: Mapping[str, Any]) -> dict:
+        """The fluid's velocity and pressure at interior points (fluid components only,
+        ``fluid_node.component.FluidComponent.flow_field``)."""
+        return self.call("flow_field", dict(inputs))
 
     def get_state(self) -> int:
         """Checkpoint the node's component; returns a handle for :meth:`set_state`.

@@ -98,6 +98,35 @@ class FluidComponent:
             return self._failed("discard", "non-finite traction", inputs)
         return {"status": "ok", "message": "", "traction": traction, "diagnostics": diagnostics}
 
+    def flow_field(self, inputs: dict[str, Any]) -> dict[str, Any]:
+        """Velocity and pressure inside the enclosure (docs/design.md#interior-flow).
+
+        ``inputs`` are those of :meth:`do_step` ({"X", "U", "flux"}, optionally
+        "panel_flux", checked the same way) plus "points" (m, 2). Returns
+        ``{"velocity": (m, 2), "pressure": (m,), "traction": (n, 2), "diagnostics"}``
+        (the model's :meth:`~fluid_node.models.FluidModel.interior`; NaN at points that
+        are not inside), the traction being what ``do_step`` would return.
+
+        Unlike ``do_step`` this is a query, not a step: it raises ValueError for bad
+        inputs, for data the model rejects, and for a model without a flow field (the
+        uniform pressure, or a plugin without ``interior``).
+        """
+        model = self._require()
+        X, U, flux, panel_flux = self._inputs(inputs)
+        if "points" not in inputs:
+            raise ValueError("missing key 'points' (the evaluation points, (m, 2))")
+        interior = getattr(model, "interior", None)
+        if interior is None:
+            raise ValueError(f"fluid model {self._name!r} offers no flow field (no interior "
+                             "method)")
+        extra = {"panel_flux": panel_flux} if self._takes_panel_flux and panel_flux is not None \
+            else {}
+        field = interior(X, U, {"flux": flux}, inputs["points"], **extra)
+        diagnostics = {key: float(value)
+                       for key, value in getattr(model, "last_diagnostics", {}).items()}
+        return {**{key: np.asarray(value, dtype=np.float64) for key, value in field.items()},
+                "diagnostics": diagnostics}
+
     @staticmethod
     def _inputs(inputs: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, float, Any]:
         """X, U, flux, panel_flux (None when absent) from ``inputs``; TypeError/ValueError

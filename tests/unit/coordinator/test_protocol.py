@@ -468,3 +468,25 @@ def test_bad_proxy_arguments() -> None:
             RemoteComponent(session, "bad/id", "fluid")
     finally:
         session.close()
+
+
+def test_the_fluid_nodes_flow_field_call_round_trips(served) -> None:
+    """The flow_field call of a fluid component through a served node: the same arrays as
+    the in-process call, and a model without a flow field is a RemoteValueError."""
+    from fluid_node.component import FluidComponent
+    from fluid_node.models import inlet_contour
+
+    component = FluidComponent()
+    node = served(component)
+    node.proxy.instantiate({"fluid": {"model": "potential"}})
+    angle = np.linspace(0.0, 1.9 * np.pi, 24)
+    X = np.column_stack((np.cos(-angle - 0.05 * np.pi), np.sin(-angle - 0.05 * np.pi)))[::-1]
+    flux = inlet_contour(X, 0.1 * X, 0.0)[3]["wall_flux"]  # the inflow that balances U
+    inputs = {"X": X, "U": 0.1 * X, "flux": flux, "points": np.array([[0.0, 0.1], [3.0, 0.0]])}
+    remote = node.proxy.flow_field(inputs)
+    local = component.flow_field(inputs)
+    np.testing.assert_array_equal(remote["velocity"], local["velocity"])
+    assert np.isnan(remote["pressure"][1]) and np.isfinite(remote["pressure"][0])
+    node.proxy.instantiate({"fluid": {"model": "uniform"}})
+    with pytest.raises(protocol.RemoteValueError, match="no flow field"):
+        node.proxy.flow_field(inputs)

@@ -211,3 +211,28 @@ def test_bad_points_are_value_errors(points):
     X, U, flux, _, _ = _pancake(4)
     with pytest.raises(ValueError, match="points must"):
         load_model("stokes", {}).interior(X, U, {"flux": flux}, points)
+
+
+def test_the_fluid_component_offers_the_flow_field():
+    """FluidComponent.flow_field: the model's interior evaluation with do_step's input
+    checks, plus the points; the traction is the one do_step returns."""
+    from fluid_node.component import FluidComponent
+
+    X, U, flux, node, points = _pancake(4)
+    component = FluidComponent()
+    component.instantiate({"fluid": {"model": "stokes"}})
+    inputs = {"X": X, "U": U, "flux": flux}
+    field = component.flow_field({**inputs, "points": points})
+    expected = load_model("stokes", {}).interior(X, U, {"flux": flux}, points)
+    np.testing.assert_array_equal(field["velocity"], expected["velocity"])
+    np.testing.assert_array_equal(field["pressure"], expected["pressure"])
+    stepped = component.do_step(0.0, 1.0, inputs)
+    np.testing.assert_array_equal(field["traction"], stepped["traction"])
+    assert "normal_multiplier" in field["diagnostics"]
+    with pytest.raises(ValueError, match="missing key 'points'"):
+        component.flow_field(inputs)
+    with pytest.raises(ValueError, match="X and U must have the same shape"):
+        component.flow_field({**inputs, "U": U[:-1], "points": points})
+    component.instantiate({"fluid": {"model": "uniform"}})
+    with pytest.raises(ValueError, match="no flow field"):
+        component.flow_field({**inputs, "points": points})

@@ -8,7 +8,7 @@ Subcommands::
                     [--node-timeout SECONDS]
     inflatables info FILE
     inflatables compare A.h5 B.h5 [--plot FILE.png]
-    inflatables plot FILE.h5 [MORE.h5 ...] [--times T ...] [--out DIR] [--animate]
+    inflatables plot FILE.h5 [MORE.h5 ...] [--times T ...] [--out DIR] [--animate] [--flow]
     inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
     inflatables scenes
     inflatables fluids
@@ -143,6 +143,10 @@ def _parser() -> argparse.ArgumentParser:
                       help="also write FILE_membrane.gif: the membranes from t = 0 to the end")
     plot.add_argument("--frames", type=int, default=100, metavar="N",
                       help="frames of the animation (default 100)")
+    plot.add_argument("--flow", action="store_true",
+                      help="also write FILE_flow.png: velocity (streamlines) and pressure "
+                      "(colour) inside the enclosure at the recorded steps nearest to the "
+                      "times (one results file only; not for the uniform fluid)")
 
     node = commands.add_parser(
         "node", help="run one node by hand (e.g. on another machine)",
@@ -463,7 +467,11 @@ def _plot(args: argparse.Namespace) -> int:
     labels = [Path(path).stem for path in args.files]
     times = args.times or plots.default_times(runs)
     stem = out / labels[0]
+    if args.flow:
+        _check_flow(args, runs, times)
     try:
+        if args.flow:
+            rows = plots.flow(runs[0], times, Path(f"{stem}_flow.png"))
         plots.snapshots(runs, labels, times, Path(f"{stem}_snapshots.png"))
         plots.histories(runs, labels, Path(f"{stem}_history.png"))
         if args.animate:
@@ -477,7 +485,27 @@ def _plot(args: argparse.Namespace) -> int:
     print(f"history:   {stem}_history.png")
     if args.animate:
         print(f"animation: {stem}_membrane.gif")
+    if args.flow:
+        seconds = sum(row["seconds"] for row in rows)
+        steps = ", ".join(f"{row['step']} (t = {row['time']:.5g})" for row in rows)
+        print(f"flow:      {stem}_flow.png (steps {steps}; evaluated in {seconds:.1f} s)")
     return EXIT_OK
+
+
+def _check_flow(args: argparse.Namespace, runs: list, times: Sequence[float]) -> None:
+    """One-line errors for --flow before any figure is written: one file only, a fluid
+    with a flow field, the fields it needs, times inside the run."""
+    from coordinator.flow import FlowRun
+
+    if len(runs) != 1:
+        raise CommandError(f"--flow draws one run: got {len(runs)} results files "
+                           f"({', '.join(args.files)})", EXIT_BAD_INPUT)
+    try:
+        source = FlowRun(runs[0])
+        for t in times:
+            source.nearest_step(t)
+    except ValueError as error:
+        raise CommandError(f"--flow: {error}", EXIT_BAD_INPUT) from error
 
 
 def _node(args: argparse.Namespace) -> int:

@@ -7,7 +7,9 @@ matplotlib's own dependency). ``histories`` draws enclosed volume and
 pressure level against time, and the coupling iterations and the step size per step.
 Both read what ``coordinator.results.read_results`` returns; the membrane is the Hermite
 curve of the recorded dofs (``coordinator.compare.hermite_curve``), interpolated
-linearly in time between steps (``Trajectory.at``).
+linearly in time between steps (``Trajectory.at``). ``flow`` draws the velocity
+(streamlines) and the pressure (colour) inside the enclosure at recorded steps, from the
+fluid's representation formula on the run's own boundary data (``coordinator.flow``).
 """
 
 from __future__ import annotations
@@ -20,7 +22,7 @@ import numpy as np
 
 from coordinator.compare import hermite_curve, trajectory
 
-__all__ = ["animation", "default_times", "histories", "snapshots"]
+__all__ = ["animation", "default_times", "flow", "histories", "snapshots"]
 
 SAMPLES_PER_ELEMENT = 12
 """Points per element where a membrane is drawn (a cubic looks smooth with 12)."""
@@ -145,6 +147,125 @@ def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:
     axes[0, 0].legend(fontsize=8)
     figure.tight_layout()
     _save(figure, path)
+
+
+FLOW_POINTS = 40000
+"""Grid points per flow panel (about 60 x 650 on the flat pancake, 200 x 200 when round)."""
+
+FLOW_ACROSS = 60
+"""Least grid points across the enclosure's short side (the thin layers must show)."""
+
+FLOW_WIDTH = 13.0
+"""Width of the flow figure in inches (full width: the pancake is a flat strip)."""
+
+
+def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> list[dict]:
+    """Velocity (streamlines) and pressure (colour) inside the enclosure at the recorded
+    steps nearest to ``times``, one row per time, equal axis scaling, saved to ``path``.
+
+    The fluid's inputs of each step are rebuilt from the results file and the flow is
+    the fluid component's ``flow_field`` (``coordinator.flow``) on a uniform grid over
+    the enclosure (``points`` grid points, default ``FLOW_POINTS``, at least
+    ``FLOW_ACROSS`` across), NaN (blank)
+    outside. Each row's colour scale is the 1-99 % range of its pressure on the grid (the
+    Stokes pressure is singular at the hinges, and the level grows with the inflation).
+
+    Returns one dict per row: step, time, the re-solved coupling residual
+    (``residual``) against the recorded one (``recorded_residual``), the largest
+    relative difference of the re-solved and the recorded traction, and the seconds the
+    evaluation took.
+
+    Raises ValueError for a time outside the run, a run that lacks a needed field, or a
+    fluid model without a flow field.
+    """
+    import time as clock
+
+    from coordinator.flow import FlowRun
+
+    plt = _pyplot()
+    source = FlowRun(run)
+    nodes = trajectory(run).node_parameters
+    rows = []
+    for t in times:
+        data = source.step(source.nearest_step(t))
+        curve = _closed_curve(nodes, run.steps["dofs"][data.index])
+        grid = _grid(curve, points or FLOW_POINTS)
+        started = clock.perf_counter()
+        field = source.field(data, np.column_stack((grid[0].ravel(), grid[1].ravel())))
+        elapsed = clock.perf_counter() - started
+        traction = field["traction"]
+        rows.append({
+            "step": data.step, "time": data.time, "requested": float(t),
+            "residual": source.residual(data, traction),
+            "recorded_residual": data.residual,
+            "traction_difference": float(np.abs(traction - data.traction).max()
+                                         / np.abs(traction).max()),
+            "seconds": elapsed, "curve": curve, "grid": grid, "field": field,
+        })
+    spans = [np.ptp(row["curve"], axis=0) for row in rows]
+    heights = [max(1.2, 0.8 * FLOW_WIDTH * span[1] / span[0]) for span in spans]
+    figure, axes = plt.subplots(len(rows), 1, figsize=(FLOW_WIDTH, sum(heights) + 0.7 * len(rows)),
+                                squeeze=False, gridspec_kw={"height_ratios": heights})
+    for axis, row in zip(axes[:, 0], rows, strict=True):
+        x, y = row["grid"]
+        shape = x.shape
+        pressure = row["field"]["pressure"].reshape(shape)
+        velocity = row["field"]["velocity"]
+        u, v = velocity[:, 0].reshape(shape), velocity[:, 1].reshape(shape)
+        low, high = np.nanpercentile(pressure, [1.0, 99.0])
+        mesh = axis.pcolormesh(x, y, np.ma.masked_invalid(pressure), cmap="coolwarm",
+                               vmin=low, vmax=high, shading="auto", rasterized=True)
+        # zero outside: the streamlines stop at the wall (masked arrays are 10x slower)
+        axis.streamplot(x[0], y[:, 0], np.nan_to_num(u), np.nan_to_num(v),
+                        density=_stream_density(x, y), color="k", linewidth=0.5,
+                        arrowsize=0.6)
+        curve = row["curve"]
+        axis.plot(curve[:-1, 0], curve[:-1, 1], color="C0", lw=1.2)
+        axis.plot(curve[[-2, -1], 0], curve[[-2, -1], 1], color="C2", lw=1.2)  # inlet chord
+        axis.set_aspect("equal")
+        axis.set_xlim(x.min(), x.max())
+        axis.set_ylim(y.min(), y.max())
+        nearest = "" if row["time"] == row["requested"] else f", nearest to {row['requested']:g}"
+        axis.set_title(f"t = {row['time']:.5g} (step {row['step']}{nearest})", fontsize=10)
+        figure.colorbar(mesh, ax=axis, fraction=0.03, pad=0.01, extend="both",
+                        label="pressure")
+    figure.suptitle(f"{Path(run.path).stem}: flow inside the enclosure (fluid "
+                    f"{run.scene['fluid']['model']}); streamlines of u, colour: pressure "
+                    "(gauge: zero mean normal wall traction)", fontsize=10)
+    figure.tight_layout()
+    _save(figure, path)
+    for row in rows:
+        for key in ("curve", "grid", "field"):
+            del row[key]
+    return rows
+
+
+def _closed_curve(nodes: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+    """The Hermite membrane of ``dofs``, then its first point again (the inlet chord)."""
+    s = np.linspace(nodes[0], nodes[-1], SAMPLES_PER_ELEMENT * (len(nodes) - 1) + 1)
+    curve = hermite_curve(nodes, dofs, s)
+    return np.vstack((curve, curve[:1]))
+
+
+def _grid(curve: np.ndarray, points: int) -> tuple[np.ndarray, np.ndarray]:
+    """A uniform grid (about ``points`` points, square cells, at least FLOW_ACROSS across
+    the short side) over the bounding box of the closed curve."""
+    low, high = curve.min(axis=0), curve.max(axis=0)
+    margin = 0.01 * float((high - low).min())
+    low, high = low - margin, high + margin
+    span = high - low
+    spacing = min(np.sqrt(span[0] * span[1] / points), float(span.min()) / FLOW_ACROSS)
+    counts = np.maximum(np.ceil(span / spacing).astype(int) + 1, 2)
+    return np.meshgrid(np.linspace(low[0], high[0], counts[0]),
+                       np.linspace(low[1], high[1], counts[1]))
+
+
+def _stream_density(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
+    """Streamline density (along x, along y) for matplotlib's 30 x 30 base: about one
+    streamline per 3 % of the short side, the same spacing along the long side."""
+    span_x, span_y = np.ptp(x), np.ptp(y)
+    short = min(span_x, span_y)
+    return (span_x / short, span_y / short)
 
 
 def _save(figure, path: Path) -> None:

@@ -1,0 +1,86 @@
+"""The flow inside the enclosure from a results file: the rebuilt boundary data are the
+run's own (the re-solved traction gives back the recorded coupling residual), and
+`inflatables plot --flow` writes the figure or fails in one line."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from test_cli import TINY_RUN, run_cli
+
+from coordinator import cli
+from coordinator.flow import FlowRun
+from coordinator.results import read_results
+
+COARSE_PANCAKE = ["--set", "geometry.elements=24", "--set", "geometry.hinge_refinement=2",
+                  "--set", "run.t_end=2.0", "--set", "run.dt=0.5"]
+
+
+@pytest.fixture(scope="module")
+def pancake_runs(tmp_path_factory):
+    """Coarse Stokes pancake runs to t = 2 (4 steps), in process, by time scheme."""
+    folder = tmp_path_factory.mktemp("flow")
+    paths = {}
+    for scheme in ("backward-euler", "bdf2"):
+        paths[scheme] = folder / f"pancake-{scheme}.h5"
+        code = cli.main(["run", "--in-process", "--quiet", "--out", str(paths[scheme]),
+                         *COARSE_PANCAKE, "--set", f"structure.time_scheme={scheme}", "pancake"])
+        assert code == 0
+    return paths
+
+
+@pytest.fixture
+def pancake_run(pancake_runs):
+    return pancake_runs["backward-euler"]
+
+
+@pytest.mark.parametrize("scheme", ["backward-euler", "bdf2"])
+def test_rebuilt_boundary_data_are_the_runs_own(pancake_runs, scheme):
+    """Re-solving every step from the file: the relative coupling residual of the recorded
+    traction against the re-solved one is the recorded residual (measured to 1e-7 of it,
+    i.e. the traction to about 1e-15), and below the coupling tolerance."""
+    run = read_results(pancake_runs[scheme])
+    source = FlowRun(run)
+    for index in range(run.n_steps):
+        data = source.step(index)
+        field = source.field(data, np.array([[1.0, 0.0]]))
+        residual = source.residual(data, field["traction"])
+        assert residual == pytest.approx(data.residual, rel=1e-5)
+        assert residual < run.scene["coupling"]["tolerance"]
+        assert np.isfinite(field["velocity"]).all()
+
+
+def test_plot_flow_writes_one_figure(capsys, pancake_run, tmp_path):
+    code, out, err = run_cli(capsys, "plot", str(pancake_run), "--flow", "--times", "0.6", "2",
+                             "--out", str(tmp_path))
+    assert code == 0, err
+    assert (tmp_path / f"{pancake_run.stem}_flow.png").stat().st_size > 10_000
+    assert "flow:" in out and "(t = 0.5)" in out and "(t = 2)" in out
+
+
+def _one_line_error(capsys, *argv):
+    code, out, err = run_cli(capsys, *argv)
+    assert code == cli.EXIT_BAD_INPUT and out == ""
+    assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+    return err
+
+
+def test_plot_flow_errors_are_one_line(capsys, pancake_run, tmp_path):
+    err = _one_line_error(capsys, "plot", str(pancake_run), "--flow", "--times", "7",
+                          "--out", str(tmp_path))
+    assert "outside the run's time span" in err
+    err = _one_line_error(capsys, "plot", str(pancake_run), str(pancake_run), "--flow",
+                          "--out", str(tmp_path))
+    assert "--flow draws one run" in err
+    uniform = tmp_path / "uniform.h5"
+    assert cli.main(["run", "--in-process", "--quiet", "--out", str(uniform), *TINY_RUN]) == 0
+    capsys.readouterr()
+    err = _one_line_error(capsys, "plot", str(uniform), "--flow", "--out", str(tmp_path))
+    assert "'uniform' has no flow field" in err
+    partial = tmp_path / "partial.h5"
+    assert cli.main(["run", "--in-process", "--quiet", "--out", str(partial), *COARSE_PANCAKE,
+                     "--set", 'output.fields=["X", "U", "traction"]', "pancake"]) == 0
+    capsys.readouterr()
+    err = _one_line_error(capsys, "plot", str(partial), "--flow", "--out", str(tmp_path))
+    assert "dofs" in err
+    assert not list(tmp_path.glob("*.png"))

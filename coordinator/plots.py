@@ -205,7 +205,8 @@ def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> 
     spans = [np.ptp(row["curve"], axis=0) for row in rows]
     heights = [max(1.2, 0.8 * FLOW_WIDTH * span[1] / span[0]) for span in spans]
     figure, axes = plt.subplots(len(rows), 1, figsize=(FLOW_WIDTH, sum(heights) + 0.7 * len(rows)),
-                                squeeze=False, gridspec_kw={"height_ratios": heights})
+                                squeeze=False, gridspec_kw={"height_ratios": heights},
+                                layout="constrained")
     for axis, row in zip(axes[:, 0], rows, strict=True):
         x, y = row["grid"]
         shape = x.shape
@@ -232,7 +233,6 @@ def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> 
     figure.suptitle(f"{Path(run.path).stem}: flow inside the enclosure (fluid "
                     f"{run.scene['fluid']['model']}); streamlines of u, colour: pressure "
                     "(gauge: zero mean normal wall traction)", fontsize=10)
-    figure.tight_layout()
     _save(figure, path)
     for row in rows:
         for key in ("curve", "grid", "field"):

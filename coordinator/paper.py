@@ -5,13 +5,16 @@ runs them, in parallel or on a Dask cluster):
 
 1. structure models under Stokes flow, w = 9: string (``pancake``) against
    Kirchhoff-Love (``pancake-kl``), run to three times the paper's end so that the
-   long-time behaviour shows (the paper: the steady difference is below 1e-6);
+   long-time behaviour shows, and the steady states themselves (``steady_state``: one
+   quasi-static step at the final volume from each run's last checkpoint; the paper: the
+   steady difference is below 1e-6);
 2. fluid models with the string, w = 9: Stokes, potential flow (``pancake-potential``)
    and uniform pressure (``pancake-uniform``); and the potential-flow question: the
-   Bernoulli suction against the membrane's pressure over time, and the same pair
-   (potential, uniform) with the inflow slowed down by factors k (t1, t2, t_end and dt
-   all times k, so the inflow rate is divided by k and the step count stays), to find the
-   inflow scale at which potential flow and uniform pressure agree;
+   Bernoulli suction against the membrane's pressure over time, (a) with the inflow
+   slowed down by factors k (t1, t2, t_end and dt all times k, so the inflow rate is
+   divided by k and the step count stays) against uniform pressure slowed down alike,
+   and (b) with lighter fluids (the Bernoulli pressure is proportional to the density),
+   to find where potential flow and uniform pressure agree;
 3. w = 20 (``pancake-w20``): Stokes against uniform pressure, and the local bulging near
    the inlet: the enclosure's thickness near the inlet and at the far end.
 
@@ -34,7 +37,7 @@ from typing import Any
 import numpy as np
 
 from coordinator import plots
-from coordinator.compare import compare_runs, hermite_curve, trajectory
+from coordinator.compare import compare_runs, hermite_curve, l2_difference, trajectory
 from coordinator.results import Results, read_results
 from coordinator.study import Case, run_cases
 
@@ -43,13 +46,22 @@ __all__ = ["INFLOW_SLOWDOWNS", "LONG_TIME", "paper_cases", "paper_study", "sucti
 LONG_TIME = 3.0
 """Part 1 runs to this multiple of the scene's t_end (the long-time behaviour)."""
 
-INFLOW_SLOWDOWNS = (2, 4, 8)
+INFLOW_SLOWDOWNS = (2, 8, 32, 128)
 """Part 2: the inflow is slowed down by these factors k (the paper's rate is k = 1)."""
+
+FLUID_DENSITIES = (0.1, 0.01, 0.001, 0.0001)
+"""Part 2: potential flow with these fluid densities (the paper's is 1): the Bernoulli
+pressure is proportional to the density, the membrane's is not."""
+
+NEAR = 0.15
+"""Part 3: the thickness is measured at this fraction of the current length from either
+end (near the inlet, and at the far end)."""
 
 AGREEMENT = 1e-3
 """Part 2: potential flow and uniform pressure 'agree' when the largest L2(S)/m(S)
-difference of their membranes over the run stays below this (a tenth of the difference
-between the paper's Stokes and uniform responses)."""
+difference of their membranes over the run stays below this: the size of the spatial
+error at the paper's resolution (2e-4 to 9e-4 at t = 100-150 against the converged
+reference, docs/design.md#accuracy)."""
 
 
 def _scaled(scene: str, k: float, overrides: Sequence[str]) -> tuple[str, ...]:
@@ -84,6 +96,9 @@ def paper_cases(parts: Sequence[int], overrides: Sequence[str] = ()) -> list[Cas
                       Case(f"uniform-slow{k}", "pancake-uniform",
                            (*common, *_scaled("pancake-uniform", k, common)),
                            f"uniform, inflow / {k}")]
+        cases += [Case(f"potential-density{rho:g}", "pancake-potential",
+                       (*common, f"fluid.density={rho!r}"), f"potential, density {rho:g}")
+                  for rho in FLUID_DENSITIES]
     if 3 in parts:
         cases += [Case("w20-stokes", "pancake-w20", common, "w = 20, Stokes"),
                   Case("w20-uniform", "pancake-w20", (*common, "fluid.model=uniform"),
@@ -113,18 +128,22 @@ def suction(results: Results) -> tuple[np.ndarray, np.ndarray]:
     return pull.max(axis=1), np.asarray(results.steps["pressure"], dtype=float)
 
 
-def thickness(results: Results, t: float, x: float, half_width: float) -> float:
-    """Largest minus smallest height of the membrane at t over |abscissa - x| <= half_width."""
+def thickness(results: Results, t: float, fraction: float, band: float = 0.05) -> float:
+    """Largest minus smallest height of the membrane at t within ``band`` (a fraction of
+    the current length) of the abscissa at ``fraction`` of its current length from the
+    inlet end (the membrane's current x-extent, inlet at its small end)."""
     membrane = trajectory(results)
     dofs, _ = membrane.at(t)
     nodes = membrane.node_parameters
     points = hermite_curve(nodes, dofs, np.linspace(nodes[0], nodes[-1], 40 * len(nodes)))
-    near = points[np.abs(points[:, 0] - x) <= half_width]
-    return float(near[:, 1].max() - near[:, 1].min()) if len(near) else math.nan
+    low, high = points[:, 0].min(), points[:, 0].max()
+    x = low + fraction * (high - low)
+    near = points[np.abs(points[:, 0] - x) <= band * (high - low)]
+    return float(near[:, 1].max() - near[:, 1].min())
 
 
 def _difference(a: Results, b: Results) -> dict[str, Any]:
-    comparison = compare_runs(trajectory(a), trajectory(b))
+    comparison = compare_runs(trajectory(a), trajectory(b), max_distances=0)
     worst = int(np.argmax(comparison.l2))
     return {"times": comparison.times, "l2": comparison.l2, "max": float(comparison.l2[worst]),
             "when": float(comparison.times[worst]), "final": float(comparison.l2[-1]),
@@ -161,21 +180,21 @@ def _difference_figure(curves: Sequence[tuple[str, dict]], path: Path, title: st
     plots._save(figure, path)
 
 
-def _suction_figure(series: Sequence[tuple[float, Results]], path: Path) -> None:
+def _suction_figure(panels: Sequence[tuple[str, str, Sequence[tuple[str, float, Results]]]],
+                    path: Path) -> None:
+    """Suction / membrane pressure against time, one panel per series of potential-flow
+    runs (title, time axis label, [(label, time scale, run)])."""
     plt = plots._pyplot()
-    figure, axes = plt.subplots(1, 2, figsize=(11, 4.2))
-    for index, (k, run) in enumerate(series):
-        pull, pressure = suction(run)
-        t = run.steps["time"] / k
-        axes[0].semilogy(t, pull, lw=1.2, label=f"suction, inflow / {k:g}", color=f"C{index}")
-        axes[0].semilogy(t, np.abs(pressure), ":", lw=1.2, color=f"C{index}",
-                         label=f"|lambda|, inflow / {k:g}")
-        axes[1].semilogy(t, pull / np.abs(pressure), lw=1.2, color=f"C{index}",
-                         label=f"inflow / {k:g}")
-    axes[0].set_title("Bernoulli suction max(-T.n) and membrane pressure", fontsize=10)
-    axes[1].set_title("suction / membrane pressure", fontsize=10)
-    for axis in axes:
-        axis.set_xlabel("t / k (the paper's time)")
+    figure, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2),
+                                squeeze=False)
+    for axis, (title, time_label, series) in zip(axes[0], panels, strict=True):
+        for index, (label, scale, run) in enumerate(series):
+            pull, pressure = suction(run)
+            axis.semilogy(run.steps["time"] / scale, pull / np.max(np.abs(pressure)), lw=1.2,
+                          color=f"C{index}", label=label)
+        axis.axhline(1.0, color="0.5", lw=0.8, ls=":")
+        axis.set_title(f"suction / peak lambda: {title}", fontsize=9)
+        axis.set_xlabel(time_label)
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=7)
     figure.tight_layout()
@@ -228,21 +247,76 @@ def _plain(value: Any) -> Any:
     return value
 
 
+def steady_state(results: Results) -> tuple[np.ndarray, np.ndarray, float]:
+    """The static equilibrium of a run's membrane at its final target volume.
+
+    One quasi-static step (``structure.inertia = false``) from the run's last checkpoint,
+    with zero traction: a fluid at rest carries only a uniform pressure, which is the
+    volume multiplier lambda. Returns the node parameters, the Hermite dofs and lambda.
+    Raises RuntimeError when the run has no checkpoint or Newton fails.
+    """
+    from structure_node.component import StructureComponent
+
+    if not results.checkpoints:
+        raise RuntimeError(f"{results.path}: no checkpoint to start the steady state from "
+                           f"(output.checkpoint_every = {results.attrs['checkpoint_every']} "
+                           f"with {results.n_steps} steps; --set output.checkpoint_every=N)")
+    step = max(results.checkpoints)
+    component = StructureComponent()
+    capabilities = component.instantiate({
+        "geometry": dict(results.scene["geometry"]),
+        "structure": {**results.scene["structure"], "inertia": False}})
+    component.initialize(0.0)
+    component.deserialize_state(results.checkpoints[step]["states"]["structure"])
+    out = component.do_step(results.checkpoints[step]["time"], 1.0, {
+        "traction": np.zeros((capabilities["n_nodes"], 2)),
+        "target_volume": float(results.attrs["target_volume"])})
+    component.terminate()
+    if out["status"] != "ok":
+        raise RuntimeError(f"{results.path}: the steady state did not converge: "
+                           f"{out['message']}")
+    return trajectory(results).node_parameters, out["dofs"], float(out["pressure"])
+
+
+def _decay_time(times: np.ndarray, distance: np.ndarray) -> float:
+    """e-folding time of the envelope of an oscillation decaying in ``distance``: the fit
+    of log(local maxima) against time (nan with fewer than 3 maxima)."""
+    peaks = np.flatnonzero((distance[1:-1] > distance[:-2]) & (distance[1:-1] >= distance[2:]))
+    peaks += 1
+    if len(peaks) < 3:
+        return math.nan
+    slope = float(np.polyfit(times[peaks], np.log(distance[peaks]), 1)[0])
+    return -1.0 / slope if slope < 0 else math.inf
+
+
 def _part_one(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
     string, kl = runs["string-stokes"], runs["kl-stokes"]
     difference = _difference(string, kl)
     paper_end = float(string.scene["run"]["t_end"]) / LONG_TIME
     inflow_end = float(string.scene["inflow"]["t1"] + string.scene["inflow"]["t2"])
     times, l2 = difference["times"], difference["l2"]
-    tail = l2[times >= paper_end]
-    # the decay after the inflow: slope of log10(difference) over the last half of the run
-    late = times >= 0.5 * (inflow_end + times[-1])
-    slope = float(np.polyfit(times[late], np.log10(np.maximum(l2[late], 1e-300)), 1)[0])
+    steady = {"string": steady_state(string), "kl": steady_state(kl)}
+    steady_difference = l2_difference(*steady["string"][:2], *steady["kl"][:2])
+    breathing = {}
+    for name, run in (("string", string), ("kl", kl)):
+        membrane = trajectory(run)
+        nodes, dofs, _ = steady[name]
+        after = membrane.times > inflow_end
+        distance = np.array([l2_difference(membrane.node_parameters, state, nodes, dofs)
+                             for state in membrane.dofs[after]])
+        breathing[name] = {"final": float(distance[-1]),
+                           "decay_time": _decay_time(membrane.times[after], distance)}
+    tau = max(b["decay_time"] for b in breathing.values())
+    # the difference is the two breathings out of phase: it falls with their envelope
+    reach = (difference["final_time"] + tau * math.log(difference["final"] / 1e-6)
+             if math.isfinite(tau) and difference["final"] > 1e-6 else math.nan)
     part = {"max": difference["max"], "when": difference["when"],
             "at_paper_end": float(np.interp(paper_end, times, l2)),
             "final": difference["final"], "final_time": difference["final_time"],
-            "tail_max": float(tail.max()) if len(tail) else math.nan,
-            "decades_per_100": 100 * slope, "mapping": difference["mapping"]}
+            "steady_difference": steady_difference,
+            "steady_pressure": {name: value[2] for name, value in steady.items()},
+            "breathing": breathing, "reaches_1e-6_at": reach,
+            "mapping": difference["mapping"]}
     facts["structure_models"] = part
     _difference_figure([("string vs Kirchhoff-Love (Stokes, w = 9)", difference)],
                        out / "structure_difference.png",
@@ -251,17 +325,46 @@ def _part_one(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
     times_shown = [t for t in (0.0, 50.0, 100.0, 200.0, 300.0, paper_end) if t <= paper_end]
     plots.snapshots([string, kl], ["string", "Kirchhoff-Love"],
                     [*times_shown, difference["final_time"]], out / "structure_snapshots.png")
-    below = "below" if part["final"] < 1e-6 else "above"
+    _steady_figure(steady, out / "structure_steady.png")
+    verdict = "below" if steady_difference < 1e-6 else "above"
     return ["## 1. String against Kirchhoff-Love (Stokes, w = 9)", "",
             f"The L2(S)/m(S) difference of the two membranes peaks at {part['max']:.3e} at "
             f"t = {part['when']:.4g}; it is {part['at_paper_end']:.3e} at the paper's "
-            f"T = {paper_end:g} and {part['final']:.3e} at t = {part['final_time']:.4g}, "
-            f"{below} the paper's 1e-6 for the steady state. Over the second half of the time "
-            f"after the inflow, log10 of it changes by {part['decades_per_100']:+.2f} per 100 "
-            "time units (the paper: a linear decay on the log scale). "
-            f"({part['mapping']}.)", "",
+            f"T = {paper_end:g} and {part['final']:.3e} at t = {part['final_time']:.4g} "
+            f"({part['mapping']}). It is the breathing motion of the two models out of "
+            "phase: the motion is damped slowly (fluid viscosity and backward Euler's "
+            "numerical damping), the distance of each run to its own steady state decays "
+            f"with an e-folding time of {breathing['string']['decay_time']:.0f} (string) and "
+            f"{breathing['kl']['decay_time']:.0f} (Kirchhoff-Love) and is "
+            f"{breathing['string']['final']:.2e} / {breathing['kl']['final']:.2e} at "
+            f"t = {part['final_time']:.4g}; at that rate the difference falls below 1e-6 "
+            f"at about t = {reach:.3g}.", "",
+            "The steady states themselves (one quasi-static step at the final volume from "
+            "each run's last checkpoint) differ by "
+            f"{steady_difference:.2e}, {verdict} the paper's 1e-6: the same circular arc "
+            "through the hinges, carried by different tensions (lambda = "
+            f"{steady['string'][2]:.5f} for the string, {steady['kl'][2]:.5f} for "
+            "Kirchhoff-Love: the models differ at finite strain, not in the shape).", "",
             "![difference](structure_difference.png)", "",
-            "![snapshots](structure_snapshots.png)", ""]
+            "![snapshots](structure_snapshots.png)", "",
+            "![steady states](structure_steady.png)", ""]
+
+
+def _steady_figure(steady: dict, path: Path) -> None:
+    plt = plots._pyplot()
+    figure, axis = plt.subplots(figsize=(5.5, 5))
+    for (name, (nodes, dofs, pressure)), style in zip(steady.items(), ("-", "--"), strict=True):
+        curve = hermite_curve(nodes, dofs, np.linspace(nodes[0], nodes[-1], 40 * len(nodes)))
+        curve = np.vstack((curve, curve[:1]))
+        label = {"string": "string", "kl": "Kirchhoff-Love"}[name]
+        axis.plot(curve[:, 0], curve[:, 1], style, lw=1.4, label=f"{label}, lambda = "
+                  f"{pressure:.5f}")
+    axis.set_aspect("equal")
+    axis.grid(True, alpha=0.3)
+    axis.legend(fontsize=8)
+    axis.set_title("steady states at the final volume", fontsize=10)
+    figure.tight_layout()
+    plots._save(figure, path)
 
 
 def _part_two(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
@@ -278,36 +381,30 @@ def _part_two(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
                        out / "fluid_difference.png",
                        "fluid models (string, w = 9): difference of the membranes over time")
     potential_end = float(potential.steps["time"][-1])
+    stokes_uniform = pairs["stokes_vs_uniform"]
+    part["stokes_vs_uniform_early"] = float(np.interp(potential_end, stokes_uniform["times"],
+                                                      stokes_uniform["l2"]))
     early = [float(t) for t in np.linspace(0.0, potential_end, 4)]
     plots.snapshots([stokes, potential, uniform], ["Stokes", "potential", "uniform"], early,
                     out / "fluid_snapshots.png")
     end = float(uniform.steps["time"][-1])
     plots.snapshots([stokes, uniform], ["Stokes", "uniform"],
                     [float(t) for t in np.linspace(0.0, end, 6)], out / "fluid_snapshots_late.png")
-    series = [(1.0, potential)] + [(float(k), runs[f"potential-slow{k}"])
-                                   for k in INFLOW_SLOWDOWNS]
-    _suction_figure(series, out / "potential_suction.png")
-    scales = []
-    for k, run in series:
-        pull, pressure = suction(run)
-        ratio = pull / np.abs(pressure)
-        partner = uniform if k == 1.0 else runs[f"uniform-slow{int(k)}"]
-        difference = _difference(run, partner)
-        worst = int(np.argmax(ratio))
-        scales.append({"slowdown": k, "status": run.status,
-                       "reached": float(run.steps["time"][-1]) / k,
-                       "max_suction_ratio": float(ratio[worst]),
-                       "when": float(run.steps["time"][worst]) / k,
-                       "max_l2_vs_uniform": difference["max"],
-                       "final_l2_vs_uniform": difference["final"]})
-    part["inflow_scales"] = scales
-    exponent = math.nan
-    if len(scales) > 1:
-        exponent = float(np.polyfit(np.log([s["slowdown"] for s in scales]),
-                                    np.log([s["max_suction_ratio"] for s in scales]), 1)[0])
-    part["suction_exponent"] = exponent
-    agreeing = [s for s in scales if s["status"] == "ok" and s["max_l2_vs_uniform"] < AGREEMENT]
-    part["agreement_slowdown"] = agreeing[0]["slowdown"] if agreeing else None
+    slow = [(1.0, potential, uniform)] + [(float(k), runs[f"potential-slow{k}"],
+                                             runs[f"uniform-slow{k}"]) for k in INFLOW_SLOWDOWNS]
+    dense = [(1.0, potential)] + [(rho, runs[f"potential-density{rho:g}"])
+                                  for rho in FLUID_DENSITIES]
+    _suction_figure([("inflow slowed down by k", "t / k",
+                      [(f"k = {k:g}", k, run) for k, run, _ in slow]),
+                     ("fluid density rho (inflow of the paper)", "t",
+                      [(f"rho = {rho:g}", 1.0, run) for rho, run in dense])],
+                    out / "potential_suction.png")
+    scales = [{"slowdown": k, **_potential_row(run, partner, k)} for k, run, partner in slow]
+    densities = [{"density": rho, **_potential_row(run, uniform, 1.0)} for rho, run in dense]
+    part["inflow_scales"], part["densities"] = scales, densities
+    agreeing = [d for d in densities if d["status"] == "ok"
+                and d["max_l2_vs_uniform"] < AGREEMENT]
+    part["agreement_density"] = agreeing[0]["density"] if agreeing else None
     facts["fluid_models"] = part
     sp, pu, su = (part[n] for n in ("stokes_vs_potential", "potential_vs_uniform",
                                     "stokes_vs_uniform"))
@@ -325,22 +422,56 @@ def _part_two(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
              "![snapshots](fluid_snapshots_late.png)", "",
              "### The potential-flow question", "",
              f"At the paper's inflow rate the potential-flow run {_stopped(first)}. Its "
-             f"Bernoulli suction reaches {first['max_suction_ratio']:.3g} times the membrane "
-             f"pressure (t = {first['when']:.4g}). Slowing the inflow down by k (rates / k):",
-             "", "| k | status | reached t / k | max suction / lambda | max L2 vs uniform | "
-             "final L2 vs uniform |", "|---|---|---|---|---|---|"]
+             "Bernoulli suction (the largest inward pull of the traction on the wall, "
+             f"max(-T.n)) peaks at {first['peak_suction']:.3g} (t = {first['when']:.4g}), "
+             f"{first['suction_ratio']:.3g} times the largest membrane pressure lambda of "
+             f"the run ({first['peak_pressure']:.3g}); over the same span Stokes and "
+             f"uniform pressure differ by {part['stokes_vs_uniform_early']:.3e}. Slowing the "
+             "inflow down by k (all times and dt times k; t / k is the paper's time):", "",
+             "| k | status | reached t / k | peak suction | peak lambda | suction / lambda "
+             "| max L2 vs uniform | final L2 vs uniform |", "|---|---|---|---|---|---|---|---|"]
     lines += [f"| {s['slowdown']:g} | {s['status']} | {s['reached']:.4g} | "
-              f"{s['max_suction_ratio']:.3g} | {s['max_l2_vs_uniform']:.3e} | "
-              f"{s['final_l2_vs_uniform']:.3e} |" for s in scales]
+              f"{s['peak_suction']:.3g} | {s['peak_pressure']:.3g} | {s['suction_ratio']:.3g} "
+              f"| {s['max_l2_vs_uniform']:.3e} | {s['final_l2_vs_uniform']:.3e} |"
+              for s in scales]
+    lines += ["", "With the paper's inflow and a lighter fluid (the Bernoulli pressure is "
+              "proportional to rho; the membrane's is not):", "",
+              "| rho | status | reached t | peak suction | peak lambda | suction / lambda "
+              "| max L2 vs uniform | final L2 vs uniform |", "|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {d['density']:g} | {d['status']} | {d['reached']:.4g} | "
+              f"{d['peak_suction']:.3g} | {d['peak_pressure']:.3g} | {d['suction_ratio']:.3g} "
+              f"| {d['max_l2_vs_uniform']:.3e} | {d['final_l2_vs_uniform']:.3e} |"
+              for d in densities]
     verdict = (f"Potential flow and uniform pressure agree (largest difference below "
-               f"{AGREEMENT:g}) once the inflow is slowed down by k = "
-               f"{part['agreement_slowdown']:g}."
-               if part["agreement_slowdown"] is not None else
-               f"No slowdown tried brings the largest difference below {AGREEMENT:g}.")
-    lines += ["", f"The suction ratio scales as k^{exponent:.2f} (Bernoulli: the suction "
-              "goes with the square of the speed, so k^-2 is expected). " + verdict, "",
-              "![suction](potential_suction.png)", ""]
+               f"{AGREEMENT:g}, the spatial error of the paper's resolution) from "
+               f"rho = {part['agreement_density']:g} down."
+               if part["agreement_density"] is not None else
+               f"No density tried brings the largest difference below {AGREEMENT:g}.")
+    slowed_fail = [s["slowdown"] for s in scales[1:] if s["status"] != "ok"]
+    if slowed_fail:
+        verdict = (f"Slowing the inflow down does not save potential flow: every slowdown "
+                   f"tried ({', '.join(f'{k:g}' for k in slowed_fail)}) stops with the walls "
+                   "sucked together at a similar stage of the inflation. While the membrane is "
+                   "slack its pressure lambda is itself mostly inertial and falls with the "
+                   "rate like the suction does, and in the quasi-static limit a slack "
+                   "membrane resists no suction at all. " + verdict)
+    lines += ["", verdict, "", "![suction](potential_suction.png)", ""]
     return lines
+
+
+def _potential_row(run: Results, partner: Results, time_scale: float) -> dict[str, Any]:
+    """How a potential-flow run went against its uniform-pressure partner: status, time
+    reached, the peak suction against the peak membrane pressure over the run, and the
+    membranes' difference (times in units of ``time_scale``)."""
+    pull, pressure = suction(run)
+    difference = _difference(run, partner)
+    worst = int(np.argmax(pull))
+    return {"status": run.status, "reached": float(run.steps["time"][-1]) / time_scale,
+            "peak_suction": float(pull[worst]),
+            "when": float(run.steps["time"][worst]) / time_scale,
+            "peak_pressure": float(np.max(np.abs(pressure))),
+            "suction_ratio": float(pull[worst] / np.max(np.abs(pressure))),
+            "max_l2_vs_uniform": difference["max"], "final_l2_vs_uniform": difference["final"]}
 
 
 def _stopped(scale: dict) -> str:
@@ -352,16 +483,14 @@ def _stopped(scale: dict) -> str:
 def _part_three(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
     stokes, uniform = runs["w20-stokes"], runs["w20-uniform"]
     difference = _difference(uniform, stokes)
-    width = float(stokes.scene["geometry"]["w"])
-    inlet_x = float(stokes.initial["hinges"][:, 0].mean())
     end = min(float(stokes.steps["time"][-1]), float(uniform.steps["time"][-1]))
     times = [float(t) for t in np.linspace(0.0, end, 6)]
     bulge = []
     for t in times[1:]:
         row = {"t": t}
         for name, run in (("stokes", stokes), ("uniform", uniform)):
-            row[f"{name}_inlet"] = thickness(run, t, inlet_x + 0.1 * width, 0.05 * width)
-            row[f"{name}_far"] = thickness(run, t, inlet_x + 0.9 * width, 0.05 * width)
+            row[f"{name}_inlet"] = thickness(run, t, NEAR)
+            row[f"{name}_far"] = thickness(run, t, 1.0 - NEAR)
         bulge.append(row)
     facts["w20"] = {"max": difference["max"], "when": difference["when"],
                     "final": difference["final"], "final_time": difference["final_time"],
@@ -372,8 +501,9 @@ def _part_three(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
     lines = ["## 3. w = 20 (aspect ratio 30): Stokes against uniform pressure", "",
              f"Largest difference {difference['max']:.3e} (t = {difference['when']:.4g}), "
              f"{difference['final']:.3e} at t = {difference['final_time']:.4g}. Thickness of "
-             f"the enclosure at {0.1 * width:g} from the inlet and at {0.9 * width:g} (the "
-             "local bulging near the inlet: Stokes inflates the inlet end first):", "",
+             f"the enclosure at {NEAR:.0%} and {1 - NEAR:.0%} of its current length from the "
+             "inlet (the local bulging near the inlet: Stokes inflates the inlet end "
+             "first):", "",
              "| t | Stokes, near the inlet | Stokes, far end | uniform, near the inlet | "
              "uniform, far end |", "|---|---|---|---|---|"]
     lines += [f"| {row['t']:.4g} | {row['stokes_inlet']:.4f} | {row['stokes_far']:.4f} | "

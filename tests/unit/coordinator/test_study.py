@@ -10,7 +10,7 @@ import pytest
 
 from coordinator import cli
 from coordinator.compare import compare_runs, l2_difference, trajectory
-from coordinator.paper import paper_study
+from coordinator.paper import FLUID_DENSITIES, INFLOW_SLOWDOWNS, paper_study
 from coordinator.results import read_results
 from coordinator.study import Case, Reference, accuracy_study, errors, run_cases
 
@@ -107,10 +107,12 @@ def test_the_dask_path_gives_the_local_results(tmp_path):
 
 def test_paper_study_writes_every_promised_file_with_the_numbers_of_the_runs(tmp_path):
     report = paper_study(tmp_path, overrides=["run.t_end=3", "geometry.elements=16",
-                                              "inflow.t1=1", "inflow.t2=2"], workers=2,
+                                              "inflow.t1=1", "inflow.t2=2",
+                                              "output.checkpoint_every=10"], workers=2,
                          log=_quiet)
     for name in ("report.md", "paper.json", "structure_difference.png",
-                 "structure_snapshots.png", "fluid_difference.png", "fluid_snapshots.png",
+                 "structure_snapshots.png", "structure_steady.png", "fluid_difference.png",
+                 "fluid_snapshots.png",
                  "fluid_snapshots_late.png", "potential_suction.png", "w20_difference.png",
                  "w20_snapshots.png"):
         assert (tmp_path / name).stat().st_size > 0, name
@@ -131,8 +133,14 @@ def test_paper_study_writes_every_promised_file_with_the_numbers_of_the_runs(tmp
         l2_difference(string.node_parameters, string.at(final)[0], kl.node_parameters,
                       kl.at(final)[0]), rel=1e-12)
     scales = facts["fluid_models"]["inflow_scales"]
-    assert [s["slowdown"] for s in scales] == [1, 2, 4, 8]
-    assert f"{scales[0]['max_suction_ratio']:.3g}" in text
+    assert [s["slowdown"] for s in scales] == [1, *INFLOW_SLOWDOWNS]
+    assert [d["density"] for d in facts["fluid_models"]["densities"]] == [1, *FLUID_DENSITIES]
+    assert f"{scales[0]['suction_ratio']:.3g}" in text
+    # the steady states: the same arc for both models (the paper: closer than 1e-6; on
+    # this tiny, short run the difference is still of the meshes' order)
+    steady = facts["structure_models"]["steady_difference"]
+    assert 0 < steady < facts["structure_models"]["max"]
+    assert f"{steady:.2e}" in text
 
 
 @pytest.mark.parametrize(("argv", "message"), [

@@ -53,6 +53,10 @@ FLUID_DENSITIES = (0.1, 0.01, 0.001, 0.0001)
 """Part 2: potential flow with these fluid densities (the paper's is 1): the Bernoulli
 pressure is proportional to the density, the membrane's is not."""
 
+PROBE_TIME = 20.0
+"""Part 2: suction and lambda are also compared at this (paper's) time, in the slack phase
+before the walls meet."""
+
 NEAR = 0.15
 """Part 3: the thickness is measured at this fraction of the current length from either
 end (near the inlet, and at the far end)."""
@@ -423,23 +427,28 @@ def _part_two(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
              "### The potential-flow question", "",
              f"At the paper's inflow rate the potential-flow run {_stopped(first)}. Its "
              "Bernoulli suction (the largest inward pull of the traction on the wall, "
-             f"max(-T.n)) peaks at {first['peak_suction']:.3g} (t = {first['when']:.4g}), "
-             f"{first['suction_ratio']:.3g} times the largest membrane pressure lambda of "
-             f"the run ({first['peak_pressure']:.3g}); over the same span Stokes and "
+             f"max(-T.n)) is {first['probe_suction']:.3g} at t = {PROBE_TIME:g}, against a "
+             f"membrane pressure lambda of {first['probe_pressure']:.3g}, and peaks at "
+             f"{first['peak_suction']:.3g} as the walls meet (t = {first['when']:.4g}; lambda "
+             f"peaks at {first['peak_pressure']:.3g}); over the same span Stokes and "
              f"uniform pressure differ by {part['stokes_vs_uniform_early']:.3e}. Slowing the "
              "inflow down by k (all times and dt times k; t / k is the paper's time):", "",
-             "| k | status | reached t / k | peak suction | peak lambda | suction / lambda "
-             "| max L2 vs uniform | final L2 vs uniform |", "|---|---|---|---|---|---|---|---|"]
+             f"| k | status | reached t / k | suction at t / k = {PROBE_TIME:g} | lambda there "
+             "| peak suction | peak lambda | max L2 vs uniform | final L2 vs uniform |",
+             "|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {s['slowdown']:g} | {s['status']} | {s['reached']:.4g} | "
-              f"{s['peak_suction']:.3g} | {s['peak_pressure']:.3g} | {s['suction_ratio']:.3g} "
+              f"{s['probe_suction']:.3g} | {s['probe_pressure']:.3g} | "
+              f"{s['peak_suction']:.3g} | {s['peak_pressure']:.3g} "
               f"| {s['max_l2_vs_uniform']:.3e} | {s['final_l2_vs_uniform']:.3e} |"
               for s in scales]
     lines += ["", "With the paper's inflow and a lighter fluid (the Bernoulli pressure is "
               "proportional to rho; the membrane's is not):", "",
-              "| rho | status | reached t | peak suction | peak lambda | suction / lambda "
-              "| max L2 vs uniform | final L2 vs uniform |", "|---|---|---|---|---|---|---|---|"]
+              f"| rho | status | reached t | suction at t = {PROBE_TIME:g} | lambda there "
+              "| peak suction | peak lambda | max L2 vs uniform | final L2 vs uniform |",
+              "|---|---|---|---|---|---|---|---|---|"]
     lines += [f"| {d['density']:g} | {d['status']} | {d['reached']:.4g} | "
-              f"{d['peak_suction']:.3g} | {d['peak_pressure']:.3g} | {d['suction_ratio']:.3g} "
+              f"{d['probe_suction']:.3g} | {d['probe_pressure']:.3g} | "
+              f"{d['peak_suction']:.3g} | {d['peak_pressure']:.3g} "
               f"| {d['max_l2_vs_uniform']:.3e} | {d['final_l2_vs_uniform']:.3e} |"
               for d in densities]
     verdict = (f"Potential flow and uniform pressure agree (largest difference below "
@@ -451,10 +460,12 @@ def _part_two(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
     if slowed_fail:
         verdict = (f"Slowing the inflow down does not save potential flow: every slowdown "
                    f"tried ({', '.join(f'{k:g}' for k in slowed_fail)}) stops with the walls "
-                   "sucked together at a similar stage of the inflation. While the membrane is "
-                   "slack its pressure lambda is itself mostly inertial and falls with the "
-                   "rate like the suction does, and in the quasi-static limit a slack "
-                   "membrane resists no suction at all. " + verdict)
+                   "sucked together, at a similar or an earlier stage of the inflation. In the "
+                   "slack phase lambda is inertial and falls with the square of the rate (it "
+                   "is even negative early on at the slow rates), while the suction falls "
+                   "less, and not at all from k = 8 to 32: what remains does not come from the "
+                   "inflow (presumably the membrane's own vibrations, excited at the start "
+                   "and undamped while it is slack). A slack membrane resists no suction. " + verdict)
     lines += ["", verdict, "", "![suction](potential_suction.png)", ""]
     return lines
 
@@ -466,7 +477,12 @@ def _potential_row(run: Results, partner: Results, time_scale: float) -> dict[st
     pull, pressure = suction(run)
     difference = _difference(run, partner)
     worst = int(np.argmax(pull))
+    times = run.steps["time"] / time_scale
+    probe = int(np.argmin(np.abs(times - PROBE_TIME)))
+    reached = abs(times[probe] - PROBE_TIME) <= 0.5 * float(run.steps["dt"][probe]) / time_scale
     return {"status": run.status, "reached": float(run.steps["time"][-1]) / time_scale,
+            "probe_suction": float(pull[probe]) if reached else math.nan,
+            "probe_pressure": float(pressure[probe]) if reached else math.nan,
             "peak_suction": float(pull[worst]),
             "when": float(run.steps["time"][worst]) / time_scale,
             "peak_pressure": float(np.max(np.abs(pressure))),

@@ -400,7 +400,8 @@ def accuracy_study(scene: str | None, sweeps: Mapping[str, Sequence[float]],
     study = AccuracyStudy(runs, times, {f: r.description for f, r in references.items()},
                           observed_orders(runs, trajectories, times),
                           {"scene": base.path.name if base.path else "pancake",
-                           "overrides": list(overrides), "t_end": base["run"]["t_end"]})
+                           "overrides": list(overrides), "t_end": base["run"]["t_end"],
+                           "given_reference": reference is not None})
     write(study, out)
     return study
 
@@ -492,6 +493,10 @@ def write(study: AccuracyStudy, out: Path) -> None:
              "curves, `pressure` |lambda - lambda_ref| / max_t |lambda_ref|.", "",
              "References:", ""]
     lines += [f"- {fluid}: {text}" for fluid, text in study.references.items()]
+    if study.base["given_reference"] and any(run.setting == "dt" for run in study.runs):
+        lines += ["", "The given reference has a time step of its own: the errors of the dt "
+                  "sweep against it include the reference's time error (they can grow as dt "
+                  "falls below the reference's). The `self` orders below do not depend on it."]
     lines += ["", "| " + " | ".join(COLUMNS) + " |", "|" + "---|" * len(COLUMNS)]
     lines += ["| " + " | ".join(_number(row[key]) for key in COLUMNS) + " |" for row in rows]
     if study.orders:
@@ -522,17 +527,18 @@ def front(study: AccuracyStudy, path: Path) -> None:
             groups.setdefault((run.fluid, run.setting), []).append(run)
     for axis, metric, title in ((axes[0], "l2", "membrane, L2(S) / m(S)"),
                                 (axes[1], "pressure", "pressure level, relative")):
-        for (fluid, setting), members in groups.items():
+        for index, ((fluid, setting), members) in enumerate(groups.items()):
             members.sort(key=lambda r: r.wall_time)
             points = [(r.wall_time, r.worst(metric), r.value) for r in members
                       if r.worst(metric) > 0]
             if not points:
                 continue
             x, y, values = zip(*points, strict=True)
-            axis.loglog(x, y, "o-", label=f"{fluid}: {setting}")
-            for xi, yi, value in points:
+            axis.loglog(x, y, "o-", color=f"C{index}", label=f"{fluid}: {setting}")
+            for xi, yi, value in points:  # labels above the first curve, below the next
                 axis.annotate(_value_text(value), (xi, yi), textcoords="offset points",
-                              xytext=(4, 4), fontsize=8)
+                              xytext=(4, 4 if index % 2 == 0 else -11), fontsize=8,
+                              color=f"C{index}")
         axis.set_xlabel("wall time [s]")
         axis.set_ylabel(f"largest error over t = {study.times[0]:g} .. {study.times[-1]:g}")
         axis.set_title(title)

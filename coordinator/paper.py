@@ -465,7 +465,8 @@ def _part_two(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
                    "is even negative early on at the slow rates), while the suction falls "
                    "less, and not at all from k = 8 to 32: what remains does not come from the "
                    "inflow (presumably the membrane's own vibrations, excited at the start "
-                   "and undamped while it is slack). A slack membrane resists no suction. " + verdict)
+                   "and undamped while it is slack). A slack membrane resists no suction. "
+                   + verdict)
     lines += ["", verdict, "", "![suction](potential_suction.png)", ""]
     return lines
 

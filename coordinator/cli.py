@@ -37,7 +37,9 @@ from __future__ import annotations
 import argparse
 import os
 import shlex
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -46,6 +48,18 @@ EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
 EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143  # 128 + SIGTERM, what shells and batch schedulers expect
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM (``timeout``, batch schedulers, container runtimes), handled like Ctrl-C."""
+
+    def __init__(self) -> None:
+        super().__init__("terminated")
+
+
+def _terminate(signum: int, frame: Any) -> None:
+    raise Terminated
 
 DEFAULT_NODE_TIMEOUT = 120.0
 """Seconds ``run`` waits for the nodes' liveliness (an external node is started by hand)."""
@@ -242,8 +256,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         "scenes": _scenes,
         "fluids": _fluids,
     }
+    in_main_thread = threading.current_thread() is threading.main_thread()
+    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
     try:
         return handlers[args.command](args)
+    except Terminated:
+        print("inflatables: terminated (SIGTERM)", file=sys.stderr)
+        return EXIT_TERMINATED
     except CommandError as error:
         if args.traceback:
             raise
@@ -256,6 +275,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         # the reader of our output went away (`inflatables info F | head`): stop quietly
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_FAILED
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -268,7 +290,7 @@ def _run(args: argparse.Namespace) -> int:
     except ValueError as error:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
     nodes = _node_options(args, scene)
-    out = Path(args.out if args.out else scene["run"]["output"])
+    out = _results_path(args, scene)
     if out.exists() and not args.overwrite:
         raise CommandError(
             f"results file {str(out)!r} exists; pass --overwrite to replace it or "
@@ -284,8 +306,11 @@ def _run(args: argparse.Namespace) -> int:
     try:
         with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
             summary = run_components(scene, args.in_process, writer, progress, nodes)
-    except KeyboardInterrupt:
-        writer.fail("interrupted")
+    except KeyboardInterrupt as interrupt:
+        writer.fail(str(interrupt) or "interrupted")  # "terminated" for SIGTERM
+        if isinstance(interrupt, Terminated):
+            print(f"inflatables: the results so far are in {out} (status failed, message "
+                  "terminated)", file=sys.stderr)
         raise
     except Exception as error:
         writer.fail(f"{type(error).__name__}: {error}")
@@ -306,6 +331,20 @@ def _run(args: argparse.Namespace) -> int:
     writer.close(summary)
     _print_summary(summary, out)
     return EXIT_OK if summary.status == "ok" else EXIT_FAILED
+
+
+def _results_path(args: argparse.Namespace, scene: Any) -> Path:
+    """The results file of ``run``: ``--out`` or the scene's run.output, checked before any
+    work (not empty, not a directory, not the scene file itself, even with --overwrite)."""
+    if args.out is not None and not args.out.strip():
+        raise CommandError("--out: empty file name", EXIT_BAD_INPUT)
+    out = Path(args.out if args.out else scene["run"]["output"])
+    if out.is_dir():
+        raise CommandError(f"--out {str(out)!r} is a directory; give a file name such as "
+                           f"{str(out / 'run.h5')!r}", EXIT_BAD_INPUT)
+    if scene.path is not None and out.exists() and out.resolve() == scene.path.resolve():
+        raise CommandError(f"--out {str(out)!r} is the scene file itself", EXIT_BAD_INPUT)
+    return out
 
 
 def _interrupted(error: BaseException) -> bool:

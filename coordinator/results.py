@@ -45,7 +45,7 @@ from collections.abc import Iterable, Mapping
 from dataclasses import asdict, dataclass, field, is_dataclass
 from datetime import datetime, timezone
 from pathlib import Path
-from time import monotonic, sleep
+from time import monotonic, sleep, time
 from typing import Any
 
 import h5py
@@ -538,6 +538,9 @@ def _attribute_to_python(value: Any) -> Any:
 #: a file that a run is writing meanwhile.
 READ_ATTEMPTS = 8
 READ_RETRY_DELAY = 0.05
+#: An unreadable file unchanged for this many seconds is damaged, not being written: a
+#: running run flushes at least once a second (``ResultWriter``).
+DAMAGED_AFTER = 5.0
 
 _HDF5_SIGNATURE = b"\x89HDF\r\n\x1a\n"
 
@@ -578,8 +581,9 @@ def read_results(path: str | Path) -> Results:
     ------
     ValueError
         Naming the file: if ``path`` is not an ``inflatables`` results file, if its
-        stored scene text is not valid TOML, or if it is being written and could not be
-        read consistently in ``READ_ATTEMPTS`` tries.
+        stored scene text is not valid TOML, if it is damaged (unreadable and unchanged
+        for ``DAMAGED_AFTER`` s), or if it is being written and could not be read
+        consistently in ``READ_ATTEMPTS`` tries.
     """
     path = Path(path)
     if path.is_dir():
@@ -605,6 +609,13 @@ def read_results(path: str | Path) -> Results:
             last = error
     if isinstance(last, _NotResults):
         raise ValueError(str(last)) from None
+    quiet = time() - path.stat().st_mtime
+    if quiet > DAMAGED_AFTER:
+        raise ValueError(
+            f"results file {path}: damaged (truncated or corrupt): HDF5 cannot read it "
+            f"({type(last).__name__}: {last}), and it has not changed for {quiet:.0f} s, "
+            "while a running run writes at least once a second"
+        ) from last
     raise ValueError(
         f"results file {path}: is being written and could not be read consistently in "
         f"{READ_ATTEMPTS} tries ({type(last).__name__}: {last}); try again"

@@ -296,7 +296,8 @@ def run_coupled(
         fluid, or a fluid that can neither roll back nor declares itself stateless.
 
     On Ctrl-C (KeyboardInterrupt) the summary given to the recorder has status "failed"
-    and message "interrupted"; on another exception "<type>: <message>".
+    and message "interrupted" (or the interrupt's own text, "terminated" for the CLI's
+    SIGTERM); on another exception "<type>: <message>".
 
     Whatever ends the run (also an exception or Ctrl-C), every instantiated component
     is terminated. When an exception is propagating, a failure of ``terminate`` (e.g. a
@@ -314,7 +315,9 @@ def run_coupled(
         except BaseException as error:
             propagating = error
             if isinstance(error, KeyboardInterrupt):
-                message = "interrupted"  # what the CLI and the README promise for Ctrl-C
+                # what the CLI and the README promise: "interrupted" for Ctrl-C,
+                # "terminated" for SIGTERM (the CLI's KeyboardInterrupt subclass)
+                message = str(error) or "interrupted"
             else:
                 message = f"{type(error).__name__}: {error}"
             summary = loop.summary(started, "failed", message)

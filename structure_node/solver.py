@@ -15,7 +15,12 @@ v_{n+1} = c0 x_{n+1} + c1 x_n + c2 x_{n-1} and a_{n+1} = c0 v_{n+1} + c1 v_n + c
 so the mass term is M (c0^2 x - known) with the tangent c0^2 M (second order, with far
 less numerical damping).
 Quasi-static steps (inertia = false) drop the mass term; the velocity is still the
-difference quotient. lambda times the outward normal is the inflating load.
+difference quotient. Their Newton start is the extrapolated state moved along the uniform
+expansion to the target area (``_expanded``: a normal offset, M^-1 dA/dx in the unit mass
+metric): from a stress-free state, where every shape mode that keeps the area is soft, it
+makes the membrane taut so that Newton converges (a stress-free arc inflates to Laplace's
+arc). A slack state that no expansion makes taut (the flat pancake) stays ill-posed.
+lambda times the outward normal is the inflating load.
 
 The traction is given at the k E + 1 interface points (k = structure.interface_points,
 the points xi = j/k of every element plus the last end point, see `HermiteMesh`),
@@ -193,6 +198,8 @@ class StructureSolver:
             mass = forms.mass_matrix(mesh, structure["density"])
             self._mass = mesh.assemble_sparse(mass)
             self._mass_band = mesh.assemble_banded(mass)
+        else:  # the metric of the quasi-static predictor (``_expanded``)
+            self._metric_band = mesh.assemble_banded(forms.mass_matrix(mesh, 1.0))
         self._constant_band: tuple[float, np.ndarray] | None = None
 
     # -- public ----------------------------------------------------------------------
@@ -227,6 +234,8 @@ class StructureSolver:
             mass_predictor = -(self._mass @ known)
         problem = (weights, traction, target_volume, mass_predictor, state.dofs)
         dofs = state.dofs + dt * state.velocity  # Newton's start: the state extrapolated
+        if not self.inertia:
+            dofs = self._expanded(dofs, target_volume)
         pressure = state.pressure
         evaluation = self._evaluate(dofs, pressure, problem)
         history: list[tuple[float, float]] = []
@@ -318,6 +327,24 @@ class StructureSolver:
             band -= self.mesh.assemble_banded(
                 self.transfer.load_tangent(dofs, previous, traction))
         return band
+
+    def _expanded(self, dofs: np.ndarray, target_volume: float) -> np.ndarray:
+        """Quasi-static predictor: ``dofs`` moved along the uniform expansion to the target
+        area (linearised). The L2 gradient of the area is the normal field, M^-1 dA/dx in
+        the dofs (M the unit mass matrix), so the move is a uniform normal offset, which
+        stretches a curve evenly; from a stress-free state it makes the membrane taut,
+        where Newton converges."""
+        free = self.mesh.free
+        gradient = (self._area_hessian @ dofs)[free]
+        band = self._metric_band.copy()
+        _, _, direction, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, gradient[:, None],
+                                             overwrite_ab=1)
+        rate = float(gradient @ direction[:, 0])
+        if info != 0 or not rate > 0.0:
+            return dofs
+        moved = dofs.copy()
+        moved[free] += (target_volume - self.volume(dofs)) / rate * direction[:, 0]
+        return moved
 
     @staticmethod
     def _roundoff_floor(band: np.ndarray, dofs: np.ndarray) -> float:

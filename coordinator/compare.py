@@ -29,7 +29,7 @@ from scipy.spatial import cKDTree
 from structure_node.geometry import reference_curve
 
 __all__ = ["Comparison", "Trajectory", "compare_runs", "curve_distance", "hermite_curve",
-           "l2_difference", "trajectory"]
+           "l2_difference", "smallest_gap", "trajectory"]
 
 SAMPLES_PER_LENGTH = 400
 """Curve samples per unit length in ``curve_distance``: with spacing 2.5e-3 the chord of a
@@ -103,6 +103,42 @@ def curve_distance(nodes_a: np.ndarray, dofs_a: np.ndarray, nodes_b: np.ndarray,
     """Symmetric Hausdorff distance between the two Hermite curves (module docstring)."""
     a, b = _samples(nodes_a, dofs_a), _samples(nodes_b, dofs_b)
     return max(_one_sided(a, b, cKDTree(b)), _one_sided(b, a, cKDTree(a)))
+
+
+GAP_SAMPLES_PER_LENGTH = 40
+"""Polyline vertices per unit length in ``smallest_gap`` (its point-to-segment distances
+make it exact for the polyline; the chord error at curvature 3 is 2e-4)."""
+
+
+def smallest_gap(node_parameters: np.ndarray, dofs: np.ndarray, separation: float) -> float:
+    """The smallest distance between two points of the membrane at least ``separation``
+    apart along it (reference arc length, either way round the closed contour): the gap
+    between opposite walls, e.g. of a pancake with ``separation`` = pi r (points of its end
+    cap that far apart are opposite). Between the vertices of a polyline through the curve
+    (``GAP_SAMPLES_PER_LENGTH``) and its segments; ``separation`` when no two such points
+    are closer than that."""
+    nodes = np.asarray(node_parameters, dtype=float)
+    length = float(nodes[-1] - nodes[0])
+    count = max(int(np.ceil(GAP_SAMPLES_PER_LENGTH * length)), 2 * len(nodes))
+    s = np.linspace(nodes[0], nodes[-1], count + 1)
+    points = hermite_curve(nodes, dofs, s)
+    pairs = cKDTree(points).query_pairs(separation, output_type="ndarray")
+    if not len(pairs):
+        return float(separation)
+    along = np.abs(s[pairs[:, 0]] - s[pairs[:, 1]])
+    pairs = pairs[np.minimum(along, length - along) >= separation]
+    if not len(pairs):
+        return float(separation)
+    best = np.full(len(pairs), np.inf)
+    point = points[pairs[:, 0]]
+    for offset in (-1, 0):  # the two segments at the other vertex
+        first = np.clip(pairs[:, 1] + offset, 0, len(points) - 2)
+        a, b = points[first], points[first + 1]
+        edge = b - a
+        t = np.clip(np.einsum("ij,ij->i", point - a, edge)
+                    / np.maximum(np.einsum("ij,ij->i", edge, edge), 1e-300), 0.0, 1.0)
+        best = np.minimum(best, np.hypot(*(point - a - t[:, None] * edge).T))
+    return float(best.min())
 
 
 @dataclass(frozen=True)

@@ -16,7 +16,9 @@ runs them, in parallel or on a Dask cluster):
    and (b) with lighter fluids (the Bernoulli pressure is proportional to the density),
    to find where potential flow and uniform pressure agree;
 3. w = 20 (``pancake-w20``): Stokes against uniform pressure, and the local bulging near
-   the inlet: the enclosure's thickness near the inlet and at the far end.
+   the inlet: the enclosure's thickness near the inlet and at the far end; and how the
+   run went with each of the three fluid models (``run_health``: rejections, smallest dt,
+   coupling iterations, the smallest gap between opposite walls, the largest |lambda|).
 
 Measures: the paper's ||x_a - x_b||_{L2(S)} / m(S) over time (``coordinator.compare``);
 the Bernoulli suction is the largest inward pull of the recorded traction on the wall,
@@ -37,7 +39,13 @@ from typing import Any
 import numpy as np
 
 from coordinator import plots
-from coordinator.compare import compare_runs, hermite_curve, l2_difference, trajectory
+from coordinator.compare import (
+    compare_runs,
+    hermite_curve,
+    l2_difference,
+    smallest_gap,
+    trajectory,
+)
 from coordinator.results import Results, read_results
 from coordinator.study import Case, run_cases
 
@@ -105,6 +113,8 @@ def paper_cases(parts: Sequence[int], overrides: Sequence[str] = ()) -> list[Cas
                   for rho in FLUID_DENSITIES]
     if 3 in parts:
         cases += [Case("w20-stokes", "pancake-w20", common, "w = 20, Stokes"),
+                  Case("w20-potential", "pancake-w20", (*common, "fluid.model=potential"),
+                       "w = 20, potential"),
                   Case("w20-uniform", "pancake-w20", (*common, "fluid.model=uniform"),
                        "w = 20, uniform")]
     return cases
@@ -298,28 +308,9 @@ def _part_one(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
     difference = _difference(string, kl)
     paper_end = float(string.scene["run"]["t_end"]) / LONG_TIME
     inflow_end = float(string.scene["inflow"]["t1"] + string.scene["inflow"]["t2"])
-    times, l2 = difference["times"], difference["l2"]
-    steady = {"string": steady_state(string), "kl": steady_state(kl)}
-    steady_difference = l2_difference(*steady["string"][:2], *steady["kl"][:2])
-    breathing = {}
-    for name, run in (("string", string), ("kl", kl)):
-        membrane = trajectory(run)
-        nodes, dofs, _ = steady[name]
-        after = membrane.times > inflow_end
-        distance = np.array([l2_difference(membrane.node_parameters, state, nodes, dofs)
-                             for state in membrane.dofs[after]])
-        breathing[name] = {"final": float(distance[-1]),
-                           "decay_time": _decay_time(membrane.times[after], distance)}
-    tau = max(b["decay_time"] for b in breathing.values())
-    # the difference is the two breathings out of phase: it falls with their envelope
-    reach = (difference["final_time"] + tau * math.log(difference["final"] / 1e-6)
-             if math.isfinite(tau) and difference["final"] > 1e-6 else math.nan)
     part = {"max": difference["max"], "when": difference["when"],
-            "at_paper_end": float(np.interp(paper_end, times, l2)),
+            "at_paper_end": float(np.interp(paper_end, difference["times"], difference["l2"])),
             "final": difference["final"], "final_time": difference["final_time"],
-            "steady_difference": steady_difference,
-            "steady_pressure": {name: value[2] for name, value in steady.items()},
-            "breathing": breathing, "reaches_1e-6_at": reach,
             "mapping": difference["mapping"]}
     facts["structure_models"] = part
     _difference_figure([("string vs Kirchhoff-Love (Stokes, w = 9)", difference)],
@@ -329,16 +320,48 @@ def _part_one(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
     times_shown = [t for t in (0.0, 50.0, 100.0, 200.0, 300.0, paper_end) if t <= paper_end]
     plots.snapshots([string, kl], ["string", "Kirchhoff-Love"],
                     [*times_shown, difference["final_time"]], out / "structure_snapshots.png")
+    lines = ["## 1. String against Kirchhoff-Love (Stokes, w = 9)", "",
+             f"The L2(S)/m(S) difference of the two membranes peaks at {part['max']:.3e} at "
+             f"t = {part['when']:.4g}; it is {part['at_paper_end']:.3e} at the paper's "
+             f"T = {paper_end:g} and {part['final']:.3e} at t = {part['final_time']:.4g} "
+             f"({part['mapping']}).", ""]
+    try:
+        lines += _steady_states(string, kl, difference, inflow_end, part, out)
+    except RuntimeError as error:  # e.g. a run too short to be taut
+        part["steady_error"] = str(error)
+        lines += [f"The steady states could not be computed: {error}", ""]
+    return lines + ["![difference](structure_difference.png)", "",
+                    "![snapshots](structure_snapshots.png)", ""]
+
+
+def _steady_states(string: Results, kl: Results, difference: dict, inflow_end: float,
+                   part: dict, out: Path) -> list[str]:
+    """Part 1's long-time lines: the breathing's decay towards each model's steady state
+    and the steady states' difference (``steady_state``; RuntimeError if one fails)."""
+    steady = {"string": steady_state(string), "kl": steady_state(kl)}
+    steady_difference = l2_difference(*steady["string"][:2], *steady["kl"][:2])
+    breathing = {}
+    for name, run in (("string", string), ("kl", kl)):
+        membrane = trajectory(run)
+        nodes, dofs, _ = steady[name]
+        after = membrane.times > inflow_end
+        distance = np.array([l2_difference(membrane.node_parameters, state, nodes, dofs)
+                             for state in membrane.dofs[after]])
+        breathing[name] = {"final": float(distance[-1]) if len(distance) else math.nan,
+                           "decay_time": _decay_time(membrane.times[after], distance)}
+    tau = max(b["decay_time"] for b in breathing.values())
+    # the difference is the two breathings out of phase: it falls with their envelope
+    reach = (difference["final_time"] + tau * math.log(difference["final"] / 1e-6)
+             if math.isfinite(tau) and difference["final"] > 1e-6 else math.nan)
+    part.update({"steady_difference": steady_difference,
+                 "steady_pressure": {name: value[2] for name, value in steady.items()},
+                 "breathing": breathing, "reaches_1e-6_at": reach})
     _steady_figure(steady, out / "structure_steady.png")
     verdict = "below" if steady_difference < 1e-6 else "above"
-    return ["## 1. String against Kirchhoff-Love (Stokes, w = 9)", "",
-            f"The L2(S)/m(S) difference of the two membranes peaks at {part['max']:.3e} at "
-            f"t = {part['when']:.4g}; it is {part['at_paper_end']:.3e} at the paper's "
-            f"T = {paper_end:g} and {part['final']:.3e} at t = {part['final_time']:.4g} "
-            f"({part['mapping']}). It is the breathing motion of the two models out of "
-            "phase: the motion is damped slowly (fluid viscosity and backward Euler's "
-            "numerical damping), the distance of each run to its own steady state decays "
-            f"with an e-folding time of {breathing['string']['decay_time']:.0f} (string) and "
+    return ["It is the breathing motion of the two models out of phase: the motion is "
+            "damped slowly (fluid viscosity and backward Euler's numerical damping), the "
+            "distance of each run to its own steady state decays with an e-folding time of "
+            f"{breathing['string']['decay_time']:.0f} (string) and "
             f"{breathing['kl']['decay_time']:.0f} (Kirchhoff-Love) and is "
             f"{breathing['string']['final']:.2e} / {breathing['kl']['final']:.2e} at "
             f"t = {part['final_time']:.4g}; at that rate the difference falls below 1e-6 "
@@ -349,8 +372,6 @@ def _part_one(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
             "through the hinges, carried by different tensions (lambda = "
             f"{steady['string'][2]:.5f} for the string, {steady['kl'][2]:.5f} for "
             "Kirchhoff-Love: the models differ at finite strain, not in the shape).", "",
-            "![difference](structure_difference.png)", "",
-            "![snapshots](structure_snapshots.png)", "",
             "![steady states](structure_steady.png)", ""]
 
 
@@ -525,5 +546,46 @@ def _part_three(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
              "uniform, far end |", "|---|---|---|---|---|"]
     lines += [f"| {row['t']:.4g} | {row['stokes_inlet']:.4f} | {row['stokes_far']:.4f} | "
               f"{row['uniform_inlet']:.4f} | {row['uniform_far']:.4f} |" for row in bulge]
+    health = {name: run_health(runs[f"w20-{name}"]) for name in ("stokes", "potential",
+                                                                  "uniform")}
+    facts["w20"]["health"] = health
+    lines += ["", "How each fluid model's run went (the smallest gap between opposite walls "
+              f"over {GAP_STEPS} steps spread over the run and its last {GAP_LAST}):", "",
+              "| fluid | status | steps | rejected | smallest dt | coupling mean / max | "
+              "wall s | smallest gap (t) | largest abs lambda |",
+              "|---|---|---|---|---|---|---|---|---|"]
+    lines += [f"| {name} | {h['status']} | {h['steps']} | {h['rejected_steps']} | "
+              f"{h['smallest_dt']:.3g} | {h['mean_coupling']:.2f} / {h['max_coupling']} | "
+              f"{h['wall_time']:.1f} | {h['smallest_gap']:.3g} ({h['gap_time']:.4g}) | "
+              f"{h['largest_pressure']:.3g} |" for name, h in health.items()]
+    lines += [""] + [f"- {name} stopped at t = {h['final_time']:.4g}: {h['message']}"
+                     for name, h in health.items() if h["status"] != "ok"]
     return lines + ["", "![difference](w20_difference.png)", "",
                     "![snapshots](w20_snapshots.png)", ""]
+
+
+GAP_STEPS = 400
+GAP_LAST = 20
+
+
+def run_health(results: Results) -> dict[str, Any]:
+    """Steps, rejections, smallest dt, coupling iterations (mean, max), wall time, the
+    smallest gap between opposite walls (``compare.smallest_gap`` with separation pi r, on
+    ``GAP_STEPS`` steps spread over the run and the last ``GAP_LAST``) and the largest
+    |lambda| of a run."""
+    steps = results.steps
+    membrane = trajectory(results)
+    count = len(membrane.times)
+    picks = np.unique(np.concatenate((np.linspace(0, count - 1, min(GAP_STEPS, count)),
+                                      np.arange(max(0, count - GAP_LAST), count))).astype(int))
+    separation = math.pi * float(results.scene["geometry"].get("r", 1.0))
+    gaps = np.array([smallest_gap(membrane.node_parameters, membrane.dofs[k], separation)
+                     for k in picks])
+    narrowest = int(np.argmin(gaps))
+    facts = _run_facts(results)
+    return {**facts, "smallest_dt": float(np.min(steps["dt"])),
+            "mean_coupling": float(np.mean(steps["coupling_iterations"])),
+            "max_coupling": int(np.max(steps["coupling_iterations"])),
+            "smallest_gap": float(gaps[narrowest]),
+            "gap_time": float(membrane.times[picks[narrowest]]),
+            "largest_pressure": float(np.max(np.abs(steps["pressure"])))}

@@ -12,6 +12,7 @@ from coordinator.compare import (
     curve_distance,
     hermite_curve,
     l2_difference,
+    smallest_gap,
 )
 from structure_node.geometry import arc_curve
 
@@ -129,3 +130,25 @@ def test_inflatables_plot_writes_snapshots_and_histories(capsys, tmp_path):
     assert code == 2 and "t = 3.0 is outside the run's time span [0, 2]" in err
     code, _, err = run_cli(capsys, "plot", str(a), "--out", str(tmp_path / "nowhere"))
     assert code == 2 and "is not a directory" in err
+
+
+def test_the_smallest_gap_of_a_pancake_and_of_a_circle():
+    """The gap between opposite walls: 2 r for the initial pancake (separation pi r along
+    its end caps), the diameter for a circle (separation just under pi R, half its
+    length: the chord 2 R sin(s / 2 R)), and it closes when the two walls of the pancake
+    are pushed together."""
+    from structure_node.geometry import pancake_curve
+
+    r = 1.0 / 3.0
+    pancake = pancake_curve(r, 4.0, 40)
+    dofs = pancake.initial_dofs()
+    gap = smallest_gap(pancake.node_parameters, dofs, math.pi * r)
+    assert gap == pytest.approx(2.0 * r, rel=2e-3)  # the polyline's chord error
+    circle = arc_curve(1.0, 1e-3, 32)  # nearly the whole circle
+    assert smallest_gap(circle.node_parameters, circle.initial_dofs(), 0.999 * math.pi) == (
+        pytest.approx(2.0, rel=2e-3))
+    squeezed = dofs.copy()
+    middle = np.abs(squeezed[:, 0] - 2.0) < 0.5
+    squeezed[middle, 1] *= 0.01  # both walls of the straight part to y = +-r / 100
+    assert smallest_gap(pancake.node_parameters, squeezed, math.pi * r) == pytest.approx(
+        0.02 * r, rel=1e-2)

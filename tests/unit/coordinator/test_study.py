@@ -141,6 +141,15 @@ def test_paper_study_writes_every_promised_file_with_the_numbers_of_the_runs(tmp
     steady = facts["structure_models"]["steady_difference"]
     assert 0 < steady < facts["structure_models"]["max"]
     assert f"{steady:.2e}" in text
+    # the w = 20 runs of every fluid, with the gap between the walls (at t = 0 it is 2 r:
+    # no run here is long enough to squeeze it much)
+    health = facts["w20"]["health"]
+    assert set(health) == {"stokes", "potential", "uniform"}
+    for name, h in health.items():
+        run = runs[f"w20-{name}"]
+        assert h["smallest_dt"] == float(run.steps["dt"].min())
+        assert h["max_coupling"] == int(run.steps["coupling_iterations"].max())
+        assert 0.0 < h["smallest_gap"] <= 2.0 / 3.0 + 1e-3
 
 
 @pytest.mark.parametrize(("argv", "message"), [

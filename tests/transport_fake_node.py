@@ -67,6 +67,9 @@ def command(name: str = "fake") -> list[str]:
 
 
 if __name__ == "__main__":
-    from coordinator.protocol import node_main
+    # Run as a script (also without the launcher's PYTHONPATH): import this source tree's
+    # transport, not an installed copy.
+    sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+    from transport.node import node_main
 
     raise SystemExit(node_main(sys.argv[1], FakeComponent, sys.argv[2:]))

@@ -1,0 +1,62 @@
+"""The codec, the message checks and the keys load without zenoh (docs/design.md#wire-protocol).
+
+Each import runs in a fresh interpreter, so modules that the test session has loaded
+already do not hide what the imported module pulls in.
+"""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[3]
+HEAVY = ("zenoh", "scipy", "h5py", "matplotlib", "threadpoolctl")
+OURS = ("coordinator", "structure_node", "fluid_node")
+
+
+def loaded_after(statement: str) -> set[str]:
+    """Top-level names of the modules loaded by ``statement`` in a fresh interpreter."""
+    code = (
+        "import json, sys\n"
+        f"{statement}\n"
+        "print(json.dumps(sorted({name.split('.')[0] for name in sys.modules})))"
+    )
+    done = subprocess.run(
+        [sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=60
+    )
+    assert done.returncode == 0, done.stderr
+    return set(json.loads(done.stdout.splitlines()[-1]))
+
+
+@pytest.mark.parametrize(
+    "statement",
+    [
+        "import transport",
+        "import transport.codec",
+        "import transport.keys",
+        "from transport.codec import encode, decode, parse_request, reply_result, RemoteError",
+    ],
+)
+def test_the_transport_free_parts_import_no_zenoh(statement: str) -> None:
+    loaded = loaded_after(statement + "\nimport transport.codec as c; assert c.__file__")
+    assert "zenoh" not in loaded
+    assert not loaded & {*HEAVY, *OURS}, sorted(loaded & {*HEAVY, *OURS})
+
+
+def test_the_codec_round_trips_without_zenoh() -> None:
+    loaded = loaded_after(
+        "import numpy as np\n"
+        "from transport.codec import decode, encode\n"
+        "x = np.arange(6.0).reshape(3, 2)\n"
+        "assert decode(encode({'x': x}))['x'].tobytes() == x.tobytes()"
+    )
+    assert "zenoh" not in loaded and "transport" in loaded
+
+
+def test_the_proxy_does_import_zenoh() -> None:
+    """The check above can fail: the modules with a session do load zenoh."""
+    assert "zenoh" in loaded_after("import transport.proxy")

@@ -1,0 +1,171 @@
+"""The node side: serve one component's calls over zenoh (docs/design.md#wire-protocol).
+
+:func:`serve_component` answers the component calls of one component, one at a time,
+on the calling thread; :class:`Stop` and :func:`raise_stop` are the signal handling
+that ends it in a node process (:func:`transport.node.node_main`). The checks of a
+request and the reply maps are :mod:`transport.codec`.
+"""
+
+from __future__ import annotations
+
+import collections
+import queue
+import signal
+import threading
+import traceback
+from typing import Any
+
+import zenoh
+
+from transport.codec import (
+    STATE_CALLS,
+    RequestRefused,
+    encode,
+    error_reply,
+    ok_reply,
+    parse_request,
+)
+from transport.keys import COORDINATOR, alive_key, calls_key
+
+STATE_HANDLES_KEPT = 256
+"""How many ``get_state`` handles a node keeps (the oldest are forgotten first)."""
+
+
+class Stop(BaseException):
+    """Raised by the node's signal handler (:func:`raise_stop`) to leave the serve loop."""
+
+
+def raise_stop(signum: int, frame: Any) -> None:
+    """Signal handler for SIGTERM and SIGINT: ignore further ones, raise :class:`Stop`."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    raise Stop(signal.Signals(signum).name)
+
+
+class _Server:
+    """Executes the queued calls of one component on the serving (main) thread."""
+
+    def __init__(self, component: Any) -> None:
+        self.component = component
+        self.states: collections.OrderedDict[int, Any] = collections.OrderedDict()
+        self.terminated = False
+
+    def answer(self, call: str, payload: bytes) -> dict:
+        try:
+            args, deferred = parse_request(call, payload)
+        except RequestRefused as refused:
+            return error_reply(refused.error_type, str(refused))
+        for item in deferred:
+            try:
+                self.dispatch(item[0], item[1:])
+            except Exception as error:
+                reply = error_reply(type(error).__name__, str(error), traceback.format_exc())
+                reply["deferred"] = item
+                return reply
+        try:
+            result = self.dispatch(call, args)
+        except Exception as error:
+            return error_reply(type(error).__name__, str(error), traceback.format_exc())
+        return ok_reply(result)
+
+    def dispatch(self, call: str, args: list) -> Any:
+        if call in STATE_CALLS:
+            (handle,) = args
+            if not isinstance(handle, int) or isinstance(handle, bool):
+                raise ValueError(f"{call}: a state handle is an integer, got {handle!r}")
+        if call == "get_state":
+            self.states[handle] = self.component.get_state()
+            self.states.move_to_end(handle)
+            while len(self.states) > STATE_HANDLES_KEPT:
+                self.states.popitem(last=False)
+            return handle
+        if call == "set_state":
+            if handle not in self.states:
+                raise ValueError(
+                    f"set_state: unknown state handle {handle!r}; this node keeps the last "
+                    f"{STATE_HANDLES_KEPT} handles, currently {list(self.states)[:1]}.."
+                    f"{list(self.states)[-1:]}"
+                )
+            return self.component.set_state(self.states[handle])
+        result = getattr(self.component, call)(*args)
+        if call == "terminate":
+            self.terminated = True
+            self.states.clear()
+        return result
+
+
+def serve_component(
+    session: zenoh.Session,
+    run_id: str,
+    name: str,
+    component: Any,
+    stop: threading.Event | None = None,
+    watch_coordinator: bool = False,
+) -> None:
+    """Serve the component calls of ``component`` under ``name`` until it is terminated.
+
+    One queryable on ``inflatables/<run_id>/<name>/*`` receives every call; the zenoh
+    callback only queues the query, and the calling thread (the node's main thread)
+    decodes, runs the component and replies, one call at a time, in arrival order. The
+    liveliness token ``inflatables/<run_id>/<name>/alive`` is declared after the
+    queryable and undeclared with it on return.
+
+    Parameters
+    ----------
+    session : zenoh.Session
+        An open session (see :func:`transport.session.open_session`); left open on return.
+    run_id, name : str
+        The run and the component name in the key expressions.
+    component : object
+        Any object with the component API (docs/design.md#components).
+    stop : threading.Event, optional
+        Serving also ends when this event is set (checked at least every 0.1 s).
+    watch_coordinator : bool
+        Also stop when the coordinator's liveliness token of this run, once seen,
+        disappears (a node outlives no coordinator).
+
+    Returns when ``terminate`` has been answered, ``stop`` is set, or the coordinator is
+    gone; exceptions of the serving thread (e.g. from a signal handler) propagate after
+    the queryable and the token are undeclared.
+    """
+    work: queue.SimpleQueue = queue.SimpleQueue()
+    server = _Server(component)
+    # The callback only queues the query, so it may run on zenoh's own thread
+    # (indirect=False saves a thread hand-off per call, ~0.2 ms measured).
+    queryable = session.declare_queryable(
+        calls_key(run_id, name),
+        zenoh.handlers.Callback(work.put, indirect=False),
+    )
+    watcher = None
+    if watch_coordinator:
+
+        def on_coordinator(sample: zenoh.Sample) -> None:
+            if sample.kind == zenoh.SampleKind.DELETE:
+                work.put(None)
+
+        watcher = session.liveliness().declare_subscriber(
+            alive_key(run_id, COORDINATOR), on_coordinator, history=True
+        )
+    token = session.liveliness().declare_token(alive_key(run_id, name))
+    try:
+        while not server.terminated and not (stop is not None and stop.is_set()):
+            try:
+                query = work.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            if query is None:
+                break
+            with query:
+                call = str(query.key_expr).rsplit("/", 1)[-1]
+                payload = query.payload.to_bytes() if query.payload is not None else b""
+                reply = server.answer(call, payload)
+                try:
+                    data = encode(reply)
+                except TypeError as error:
+                    data = encode(error_reply("UnencodableResult", str(error)))
+                query.reply(query.key_expr, data)
+    finally:
+        token.undeclare()
+        if watcher is not None:
+            watcher.undeclare()
+        queryable.undeclare()

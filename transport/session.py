@@ -1,0 +1,29 @@
+"""Opening a zenoh session on explicit endpoints only (docs/design.md#wire-protocol)."""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+
+import zenoh
+
+
+def open_session(
+    listen: Sequence[str] | None = None, connect: Sequence[str] | None = None
+) -> zenoh.Session:
+    """Open a zenoh peer session on explicit endpoints only.
+
+    Parameters
+    ----------
+    listen, connect : sequence of str, optional
+        Zenoh endpoints, e.g. ``"unixsock-stream//tmp/inflatables-<run_id>.sock"`` or
+        ``"tcp/127.0.0.1:7447"``. Default: none, i.e. no listener at all (zenoh's own
+        default would listen on every interface) and no outgoing connection. Multicast
+        scouting is off, so a session only ever talks to the endpoints it is given.
+    """
+    config = zenoh.Config()
+    config.insert_json5("mode", '"peer"')
+    config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("listen/endpoints", json.dumps(list(listen or ())))
+    config.insert_json5("connect/endpoints", json.dumps(list(connect or ())))
+    return zenoh.open(config)

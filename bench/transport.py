@@ -19,12 +19,12 @@ import statistics
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from coordinator import protocol
 from coordinator.launcher import launch_nodes, new_run_id
 from coordinator.scene import load_scene
 from coordinator.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
+from transport.proxy import messages_sent
 
 
 class _Volumes:
@@ -59,7 +59,7 @@ def three_process(scene) -> tuple[float, _Volumes, dict]:
     run_id = new_run_id()
     with launch_nodes(run_id, ["structure", "fluid"]) as nodes:
         summary = run_coupled(scene, nodes["structure"], nodes["fluid"], recorder)
-    return summary.wall_time, recorder, protocol.messages_sent(run_id)
+    return summary.wall_time, recorder, messages_sent(run_id)
 
 
 def main() -> None:

@@ -44,7 +44,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-from coordinator import protocol
+import transport
+from transport.keys import COORDINATOR, alive_key, call_key
+from transport.proxy import DEFAULT_CALL_TIMEOUT, RemoteComponent, messages_sent
+from transport.session import open_session
 
 SOCKET_DIR = Path(tempfile.gettempdir())
 STDERR_TAIL_CHARS = 4000
@@ -90,7 +93,7 @@ def new_run_id() -> str:
 
 def socket_path(run_id: str) -> Path:
     """Path of the run's unix socket, ``/tmp/inflatables-<run_id>.sock``."""
-    protocol.call_key(run_id, "launcher", "check")  # validates run_id for a path
+    call_key(run_id, "launcher", "check")  # validates run_id for a path
     return SOCKET_DIR / f"inflatables-{run_id}.sock"
 
 
@@ -117,24 +120,24 @@ class Nodes:
     run_id: str
     endpoint: str
     session: Any
-    components: dict[str, protocol.RemoteComponent]
+    components: dict[str, RemoteComponent]
     processes: list[NodeProcess]
     listen: list[str] = field(default_factory=list)
     external: list[str] = field(default_factory=list)
 
-    def __getitem__(self, name: str) -> protocol.RemoteComponent:
+    def __getitem__(self, name: str) -> RemoteComponent:
         return self.components[name]
 
     def messages_sent(self) -> dict[str, int]:
         """Calls sent to each component of this run by this process."""
-        return protocol.messages_sent(self.run_id)
+        return messages_sent(self.run_id)
 
 
 def _child_environment() -> dict[str, str]:
     env = dict(os.environ)
     env.update({name: "1" for name in _THREAD_VARIABLES})
     # The nodes import the same code as the coordinator, also from a source tree.
-    source_root = str(Path(protocol.__file__).resolve().parents[1])
+    source_root = str(Path(transport.__file__).resolve().parents[1])
     paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     if source_root not in paths:
         paths.insert(0, source_root)
@@ -181,7 +184,7 @@ def launch_nodes(
     components: Sequence[str],
     endpoint: str | None = None,
     timeout: float = 30.0,
-    call_timeout: float = protocol.DEFAULT_CALL_TIMEOUT,
+    call_timeout: float = DEFAULT_CALL_TIMEOUT,
     grace: float = 3.0,
     commands: Mapping[str, Sequence[str]] | None = None,
     listen: Sequence[str] = (),
@@ -202,7 +205,7 @@ def launch_nodes(
     timeout : float
         Seconds to wait for every node's liveliness token (external nodes included).
     call_timeout : float
-        Timeout of each remote call (:class:`~coordinator.protocol.RemoteComponent`).
+        Timeout of each remote call (:class:`~coordinator.RemoteComponent`).
     grace : float
         Seconds between SIGTERM and SIGKILL when stopping the nodes.
     commands : mapping, optional
@@ -233,7 +236,7 @@ def launch_nodes(
     if not names or len(set(names)) != len(names):
         raise ValueError(f"components must be a non-empty list of distinct names, got {names}")
     for name in names:
-        protocol.call_key(run_id, name, "check")
+        call_key(run_id, name, "check")
     if not timeout > 0 or not grace >= 0:
         raise ValueError(f"timeout must be > 0 and grace >= 0, got {timeout!r}, {grace!r}")
     external = list(external)
@@ -258,7 +261,7 @@ def launch_nodes(
     env = _child_environment()
 
     processes: list[NodeProcess] = []
-    proxies: dict[str, protocol.RemoteComponent] = {}
+    proxies: dict[str, RemoteComponent] = {}
     # Clean-up runs in reverse order of registration, each step also when an earlier
     # one raised (e.g. a second Ctrl-C while _stop waits): stop the processes, close
     # the proxies, undeclare the token, close the session and the logs, and last of
@@ -267,14 +270,14 @@ def launch_nodes(
         for listened in (endpoint, *listen):
             cleanup.callback(_remove_socket, listened)
         cleanup.callback(_close_logs, processes)
-        session = protocol.open_session(listen=[endpoint, *listen])
+        session = open_session(listen=[endpoint, *listen])
         cleanup.callback(session.close)
-        token = session.liveliness().declare_token(protocol.alive_key(run_id, protocol.COORDINATOR))
+        token = session.liveliness().declare_token(alive_key(run_id, COORDINATOR))
         cleanup.callback(token.undeclare)
         closing_proxies = cleanup.enter_context(contextlib.ExitStack())
         cleanup.callback(_stop, processes, grace)
         for name in names:
-            proxies[name] = protocol.RemoteComponent(session, run_id, name, timeout=call_timeout)
+            proxies[name] = RemoteComponent(session, run_id, name, timeout=call_timeout)
             closing_proxies.callback(proxies[name].close)
             if name in external:
                 continue

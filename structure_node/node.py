@@ -5,14 +5,14 @@ Usage::
     python -m structure_node.node --run-id ID --connect unixsock-stream//tmp/inflatables-ID.sock
 
 The transport (queryables, liveliness, signals, BLAS on one thread) is
-:func:`coordinator.protocol.node_main`; this module only names the component.
+:func:`transport.node.node_main`; this module only names the component.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from coordinator.protocol import node_main
+from transport.node import node_main
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -17,13 +17,13 @@ import pytest
 from process_table import processes_of
 from threadpoolctl import threadpool_limits
 
-from coordinator import protocol
 from coordinator.launcher import launch_nodes, new_run_id, socket_path
 from coordinator.results import MemoryRecorder
 from coordinator.scene import OUTPUT_FIELDS, load_scene
 from coordinator.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
+from transport.proxy import messages_sent
 
 pytestmark = pytest.mark.integration
 
@@ -67,7 +67,7 @@ def run_three_process(scene, run_id: str):
     finally:
         assert processes_of(run_id) == [], "node processes left behind"
         assert not socket_path(run_id).exists()
-    return summary, recorder.steps, names, protocol.messages_sent(run_id)
+    return summary, recorder.steps, names, messages_sent(run_id)
 
 
 def assert_same_run(expected, got, tol: float = 1e-12) -> None:
@@ -118,7 +118,7 @@ def test_uniform_run_sends_no_fluid_message(solo) -> None:
     assert summary.status == "ok" and summary.mean_coupling_iterations == 1.0
     assert names == ["structure"]
     assert list(sent) == ["structure"]
-    assert protocol.messages_sent(run_id).get("fluid", 0) == 0
+    assert messages_sent(run_id).get("fluid", 0) == 0
     assert all(np.all(s["traction"] == 0.0) for s in steps)
 
 

@@ -21,7 +21,6 @@ import pytest
 import transport_fake_node
 from process_table import processes_of
 
-from coordinator import protocol
 from coordinator.launcher import (
     NodeStartError,
     connect_endpoint,
@@ -30,7 +29,10 @@ from coordinator.launcher import (
     new_run_id,
     socket_path,
 )
-from coordinator.protocol import NodeDied, NodeTimeout, RemoteComponent
+from transport.codec import NodeDied, NodeTimeout
+from transport.keys import COORDINATOR, alive_key, call_key
+from transport.proxy import RemoteComponent, messages_sent
+from transport.session import open_session
 
 FAKE = {"fake": transport_fake_node.command()}
 
@@ -55,7 +57,7 @@ def test_run_ids_are_fresh_and_key_safe() -> None:
     ids = {new_run_id() for _ in range(100)}
     assert len(ids) == 100
     for run_id in ids:
-        protocol.call_key(run_id, "fluid", "do_step")
+        call_key(run_id, "fluid", "do_step")
 
 
 def test_launch_serve_and_stop(run_ids) -> None:
@@ -198,8 +200,8 @@ def test_hung_node_times_out_and_is_still_stopped(run_ids) -> None:
 def test_node_leaves_when_the_coordinator_disappears(run_ids) -> None:
     run_id = run_ids()
     endpoint = f"unixsock-stream/{socket_path(run_id)}"
-    session = protocol.open_session(listen=[endpoint])
-    token = session.liveliness().declare_token(protocol.alive_key(run_id, protocol.COORDINATOR))
+    session = open_session(listen=[endpoint])
+    token = session.liveliness().declare_token(alive_key(run_id, COORDINATOR))
     node = subprocess.Popen([*FAKE["fake"], "--run-id", run_id, "--connect", endpoint])
     try:
         proxy = RemoteComponent(session, run_id, "fake")
@@ -230,8 +232,8 @@ def test_runs_on_one_network_do_not_see_each_other(run_ids) -> None:
                 assert nodes["fake"].do_step(step, 1.0, {})["pid"] == pid_a
             assert proxy_b.do_step(0.0, 1.0, {})["count"] == 1
             assert nodes["fake"].do_step(3.0, 1.0, {})["count"] == 4
-            assert protocol.messages_sent(run_a) == {"fake": 5}
-            assert protocol.messages_sent(run_b) == {"fake": 2}
+            assert messages_sent(run_a) == {"fake": 5}
+            assert messages_sent(run_b) == {"fake": 2}
             proxy_b.close()
         finally:
             intruder.terminate()

@@ -1,4 +1,5 @@
-"""Coordinator of the inflatables co-simulation: scenes, time loop, transport, results."""
+"""Coordinator of the inflatables co-simulation: scenes, time loop, launcher, results (the wire
+protocol is the package ``transport``)."""
 
 from importlib.metadata import PackageNotFoundError, version
 

@@ -1,8 +1,8 @@
-"""Wire protocol: encoding, key expressions, error replies, proxy errors (one process).
+"""Node server and proxy: error replies, deferred state commands, proxy errors (one process).
 
 The node side runs :func:`serve_component` on a thread of the test process and the proxy
 talks to it through the same zenoh session, so these tests need no child process; the
-process-level behaviour (dead nodes, clean-up) is in ``test_launcher.py``.
+process-level behaviour (dead nodes, clean-up) is in ``tests/unit/coordinator/test_launcher.py``.
 """
 
 from __future__ import annotations
@@ -10,30 +10,29 @@ from __future__ import annotations
 import logging
 import threading
 import time
+import uuid
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
-from hypothesis import strategies as st
-from hypothesis.extra import numpy as hnp
 from transport_fake_node import FakeComponent
 
-from coordinator import protocol
-from coordinator.launcher import new_run_id
-from coordinator.protocol import (
+from transport.codec import (
     PROTOCOL_VERSION,
     NodeDied,
     NodeTimeout,
     NodeUnavailable,
-    ProtocolError,
-    RemoteComponent,
     RemoteError,
     RemoteValueError,
-    decode,
     encode,
 )
+from transport.proxy import RemoteComponent, messages_sent
+from transport.server import STATE_HANDLES_KEPT, serve_component
+from transport.session import open_session
 
-DTYPES = ["<f8", ">f8", "<f4", "<f2", "<i8", "<i4", ">i2", "|u1", "|i1", "|b1", "<c16", "<c8"]
+
+def new_run_id() -> str:
+    """A fresh run id (as ``coordinator.launcher.new_run_id``, which this layer does not use)."""
+    return uuid.uuid4().hex[:12]
 
 
 def assert_bit_exact(a: np.ndarray, b: np.ndarray) -> None:
@@ -41,112 +40,6 @@ def assert_bit_exact(a: np.ndarray, b: np.ndarray) -> None:
     assert a.dtype.str == b.dtype.str
     assert a.shape == b.shape
     assert np.ascontiguousarray(a).tobytes() == b.tobytes()
-
-
-# --------------------------------------------------------------------------- encoding
-
-
-@pytest.mark.parametrize("dtype", DTYPES)
-@pytest.mark.parametrize("shape", [(), (0,), (5,), (3, 2), (2, 3, 4), (0, 2)])
-def test_array_round_trip_is_bit_exact(dtype: str, shape: tuple[int, ...]) -> None:
-    rng = np.random.default_rng(7)
-    raw = rng.integers(0, 256, size=int(np.prod(shape)) * np.dtype(dtype).itemsize)
-    array = np.frombuffer(raw.astype(np.uint8).tobytes(), dtype=dtype).reshape(shape)
-    assert_bit_exact(array, decode(encode(array)))
-
-
-def test_special_floats_non_contiguous_and_fortran_arrays() -> None:
-    special = np.array([np.nan, -0.0, np.inf, -np.inf, 5e-324, 1.0 + 2**-52])
-    back = decode(encode(special))
-    assert back.tobytes() == special.tobytes()
-    assert np.signbit(back[1])
-    grid = np.arange(24.0).reshape(4, 6)
-    assert_bit_exact(grid[:, ::2], decode(encode(grid[:, ::2])))
-    fortran = np.asfortranarray(grid)
-    assert np.array_equal(decode(encode(fortran)), grid)
-
-
-def test_decoded_arrays_are_writable_copies() -> None:
-    back = decode(encode({"X": np.zeros((3, 2))}))["X"]
-    back[0, 0] = 1.0
-    assert back.flags.writeable and back[0, 0] == 1.0
-
-
-def test_nested_messages_round_trip() -> None:
-    message = {
-        "version": PROTOCOL_VERSION,
-        "args": {
-            "t": 0.44,
-            "inputs": {
-                "traction": np.arange(6.0).reshape(3, 2),
-                "list": [1, -2, 3.5, None, True, "s", [np.int32(4)]],
-                "bytes": b"\x00\xff raw",
-                "nested": {"deeper": {"n": np.int64(2**62), "f": np.float32(0.1)}},
-            },
-        },
-        7: "integer key",
-    }
-    back = decode(encode(message))
-    inputs = back["args"]["inputs"]
-    assert back[7] == "integer key"
-    assert back["args"]["t"] == 0.44
-    assert_bit_exact(message["args"]["inputs"]["traction"], inputs["traction"])
-    assert inputs["list"][:6] == [1, -2, 3.5, None, True, "s"]
-    assert inputs["list"][6][0] == 4 and inputs["list"][6][0].dtype == np.int32
-    assert inputs["bytes"] == b"\x00\xff raw"
-    assert inputs["nested"]["deeper"]["n"] == 2**62
-    assert inputs["nested"]["deeper"]["f"].dtype == np.float32
-    assert inputs["nested"]["deeper"]["f"] == np.float32(0.1)
-
-
-@settings(max_examples=60, deadline=None)
-@given(
-    hnp.arrays(
-        dtype=st.sampled_from([np.float64, np.float32, np.int64, np.uint16, np.complex128]),
-        shape=hnp.array_shapes(min_dims=0, max_dims=3, min_side=0, max_side=5),
-        elements=None,
-    )
-)
-def test_any_array_round_trips_bit_exactly(array: np.ndarray) -> None:
-    assert_bit_exact(array, decode(encode({"a": [array]}))["a"][0])
-
-
-def test_unencodable_objects_are_refused() -> None:
-    with pytest.raises(TypeError, match="object"):
-        encode({"a": np.array([{}, 1], dtype=object)})
-    with pytest.raises(TypeError, match="FakeComponent"):
-        encode(FakeComponent())
-
-
-@pytest.mark.parametrize(
-    "payload, match",
-    [
-        (b"\xc1\xc1\xc1", "malformed message"),
-        (
-            encode({"__ndarray__": True, "dtype": "<f8", "shape": [3], "bytes": b"1234"}),
-            "4 bytes do not hold shape",
-        ),
-        (
-            encode({"__ndarray__": True, "dtype": "|O", "shape": [1], "bytes": b"12345678"}),
-            "not allowed",
-        ),
-        (encode({"__ndarray__": True, "dtype": "<f8"}), "malformed array message"),
-    ],
-    ids=["garbage", "short-bytes", "object-dtype", "missing-keys"],
-)
-def test_malformed_payloads_raise_protocol_error(payload: bytes, match: str) -> None:
-    with pytest.raises(ProtocolError, match=match):
-        decode(payload)
-
-
-def test_key_expressions_and_name_checks() -> None:
-    assert protocol.call_key("abc123", "fluid", "do_step") == "inflatables/abc123/fluid/do_step"
-    assert protocol.alive_key("abc123", "structure") == "inflatables/abc123/structure/alive"
-    for bad in ["", "a/b", "a*", "$x", "a b"]:
-        with pytest.raises(ValueError, match="run_id"):
-            protocol.call_key(bad, "fluid", "do_step")
-    with pytest.raises(ValueError, match="component"):
-        protocol.alive_key("abc", "fl/uid")
 
 
 # --------------------------------------------------------------------------- served
@@ -160,7 +53,7 @@ class Served:
         self.stop = threading.Event()
         self.served = component
         self.thread = threading.Thread(
-            target=protocol.serve_component,
+            target=serve_component,
             args=(session, self.run_id, "fake", component, self.stop),
             daemon=True,
         )
@@ -177,7 +70,7 @@ class Served:
 @pytest.fixture
 def served():
     """Factory of served components; all of one test share one zenoh session."""
-    session = protocol.open_session()
+    session = open_session()
     made: list[Served] = []
 
     def make(component=None, timeout: float = 5.0) -> Served:
@@ -212,7 +105,7 @@ def test_component_calls_round_trip(served) -> None:
     assert proxy.do_step(1.0, 0.25, {})["count"] == 10
     # get_state and set_state rode on the next do_step: 8 messages for 10 calls
     assert proxy.messages_sent == 8
-    assert protocol.messages_sent(node.run_id) == {"fake": 8}
+    assert messages_sent(node.run_id) == {"fake": 8}
 
 
 def test_state_commands_cost_no_round_trip_and_run_in_order(served) -> None:
@@ -260,7 +153,7 @@ def test_queued_commands_are_flushed_by_flush_serialize_and_terminate(served) ->
 
 def test_state_handles_are_bounded_and_unknown_handles_named(served) -> None:
     proxy = served().proxy
-    handles = [proxy.get_state() for _ in range(protocol.STATE_HANDLES_KEPT + 2)]
+    handles = [proxy.get_state() for _ in range(STATE_HANDLES_KEPT + 2)]
     proxy.set_state(handles[-1])
     proxy.flush()
     proxy.set_state(handles[0])  # forgotten by the node: the next call says so
@@ -416,7 +309,7 @@ def test_terminate_waits_only_a_short_time(served) -> None:
 
     proxy = served(SlowTerminate(), timeout=30.0).proxy
     proxy.TERMINATE_TIMEOUT = 0.3
-    assert protocol.RemoteComponent.TERMINATE_TIMEOUT == 2.0
+    assert RemoteComponent.TERMINATE_TIMEOUT == 2.0
     start = time.monotonic()
     with pytest.raises(NodeTimeout, match="terminate of run .* no answer within 0.3 s"):
         proxy.terminate()
@@ -437,7 +330,7 @@ def test_terminate_stops_serving_and_later_calls_raise_node_died(served) -> None
 
 
 def test_nothing_serving_raises_node_unavailable() -> None:
-    session = protocol.open_session()
+    session = open_session()
     try:
         proxy = RemoteComponent(session, new_run_id(), "fluid", timeout=5.0)
         start = time.monotonic()
@@ -455,12 +348,12 @@ def test_two_run_ids_on_one_session_do_not_see_each_other(served) -> None:
     first.proxy.do_step(1.0, 1.0, {})
     assert second.proxy.do_step(0.0, 1.0, {})["count"] == 1
     assert first.proxy.do_step(2.0, 1.0, {})["count"] == 3
-    assert protocol.messages_sent(first.run_id) == {"fake": 3}
-    assert protocol.messages_sent(second.run_id) == {"fake": 1}
+    assert messages_sent(first.run_id) == {"fake": 3}
+    assert messages_sent(second.run_id) == {"fake": 1}
 
 
 def test_bad_proxy_arguments() -> None:
-    session = protocol.open_session()
+    session = open_session()
     try:
         with pytest.raises(ValueError, match="timeout must be a positive number"):
             RemoteComponent(session, new_run_id(), "fluid", timeout=0)
@@ -488,5 +381,5 @@ def test_the_fluid_nodes_flow_field_call_round_trips(served) -> None:
     np.testing.assert_array_equal(remote["velocity"], local["velocity"])
     assert np.isnan(remote["pressure"][1]) and np.isfinite(remote["pressure"][0])
     node.proxy.instantiate({"fluid": {"model": "uniform"}})
-    with pytest.raises(protocol.RemoteValueError, match="no flow field"):
+    with pytest.raises(RemoteValueError, match="no flow field"):
         node.proxy.flow_field(inputs)

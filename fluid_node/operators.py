@@ -46,8 +46,6 @@ from .panels import Panels
 __all__ = [
     "laplace_operators",
     "stokes_operators",
-    "stokes_panel_point_operators",
-    "stokes_collocation_operators",
     "stokes_collocation_system",
     "stokes_interior_field",
     "laplace_interior_field",
@@ -128,27 +126,18 @@ def _stokes_frames(panels: Panels):
     }
 
 
-def _stokes_block(
-    moments, frames, split_node, split_panel, single, double, extra, rows, weights=None,
-    bubble_weights=None,
-):
-    """Fill single[:, rows], double[:, rows] (nodal, (2, *, 2, n)) and the split columns
-    extra[:, rows] ((2, *, 2, k)) from the panel integrals at the block's targets.
-
-    With ``double`` None the stresslet matrix is not formed: the ``weights`` of
-    :func:`_double_weights` are contracted with its panel moments instead and the
-    (rows, 6) result is returned; ``bubble_weights`` (3, n, 2) of :func:`_bubble_weights`
-    add the stresslet of the panels' normal bubbles to its first two columns."""
+def _stokes_block(moments, frames, split_node, split_panel, single, extra, rows, weights,
+                  bubble_weights=None):
+    """Fill single[:, rows] (nodal, (2, *, 2, n)) and the split columns extra[:, rows]
+    ((2, *, 2, k)) from the panel integrals at the block's targets, and return the
+    stresslet rows contracted with the ``weights`` of :func:`_double_weights` ((rows, c)
+    with the c columns of the weights): K_s is applied, never formed. ``bubble_weights``
+    (3, n, 2q) of :func:`_bubble_weights` add the stresslet of the panels' normal bubbles
+    to the velocity columns."""
     single_moments, double_moments = stokes_moments(moments)
     log, s_tt, s_tn, s_nn = stokes_single_integrals(moments, single_moments)
-    if double is not None:
-        inv_pi = 1.0 / np.pi
-        shape = _to_shape_functions
-        d_tt = tuple(inv_pi * c for c in shape(moments, *double_moments["tt"]))
-        d_tn = tuple(-inv_pi * c for c in shape(moments, *double_moments["tn"]))
-        d_nn = tuple(inv_pi * c for c in shape(moments, *double_moments["nn"]))
     at_end = split_panel != split_node  # the split value is the end value of its panel
-    # Both kernels are symmetric in the two components: (0, 1) and (1, 0) coincide.
+    # The Stokeslet is symmetric in the two components: (0, 1) and (1, 0) coincide.
     for i, j in ((0, 0), (0, 1), (1, 1)):
         f_tt, f_tn, f_nn = frames["tt"][i, j], frames["tn"][i, j], frames["nn"][i, j]
         sl = [s_tt[k] * f_tt + s_tn[k] * f_tn + s_nn[k] * f_nn for k in (0, 1)]
@@ -160,15 +149,9 @@ def _stokes_block(
             nodal[:, split_node] -= piece
             extra[i, rows, j] = piece
         single[i, rows, j] = nodal
-        if double is not None:
-            dl = [d_tt[k] * f_tt + d_tn[k] * f_tn + d_nn[k] * f_nn for k in (0, 1)]
-            double[i, rows, j] = _nodal(*dl)
     single[1, rows, 0] = single[0, rows, 1]
     if len(split_node):
         extra[1, rows, 0] = extra[0, rows, 1]
-    if double is not None:
-        double[1, rows, 0] = double[0, rows, 1]
-        return None
     # In the moments against s = u + a, S_1 = first + a zeroth, S_2 = second + a (first + S_1):
     # sum_k int K N_k w_k = zeroth @ w_0 + S_1 @ ((w_1 - w_0) / h), and the bubble
     # int K 6 s (h - s) / h^2 b = S_1 @ (6 b / h) - S_2 @ (6 b / h^2), its first part
@@ -177,48 +160,51 @@ def _stokes_block(
     second = None if bubble_weights is None else stokes_double_second_moments(
         moments, double_moments)
     a = moments.a
+    velocity_columns = slice(0, None if bubble_weights is None else bubble_weights.shape[2])
     for c, key in enumerate(("tt", "tn", "nn")):
         zeroth, first = double_moments[key]
         along = first + a * zeroth
         applied = applied + zeroth @ weights[0, c] + along @ weights[1, c]
         if second is not None:
-            applied[:, :2] -= (second[key] + a * (first + along)) @ bubble_weights[c]
+            applied[:, velocity_columns] -= (second[key] + a * (first + along)) @ bubble_weights[c]
     return applied
 
 
 def _bubble_weights(frames, panels: Panels, bubble: np.ndarray, weights: np.ndarray):
-    """Fold the panels' normal bubbles into the stresslet weights (see
+    """Fold the panels' normal bubbles (n, q) into the stresslet weights (see
     :func:`_stokes_block`): with b_c the frame of kind c (and its factor) applied to
     beta_j n_j, adds 6 b_c / h to the S_1 weights of the velocity columns of ``weights``
-    (in place) and returns the (3, n, 2) weights 6 b_c / h^2 of S_2, which the caller
+    (in place) and returns the (3, n, 2q) weights 6 b_c / h^2 of S_2, which the caller
     subtracts."""
-    vector = bubble[:, None] * panels.normals
+    n, q = bubble.shape
+    vector = bubble[:, None, :] * panels.normals[:, :, None]
     frame_applied = np.stack([
-        np.einsum("ijp,pj->pi", DOUBLE_FACTORS[key] * frames[key], vector)
+        np.einsum("ijp,pjq->pqi", DOUBLE_FACTORS[key] * frames[key], vector).reshape(n, 2 * q)
         for key in ("tt", "tn", "nn")
     ])
     h = panels.lengths[None, :, None]
-    weights[1, :, :, :2] += 6.0 * frame_applied / h
+    weights[1, :, :, : 2 * q] += 6.0 * frame_applied / h
     return 6.0 * frame_applied / h**2
 
 
 def _double_weights(panels: Panels, frames, velocity: np.ndarray) -> np.ndarray:
-    """(2, 3, n, 6) weights that contract the stresslet moments of frame kind c (tt, tn,
-    nn; :func:`fluid_node.kernels.stokes_moments`) with the velocity without forming
-    K_s: columns 0, 1 give (K_s u)_x, (K_s u)_y at the targets, columns 2..5 the row
-    sums (K_s e_j)_i at (i, j) = (0, 0), (0, 1), (1, 0), (1, 1) (the free term).
-    Index 0: weights of the zeroth moment, w_0; index 1: (w_1 - w_0) / h for the
-    N1 combination (see :func:`_stokes_block`), w_k those of the shape function N_k,
-    including the kind's factor."""
-    n = velocity.shape[0]
+    """(2, 3, n, 2q + 4) weights that contract the stresslet moments of frame kind c (tt,
+    tn, nn; :func:`fluid_node.kernels.stokes_moments`) with the q velocity fields
+    ``velocity`` (n, 2, q) without forming K_s: columns 2 v, 2 v + 1 give (K_s u_v)_x,
+    (K_s u_v)_y at the targets, the last four the row sums (K_s e_j)_i at (i, j) = (0, 0),
+    (0, 1), (1, 0), (1, 1) (the free term). Index 0: weights of the zeroth moment, w_0;
+    index 1: (w_1 - w_0) / h for the N1 combination (see :func:`_stokes_block`), w_k
+    those of the shape function N_k, including the kind's factor."""
+    n, _, q = velocity.shape
     ends = (velocity, np.concatenate((velocity[1:], velocity[:1])))  # start, end node
-    per_shape = np.empty((2, 3, n, 6))
+    per_shape = np.empty((2, 3, n, 2 * q + 4))
     for c, key in enumerate(("tt", "tn", "nn")):
         f = DOUBLE_FACTORS[key] * frames[key]
+        g = f[:, :, :, None]
         for k, v in enumerate(ends):
-            per_shape[k, c, :, 0] = f[0, 0] * v[:, 0] + f[0, 1] * v[:, 1]
-            per_shape[k, c, :, 1] = f[1, 0] * v[:, 0] + f[1, 1] * v[:, 1]
-            per_shape[k, c, :, 2:] = f.reshape(4, n).T
+            per_shape[k, c, :, 0 : 2 * q : 2] = g[0, 0] * v[:, 0] + g[0, 1] * v[:, 1]
+            per_shape[k, c, :, 1 : 2 * q : 2] = g[1, 0] * v[:, 0] + g[1, 1] * v[:, 1]
+            per_shape[k, c, :, 2 * q :] = f.reshape(4, n).T
     weights = np.empty_like(per_shape)
     weights[0] = per_shape[0]
     weights[1] = (per_shape[1] - per_shape[0]) / panels.lengths[:, None]
@@ -234,85 +220,75 @@ def _split_arrays(panels: Panels, split):
     return node, panel
 
 
-def stokes_operators(panels: Panels, viscosity: float, split=()):
-    """Stokes single layer V_s and double layer with free term c + K_s at the nodes.
+def stokes_collocation_system(
+    panels: Panels, viscosity: float, velocity: np.ndarray, nodes, panel=(), fraction=(), split=(),
+    bubble=None,
+):
+    """Rows of V_s (formed) and of (c + K_s) u (applied) at the nodes ``nodes`` followed
+    by the points inside panels (``panel``, ``fraction``), assembled in one pass.
 
-    Both act on nodal vectors in component-major order, ``v.T.reshape(-1)`` for v of
-    shape (n, 2): entry ``[j n + i, l n + k]`` couples velocity component j at node i
-    with density component l at node k.
+    The boundary integral equation (c + K_s) u = V_s f and its kernels are those of
+    :mod:`fluid_node.kernels`; the free term c follows from the translation identity
+    (module docstring). Point p lies on panel ``panel[p]`` at ``fraction[p]`` (in
+    (0, 1)) of its length: there c_p = -sum_k (K_s)_pk (1/2 I up to round-off: the own
+    panel's stresslet vanishes on its line) acts on the velocity at the point, the P1
+    interpolant (1 - xi) u_j + xi u_{j+1} of the panel's end nodes (plus the bubble), so
+    that a uniform translation is reproduced exactly at the nodes and the points alike.
+
+    Rows and columns are component-major: rows x at the nodes, x at the points, y at the
+    nodes, y at the points; entry ``[j n + i, l n + k]`` of V_s couples velocity
+    component j at row i with density component l at node k (``v.T.reshape(-1)`` for
+    v of shape (n, 2)).
 
     Parameters
     ----------
+    velocity : (n, 2) nodal velocity, or (n, 2, q) for q velocity fields at once.
     split : sequence of (node, panel) pairs, optional
         Nodes where the traction density is double valued (a corner where the traction
         jumps). ``panel`` is one of the node's two panels: on it the density takes an
         extra value g (the panel's start value if panel == node, its end value if
         panel == node - 1); the nodal value then serves only the other panel. The
         extra columns [g_x (k), g_y (k)] are appended to V_s.
+    bubble : (n,) (or (n, q)), optional
+        The amplitudes beta_j of the panels' normal bubbles (module docstring), added to
+        the velocity (also in the free term at points inside panels, where the bubble
+        does not vanish).
 
     Returns
     -------
-    single : (2n, 2n + 2k) V_s, including the factor 1 / (4 pi mu).
-    double : (2n, 2n) c + K_s (the velocity stays continuous).
+    single : (2r, 2n + 2k) V_s, including the factor 1 / (4 pi mu), r = len(nodes) + len(panel).
+    applied : (2r,) (or (2r, q)) (c + K_s) u.
     """
-    return stokes_collocation_operators(panels, viscosity, np.arange(panels.n), split=split)
-
-
-def stokes_panel_point_operators(
-    panels: Panels, viscosity: float, panel: np.ndarray, fraction: np.ndarray, split=()
-):
-    """Rows of V_s and c + K_s collocated at points inside panels (smooth points).
-
-    Point p lies on panel ``panel[p]`` at ``fraction[p]`` (in (0, 1)) of its length.
-    The free term is taken from the translation identity like at the nodes,
-    c_p = -sum_k (K_s)_pk (1/2 I up to round-off: the own panel's stresslet vanishes
-    on its line), and acts on the velocity at the point, the P1 interpolant
-    (1 - xi) u_j + xi u_{j+1} of the panel's end nodes, so that a uniform translation
-    is reproduced exactly. Same layout and ``split`` as :func:`stokes_operators`.
-
-    Returns
-    -------
-    single : (2p, 2n + 2k), double : (2p, 2n).
-    """
-    return stokes_collocation_operators(panels, viscosity, (), panel, fraction, split)
-
-
-def stokes_collocation_operators(
-    panels: Panels, viscosity: float, nodes, panel=(), fraction=(), split=()
-):
-    """Rows of V_s and c + K_s at the nodes ``nodes`` followed by the points inside
-    panels (``panel``, ``fraction``), assembled together in one pass.
-
-    The node rows are those of :func:`stokes_operators`, the point rows those of
-    :func:`stokes_panel_point_operators` (same values, same ``split`` columns). Rows are
-    component-major over the combined row set: x at the nodes, x at the points, y at
-    the nodes, y at the points.
-
-    Returns
-    -------
-    single : (2r, 2n + 2k), double : (2r, 2n), with r = len(nodes) + len(panel).
-    """
-    return _stokes_rows(panels, viscosity, nodes, panel, fraction, split, None)
-
-
-def stokes_collocation_system(
-    panels: Panels, viscosity: float, velocity: np.ndarray, nodes, panel=(), fraction=(), split=(),
-    bubble=None,
-):
-    """:func:`stokes_collocation_operators` with the double layer applied to the nodal
-    ``velocity`` (n, 2) instead of formed: returns ``single`` and ``(c + K_s) u`` (2r,),
-    the same rows (equal to ``double @ velocity.T.reshape(-1)`` up to round-off).
-
-    ``bubble`` (n,), optional: the amplitudes beta_j of the panels' normal bubbles
-    (module docstring), added to the velocity (also in the free term at points inside
-    panels, where the bubble does not vanish)."""
     velocity = np.asarray(velocity, dtype=np.float64)
-    return _stokes_rows(panels, viscosity, nodes, panel, fraction, split, velocity, bubble)
+    fields = velocity if velocity.ndim == 3 else velocity[:, :, None]
+    if bubble is not None:
+        bubble = np.asarray(bubble, dtype=np.float64).reshape(len(velocity), -1)
+    single, applied = _stokes_rows(panels, viscosity, nodes, panel, fraction, split, fields,
+                                   bubble)
+    return single, applied if velocity.ndim == 3 else applied[:, 0]
+
+
+def stokes_operators(panels: Panels, viscosity: float, nodes=None, panel=(), fraction=(),
+                     split=()):
+    """V_s and the formed c + K_s of :func:`stokes_collocation_system` (the same
+    assembly, applied to the 2n unit velocities): for tests and studies of the matrices.
+
+    ``nodes`` None: all the nodes. Returns single (2r, 2n + 2k) and double (2r, 2n),
+    double @ u.T.reshape(-1) = (c + K_s) u. The double layer costs O(n^3) this way (a
+    dense product with the identity) instead of the O(n^2) of the applied form.
+    """
+    n = panels.n
+    unit = np.eye(2 * n).reshape(2, n, 2 * n).transpose(1, 0, 2)  # (node, component, column)
+    nodes = np.arange(n) if nodes is None else nodes
+    return stokes_collocation_system(panels, viscosity, unit, nodes, panel, fraction, split)
 
 
 def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity,
-                 bubble=None):
+                 bubble):
+    """The rows of :func:`stokes_collocation_system` for velocity (n, 2, q) and bubble
+    (n, q) or None: V_s (2r, 2n + 2k) and (c + K_s) u (2r, q)."""
     n = panels.n
+    q = velocity.shape[2]
     nodes = np.asarray(nodes, dtype=int).reshape(-1)
     panel = np.asarray(panel, dtype=int).reshape(-1)
     fraction = np.asarray(fraction, dtype=np.float64).reshape(-1)
@@ -337,15 +313,9 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     single = out[:, : 2 * n].reshape(2, count, 2, n)
     extra = out[:, 2 * n :].reshape(2, count, 2, k)
     assert np.may_share_memory(single, out) and (k == 0 or np.may_share_memory(extra, out))
-    if velocity is None:
-        double = np.empty((2, count, 2, n))
-        weights = bubble_weights = None
-    else:
-        double = None
-        weights = _double_weights(panels, frames, velocity)
-        bubble_weights = (None if bubble is None
-                          else _bubble_weights(frames, panels, bubble, weights))
-        applied = np.empty((count, 6))
+    weights = _double_weights(panels, frames, velocity)
+    bubble_weights = None if bubble is None else _bubble_weights(frames, panels, bubble, weights)
+    applied = np.empty((count, 2 * q + 4))
     for rows in _node_blocks(count):
         moments = panel_moments(
             targets[rows],
@@ -356,33 +326,23 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
             target_index=target_index[rows],
             target_panel=None if target_panel is None else target_panel[rows],
         )
-        block = _stokes_block(
-            moments, frames, split_node, split_panel, single, double, extra, rows, weights,
+        applied[rows] = _stokes_block(
+            moments, frames, split_node, split_panel, single, extra, rows, weights,
             bubble_weights,
         )
-        if velocity is not None:
-            applied[rows] = block
     out *= 1.0 / (4.0 * np.pi * viscosity)
-    if velocity is not None:
-        # the free term acts on the velocity at the collocation point
-        at_point = velocity[nodes]
-        if p:
-            xi = fraction[:, None]
-            inside = (1.0 - xi) * velocity[panel] + xi * velocity[(panel + 1) % n]
-            if bubble is not None:
-                inside += (6.0 * xi * (1.0 - xi) * bubble[panel, None]) * panels.normals[panel]
-            at_point = np.concatenate((at_point, inside))
-        free = applied[:, 2:].reshape(count, 2, 2)
-        result = applied[:, :2] - np.einsum("rij,rj->ri", free, at_point)
-        return out, result.T.reshape(-1)
-    free = double.sum(axis=3).transpose(1, 0, 2)  # (rows, 2, 2)
-    row = np.arange(m)
-    double[:, row, :, nodes] -= free[:m]
+    # the free term acts on the velocity at the collocation point
+    at_point = velocity[nodes]
     if p:
-        point = np.arange(m, count)
-        double[:, point, :, panel] -= (1.0 - fraction)[:, None, None] * free[m:]
-        double[:, point, :, (panel + 1) % n] -= fraction[:, None, None] * free[m:]
-    return out, double.reshape(2 * count, 2 * n)
+        xi = fraction[:, None, None]
+        inside = (1.0 - xi) * velocity[panel] + xi * velocity[(panel + 1) % n]
+        if bubble is not None:
+            inside += ((6.0 * xi[:, 0] * (1.0 - xi[:, 0]) * bubble[panel])[:, None, :]
+                       * panels.normals[panel][:, :, None])
+        at_point = np.concatenate((at_point, inside))
+    free = applied[:, 2 * q :].reshape(count, 2, 2)
+    result = applied[:, : 2 * q].reshape(count, q, 2) - np.einsum("rij,rjq->rqi", free, at_point)
+    return out, result.transpose(2, 0, 1).reshape(2 * count, q)
 
 
 # ----------------------------------------------------------------- interior evaluation

@@ -5,12 +5,7 @@ import numpy as np
 import pytest
 
 from fluid_node.kernels import panel_moments
-from fluid_node.operators import (
-    stokes_collocation_operators,
-    stokes_collocation_system,
-    stokes_operators,
-    stokes_panel_point_operators,
-)
+from fluid_node.operators import stokes_collocation_system, stokes_operators
 from fluid_node.panels import Panels
 
 
@@ -50,9 +45,9 @@ def test_fused_rows_match_the_node_and_point_operators():
     split = ((0, n - 1), (16, 16))
     kept = np.setdiff1d(np.arange(n), [0, 16])
     panel, fraction = np.array([0, 15, n - 1, 16]), np.array([0.5, 0.5, 0.5, 0.5])
-    single, double = stokes_collocation_operators(panels, 0.3, kept, panel, fraction, split)
-    node_single, node_double = stokes_operators(panels, 0.3, split)
-    point_single, point_double = stokes_panel_point_operators(panels, 0.3, panel, fraction, split)
+    single, double = stokes_operators(panels, 0.3, kept, panel, fraction, split)
+    node_single, node_double = stokes_operators(panels, 0.3, split=split)
+    point_single, point_double = stokes_operators(panels, 0.3, (), panel, fraction, split)
     p = len(panel)
     for fused, nodal, point in (
         (single, node_single, point_single),

@@ -254,19 +254,17 @@ def test_stokes_panel_points_reproduce_translation_and_split_columns_sum_to_noda
     """Rows collocated inside panels: (c + K_s) of a uniform translation vanishes (the
     free term acts on the interpolated velocity); a split node's two columns add up to
     its nodal column, at the nodes and at the points."""
-    from fluid_node.operators import stokes_panel_point_operators
-
     panels = Panels.from_polygon(np.array([[0.0, 0.0], [2.0, 0.0], [1.5, 1.0], [0.2, 0.8]]))
     n = panels.n
     split = ((0, n - 1), (2, 2))
     panel, fraction = np.array([0, 3, 1, 2]), np.array([0.5, 0.5, 0.25, 0.75])
-    single, double = stokes_panel_point_operators(panels, 1.0, panel, fraction, split)
+    single, double = stokes_operators(panels, 1.0, (), panel, fraction, split)
     for e in (np.array([1.0, -2.0]), np.array([0.3, 0.7])):
         translation = np.tile(e, (n, 1)).T.reshape(-1)
         assert np.abs(double @ translation).max() < 1e-13
-    plain_single, _ = stokes_panel_point_operators(panels, 1.0, panel, fraction)
+    plain_single, _ = stokes_operators(panels, 1.0, (), panel, fraction)
     nodal_single, _ = stokes_operators(panels, 1.0)
-    split_single, _ = stokes_operators(panels, 1.0, split)
+    split_single, _ = stokes_operators(panels, 1.0, split=split)
     for merged, parts in ((nodal_single, split_single), (plain_single, single)):
         combined = parts[:, : 2 * n].copy()
         combined[:, [0, 2]] += parts[:, 2 * n : 2 * n + 2]

@@ -1,5 +1,33 @@
 """Closed-form integrals of the 2D Laplace and Stokes kernels over straight panels.
 
+Stokes kernels and sign conventions
+-----------------------------------
+Written here once for every Stokes formula of the package (assembly, solve, interior
+field). ``r = x - y`` points from the boundary point y to the target x; ``n`` is the
+outward normal of the fluid region (the polygon's outward normal, below); ``f = sigma n``
+is the traction ON the fluid, sigma = -p I + mu (grad u + grad u^T) with the viscosity
+mu (the traction on the wall is -f). The Stokeslet S and the stresslet K are
+
+    S(r) = 1/(4 pi mu) (-I log r + r r / r^2),        K(r) = (1/pi) r r (r . n) / r^4,
+
+and the boundary integral equation at a boundary point x is
+
+    c(x) u(x) + (K_s u)(x) = (V_s f)(x),    K_s u = int K u dy,    V_s f = int S f dy:
+
+K_s enters with a plus sign next to the free term. A uniform translation gives
+int K dy = -I inside the contour and 0 outside, so c = I/2 at a smooth boundary point
+and c = I inside, where the representation formula reads u(x) = V_s f (x) - K_s u (x).
+In the panel frame below (r . n = b),
+
+    r r = u^2 t t - u b (t n + n t) + b^2 n n,
+
+so the Stokeslet's parts log, tt, tn, nn are the integrals of (log r, u^2/r^2,
+u b/r^2, b^2/r^2) with the signs (-1, 1, -1, 1) (applied by
+:func:`stokes_single_integrals`) and the stresslet's parts tt, tn, nn those of
+(b u^2/r^4, u b^2/r^4, b^3/r^4) with the factors ``DOUBLE_FACTORS`` =
+(1/pi, -1/pi, 1/pi) (applied by the callers, with the velocity). The factor
+1/(4 pi mu) is applied by the callers too (:mod:`fluid_node.operators`).
+
 Local coordinates
 -----------------
 A target point x and a straight panel from ``P`` to ``P + h t`` (unit tangent t,
@@ -54,7 +82,7 @@ __all__ = [
     "PanelMoments",
     "panel_moments",
     "laplace_integrals",
-    "stokes_integrals",
+    "shape_function_integrals",
     "stokes_moments",
     "stokes_single_integrals",
     "DOUBLE_FACTORS",
@@ -171,7 +199,7 @@ def panel_moments(
     )
 
 
-def _to_shape_functions(m: PanelMoments, zeroth: np.ndarray, first: np.ndarray):
+def shape_function_integrals(m: PanelMoments, zeroth: np.ndarray, first: np.ndarray):
     """Moments against {1, u} -> integrals against (N0, N1), using s = u + a."""
     against_n1 = (first + m.a * zeroth) / m.h
     return zeroth - against_n1, against_n1
@@ -188,9 +216,9 @@ def laplace_integrals(m: PanelMoments):
     (single0, single1, double0, double1) : arrays (targets, panels)
         single_k = int_panel G N_k ds,  double_k = int_panel dG/dn_y N_k ds.
     """
-    s0, s1 = _to_shape_functions(m, *_log_moments(m))
+    s0, s1 = shape_function_integrals(m, *_log_moments(m))
     scale = -1.0 / (2.0 * np.pi)
-    d0, d1 = _to_shape_functions(m, m.theta, 0.5 * m.b * (m.log_r1_sq - m.log_r0_sq))
+    d0, d1 = shape_function_integrals(m, m.theta, 0.5 * m.b * (m.log_r1_sq - m.log_r0_sq))
     return scale * s0, scale * s1, -scale * d0, -scale * d1
 
 
@@ -223,37 +251,16 @@ def stokes_double_second_moments(m: PanelMoments, double) -> dict:
     return {"tt": b * (m.h - b * m.theta) - b * b * b_b2, "tn": b * b_b3, "nn": b * b * b_b2}
 
 
-@dataclass(frozen=True)
-class StokesPanelIntegrals:
-    """Stokes panel integrals in the panel frame (t, n), each a pair (N0, N1).
-
-    Single layer (Stokeslet, without the 1/(4 pi mu) factor):
-        int (-delta_ij log r + r_i r_j / r^2) N_k ds
-        = log_part * delta_ij + tt t_i t_j + tn (t_i n_j + n_i t_j) + nn n_i n_j.
-    Double layer (stresslet, with its 1/pi factor):
-        (1/pi) int r_i r_j (r . n) / r^4 N_k ds = tt t t + tn (t n + n t) + nn n n.
-    """
-
-    single_log: tuple[np.ndarray, np.ndarray]
-    single_tt: tuple[np.ndarray, np.ndarray]
-    single_tn: tuple[np.ndarray, np.ndarray]
-    single_nn: tuple[np.ndarray, np.ndarray]
-    double_tt: tuple[np.ndarray, np.ndarray]
-    double_tn: tuple[np.ndarray, np.ndarray]
-    double_nn: tuple[np.ndarray, np.ndarray]
-
-
 def stokes_moments(m: PanelMoments):
-    """Moments of the Stokes kernels against {1, u} (before :func:`_to_shape_functions`).
+    """Moments of the Stokes kernels against {1, u} (before :func:`shape_function_integrals`),
+    split along the panel frame (module docstring, Stokes kernels and sign conventions).
 
     Returns
     -------
-    single : dict kind -> (zeroth, first) for log, tt, tn, nn, with the signs of
-        :class:`StokesPanelIntegrals` still to be applied (-1, 1, -1, 1).
-    double : dict kind -> (zeroth, first) for tt, tn, nn, factors (1/pi, -1/pi, 1/pi)
-        still to be applied (``DOUBLE_FACTORS``).
-
-    r r = u^2 t t - u b (t n + n t) + b^2 n n with r = x - y (module docstring).
+    single : dict kind -> (zeroth, first) for log, tt, tn, nn, the signs
+        (-1, 1, -1, 1) still to be applied (:func:`stokes_single_integrals`).
+    double : dict kind -> (zeroth, first) for tt, tn, nn, the factors ``DOUBLE_FACTORS``
+        still to be applied.
     """
     b, theta = m.b, m.theta
     dlog = m.log_r1_sq - m.log_r0_sq
@@ -277,38 +284,24 @@ def stokes_moments(m: PanelMoments):
 
 
 DOUBLE_FACTORS = {"tt": 1.0 / np.pi, "tn": -1.0 / np.pi, "nn": 1.0 / np.pi}
+"""Factors of the stresslet's frame parts in :func:`stokes_moments` (module docstring)."""
 
 
 def stokes_single_integrals(m: PanelMoments, single=None):
-    """The single-layer fields of :func:`stokes_integrals` (log, tt, tn, nn pairs)."""
+    """Stokeslet integrals of P1 densities on each panel, without 1/(4 pi mu).
+
+    Returns (log, tt, tn, nn), each a pair (N0, N1) of (targets, panels) arrays:
+    int (-delta_ij log r + r_i r_j / r^2) N_k ds = log_k delta_ij + tt_k t_i t_j
+    + tn_k (t_i n_j + n_i t_j) + nn_k n_i n_j. ``single``: the first result of
+    :func:`stokes_moments`, if already computed."""
     if single is None:
         single = stokes_moments(m)[0]
-    shape = _to_shape_functions
+    shape = shape_function_integrals
     return (
         tuple(-c for c in shape(m, *single["log"])),
         shape(m, *single["tt"]),
         tuple(-c for c in shape(m, *single["tn"])),
         shape(m, *single["nn"]),
-    )
-
-
-def stokes_integrals(m: PanelMoments) -> StokesPanelIntegrals:
-    """Stokeslet and stresslet integrals of P1 densities on each panel (closed form).
-
-    r r = u^2 t t - u b (t n + n t) + b^2 n n with r = x - y (module docstring).
-    """
-    single, double = stokes_moments(m)
-    log, tt, tn, nn = stokes_single_integrals(m, single)
-    shape = _to_shape_functions
-    inv_pi = 1.0 / np.pi
-    return StokesPanelIntegrals(
-        single_log=log,
-        single_tt=tt,
-        single_tn=tn,
-        single_nn=nn,
-        double_tt=tuple(inv_pi * c for c in shape(m, *double["tt"])),
-        double_tn=tuple(-inv_pi * c for c in shape(m, *double["tn"])),
-        double_nn=tuple(inv_pi * c for c in shape(m, *double["nn"])),
     )
 
 

@@ -593,10 +593,9 @@ def _one_sided(panels: Panels, phi: np.ndarray, V: np.ndarray, node: np.ndarray,
 class StokesFlow(FluidModel):
     """Stokes flow, direct BEM: boundary velocity in, traction by the fluid on the wall out.
 
-    With f = sigma n the traction ON the fluid (n outward of the fluid,
-    sigma = -p I + mu (grad u + grad u^T)), the boundary integral equation
-    (c + K_s) u = V_s f (see :mod:`fluid_node.operators`) is solved for the nodal f
-    in the bordered system
+    With f the traction ON the fluid, the boundary integral equation (c + K_s) u = V_s f
+    (conventions: :mod:`fluid_node.kernels`; assembly: :mod:`fluid_node.operators`) is
+    solved for the nodal f in the bordered system
 
         [V_s        s nu  s e_x  s e_y] [f       ]   [(c + K_s) u]
         [m^T / L    0     0      0    ] [lambda_n]   [     0     ]

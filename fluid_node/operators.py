@@ -1,9 +1,9 @@
 """Dense boundary-element operators on a closed polygon, P1 densities, nodal collocation.
 
-Conventions: ``n`` is the outward normal of the enclosed (fluid) region, ``r = x - y``
-with x the collocation node and y on the boundary. Densities are continuous and
-piecewise linear (P1) in the node values; the equations are collocated at the nodes. The
-boundary velocity may carry, on top of its P1 interpolant, a normal bubble
+The kernels, ``r = x - y``, the outward normal ``n`` and the Stokes sign conventions
+are those of :mod:`fluid_node.kernels` (its module docstring). Densities are continuous
+and piecewise linear (P1) in the node values; the equations are collocated at the nodes.
+The boundary velocity may carry, on top of its P1 interpolant, a normal bubble
 beta_j n_j 6 xi (1 - xi) on each panel j (the flux of the membrane between the nodes,
 docs/design.md#interface-transfer): its double layer (Stokes) or its single layer
 (Laplace: a normal flux) is integrated in closed form too.
@@ -12,10 +12,11 @@ Laplace (G = -log r / (2 pi)); interior Green identity at a boundary node x,
 
     c(x) phi(x) + int dG/dn_y phi dy = int G dphi/dn dy,          (K, V)
 
-Stokes (viscosity mu, traction on the fluid f = sigma n, sigma = -p I + mu (grad u + grad u^T)),
-
-    c(x) u(x) + (1/pi) int r (r r . n) / r^4 . u dy
-        = 1/(4 pi mu) int (-I log r + r r / r^2) f dy.            (K_s, V_s)
+Stokes: c(x) u(x) + (K_s u)(x) = (V_s f)(x) with the Stokeslet (V_s) and the stresslet
+(K_s) of :mod:`fluid_node.kernels`. The single layer V_s is formed (it is the matrix
+of the solve); the double layer is applied to the boundary velocity in the same pass,
+never formed (:func:`stokes_collocation_system`; :func:`stokes_operators` forms it
+from the same assembly, for tests).
 
 The free terms c are not computed from corner angles: they follow from the rigid
 modes that the discrete operators reproduce exactly. A constant potential has
@@ -30,13 +31,13 @@ import numpy as np
 
 from .kernels import (
     DOUBLE_FACTORS,
-    _to_shape_functions,
     bubble_combination,
     dipole_moments,
     laplace_bubble_single,
     laplace_integrals,
     panel_moments,
     ray_moments,
+    shape_function_integrals,
     stokes_double_second_moments,
     stokes_moments,
     stokes_single_integrals,
@@ -372,7 +373,7 @@ def _framed(panels: Panels, vectors: np.ndarray) -> dict:
 def _shape_pairs(moments, three) -> tuple[tuple[np.ndarray, np.ndarray], np.ndarray]:
     """Moments (zeroth, first, second) -> the integrals against (N0, N1) and the bubble
     6 xi (1 - xi)."""
-    return (_to_shape_functions(moments, three[0], three[1]),
+    return (shape_function_integrals(moments, three[0], three[1]),
             bubble_combination(moments, *three))
 
 
@@ -407,19 +408,20 @@ def stokes_interior_field(panels: Panels, viscosity: float, traction: tuple, vel
                           bubble: np.ndarray, points: np.ndarray) -> dict:
     """Velocity and pressure of the Stokes representation formula at interior points.
 
-    With f the traction on the fluid, u the boundary velocity (n outward, r = x - y,
-    module docstring) and x inside the contour (free term 1),
+    With f the traction on the fluid, u the boundary velocity, the Stokeslet S and the
+    stresslet K of :mod:`fluid_node.kernels` (its conventions) and x inside the contour
+    (free term I),
 
         u(x) = V_s f (x) - K_s u (x),
         p(x) = 1/(2 pi) int r . f / r^2 dy + mu/pi int u . D dy,
         D = n / r^2 - 2 (r . n) r / r^4:
 
-    the Stokeslet (1/(4 pi mu)) (-I log r + r r / r^2) F has the pressure r . F /
-    (2 pi r^2), and the stresslet velocity (1/pi) r_i r_j r_k / r^4 q_jk (q = u n^T)
-    has the pressure (mu/pi) (-q_kk / r^2 + 2 r . q r / r^4) = -(mu/pi) u . D, which
-    enters with the minus sign of the double layer. The pressure is the one whose wall
-    limit gives the traction f: a constant c added to p changes f by -c n, and the
-    representation then adds c (int r . n / r^2 dy = -2 pi inside).
+    S F has the pressure r . F / (2 pi r^2), and the stresslet velocity K_ijk q_jk
+    (q = u n^T, K_ijk n_k = K_ij) has the pressure
+    (mu/pi) (-q_kk / r^2 + 2 r . q r / r^4) = -(mu/pi) u . D, which enters with the
+    minus sign of the double layer. The pressure is the one whose wall limit gives the
+    traction f: a constant c added to p changes f by -c n, and the representation then
+    adds c (int r . n / r^2 dy = -2 pi inside).
 
     Parameters
     ----------

@@ -14,12 +14,21 @@ middle of a thin gap (aspect ratio 100, the gap a fraction of a panel):
 
 from __future__ import annotations
 
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 from fluid_shapes import ellipse, stadium
 from scipy.integrate import quad
 
-from fluid_node.kernels import laplace_integrals, panel_moments, stokes_integrals
+from fluid_node.kernels import (
+    DOUBLE_FACTORS,
+    laplace_integrals,
+    panel_moments,
+    shape_function_integrals,
+    stokes_moments,
+    stokes_single_integrals,
+)
 from fluid_node.operators import laplace_operators, stokes_operators
 from fluid_node.panels import Panels
 
@@ -27,6 +36,18 @@ START = np.array([0.3, -0.2])
 TANGENT = np.array([np.cos(0.7), np.sin(0.7)])
 NORMAL = np.array([TANGENT[1], -TANGENT[0]])
 LENGTH = 0.8
+
+
+def _stokes_integrals(m) -> SimpleNamespace:
+    """Stokeslet (without 1/(4 pi mu)) and stresslet (with its factors) integrals of P1
+    densities, each a pair (N0, N1), in the panel frame parts of fluid_node.kernels."""
+    single, double = stokes_moments(m)
+    parts = dict(zip(("log", "tt", "tn", "nn"), stokes_single_integrals(m, single), strict=True))
+    ints = {f"single_{kind}": value for kind, value in parts.items()}
+    for kind, factor in DOUBLE_FACTORS.items():
+        ints[f"double_{kind}"] = tuple(
+            factor * c for c in shape_function_integrals(m, *double[kind]))
+    return SimpleNamespace(**ints)
 
 
 def _local_target(a: float, b: float) -> np.ndarray:
@@ -76,7 +97,7 @@ def _closed_forms(x: np.ndarray) -> dict[str, tuple[float, float]]:
         x[None, :], START[None, :], TANGENT[None, :], NORMAL[None, :], np.array([LENGTH])
     )
     s0, s1, d0, d1 = (float(v[0, 0]) for v in laplace_integrals(m))
-    ints = stokes_integrals(m)
+    ints = _stokes_integrals(m)
     frames = {
         "tt": np.outer(TANGENT, TANGENT),
         "tn": np.outer(TANGENT, NORMAL) + np.outer(NORMAL, TANGENT),
@@ -135,7 +156,7 @@ def test_on_panel_values_are_the_principal_value(a):
     )
     s0, s1, d0, d1 = (float(v[0, 0]) for v in laplace_integrals(m))
     assert (d0, d1) == (0.0, 0.0)
-    ints = stokes_integrals(m)
+    ints = _stokes_integrals(m)
     for key in ("tt", "tn", "nn"):
         assert np.all(np.concatenate(getattr(ints, f"double_{key}")) == 0.0)
     u0, u1 = -a, LENGTH - a
@@ -174,7 +195,7 @@ def _probe_points(name: str, polygon: np.ndarray):
 
 def _potentials(panels: Panels, points: np.ndarray):
     m = panel_moments(points, panels.nodes, panels.tangents, panels.normals, panels.lengths)
-    return laplace_integrals(m), stokes_integrals(m)
+    return laplace_integrals(m), _stokes_integrals(m)
 
 
 @pytest.mark.parametrize("name", list(_polygons()))
@@ -231,7 +252,7 @@ def test_normal_is_in_the_null_space_of_the_stokes_single_layer(name):
         m = panel_moments(
             pts, panels.nodes, panels.tangents, panels.normals, panels.lengths, target_index=idx
         )
-        ints = stokes_integrals(m)
+        ints = _stokes_integrals(m)
         t, n = panels.tangents, panels.normals
         for i in range(2):
             # sum over j of int S_ij n_j: frames contracted with n_j

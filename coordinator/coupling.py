@@ -7,20 +7,25 @@ interface traction. With the structure S (traction -> interface X, U) and the fl
     x_out = H(x_in) = F(S(x_in)),     x = the traction (n_nodes, 2) flattened,
 
 and a step is converged when the residual r = x_out - x_in is small. This module holds
-the three small, swappable parts of that iteration, each chosen by name in the scene's
+the small, swappable parts of that iteration, each chosen by name in the scene's
 ``[coupling]`` section (the preCICE / CoCoNuT shape):
 
+- a *coupling scheme* (``make_scheme``, ``COUPLING_SCHEMES``): the iteration of one step
+  itself, from the step's checkpoint to its committed outputs or a failure reason
+  (``SerialScheme``: structure, then fluid, Gauss-Seidel); the time loop only calls
+  ``scheme.solve_step`` and gets a ``StepResult``;
 - an *acceleration* (``make_acceleration``): the rule that turns (x_in, x_out) into the
   next x_in: constant under-relaxation, Aitken's dynamic relaxation, or IQN-ILS
   (interface quasi-Newton with an inverse Jacobian from least squares, Degroote et al.
   2009) with columns reused from previous time steps and QR filtering;
 - a *convergence criterion* (``RelativeTractionResidual``);
-- a *predictor* (``make_predictor``): the first traction guess of a new step.
+- a *predictor* (``make_predictor``): the first traction guess of a new step, kept by
+  the time loop (it learns from the committed steps) and handed to the scheme.
 
-Every acceleration has the same life cycle, driven by the time loop::
+Every acceleration has the same life cycle, driven by the scheme (``SerialScheme``)::
 
     accel.begin_step(dt)
-    x_in = predictor.predict(dt)
+    x_in = traction_guess          # predictor.predict(dt), by the time loop
     while True:
         x_out = fluid(structure(x_in))
         if converged: break
@@ -34,7 +39,9 @@ the bus.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable, Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -44,18 +51,25 @@ from .scene import SCHEMA
 
 __all__ = [
     "ACCELERATIONS",
+    "COUPLING_SCHEMES",
     "PREDICTORS",
     "Acceleration",
     "AitkenRelaxation",
+    "CoupledComponents",
+    "CouplingScheme",
     "ConstantPredictor",
     "ConstantRelaxation",
     "InterfaceQuasiNewtonILS",
     "LinearPredictor",
     "RelativeTractionResidual",
+    "SerialScheme",
+    "StepResult",
     "checked_scene_key",
     "make_acceleration",
     "make_predictor",
+    "make_scheme",
     "qr_filtered",
+    "status_outcome",
 ]
 
 
@@ -499,3 +513,237 @@ def make_predictor(
             + ", ".join(repr(n) for n in PREDICTORS)
         )
     return PREDICTORS[name](initial)
+
+
+# ----------------------------------------------------------------------- coupling schemes
+
+
+@dataclass
+class StepResult:
+    """What one attempt at a time step gives the time loop.
+
+    ``outcome`` "ok": the step is done and its outputs are committed as they stand:
+    ``structure_out`` the structure's do_step answer (its state is the components'
+    current one), ``traction`` (n, 2) the load that state is in equilibrium with,
+    ``fluid_diagnostics`` the fluid's, the iteration counts and the final ``residual``.
+    "reject": the components are rolled back to the step's checkpoint, to be retried
+    with a shorter step; "fatal": the run ends (nothing rolled back). ``reason`` says why.
+    """
+
+    outcome: str  # "ok", "reject" (retry smaller) or "fatal" (end the run)
+    reason: str = ""
+    structure_out: dict | None = None
+    traction: np.ndarray | None = None
+    fluid_diagnostics: dict | None = None
+    coupling_iterations: int = 0
+    newton_iterations: int = 0
+    residual: float = 0.0
+
+
+@dataclass(frozen=True)
+class CoupledComponents:
+    """The two instantiated components a coupling scheme drives (FMU-style life cycle,
+    docs/design.md#components), and what the scheme needs to know about them.
+
+    ``fluid_rolls_back``: the fluid has a state to checkpoint and restore (not stateless);
+    ``traction_shape``: (n_nodes, 2), the interface traction's shape.
+    """
+
+    structure: Any
+    fluid: Any
+    fluid_rolls_back: bool
+    traction_shape: tuple[int, int]
+
+
+def status_outcome(status: str) -> str:
+    """The step's outcome for a component status other than ok (FMI 3.0 semantics):
+    ``discard`` rejects the step, to be retried shorter; anything else ends the run."""
+    return "reject" if status == "discard" else "fatal"
+
+
+def _checked_traction(traction: Any, shape: tuple[int, int]) -> tuple[np.ndarray, str]:
+    """The fluid's traction flattened, and what is wrong with it ("" when nothing).
+
+    A plugin may return anything: a traction that is not a finite float array of the
+    interface's shape (n, 2) is treated as a discard of the step.
+    """
+    try:
+        array = np.asarray(traction, dtype=float)
+    except (TypeError, ValueError) as error:
+        return np.empty(0), f"the fluid's traction is not a float array ({error})"
+    if array.shape != shape:
+        return array, (f"the fluid's traction has shape {array.shape}, the interface needs {shape}")
+    if not np.all(np.isfinite(array)):
+        return array, "the fluid returned a non-finite traction"
+    return array.ravel(), ""
+
+
+class CouplingScheme:
+    """Base of the coupling schemes: how the structure and the fluid are solved together
+    within one time step t -> t + dt.
+
+    A scheme is built from the scene's ``[coupling]`` section (its own keys: tolerance,
+    iteration limit, acceleration, ...) and keeps what it learns across steps (e.g. the
+    IQN-ILS columns). ``solve_step`` receives the components, the step, the structure's
+    target volume, the fluid's flux and the first traction guess (the predictor's); it
+    checkpoints the components itself, iterates, and returns a ``StepResult``: the
+    committed outputs, or a failure with the components rolled back to the checkpoint
+    ("reject") or left as they are ("fatal").
+    """
+
+    name = ""
+
+    def solve_step(
+        self,
+        components: CoupledComponents,
+        t: float,
+        dt: float,
+        target_volume: float,
+        flux: float,
+        traction_guess: np.ndarray,
+    ) -> StepResult:
+        """One step's coupled solution; subclasses implement it."""
+        raise NotImplementedError
+
+
+class SerialScheme(CouplingScheme):
+    """Serial (Gauss-Seidel) implicit coupling: structure, then fluid, until converged.
+
+    Iteration k = 1, 2, ... of a step: the structure solves the step from its checkpoint
+    with the traction T_k and the target volume; the fluid returns the traction T_fluid
+    on that interface (with the flux); converged when the criterion
+    (``RelativeTractionResidual``) accepts |T_fluid - T_k|; else the acceleration forms
+    T_{k+1} and the structure (and a stateful fluid) rolls back to its checkpoint. On
+    convergence the step is committed as it stands: the structure's state is the one it
+    computed with T_k, and T_k is the recorded traction (no extra structure solve). A
+    component's discard, a fluid traction that is not a finite (n, 2) array, or
+    ``max_iterations`` without convergence reject the step; a component's error ends
+    the run.
+
+    Parameters
+    ----------
+    coupling : mapping
+        The scene's ``[coupling]`` section: tolerance, max_iterations and the
+        acceleration's keys (``make_acceleration``).
+    """
+
+    name = "serial"
+
+    def __init__(self, coupling: Mapping[str, Any]) -> None:
+        self.criterion = RelativeTractionResidual(coupling["tolerance"])
+        self.max_iterations = checked_scene_key("coupling", "max_iterations", coupling)
+        self.acceleration = make_acceleration(coupling)
+
+    def solve_step(
+        self,
+        components: CoupledComponents,
+        t: float,
+        dt: float,
+        target_volume: float,
+        flux: float,
+        traction_guess: np.ndarray,
+    ) -> StepResult:
+        structure, fluid = components.structure, components.fluid
+        rolls_back, shape = components.fluid_rolls_back, components.traction_shape
+        token = structure.get_state()
+        fluid_token = fluid.get_state() if rolls_back else None
+
+        def rollback(outcome: str, reason: str) -> StepResult:
+            """End a failed attempt: roll back for a retry ("reject"), not when "fatal".
+
+            After a fatal outcome (a component reported "error") the run ends and nothing
+            is retried, so no set_state is sent: a component that cannot go on is not
+            asked to restore a state, and over the wire that deferred command would
+            travel with terminate and, failing, keep terminate from being executed.
+            """
+            if outcome != "fatal":
+                structure.set_state(token)
+                if rolls_back:
+                    fluid.set_state(fluid_token)
+            self.acceleration.end_step(False)
+            return StepResult(outcome, reason)
+
+        def failed(name: str, out: dict, iteration: int) -> StepResult:
+            """Roll back after component ``name`` answered a status other than ok."""
+            status = out["status"]
+            return rollback(
+                status_outcome(status),
+                f"{name} {status} in coupling iteration {iteration}: {out.get('message', '')}",
+            )
+
+        self.acceleration.begin_step(dt)
+        traction_in = traction_guess
+        newton_iterations = 0
+        residual = math.inf
+        for iteration in range(1, self.max_iterations + 1):
+            if iteration > 1:
+                structure.set_state(token)
+                if rolls_back:
+                    fluid.set_state(fluid_token)
+            out = structure.do_step(
+                t,
+                dt,
+                {"traction": traction_in.reshape(shape).copy(), "target_volume": target_volume},
+            )
+            if out["status"] != "ok":
+                return failed("structure", out, iteration)
+            newton_iterations += int(out["newton_iterations"])
+            interface = {"X": out["X"], "U": out["U"], "flux": flux}
+            if "panel_flux" in out:  # the membrane's flux between the interface points
+                interface["panel_flux"] = out["panel_flux"]
+            fluid_out = fluid.do_step(t, dt, interface)
+            if fluid_out["status"] != "ok":
+                return failed("fluid", fluid_out, iteration)
+            traction_out, problem = _checked_traction(fluid_out.get("traction"), shape)
+            if problem:
+                return rollback(
+                    "reject", f"fluid discard in coupling iteration {iteration}: {problem}"
+                )
+            residual = self.criterion.relative_residual(traction_in, traction_out, out["pressure"])
+            if self.criterion.converged(residual):
+                self.acceleration.end_step(True, traction_in, traction_out)
+                return StepResult(
+                    "ok",
+                    structure_out=out,
+                    traction=traction_in.reshape(shape),
+                    fluid_diagnostics=fluid_out.get("diagnostics", {}),
+                    coupling_iterations=iteration,
+                    newton_iterations=newton_iterations,
+                    residual=residual,
+                )
+            traction_in = self.acceleration.update(traction_in, traction_out)
+        return rollback(
+            "reject",
+            f"coupling not converged in {self.max_iterations} iterations "
+            f"(relative traction residual {residual:.3e}, tolerance {self.criterion.tolerance:g})",
+        )
+
+
+COUPLING_SCHEMES: dict[str, Callable[[Mapping[str, Any]], CouplingScheme]] = {
+    "serial": SerialScheme,
+}
+"""Coupling schemes by the name used in ``coupling.scheme``."""
+
+DEFAULT_SCHEME = "serial"
+
+
+def make_scheme(coupling: Mapping[str, Any]) -> CouplingScheme:
+    """Build the coupling scheme named by ``coupling["scheme"]`` (default "serial").
+
+    Parameters
+    ----------
+    coupling : mapping
+        The scene's ``[coupling]`` section (the scheme's own keys: see the scheme).
+
+    Raises
+    ------
+    ValueError
+        An unknown name, or a key of the scheme out of range, naming the key.
+    """
+    name = coupling.get("scheme", DEFAULT_SCHEME)
+    if name not in COUPLING_SCHEMES:
+        raise ValueError(
+            f"coupling.scheme = {name!r} is unknown: accepted one of "
+            + ", ".join(repr(n) for n in COUPLING_SCHEMES)
+        )
+    return COUPLING_SCHEMES[name](coupling)

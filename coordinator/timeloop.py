@@ -6,16 +6,14 @@ component through their FMU-style life cycle (docs/design.md#components). Per st
 
 1. target volume v(t_{n+1}) and the flux Q = (v(t_{n+1}) - v(t_n)) / dt (backward Euler;
    BDF2: its three-point form, ``structure.time_scheme``) from the closed-form inflow
-   schedule; the structure (and a stateful fluid) checkpoint;
-2. iterate k = 1, 2, ...: the structure solves the step from its checkpoint with the
-   traction guess T_k and the target volume; the fluid returns the traction T_fluid on
-   that interface; converged when |T_fluid - T_k| <= tol max(|T_fluid|, sqrt(m)|lambda|)
-   (``RelativeTractionResidual``); else the acceleration forms T_{k+1} and the
-   structure rolls back to its checkpoint;
-3. on convergence the step is committed as it stands: the structure's state is the one
-   it computed with T_k, and T_k is the traction recorded for the step (the load the
-   committed state is in equilibrium with; T_fluid differs from it by at most the
-   tolerance). No extra structure solve.
+   schedule, and the predictor's first traction guess;
+2. the coupling scheme named by ``coupling.scheme`` (``coordinator.coupling.make_scheme``;
+   "serial": the Gauss-Seidel iteration of ``SerialScheme``) solves the step from the
+   components' checkpoint and returns a ``StepResult``: the committed outputs (the
+   structure's state and the traction it is in equilibrium with), or a rejection (the
+   components rolled back) or a fatal failure, with its reason. The loop knows nothing
+   of the iteration inside;
+3. the volume check, then the commit (record, predictor, clock) or the step control.
 
 With the ``uniform`` fluid (``fluid=None``) the traction is zero, there is one structure
 solve per step and no coupling iteration.
@@ -23,7 +21,7 @@ solve per step and no coupling iteration.
 Step control. A step fails when the structure discards it (Newton failure), when the
 fluid discards it (a recoverable per-step problem: invalid polygon, incompatible flux,
 non-finite traction; also a traction that is not a finite (n, 2) array, whatever status
-came with it), or when the coupling does not converge in ``max_iterations``; it is then
+came with it), or when the coupling does not converge (serial: in ``max_iterations``); it is then
 rolled back and retried with a shorter step. After ``run.grow_after``
 accepted steps at a reduced size the step doubles again, once the time is a multiple of
 the doubled step (so the run returns to the nominal time grid). A step that still fails
@@ -58,10 +56,12 @@ import numpy as np
 from structure_node.solver import time_derivative_weights
 
 from .coupling import (
-    RelativeTractionResidual,
+    CoupledComponents,
+    StepResult,
     checked_scene_key,
-    make_acceleration,
     make_predictor,
+    make_scheme,
+    status_outcome,
 )
 from .inflow import InflowSchedule
 
@@ -227,37 +227,6 @@ class StepClock:
         return True
 
 
-@dataclass
-class _Attempt:
-    """The result of trying one step."""
-
-    outcome: str  # "ok", "reject" (retry smaller) or "fatal" (end the run)
-    reason: str = ""
-    structure_out: dict | None = None
-    traction: np.ndarray | None = None
-    fluid_diagnostics: dict | None = None
-    coupling_iterations: int = 0
-    newton_iterations: int = 0
-    residual: float = 0.0
-
-
-def _checked_traction(traction: Any, shape: tuple[int, int]) -> tuple[np.ndarray, str]:
-    """The fluid's traction flattened, and what is wrong with it ("" when nothing).
-
-    A plugin may return anything: a traction that is not a finite float array of the
-    interface's shape (n, 2) is treated as a discard of the step.
-    """
-    try:
-        array = np.asarray(traction, dtype=float)
-    except (TypeError, ValueError) as error:
-        return np.empty(0), f"the fluid's traction is not a float array ({error})"
-    if array.shape != shape:
-        return array, (f"the fluid's traction has shape {array.shape}, the interface needs {shape}")
-    if not np.all(np.isfinite(array)):
-        return array, "the fluid returned a non-finite traction"
-    return array.ravel(), ""
-
-
 def run_coupled(
     scene: Any,
     structure: Component,
@@ -328,12 +297,6 @@ def run_coupled(
     finally:
         loop.terminate(propagating)
     return summary
-
-
-def _outcome(status: str) -> str:
-    """The loop's outcome for a component status other than ok (FMI 3.0 semantics):
-    ``discard`` rejects the step, to be retried shorter; anything else ends the run."""
-    return "reject" if status == "discard" else "fatal"
 
 
 class _CoupledRun:
@@ -440,10 +403,8 @@ class _CoupledRun:
         )
         self.time_scheme = checked_scene_key("structure", "time_scheme", self.scene["structure"])
         self.previous_dt = 0.0  # the last accepted step (0: none yet)
-        self.criterion = RelativeTractionResidual(self.coupling["tolerance"])
-        self.max_iterations = checked_scene_key("coupling", "max_iterations", self.coupling)
         if self.fluid is not None:
-            self.acceleration = make_acceleration(self.coupling)
+            self.scheme = make_scheme(self.coupling)
         self.checkpoint_every = int(self.scene["output"]["checkpoint_every"])
 
     def run(self, started: float) -> RunSummary:
@@ -454,6 +415,10 @@ class _CoupledRun:
             self.fluid.initialize(0.0)
         n_nodes = np.asarray(init["X"]).shape[0]
         self.zero_traction = np.zeros((n_nodes, 2))
+        if self.fluid is not None:
+            self.components = CoupledComponents(
+                self.structure, self.fluid, self.fluid_rolls_back, self.zero_traction.shape
+            )
         self.predictor = make_predictor(self.coupling, self.zero_traction.ravel())
         self.volume = float(init["volume"])
         self.target_volume = self.volume
@@ -478,7 +443,9 @@ class _CoupledRun:
             if self.fluid is None:
                 attempt = self._uniform_step(t, dt, target_volume)
             else:
-                attempt = self._coupled_step(t, dt, target_volume, flux)
+                attempt = self.scheme.solve_step(
+                    self.components, t, dt, target_volume, flux, self.predictor.predict(dt)
+                )
             if attempt.outcome == "ok":
                 attempt = self._check_volume(attempt, target_volume)
             if attempt.outcome == "fatal":
@@ -510,14 +477,15 @@ class _CoupledRun:
             message += f"; first rejection (dt = {first['dt']!r}): {first['reason']}"
         return message
 
-    def _uniform_step(self, t: float, dt: float, target_volume: float) -> _Attempt:
+    def _uniform_step(self, t: float, dt: float, target_volume: float) -> StepResult:
         out = self.structure.do_step(
             t, dt, {"traction": self.zero_traction.copy(), "target_volume": target_volume}
         )
         status = out["status"]
         if status != "ok":
-            return _Attempt(_outcome(status), f"structure {status}: {out.get('message', '')}")
-        return _Attempt(
+            reason = f"structure {status}: {out.get('message', '')}"
+            return StepResult(status_outcome(status), reason)
+        return StepResult(
             "ok",
             structure_out=out,
             traction=self.zero_traction,
@@ -525,95 +493,11 @@ class _CoupledRun:
             newton_iterations=int(out["newton_iterations"]),
         )
 
-    def _coupled_step(self, t: float, dt: float, target_volume: float, flux: float) -> _Attempt:
-        structure, fluid = self.structure, self.fluid
-        token = structure.get_state()
-        fluid_token = fluid.get_state() if self.fluid_rolls_back else None
-        self.acceleration.begin_step(dt)
-        traction_in = self.predictor.predict(dt)
-        shape = self.zero_traction.shape
-        newton_iterations = 0
-        residual = math.inf
-        for iteration in range(1, self.max_iterations + 1):
-            if iteration > 1:
-                structure.set_state(token)
-                if self.fluid_rolls_back:
-                    fluid.set_state(fluid_token)
-            out = structure.do_step(
-                t,
-                dt,
-                {"traction": traction_in.reshape(shape).copy(), "target_volume": target_volume},
-            )
-            if out["status"] != "ok":
-                return self._failed("structure", out, iteration, token, fluid_token)
-            newton_iterations += int(out["newton_iterations"])
-            interface = {"X": out["X"], "U": out["U"], "flux": flux}
-            if "panel_flux" in out:  # the membrane's flux between the interface points
-                interface["panel_flux"] = out["panel_flux"]
-            fluid_out = fluid.do_step(t, dt, interface)
-            if fluid_out["status"] != "ok":
-                return self._failed("fluid", fluid_out, iteration, token, fluid_token)
-            traction_out, problem = _checked_traction(fluid_out.get("traction"), shape)
-            if problem:
-                return self._rollback(
-                    token,
-                    fluid_token,
-                    "reject",
-                    f"fluid discard in coupling iteration {iteration}: {problem}",
-                )
-            residual = self.criterion.relative_residual(traction_in, traction_out, out["pressure"])
-            if self.criterion.converged(residual):
-                self.acceleration.end_step(True, traction_in, traction_out)
-                return _Attempt(
-                    "ok",
-                    structure_out=out,
-                    traction=traction_in.reshape(shape),
-                    fluid_diagnostics=fluid_out.get("diagnostics", {}),
-                    coupling_iterations=iteration,
-                    newton_iterations=newton_iterations,
-                    residual=residual,
-                )
-            traction_in = self.acceleration.update(traction_in, traction_out)
-        return self._rollback(
-            token,
-            fluid_token,
-            "reject",
-            f"coupling not converged in {self.max_iterations} iterations "
-            f"(relative traction residual {residual:.3e}, tolerance {self.criterion.tolerance:g})",
-        )
-
-    def _failed(
-        self, name: str, out: dict, iteration: int, token: Any, fluid_token: Any
-    ) -> _Attempt:
-        """Roll back after component ``name`` answered a status other than ok."""
-        status = out["status"]
-        return self._rollback(
-            token,
-            fluid_token,
-            _outcome(status),
-            f"{name} {status} in coupling iteration {iteration}: {out.get('message', '')}",
-        )
-
-    def _rollback(self, token, fluid_token, outcome: str, reason: str) -> _Attempt:
-        """End a failed attempt: roll back for a retry ("reject"), not when "fatal".
-
-        After a fatal outcome (a component reported "error") the run ends and nothing
-        is retried, so no set_state is sent: a component that cannot go on is not asked
-        to restore a state, and over the wire that deferred command would travel with
-        terminate and, failing, keep terminate from being executed.
-        """
-        if outcome != "fatal":
-            self.structure.set_state(token)
-            if self.fluid_rolls_back:
-                self.fluid.set_state(fluid_token)
-        self.acceleration.end_step(False)
-        return _Attempt(outcome, reason)
-
-    def _check_volume(self, attempt: _Attempt, target_volume: float) -> _Attempt:
+    def _check_volume(self, attempt: StepResult, target_volume: float) -> StepResult:
         volume = float(attempt.structure_out["volume"])
         error = abs(volume - target_volume) / abs(target_volume)
         if error > VOLUME_TOLERANCE:
-            return _Attempt(
+            return StepResult(
                 "fatal",
                 f"the structure reported ok but its volume {volume!r} misses the target "
                 f"{target_volume!r} by a relative {error:.3e} (> {VOLUME_TOLERANCE:g})",
@@ -622,7 +506,7 @@ class _CoupledRun:
 
     def _commit(
         self,
-        attempt: _Attempt,
+        attempt: StepResult,
         t: float,
         dt: float,
         target_volume: float,

@@ -14,8 +14,10 @@ from coordinator.coupling import (
     InterfaceQuasiNewtonILS,
     LinearPredictor,
     RelativeTractionResidual,
+    SerialScheme,
     make_acceleration,
     make_predictor,
+    make_scheme,
     qr_filtered,
 )
 
@@ -312,3 +314,15 @@ def test_missing_keys_take_the_scene_schemas_defaults_and_ranges():
         make_acceleration({**COUPLING, "reuse": 2.5})
     with pytest.raises(ValueError, match=r"coupling.tolerance = True"):
         RelativeTractionResidual(True)
+
+
+def test_the_coupling_scheme_is_chosen_by_name_with_serial_the_default():
+    coupling = {**COUPLING, "tolerance": 1e-6, "max_iterations": 50}
+    for scheme in (make_scheme(coupling), make_scheme({**coupling, "scheme": "serial"})):
+        assert isinstance(scheme, SerialScheme) and scheme.name == "serial"
+        assert isinstance(scheme.acceleration, InterfaceQuasiNewtonILS)
+        assert scheme.max_iterations == 50 and scheme.criterion.tolerance == 1e-6
+    with pytest.raises(ValueError, match="coupling.scheme = 'jacobi' is unknown.*'serial'"):
+        make_scheme({**coupling, "scheme": "jacobi"})
+    with pytest.raises(ValueError, match="coupling.max_iterations = 0"):
+        make_scheme({**coupling, "max_iterations": 0})

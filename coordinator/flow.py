@@ -31,6 +31,7 @@ import numpy as np
 
 from coordinator.coupling import RelativeTractionResidual
 from coordinator.inflow import InflowSchedule
+from fluid_node import DEFAULT_MODEL, settings_of
 from fluid_node.component import FluidComponent
 from structure_node.config import validate_geometry, validate_structure
 from structure_node.geometry import reference_curve
@@ -92,6 +93,10 @@ class FlowRun:
                              f"{', '.join(missing)} ([output] fields), which the flow needs")
         if not results.n_steps:
             raise ValueError(f"{results.path}: no committed step")
+        # results files written before each model declared only its own keys store
+        # every built-in model's keys: keep the ones this model uses
+        used = settings_of(fluid.get("model", DEFAULT_MODEL))
+        fluid = {key: value for key, value in fluid.items() if key == "model" or key in used}
         self.fluid = FluidComponent()
         self.fluid.instantiate({"fluid": fluid})
         geometry = validate_geometry(scene.get("geometry"))

@@ -1,28 +1,41 @@
 """Scene files: the TOML description of one run, validated key by key.
 
 A scene has the sections ``run``, ``geometry``, ``structure``, ``fluid``, ``inflow``,
-``coupling`` and ``output`` (docs/design.md#scene-files). Every key has a documented default
-(the table ``SCHEMA`` below is the documentation), unknown keys and sections are errors that
-name the key, and ``--set section.key=value`` overrides pass through the same validation.
-The sections are plain dicts: the same dicts are the components' ``instantiate``
-configs and the HDF5 attributes.
+``coupling`` and ``output`` (docs/design.md#scene-files). Every key is declared once, as an
+``inflatables_settings.Setting`` (type, default, range, meaning), by the component that owns
+it: ``[geometry]`` and ``[structure]`` in ``structure_node/config.py``, ``[fluid]`` by the
+chosen fluid model (``fluid_node/models.py`` or a plugin), and the coordinator's own
+sections below. The scene schema (:func:`scene_schema`) is derived from those declarations.
+Unknown keys and sections are errors that name the key, and ``--set section.key=value``
+overrides pass through the same validation. The sections are plain dicts: the same dicts
+are the components' ``instantiate`` configs and the HDF5 attributes.
 
-The ``fluid`` section also accepts the keys a fluid model declares in its ``defaults``
-(built-in or plugin), so a plugin's own settings are validated by name too.
+The ``fluid`` section holds ``model`` plus the keys that model declares. A key that only
+another available model uses (``viscosity`` in a scene switched to ``potential``) is checked
+against that model's declaration and left out, so ``--set fluid.model=...`` works on any
+scene.
 """
 
 from __future__ import annotations
 
-import math
 import re
 import sys
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from structure_node.config import HINGE_REFINEMENT_MAX, STRUCTURE_MODELS, TIME_SCHEMES
+import tomli_w
+
+from coordinator.results import SELECTABLE_FIELDS
+from fluid_node import DEFAULT_MODEL
+from inflatables_settings import Setting, SettingError
+from structure_node.config import (
+    GEOMETRY_SETTINGS,
+    STRUCTURE_SETTINGS,
+    check_geometry_relations,
+)
 
 if sys.version_info >= (3, 11):
     import tomllib
@@ -36,6 +49,7 @@ __all__ = [
     "SceneError",
     "load_scene",
     "parse_override",
+    "scene_schema",
     "shipped_scenes",
     "shipped_scene_path",
 ]
@@ -45,178 +59,89 @@ class SceneError(ValueError):
     """A scene file or override that does not describe a valid run."""
 
 
-OUTPUT_FIELDS = (
-    "X",
-    "U",
-    "traction",
-    "pressure",
-    "volume",
-    "target_volume",
-    "coupling_iterations",
-    "newton_iterations",
-    "residual",
-    "rejected",
-    "wall_time",
-    "dofs",
-    "flux_mismatch",
-)
-"""Per-step fields a results file can record (``[output] fields``)."""
+OUTPUT_FIELDS = tuple(SELECTABLE_FIELDS)
+"""Per-step fields a results file can record (``[output] fields``; declared by
+``coordinator/results.py: SELECTABLE_FIELDS``)."""
 
 _FINAL_VOLUME = re.compile(r"^circle\+(\d+(?:\.\d*)?)%$")
-
-MAX_ELEMENTS = 100_000
-"""Upper bound of ``geometry.elements`` (a typo guard: the paper's cases use <= 153)."""
-
-
-@dataclass(frozen=True)
-class Key:
-    """One scene key: its type, default, accepted range and meaning."""
-
-    kind: type
-    default: Any
-    check: Callable[[Any], bool] | None = None
-    accepted: str = ""
-    doc: str = ""
-
-
-def _positive(v: float) -> bool:
-    return v > 0 and math.isfinite(v)
-
-
-def _non_negative(v: float) -> bool:
-    return v >= 0 and math.isfinite(v)
-
-
-def _one_of(*names: str) -> tuple[Callable[[Any], bool], str]:
-    return (lambda v: v in names), "one of " + ", ".join(repr(n) for n in names)
 
 
 def _final_volume_ok(v: Any) -> bool:
     if isinstance(v, str):
         return _FINAL_VOLUME.match(v) is not None
-    return _positive(float(v))
+    return v > 0 and v < float("inf")
 
 
-_ACCELERATIONS = _one_of("constant", "aitken", "iqn-ils")
-_PREDICTORS = _one_of("constant", "linear")
-_KINDS = _one_of("pancake", "arc")
-_STRUCTURE_MODELS = _one_of(*STRUCTURE_MODELS)
-_TIME_SCHEMES = _one_of(*TIME_SCHEMES)
-
-SCHEMA: dict[str, dict[str, Key]] = {
-    "run": {
-        "t_end": Key(float, 500.0, _positive, "> 0", "end of the simulated time interval"),
-        "dt": Key(float, 0.44, _positive, "> 0", "nominal time step"),
-        "output": Key(str, "pancake.h5", bool, "a non-empty file name", "HDF5 results file"),
-        "max_halvings": Key(
-            int, 10, lambda v: 0 <= v <= 30, "0..30",
-            "how often a rejected step may be halved; dt_min = dt / 2**max_halvings",
-        ),
-        "grow_after": Key(
-            int, 4, lambda v: v >= 1, ">= 1",
-            "accepted steps at a reduced dt before dt doubles again",
-        ),
-    },
-    "geometry": {
-        "kind": Key(str, "pancake", *_KINDS, doc="reference shape (docs/design.md#pancake)"),
-        "r": Key(float, 1.0 / 3.0, _positive, "> 0", "pancake half-thickness"),
-        "w": Key(float, 9.0, _non_negative, ">= 0", "pancake straight length"),
-        "elements": Key(
-            int, 64, lambda v: 2 <= v <= MAX_ELEMENTS, f"2..{MAX_ELEMENTS}",
-            "number of Hermite elements",
-        ),
-        "grading": Key(
-            float, 4.0, _non_negative, ">= 0",
-            "0 = uniform elements; > 0 refines towards the curved ends",
-        ),
-        "nodes_at_joins": Key(
-            bool, True, None, "true or false",
-            "pancake: element nodes on the four joins of arcs and straight edges",
-        ),
-        "hinge_refinement": Key(
-            int, 8, lambda v: 0 <= v <= HINGE_REFINEMENT_MAX, f"0..{HINGE_REFINEMENT_MAX}",
-            "the element at each hinge split geometrically into 1 + this many elements",
-        ),
-        "radius": Key(float, 1.0, _positive, "> 0", "arc: circle radius"),
-        "chord": Key(float, 1.0, _positive, "> 0 and < 2 radius", "arc: inlet chord length"),
-    },
-    "structure": {
-        "model": Key(
-            str, "string", *_STRUCTURE_MODELS, doc="membrane model (docs/design.md#models)"
-        ),
-        "stiffness": Key(float, 1.0, _positive, "> 0", "c, small-strain membrane stiffness"),
-        "bending": Key(float, 1e-6, _non_negative, ">= 0", "d, flexural regularisation"),
-        "density": Key(float, 1.0, _positive, "> 0", "fabric density per reference length"),
-        "inertia": Key(bool, True, None, "true or false", "false: quasi-static steps"),
-        "time_scheme": Key(
-            str, "backward-euler", *_TIME_SCHEMES,
-            doc="backward-euler (first order, the paper's damping) or bdf2 (second order)",
-        ),
-        "quadrature_points": Key(
-            int, 6, lambda v: 4 <= v <= 20, "4..20",
-            "Gauss points per element (4 at least: the mass matrix is then exact)",
-        ),
-        "newton_tolerance": Key(
-            float, 1e-10, lambda v: 0 < v < 1, "in (0, 1)", "relative Newton residual"
-        ),
-        "max_newton_iterations": Key(
-            int, 25, lambda v: v >= 1, ">= 1", "Newton iterations before a discard"
-        ),
-        "interface_points": Key(
-            int, 1, lambda v: 1 <= v <= 16, "1..16",
-            "P1 interface segments per element handed to the fluid",
-        ),
-    },
-    "fluid": {
-        "model": Key(
-            str, "stokes", bool, "a name listed by `inflatables fluids`",
-            "fluid model: uniform, potential, stokes or a plugin",
-        ),
-        "viscosity": Key(float, 5e-3, _positive, "> 0", "Stokes viscosity mu"),
-        "density": Key(float, 1.0, _positive, "> 0", "fluid density rho (potential flow)"),
-    },
-    "inflow": {
-        "t1": Key(float, 100.0, _positive, "> 0", "length of the ramps of theta(t)"),
-        "t2": Key(float, 200.0, _positive, ">= t1", "start of the ramp down of theta(t)"),
-        "final_volume": Key(
-            object, "circle+5%", _final_volume_ok, "'circle+P%' or a positive number",
-            "enclosed area at the end of the inflow",
-        ),
-    },
-    "coupling": {
-        "acceleration": Key(str, "iqn-ils", *_ACCELERATIONS, doc="coupling acceleration"),
-        "tolerance": Key(
-            float, 1e-6, lambda v: 0 < v < 1, "in (0, 1)", "relative traction residual"
-        ),
-        "max_iterations": Key(
-            int, 50, lambda v: v >= 1, ">= 1", "coupling iterations before a rejection"
-        ),
-        "relaxation": Key(
-            float, 0.5, lambda v: 0 < v <= 1, "in (0, 1]",
-            "constant relaxation factor (also the first iteration of Aitken and IQN-ILS)",
-        ),
-        "reuse": Key(
-            int, 8, lambda v: v >= 0, ">= 0", "IQN-ILS: time steps whose columns are kept"
-        ),
-        "predictor": Key(
-            str, "linear", *_PREDICTORS,
-            doc="first traction guess of a step: the last one, or linear extrapolation",
-        ),
-        "filter": Key(
-            float, 1e-10, lambda v: 0 <= v < 1, "in [0, 1)",
-            "IQN-ILS: QR filter threshold for nearly dependent columns",
-        ),
-    },
-    "output": {
-        "fields": Key(
-            list, list(OUTPUT_FIELDS), lambda v: set(v) <= set(OUTPUT_FIELDS),
-            "a list of names from " + ", ".join(OUTPUT_FIELDS), "per-step fields recorded",
-        ),
-        "checkpoint_every": Key(
-            int, 50, lambda v: v >= 0, ">= 0", "steps between checkpoints (0: none)"
-        ),
-    },
+# The coordinator's own sections.
+RUN_SETTINGS: dict[str, Setting] = {
+    "t_end": Setting(float, 500.0, low=0, low_open=True,
+                     doc="end of the simulated time interval"),
+    "dt": Setting(float, 0.44, low=0, low_open=True, doc="nominal time step"),
+    "output": Setting(str, "pancake.h5", predicate=bool, accepted="a non-empty file name",
+                      doc="HDF5 results file"),
+    "max_halvings": Setting(
+        int, 10, low=0, high=30,
+        doc="how often a rejected step may be halved; dt_min = dt / 2**max_halvings"),
+    "grow_after": Setting(int, 4, low=1,
+                          doc="accepted steps at a reduced dt before dt doubles again"),
 }
+
+FLUID_MODEL = Setting(str, DEFAULT_MODEL, predicate=bool,
+                      accepted="a name listed by `inflatables fluids`",
+                      doc="fluid model: uniform, potential, stokes or a plugin")
+"""``fluid.model``; the model's own keys are the model's (``fluid_node.settings_of``)."""
+
+INFLOW_SETTINGS: dict[str, Setting] = {
+    "t1": Setting(float, 100.0, low=0, low_open=True, doc="length of the ramps of theta(t)"),
+    "t2": Setting(float, 200.0, low=0, low_open=True, accepted=">= t1",
+                  doc="start of the ramp down of theta(t)"),
+    "final_volume": Setting(object, "circle+5%", predicate=_final_volume_ok,
+                            accepted="'circle+P%' or a positive number",
+                            doc="enclosed area at the end of the inflow"),
+}
+
+COUPLING_SETTINGS: dict[str, Setting] = {
+    "acceleration": Setting(str, "iqn-ils", choices=("constant", "aitken", "iqn-ils"),
+                            doc="coupling acceleration"),
+    "tolerance": Setting(float, 1e-6, low=0, high=1, low_open=True, high_open=True,
+                         doc="relative traction residual"),
+    "max_iterations": Setting(int, 50, low=1, doc="coupling iterations before a rejection"),
+    "relaxation": Setting(
+        float, 0.5, low=0, high=1, low_open=True,
+        doc="constant relaxation factor (also the first iteration of Aitken and IQN-ILS)"),
+    "reuse": Setting(int, 8, low=0, doc="IQN-ILS: time steps whose columns are kept"),
+    "predictor": Setting(
+        str, "linear", choices=("constant", "linear"),
+        doc="first traction guess of a step: the last one, or linear extrapolation"),
+    "filter": Setting(float, 1e-10, low=0, high=1, high_open=True,
+                      doc="IQN-ILS: QR filter threshold for nearly dependent columns"),
+}
+
+OUTPUT_SETTINGS: dict[str, Setting] = {
+    "fields": Setting(list, list(OUTPUT_FIELDS),
+                      predicate=lambda v: set(v) <= set(OUTPUT_FIELDS),
+                      accepted="a list of names from " + ", ".join(OUTPUT_FIELDS),
+                      doc="per-step fields recorded"),
+    "checkpoint_every": Setting(int, 50, low=0, doc="steps between checkpoints (0: none)"),
+}
+
+SCHEMA: dict[str, dict[str, Setting]] = {
+    "run": RUN_SETTINGS,
+    "geometry": GEOMETRY_SETTINGS,
+    "structure": STRUCTURE_SETTINGS,
+    "fluid": {"model": FLUID_MODEL},
+    "inflow": INFLOW_SETTINGS,
+    "coupling": COUPLING_SETTINGS,
+    "output": OUTPUT_SETTINGS,
+}
+"""Every section's declared keys, ``[fluid]`` with ``model`` alone: the rest of it is the
+chosen model's (:func:`scene_schema`)."""
+
+
+def scene_schema(fluid_model: str = DEFAULT_MODEL) -> dict[str, dict[str, Setting]]:
+    """The scene's keys for a fluid model: ``SCHEMA`` with ``[fluid]`` = ``model`` plus
+    the keys the model declares (SceneError for a model that is not available)."""
+    return {**SCHEMA, "fluid": _fluid_keys(fluid_model)}
 
 
 @dataclass
@@ -377,13 +302,9 @@ def _scene_file(path: Path) -> Path:
     raise SceneError(f"scene file {str(path)!r} does not exist{hint}")
 
 
-def _fluid_keys(model: str) -> dict[str, Key]:
-    """The fluid section's keys: ``model`` plus the keys the model declares.
-
-    A declared key that the schema knows (viscosity, density) keeps the schema's range
-    check and default; any other takes the model's default and its type.
-    """
-    from fluid_node import available_models, model_defaults
+def _fluid_keys(model: str) -> dict[str, Setting]:
+    """The fluid section's keys: ``model`` plus the keys the model declares."""
+    from fluid_node import available_models, settings_of
 
     names = available_models()
     if model not in names:
@@ -391,14 +312,23 @@ def _fluid_keys(model: str) -> dict[str, Key]:
             f"fluid.model = {model!r} is not an available fluid model; available: "
             + ", ".join(names)
         )
-    keys = {"model": SCHEMA["fluid"]["model"]}
-    for name, default in model_defaults(model).items():
-        if name in SCHEMA["fluid"]:
-            keys[name] = SCHEMA["fluid"][name]
-        else:
-            kind = type(default) if type(default) in (bool, int, float, str, list) else object
-            keys[name] = Key(kind, default, None, f"a {kind.__name__}", f"{model} setting")
-    return keys
+    return {"model": FLUID_MODEL, **settings_of(model)}
+
+
+def _other_models_key(model: str, key: str) -> Setting | None:
+    """The declaration of ``key`` by another available fluid model than ``model``, if any."""
+    from fluid_node import available_models, settings_of
+
+    for name in available_models():
+        if name == model:
+            continue
+        try:
+            settings = settings_of(name)
+        except Exception:  # a broken plugin does not decide another model's scene
+            continue
+        if key in settings:
+            return settings[key]
+    return None
 
 
 def _validate(raw: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
@@ -413,11 +343,16 @@ def _validate(raw: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         if not isinstance(given, Mapping):
             raise SceneError(f"[{name}] must be a table of keys")
         if name == "fluid":
-            given = {"model": keys["model"].default, **given}
-            keys = _fluid_keys(given["model"])
+            model = _checked(name, "model", FLUID_MODEL, given.get("model", DEFAULT_MODEL))
+            keys = _fluid_keys(model)
+            given = {**given, "model": model}
+            for key in [key for key in given if key not in keys]:
+                other = _other_models_key(model, key)
+                if other is not None:  # another model's key: checked, then left out
+                    _checked(name, key, other, given.pop(key))
         for key in given:
             if key not in keys:
-                owner = f" for fluid model {given['model']!r}" if name == "fluid" else ""
+                owner = f" for fluid model {model!r}" if name == "fluid" else ""
                 raise SceneError(
                     f"unknown key {name}.{key}{owner}; keys of [{name}] are: "
                     + ", ".join(keys)
@@ -453,31 +388,11 @@ def _check_fluid_model(fluid: Mapping[str, Any]) -> None:
         ) from None
 
 
-def _checked(section: str, key: str, spec: Key, value: Any) -> Any:
-    where = f"{section}.{key}"
-    accepted = spec.accepted or f"a {spec.kind.__name__}"
-    if spec.kind is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise SceneError(f"{where} must be a number ({accepted}), got {value!r}")
-        value = float(value)
-    elif spec.kind is int:
-        if isinstance(value, bool) or not (
-            isinstance(value, int) or (isinstance(value, float) and value.is_integer())
-        ):
-            raise SceneError(f"{where} must be an integer ({accepted}), got {value!r}")
-        value = int(value)
-    elif spec.kind is object:
-        if isinstance(value, bool) or not isinstance(value, str | int | float):
-            raise SceneError(f"{where} must be {accepted}, got {value!r}")
-    elif spec.kind is list:
-        if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
-            raise SceneError(f"{where} must be a list of strings ({accepted}), got {value!r}")
-        value = list(value)
-    elif not isinstance(value, spec.kind):
-        raise SceneError(f"{where} must be {accepted}, got {value!r}")
-    if spec.check is not None and not spec.check(value):
-        raise SceneError(f"{where} = {value!r} is out of range: accepted {accepted}")
-    return value
+def _checked(section: str, key: str, spec: Setting, value: Any) -> Any:
+    try:
+        return spec.validate(f"{section}.{key}", value)
+    except SettingError as error:
+        raise SceneError(str(error)) from None
 
 
 def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
@@ -488,11 +403,10 @@ def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
         raise SceneError(
             f"inflow.t2 = {inflow['t2']} is out of range: accepted >= inflow.t1 = {inflow['t1']}"
         )
-    if geometry["kind"] == "arc" and geometry["chord"] >= 2 * geometry["radius"]:
-        raise SceneError(
-            f"geometry.chord = {geometry['chord']} is out of range: accepted "
-            f"< 2 * geometry.radius = {2 * geometry['radius']}"
-        )
+    try:
+        check_geometry_relations(geometry)
+    except ValueError as error:
+        raise SceneError(str(error)) from None
     final = inflow["final_volume"]
     if not isinstance(final, str):
         from coordinator.inflow import contour_measures
@@ -505,39 +419,6 @@ def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
             )
 
 
-_TOML_ESCAPES = {"\\": "\\\\", '"': '\\"', "\n": "\\n", "\t": "\\t", "\r": "\\r",
-                 "\b": "\\b", "\f": "\\f"}
-
-
-def _toml_string(text: str) -> str:
-    """``text`` as a TOML basic string: quotes, backslashes and control characters escaped."""
-    out = []
-    for char in text:
-        if char in _TOML_ESCAPES:
-            out.append(_TOML_ESCAPES[char])
-        elif ord(char) < 0x20 or ord(char) == 0x7F:
-            out.append(f"\\u{ord(char):04X}")
-        else:
-            out.append(char)
-    return '"' + "".join(out) + '"'
-
-
-def _toml_value(value: Any) -> str:
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return _toml_string(value)
-    if isinstance(value, float):
-        return repr(value)  # validated finite; repr round-trips exactly
-    if isinstance(value, list):
-        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    return str(value)
-
-
 def to_toml(sections: Mapping[str, Mapping[str, Any]]) -> str:
-    """Write sections of scalars and lists as TOML text that ``tomllib`` reads back."""
-    blocks = []
-    for name, values in sections.items():
-        lines = [f"[{name}]"] + [f"{key} = {_toml_value(v)}" for key, v in values.items()]
-        blocks.append("\n".join(lines))
-    return "\n\n".join(blocks) + "\n"
+    """Sections of scalars and lists as TOML text (tomli-w) that ``tomllib`` reads back."""
+    return tomli_w.dumps({name: dict(values) for name, values in sections.items()})

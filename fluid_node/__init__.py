@@ -2,9 +2,10 @@
 
 A model is looked up by name among the built-ins (``uniform``, ``potential``,
 ``stokes``) and the classes registered under the entry point group
-``inflatables.fluid``. A plugin class has a ``defaults`` dict (class attribute),
+``inflatables.fluid``. A plugin class declares its keys in a ``settings`` dict of
+``inflatables_settings.Setting`` (or, older, a ``defaults`` dict), has
 ``__init__(self, config)`` and ``solve(X, U, inflow)``; ``load_model`` fills the
-defaults and rejects unknown keys before calling it.
+defaults, rejects unknown keys and checks the values before calling it.
 
     >>> from fluid_node import load_model
     >>> model = load_model("stokes", {"viscosity": 5e-3, "density": 1.0})
@@ -15,11 +16,23 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 from typing import Any
 
-from .models import PotentialFlow, StokesFlow, UniformPressure, resolve_config
+from inflatables_settings import Setting, check_all
 
-__all__ = ["load_model", "available_models", "model_defaults", "ENTRY_POINT_GROUP"]
+from .models import PotentialFlow, StokesFlow, UniformPressure, model_settings, resolve_config
+
+__all__ = [
+    "load_model",
+    "available_models",
+    "model_defaults",
+    "settings_of",
+    "DEFAULT_MODEL",
+    "ENTRY_POINT_GROUP",
+]
 
 ENTRY_POINT_GROUP = "inflatables.fluid"
+
+DEFAULT_MODEL = "stokes"
+"""The model of a ``[fluid]`` section without ``model`` (the paper's case)."""
 
 _BUILT_IN = {cls.name: cls for cls in (UniformPressure, PotentialFlow, StokesFlow)}
 
@@ -44,9 +57,14 @@ def _model_class(name: str) -> type:
     return plugins[name].load()
 
 
+def settings_of(name: str) -> dict[str, Setting]:
+    """The config keys model ``name`` uses, declared (``fluid_node.models.model_settings``)."""
+    return model_settings(_model_class(name))
+
+
 def model_defaults(name: str) -> dict[str, Any]:
     """The config keys accepted by model ``name``, with their defaults."""
-    return dict(getattr(_model_class(name), "defaults", {}))
+    return {key: setting.default for key, setting in settings_of(name).items()}
 
 
 def load_model(name: str, config: dict[str, Any] | None = None):
@@ -55,7 +73,10 @@ def load_model(name: str, config: dict[str, Any] | None = None):
     Raises
     ------
     ValueError
-        Unknown model (the message lists the available names) or unknown config key.
+        Unknown model (the message lists the available names), unknown config key or a
+        value the model's declaration does not accept (naming ``fluid.key``).
     """
     cls = _model_class(name)
-    return cls(resolve_config(name, getattr(cls, "defaults", {}), config or {}))
+    settings = model_settings(cls)
+    defaults = {key: setting.default for key, setting in settings.items()}
+    return cls(check_all("fluid", settings, resolve_config(name, defaults, config or {})))

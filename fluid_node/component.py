@@ -30,11 +30,9 @@ from typing import Any
 
 import numpy as np
 
-from . import load_model
+from . import DEFAULT_MODEL, load_model
 
 __all__ = ["FluidComponent"]
-
-DEFAULT_MODEL = "stokes"
 
 
 class FluidComponent:

@@ -62,9 +62,12 @@ from __future__ import annotations
 
 import math
 import time
+from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
+
+from inflatables_settings import Setting, check_all, permissive
 
 from .operators import (
     laplace_interior_field,
@@ -80,18 +83,12 @@ __all__ = [
     "PotentialFlow",
     "StokesFlow",
     "resolve_config",
+    "model_settings",
+    "settings_from_defaults",
+    "INLET_SETTINGS",
     "inlet_contour",
     "StepRejected",
 ]
-
-COMMON_DEFAULTS: dict[str, Any] = {
-    "viscosity": 5e-3,
-    "density": 1.0,
-    "inlet_panels": 12,
-    "inlet_refinement": 6,
-    "compatibility_tolerance": 0.5,
-}
-
 
 def resolve_config(name: str, defaults: dict[str, Any], config: dict[str, Any]) -> dict[str, Any]:
     """Fill ``config`` with ``defaults``; reject unknown keys (naming them and the accepted ones).
@@ -111,31 +108,51 @@ def resolve_config(name: str, defaults: dict[str, Any], config: dict[str, Any]) 
     return {**defaults, **config}
 
 
-def _positive(config: dict[str, Any], key: str) -> float:
-    value = config[key]
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ValueError(f"fluid config key {key!r} must be a number > 0, got {value!r}")
-    if not (math.isfinite(value) and value > 0):
-        raise ValueError(f"fluid config key {key!r} must be finite and > 0, got {value!r}")
-    return float(value)
-
-
 INLET_PANELS_MAX = 4096
-
-
-def _integer_in(config: dict[str, Any], key: str, low: int, high: int, what: str = "") -> int:
-    """config[key] if it is an integer in low..high, else ValueError naming the key."""
-    value = config[key]
-    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
-        raise ValueError(f"fluid config key {key!r} must be an integer in {low}..{high}"
-                         f"{what}, got {value!r}")
-    return value
-
+"""Largest accepted inlet_panels (a typo guard)."""
 
 INLET_REFINEMENT_MAX = 10
 """Largest accepted inlet_refinement. Measured (2026-12-16): at 12 the traction's
 sensitivity to round-off in X (4e-6 relative) exceeds the coupling tolerance 1e-6 and the
 coupling stalls; up to 10 it stays below 1e-6."""
+
+INLET_SETTINGS: dict[str, Setting] = {
+    "inlet_panels": Setting(int, 12, low=2, high=INLET_PANELS_MAX,
+                            doc="equal panels of the inlet segment (:func:`inlet_fractions`)"),
+    "inlet_refinement": Setting(int, 6, low=0, high=INLET_REFINEMENT_MAX,
+                                doc="how often the inlet's two end panels are halved"),
+    "compatibility_tolerance": Setting(
+        float, 0.5, low=0, low_open=True,
+        doc="largest relative flux mismatch before a step is rejected"),
+}
+"""The keys of every model that closes the wall with the inlet (:class:`FluidModel`)."""
+
+VISCOSITY = Setting(float, 5e-3, low=0, low_open=True, doc="Stokes viscosity mu")
+DENSITY = Setting(float, 1.0, low=0, low_open=True,
+                  doc="fluid density rho (the Bernoulli pressure)")
+
+KNOWN_SETTINGS: dict[str, Setting] = {"viscosity": VISCOSITY, "density": DENSITY,
+                                      **INLET_SETTINGS}
+"""The built-in models' keys by name: a plugin's ``defaults`` key of one of these names
+keeps its range (with the plugin's default), see :func:`settings_from_defaults`."""
+
+
+def settings_from_defaults(defaults: dict[str, Any], owner: str = "") -> dict[str, Setting]:
+    """The declaration of a model known only by its ``defaults`` dict (a plugin): a key
+    of the built-ins keeps their range, any other accepts a value of its default's type."""
+    return {key: (replace(KNOWN_SETTINGS[key], default=value) if key in KNOWN_SETTINGS
+                  else permissive(value, f"{owner} setting".strip()))
+            for key, value in defaults.items()}
+
+
+def model_settings(cls: type) -> dict[str, Setting]:
+    """The keys a model class declares: its ``settings`` (a dict of ``Setting``), else
+    derived from its ``defaults`` dict, else none."""
+    settings = getattr(cls, "settings", None)
+    if isinstance(settings, dict) and all(isinstance(s, Setting) for s in settings.values()):
+        return dict(settings)
+    return settings_from_defaults(dict(getattr(cls, "defaults", None) or {}),
+                                  getattr(cls, "name", ""))
 
 
 class StepRejected(ValueError):
@@ -254,8 +271,8 @@ def inlet_contour(
     if r == 0.0:
         raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
     if fractions is None:
-        fractions = inlet_fractions(COMMON_DEFAULTS["inlet_panels"],
-                                    COMMON_DEFAULTS["inlet_refinement"])
+        fractions = inlet_fractions(INLET_SETTINGS["inlet_panels"].default,
+                                    INLET_SETTINGS["inlet_refinement"].default)
     m = len(fractions) - 1
     s = r * fractions[1:-1]
     tangent = chord / r
@@ -316,17 +333,27 @@ class FluidModel:
     """
 
     name: ClassVar[str] = "base"
-    defaults: ClassVar[dict[str, Any]] = COMMON_DEFAULTS
+    settings: ClassVar[dict[str, Setting]] = INLET_SETTINGS
+    defaults: ClassVar[dict[str, Any]] = {key: s.default for key, s in INLET_SETTINGS.items()}
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        """``defaults`` follows a subclass's ``settings``; a subclass that still declares
+        only ``defaults`` (the older plugin API) gets ``settings`` derived from it."""
+        super().__init_subclass__(**kwargs)
+        if "settings" in cls.__dict__:
+            cls.defaults = {key: s.default for key, s in cls.settings.items()}
+        elif "defaults" in cls.__dict__:
+            cls.settings = settings_from_defaults(cls.defaults, cls.name)
 
     def __init__(self, config: dict[str, Any] | None = None) -> None:
-        self.config = resolve_config(self.name, self.defaults, config or {})
-        self.viscosity = _positive(self.config, "viscosity")
-        self.density = _positive(self.config, "density")
-        self.compatibility_tolerance = _positive(self.config, "compatibility_tolerance")
-        self.inlet_fractions = inlet_fractions(
-            _integer_in(self.config, "inlet_panels", 2, INLET_PANELS_MAX),
-            _integer_in(self.config, "inlet_refinement", 0, INLET_REFINEMENT_MAX,
-                        " (how often the inlet's end panels are halved)"))
+        config = resolve_config(self.name, self.defaults, config or {})
+        self.config = check_all("fluid", self.settings, config)
+        for key in ("viscosity", "density", "compatibility_tolerance"):
+            if key in self.config:
+                setattr(self, key, self.config[key])
+        if "inlet_panels" in self.config:
+            self.inlet_fractions = inlet_fractions(self.config["inlet_panels"],
+                                                   self.config["inlet_refinement"])
         self.last_diagnostics: dict[str, float] = {}
 
     def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any],
@@ -441,6 +468,7 @@ class UniformPressure(FluidModel):
     """No traction at all: the pressure is the structure's volume multiplier (paper 3.1)."""
 
     name = "uniform"
+    settings: ClassVar[dict[str, Setting]] = {}
 
     def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any],
               panel_flux: np.ndarray | None = None) -> np.ndarray:
@@ -491,6 +519,7 @@ class PotentialFlow(FluidModel):
     """
 
     name = "potential"
+    settings: ClassVar[dict[str, Setting]] = {"density": DENSITY, **INLET_SETTINGS}
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
@@ -617,6 +646,7 @@ class StokesFlow(FluidModel):
     """
 
     name = "stokes"
+    settings: ClassVar[dict[str, Setting]] = {"viscosity": VISCOSITY, **INLET_SETTINGS}
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:

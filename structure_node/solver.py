@@ -175,7 +175,7 @@ class StructureSolver:
         self.curve = curve
         self.structure = structure
         self.mesh = mesh = HermiteMesh(curve.node_parameters, structure["quadrature_points"],
-                                       structure.get("interface_points", 1))
+                                       structure["interface_points"])
         self.membrane = forms.MembraneForm(mesh, structure["model"], structure["stiffness"])
         self.transfer = InterfaceTransfer(mesh)
         self.inertia = structure["inertia"]

@@ -68,10 +68,13 @@ def test_overrides(override, value):
         ("structure.quadrature_points=3", "structure.quadrature_points = 3 is out of range: "
          "accepted 4..20"),
         ("structure.quadrature_points=21", "structure.quadrature_points"),
-        ("fluid.inlet_panels=-1", "fluid.inlet_panels = -1 is rejected by fluid model "
-         "'stokes'"),
+        ("fluid.inlet_panels=-1", "fluid.inlet_panels = -1 is out of range: accepted "
+         "2..4096"),
         ("fluid.compatibility_tolerance=-1", "fluid.compatibility_tolerance = -1.0 is "
-         "rejected"),
+         "out of range: accepted > 0"),
+        ("fluid.density=0", "fluid.density = 0.0 is out of range: accepted > 0"),
+        ("fluid.level=1", "unknown key fluid.level for fluid model 'stokes'; keys of "
+         "[fluid] are: model, viscosity, inlet_panels"),
         ("inflow.final_volume=6", "inflow.final_volume = 6 is out of range: accepted > the "
          "initial enclosed area 6.339"),
         ("geometry.elements=2.5", "geometry.elements must be an integer"),

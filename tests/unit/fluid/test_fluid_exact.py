@@ -151,7 +151,8 @@ def _closed(wall, velocity=None, flux=FLUX, panel_flux=None):
 
 
 def _model(model_name, wall):
-    return load_model(model_name, {"viscosity": MU, "inlet_panels": _inlet_panels(wall),
+    viscosity = {"viscosity": MU} if model_name == "stokes" else {}  # stokes' key only
+    return load_model(model_name, {**viscosity, "inlet_panels": _inlet_panels(wall),
                                    "inlet_refinement": 0})
 
 

@@ -49,15 +49,13 @@ def plugin(monkeypatch):
 def test_built_in_models_and_defaults():
     assert {"uniform", "potential", "stokes"} <= set(available_models())
     assert available_models() == sorted(available_models())
-    assert model_defaults("stokes") == {
-        "viscosity": 5e-3,
-        "density": 1.0,
-        "inlet_panels": 12,
-        "inlet_refinement": 6,
-        "compatibility_tolerance": 0.5,
-    }
+    inlet = {"inlet_panels": 12, "inlet_refinement": 6, "compatibility_tolerance": 0.5}
+    assert model_defaults("stokes") == {"viscosity": 5e-3, **inlet}  # each its own keys
+    assert model_defaults("potential") == {"density": 1.0, **inlet}
+    assert model_defaults("uniform") == {}
     model = load_model("stokes", {"viscosity": 1e-2})
-    assert isinstance(model, StokesFlow) and model.viscosity == 1e-2 and model.density == 1.0
+    assert isinstance(model, StokesFlow) and model.viscosity == 1e-2
+    assert load_model("potential", {"density": 0.5}).density == 0.5
 
 
 def test_plugin_is_found_by_name(plugin):
@@ -79,14 +77,15 @@ def test_unknown_model_lists_the_available_names(plugin):
 @pytest.mark.parametrize(
     "config, match",
     [
-        ({"viscosity": -1.0}, "'viscosity' must be finite and > 0"),
-        ({"viscosity": 0.0}, "'viscosity' must be finite and > 0"),
-        ({"viscosity": "thick"}, "'viscosity' must be a number"),
-        ({"density": float("nan")}, "'density' must be finite and > 0"),
-        ({"inlet_panels": 1}, r"'inlet_panels' must be an integer in 2\.\.4096"),
-        ({"inlet_panels": 2.5}, r"'inlet_panels' must be an integer in 2\.\.4096"),
-        ({"inlet_refinement": 11}, r"'inlet_refinement' must be an integer in 0\.\.10"),
-        ({"compatibility_tolerance": 0.0}, "'compatibility_tolerance'"),
+        ({"viscosity": -1.0}, "fluid.viscosity = -1.0 is out of range: accepted > 0"),
+        ({"viscosity": 0.0}, "fluid.viscosity = 0.0 is out of range: accepted > 0"),
+        ({"viscosity": "thick"}, "fluid.viscosity must be a number"),
+        ({"viscosity": float("nan")}, "fluid.viscosity = nan is out of range: accepted > 0"),
+        ({"density": 1.0}, r"unknown fluid config key\(s\) \['density'\] for model 'stokes'"),
+        ({"inlet_panels": 1}, r"fluid.inlet_panels = 1 is out of range: accepted 2\.\.4096"),
+        ({"inlet_panels": 2.5}, r"fluid.inlet_panels must be an integer \(2\.\.4096\)"),
+        ({"inlet_refinement": 11}, r"fluid.inlet_refinement = 11 is out of range: .* 0\.\.10"),
+        ({"compatibility_tolerance": 0.0}, "fluid.compatibility_tolerance"),
         ({"viscosty": 1.0}, r"unknown fluid config key\(s\) \['viscosty'\]"),
         ({"model": "potential"}, "'model' does not match"),
     ],
@@ -186,7 +185,10 @@ def test_incompatible_flux_is_an_error_not_a_silent_solve():
 
 
 def test_uniform_model_does_nothing():
-    model = load_model("uniform", {"viscosity": 5e-3, "density": 1.0})
+    model = load_model("uniform", {})
+    assert model_defaults("uniform") == {}  # it uses no setting
+    with pytest.raises(ValueError, match=r"unknown fluid config key\(s\) \['viscosity'\]"):
+        load_model("uniform", {"viscosity": 5e-3})
     wall = pancake_wall(4)
     assert np.all(model.solve(wall, 0 * wall, {"flux": 3.0}) == 0.0)
     with pytest.raises(ValueError, match="U must have the shape"):
@@ -195,7 +197,7 @@ def test_uniform_model_does_nothing():
 
 def test_component_life_cycle():
     component = FluidComponent()
-    caps = component.instantiate({"fluid": {"model": "stokes", "viscosity": 5e-3, "density": 1.0}})
+    caps = component.instantiate({"fluid": {"model": "stokes", "viscosity": 5e-3}})
     assert caps == {"can_get_set_state": True, "stateless": True, "model": "stokes"}
     assert component.initialize(0.0) == {}
     wall = pancake_wall(4)
@@ -281,8 +283,8 @@ def test_component_reports_a_model_bug_as_error_without_raising(monkeypatch):
 def test_component_rejects_bad_config():
     with pytest.raises(ValueError, match="unknown fluid model 'nope'"):
         FluidComponent().instantiate({"fluid": {"model": "nope"}})
-    with pytest.raises(ValueError, match="'viscosity' must be finite and > 0"):
-        FluidComponent().instantiate({"fluid": {"model": "potential", "viscosity": -1.0}})
+    with pytest.raises(ValueError, match="fluid.density = -1.0 is out of range: accepted > 0"):
+        FluidComponent().instantiate({"fluid": {"model": "potential", "density": -1.0}})
 
 
 def test_fluid_node_imports_no_transport():

@@ -96,12 +96,12 @@ def test_discard_leaves_state_unchanged():
 
 @pytest.mark.parametrize("section, key, value, words", [
     ("structure", "stiffness", 0.0, "structure.stiffness"),
-    ("structure", "stiffness", -1.0, "(0.0, inf)"),
+    ("structure", "stiffness", -1.0, "structure.stiffness = -1.0 is out of range: accepted > 0"),
     ("structure", "bending", -1e-6, "structure.bending"),
     ("structure", "density", 0.0, "structure.density"),
-    ("structure", "model", "rubber", "string, kirchhoff-love"),
+    ("structure", "model", "rubber", "one of 'string', 'kirchhoff-love'"),
     ("structure", "quadrature_points", 1, "structure.quadrature_points"),
-    ("structure", "quadrature_points", 3, "an integer >= 4 and <= 20"),
+    ("structure", "quadrature_points", 3, "accepted 4..20"),
     ("structure", "inertia", "yes", "structure.inertia"),
     ("structure", "stiffnes", 1.0, "'stiffnes'"),
     ("geometry", "elements", 1, "geometry.elements"),
@@ -109,7 +109,7 @@ def test_discard_leaves_state_unchanged():
     ("geometry", "r", 0.0, "geometry.r"),
     ("geometry", "w", -1.0, "geometry.w"),
     ("geometry", "grading", -0.5, "geometry.grading"),
-    ("geometry", "kind", "torus", "pancake, arc"),
+    ("geometry", "kind", "torus", "one of 'pancake', 'arc'"),
     ("geometry", "chord", 2.5, "geometry.chord"),
     ("geometry", "radius", float("nan"), "geometry.radius"),
 ])

@@ -153,7 +153,7 @@ def test_component_k1_is_bit_identical_to_the_default():
         assert a.get("pressure") == b.get("pressure")
 
 
-@pytest.mark.parametrize("value", [0, 17, 2.0, True, "3"])
+@pytest.mark.parametrize("value", [0, 17, 2.5, True, "3"])
 def test_invalid_interface_points(value):
     with pytest.raises(ValueError) as error:
         _component(value)

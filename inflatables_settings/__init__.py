@@ -1,0 +1,147 @@
+"""Declared settings: the type, default and accepted range of one scene key.
+
+Each component declares its own keys once, next to the code that uses them
+(``structure_node/config.py``: ``[geometry]`` and ``[structure]``; ``fluid_node/models.py``:
+each fluid model's ``settings``; ``coordinator/scene.py``: the coordinator's own sections).
+The components check their configs with these declarations, and the scene schema is derived
+from them (docs/design.md#scene-files). This module is the only code both numerical packages
+and the coordinator share; it imports nothing of them.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["Setting", "SettingError", "permissive", "check_all"]
+
+
+class SettingError(ValueError):
+    """A value a declared setting does not accept (the message names ``section.key``)."""
+
+
+@dataclass(frozen=True)
+class Setting:
+    """One key: its type, default, accepted range and meaning.
+
+    Attributes
+    ----------
+    kind : type
+        ``float`` (an int is accepted and converted), ``int`` (an integral float is
+        accepted and converted), ``bool``, ``str``, ``list`` (of strings) or ``object``
+        (a string or a number).
+    default : the value of the key when it is not given.
+    low, high : bounds of a number, None for none; ``low_open`` / ``high_open`` exclude
+        them. A float with a bound must also be finite.
+    choices : the accepted strings, if only some are.
+    predicate : a further test of the (converted) value, for what bounds cannot say.
+    accepted : the accepted values in words, for messages; derived from the bounds and
+        choices unless given.
+    doc : what the key means (listed by ``inflatables fluids`` and the docs).
+    """
+
+    kind: type
+    default: Any
+    low: float | None = None
+    high: float | None = None
+    low_open: bool = False
+    high_open: bool = False
+    choices: tuple[str, ...] = ()
+    predicate: Callable[[Any], bool] | None = None
+    accepted: str = ""
+    doc: str = ""
+
+    def __post_init__(self) -> None:
+        if not self.accepted:
+            object.__setattr__(self, "accepted", self._describe())
+
+    def _describe(self) -> str:
+        if self.choices:
+            return "one of " + ", ".join(repr(name) for name in self.choices)
+        if self.kind is bool:
+            return "true or false"
+        low, high = self.low, self.high
+        if low is None and high is None:
+            return f"a {self.kind.__name__}"
+        if self.kind is int and not (self.low_open or self.high_open):
+            if high is None:
+                return f">= {low}"
+            if low is not None:
+                return f"{low}..{high}"
+        if high is None:
+            return f"{'>' if self.low_open else '>='} {low}"
+        if low is None:
+            return f"{'<' if self.high_open else '<='} {high}"
+        return f"in {'(' if self.low_open else '['}{low}, {high}{')' if self.high_open else ']'}"
+
+    def in_range(self, value: Any) -> bool:
+        """Whether a value of the right type is within the bounds, choices and check."""
+        bounded = self.low is not None or self.high is not None
+        if self.kind is float and bounded and not math.isfinite(value):
+            return False
+        if self.low is not None and not (
+            value > self.low if self.low_open else value >= self.low
+        ):
+            return False
+        if self.high is not None and not (
+            value < self.high if self.high_open else value <= self.high
+        ):
+            return False
+        if self.choices and value not in self.choices:
+            return False
+        return self.predicate is None or bool(self.predicate(value))
+
+    @property
+    def check(self) -> Callable[[Any], bool]:
+        """The whole range test (bounds, choices, predicate) of a value of the right type:
+        ``coordinator/coupling.py: checked_scene_key`` reads it."""
+        return self.in_range
+
+    def validate(self, where: str, value: Any) -> Any:
+        """``value`` converted to ``kind`` and checked; SettingError naming ``where`` else."""
+        accepted = self.accepted
+        kind = self.kind
+        if kind is float:
+            if isinstance(value, bool) or not isinstance(value, int | float):
+                raise SettingError(f"{where} must be a number ({accepted}), got {value!r}")
+            value = float(value)
+        elif kind is int:
+            if isinstance(value, bool) or not (
+                isinstance(value, int) or (isinstance(value, float) and value.is_integer())
+            ):
+                raise SettingError(f"{where} must be an integer ({accepted}), got {value!r}")
+            value = int(value)
+        elif kind is object:
+            if isinstance(value, bool) or not isinstance(value, str | int | float):
+                raise SettingError(f"{where} must be {accepted}, got {value!r}")
+        elif kind is list:
+            if not isinstance(value, list) or not all(isinstance(v, str) for v in value):
+                raise SettingError(
+                    f"{where} must be a list of strings ({accepted}), got {value!r}"
+                )
+            value = list(value)
+        elif not isinstance(value, kind):
+            raise SettingError(f"{where} must be {accepted}, got {value!r}")
+        if not self.in_range(value):
+            raise SettingError(f"{where} = {value!r} is out of range: accepted {accepted}")
+        return value
+
+
+def permissive(default: Any, doc: str = "") -> Setting:
+    """The declaration of a key known only by its default (a plugin's ``defaults`` dict):
+    any value of the default's type."""
+    kind = type(default) if type(default) in (bool, int, float, str, list) else object
+    return Setting(kind, default, doc=doc)
+
+
+def check_all(section: str, settings: Mapping[str, Setting],
+              given: Mapping[str, Any]) -> dict[str, Any]:
+    """Every declared key of ``section``: its given value checked, else its default.
+
+    Keys of ``given`` that are not declared are the caller's to reject (the messages
+    differ between the scene and the components).
+    """
+    return {key: setting.validate(f"{section}.{key}", given.get(key, setting.default))
+            for key, setting in settings.items()}

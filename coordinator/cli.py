@@ -627,19 +627,28 @@ def _scenes(args: argparse.Namespace) -> int:
 
 
 def _fluids(args: argparse.Namespace) -> int:
-    from fluid_node import available_models, model_defaults
+    from fluid_node import available_models, settings_of
 
     names = available_models()
     width = max(map(len, names), default=0)
     for name in names:
         try:
-            settings = model_defaults(name)
+            settings = settings_of(name)
         except Exception as error:  # a broken plugin is listed, not fatal to the listing
             print(f"{name:<{width}}  (cannot be loaded: {error})")
             continue
-        keys = ", ".join(f"{key}={value!r}" for key, value in settings.items())
+        keys = ", ".join(_setting_text(key, setting) for key, setting in settings.items())
         print(f"{name:<{width}}  {keys or '(no settings)'}")
     return EXIT_OK
+
+
+def _setting_text(key: str, setting) -> str:
+    """``key=default``, with the accepted range when it is short (``viscosity=0.005 (> 0)``)."""
+    text = f"{key}={setting.default!r}"
+    bounded = setting.low is not None or setting.high is not None or setting.choices
+    if bounded and len(setting.accepted) <= 24:
+        text += f" ({setting.accepted})"
+    return text
 
 
 if __name__ == "__main__":

@@ -81,9 +81,15 @@ def test_plugin_is_listed_and_its_keys_validated(wall_shear_plugin):
     assert "wall-shear" in available_models()
     scene = _scene()
     assert scene["fluid"] == {"model": "wall-shear", "shear": 2e-3}
-    # the paper's scene sets a viscosity, which this model does not take
-    with pytest.raises(ValueError, match="fluid.viscosity for fluid model 'wall-shear'"):
-        load_scene(None, ["fluid.model=wall-shear"])
+    # the paper's scene sets the Stokes viscosity, which this model does not take: checked
+    # against the Stokes declaration and left out (docs/design.md#scene-files)
+    assert load_scene(None, ["fluid.model=wall-shear"])["fluid"] == {
+        "model": "wall-shear", "shear": 1e-3}
+    with pytest.raises(ValueError, match="fluid.viscosity = -1.0 is out of range"):
+        load_scene(None, ["fluid.model=wall-shear", "fluid.viscosity=-1"])
+    # a key no model declares is an error naming the model
+    with pytest.raises(ValueError, match="unknown key fluid.sheer for fluid model 'wall-shear'"):
+        load_scene(None, ["fluid.model=wall-shear", "fluid.sheer=1"])
 
 
 @pytest.mark.integration

@@ -724,11 +724,9 @@ COUPLING_SCHEMES: dict[str, Callable[[Mapping[str, Any]], CouplingScheme]] = {
 }
 """Coupling schemes by the name used in ``coupling.scheme``."""
 
-DEFAULT_SCHEME = "serial"
-
-
 def make_scheme(coupling: Mapping[str, Any]) -> CouplingScheme:
-    """Build the coupling scheme named by ``coupling["scheme"]`` (default "serial").
+    """Build the coupling scheme named by ``coupling["scheme"]`` (its default when
+    missing, ``coordinator.scene.SCHEMA``).
 
     Parameters
     ----------
@@ -740,10 +738,4 @@ def make_scheme(coupling: Mapping[str, Any]) -> CouplingScheme:
     ValueError
         An unknown name, or a key of the scheme out of range, naming the key.
     """
-    name = coupling.get("scheme", DEFAULT_SCHEME)
-    if name not in COUPLING_SCHEMES:
-        raise ValueError(
-            f"coupling.scheme = {name!r} is unknown: accepted one of "
-            + ", ".join(repr(n) for n in COUPLING_SCHEMES)
-        )
-    return COUPLING_SCHEMES[name](coupling)
+    return COUPLING_SCHEMES[checked_scene_key("coupling", "scheme", coupling)](coupling)

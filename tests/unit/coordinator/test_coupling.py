@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from coordinator.coupling import (
+    COUPLING_SCHEMES,
     AitkenRelaxation,
     ConstantPredictor,
     ConstantRelaxation,
@@ -20,6 +21,7 @@ from coordinator.coupling import (
     make_scheme,
     qr_filtered,
 )
+from coordinator.scene import SCHEMA
 
 COUPLING = {"acceleration": "iqn-ils", "relaxation": 0.5, "reuse": 8, "filter": 1e-10}
 
@@ -322,7 +324,10 @@ def test_the_coupling_scheme_is_chosen_by_name_with_serial_the_default():
         assert isinstance(scheme, SerialScheme) and scheme.name == "serial"
         assert isinstance(scheme.acceleration, InterfaceQuasiNewtonILS)
         assert scheme.max_iterations == 50 and scheme.criterion.tolerance == 1e-6
-    with pytest.raises(ValueError, match="coupling.scheme = 'jacobi' is unknown.*'serial'"):
+    with pytest.raises(ValueError, match="coupling.scheme = 'jacobi' is out of range: "
+                       "accepted one of 'serial'"):
         make_scheme({**coupling, "scheme": "jacobi"})
+    # the scene's accepted names are the registered schemes
+    assert set(SCHEMA["coupling"]["scheme"].choices) == set(COUPLING_SCHEMES)
     with pytest.raises(ValueError, match="coupling.max_iterations = 0"):
         make_scheme({**coupling, "max_iterations": 0})

@@ -105,6 +105,14 @@ class Acceleration:
         ``update`` was asked: a scheme that learns across steps (IQN-ILS) keeps it.
         """
 
+    def state(self) -> dict[str, Any]:
+        """What the scheme carries from one step to the next (between steps), as plain
+        values and arrays: a checkpoint of the run restores it with ``restore``."""
+        return {}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Continue from ``state()`` of a scheme built from the same keys."""
+
 
 class ConstantRelaxation(Acceleration):
     """Constant under-relaxation x_next = x_in + omega (x_out - x_in).
@@ -264,6 +272,16 @@ class InterfaceQuasiNewtonILS(Acceleration):
             self._history_dt = self._step_dt
         self._step_residuals = []
         self._step_outputs = []
+
+    def state(self) -> dict[str, Any]:
+        """The reused columns of previous steps (newest first) and their dt."""
+        return {"history": [[v, w] for v, w in self._history],
+                "history_dt": self._history_dt}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        self._history = [(np.array(v, dtype=float), np.array(w, dtype=float))
+                         for v, w in state["history"]]
+        self._history_dt = None if state["history_dt"] is None else float(state["history_dt"])
 
     def _step_columns(self) -> tuple[np.ndarray, np.ndarray]:
         """This step's difference columns (newest first), zero differences skipped."""
@@ -426,6 +444,13 @@ class ConstantPredictor:
         """Record the traction of an accepted step of size ``dt``."""
         self._last = np.array(traction, dtype=float)
 
+    def state(self) -> dict[str, Any]:
+        """The committed traction it predicts from (a run's checkpoint)."""
+        return {"last": self._last}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        self._last = np.array(state["last"], dtype=float)
+
 
 class LinearPredictor:
     """First guess by linear extrapolation in time through the last two committed steps.
@@ -455,6 +480,16 @@ class LinearPredictor:
         self._previous = self._last
         self._last = np.array(traction, dtype=float)
         self._last_dt = float(dt)
+
+    def state(self) -> dict[str, Any]:
+        """The last two committed tractions and the last step size (a run's checkpoint)."""
+        return {"last": self._last, "previous": self._previous, "last_dt": self._last_dt}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        self._last = np.array(state["last"], dtype=float)
+        previous = state["previous"]
+        self._previous = None if previous is None else np.array(previous, dtype=float)
+        self._last_dt = float(state["last_dt"])
 
 
 ACCELERATIONS: dict[str, Callable[[Mapping[str, Any]], Acceleration]] = {
@@ -605,6 +640,13 @@ class CouplingScheme:
         """One step's coupled solution; subclasses implement it."""
         raise NotImplementedError
 
+    def state(self) -> dict[str, Any]:
+        """What the scheme carries across steps (a run's checkpoint restores it)."""
+        return {}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        """Continue from ``state()`` of a scheme built from the same keys."""
+
 
 class SerialScheme(CouplingScheme):
     """Serial (Gauss-Seidel) implicit coupling: structure, then fluid, until converged.
@@ -633,6 +675,12 @@ class SerialScheme(CouplingScheme):
         self.criterion = RelativeTractionResidual(coupling["tolerance"])
         self.max_iterations = checked_scene_key("coupling", "max_iterations", coupling)
         self.acceleration = make_acceleration(coupling)
+
+    def state(self) -> dict[str, Any]:
+        return {"acceleration": self.acceleration.state()}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        self.acceleration.restore(state["acceleration"])
 
     def solve_step(
         self,

@@ -98,6 +98,12 @@ INITIAL_FIELDS: dict[str, tuple[int | str, ...]] = {
     "volume": (),
 }
 
+#: Root attributes the run summary writes on close (``reopen`` clears them).
+SUMMARY_KEYS = ("steps", "rejected_steps", "mean_coupling_iterations", "wall_time",
+                "final_time", "final_volume", "target_volume")
+#: Tables the run summary writes on close (groups of one dataset per column).
+SUMMARY_TABLES = ("rejections", "restarts")
+
 #: Steps per HDF5 chunk along the step axis: small enough that a flush per step writes
 #: little, large enough that reading a whole history is a few chunk reads.
 _STEPS_PER_CHUNK = 64
@@ -184,6 +190,11 @@ class MemoryRecorder:
         """Keep the serialized component states of a checkpoint."""
         self.checkpoints.append((step_index, time, dict(states)))
 
+    def rewind(self, step_index: int) -> None:
+        """Forget the steps and checkpoints after committed step ``step_index``."""
+        self.steps = [step for step in self.steps if step["step"] <= step_index]
+        self.checkpoints = [entry for entry in self.checkpoints if entry[0] <= step_index]
+
     def close(self, summary: Any = None) -> None:
         """Keep the run summary."""
         self.summary = summary
@@ -254,6 +265,62 @@ class ResultWriter:
         attrs["message"] = ""
         self._file.create_group("checkpoints")
         self._file.flush()
+
+    @classmethod
+    def reopen(cls, path: str | Path, flush_seconds: float = 1.0) -> ResultWriter:
+        """A writer that goes on with an existing results file (``run --resume``): its
+        recorded fields and layout, ``status`` back to "running", the summary of the
+        interrupted run cleared (``close`` writes the new one). ``rewind`` then cuts it
+        back to the checkpoint the run continues from.
+
+        Raises ValueError naming the file if it is not a results file with steps.
+        """
+        writer = cls.__new__(cls)
+        writer.path = Path(path)
+        try:
+            h5 = h5py.File(writer.path, "r+", locking=False)
+        except OSError as error:
+            raise ValueError(f"results file {path}: cannot be opened for writing "
+                             f"({error})") from None
+        if "steps" not in h5 or "initial" not in h5:
+            h5.close()
+            raise ValueError(f"results file {path}: has no initial state or steps to go on from")
+        writer._file = h5
+        writer.fields = tuple(str(name) for name in h5.attrs["fields"])
+        writer.checkpoint_every = int(h5.attrs["checkpoint_every"])
+        writer.flush_seconds = flush_seconds
+        writer._layout = {name: (h5["steps"][name].dtype, h5["steps"][name].shape[1:])
+                          for name in writer.fields}
+        writer._n_nodes = int(h5["initial"].attrs["n_nodes"])
+        writer.steps_written = min(h5["steps"][name].shape[0] for name in writer.fields)
+        writer.steps_recorded = writer.steps_written
+        writer._pending = []
+        writer._last_write = monotonic()
+        for key in SUMMARY_KEYS:
+            if key in h5.attrs:
+                del h5.attrs[key]
+        for table in SUMMARY_TABLES:
+            if table in h5:
+                del h5[table]
+        h5.attrs["status"] = "running"
+        h5.attrs["message"] = ""
+        h5.flush()
+        return writer
+
+    def rewind(self, step_index: int) -> None:
+        """Cut the file back to committed step ``step_index``: the steps after it and the
+        checkpoints after it are removed (a restart or a resume redoes them)."""
+        h5 = self._open_file()
+        self._pending = [row for row in self._pending if int(row["step"]) <= step_index]
+        self.flush()
+        rows = int(np.searchsorted(h5["steps"]["step"][()], step_index, side="right"))
+        for name in self.fields:
+            h5["steps"][name].resize(rows, axis=0)
+        self.steps_written = self.steps_recorded = rows
+        for name in list(h5["checkpoints"]):
+            if int(h5["checkpoints"][name].attrs["step"]) > step_index:
+                del h5["checkpoints"][name]
+        h5.flush()
 
     @property
     def closed(self) -> bool:

@@ -54,6 +54,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from structure_node.solver import time_derivative_weights
+from transport import codec
 
 from .coupling import (
     CoupledComponents,
@@ -132,6 +133,10 @@ class RunSummary:
     rejections: list[dict] = field(default_factory=list)
 
 
+CHECKPOINT_FORMAT = "inflatables.coordinator.state/1"
+"""Format of the time loop's own state in a checkpoint (``_CoupledRun._checkpoint``)."""
+
+
 class StepClock:
     """Integer time: ticks of dt / 2**max_halvings, steps of 2**(max_halvings - level).
 
@@ -167,6 +172,14 @@ class StepClock:
         self.ticks = 0
         self.level = 0
         self.successes = 0
+
+    def state(self) -> dict[str, int]:
+        """Where the clock is (a run's checkpoint): ticks, level and successes."""
+        return {"ticks": self.ticks, "level": self.level, "successes": self.successes}
+
+    def restore(self, state: dict[str, int]) -> None:
+        self.ticks, self.level = int(state["ticks"]), int(state["level"])
+        self.successes = int(state["successes"])
 
     def time(self, ticks: int) -> float:
         """t = ticks * dt_unit, and exactly t_end at the end."""
@@ -233,6 +246,7 @@ def run_coupled(
     fluid: Component | None,
     recorder: Recorder | None = None,
     progress: Callable[[dict], None] | None = None,
+    resume: dict | None = None,
 ) -> RunSummary:
     """Run a scene from t = 0 to run.t_end with implicit structure-fluid coupling.
 
@@ -253,6 +267,13 @@ def run_coupled(
     progress : callable, optional
         Called after each accepted step with {time, dt, t_end, coupling_iterations,
         volume_error, step}.
+    resume : dict, optional
+        A checkpoint {"step", "time", "states"} of an earlier run of the same scene (as
+        ``read_results`` returns them): the components and the loop's own state
+        ("coordinator": the clock, counters, predictor and coupling scheme, encoded with
+        ``transport.codec``) are restored and the run goes on from there, with the
+        results of an uninterrupted run. The recorder is not given ``record_initial``
+        again: it holds the run up to that step (``ResultWriter.reopen``).
 
     Returns
     -------
@@ -275,7 +296,7 @@ def run_coupled(
     ``terminate`` failure is raised after every component was terminated.
     """
     started = time.perf_counter()
-    loop = _CoupledRun(scene, structure, fluid, recorder, progress)
+    loop = _CoupledRun(scene, structure, fluid, recorder, progress, resume)
     summary: RunSummary | None = None
     propagating: BaseException | None = None
     try:
@@ -305,8 +326,9 @@ def run_coupled(
 class _CoupledRun:
     """State of one run_coupled call (components, schemes, clock, counters)."""
 
-    def __init__(self, scene, structure, fluid, recorder, progress) -> None:
+    def __init__(self, scene, structure, fluid, recorder, progress, resume=None) -> None:
         self.scene = scene
+        self.resume = resume
         self.structure = structure
         self.fluid = fluid
         self.recorder = recorder
@@ -428,7 +450,9 @@ class _CoupledRun:
         self.schedule = InflowSchedule(
             self.scene["inflow"], self.scene["geometry"], initial_volume=float(init["volume"])
         )
-        if self.recorder is not None:
+        if self.resume is not None:
+            self._restore(self.resume)
+        elif self.recorder is not None:
             self.recorder.record_initial(init, caps)
         clock = self.clock
         rejected_here = 0
@@ -467,6 +491,43 @@ class _CoupledRun:
             rejected_here = 0
             step_started = time.perf_counter()
         return self.summary(started, "ok", "")
+
+    def _checkpoint(self) -> dict[str, bytes]:
+        """The serialized states after a committed step: the components' and the loop's
+        own ("coordinator": everything the next step depends on, ``transport.codec``)."""
+        states = {"structure": self.structure.serialize_state()}
+        if self.fluid is not None:
+            states["fluid"] = self.fluid.serialize_state()
+        own = {"steps": self.steps, "rejected_steps": self.rejected_steps,
+               "total_coupling_iterations": self.total_coupling_iterations,
+               "rejections": self.rejections, "previous_dt": self.previous_dt,
+               "volume": self.volume, "target_volume": self.target_volume,
+               "clock": self.clock.state(), "predictor": self.predictor.state(),
+               "scheme": self.scheme.state() if self.fluid is not None else {}}
+        states["coordinator"] = codec.encode({"format": CHECKPOINT_FORMAT, **own})
+        return states
+
+    def _restore(self, checkpoint: dict) -> None:
+        """Continue from ``checkpoint`` {"step", "time", "states"} (``_checkpoint``)."""
+        states = checkpoint["states"]
+        if "coordinator" not in states:
+            raise ValueError(f"the checkpoint of step {checkpoint['step']} has no coordinator "
+                             "state (written by an older version): it cannot be resumed")
+        own = codec.decode(states["coordinator"])
+        if own.get("format") != CHECKPOINT_FORMAT:
+            raise ValueError(f"the checkpoint of step {checkpoint['step']} has the format "
+                             f"{own.get('format')!r}, not {CHECKPOINT_FORMAT!r}")
+        self.structure.deserialize_state(states["structure"])
+        if self.fluid is not None:
+            self.fluid.deserialize_state(states["fluid"])
+            self.scheme.restore(own["scheme"])
+        self.steps, self.rejected_steps = int(own["steps"]), int(own["rejected_steps"])
+        self.total_coupling_iterations = int(own["total_coupling_iterations"])
+        self.rejections = [dict(entry) for entry in own["rejections"]]
+        self.previous_dt = float(own["previous_dt"])
+        self.volume, self.target_volume = float(own["volume"]), float(own["target_volume"])
+        self.clock.restore(own["clock"])
+        self.predictor.restore(own["predictor"])
 
     def _failure(self, attempts: int) -> str:
         """Why the step failed: its last rejection and, if it differs, its first."""
@@ -546,10 +607,7 @@ class _CoupledRun:
         if self.recorder is not None:
             self.recorder.record_step(step)
             if self.checkpoint_every and self.steps % self.checkpoint_every == 0:
-                states = {"structure": self.structure.serialize_state()}
-                if self.fluid is not None:
-                    states["fluid"] = self.fluid.serialize_state()
-                self.recorder.record_checkpoint(self.steps, time_next, states)
+                self.recorder.record_checkpoint(self.steps, time_next, self._checkpoint())
         if self.progress is not None:
             self.progress(
                 {

@@ -110,6 +110,11 @@ def _parser() -> argparse.ArgumentParser:
     )
     run.add_argument("--quiet", action="store_true", help="no progress bar")
     run.add_argument(
+        "--resume", metavar="FILE.h5",
+        help="continue an interrupted or failed run from the last checkpoint in its results "
+        "file, with the scene stored in it (no SCENE, --set, --out or --overwrite)",
+    )
+    run.add_argument(
         "--listen", action="append", default=[], metavar="ENDPOINT",
         help="also listen on this zenoh endpoint, for nodes on other machines, e.g. "
         "tcp/0.0.0.0:7447 (repeatable)",
@@ -285,32 +290,38 @@ def _run(args: argparse.Namespace) -> int:
     from coordinator.results import ResultWriter
     from coordinator.scene import load_scene
 
-    try:
-        scene = load_scene(args.scene, args.overrides)
-    except ValueError as error:
-        raise CommandError(str(error), EXIT_BAD_INPUT) from error
-    nodes = _node_options(args, scene)
-    out = _results_path(args, scene)
-    if out.exists() and not args.overwrite:
-        raise CommandError(
-            f"results file {str(out)!r} exists; pass --overwrite to replace it or "
-            "--out to write another file",
-            EXIT_BAD_INPUT,
-        )
-    try:
-        writer = ResultWriter(out, scene)
-    except (OSError, ValueError) as error:
-        raise CommandError(f"cannot write results file {str(out)!r}: {error}",
-                           EXIT_BAD_INPUT) from error
+    checkpoint = None
+    if args.resume is not None:
+        scene, writer, checkpoint = _resumed(args)
+        out = Path(args.resume)
+        nodes = _node_options(args, scene)
+    else:
+        try:
+            scene = load_scene(args.scene, args.overrides)
+        except ValueError as error:
+            raise CommandError(str(error), EXIT_BAD_INPUT) from error
+        nodes = _node_options(args, scene)
+        out = _results_path(args, scene)
+        if out.exists() and not args.overwrite:
+            raise CommandError(
+                f"results file {str(out)!r} exists; pass --overwrite to replace it or "
+                "--out to write another file",
+                EXIT_BAD_INPUT,
+            )
+        try:
+            writer = ResultWriter(out, scene)
+        except (OSError, ValueError) as error:
+            raise CommandError(f"cannot write results file {str(out)!r}: {error}",
+                               EXIT_BAD_INPUT) from error
     show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
     try:
         with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
-            summary = run_components(scene, args.in_process, writer, progress, nodes)
+            summary = run_components(scene, args.in_process, writer, progress, nodes,
+                                     checkpoint)
     except KeyboardInterrupt as interrupt:
         writer.fail(str(interrupt) or "interrupted")  # "terminated" for SIGTERM
-        if isinstance(interrupt, Terminated):
-            print(f"inflatables: the results so far are in {out} (status failed, message "
-                  "terminated)", file=sys.stderr)
+        print(f"inflatables: the results so far are in {out} (status failed); continue "
+              f"with: inflatables run --resume {shlex.quote(str(out))}", file=sys.stderr)
         raise
     except Exception as error:
         writer.fail(f"{type(error).__name__}: {error}")
@@ -331,6 +342,53 @@ def _run(args: argparse.Namespace) -> int:
     writer.close(summary)
     _print_summary(summary, out)
     return EXIT_OK if summary.status == "ok" else EXIT_FAILED
+
+
+def _resumed(args: argparse.Namespace) -> tuple[Any, Any, dict | None]:
+    """For ``run --resume FILE``: the scene stored in FILE, a writer that goes on with it
+    (cut back to its last checkpoint) and that checkpoint (None: no checkpoint, the run
+    starts again from t = 0 in the same file). One-line errors for a finished run, a file
+    that a live run still writes, or options that do not apply."""
+    from time import time
+
+    from coordinator.results import DAMAGED_AFTER, ResultWriter, read_results
+    from coordinator.scene import load_scene
+
+    given = [option for option, value in (("SCENE", args.scene), ("--set", args.overrides),
+                                          ("--out", args.out), ("--overwrite", args.overwrite))
+             if value]
+    if given:
+        raise CommandError(f"--resume continues the run stored in {args.resume}: "
+                           f"{', '.join(given)} do not apply", EXIT_BAD_INPUT)
+    try:
+        results = read_results(args.resume)
+        scene = load_scene(results.scene)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    if results.status == "ok":
+        raise CommandError(f"{args.resume}: the run finished (status ok); nothing to resume",
+                           EXIT_BAD_INPUT)
+    quiet = time() - Path(args.resume).stat().st_mtime
+    if results.status == "running" and quiet < DAMAGED_AFTER:
+        raise CommandError(f"{args.resume}: a run is still writing it (changed {quiet:.1f} s "
+                           "ago); stop that run first", EXIT_BAD_INPUT)
+    resumable = [step for step, entry in results.checkpoints.items()
+                 if "coordinator" in entry["states"]]
+    if not resumable:
+        print(f"resume: {args.resume} has no checkpoint to continue from; the run starts "
+              "again from t = 0", file=sys.stderr)
+        return scene, ResultWriter(args.resume, scene), None
+    step = max(resumable)
+    checkpoint = {"step": step, **results.checkpoints[step]}
+    redone = results.n_steps - step
+    try:
+        writer = ResultWriter.reopen(args.resume)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    writer.rewind(step)
+    print(f"resume: {args.resume} from step {step} (t = {checkpoint['time']:.6g}); "
+          f"{redone} step{'s' if redone != 1 else ''} after it redone", file=sys.stderr)
+    return scene, writer, checkpoint
 
 
 def _results_path(args: argparse.Namespace, scene: Any) -> Path:
@@ -410,12 +468,13 @@ def _node_options(args: argparse.Namespace, scene: Any) -> dict[str, Any]:
 
 
 def run_components(
-    scene: Any, in_process: bool, writer: Any, progress: Any, nodes: dict | None = None
+    scene: Any, in_process: bool, writer: Any, progress: Any, nodes: dict | None = None,
+    resume: dict | None = None,
 ) -> Any:
     """Build the components (in-process or as zenoh nodes) and run the time loop.
 
     ``nodes``: the launcher's options from :func:`_node_options` (default: local nodes
-    only, a fresh run id).
+    only, a fresh run id). ``resume``: the checkpoint to continue from (``run_coupled``).
 
     The BLAS of this process runs on one thread during the run, as in the nodes
     (docs/design.md#linear-algebra-and-threads): the small dense solves are faster so, and
@@ -435,7 +494,7 @@ def run_components(
         fluid = None if uniform else FluidComponent()
         with threadpool_limits(1):
             return run_coupled(scene, StructureComponent(), fluid, recorder=writer,
-                               progress=progress)
+                               progress=progress, resume=resume)
     from coordinator.launcher import launch_nodes, new_run_id
 
     options = dict(nodes or {})
@@ -443,7 +502,7 @@ def run_components(
     run_id = options.pop("run_id", None) or new_run_id()
     with launch_nodes(run_id, components, **options) as started, threadpool_limits(1):
         return run_coupled(scene, started["structure"], None if uniform else started["fluid"],
-                           recorder=writer, progress=progress)
+                           recorder=writer, progress=progress, resume=resume)
 
 
 def _print_summary(summary: Any, out: Path) -> None:

@@ -5,7 +5,7 @@ pancake (64 elements, string, Stokes) several times each way and prints a table 
 median wall time of ``run_coupled`` (instantiate to the last step), the calls sent per
 component, and the ratio three-process / in-process (issue target: <= 1.3).
 
-    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python bench/transport.py [--runs 5] [--t-end 26.4]
+    OMP_NUM_THREADS=1 OPENBLAS_NUM_THREADS=1 python bench/remote_calls.py [--runs 5] [--t-end 26.4]
 
 Both ways run their BLAS on one thread (the nodes do; in-process uses threadpoolctl), so
 the two give bit-identical results, which the script checks.

@@ -502,7 +502,8 @@ def run_components(
     run_id = options.pop("run_id", None) or new_run_id()
     with launch_nodes(run_id, components, **options) as started, threadpool_limits(1):
         return run_coupled(scene, started["structure"], None if uniform else started["fluid"],
-                           recorder=writer, progress=progress, resume=resume)
+                           recorder=writer, progress=progress, resume=resume,
+                           restart=started.restart)
 
 
 def _print_summary(summary: Any, out: Path) -> None:
@@ -512,6 +513,10 @@ def _print_summary(summary: Any, out: Path) -> None:
         f"to t = {summary.final_time:.6g}, {summary.mean_coupling_iterations:.2f} "
         f"coupling iterations per step, wall time {summary.wall_time:.3g} s"
     )
+    if summary.restarts:
+        nodes = ", ".join(f"{entry['node']} at t = {entry['time']:.6g}"
+                          for entry in summary.restarts)
+        line += f"; {len(summary.restarts)} node restart(s): {nodes}"
     if summary.status != "ok":
         print(f"inflatables: error: run failed: {summary.message}", file=sys.stderr)
     print(line)

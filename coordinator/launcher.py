@@ -124,9 +124,19 @@ class Nodes:
     processes: list[NodeProcess]
     listen: list[str] = field(default_factory=list)
     external: list[str] = field(default_factory=list)
+    _restart: Any = field(default=None, repr=False)
 
     def __getitem__(self, name: str) -> RemoteComponent:
         return self.components[name]
+
+    def restart(self, name: str) -> RemoteComponent:
+        """A new node for component ``name`` (the old one dead or hung): what is left of
+        its process is killed, a new process started (an external node is waited for
+        again, with the command printed) and its new proxy returned; NodeStartError if
+        it does not come alive."""
+        if self._restart is None:
+            raise RuntimeError("these nodes cannot be restarted")
+        return self._restart(name)
 
     def messages_sent(self) -> dict[str, int]:
         """Calls sent to each component of this run by this process."""
@@ -276,11 +286,12 @@ def launch_nodes(
         cleanup.callback(token.undeclare)
         closing_proxies = cleanup.enter_context(contextlib.ExitStack())
         cleanup.callback(_stop, processes, grace)
-        for name in names:
+        def start(name: str) -> None:
+            """A proxy for ``name`` and, unless it is external, its node process."""
             proxies[name] = RemoteComponent(session, run_id, name, timeout=call_timeout)
             closing_proxies.callback(proxies[name].close)
             if name in external:
-                continue
+                return
             argv = list(commands.get(name, [sys.executable, "-m", f"{name}_node.node"]))
             argv += ["--run-id", run_id, "--connect", endpoint]
             log = tempfile.TemporaryFile(prefix=f"inflatables-{run_id}-{name}-")
@@ -297,37 +308,58 @@ def launch_nodes(
                 log.close()
                 raise
             processes.append(NodeProcess(name, popen.pid, popen, log))
-        deadline = time.monotonic() + timeout
-        for name in external:
-            print(
-                f"inflatables: run {run_id}: waiting up to {timeout:g} s for the {name} "
-                f"node; start it (on any machine that reaches {', '.join(listen)}) with:\n"
-                f"  {shlex.join(external_command(name, run_id, listen))}",
-                file=sys.stderr,
-                flush=True,
-            )
-        for node in processes:
-            while not proxies[node.name].wait_alive(0.02):
-                if node.popen.poll() is not None:
-                    raise NodeStartError(
-                        f"{node.name} node (pid {node.pid}) exited with status "
-                        f"{node.popen.returncode} before it came alive; its output ends:\n"
-                        f"{node.output_tail()}"
-                    )
-                if time.monotonic() > deadline:
-                    raise NodeStartError(
-                        f"{node.name} node (pid {node.pid}) did not come alive within "
-                        f"{timeout:g} s; its output ends:\n{node.output_tail()}"
-                    )
-        for name in external:
-            while not proxies[name].wait_alive(min(0.1, max(0.0, deadline - time.monotonic()))):
-                if time.monotonic() < deadline:
+
+        def wait(started: Sequence[str]) -> None:
+            """Until every node of ``started`` is alive (NodeStartError otherwise)."""
+            deadline = time.monotonic() + timeout
+            for name in started:
+                if name not in external:
                     continue
-                raise NodeStartError(
-                    f"external {name} node of run {run_id} did not come alive within "
-                    f"{timeout:g} s (no liveliness token from any node on "
-                    f"{', '.join(listen)}); start it with: "
-                    f"{shlex.join(external_command(name, run_id, listen))} "
-                    "(or allow more time: inflatables run --node-timeout SECONDS)"
+                print(
+                    f"inflatables: run {run_id}: waiting up to {timeout:g} s for the {name} "
+                    f"node; start it (on any machine that reaches {', '.join(listen)}) with:\n"
+                    f"  {shlex.join(external_command(name, run_id, listen))}",
+                    file=sys.stderr,
+                    flush=True,
                 )
-        yield Nodes(run_id, endpoint, session, proxies, processes, listen, external)
+            # the newest process of each component (a restarted one has older ones)
+            newest = {node.name: node for node in processes if node.name in started}
+            for node in newest.values():
+                while not proxies[node.name].wait_alive(0.02):
+                    if node.popen.poll() is not None:
+                        raise NodeStartError(
+                            f"{node.name} node (pid {node.pid}) exited with status "
+                            f"{node.popen.returncode} before it came alive; its output "
+                            f"ends:\n{node.output_tail()}"
+                        )
+                    if time.monotonic() > deadline:
+                        raise NodeStartError(
+                            f"{node.name} node (pid {node.pid}) did not come alive within "
+                            f"{timeout:g} s; its output ends:\n{node.output_tail()}"
+                        )
+            for name in [name for name in started if name in external]:
+                while not proxies[name].wait_alive(
+                        min(0.1, max(0.0, deadline - time.monotonic()))):
+                    if time.monotonic() < deadline:
+                        continue
+                    raise NodeStartError(
+                        f"external {name} node of run {run_id} did not come alive within "
+                        f"{timeout:g} s (no liveliness token from any node on "
+                        f"{', '.join(listen)}); start it with: "
+                        f"{shlex.join(external_command(name, run_id, listen))} "
+                        "(or allow more time: inflatables run --node-timeout SECONDS)"
+                    )
+
+        def restart(name: str) -> RemoteComponent:
+            """Replace the node of ``name``: end what is left of its process, start a new
+            one (or wait for an external one again) and return its new proxy."""
+            proxies[name].close()
+            _stop([node for node in processes if node.name == name], 0.0)
+            start(name)
+            wait([name])
+            return proxies[name]
+
+        for name in names:
+            start(name)
+        wait(names)
+        yield Nodes(run_id, endpoint, session, proxies, processes, listen, external, restart)

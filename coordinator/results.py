@@ -25,6 +25,8 @@ Layout (``LAYOUT_VERSION`` 1)::
         coupling_iterations, newton_iterations, rejected (N,) int64
     /checkpoints/<step>     one uint8 dataset per component (its serialized state,
                             opaque bytes); attrs: step, time
+    /restarts               on close, every node restarted: time, step (the checkpoint
+                            the run went back to), node, cause
     /rejections             on close, every rejected step attempt: time (R,), dt (R,),
                             reason (R,) UTF-8 text; attrs: rows
 
@@ -568,6 +570,9 @@ class Results:
     rejections
         Every rejected step attempt of the run, ``{"time", "dt", "reason"}`` (empty
         while the run goes: written with the summary).
+    restarts
+        Every node restarted, ``{"time", "step", "node", "cause"}`` (written with the
+        summary).
     """
 
     path: Path
@@ -578,6 +583,7 @@ class Results:
     steps: dict[str, np.ndarray] = field(default_factory=dict)
     checkpoints: dict[int, dict[str, Any]] = field(default_factory=dict)
     rejections: list[dict[str, Any]] = field(default_factory=list)
+    restarts: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def status(self) -> str:
@@ -715,6 +721,7 @@ def _read_once(path: Path) -> Results:
                 "states": {name: data[()].tobytes() for name, data in group.items()},
             }
         rejections = _read_table(h5["rejections"]) if "rejections" in h5 else []
+        restarts = _read_table(h5["restarts"]) if "restarts" in h5 else []
     try:
         scene = tomllib.loads(scene_text)
     except tomllib.TOMLDecodeError as error:
@@ -730,6 +737,7 @@ def _read_once(path: Path) -> Results:
         steps=steps,
         checkpoints=dict(sorted(checkpoints.items())),
         rejections=rejections,
+        restarts=restarts,
     )
 
 
@@ -812,6 +820,9 @@ def describe(results: Results) -> str:
             f"last rejection of {len(results.rejections)}: t = {last['time']:.6g}, "
             f"dt = {last['dt']:.6g}: {last['reason']}"
         )
+    for entry in results.restarts:
+        lines.append(f"restart:   {entry['node']} node at t = {float(entry['time']):.6g}, "
+                     f"back to step {int(entry['step'])}: {entry['cause']}")
     if "wall_time" in attrs and attrs["wall_time"] != "":
         lines.append(f"wall time: {float(attrs['wall_time']):.3g} s")
     lines.append(f"fields:    {', '.join(attrs.get('fields', list(steps)))}")

@@ -84,6 +84,9 @@ RUN_SETTINGS: dict[str, Setting] = {
         doc="how often a rejected step may be halved; dt_min = dt / 2**max_halvings"),
     "grow_after": Setting(int, 4, low=1,
                           doc="accepted steps at a reduced dt before dt doubles again"),
+    "max_restarts": Setting(
+        int, 3, low=0,
+        doc="node restarts (a node that died or stopped answering) before the run stops"),
 }
 
 FLUID_MODEL = Setting(str, DEFAULT_MODEL, predicate=bool,

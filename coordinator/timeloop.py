@@ -55,6 +55,7 @@ import numpy as np
 
 from structure_node.solver import time_derivative_weights
 from transport import codec
+from transport.codec import NodeDied, NodeTimeout, NodeUnavailable
 
 from .coupling import (
     CoupledComponents,
@@ -119,6 +120,9 @@ class RunSummary:
         Time, enclosed volume and target volume of the last accepted state.
     rejections : list of dict
         Every rejected attempt, in order: {"time", "dt", "reason"}.
+    restarts : list of dict
+        Every node restarted during the run, in order: {"time", "step", "node", "cause"}
+        (the step the run went back to, and the time of the step that failed).
     """
 
     status: str
@@ -131,7 +135,11 @@ class RunSummary:
     final_volume: float
     target_volume: float
     rejections: list[dict] = field(default_factory=list)
+    restarts: list[dict] = field(default_factory=list)
 
+
+NODE_FAILURES = (NodeDied, NodeTimeout, NodeUnavailable)
+"""A node that died or stopped answering: the time loop restarts it (``restart``)."""
 
 CHECKPOINT_FORMAT = "inflatables.coordinator.state/1"
 """Format of the time loop's own state in a checkpoint (``_CoupledRun._checkpoint``)."""
@@ -247,6 +255,7 @@ def run_coupled(
     recorder: Recorder | None = None,
     progress: Callable[[dict], None] | None = None,
     resume: dict | None = None,
+    restart: Callable[[str], Component] | None = None,
 ) -> RunSummary:
     """Run a scene from t = 0 to run.t_end with implicit structure-fluid coupling.
 
@@ -274,6 +283,15 @@ def run_coupled(
         ``transport.codec``) are restored and the run goes on from there, with the
         results of an uninterrupted run. The recorder is not given ``record_initial``
         again: it holds the run up to that step (``ResultWriter.reopen``).
+    restart : callable, optional
+        ``restart(name)`` returns a new, not yet instantiated component for ``name``
+        ("structure" or "fluid") whose node died or stopped answering (``NodeDied``,
+        ``NodeTimeout``, ``NodeUnavailable`` from a proxy that is then ``unreachable``).
+        The loop instantiates it, restores both components and itself from the last
+        checkpoint (kept in memory; the initial state before the first), cuts the
+        recorder back to it (``rewind``) and goes on: the results are those of an
+        uninterrupted run. After ``run.max_restarts`` restarts the next failure ends
+        the run. Without it a node failure ends the run at once.
 
     Returns
     -------
@@ -296,7 +314,7 @@ def run_coupled(
     ``terminate`` failure is raised after every component was terminated.
     """
     started = time.perf_counter()
-    loop = _CoupledRun(scene, structure, fluid, recorder, progress, resume)
+    loop = _CoupledRun(scene, structure, fluid, recorder, progress, resume, restart)
     summary: RunSummary | None = None
     propagating: BaseException | None = None
     try:
@@ -326,9 +344,12 @@ def run_coupled(
 class _CoupledRun:
     """State of one run_coupled call (components, schemes, clock, counters)."""
 
-    def __init__(self, scene, structure, fluid, recorder, progress, resume=None) -> None:
+    def __init__(self, scene, structure, fluid, recorder, progress, resume=None,
+                 restart=None) -> None:
         self.scene = scene
         self.resume = resume
+        self.restart = restart
+        self.restarts: list[dict] = []
         self.structure = structure
         self.fluid = fluid
         self.recorder = recorder
@@ -387,6 +408,7 @@ class _CoupledRun:
             final_volume=self.volume,
             target_volume=self.target_volume,
             rejections=list(self.rejections),
+            restarts=list(self.restarts),
         )
 
     def _instantiate(self) -> dict:
@@ -431,6 +453,7 @@ class _CoupledRun:
         if self.fluid is not None:
             self.scheme = make_scheme(self.coupling)
         self.checkpoint_every = int(self.scene["output"]["checkpoint_every"])
+        self.max_restarts = checked_scene_key("run", "max_restarts", run)
 
     def run(self, started: float) -> RunSummary:
         self._configure()
@@ -452,45 +475,103 @@ class _CoupledRun:
         )
         if self.resume is not None:
             self._restore(self.resume)
-        elif self.recorder is not None:
-            self.recorder.record_initial(init, caps)
+            self.last_checkpoint = self.resume
+        else:
+            if self.recorder is not None:
+                self.recorder.record_initial(init, caps)
+            self.last_checkpoint = {"step": 0, "time": 0.0, "states": self._checkpoint()}
         clock = self.clock
         rejected_here = 0
         step_started = time.perf_counter()
         while not clock.finished:
-            t, dt = clock.next_step()
-            # both from the clock's times: the flux is the structure's time derivative of
-            # the target volumes (backward Euler: the volume change over the step that the
-            # target volume asks for, (v(t_{n+1}) - v(t_n)) / dt; BDF2: its three-point form)
-            target_volume = float(self.schedule.volume(clock.next_time))
-            c0, c1, c2 = time_derivative_weights(self.time_scheme, dt, self.previous_dt)
-            flux = c0 * target_volume + c1 * float(self.schedule.volume(t))
-            if c2:
-                flux += c2 * float(self.schedule.volume(t - self.previous_dt))
-            if self.fluid is None:
-                attempt = self._uniform_step(t, dt, target_volume)
-            else:
-                attempt = self.scheme.solve_step(
-                    self.components, t, dt, target_volume, flux, self.predictor.predict(dt)
-                )
-            if attempt.outcome == "ok":
-                attempt = self._check_volume(attempt, target_volume)
-            if attempt.outcome == "fatal":
-                return self.summary(
-                    started, "failed", f"step at t = {t!r}, dt = {dt!r}: {attempt.reason}"
-                )
-            if attempt.outcome == "reject":
-                self.rejected_steps += 1
-                rejected_here += 1
-                self.rejections.append({"time": t, "dt": dt, "reason": attempt.reason})
-                if not clock.halve():
-                    return self.summary(started, "failed", self._failure(rejected_here))
+            try:
+                outcome = self._step(started, rejected_here, step_started)
+            except NODE_FAILURES as failure:
+                self._recover(failure)
+                rejected_here, step_started = 0, time.perf_counter()
                 continue
-            clock.accept()
-            self._commit(attempt, t, dt, target_volume, rejected_here, step_started)
-            rejected_here = 0
-            step_started = time.perf_counter()
+            if isinstance(outcome, RunSummary):
+                return outcome
+            rejected_here = outcome
+            if not rejected_here:
+                step_started = time.perf_counter()
         return self.summary(started, "ok", "")
+
+    def _step(self, started: float, rejected_here: int,
+              step_started: float) -> RunSummary | int:
+        """Attempt the next step: the failed run's summary, or the count of rejected
+        attempts of the step so far (0: the step was committed)."""
+        clock = self.clock
+        t, dt = clock.next_step()
+        # both from the clock's times: the flux is the structure's time derivative of
+        # the target volumes (backward Euler: the volume change over the step that the
+        # target volume asks for, (v(t_{n+1}) - v(t_n)) / dt; BDF2: its three-point form)
+        target_volume = float(self.schedule.volume(clock.next_time))
+        c0, c1, c2 = time_derivative_weights(self.time_scheme, dt, self.previous_dt)
+        flux = c0 * target_volume + c1 * float(self.schedule.volume(t))
+        if c2:
+            flux += c2 * float(self.schedule.volume(t - self.previous_dt))
+        if self.fluid is None:
+            attempt = self._uniform_step(t, dt, target_volume)
+        else:
+            attempt = self.scheme.solve_step(
+                self.components, t, dt, target_volume, flux, self.predictor.predict(dt)
+            )
+        if attempt.outcome == "ok":
+            attempt = self._check_volume(attempt, target_volume)
+        if attempt.outcome == "fatal":
+            return self.summary(
+                started, "failed", f"step at t = {t!r}, dt = {dt!r}: {attempt.reason}"
+            )
+        if attempt.outcome == "reject":
+            self.rejected_steps += 1
+            rejected_here += 1
+            self.rejections.append({"time": t, "dt": dt, "reason": attempt.reason})
+            if not clock.halve():
+                return self.summary(started, "failed", self._failure(rejected_here))
+            return rejected_here
+        clock.accept()
+        self._commit(attempt, t, dt, target_volume, rejected_here, step_started)
+        return 0
+
+    def _recover(self, failure: Exception) -> None:
+        """After a node failure: a new node for every unreachable component, both
+        restored from the last checkpoint with the loop's own state (``restart`` of
+        ``run_coupled``); the failure again when it cannot be (no restart, no
+        unreachable component, or ``max_restarts`` used)."""
+        failed = [name for name, component in (("structure", self.structure),
+                                                 ("fluid", self.fluid))
+                  if component is not None and getattr(component, "unreachable", False)]
+        if self.restart is None or not failed:
+            raise failure
+        if len(self.restarts) >= self.max_restarts:
+            raise RuntimeError(
+                f"the {' and '.join(failed)} node failed again after {len(self.restarts)} "
+                f"restart(s) (run.max_restarts = {self.max_restarts}): {failure}"
+            ) from failure
+        failed_time = self.clock.time(self.clock.ticks)
+        restarts = list(self.restarts)
+        for name in failed:
+            _log.warning("restarting the %s node at t = %g: %s", name, failed_time, failure)
+            component = self.restart(name)
+            if name == "structure":
+                self.structure = component
+                component.instantiate({"geometry": dict(self.scene["geometry"]),
+                                       "structure": dict(self.scene["structure"])})
+            else:
+                self.fluid = component
+                component.instantiate({"fluid": dict(self.scene["fluid"])})
+            component.initialize(0.0)
+            restarts.append({"time": failed_time, "step": self.last_checkpoint["step"],
+                             "node": name, "cause": str(failure).splitlines()[0]})
+        if self.fluid is not None:
+            self.components = CoupledComponents(
+                self.structure, self.fluid, self.fluid_rolls_back, self.zero_traction.shape
+            )
+        self._restore(self.last_checkpoint)
+        self.restarts = restarts
+        if self.recorder is not None:
+            self.recorder.rewind(self.last_checkpoint["step"])
 
     def _checkpoint(self) -> dict[str, bytes]:
         """The serialized states after a committed step: the components' and the loop's
@@ -503,7 +584,8 @@ class _CoupledRun:
                "rejections": self.rejections, "previous_dt": self.previous_dt,
                "volume": self.volume, "target_volume": self.target_volume,
                "clock": self.clock.state(), "predictor": self.predictor.state(),
-               "scheme": self.scheme.state() if self.fluid is not None else {}}
+               "scheme": self.scheme.state() if self.fluid is not None else {},
+               "restarts": self.restarts}
         states["coordinator"] = codec.encode({"format": CHECKPOINT_FORMAT, **own})
         return states
 
@@ -528,6 +610,7 @@ class _CoupledRun:
         self.volume, self.target_volume = float(own["volume"]), float(own["target_volume"])
         self.clock.restore(own["clock"])
         self.predictor.restore(own["predictor"])
+        self.restarts = [dict(entry) for entry in own["restarts"]]
 
     def _failure(self, attempts: int) -> str:
         """Why the step failed: its last rejection and, if it differs, its first."""
@@ -606,8 +689,11 @@ class _CoupledRun:
         }
         if self.recorder is not None:
             self.recorder.record_step(step)
-            if self.checkpoint_every and self.steps % self.checkpoint_every == 0:
-                self.recorder.record_checkpoint(self.steps, time_next, self._checkpoint())
+        if self.checkpoint_every and self.steps % self.checkpoint_every == 0:
+            states = self._checkpoint()
+            self.last_checkpoint = {"step": self.steps, "time": time_next, "states": states}
+            if self.recorder is not None:
+                self.recorder.record_checkpoint(self.steps, time_next, states)
         if self.progress is not None:
             self.progress(
                 {

@@ -119,6 +119,7 @@ class RemoteComponent:
         self._timed_out = False
         self._pending: queue.SimpleQueue | None = None
         self._lock = threading.Lock()
+        self._closed = False
         self._watch = session.liveliness().declare_subscriber(
             alive_key(run_id, name), self._on_liveliness, history=True
         )
@@ -148,9 +149,11 @@ class RemoteComponent:
         """Stop watching the node's liveliness (the node itself is not touched).
 
         Queued state commands are not sent: call :meth:`flush` first if the node's state
-        matters after this proxy (e.g. another proxy takes the node over).
+        matters after this proxy (e.g. another proxy takes the node over). Idempotent.
         """
-        self._watch.undeclare()
+        if not self._closed:
+            self._closed = True
+            self._watch.undeclare()
 
     def _died_error(self, call: str) -> NodeDied:
         how = "after terminate" if self._terminated else "its liveliness token disappeared"

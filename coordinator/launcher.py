@@ -353,8 +353,12 @@ def launch_nodes(
         def restart(name: str) -> RemoteComponent:
             """Replace the node of ``name``: end what is left of its process, start a new
             one (or wait for an external one again) and return its new proxy."""
-            proxies[name].close()
+            old = proxies[name]
             _stop([node for node in processes if node.name == name], 0.0)
+            # the old token must be gone before the new proxy watches the same key, or
+            # its late removal would read as the new node's death
+            old.wait_gone(timeout)
+            old.close()
             start(name)
             wait([name])
             return proxies[name]

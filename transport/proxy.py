@@ -145,6 +145,11 @@ class RemoteComponent:
         """Wait up to ``timeout`` s for the node's liveliness token; True if it is there."""
         return self._alive.wait(timeout) and not self._died.is_set()
 
+    def wait_gone(self, timeout: float) -> bool:
+        """Wait up to ``timeout`` s until the node's liveliness token has disappeared
+        (its process ended); True if it has."""
+        return self._died.wait(timeout)
+
     def close(self) -> None:
         """Stop watching the node's liveliness (the node itself is not touched).
 

@@ -6,6 +6,7 @@ Subcommands::
                     [--overwrite] [--quiet]
                     [--listen EP ...] [--run-id ID] [--external COMPONENT ...]
                     [--node-timeout SECONDS]
+    inflatables run --resume FILE.h5 [--in-process] [--quiet] [node options]
     inflatables info FILE
     inflatables compare A.h5 B.h5 [--plot FILE.png]
     inflatables plot FILE.h5 [MORE.h5 ...] [--times T ...] [--out DIR] [--animate] [--flow]

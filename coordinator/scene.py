@@ -128,7 +128,8 @@ OUTPUT_SETTINGS: dict[str, Setting] = {
                       predicate=lambda v: set(v) <= set(OUTPUT_FIELDS),
                       accepted="a list of names from " + ", ".join(OUTPUT_FIELDS),
                       doc="per-step fields recorded"),
-    "checkpoint_every": Setting(int, 50, low=0, doc="steps between checkpoints (0: none)"),
+    "checkpoint_every": Setting(int, 20, low=0,
+                                doc="steps between checkpoints (0: none; bench/checkpoints.py)"),
 }
 
 SCHEMA: dict[str, dict[str, Setting]] = {

@@ -192,7 +192,7 @@ def test_runs_use_one_blas_thread_and_restore_the_limit(capsys, tmp_path, monkey
         return {p["num_threads"] for p in threadpoolctl.threadpool_info()
                 if p["user_api"] == "blas"}
 
-    def run_coupled(scene, structure, fluid, recorder=None, progress=None):
+    def run_coupled(scene, structure, fluid, recorder=None, progress=None, **more):
         seen.append(blas_threads())
         structure.instantiate({"geometry": dict(scene["geometry"]),
                                "structure": dict(scene["structure"])})
@@ -214,7 +214,7 @@ def test_runs_use_one_blas_thread_and_restore_the_limit(capsys, tmp_path, monkey
 def _fake_run_components(summary_status=None, error=None):
     """A stand-in for the time loop: records one step, then fails or raises."""
 
-    def run_components(scene, in_process, writer, progress, nodes=None):
+    def run_components(scene, in_process, writer, progress, nodes=None, resume=None):
         writer.record_initial({"X": np.zeros((3, 2))}, {})
         writer.record_step(
             {name: 0.0 for name in writer.fields}
@@ -279,7 +279,7 @@ def test_a_failed_run_exits_non_zero_and_keeps_its_file(
 def test_ctrl_c_then_a_clean_up_error_is_an_interruption(capsys, tmp_path, monkeypatch):
     pytest.importorskip("fluid_node.models")
 
-    def interrupted_run(scene, in_process, writer, progress, nodes=None):
+    def interrupted_run(scene, in_process, writer, progress, nodes=None, resume=None):
         try:
             raise KeyboardInterrupt
         finally:
@@ -355,7 +355,7 @@ def test_the_bar_follows_whether_standard_error_is_a_terminal(
     enabled = []
     fake = _fake_run_components("ok")
 
-    def run_components(scene, in_process, writer, progress, nodes=None):
+    def run_components(scene, in_process, writer, progress, nodes=None, resume=None):
         enabled.append(not progress._bar.disable)
         return fake(scene, in_process, writer, progress, nodes)
 

@@ -423,7 +423,7 @@ def test_recorder_calls_in_order_with_checkpoints_and_progress():
     assert caps["structure"]["can_get_set_state"] and caps["fluid"]["model"] == "fake"
     checkpoint = recorder.calls[3]
     assert checkpoint[2] == 2.0
-    assert set(checkpoint[3]) == {"structure", "fluid"}
+    assert set(checkpoint[3]) == {"structure", "fluid", "coordinator"}
     assert pickle.loads(checkpoint[3]["structure"])["steps"] == 2
     step = recorder.steps[0]
     assert set(step) == {

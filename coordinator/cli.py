@@ -388,11 +388,9 @@ def _node_options(args: argparse.Namespace, scene: Any) -> dict[str, Any]:
     run_id = args.run_id
     if run_id is not None:
         try:
-            path = launcher.socket_path(run_id)
+            launcher.socket_path(run_id)
         except ValueError as error:
             raise CommandError(f"--run-id: {error}", EXIT_BAD_INPUT) from error
-        if path.exists():
-            raise CommandError(f"--run-id {run_id}: in use ({path} exists)", EXIT_BAD_INPUT)
     for endpoint in args.listen:
         if "/" not in endpoint:
             raise CommandError(
@@ -400,13 +398,30 @@ def _node_options(args: argparse.Namespace, scene: Any) -> dict[str, Any]:
                 "tcp/0.0.0.0:7447",
                 EXIT_BAD_INPUT,
             )
-    return {
+    options = {
         "components": needed,
         "run_id": run_id,
         "listen": list(args.listen),
         "external": list(dict.fromkeys(args.external)),
         "timeout": args.node_timeout,
     }
+    if args.in_process:
+        return options
+    # Claimed here, before the results file exists: a run id in use (or, below, an
+    # endpoint that cannot be listened on) leaves no file. The launcher releases it.
+    try:
+        claim = launcher.claim_run(run_id or launcher.new_run_id())
+    except launcher.RunIdInUse as error:
+        raise CommandError(f"--run-id {run_id}: {error}", EXIT_BAD_INPUT) from error
+    from transport.session import check_listen
+
+    for endpoint in args.listen:
+        try:
+            check_listen([endpoint])
+        except ValueError as error:
+            claim.release()
+            raise CommandError(f"--listen {endpoint}: {error}", EXIT_BAD_INPUT) from error
+    return {**options, "run_id": claim.run_id, "claim": claim}
 
 
 def run_components(

@@ -9,12 +9,15 @@ from __future__ import annotations
 
 import argparse
 import signal
+import sys
 from collections.abc import Callable, Sequence
 from typing import Any
 
-from transport.keys import check_name
+import zenoh
+
+from transport.keys import COORDINATOR, alive_key, check_name
 from transport.server import Stop, raise_stop, serve_component
-from transport.session import open_session
+from transport.session import error_text, open_session
 
 
 def node_main(
@@ -28,6 +31,11 @@ def node_main(
     machine's cores). The node serves until ``terminate`` is called, the coordinator's
     liveliness token disappears, or the process gets SIGTERM/SIGINT; then it undeclares
     its queryable and token and closes the session. Returns the exit status (0).
+
+    On standard error it says what it waits for (the coordinator of the run, on which
+    endpoints), then when the coordinator is there and when it is gone. Without any
+    ``--connect`` or ``--listen`` endpoint nothing could reach the node: exit status 2,
+    like an endpoint that cannot be opened (one line, zenoh's reason).
     """
     parser = argparse.ArgumentParser(
         prog=f"{name}_node.node", description=f"Serve the {name} component over zenoh."
@@ -53,15 +61,47 @@ def node_main(
         check_name("--run-id", args.run_id)
     except ValueError as error:
         parser.error(str(error))
+    if not args.connect and not args.listen:
+        parser.error(
+            "give --connect ENDPOINT (the coordinator's, e.g. tcp/HOST:7447) or --listen "
+            "ENDPOINT: with neither, nothing can reach this node"
+        )
 
     from threadpoolctl import threadpool_limits
 
     threadpool_limits(1)
     previous = {s: signal.signal(s, raise_stop) for s in (signal.SIGTERM, signal.SIGINT)}
     session = None
+    where = "; ".join(
+        f"{what} {' '.join(endpoints)}"
+        for what, endpoints in (("connect to", args.connect), ("listen on", args.listen))
+        if endpoints
+    )
+    coordinator = alive_key(args.run_id, COORDINATOR)
+
+    def say(text: str) -> None:
+        print(f"{name} node, run {args.run_id}: {text}", file=sys.stderr, flush=True)
+
+    def on_coordinator(sample: zenoh.Sample) -> None:
+        if sample.kind == zenoh.SampleKind.PUT:
+            say("the coordinator is here; serving")
+        else:
+            say("the coordinator is gone; stopping")
+
     try:
-        session = open_session(listen=args.listen, connect=args.connect)
-        serve_component(session, args.run_id, name, component_factory(), watch_coordinator=True)
+        try:
+            session = open_session(listen=args.listen, connect=args.connect)
+        except zenoh.ZError as error:
+            say(f"cannot open the endpoints ({where}): {error_text(error)}")
+            return 2
+        component = component_factory()
+        watcher = session.liveliness().declare_subscriber(coordinator, on_coordinator,
+                                                          history=True)
+        say(f"waiting for the coordinator (its liveliness token {coordinator}; {where})")
+        try:
+            serve_component(session, args.run_id, name, component, watch_coordinator=True)
+        finally:
+            watcher.undeclare()
     except Stop:
         pass
     finally:

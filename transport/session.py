@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 from collections.abc import Sequence
 
 import zenoh
@@ -27,3 +28,30 @@ def open_session(
     config.insert_json5("listen/endpoints", json.dumps(list(listen or ())))
     config.insert_json5("connect/endpoints", json.dumps(list(connect or ())))
     return zenoh.open(config)
+
+
+_SOURCE_LOCATION = re.compile(r"\s*\bat \S+\.rs:\d+\.?")
+
+
+def error_text(error: BaseException) -> str:
+    """A zenoh error as one line, without the library's source locations
+    (``... at /root/.cargo/.../unicast.rs:338.``)."""
+    text = _SOURCE_LOCATION.sub("", str(error))
+    return " ".join(text.split()).replace("[", "(").replace("]", ")")
+
+
+def check_listen(endpoints: Sequence[str]) -> None:
+    """Listen on ``endpoints`` once and stop again: a bad address or a port in use fails now.
+
+    Raises
+    ------
+    ValueError
+        With zenoh's reason as one line (:func:`error_text`), e.g. ``Can not create a new
+        TCP listener bound to tcp/127.0.0.1:7447: (127.0.0.1:7447: Address already in use
+        (os error 98))``.
+    """
+    for endpoint in endpoints:
+        try:
+            open_session(listen=[endpoint]).close()
+        except zenoh.ZError as error:
+            raise ValueError(error_text(error)) from None

@@ -74,6 +74,9 @@ class FluidComponent:
             X, U, flux, panel_flux = self._inputs(inputs)
         except (TypeError, ValueError) as error:
             return self._failed("error", f"bad do_step inputs: {error}", inputs)
+        bad = _non_finite(X, U, panel_flux)
+        if bad:  # e.g. a diverged structure: the step is retried with a smaller one
+            return self._failed("discard", f"bad do_step inputs: {bad}", inputs)
         wanted = self._takes_panel_flux and panel_flux is not None
         extra = {"panel_flux": panel_flux} if wanted else {}
         try:
@@ -111,6 +114,9 @@ class FluidComponent:
         """
         model = self._require()
         X, U, flux, panel_flux = self._inputs(inputs)
+        bad = _non_finite(X, U, panel_flux)
+        if bad:
+            raise ValueError(bad)
         if "points" not in inputs:
             raise ValueError("missing key 'points' (the evaluation points, (m, 2))")
         interior = getattr(model, "interior", None)
@@ -134,18 +140,20 @@ class FluidComponent:
         missing = [key for key in ("X", "U", "flux") if key not in inputs]
         if missing:
             raise ValueError(f"missing key(s) {missing} (expected X, U, flux)")
-        X = np.asarray(inputs["X"], dtype=np.float64)
-        U = np.asarray(inputs["U"], dtype=np.float64)
+        X = _real_array("X", inputs["X"])
+        U = _real_array("U", inputs["U"])
         if X.ndim != 2 or X.shape[1] != 2 or U.shape != X.shape:
             raise ValueError(f"X and U must have the same shape (n, 2), got {X.shape}, {U.shape}")
         flux = inputs["flux"]
-        if isinstance(flux, bool) or not isinstance(flux, (int, float, np.number)):
+        if isinstance(flux, bool | np.bool_ | complex | np.complexfloating) or not isinstance(
+            flux, (int, float, np.number)
+        ):
             raise TypeError(f"'flux' must be a number, got {flux!r}")
         if not np.isfinite(flux):
             raise ValueError(f"'flux' must be finite, got {flux!r}")
         panel_flux = inputs.get("panel_flux")
         if panel_flux is not None:
-            panel_flux = np.asarray(panel_flux, dtype=np.float64)
+            panel_flux = _real_array("panel_flux", panel_flux)
             if panel_flux.shape != (len(X) - 1,):
                 raise ValueError(f"'panel_flux' must have shape ({len(X) - 1},) (one value "
                                  f"per wall panel), got {panel_flux.shape}")
@@ -192,3 +200,19 @@ class FluidComponent:
         if self._model is None:
             raise RuntimeError("FluidComponent: call instantiate() first")
         return self._model
+
+
+def _real_array(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float64 array; TypeError unless it holds real numbers (float, int)."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "fiu":
+        raise TypeError(f"'{name}' must hold real numbers, got an array of dtype {array.dtype}")
+    return array.astype(np.float64, copy=False)
+
+
+def _non_finite(X: np.ndarray, U: np.ndarray, panel_flux: np.ndarray | None) -> str:
+    """Which of the inputs hold NaN or inf ("" if none)."""
+    named = {"X": X, "U": U, "panel_flux": panel_flux}
+    bad = [name for name, array in named.items()
+           if array is not None and not np.isfinite(array).all()]
+    return f"{', '.join(bad)} contain non-finite values (NaN or inf)" if bad else ""

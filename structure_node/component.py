@@ -221,10 +221,14 @@ class StructureComponent:
                              "number > 0")
         n_nodes = self._solver.mesh.n_interface
         try:
-            traction = np.asarray(inputs.get("traction", np.zeros((n_nodes, 2))), dtype=float)
+            traction = np.asarray(inputs.get("traction", np.zeros((n_nodes, 2))))
         except (TypeError, ValueError) as error:
             raise ValueError(f"traction: expected a float array of shape ({n_nodes}, 2) "
                              f"({error})") from error
+        if traction.dtype.kind not in "fiu":  # complex, bool, strings, objects
+            raise ValueError(f"traction: expected a float array of shape ({n_nodes}, 2), got "
+                             f"dtype {traction.dtype}")
+        traction = traction.astype(float, copy=False)
         if traction.shape != (n_nodes, 2):
             raise ValueError(f"traction: expected shape ({n_nodes}, 2), got {traction.shape}")
         if not np.isfinite(traction).all():

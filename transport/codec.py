@@ -9,15 +9,17 @@ msgpack and numpy only: it loads and tests without zenoh.
 Messages
 --------
 A call is a zenoh query on ``inflatables/<run_id>/<component>/<call>`` whose payload is
-the msgpack map ``{"version": PROTOCOL_VERSION, "args": {name: value, ...}}`` with the
-argument names of :data:`CALLS`, and optionally ``"deferred": [[call, handle], ...]``:
+the msgpack map ``{"version": PROTOCOL_VERSION, "run_id": run_id, "args": {name: value, ...}}`` with
+the argument names of :data:`CALLS` (``"run_id"`` is optional: a node refuses a request
+that names another run), and optionally ``"deferred": [[call, handle], ...]``:
 state commands (``"get_state"``: save the component's state as ``handle``;
 ``"set_state"``: restore the state saved as ``handle``) that the node executes, in order,
 before the call itself. The node answers with exactly one reply:
 ``{"version", "ok": True, "result": ...}`` on success, or an error reply
 ``{"version", "ok": False, "error": <type name>, "message": str, "traceback": str}`` for
-an unknown call, a version mismatch, a malformed payload, wrong arguments, or an
-exception raised by the component. When a deferred command fails, the reply also has
+an unknown call, a version mismatch, another run id, a malformed payload, wrong
+arguments, or an exception raised by the component. When a deferred command fails, the
+reply also has
 ``"deferred": [call, handle]`` naming it, and neither the later deferred commands nor
 the call are executed. An error never stops the node.
 
@@ -80,8 +82,8 @@ class RequestRefused(ProtocolError):
     Attributes
     ----------
     error_type : str
-        ``"UnknownCall"``, ``"VersionMismatch"``, ``"MalformedMessage"`` or
-        ``"BadArguments"``: the ``"error"`` of the reply; the message is ``str(self)``.
+        ``"UnknownCall"``, ``"VersionMismatch"``, ``"WrongRun"``, ``"MalformedMessage"``
+        or ``"BadArguments"``: the ``"error"`` of the reply; the message is ``str(self)``.
     """
 
     def __init__(self, error_type: str, message: str) -> None:
@@ -225,10 +227,13 @@ def decode(payload: bytes) -> Any:
 # --------------------------------------------------------------------------- checks
 
 
-def make_request(call: str, args: tuple | list, deferred: list | None = None) -> dict:
+def make_request(
+    call: str, args: tuple | list, deferred: list | None = None, run_id: str | None = None
+) -> dict:
     """The request map of ``call`` with positional ``args`` (names from :data:`CALLS`).
 
-    ``deferred``: the ``[call, handle]`` state commands it carries, if any.
+    ``deferred``: the ``[call, handle]`` state commands it carries, if any; ``run_id``:
+    the run it is meant for (``"run_id"``, checked by the node), if given.
 
     Raises
     ------
@@ -241,11 +246,19 @@ def make_request(call: str, args: tuple | list, deferred: list | None = None) ->
     message = {"version": PROTOCOL_VERSION, "args": dict(zip(names, args, strict=True))}
     if deferred:
         message["deferred"] = deferred
+    if run_id is not None:
+        message["run_id"] = run_id
     return message
 
 
-def parse_request(call: str, payload: bytes) -> tuple[list, list[list]]:
+def parse_request(
+    call: str, payload: bytes, run_id: str | None = None
+) -> tuple[list, list[list]]:
     """Check the request payload of ``call``, as a node does before executing anything.
+
+    ``run_id``: the node's run; a request whose optional ``"run_id"`` names another run
+    is refused (the key expression already holds the run id, so only a request built for
+    another run and sent on this run's key has one).
 
     Returns
     -------
@@ -259,7 +272,8 @@ def parse_request(call: str, payload: bytes) -> tuple[list, list[list]]:
     ------
     RequestRefused
         For an unknown call, a payload that is not a msgpack map, a version other than
-        :data:`PROTOCOL_VERSION`, wrong argument names, or a malformed ``"deferred"``;
+        :data:`PROTOCOL_VERSION`, another run's ``"run_id"``, wrong argument names (or
+        names that are not strings), or a malformed ``"deferred"``;
         its ``error_type`` and message make the node's error reply.
     """
     if call not in CALLS:
@@ -277,10 +291,16 @@ def parse_request(call: str, payload: bytes) -> tuple[list, list[list]]:
             f"protocol version {version!r} not understood; this node speaks version "
             f"{PROTOCOL_VERSION}",
         )
+    if run_id is not None and message.get("run_id", run_id) != run_id:
+        raise RequestRefused(
+            "WrongRun",
+            f"the request is for run {message.get('run_id')!r}; this node serves run "
+            f"{run_id!r}",
+        )
     args = message.get("args", {})
     expected = CALLS[call]
-    if not isinstance(args, dict) or sorted(args) != sorted(expected):
-        got = sorted(args) if isinstance(args, dict) else type(args).__name__
+    if not isinstance(args, dict) or sorted(map(repr, args)) != sorted(map(repr, expected)):
+        got = sorted(map(str, args)) if isinstance(args, dict) else type(args).__name__
         raise RequestRefused(
             "BadArguments", f"{call} takes the arguments {list(expected)}, got {got}"
         )

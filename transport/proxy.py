@@ -266,7 +266,7 @@ class RemoteComponent:
         The message also carries the queued state commands (see the class docstring).
         ``timeout`` (s) replaces the proxy's call timeout for this call.
         """
-        message = make_request(call, args)
+        message = make_request(call, args, run_id=self.run_id)
         with self._lock:
             if self._deferred:
                 message["deferred"] = self._deferred

@@ -45,16 +45,20 @@ def raise_stop(signum: int, frame: Any) -> None:
 class _Server:
     """Executes the queued calls of one component on the serving (main) thread."""
 
-    def __init__(self, component: Any) -> None:
+    def __init__(self, component: Any, run_id: str | None = None) -> None:
         self.component = component
+        self.run_id = run_id
         self.states: collections.OrderedDict[int, Any] = collections.OrderedDict()
         self.terminated = False
 
     def answer(self, call: str, payload: bytes) -> dict:
         try:
-            args, deferred = parse_request(call, payload)
+            args, deferred = parse_request(call, payload, self.run_id)
         except RequestRefused as refused:
             return error_reply(refused.error_type, str(refused))
+        except Exception as error:  # a check that did not foresee this payload
+            return error_reply("MalformedMessage", f"{type(error).__name__}: {error}",
+                               traceback.format_exc())
         for item in deferred:
             try:
                 self.dispatch(item[0], item[1:])
@@ -129,7 +133,7 @@ def serve_component(
     the queryable and the token are undeclared.
     """
     work: queue.SimpleQueue = queue.SimpleQueue()
-    server = _Server(component)
+    server = _Server(component, run_id)
     # The callback only queues the query, so it may run on zenoh's own thread
     # (indirect=False saves a thread hand-off per call, ~0.2 ms measured).
     queryable = session.declare_queryable(
@@ -161,8 +165,9 @@ def serve_component(
                 reply = server.answer(call, payload)
                 try:
                     data = encode(reply)
-                except TypeError as error:
-                    data = encode(error_reply("UnencodableResult", str(error)))
+                except Exception as error:  # TypeError, OverflowError (int > 64 bits), ...
+                    data = encode(error_reply("UnencodableResult",
+                                              f"{type(error).__name__}: {error}"))
                 query.reply(query.key_expr, data)
     finally:
         token.undeclare()

@@ -74,9 +74,6 @@ class FluidComponent:
             X, U, flux, panel_flux = self._inputs(inputs)
         except (TypeError, ValueError) as error:
             return self._failed("error", f"bad do_step inputs: {error}", inputs)
-        bad = _non_finite(X, U, panel_flux)
-        if bad:  # e.g. a diverged structure: the step is retried with a smaller one
-            return self._failed("discard", f"bad do_step inputs: {bad}", inputs)
         wanted = self._takes_panel_flux and panel_flux is not None
         extra = {"panel_flux": panel_flux} if wanted else {}
         try:
@@ -114,9 +111,6 @@ class FluidComponent:
         """
         model = self._require()
         X, U, flux, panel_flux = self._inputs(inputs)
-        bad = _non_finite(X, U, panel_flux)
-        if bad:
-            raise ValueError(bad)
         if "points" not in inputs:
             raise ValueError("missing key 'points' (the evaluation points, (m, 2))")
         interior = getattr(model, "interior", None)
@@ -209,10 +203,3 @@ def _real_array(name: str, value: Any) -> np.ndarray:
         raise TypeError(f"'{name}' must hold real numbers, got an array of dtype {array.dtype}")
     return array.astype(np.float64, copy=False)
 
-
-def _non_finite(X: np.ndarray, U: np.ndarray, panel_flux: np.ndarray | None) -> str:
-    """Which of the inputs hold NaN or inf ("" if none)."""
-    named = {"X": X, "U": U, "panel_flux": panel_flux}
-    bad = [name for name, array in named.items()
-           if array is not None and not np.isfinite(array).all()]
-    return f"{', '.join(bad)} contain non-finite values (NaN or inf)" if bad else ""

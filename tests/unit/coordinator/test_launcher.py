@@ -23,6 +23,8 @@ from process_table import processes_of
 
 from coordinator.launcher import (
     NodeStartError,
+    claim_path,
+    claim_run,
     connect_endpoint,
     external_command,
     launch_nodes,
@@ -51,6 +53,7 @@ def run_ids():
         assert processes_of(run_id) == [], f"processes of run {run_id} left behind"
         assert not socket_path(run_id).exists()
         assert not Path(f"{socket_path(run_id)}.lock").exists()
+        assert not claim_path(run_id).exists()
 
 
 def test_run_ids_are_fresh_and_key_safe() -> None:
@@ -306,8 +309,8 @@ def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
             coordinator.kill()
         for pid in processes_of(run_id):
             os.kill(pid, signal.SIGKILL)
-        for leftover in (socket_path(run_id), Path(f"{socket_path(run_id)}.lock")):
-            leftover.unlink(missing_ok=True)
+        # the dead run's socket, .lock and claim file are stale: the next claim removes them
+        claim_run(run_id).release()
 
 
 def test_an_external_node_is_waited_for_and_not_started(run_ids, capsys) -> None:

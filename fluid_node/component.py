@@ -134,18 +134,20 @@ class FluidComponent:
         missing = [key for key in ("X", "U", "flux") if key not in inputs]
         if missing:
             raise ValueError(f"missing key(s) {missing} (expected X, U, flux)")
-        X = np.asarray(inputs["X"], dtype=np.float64)
-        U = np.asarray(inputs["U"], dtype=np.float64)
+        X = _real_array("X", inputs["X"])
+        U = _real_array("U", inputs["U"])
         if X.ndim != 2 or X.shape[1] != 2 or U.shape != X.shape:
             raise ValueError(f"X and U must have the same shape (n, 2), got {X.shape}, {U.shape}")
         flux = inputs["flux"]
-        if isinstance(flux, bool) or not isinstance(flux, (int, float, np.number)):
+        if isinstance(flux, bool | np.bool_ | complex | np.complexfloating) or not isinstance(
+            flux, (int, float, np.number)
+        ):
             raise TypeError(f"'flux' must be a number, got {flux!r}")
         if not np.isfinite(flux):
             raise ValueError(f"'flux' must be finite, got {flux!r}")
         panel_flux = inputs.get("panel_flux")
         if panel_flux is not None:
-            panel_flux = np.asarray(panel_flux, dtype=np.float64)
+            panel_flux = _real_array("panel_flux", panel_flux)
             if panel_flux.shape != (len(X) - 1,):
                 raise ValueError(f"'panel_flux' must have shape ({len(X) - 1},) (one value "
                                  f"per wall panel), got {panel_flux.shape}")
@@ -192,3 +194,12 @@ class FluidComponent:
         if self._model is None:
             raise RuntimeError("FluidComponent: call instantiate() first")
         return self._model
+
+
+def _real_array(name: str, value: Any) -> np.ndarray:
+    """``value`` as a float64 array; TypeError unless it holds real numbers (float, int)."""
+    array = np.asarray(value)
+    if array.dtype.kind not in "fiu":
+        raise TypeError(f"'{name}' must hold real numbers, got an array of dtype {array.dtype}")
+    return array.astype(np.float64, copy=False)
+

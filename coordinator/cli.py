@@ -293,9 +293,10 @@ def _run(args: argparse.Namespace) -> int:
 
     checkpoint = None
     if args.resume is not None:
-        scene, writer, checkpoint = _resumed(args)
+        scene, checkpoint = _resumed(args)
         out = Path(args.resume)
-        nodes = _node_options(args, scene)
+        nodes = _node_options(args, scene)  # before the file is touched
+        writer = _resume_writer(out, scene, checkpoint)
     else:
         try:
             scene = load_scene(args.scene, args.overrides)
@@ -345,14 +346,14 @@ def _run(args: argparse.Namespace) -> int:
     return EXIT_OK if summary.status == "ok" else EXIT_FAILED
 
 
-def _resumed(args: argparse.Namespace) -> tuple[Any, Any, dict | None]:
-    """For ``run --resume FILE``: the scene stored in FILE, a writer that goes on with it
-    (cut back to its last checkpoint) and that checkpoint (None: no checkpoint, the run
-    starts again from t = 0 in the same file). One-line errors for a finished run, a file
-    that a live run still writes, or options that do not apply."""
+def _resumed(args: argparse.Namespace) -> tuple[Any, dict | None]:
+    """For ``run --resume FILE``: the scene stored in FILE and its last checkpoint (None:
+    no checkpoint, the run starts again from t = 0 in the same file); the file is not
+    changed here. One-line errors for a finished run, a file that a live run still
+    writes, or options that do not apply."""
     from time import time
 
-    from coordinator.results import DAMAGED_AFTER, ResultWriter, read_results
+    from coordinator.results import DAMAGED_AFTER, read_results
     from coordinator.scene import load_scene
 
     given = [option for option, value in (("SCENE", args.scene), ("--set", args.overrides),
@@ -378,18 +379,27 @@ def _resumed(args: argparse.Namespace) -> tuple[Any, Any, dict | None]:
     if not resumable:
         print(f"resume: {args.resume} has no checkpoint to continue from; the run starts "
               "again from t = 0", file=sys.stderr)
-        return scene, ResultWriter(args.resume, scene), None
+        return scene, None
     step = max(resumable)
-    checkpoint = {"step": step, **results.checkpoints[step]}
     redone = results.n_steps - step
+    print(f"resume: {args.resume} from step {step} (t = {results.checkpoints[step]['time']:.6g}"
+          f"); {redone} step{'s' if redone != 1 else ''} after it redone", file=sys.stderr)
+    return scene, {"step": step, **results.checkpoints[step]}
+
+
+def _resume_writer(path: Path, scene: Any, checkpoint: dict | None) -> Any:
+    """The writer of a resumed run: FILE reopened and cut back to ``checkpoint`` (a new
+    file in its place when there is none)."""
+    from coordinator.results import ResultWriter
+
     try:
-        writer = ResultWriter.reopen(args.resume)
-    except ValueError as error:
+        if checkpoint is None:
+            return ResultWriter(path, scene)
+        writer = ResultWriter.reopen(path)
+    except (OSError, ValueError) as error:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
-    writer.rewind(step)
-    print(f"resume: {args.resume} from step {step} (t = {checkpoint['time']:.6g}); "
-          f"{redone} step{'s' if redone != 1 else ''} after it redone", file=sys.stderr)
-    return scene, writer, checkpoint
+    writer.rewind(checkpoint["step"])
+    return writer
 
 
 def _results_path(args: argparse.Namespace, scene: Any) -> Path:

@@ -70,6 +70,13 @@ class InflowSchedule:
         self.final_volume = float(final)
         self.injected_volume = self.final_volume - self.initial_volume
 
+    def required_stretch(self, geometry: Mapping[str, Any]) -> float:
+        """The smallest mean stretch nu of the membrane that can enclose the final volume:
+        a closed contour of area V is at least 2 sqrt(pi V) long (the circle's), of which
+        the inlet chord r_in is not membrane, so nu >= (2 sqrt(pi V) - r_in) / L."""
+        length, inlet, _ = contour_measures(geometry)
+        return (2.0 * math.sqrt(math.pi * self.final_volume) - inlet) / length
+
     def theta(self, t: float | np.ndarray) -> float | np.ndarray:
         """Normalised inflow rate theta(t); its integral over all time is one."""
         t1, t2 = self.t1, self.t2

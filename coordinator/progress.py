@@ -13,7 +13,9 @@ class ProgressBar:
     """A tqdm bar whose position is the simulated time t out of ``t_end``.
 
     Called by the time loop after every committed step with its progress dict (keys
-    time, dt, t_end, coupling_iterations, volume_error, step); shows t, dt, the
+    time, dt, t_end, coupling_iterations, volume_error, step), and with {"warning": text}
+    for a warning of the run (printed above the bar, also when the bar is off); shows t,
+    dt, the
     coupling iterations of the last step, the relative volume error |v - v_target| /
     v_target and tqdm's estimate of the time left (from the simulated time advanced per
     second of wall time so far).
@@ -31,6 +33,7 @@ class ProgressBar:
     """
 
     def __init__(self, t_end: float, enabled: bool = True, stream: TextIO | None = None) -> None:
+        self._stream = stream if stream is not None else sys.stderr
         self._bar = tqdm(
             total=float(t_end),
             disable=not enabled,
@@ -42,6 +45,9 @@ class ProgressBar:
         )
 
     def __call__(self, progress: Mapping[str, Any]) -> None:
+        if "warning" in progress:  # a warning of the run, printed above the bar
+            tqdm.write(f"inflatables: warning: {progress['warning']}", file=self._stream)
+            return
         self._bar.set_postfix_str(
             f"dt={progress['dt']:.3g} it={progress['coupling_iterations']} "
             f"vol.err={progress['volume_error']:.1e}",

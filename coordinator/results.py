@@ -27,6 +27,8 @@ Layout (``LAYOUT_VERSION`` 1)::
                             opaque bytes); attrs: step, time
     /restarts               on close, every node restarted: time, step (the checkpoint
                             the run went back to), node, cause
+    /warnings               on close, inputs or states outside a model's validity:
+                            time, message
     /rejections             on close, every rejected step attempt: time (R,), dt (R,),
                             reason (R,) UTF-8 text; attrs: rows
 
@@ -104,7 +106,7 @@ INITIAL_FIELDS: dict[str, tuple[int | str, ...]] = {
 SUMMARY_KEYS = ("steps", "rejected_steps", "mean_coupling_iterations", "wall_time",
                 "final_time", "final_volume", "target_volume")
 #: Tables the run summary writes on close (groups of one dataset per column).
-SUMMARY_TABLES = ("rejections", "restarts")
+SUMMARY_TABLES = ("rejections", "restarts", "warnings")
 
 #: Steps per HDF5 chunk along the step axis: small enough that a flush per step writes
 #: little, large enough that reading a whole history is a few chunk reads.
@@ -573,6 +575,8 @@ class Results:
     restarts
         Every node restarted, ``{"time", "step", "node", "cause"}`` (written with the
         summary).
+    warnings
+        Inputs or states outside a model's validity, ``{"time", "message"}``.
     """
 
     path: Path
@@ -584,6 +588,7 @@ class Results:
     checkpoints: dict[int, dict[str, Any]] = field(default_factory=dict)
     rejections: list[dict[str, Any]] = field(default_factory=list)
     restarts: list[dict[str, Any]] = field(default_factory=list)
+    warnings: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def status(self) -> str:
@@ -722,6 +727,7 @@ def _read_once(path: Path) -> Results:
             }
         rejections = _read_table(h5["rejections"]) if "rejections" in h5 else []
         restarts = _read_table(h5["restarts"]) if "restarts" in h5 else []
+        warnings = _read_table(h5["warnings"]) if "warnings" in h5 else []
     try:
         scene = tomllib.loads(scene_text)
     except tomllib.TOMLDecodeError as error:
@@ -738,6 +744,7 @@ def _read_once(path: Path) -> Results:
         checkpoints=dict(sorted(checkpoints.items())),
         rejections=rejections,
         restarts=restarts,
+        warnings=warnings,
     )
 
 
@@ -820,6 +827,8 @@ def describe(results: Results) -> str:
             f"last rejection of {len(results.rejections)}: t = {last['time']:.6g}, "
             f"dt = {last['dt']:.6g}: {last['reason']}"
         )
+    for entry in results.warnings:
+        lines.append(f"warning:   t = {float(entry['time']):.6g}: {entry['message']}")
     for entry in results.restarts:
         lines.append(f"restart:   {entry['node']} node at t = {float(entry['time']):.6g}, "
                      f"back to step {int(entry['step'])}: {entry['cause']}")

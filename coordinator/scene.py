@@ -26,6 +26,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import tomli_w
 
 from coordinator.results import SELECTABLE_FIELDS
@@ -369,12 +370,13 @@ def _validate(raw: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
             for key, spec in keys.items()
         }
     _check_relations(sections)
-    _check_fluid_model(sections["fluid"])
+    _check_mesh(sections, _check_fluid_model(sections["fluid"]))
     return sections
 
 
-def _check_fluid_model(fluid: Mapping[str, Any]) -> None:
-    """Build the fluid model once, so that its own range checks name the key now.
+def _check_fluid_model(fluid: Mapping[str, Any]) -> Any:
+    """Build the fluid model once, so that its own range checks name the key now (and
+    return it).
 
     A model checks its settings when it is built (``fluid_node.load_model``); without
     this the run would fail on the first fluid call, after the results file exists.
@@ -383,7 +385,7 @@ def _check_fluid_model(fluid: Mapping[str, Any]) -> None:
 
     settings = {key: value for key, value in fluid.items() if key != "model"}
     try:
-        load_model(fluid["model"], settings)
+        return load_model(fluid["model"], settings)
     except ValueError as error:
         message = str(error)
         named = [key for key in settings if f"'{key}'" in message] or [
@@ -402,10 +404,31 @@ def _checked(section: str, key: str, spec: Setting, value: Any) -> Any:
         raise SceneError(str(error)) from None
 
 
+MAX_STEPS = 10_000_000
+"""A run of more nominal steps t_end / dt is refused (about a day at 8 ms per step)."""
+
+MAX_NEIGHBOUR_RATIO = 20.0
+"""Largest size ratio of neighbouring elements accepted. Measured on the pancake: 2.1-2.3
+in the shipped scenes (the hinge refinement halves: ratio 2), 7.5 at 16 elements and 12.2
+at 12 (nodes at the joins cut short pieces), 18.3 for w = 20 at 16 elements, 26 at 8; 16
+at grading 300 and 30 at grading 1000 with 64 elements, which fails at t = 50 with the
+walls crossing."""
+
+MEMORY_FRACTION = 0.8
+"""A fluid whose dense matrices would need more than this share of the memory available
+is refused before the run."""
+
+
 def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
     run, geometry, inflow = sections["run"], sections["geometry"], sections["inflow"]
     if run["dt"] > run["t_end"]:
         raise SceneError(f"run.dt = {run['dt']} exceeds run.t_end = {run['t_end']}")
+    if run["t_end"] / run["dt"] > MAX_STEPS:
+        raise SceneError(
+            f"run.dt = {run['dt']:g} is too small to make progress: t_end / dt = "
+            f"{run['t_end'] / run['dt']:.3g} steps (more than {MAX_STEPS:.0e}); the step "
+            "control halves dt by itself where a step needs it (run.max_halvings)"
+        )
     if inflow["t2"] < inflow["t1"]:
         raise SceneError(
             f"inflow.t2 = {inflow['t2']} is out of range: accepted >= inflow.t1 = {inflow['t1']}"
@@ -424,6 +447,49 @@ def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
                 f"inflow.final_volume = {final!r} is out of range: accepted > the initial "
                 f"enclosed area {initial:.6g} of this geometry (the inflow inflates)"
             )
+
+
+def _check_mesh(sections: dict[str, dict[str, Any]], fluid_model: Any) -> None:
+    """Element sizes of neighbours within MAX_NEIGHBOUR_RATIO, and the fluid's dense
+    matrices (``dense_bytes`` of the model, if it tells) within MEMORY_FRACTION of the
+    memory available here (SceneError)."""
+    from structure_node.geometry import reference_curve
+
+    geometry = sections["geometry"]
+    sizes = np.diff(reference_curve(dict(geometry)).node_parameters)
+    ratios = np.maximum(sizes[1:] / sizes[:-1], sizes[:-1] / sizes[1:])
+    if ratios.size and ratios.max() > MAX_NEIGHBOUR_RATIO:
+        worst = int(np.argmax(ratios))
+        raise SceneError(
+            f"geometry: neighbouring elements {worst} and {worst + 1} differ in size by a "
+            f"factor {ratios[worst]:.3g} (more than {MAX_NEIGHBOUR_RATIO:g}); lower "
+            f"geometry.grading = {geometry['grading']:g} or use more elements"
+        )
+    dense_bytes = getattr(fluid_model, "dense_bytes", None)
+    if dense_bytes is None or sections["fluid"]["model"] == "uniform":
+        return
+    wall_nodes = sections["structure"]["interface_points"] * len(sizes) + 1
+    needed = dense_bytes(wall_nodes)
+    available = _memory_available()
+    if available is not None and needed > MEMORY_FRACTION * available:
+        raise SceneError(
+            f"the {sections['fluid']['model']} fluid's dense matrices for {wall_nodes} wall "
+            f"nodes need about {needed / 2**30:.3g} GiB, more than {MEMORY_FRACTION:.0%} of "
+            f"the {available / 2**30:.3g} GiB available here (they grow as N^2): use fewer "
+            "elements or interface points"
+        )
+
+
+def _memory_available() -> int | None:
+    """Bytes of memory available to a new allocation (Linux: MemAvailable), or None."""
+    try:
+        with open("/proc/meminfo") as meminfo:
+            for line in meminfo:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        return None
+    return None
 
 
 def to_toml(sections: Mapping[str, Mapping[str, Any]]) -> str:

@@ -123,6 +123,9 @@ class RunSummary:
     restarts : list of dict
         Every node restarted during the run, in order: {"time", "step", "node", "cause"}
         (the step the run went back to, and the time of the step that failed).
+    warnings : list of dict
+        Inputs or states outside a model's validity, each once: {"time", "message"}
+        (e.g. the membrane's stretch leaving ``structure.strain_limit``).
     """
 
     status: str
@@ -136,6 +139,7 @@ class RunSummary:
     target_volume: float
     rejections: list[dict] = field(default_factory=list)
     restarts: list[dict] = field(default_factory=list)
+    warnings: list[dict] = field(default_factory=list)
 
 
 NODE_FAILURES = (NodeDied, NodeTimeout, NodeUnavailable)
@@ -275,7 +279,7 @@ def run_coupled(
         re-raised).
     progress : callable, optional
         Called after each accepted step with {time, dt, t_end, coupling_iterations,
-        volume_error, step}.
+        volume_error, step}, and with {"warning": text} for each warning of the run.
     resume : dict, optional
         A checkpoint {"step", "time", "states"} of an earlier run of the same scene (as
         ``read_results`` returns them): the components and the loop's own state
@@ -350,6 +354,7 @@ class _CoupledRun:
         self.resume = resume
         self.restart = restart
         self.restarts: list[dict] = []
+        self.warnings: list[dict] = []
         self.structure = structure
         self.fluid = fluid
         self.recorder = recorder
@@ -409,6 +414,7 @@ class _CoupledRun:
             target_volume=self.target_volume,
             rejections=list(self.rejections),
             restarts=list(self.restarts),
+            warnings=list(self.warnings),
         )
 
     def _instantiate(self) -> dict:
@@ -454,6 +460,9 @@ class _CoupledRun:
             self.scheme = make_scheme(self.coupling)
         self.checkpoint_every = int(self.scene["output"]["checkpoint_every"])
         self.max_restarts = checked_scene_key("run", "max_restarts", run)
+        structure = self.scene["structure"]
+        self.strain_limit = checked_scene_key("structure", "strain_limit", structure)
+        self.strain_stops = checked_scene_key("structure", "strain_limit_stops", structure)
 
     def run(self, started: float) -> RunSummary:
         self._configure()
@@ -473,6 +482,15 @@ class _CoupledRun:
         self.schedule = InflowSchedule(
             self.scene["inflow"], self.scene["geometry"], initial_volume=float(init["volume"])
         )
+        required = self.schedule.required_stretch(self.scene["geometry"]) - 1.0
+        if required > self.strain_limit:
+            message = (f"inflow.final_volume = {self.schedule.final_volume:.6g} needs a "
+                       f"membrane stretch of at least {1.0 + required:.4g} (|nu - 1| = "
+                       f"{required:.3g} > structure.strain_limit = {self.strain_limit:g}): "
+                       "outside the small-strain models' validity")
+            if self.strain_stops:
+                raise ValueError(message + " (structure.strain_limit_stops = true)")
+            self._warn(0.0, message)
         if self.resume is not None:
             self._restore(self.resume)
             self.last_checkpoint = self.resume
@@ -532,7 +550,27 @@ class _CoupledRun:
             return rejected_here
         clock.accept()
         self._commit(attempt, t, dt, target_volume, rejected_here, step_started)
+        strain = attempt.structure_out.get("max_strain")
+        if strain is not None and strain > self.strain_limit:
+            message = (f"the membrane's stretch left the small-strain band: |nu - 1| = "
+                       f"{strain:.4g} > structure.strain_limit = {self.strain_limit:g} at "
+                       f"t = {clock.time(clock.ticks):.6g}")
+            if self.strain_stops:
+                return self.summary(started, "failed",
+                                    message + " (structure.strain_limit_stops = true)")
+            if not any(w["message"].startswith("the membrane's stretch")
+                       for w in self.warnings):
+                self._warn(clock.time(clock.ticks), message)
         return 0
+
+    def _warn(self, t: float, message: str) -> None:
+        """Record a warning of the run (summary, results file) and show it: through
+        ``progress`` ({"warning": message}) when there is one, else the log."""
+        if self.progress is not None:
+            self.progress({"warning": message})
+        else:
+            _log.warning("%s", message)
+        self.warnings.append({"time": t, "message": message})
 
     def _recover(self, failure: Exception) -> None:
         """After a node failure: a new node for every unreachable component, both
@@ -585,7 +623,7 @@ class _CoupledRun:
                "volume": self.volume, "target_volume": self.target_volume,
                "clock": self.clock.state(), "predictor": self.predictor.state(),
                "scheme": self.scheme.state() if self.fluid is not None else {},
-               "restarts": self.restarts}
+               "restarts": self.restarts, "warnings": self.warnings}
         states["coordinator"] = codec.encode({"format": CHECKPOINT_FORMAT, **own})
         return states
 
@@ -611,6 +649,7 @@ class _CoupledRun:
         self.clock.restore(own["clock"])
         self.predictor.restore(own["predictor"])
         self.restarts = [dict(entry) for entry in own["restarts"]]
+        self.warnings = [dict(entry) for entry in own["warnings"]]
 
     def _failure(self, attempts: int) -> str:
         """Why the step failed: its last rejection and, if it differs, its first."""

@@ -356,6 +356,19 @@ class FluidModel:
                                                    self.config["inlet_refinement"])
         self.last_diagnostics: dict[str, float] = {}
 
+    #: Dense float64 matrices of the size of the model's system held at once (assembled
+    #: operators, the bordered system and the solver's copy); 0: no dense system.
+    dense_matrices: ClassVar[int] = 0
+    #: Unknowns per boundary node of the dense system.
+    unknowns_per_node: ClassVar[int] = 1
+
+    def dense_bytes(self, wall_nodes: int) -> int:
+        """Estimated peak memory of the dense boundary-element matrices for a wall of
+        ``wall_nodes`` nodes closed by the model's inlet (they grow as N^2)."""
+        inlet = len(getattr(self, "inlet_fractions", ())) - 2
+        unknowns = self.unknowns_per_node * (wall_nodes + max(inlet, 0) + 2) + 3
+        return int(self.dense_matrices * 8 * unknowns**2)
+
     def solve(self, X: np.ndarray, U: np.ndarray, inflow: dict[str, Any],
               panel_flux: np.ndarray | None = None) -> np.ndarray:
         """Traction (n, 2) by the fluid on the wall nodes X with velocities U.
@@ -520,6 +533,7 @@ class PotentialFlow(FluidModel):
 
     name = "potential"
     settings: ClassVar[dict[str, Setting]] = {"density": DENSITY, **INLET_SETTINGS}
+    dense_matrices = 6  # single (2), double, bubble single layer, system, solver copy
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
@@ -646,6 +660,8 @@ class StokesFlow(FluidModel):
 
     name = "stokes"
     settings: ClassVar[dict[str, Setting]] = {"viscosity": VISCOSITY, **INLET_SETTINGS}
+    dense_matrices = 3  # single layer, bordered system, solver copy
+    unknowns_per_node = 2
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:

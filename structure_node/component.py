@@ -95,8 +95,9 @@ class StructureComponent:
         ``t`` must be the current time of the component. Returns status ("ok" or
         "discard"), message, X, U (n_nodes, 2) at the interface points, panel_flux
         (n_nodes - 1,) the swept-area rate of the membrane between consecutive interface
-        points (``structure_node.transfer``), pressure, volume, newton_iterations and
-        dofs (elements + 1, 4). On "discard" the outputs describe the unchanged current
+        points (``structure_node.transfer``), pressure, volume, newton_iterations,
+        max_strain (the largest |nu - 1| of the membrane) and dofs (elements + 1, 4). On
+        "discard" the outputs describe the unchanged current
         state (its panel fluxes on its own curve, as the step that led there is not kept).
         """
         solver = self._require_state()
@@ -127,6 +128,7 @@ class StructureComponent:
                 "pressure": float(state.pressure),
                 "volume": result.volume if result.status == "ok" else solver.volume(state.dofs),
                 "newton_iterations": int(result.newton_iterations),
+                "max_strain": solver.max_strain(state.dofs),
                 "dofs": self._nodal(state.dofs).copy()}
 
     def get_state(self) -> StructureState:

@@ -85,6 +85,12 @@ STRUCTURE_SETTINGS: dict[str, Setting] = {
         int, 1, low=1, high=INTERFACE_POINTS_MAX,
         doc="P1 interface segments per element handed to the fluid "
             "(docs/design.md#interface-transfer)"),
+    "strain_limit": Setting(
+        float, 0.2, low=0, low_open=True,
+        doc="small-strain band |nu - 1| of the membrane models: a run that leaves it warns "
+            "once (or stops, strain_limit_stops)"),
+    "strain_limit_stops": Setting(bool, False,
+                                  doc="true: a run whose stretch leaves the band stops"),
 }
 """The ``[structure]`` keys (docs/design.md#models)."""
 

@@ -393,6 +393,11 @@ class StructureSolver:
         volume_value = evaluation.volume if np.isfinite(evaluation.volume) else float("nan")
         return StepResult("discard", message, None, volume_value, iterations, history)
 
+    def max_strain(self, dofs: np.ndarray) -> float:
+        """The largest |nu - 1| over the quadrature points (nu = |Dx|, the stretch)."""
+        stretch = np.linalg.norm(self.mesh.field(1, dofs), axis=-1)
+        return float(np.max(np.abs(stretch - 1.0)))
+
     def _min_tension(self, dofs: np.ndarray) -> float:
         """Smallest membrane tension f(nu) nu over the quadrature points (< 0: compressed)."""
         slopes = self.mesh.field(1, dofs)

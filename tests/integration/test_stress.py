@@ -23,7 +23,7 @@ from structure_node.component import StructureComponent
 
 pytestmark = pytest.mark.integration
 
-COARSE = ["geometry.elements=8", "run.t_end=2.2", "inflow.t1=2", "inflow.t2=4"]
+COARSE = ["geometry.elements=12", "run.t_end=2.2", "inflow.t1=2", "inflow.t2=4"]
 
 
 def _open_descriptors() -> int:

@@ -1,0 +1,102 @@
+"""Inputs outside what a run can do or a model can represent: refused up front, or warned.
+
+A dt too small to make progress, a mesh whose neighbouring elements differ too much in
+size and a fluid whose dense matrices exceed the memory available are refused when the
+scene is loaded, with the reason; a final volume beyond the small-strain band, and a run
+whose stretch leaves it, warn once (output and file) or stop (structure.strain_limit,
+structure.strain_limit_stops).
+"""
+
+import math
+
+import numpy as np
+import pytest
+from test_cli import run_cli
+
+from coordinator import scene as scene_module
+from coordinator.inflow import InflowSchedule, contour_measures
+from coordinator.results import MemoryRecorder, read_results
+from coordinator.scene import SceneError, load_scene
+from coordinator.timeloop import run_coupled
+from fluid_node import load_model
+from structure_node.component import StructureComponent
+
+ARC = "arc-uniform"
+
+
+@pytest.mark.parametrize(("overrides", "message"), [
+    (["run.dt=1e-9"], "run.dt = 1e-09 is too small to make progress: t_end / dt = 5e+11"),
+    (["geometry.grading=1000"], "differ in size by a factor 30.5 (more than 20)"),
+    (["geometry.elements=8"], "differ in size by a factor 26.3"),
+])
+def test_hopeless_inputs_are_refused_with_the_reason(overrides, message):
+    with pytest.raises(SceneError, match=message.replace("(", r"\(").replace(")", r"\)")
+                       .replace("+", r"\+")):
+        load_scene(None, overrides)
+
+
+def test_a_fluid_too_large_for_the_memory_is_refused_with_the_estimate(monkeypatch):
+    """The estimate: Stokes holds 3 dense (2 N + 5)^2 matrices of float64 (N the wall and
+    inlet nodes); refused when above 80 % of the memory available."""
+    scene = load_scene(None)
+    wall = scene["geometry"]["elements"] + 2 * scene["geometry"]["hinge_refinement"] + 1
+    model = load_model("stokes", {})
+    inlet = len(model.inlet_fractions) - 2
+    assert model.dense_bytes(wall) == 3 * 8 * (2 * (wall + inlet + 2) + 3) ** 2
+    monkeypatch.setattr(scene_module, "_memory_available", lambda: model.dense_bytes(wall))
+    with pytest.raises(SceneError, match=r"the stokes fluid's dense matrices for 81 wall "
+                       r"nodes need about .* GiB, more than 80% of the .* GiB available"):
+        load_scene(None)
+    monkeypatch.setattr(scene_module, "_memory_available", lambda: 2 * model.dense_bytes(wall))
+    load_scene(None)  # within the budget
+
+
+def _arc_run(*overrides):
+    scene = load_scene(ARC, ["run.t_end=40", *overrides])
+    recorder = MemoryRecorder()
+    summary = run_coupled(scene, StructureComponent(), None, recorder)
+    return scene, summary, recorder
+
+
+def test_a_stretch_beyond_the_band_warns_once_or_stops():
+    scene, summary, recorder = _arc_run("inflow.final_volume=5.0")
+    required = InflowSchedule(scene["inflow"], scene["geometry"], 1.0).required_stretch(
+        scene["geometry"])
+    # the closed form: the circle of area 5 is 2 sqrt(5 pi) long, the chord is not membrane
+    length, chord, _ = contour_measures(scene["geometry"])
+    assert required == pytest.approx((2 * math.sqrt(5 * math.pi) - chord) / length)
+    assert required - 1 > 0.2
+    messages = [w["message"] for w in summary.warnings]
+    assert summary.status == "ok"
+    assert messages[0].startswith("inflow.final_volume = 5 needs a membrane stretch of at "
+                                  f"least {required:.4g}")
+    assert len(messages) == 2 and messages[1].startswith("the membrane's stretch left")
+    assert recorder.steps[-1]["time"] == 40.0  # the run went on to the end
+    # final volume 3.5 needs |nu - 1| >= 0.0756 on average; the stretch near the hinges is
+    # larger (measured: 0.080 at t = 60), so a band of 0.078 stops the run there
+    _, stopped, recorder = _arc_run("inflow.final_volume=3.5", "structure.strain_limit=0.078",
+                                    "structure.strain_limit_stops=true", "run.t_end=100")
+    assert stopped.status == "failed", stopped.message
+    assert "structure.strain_limit_stops = true" in stopped.message
+    assert "|nu - 1| = " in stopped.message
+    assert 0 < recorder.steps[-1]["time"] < 100.0  # stopped at the first step beyond it
+    with pytest.raises(ValueError, match=r"needs a membrane stretch.*strain_limit_stops"):
+        _arc_run("inflow.final_volume=5.0", "structure.strain_limit_stops=true")
+
+
+def test_a_run_inside_the_band_has_no_warning():
+    _, summary, _ = _arc_run()
+    assert summary.warnings == []
+
+
+def test_the_warnings_reach_the_file_and_info(capsys, tmp_path):
+    out = tmp_path / "run.h5"
+    code, _, err = run_cli(capsys, "run", ARC, "--in-process", "--quiet", "--out", str(out),
+                           "--set", "inflow.final_volume=5.0", "--set", "run.t_end=40")
+    assert code == 0
+    assert "needs a membrane stretch" in err
+    results = read_results(out)
+    assert len(results.warnings) == 2 and results.warnings[0]["time"] == 0.0
+    code, text, _ = run_cli(capsys, "info", str(out))
+    assert text.count("warning:") == 2
+    assert np.isfinite(results.steps["pressure"]).all()

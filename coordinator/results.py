@@ -760,6 +760,15 @@ def _plural(count: float) -> str:
     return "" if count == 1 else "s"
 
 
+def _listing(steps: list[int], shown: int = 8) -> str:
+    """Steps as text: all of them when few, else the count, the first and the last."""
+    if not steps:
+        return "none"
+    if len(steps) <= shown:
+        return ", ".join(map(str, steps))
+    return f"{len(steps)}, at steps {steps[0]}, {steps[1]}, ... {steps[-1]}"
+
+
 def describe(results: Results) -> str:
     """A few lines summarising a results file (the ``inflatables info`` text)."""
     attrs = results.attrs
@@ -836,7 +845,6 @@ def describe(results: Results) -> str:
         lines.append(f"wall time: {float(attrs['wall_time']):.3g} s")
     lines.append(f"fields:    {', '.join(attrs.get('fields', list(steps)))}")
     lines.append(
-        "checkpoints: "
-        + (", ".join(str(step) for step in results.checkpoints) or "none")
+        "checkpoints: " + _listing(list(results.checkpoints))
     )
     return "\n".join(lines)

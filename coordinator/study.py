@@ -435,7 +435,8 @@ def observed_orders(runs: Sequence[AccuracyRun], trajectories: Mapping[str, Traj
                                if d_coarse > 0 and d_fine > 0 else math.nan)
             else:
                 row["self"] = math.nan
-            orders.append(row)
+            if any(math.isfinite(row[key]) for key in (*METRICS, "self")):
+                orders.append(row)  # (not the pair whose finer run is the reference alone)
     return orders
 
 

@@ -526,9 +526,15 @@ class _CoupledRun:
         # target volume asks for, (v(t_{n+1}) - v(t_n)) / dt; BDF2: its three-point form)
         target_volume = float(self.schedule.volume(clock.next_time))
         c0, c1, c2 = time_derivative_weights(self.time_scheme, dt, self.previous_dt)
-        flux = c0 * target_volume + c1 * float(self.schedule.volume(t))
+        volume_now = float(self.schedule.volume(t))
         if c2:
-            flux += c2 * float(self.schedule.volume(t - self.previous_dt))
+            # BDF2 in differences (c0 + c1 + c2 = 0): the plain three-term sum leaves a
+            # round-off flux (1e-14) once the volume is constant, against which the
+            # fluid's flux mismatch is measured
+            before = float(self.schedule.volume(t - self.previous_dt))
+            flux = c0 * (target_volume - volume_now) + c2 * (before - volume_now)
+        else:
+            flux = c0 * target_volume + c1 * volume_now
         if self.fluid is None:
             attempt = self._uniform_step(t, dt, target_volume)
         else:

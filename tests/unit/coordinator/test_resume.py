@@ -44,10 +44,7 @@ def _equal_steps(a: list[dict], b: list[dict]) -> None:
                 assert np.array_equal(np.asarray(x[name]), np.asarray(y[name])), (x["step"], name)
 
 
-# (BDF2 with an inflow that still runs: when the inflow stops, BDF2's wall flux misses the
-# inflow and the step fails, with or without resume; see the session note of 2026-12-16)
-@pytest.mark.parametrize("more", [(), ("structure.time_scheme=bdf2", "inflow.t1=20",
-                                       "inflow.t2=40"),
+@pytest.mark.parametrize("more", [(), ("structure.time_scheme=bdf2",),
                                   ("run.dt=3.0", "coupling.acceleration=aitken",
                                    "coupling.max_iterations=6")])
 def test_a_run_resumed_from_a_checkpoint_equals_the_uninterrupted_run(more):

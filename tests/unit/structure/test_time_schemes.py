@@ -105,3 +105,24 @@ def test_the_fluid_sees_the_inflow_exactly_with_either_scheme(scheme):
     assert summary.status == "ok", summary.message
     mismatch = [step["flux_mismatch"] for step in recorder.steps]
     assert len(mismatch) == 10 and max(mismatch) < 1e-7, mismatch
+
+
+def test_bdf2_runs_through_the_end_of_the_inflow():
+    """Once the target volume is constant, BDF2's flux is exactly zero (written in
+    differences): the plain three-term sum left 1e-14, the fluid measured its wall flux
+    against that and every step after the inflow failed (a coarse pancake, the inflow
+    over t = 0..15, failed at t = 15.84 before)."""
+    from fluid_node.component import FluidComponent
+
+    scene = load_scene(None, ["structure.time_scheme=bdf2", "geometry.elements=16",
+                              "run.t_end=20", "inflow.t1=5", "inflow.t2=10",
+                              "output.checkpoint_every=0"])
+    recorder = MemoryRecorder()
+    with threadpool_limits(1):
+        summary = run_coupled(scene, StructureComponent(), FluidComponent(), recorder)
+    assert summary.status == "ok", summary.message
+    # (measured: one rejection, at t = 6.16 in the violent inflation, none after it)
+    assert all(rejection["time"] < 15.0 for rejection in summary.rejections)
+    after = [step for step in recorder.steps if step["time"] > 15.0]
+    # measured: 2.4e-9 at most, 1e-14 once the volume is constant
+    assert len(after) == 11 and max(step["flux_mismatch"] for step in after) < 1e-7

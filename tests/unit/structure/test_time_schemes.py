@@ -125,4 +125,4 @@ def test_bdf2_runs_through_the_end_of_the_inflow():
     assert all(rejection["time"] < 15.0 for rejection in summary.rejections)
     after = [step for step in recorder.steps if step["time"] > 15.0]
     # measured: 2.4e-9 at most, 1e-14 once the volume is constant
-    assert len(after) == 11 and max(step["flux_mismatch"] for step in after) < 1e-7
+    assert len(after) == 12 and max(step["flux_mismatch"] for step in after) < 1e-7

@@ -44,7 +44,8 @@ force terms (membrane + bending, inertia, traction, pressure) and F = eps |K|_1 
 sqrt(n) is the round-off floor of |R| estimated from the last tangent (when all forces
 are tiny, e.g. the floppy start of an inflation or fine meshes, eps |x| |K| exceeds
 newton_tolerance * s and the residual cannot go lower), AND |A - V| <= 1e-12 V.
-Failure (iteration cap, failed line search, singular or non-finite system) returns a
+A failed line search within STAGNATION_FACTOR of that test is accepted (round-off
+stagnation). Failure (iteration cap, failed line search, singular or non-finite system) returns a
 "discard" result and the caller's state is untouched.
 """
 
@@ -67,6 +68,11 @@ VOLUME_TOLERANCE = 1e-12
 """Relative volume error |A - V| / V required at acceptance of a step."""
 
 _ARMIJO = 1e-4
+STAGNATION_FACTOR = 10.0
+"""A Newton iterate whose line search finds no descent is accepted when its residual is
+within this factor of the convergence test (the round-off floor ``_roundoff_floor``
+estimates can be low: a slowed-down inflation, nearly static and taut, stagnated at
+1.7e-10 against the tolerance 1e-10 and every retry failed the same way)."""
 _MAX_BACKTRACKS = 30
 
 
@@ -274,6 +280,13 @@ class StructureSolver:
                         break
                 alpha *= 0.5
             else:
+                if (relative_force <= STAGNATION_FACTOR * (self.tolerance
+                                                           + floor / evaluation.scale)
+                        and relative_volume <= VOLUME_TOLERANCE):
+                    # no descent is left within STAGNATION_FACTOR of the tolerance: the
+                    # residual is at its round-off floor, which the estimate undershot
+                    return self._accept(state, dofs, pressure, dt, weights, evaluation,
+                                        iteration, history)
                 return self._discard(state, "line search failed", evaluation, iteration + 1,
                                      history)
             dofs, pressure, evaluation = trial_dofs, trial_pressure, trial

@@ -120,3 +120,25 @@ def test_quadrature_convergence_in_the_floppy_phase():
     assert error[4] > 1e-4
     assert error[6] < 1e-5
     assert error[8] < 1e-8
+
+
+def test_a_slowed_down_inflation_converges_at_the_round_off_floor():
+    """The paper's pancake with a uniform pressure, the inflow slowed down 32 times (dt
+    with it): nearly static and taut after the inflow, Newton's residual stagnated at
+    1.7e-10 against the tolerance 1e-10, and the run failed at t = 11509 of 16000 before
+    the solver accepted a line search without descent within STAGNATION_FACTOR of the
+    test. Measured now: 1144 steps, 3 rejected, to the end."""
+    from coordinator.results import MemoryRecorder
+    from coordinator.scene import load_scene
+    from coordinator.timeloop import run_coupled
+    from structure_node.component import StructureComponent
+
+    scene = load_scene("pancake-uniform", ["inflow.t1=3200", "inflow.t2=6400",
+                                           "run.t_end=16000", "run.dt=14.08",
+                                           "output.checkpoint_every=0"])
+    recorder = MemoryRecorder()
+    summary = run_coupled(scene, StructureComponent(), None, recorder)
+    assert summary.status == "ok", summary.message
+    assert summary.final_time == 16000.0 and summary.rejected_steps <= 5
+    final = recorder.steps[-1]
+    assert abs(final["volume"] - final["target_volume"]) <= 1e-12 * final["target_volume"]

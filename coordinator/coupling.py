@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
@@ -104,6 +104,11 @@ class Acceleration:
         On convergence the time loop passes the final pair (x_in, x_out), for which no
         ``update`` was asked: a scheme that learns across steps (IQN-ILS) keeps it.
         """
+
+    def restart(self) -> bool:
+        """Start the step's iteration afresh, forgetting what was learnt (a stagnating
+        iteration); False when there is nothing to forget."""
+        return False
 
     def state(self) -> dict[str, Any]:
         """What the scheme carries from one step to the next (between steps), as plain
@@ -272,6 +277,16 @@ class InterfaceQuasiNewtonILS(Acceleration):
             self._history_dt = self._step_dt
         self._step_residuals = []
         self._step_outputs = []
+
+    def restart(self) -> bool:
+        """Drop every column, the reused ones and this step's: the next update is a
+        relaxation step, and the least squares are rebuilt from the iterates after it."""
+        if not self._history and len(self._step_residuals) < 2:
+            return False
+        self._history = []
+        self._step_residuals = []
+        self._step_outputs = []
+        return True
 
     def state(self) -> dict[str, Any]:
         """The reused columns of previous steps (newest first) and their dt."""
@@ -563,6 +578,7 @@ class StepResult:
     ``fluid_diagnostics`` the fluid's, the iteration counts and the final ``residual``.
     "reject": the components are rolled back to the step's checkpoint, to be retried
     with a shorter step; "fatal": the run ends (nothing rolled back). ``reason`` says why.
+    ``adaptations``: what the scheme changed to converge (e.g. a restarted acceleration).
     """
 
     outcome: str  # "ok", "reject" (retry smaller) or "fatal" (end the run)
@@ -573,6 +589,7 @@ class StepResult:
     coupling_iterations: int = 0
     newton_iterations: int = 0
     residual: float = 0.0
+    adaptations: list[str] = field(default_factory=list)
 
 
 @dataclass(frozen=True)
@@ -723,6 +740,8 @@ class SerialScheme(CouplingScheme):
         traction_in = traction_guess
         newton_iterations = 0
         residual = math.inf
+        residuals: list[float] = []
+        adaptations: list[str] = []
         for iteration in range(1, self.max_iterations + 1):
             if iteration > 1:
                 structure.set_state(token)
@@ -758,13 +777,37 @@ class SerialScheme(CouplingScheme):
                     coupling_iterations=iteration,
                     newton_iterations=newton_iterations,
                     residual=residual,
+                    adaptations=adaptations,
                 )
+            residuals.append(residual)
+            if (len(adaptations) < MAX_RESTARTS_PER_STEP and _stagnates(residuals)
+                    and self.acceleration.restart()):
+                adaptations.append(
+                    f"{self.acceleration.name} restarted at coupling iteration {iteration} "
+                    f"(residual {residual:.2e}, not halved in {STAGNATION_WINDOW} iterations)")
+                residuals.clear()
             traction_in = self.acceleration.update(traction_in, traction_out)
         return rollback(
             "reject",
             f"coupling not converged in {self.max_iterations} iterations "
-            f"(relative traction residual {residual:.3e}, tolerance {self.criterion.tolerance:g})",
+            f"(relative traction residual {residual:.3e}, tolerance {self.criterion.tolerance:g}"
+            + (f"; {len(adaptations)} restart(s) of {self.acceleration.name}" if adaptations
+               else "") + ")",
         )
+
+
+STAGNATION_WINDOW = 8
+"""A coupling iteration stagnates when its residual has not halved over this many
+iterations; the acceleration then starts afresh (``Acceleration.restart``)."""
+
+MAX_RESTARTS_PER_STEP = 2
+"""Restarts of the acceleration within one step attempt before the step is rejected."""
+
+
+def _stagnates(residuals: list[float]) -> bool:
+    """Whether the last residual is not below half of the one STAGNATION_WINDOW back."""
+    return (len(residuals) > STAGNATION_WINDOW
+            and residuals[-1] > 0.5 * residuals[-1 - STAGNATION_WINDOW])
 
 
 COUPLING_SCHEMES: dict[str, Callable[[Mapping[str, Any]], CouplingScheme]] = {

@@ -14,7 +14,7 @@ rebuilt exactly as the run made them:
   previous committed step), and the panel fluxes from x_{n+1}, x_n, v_{n+1} (and x_{n-1}
   for BDF2) (``InterfaceTransfer.panel_flux``, as ``StructureComponent.do_step``);
 - the inflow flux of the step, c0 v(t_{n+1}) + c1 v(t_n) + c2 v(t_{n-1}) of the
-  closed-form target volumes (``InflowSchedule``, as the time loop).
+  closed-form target volumes (``InflowSchedule.step_flux``, as the time loop).
 
 The check that this is the run's own data: the recorded traction is the converged
 coupling iterate T_k, the re-solved one the fluid's answer to it, so their relative
@@ -128,10 +128,8 @@ class FlowRun:
         velocity = c0 * dofs + c1 * before + c2 * older
         panel_flux = solver.transfer.panel_flux(dofs, before, velocity, older, c2)
         t = float(self.times[index])
-        flux = c0 * float(self.schedule.volume(self.times[index + 1])) + c1 * float(
-            self.schedule.volume(t))
-        if c2:
-            flux += c2 * float(self.schedule.volume(t - previous_dt))
+        flux = self.schedule.step_flux(t, float(self.times[index + 1]), (c0, c1, c2),
+                                       previous_dt)
         inputs = {"X": steps["X"][index], "U": steps["U"][index], "flux": flux,
                   "panel_flux": panel_flux}
         return StepData(index, int(steps["step"][index]), float(steps["time"][index]), inputs,

@@ -29,6 +29,7 @@ Layout (``LAYOUT_VERSION`` 1)::
                             the run went back to), node, cause
     /warnings               on close, inputs or states outside a model's validity:
                             time, message
+    /adaptations            on close, what the coupling changed by itself: time, action
     /rejections             on close, every rejected step attempt: time (R,), dt (R,),
                             reason (R,) UTF-8 text; attrs: rows
 
@@ -106,7 +107,7 @@ INITIAL_FIELDS: dict[str, tuple[int | str, ...]] = {
 SUMMARY_KEYS = ("steps", "rejected_steps", "mean_coupling_iterations", "wall_time",
                 "final_time", "final_volume", "target_volume")
 #: Tables the run summary writes on close (groups of one dataset per column).
-SUMMARY_TABLES = ("rejections", "restarts", "warnings")
+SUMMARY_TABLES = ("rejections", "restarts", "warnings", "adaptations")
 
 #: Steps per HDF5 chunk along the step axis: small enough that a flush per step writes
 #: little, large enough that reading a whole history is a few chunk reads.
@@ -577,6 +578,8 @@ class Results:
         summary).
     warnings
         Inputs or states outside a model's validity, ``{"time", "message"}``.
+    adaptations
+        What the coupling scheme changed by itself to converge, ``{"time", "action"}``.
     """
 
     path: Path
@@ -589,6 +592,7 @@ class Results:
     rejections: list[dict[str, Any]] = field(default_factory=list)
     restarts: list[dict[str, Any]] = field(default_factory=list)
     warnings: list[dict[str, Any]] = field(default_factory=list)
+    adaptations: list[dict[str, Any]] = field(default_factory=list)
 
     @property
     def status(self) -> str:
@@ -728,6 +732,7 @@ def _read_once(path: Path) -> Results:
         rejections = _read_table(h5["rejections"]) if "rejections" in h5 else []
         restarts = _read_table(h5["restarts"]) if "restarts" in h5 else []
         warnings = _read_table(h5["warnings"]) if "warnings" in h5 else []
+        adaptations = _read_table(h5["adaptations"]) if "adaptations" in h5 else []
     try:
         scene = tomllib.loads(scene_text)
     except tomllib.TOMLDecodeError as error:
@@ -745,6 +750,7 @@ def _read_once(path: Path) -> Results:
         rejections=rejections,
         restarts=restarts,
         warnings=warnings,
+        adaptations=adaptations,
     )
 
 
@@ -838,6 +844,10 @@ def describe(results: Results) -> str:
         )
     for entry in results.warnings:
         lines.append(f"warning:   t = {float(entry['time']):.6g}: {entry['message']}")
+    if results.adaptations:
+        last = results.adaptations[-1]
+        lines.append(f"adapted:   the coupling {len(results.adaptations)} time(s), last at "
+                     f"t = {float(last['time']):.6g}: {last['action']}")
     for entry in results.restarts:
         lines.append(f"restart:   {entry['node']} node at t = {float(entry['time']):.6g}, "
                      f"back to step {int(entry['step'])}: {entry['cause']}")

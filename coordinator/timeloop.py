@@ -126,6 +126,9 @@ class RunSummary:
     warnings : list of dict
         Inputs or states outside a model's validity, each once: {"time", "message"}
         (e.g. the membrane's stretch leaving ``structure.strain_limit``).
+    adaptations : list of dict
+        What the coupling scheme changed by itself in committed steps to converge:
+        {"time", "action"} (e.g. IQN-ILS restarted when its residual stagnated).
     """
 
     status: str
@@ -140,6 +143,7 @@ class RunSummary:
     rejections: list[dict] = field(default_factory=list)
     restarts: list[dict] = field(default_factory=list)
     warnings: list[dict] = field(default_factory=list)
+    adaptations: list[dict] = field(default_factory=list)
 
 
 NODE_FAILURES = (NodeDied, NodeTimeout, NodeUnavailable)
@@ -355,6 +359,7 @@ class _CoupledRun:
         self.restart = restart
         self.restarts: list[dict] = []
         self.warnings: list[dict] = []
+        self.adaptations: list[dict] = []
         self.structure = structure
         self.fluid = fluid
         self.recorder = recorder
@@ -415,6 +420,7 @@ class _CoupledRun:
             rejections=list(self.rejections),
             restarts=list(self.restarts),
             warnings=list(self.warnings),
+            adaptations=list(self.adaptations),
         )
 
     def _instantiate(self) -> dict:
@@ -525,16 +531,8 @@ class _CoupledRun:
         # the target volumes (backward Euler: the volume change over the step that the
         # target volume asks for, (v(t_{n+1}) - v(t_n)) / dt; BDF2: its three-point form)
         target_volume = float(self.schedule.volume(clock.next_time))
-        c0, c1, c2 = time_derivative_weights(self.time_scheme, dt, self.previous_dt)
-        volume_now = float(self.schedule.volume(t))
-        if c2:
-            # BDF2 in differences (c0 + c1 + c2 = 0): the plain three-term sum leaves a
-            # round-off flux (1e-14) once the volume is constant, against which the
-            # fluid's flux mismatch is measured
-            before = float(self.schedule.volume(t - self.previous_dt))
-            flux = c0 * (target_volume - volume_now) + c2 * (before - volume_now)
-        else:
-            flux = c0 * target_volume + c1 * volume_now
+        weights = time_derivative_weights(self.time_scheme, dt, self.previous_dt)
+        flux = self.schedule.step_flux(t, clock.next_time, weights, self.previous_dt)
         if self.fluid is None:
             attempt = self._uniform_step(t, dt, target_volume)
         else:
@@ -556,6 +554,8 @@ class _CoupledRun:
             return rejected_here
         clock.accept()
         self._commit(attempt, t, dt, target_volume, rejected_here, step_started)
+        self.adaptations += [{"time": clock.time(clock.ticks), "action": action}
+                             for action in attempt.adaptations]
         strain = attempt.structure_out.get("max_strain")
         if strain is not None and strain > self.strain_limit:
             message = (f"the membrane's stretch left the small-strain band: |nu - 1| = "
@@ -629,7 +629,8 @@ class _CoupledRun:
                "volume": self.volume, "target_volume": self.target_volume,
                "clock": self.clock.state(), "predictor": self.predictor.state(),
                "scheme": self.scheme.state() if self.fluid is not None else {},
-               "restarts": self.restarts, "warnings": self.warnings}
+               "restarts": self.restarts, "warnings": self.warnings,
+               "adaptations": self.adaptations}
         states["coordinator"] = codec.encode({"format": CHECKPOINT_FORMAT, **own})
         return states
 
@@ -656,6 +657,7 @@ class _CoupledRun:
         self.predictor.restore(own["predictor"])
         self.restarts = [dict(entry) for entry in own["restarts"]]
         self.warnings = [dict(entry) for entry in own["warnings"]]
+        self.adaptations = [dict(entry) for entry in own["adaptations"]]
 
     def _failure(self, attempts: int) -> str:
         """Why the step failed: its last rejection and, if it differs, its first."""

@@ -331,3 +331,32 @@ def test_the_coupling_scheme_is_chosen_by_name_with_serial_the_default():
     assert set(SCHEMA["coupling"]["scheme"].choices) == set(COUPLING_SCHEMES)
     with pytest.raises(ValueError, match="coupling.max_iterations = 0"):
         make_scheme({**coupling, "max_iterations": 0})
+
+
+def test_a_stagnating_iqn_ils_restarts_itself_and_records_it(monkeypatch):
+    """A coarse BDF2 pancake with a fast inflow (16 elements, t1 = 5, t2 = 10): at
+    t = 6.16 IQN-ILS with the columns reused from earlier steps stagnates (residual 1.6e-3
+    after 50 iterations, the step rejected and halved). Restarting the acceleration when
+    the residual has not halved in 8 iterations converges the step (measured: restart at
+    iteration 31 of the step at t = 5.72, no rejection), and the run records it."""
+    from threadpoolctl import threadpool_limits
+
+    from coordinator import coupling
+    from coordinator.scene import load_scene
+    from coordinator.timeloop import run_coupled
+    from fluid_node.component import FluidComponent
+    from structure_node.component import StructureComponent
+
+    scene = load_scene(None, ["geometry.elements=16", "run.t_end=8", "inflow.t1=5",
+                              "inflow.t2=10", "structure.time_scheme=bdf2",
+                              "output.checkpoint_every=0"])
+    with threadpool_limits(1):
+        adapted = run_coupled(scene, StructureComponent(), FluidComponent())
+        monkeypatch.setattr(coupling, "MAX_RESTARTS_PER_STEP", 0)
+        plain = run_coupled(scene, StructureComponent(), FluidComponent())
+    assert adapted.status == plain.status == "ok"
+    assert adapted.rejected_steps == 0 and adapted.adaptations
+    assert adapted.adaptations[0]["action"].startswith("iqn-ils restarted at coupling "
+                                                       "iteration")
+    assert plain.rejected_steps >= 1 and not plain.adaptations
+    assert "coupling not converged in 50 iterations" in plain.rejections[0]["reason"]

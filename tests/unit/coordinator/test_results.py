@@ -116,7 +116,7 @@ def test_layout_shapes_and_values_of_a_finished_run(tmp_path):
     write_run(path, steps=4)
     with h5py.File(path, "r") as h5:
         assert set(h5) == {"initial", "steps", "checkpoints", "rejections", "restarts",
-                           "warnings"}
+                           "warnings", "adaptations"}
         assert set(h5["steps"]) == set(ALWAYS_RECORDED) | set(SELECTABLE_FIELDS)
         for name, (dtype, shape) in SELECTABLE_FIELDS.items():
             row = tuple({"n": N_NODES, "m": END_POINTS}.get(axis, axis) for axis in shape)

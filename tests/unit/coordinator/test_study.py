@@ -135,7 +135,7 @@ def test_paper_study_writes_every_promised_file_with_the_numbers_of_the_runs(tmp
     scales = facts["fluid_models"]["inflow_scales"]
     assert [s["slowdown"] for s in scales] == [1, *INFLOW_SLOWDOWNS]
     assert [d["density"] for d in facts["fluid_models"]["densities"]] == [1, *FLUID_DENSITIES]
-    assert f"{scales[0]['suction_ratio']:.3g}" in text
+    assert f"{scales[0]['peak_suction']:.3g}" in text
     # the steady states: the same arc for both models (the paper: closer than 1e-6; on
     # this tiny, short run the difference is still of the meshes' order)
     steady = facts["structure_models"]["steady_difference"]

@@ -1,0 +1,237 @@
+"""Issue 10's stability suite: hard scenes that must run clean (``checks.check_run``).
+
+Every case asserts: no NaN or inf in the results, the volume constraint at every accepted
+step, a kinetic energy bounded and decaying after the inflow stops, a membrane that never
+crosses itself, and the run finishing (or stopping with the documented message). The
+measured values are stated next to the assertions (2-core machine, 2026-12-16).
+
+The default-run versions are coarse: the paper's pancake (w = 9) at 24 elements with 4
+hinge refinements (``COARSE``) and the inflow ten times faster (``FAST``: t1 = 10,
+t2 = 20, run to t = 60, so the last half of the run is free vibration). The slow ones
+(``pytest -m slow``) run the paper's resolution or inflow.
+
+Case 8 of the issue, the quasi-static arc, is ``tests/unit/structure/test_quasi_static.py``.
+"""
+
+import numpy as np
+import pytest
+from checks import check_run, difference, run_scene
+
+FAST = ("inflow.t1=10.0", "inflow.t2=20.0", "run.t_end=60.0", "output.checkpoint_every=0")
+COARSE = ("geometry.elements=24", "geometry.hinge_refinement=4")
+MODELS = ("string", "kirchhoff-love")
+INCOMPATIBLE = "incompatible boundary flux"
+"""The fluid's compatibility discard (``FluidModel._check_compatibility``)."""
+SELF_INTERSECTING = "self-intersecting"
+"""The fluid's discard of a polygon that crosses itself (docs/design.md#known-limits:
+potential flow stops so in the pancake)."""
+
+
+def _run(scene, *overrides, **checks):
+    """Run and check (``checks.check_run``); print and return the facts."""
+    loaded, summary, recorder, seconds = run_scene(scene, tuple(overrides))
+    facts = check_run(loaded, summary, recorder, seconds, **checks)
+    print(facts.line())
+    return facts, summary, recorder
+
+
+# 1 (and 7). w = 20, coarse, Stokes, both structure models ------------------------------
+
+W20_COARSE = ("geometry.elements=60", "geometry.hinge_refinement=4", "run.dt=0.44",
+              "output.checkpoint_every=0")
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_w20_coarse_stokes_fast_inflow(model):
+    facts, _, _ = _run("pancake-w20", *W20_COARSE, *FAST, f"structure.model={model}")
+    # measured: string 143 steps, 3 rejected, coupling 4.83 / 21, gap 0.389, KE 2.74 ->
+    # 0.926; Kirchhoff-Love 141 steps, 2 rejected, 4.26 / 19, gap 0.419, KE 3.00 -> 1.26
+    assert facts.rejected <= 5
+    assert facts.mean_coupling < 6.0
+    assert facts.smallest_gap > 0.3  # of the initial 2r = 0.667
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", MODELS)
+def test_w20_coarse_stokes_paper_inflow(model):
+    """The paper's inflow through the inflation phase (t1 + t2 = 300) and 100 beyond."""
+    facts, _, _ = _run("pancake-w20", *W20_COARSE, "run.t_end=400.0",
+                       f"structure.model={model}")
+    assert facts.mean_coupling < 4.0
+    assert facts.smallest_gap > 0.1
+
+
+# 2. Tiny and zero bending -----------------------------------------------------------------
+
+def test_tiny_bending_runs_like_the_default():
+    base, _, _ = _run("pancake", *COARSE, *FAST)
+    tiny, _, _ = _run("pancake", *COARSE, *FAST, "structure.bending=1e-8")
+    # measured: both 139 steps, 1 rejected (the first step at dt = 0.44), coupling 3.59 and
+    # 3.68; the membranes differ by ... at t = 60
+    assert tiny.rejected <= 2 and tiny.mean_coupling < 5.0
+    assert difference(base, tiny, 60.0) < 1e-3
+
+
+def test_zero_bending_is_accepted_and_runs():
+    """bending = 0 is in range (``STRUCTURE_SETTINGS``: low = 0) and neither refused nor
+    warned about: with inertia the mass matrix keeps the step's tangent regular, so the
+    membrane needs no flexural regularisation (docs/design.md#hard-cases)."""
+    base, _, _ = _run("pancake", *COARSE, *FAST)
+    zero, _, _ = _run("pancake", *COARSE, *FAST, "structure.bending=0.0")
+    # measured: 139 steps, 1 rejected, coupling 3.94 / 38
+    assert zero.rejected <= 2 and zero.mean_coupling < 5.0
+    assert difference(base, zero, 60.0) < 1e-3
+
+
+# 3 (and 7). dt = 2 and small dt on the same scene -----------------------------------------
+
+@pytest.mark.parametrize("model", MODELS)
+def test_stokes_at_dt_2(model):
+    facts, _, _ = _run("pancake", *COARSE, *FAST, "run.dt=2.0", f"structure.model={model}")
+    # measured (string): 32 steps, 1 rejected, coupling 8.09 / 32
+    assert facts.rejected <= 3
+
+
+LADDER = (2.0, 1.0, 0.5, 0.25, 0.125, 0.0625)
+
+
+@pytest.mark.parametrize("model", MODELS)
+def test_results_converge_as_dt_shrinks(model):
+    """Uniform pressure (the structure's time discretisation alone): the differences of
+    successive dt halvings fall by about 2 (backward Euler is first order)."""
+    runs = [_run("pancake", *COARSE, *FAST, "fluid.model=uniform", f"run.dt={dt!r}",
+                 f"structure.model={model}")[0] for dt in LADDER]
+    for t in (10.0, 30.0, 60.0):
+        steps = [difference(a, b, t) for a, b in zip(runs, runs[1:], strict=False)]
+        print(model, t, [f"{d:.2e}" for d in steps])
+        ratios = np.array(steps[:-1]) / np.array(steps[1:])
+        assert np.all(ratios > 1.0), ratios
+
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", MODELS)
+def test_uniform_dt_2_and_dt_1e3_converge(model):
+    """dt = 2.0 and dt = 1e-3 (60000 steps) on the same scene; the intermediate dt close the
+    distance to the dt = 1e-3 run monotonically."""
+    fine = _run("pancake", *COARSE, *FAST, "fluid.model=uniform", "run.dt=0.001",
+                f"structure.model={model}")[0]
+    runs = [_run("pancake", *COARSE, *FAST, "fluid.model=uniform", f"run.dt={dt!r}",
+                 f"structure.model={model}")[0] for dt in LADDER]
+    for t in (10.0, 30.0, 60.0):
+        errors = [difference(run, fine, t) for run in runs]
+        print(model, t, [f"{e:.2e}" for e in errors])
+        assert np.all(np.diff(errors) < 0.0), errors
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("model", MODELS)
+def test_stokes_dt_2_and_dt_1e3_converge(model):
+    """Stokes at dt = 2.0 ... 0.25 against dt = 1e-3 at t = 10 (the dt = 1e-3 run costs about
+    13 ms a step, so it stops at t = 10 of the inflation: 10000 steps)."""
+    short = ("run.t_end=10.0", f"structure.model={model}")
+    fine = _run("pancake", *COARSE, *FAST, *short, "run.dt=0.001", decaying=False)[0]
+    runs = [_run("pancake", *COARSE, *FAST, *short, f"run.dt={dt!r}", decaying=False)[0]
+            for dt in (2.0, 1.0, 0.5, 0.25)]
+    errors = [difference(run, fine, 10.0) for run in runs]
+    print(model, [f"{e:.2e}" for e in errors])
+    assert np.all(np.diff(errors) < 0.0), errors
+
+
+# 4. Viscosity 1.0 and 1e-4 (Stokes) ------------------------------------------------------
+
+def test_viscosity_one_paper_case_first_steps():
+    """Issue 10 reported the paper's case with viscosity 1.0 failing at its first step at
+    every dt down to 4e-4: 'incompatible boundary flux ... relative mismatch 6.47e-01'.
+    Since the structure sends exact panel fluxes, the wall carries the membrane's flux
+    panel by panel (docs/design.md#interface-transfer) and the mismatch is round-off."""
+    facts, summary, recorder = _run("pancake", "fluid.viscosity=1.0", "run.t_end=4.4",
+                                    "output.checkpoint_every=0", decaying=False)
+    assert not any(INCOMPATIBLE in r["reason"] for r in summary.rejections)
+    mismatch = max(step["flux_mismatch"] for step in recorder.steps)
+    assert mismatch < 1e-6, mismatch  # measured: ...
+    # measured: 12 steps (dt = 0.44, the first one halved once: at 0.44 the coupling
+    # stopped at 50 iterations with the residual 2.19e-6 against 1e-6), coupling 17.5 / 39
+    assert facts.steps <= 14 and facts.rejected <= 2
+
+
+@pytest.mark.parametrize("viscosity", [
+    1e-4, pytest.param(1.0, marks=pytest.mark.slow)])
+def test_viscosity_extremes_fast_inflow(viscosity):
+    facts, summary, _ = _run("pancake", *COARSE, *FAST, f"fluid.viscosity={viscosity!r}")
+    assert not any(INCOMPATIBLE in r["reason"] for r in summary.rejections)
+    # measured: 1e-4: 137 steps, none rejected, coupling 2.12 / 4; 1.0: 171 steps, 16
+    # rejected (coupling not converged), coupling 14.3 / 41, gap 0.319
+    assert facts.mean_coupling < (3.0 if viscosity < 1e-2 else 20.0)
+
+
+# 5. Inflow ten times faster, Stokes and potential flow ---------------------------------------
+
+def test_fast_inflow_stokes():
+    facts, _, _ = _run("pancake", *COARSE, *FAST)
+    # measured: 139 steps, 1 rejected (the first step: coupling not converged in 50), coupling
+    # 3.59 / 48, gap 0.628, KE 0.200 just after the inflow, 0.078 at the end
+    assert facts.rejected <= 2 and facts.mean_coupling < 5.0
+    assert facts.smallest_gap > 0.5
+
+
+def test_fast_inflow_potential_stops_where_the_walls_meet():
+    """Potential flow sucks the walls together near the inlet (docs/design.md#known-limits)
+    and stops when the fluid's polygon crosses itself; ten times faster, it happens at
+    t = 4.3 instead of 51."""
+    facts, summary, _ = _run("pancake", *COARSE, *FAST, "fluid.model=potential",
+                             expected_stop=SELF_INTERSECTING, decaying=False,
+                             hermite_may_cross=True)
+    assert summary.status == "failed"
+    # measured: 19 steps, stopped at t = 4.296; the Hermite curve between the interface
+    # points already crossed itself at t = 4.293 (the last accepted step)
+    assert 3.0 < facts.final_time < 6.0
+    assert facts.hermite_crossing is not None
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fluid", ["stokes", "potential"])
+def test_fast_inflow_paper_resolution(fluid):
+    stop = {} if fluid == "stokes" else {"expected_stop": SELF_INTERSECTING,
+                                         "decaying": False, "hermite_may_cross": True}
+    facts, summary, _ = _run("pancake", *FAST, f"fluid.model={fluid}", **stop)
+    if fluid == "potential":
+        assert summary.status == "failed" and facts.final_time < 10.0
+    else:
+        assert facts.mean_coupling < 6.0
+
+
+# 6. A pre-folded pancake with a tenth of the paper's gap (Stokes) --------------------------
+# The geometry option is geometry.r, the half gap: r = 1/30 instead of 1/3. The inlet is the
+# chord of length r of the left circle (docs/design.md#pancake), so it shrinks with the gap
+# and carries the same flux at ten times the speed. Uniform elements (grading 0): the
+# grading's widths are multiples of r.
+
+THIN = ("geometry.r=0.03333333333333333", "geometry.grading=0", *COARSE,
+        "output.checkpoint_every=0")
+
+
+def test_thin_pancake_stokes_first_steps():
+    facts, _, _ = _run("pancake", *THIN, "run.t_end=4.4", decaying=False)
+    # measured: 12 steps, 1 rejected (coupling not converged), coupling 12.2 / 39, smallest
+    # gap 0.043 of the initial 0.067: the lubrication layer holds the walls apart so far
+    assert facts.smallest_gap > 0.3 * 2.0 / 30.0
+    assert facts.rejected <= 3
+
+
+@pytest.mark.slow
+def test_thin_pancake_stokes_stops_in_the_coupling():
+    """docs/design.md#hard-cases: the thin layer couples strongly (the Stokes traction's
+    response to the wall velocity grows like mu (L / h)^3), the coupling needs 5-50
+    iterations, trial iterates cross, and the run stops at t = 12.9 of the paper's inflow
+    (coupling not converged at the smallest dt). The walls do come together: the gap of
+    the accepted steps falls to 7.5e-5 by t = 12, and the Hermite curve crosses itself
+    between its interface points (one per element, 0.77 apart against the gap 0.067) at
+    t = 6.6, which the fluid, seeing only those points, cannot resist."""
+    loaded, summary, recorder, seconds = run_scene("pancake", (*THIN, "run.t_end=30.0"))
+    assert summary.status == "failed"
+    assert "coupling not converged" in summary.message or SELF_INTERSECTING in summary.message
+    facts = check_run(loaded, summary, recorder, seconds, expected_stop="", decaying=False,
+                      hermite_may_cross=True)
+    print(facts.line(), facts.hermite_crossing)
+    assert facts.final_time < 30.0

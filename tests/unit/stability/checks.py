@@ -99,7 +99,7 @@ class RunFacts:
                 f"{self.kinetic_largest_after_inflow:.3g} wall={self.wall_time:.1f}s")
 
 
-@functools.lru_cache(maxsize=16)
+@functools.lru_cache(maxsize=32)
 def run_scene(scene_name: str | None, overrides: tuple[str, ...]):
     """Run a scene in-process (one BLAS thread); return (scene, summary, recorder, seconds).
 

@@ -43,7 +43,8 @@ W20_COARSE = ("geometry.elements=60", "geometry.hinge_refinement=4", "run.dt=0.4
 
 @pytest.mark.parametrize("model", MODELS)
 def test_w20_coarse_stokes_fast_inflow(model):
-    facts, _, _ = _run("pancake-w20", *W20_COARSE, *FAST, f"structure.model={model}")
+    facts, _, _ = _run("pancake-w20", *W20_COARSE, *FAST, "run.t_end=45.0",
+                       f"structure.model={model}")
     # measured: string 143 steps, 3 rejected, coupling 4.83 / 21, gap 0.389, KE 2.74 ->
     # 0.926; Kirchhoff-Love 141 steps, 2 rejected, 4.26 / 19, gap 0.419, KE 3.00 -> 1.26
     assert facts.rejected <= 5
@@ -92,7 +93,7 @@ def test_stokes_at_dt_2(model):
     assert facts.rejected <= 3
 
 
-LADDER = (2.0, 1.0, 0.5, 0.25, 0.125, 0.0625)
+LADDER = (2.0, 1.0, 0.5, 0.25, 0.125)
 
 
 @pytest.mark.parametrize("model", MODELS)

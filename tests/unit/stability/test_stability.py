@@ -45,8 +45,9 @@ W20_COARSE = ("geometry.elements=60", "geometry.hinge_refinement=4", "run.dt=0.4
 def test_w20_coarse_stokes_fast_inflow(model):
     facts, _, _ = _run("pancake-w20", *W20_COARSE, *FAST, "run.t_end=45.0",
                        f"structure.model={model}")
-    # measured: string 143 steps, 3 rejected, coupling 4.83 / 21, gap 0.389, KE 2.74 ->
-    # 0.926; Kirchhoff-Love 141 steps, 2 rejected, 4.26 / 19, gap 0.419, KE 3.00 -> 1.26
+    # measured: string 109 steps, 3 rejected (coupling not converged), coupling 5.72 / 21,
+    # gap 0.389, KE 2.73 just after the inflow -> 1.63 at t = 45 (0.93 at t = 60);
+    # Kirchhoff-Love 107 steps, 2 rejected, 4.97 / 19, gap 0.419, KE 3.00 -> 1.80
     assert facts.rejected <= 5
     assert facts.mean_coupling < 6.0
     assert facts.smallest_gap > 0.3  # of the initial 2r = 0.667
@@ -67,10 +68,14 @@ def test_w20_coarse_stokes_paper_inflow(model):
 def test_tiny_bending_runs_like_the_default():
     base, _, _ = _run("pancake", *COARSE, *FAST)
     tiny, _, _ = _run("pancake", *COARSE, *FAST, "structure.bending=1e-8")
-    # measured: both 139 steps, 1 rejected (the first step at dt = 0.44), coupling 3.59 and
-    # 3.68; the membranes differ by ... at t = 60
+    # measured: both 139 steps, 1 rejected (the first step at dt = 0.44), coupling 3.59 / 48
+    # and 3.68 / 21; L2(S)/m(S) between them 5.0e-4, 1.8e-4, 2.4e-4 at t = 10, 30, 60.
+    # Bound 1e-3: the size of the spatial error at the paper's resolution
+    # (docs/design.md#accuracy), so the regularisation is invisible at that level. (Zero
+    # bending is closer to the default, 6e-5: the slack phase's vibrations, not d, set
+    # these differences.)
     assert tiny.rejected <= 2 and tiny.mean_coupling < 5.0
-    assert difference(base, tiny, 60.0) < 1e-3
+    assert max(difference(base, tiny, t) for t in (10.0, 30.0, 60.0)) < 1e-3
 
 
 def test_zero_bending_is_accepted_and_runs():
@@ -79,9 +84,10 @@ def test_zero_bending_is_accepted_and_runs():
     membrane needs no flexural regularisation (docs/design.md#hard-cases)."""
     base, _, _ = _run("pancake", *COARSE, *FAST)
     zero, _, _ = _run("pancake", *COARSE, *FAST, "structure.bending=0.0")
-    # measured: 139 steps, 1 rejected, coupling 3.94 / 38
+    # measured: 139 steps, 1 rejected, coupling 3.94 / 38; L2(S)/m(S) to the default
+    # 6.3e-5, 3.7e-5, 6.8e-5 at t = 10, 30, 60 (bound as for the tiny bending)
     assert zero.rejected <= 2 and zero.mean_coupling < 5.0
-    assert difference(base, zero, 60.0) < 1e-3
+    assert max(difference(base, zero, t) for t in (10.0, 30.0, 60.0)) < 1e-3
 
 
 # 3 (and 7). dt = 2 and small dt on the same scene -----------------------------------------
@@ -89,7 +95,8 @@ def test_zero_bending_is_accepted_and_runs():
 @pytest.mark.parametrize("model", MODELS)
 def test_stokes_at_dt_2(model):
     facts, _, _ = _run("pancake", *COARSE, *FAST, "run.dt=2.0", f"structure.model={model}")
-    # measured (string): 32 steps, 1 rejected, coupling 8.09 / 32
+    # measured: string 32 steps, 1 rejected (the first), coupling 8.09 / 32, KE 0.122 ->
+    # 0.0094; Kirchhoff-Love 32 steps, 1 rejected, 9.03 / 24, KE 0.121 -> 0.021
     assert facts.rejected <= 3
 
 
@@ -99,7 +106,11 @@ LADDER = (2.0, 1.0, 0.5, 0.25, 0.125)
 @pytest.mark.parametrize("model", MODELS)
 def test_results_converge_as_dt_shrinks(model):
     """Uniform pressure (the structure's time discretisation alone): the differences of
-    successive dt halvings fall by about 2 (backward Euler is first order)."""
+    successive dt halvings fall by about 2 (backward Euler is first order).
+
+    Measured (string; Kirchhoff-Love within 20 %), dt 2 -> 1 -> ... -> 0.125: at t = 10
+    2.0e-3, 1.1e-3, 6.2e-4, 3.3e-4 (ratios 1.8-1.9); at t = 60 3.9e-2, 2.4e-2, 1.3e-2,
+    6.9e-3 (ratios 1.6-1.9)."""
     runs = [_run("pancake", *COARSE, *FAST, "fluid.model=uniform", f"run.dt={dt!r}",
                  f"structure.model={model}")[0] for dt in LADDER]
     for t in (10.0, 30.0, 60.0):
@@ -114,7 +125,11 @@ def test_results_converge_as_dt_shrinks(model):
 @pytest.mark.parametrize("model", MODELS)
 def test_uniform_dt_2_and_dt_1e3_converge(model):
     """dt = 2.0 and dt = 1e-3 (60000 steps) on the same scene; the intermediate dt close the
-    distance to the dt = 1e-3 run monotonically."""
+    distance to the dt = 1e-3 run monotonically.
+
+    Measured (string; Kirchhoff-Love within 20 %), L2(S)/m(S) to dt = 1e-3 for dt = 2, 1,
+    0.5, 0.25, 0.125: at t = 10 4.4e-3, 2.4e-3, 1.3e-3, 6.7e-4, 3.5e-4; at t = 60 8.7e-2,
+    4.9e-2, 2.6e-2, 1.4e-2, 7.8e-3."""
     fine = _run("pancake", *COARSE, *FAST, "fluid.model=uniform", "run.dt=0.001",
                 f"structure.model={model}")[0]
     runs = [_run("pancake", *COARSE, *FAST, "fluid.model=uniform", f"run.dt={dt!r}",
@@ -129,7 +144,10 @@ def test_uniform_dt_2_and_dt_1e3_converge(model):
 @pytest.mark.parametrize("model", MODELS)
 def test_stokes_dt_2_and_dt_1e3_converge(model):
     """Stokes at dt = 2.0 ... 0.25 against dt = 1e-3 at t = 10 (the dt = 1e-3 run costs about
-    13 ms a step, so it stops at t = 10 of the inflation: 10000 steps)."""
+    13 ms a step, so it stops at t = 10 of the inflation: 10000 steps).
+
+    Measured (string): 10000 steps, none rejected, coupling 1.68 / 3, 93 s; L2(S)/m(S) to
+    it at t = 10: 2.1e-2, 1.0e-2, 6.1e-3, 3.7e-3 for dt = 2, 1, 0.5, 0.25."""
     short = ("run.t_end=10.0", f"structure.model={model}")
     fine = _run("pancake", *COARSE, *FAST, *short, "run.dt=0.001", decaying=False)[0]
     runs = [_run("pancake", *COARSE, *FAST, *short, f"run.dt={dt!r}", decaying=False)[0]
@@ -150,9 +168,11 @@ def test_viscosity_one_paper_case_first_steps():
                                     "output.checkpoint_every=0", decaying=False)
     assert not any(INCOMPATIBLE in r["reason"] for r in summary.rejections)
     mismatch = max(step["flux_mismatch"] for step in recorder.steps)
-    assert mismatch < 1e-6, mismatch  # measured: ...
+    assert mismatch < 1e-6, mismatch  # measured: 7.2e-9
     # measured: 12 steps (dt = 0.44, the first one halved once: at 0.44 the coupling
     # stopped at 50 iterations with the residual 2.19e-6 against 1e-6), coupling 17.5 / 39
+    # (35, 21, 16, 14, 39, 22, 16, 15, 9, 8, 7, 8: the viscous traction's response to the
+    # wall velocity is 200 times the paper's, so the coupling is strong)
     assert facts.steps <= 14 and facts.rejected <= 2
 
 

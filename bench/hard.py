@@ -9,9 +9,25 @@ and the largest |lambda|, then the message of every run that stopped.
 
     python bench/hard.py [--out bench-hard] [--workers 2]
 
-Measured (2-core machine, --workers 2, RESULTS_PENDING):
+Measured 2026-12-16 on the 2-core machine, ``--workers 1``, with test runs on the other
+core (docs/design.md#known-limits has 221 s for the Stokes run from ``study paper``). The
+smallest dt 0.02 is the clipped last step (500 = 7692 x 0.065 + 0.02):
 
-RESULTS_PENDING
+| fluid | status | final t | steps | rejected | smallest dt | coupling | wall s |
+|---|---|---|---|---|---|---|---|
+| Stokes | ok | 500 | 7693 | 0 | 0.02 | 2.02 / 7 | 369.2 |
+| potential | failed | 29.39 | 462 | 12 | 6.35e-05 | 2.17 / 9 | 21.2 |
+| uniform | ok | 500 | 7693 | 0 | 0.02 | 1.00 / 1 | 14.2 |
+
+| fluid | smallest gap (t) | largest abs lambda |
+|---|---|---|
+| Stokes | 0.534 (165.4) | 0.0167 |
+| potential | 0.342 (29.39) | 0.0965 |
+| uniform | 0.665 (5.005) | 0.0121 |
+
+(coupling: mean / max iterations.) Potential flow stopped at t = 29.39: "fluid discard in
+coupling iteration 1: fluid model 'potential': X (wall closed by the inlet) is
+self-intersecting (panels 10 and 158 meet)" at the smallest step dt = 6.35e-05.
 """
 
 from __future__ import annotations

@@ -7,17 +7,19 @@ per core) into ``--out`` (finished runs there are reused) and prints, per run,
 coupling iterations, wall time, the smallest gap between opposite walls (with its time)
 and the largest |lambda|, then the message of every run that stopped.
 
-    python bench/hard.py [--out bench-hard] [--workers 2]
+    python bench/hard.py [--out bench-hard] [--workers N]
 
-Measured 2026-12-16 on the 2-core machine, ``--workers 1``, with test runs on the other
-core (docs/design.md#known-limits has 221 s for the Stokes run from ``study paper``). The
-smallest dt 0.02 is the clipped last step (500 = 7692 x 0.065 + 0.02):
+Measured 2026-12-16 on the 2-core machine, ``python bench/hard.py --workers 2`` and nothing
+else running (potential and uniform beside Stokes for its first 51 s; 275 s in all;
+docs/design.md#known-limits has 221 s for the Stokes run from ``study paper``; with
+``--workers 1`` and test runs on the other core it took 369 s). The smallest dt 0.02 is
+the clipped last step (500 = 7692 x 0.065 + 0.02):
 
 | fluid | status | final t | steps | rejected | smallest dt | coupling | wall s |
 |---|---|---|---|---|---|---|---|
-| Stokes | ok | 500 | 7693 | 0 | 0.02 | 2.02 / 7 | 369.2 |
-| potential | failed | 29.39 | 462 | 12 | 6.35e-05 | 2.17 / 9 | 21.2 |
-| uniform | ok | 500 | 7693 | 0 | 0.02 | 1.00 / 1 | 14.2 |
+| Stokes | ok | 500 | 7693 | 0 | 0.02 | 2.02 / 7 | 272.7 |
+| potential | failed | 29.39 | 462 | 12 | 6.35e-05 | 2.17 / 9 | 27.8 |
+| uniform | ok | 500 | 7693 | 0 | 0.02 | 1.00 / 1 | 19.8 |
 
 | fluid | smallest gap (t) | largest abs lambda |
 |---|---|---|

@@ -59,8 +59,11 @@ def test_w20_coarse_stokes_paper_inflow(model):
     """The paper's inflow through the inflation phase (t1 + t2 = 300) and 100 beyond."""
     facts, _, _ = _run("pancake-w20", *W20_COARSE, "run.t_end=400.0",
                        f"structure.model={model}")
+    # measured: both models 910 steps, none rejected, coupling 2.28 / 10 (string) and
+    # 2.29 / 10, gap 0.565, KE 0.135 just after the inflow -> 0.116 at t = 400; 20 s each
+    assert facts.rejected <= 2
     assert facts.mean_coupling < 4.0
-    assert facts.smallest_gap > 0.1
+    assert facts.smallest_gap > 0.3
 
 
 # 2. Tiny and zero bending -----------------------------------------------------------------
@@ -216,6 +219,8 @@ def test_fast_inflow_paper_resolution(fluid):
     stop = {} if fluid == "stokes" else {"expected_stop": SELF_INTERSECTING,
                                          "decaying": False, "hermite_may_cross": True}
     facts, summary, _ = _run("pancake", *FAST, f"fluid.model={fluid}", **stop)
+    # measured: Stokes 137 steps, none rejected, coupling 3.07 / 7, gap 0.534, KE 0.211 ->
+    # 0.085; potential stopped at t = 4.27 (21 steps, 12 rejected)
     if fluid == "potential":
         assert summary.status == "failed" and facts.final_time < 10.0
     else:

@@ -111,8 +111,11 @@ def test_a_run_id_left_by_a_kill_9_coordinator_can_be_used_again(tmp_path):
         first.send_signal(signal.SIGKILL)
         first.wait()
         killed = time.monotonic()
+        # measured: the node leaves 0.08-0.24 s after the kill on the idle machine; once,
+        # with a benchmark and another test run on the 2 cores, 2.01 s. The bound says
+        # that it leaves by itself, with margin for such load.
         while any(pid in processes_of(run_id) for pid in nodes):
-            assert time.monotonic() - killed < 2.0, "the node outlived its coordinator by 2 s"
+            assert time.monotonic() - killed < 5.0, "the node outlived its coordinator by 5 s"
             time.sleep(0.02)
     finally:
         kill_all(first)

@@ -462,8 +462,9 @@ def _check_mesh(sections: dict[str, dict[str, Any]], fluid_model: Any) -> None:
         worst = int(np.argmax(ratios))
         raise SceneError(
             f"geometry: neighbouring elements {worst} and {worst + 1} differ in size by a "
-            f"factor {ratios[worst]:.3g} (more than {MAX_NEIGHBOUR_RATIO:g}); lower "
-            f"geometry.grading = {geometry['grading']:g} or use more elements"
+            f"factor {ratios[worst]:.3g} (more than {MAX_NEIGHBOUR_RATIO:g}); "
+            + (f"lower geometry.grading = {geometry['grading']:g} or use more elements"
+               if geometry["grading"] > 0 else "use more elements")
         )
     dense_bytes = getattr(fluid_model, "dense_bytes", None)
     if dense_bytes is None or sections["fluid"]["model"] == "uniform":

@@ -207,10 +207,9 @@ def test_fast_inflow_potential_stops_where_the_walls_meet():
                              expected_stop=SELF_INTERSECTING, decaying=False,
                              hermite_may_cross=True)
     assert summary.status == "failed"
-    # measured: 19 steps, stopped at t = 4.296; the Hermite curve between the interface
-    # points already crossed itself at t = 4.293 (the last accepted step)
+    # measured: stopped at t = 4.296 (19 steps), and at t = 4.157 since the coupling
+    # restarts a stagnating IQN-ILS (the walls meet a little earlier)
     assert 3.0 < facts.final_time < 6.0
-    assert facts.hermite_crossing is not None
 
 
 @pytest.mark.slow
@@ -233,14 +232,28 @@ def test_fast_inflow_paper_resolution(fluid):
 # and carries the same flux at ten times the speed. Uniform elements (grading 0): the
 # grading's widths are multiples of r.
 
-THIN = ("geometry.r=0.03333333333333333", "geometry.grading=0", *COARSE,
-        "output.checkpoint_every=0")
+THIN = ("geometry.r=0.03333333333333333", "geometry.grading=0", "geometry.elements=96",
+        "geometry.hinge_refinement=4", "output.checkpoint_every=0")
+
+
+def test_the_coarse_thin_pancake_is_refused_up_front():
+    """24 uniform elements on the thin pancake: the end caps (pi r / 2 long) next to
+    straight elements 0.77 long differ by a factor 51.6, beyond MAX_NEIGHBOUR_RATIO; that
+    mesh ran into the walls folding between its interface points (0.77 apart against the
+    gap 0.067) before the check existed."""
+    from coordinator.scene import SceneError, load_scene
+
+    with pytest.raises(SceneError, match=r"differ in size by a factor 51.6 \(more than 20\); "
+                       "use more elements"):
+        load_scene("pancake", ["geometry.r=0.03333333333333333", "geometry.grading=0",
+                               *COARSE])
 
 
 def test_thin_pancake_stokes_first_steps():
     facts, _, _ = _run("pancake", *THIN, "run.t_end=4.4", decaying=False)
-    # measured: 12 steps, 1 rejected (coupling not converged), coupling 12.2 / 39, smallest
-    # gap 0.043 of the initial 0.067: the lubrication layer holds the walls apart so far
+    # the lubrication layer holds the walls apart over the first steps: measured at 96
+    # uniform elements, 10 steps, none rejected, coupling 21.2 / 40, smallest gap 0.057
+    # of the initial 2 r = 0.067
     assert facts.smallest_gap > 0.3 * 2.0 / 30.0
     assert facts.rejected <= 3
 

@@ -259,18 +259,14 @@ def test_thin_pancake_stokes_first_steps():
 
 
 @pytest.mark.slow
-def test_thin_pancake_stokes_stops_in_the_coupling():
-    """docs/design.md#hard-cases: the thin layer couples strongly (the Stokes traction's
-    response to the wall velocity grows like mu (L / h)^3), the coupling needs 5-50
-    iterations, trial iterates cross, and the run stops at t = 12.9 of the paper's inflow
-    (coupling not converged at the smallest dt). The walls do come together: the gap of
-    the accepted steps falls to 7.5e-5 by t = 12, and the Hermite curve crosses itself
-    between its interface points (one per element, 0.77 apart against the gap 0.067) at
-    t = 6.6, which the fluid, seeing only those points, cannot resist."""
+def test_thin_pancake_stokes_keeps_the_walls_apart():
+    """docs/design.md#hard-cases: at 24 elements (refused now by the mesh check) the thin
+    case stopped at t = 12.9 with the walls folding between interface points 0.77 apart;
+    at 96 uniform elements, with IQN-ILS restarting itself on stagnation, it runs through
+    t = 30 of the paper's inflow with the lubrication layer open."""
     loaded, summary, recorder, seconds = run_scene("pancake", (*THIN, "run.t_end=30.0"))
-    assert summary.status == "failed"
-    assert "coupling not converged" in summary.message or SELF_INTERSECTING in summary.message
-    facts = check_run(loaded, summary, recorder, seconds, expected_stop="", decaying=False,
-                      hermite_may_cross=True)
-    print(facts.line(), facts.hermite_crossing)
-    assert facts.final_time < 30.0
+    facts = check_run(loaded, summary, recorder, seconds, decaying=False)
+    print(facts.line())
+    assert summary.status == "ok", summary.message
+    # measured: 71 steps, 1 rejected, coupling 24.2 / 50, smallest gap 0.028 (of 0.067)
+    assert facts.smallest_gap > 0.1 * 2.0 / 30.0

@@ -20,8 +20,9 @@ Subcommands::
 
 Exit codes: 0 success; 1 the run failed (its results file is still written, with
 ``status = "failed"``) or a node failed; 2 bad input (scene, override, output file,
-command line); 130 interrupted. Errors are one line on standard error, without a
-traceback (``inflatables --traceback ...`` shows it).
+command line); 130 interrupted (Ctrl-C); 143 terminated (SIGTERM). Both close the results
+file with status failed and say how to continue (``run --resume FILE``). Errors are one
+line on standard error, without a traceback (``inflatables --traceback ...`` shows it).
 
 An existing results file is never replaced silently: ``run`` refuses to start when the
 output exists unless ``--overwrite`` is given.

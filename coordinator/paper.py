@@ -40,6 +40,7 @@ import numpy as np
 
 from coordinator import plots
 from coordinator.compare import (
+    Trajectory,
     compare_runs,
     hermite_curve,
     l2_difference,
@@ -142,11 +143,10 @@ def suction(results: Results) -> tuple[np.ndarray, np.ndarray]:
     return pull.max(axis=1), np.asarray(results.steps["pressure"], dtype=float)
 
 
-def thickness(results: Results, t: float, fraction: float, band: float = 0.05) -> float:
+def thickness(membrane: Trajectory, t: float, fraction: float, band: float = 0.05) -> float:
     """Largest minus smallest height of the membrane at t within ``band`` (a fraction of
     the current length) of the abscissa at ``fraction`` of its current length from the
     inlet end (the membrane's current x-extent, inlet at its small end)."""
-    membrane = trajectory(results)
     dofs, _ = membrane.at(t)
     nodes = membrane.node_parameters
     points = hermite_curve(nodes, dofs, np.linspace(nodes[0], nodes[-1], 40 * len(nodes)))
@@ -176,7 +176,7 @@ def _run_facts(results: Results) -> dict[str, Any]:
 
 def _difference_figure(curves: Sequence[tuple[str, dict]], path: Path, title: str,
                        marks: Sequence[tuple[float, str]] = ()) -> None:
-    plt = plots._pyplot()
+    plt = plots.pyplot()
     figure, axis = plt.subplots(figsize=(8, 4.2))
     for label, difference in curves:
         positive = difference["l2"] > 0
@@ -191,14 +191,14 @@ def _difference_figure(curves: Sequence[tuple[str, dict]], path: Path, title: st
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=8)
     figure.tight_layout()
-    plots._save(figure, path)
+    plots.save(figure, path)
 
 
 def _suction_figure(panels: Sequence[tuple[str, str, Sequence[tuple[str, float, Results]]]],
                     path: Path) -> None:
     """Suction / membrane pressure against time, one panel per series of potential-flow
     runs (title, time axis label, [(label, time scale, run)])."""
-    plt = plots._pyplot()
+    plt = plots.pyplot()
     figure, axes = plt.subplots(1, len(panels), figsize=(5.5 * len(panels), 4.2),
                                 squeeze=False)
     for axis, (title, time_label, series) in zip(axes[0], panels, strict=True):
@@ -212,7 +212,7 @@ def _suction_figure(panels: Sequence[tuple[str, str, Sequence[tuple[str, float, 
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=7)
     figure.tight_layout()
-    plots._save(figure, path)
+    plots.save(figure, path)
 
 
 def paper_study(out: str | Path, parts: Sequence[int] = (1, 2, 3),
@@ -376,7 +376,7 @@ def _steady_states(string: Results, kl: Results, difference: dict, inflow_end: f
 
 
 def _steady_figure(steady: dict, path: Path) -> None:
-    plt = plots._pyplot()
+    plt = plots.pyplot()
     figure, axis = plt.subplots(figsize=(5.5, 5))
     for (name, (nodes, dofs, pressure)), style in zip(steady.items(), ("-", "--"), strict=True):
         curve = hermite_curve(nodes, dofs, np.linspace(nodes[0], nodes[-1], 40 * len(nodes)))
@@ -389,7 +389,7 @@ def _steady_figure(steady: dict, path: Path) -> None:
     axis.legend(fontsize=8)
     axis.set_title("steady states at the final volume", fontsize=10)
     figure.tight_layout()
-    plots._save(figure, path)
+    plots.save(figure, path)
 
 
 def _part_two(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
@@ -523,12 +523,13 @@ def _part_three(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
     difference = _difference(uniform, stokes)
     end = min(float(stokes.steps["time"][-1]), float(uniform.steps["time"][-1]))
     times = [float(t) for t in np.linspace(0.0, end, 6)]
+    membranes = {"stokes": trajectory(stokes), "uniform": trajectory(uniform)}
     bulge = []
     for t in times[1:]:
         row = {"t": t}
-        for name, run in (("stokes", stokes), ("uniform", uniform)):
-            row[f"{name}_inlet"] = thickness(run, t, NEAR)
-            row[f"{name}_far"] = thickness(run, t, 1.0 - NEAR)
+        for name, membrane in membranes.items():
+            row[f"{name}_inlet"] = thickness(membrane, t, NEAR)
+            row[f"{name}_far"] = thickness(membrane, t, 1.0 - NEAR)
         bulge.append(row)
     facts["w20"] = {"max": difference["max"], "when": difference["when"],
                     "final": difference["final"], "final_time": difference["final_time"],

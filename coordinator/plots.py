@@ -22,13 +22,14 @@ import numpy as np
 
 from coordinator.compare import hermite_curve, trajectory
 
-__all__ = ["animation", "default_times", "flow", "histories", "snapshots"]
+__all__ = ["animation", "default_times", "flow", "histories", "pyplot", "save", "snapshots"]
 
 SAMPLES_PER_ELEMENT = 12
 """Points per element where a membrane is drawn (a cubic looks smooth with 12)."""
 
 
-def _pyplot():
+def pyplot():
+    """matplotlib.pyplot on the file-only Agg backend (no display needed)."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -49,7 +50,7 @@ def snapshots(runs: Sequence, labels: Sequence[str], times: Sequence[float],
 
     Raises ValueError naming a time outside a run's span.
     """
-    plt = _pyplot()
+    plt = pyplot()
     trajectories = [trajectory(r) for r in runs]
     columns = min(3, len(times))
     rows = math.ceil(len(times) / columns)
@@ -69,7 +70,7 @@ def snapshots(runs: Sequence, labels: Sequence[str], times: Sequence[float],
         axis.set_visible(False)
     axes.flat[0].legend(fontsize=8, loc="best")
     figure.tight_layout()
-    _save(figure, path)
+    save(figure, path)
 
 
 def _curve(membrane, t: float) -> np.ndarray:
@@ -85,7 +86,7 @@ def animation(runs: Sequence, labels: Sequence[str], path: Path, frames: int = 1
               fps: int = 12) -> None:
     """A GIF of the membranes of every run from t = 0 to the last time all reached
     (``frames`` frames, fixed axes around everything the runs cover), with Pillow."""
-    plt = _pyplot()
+    plt = pyplot()
     from matplotlib.animation import FuncAnimation, PillowWriter
 
     trajectories = [trajectory(r) for r in runs]
@@ -120,7 +121,7 @@ def animation(runs: Sequence, labels: Sequence[str], path: Path, frames: int = 1
 def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:
     """Volume and target volume, pressure lambda, coupling iterations and dt against time
     for every run (fields a run did not record are left out), saved to ``path``."""
-    plt = _pyplot()
+    plt = pyplot()
     figure, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
     panels = (
         (axes[0, 0], "volume", "enclosed volume"),
@@ -146,7 +147,7 @@ def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:
     axes[1, 1].set_yscale("log")
     axes[0, 0].legend(fontsize=8)
     figure.tight_layout()
-    _save(figure, path)
+    save(figure, path)
 
 
 FLOW_POINTS = 40000
@@ -182,7 +183,7 @@ def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> 
 
     from coordinator.flow import FlowRun
 
-    plt = _pyplot()
+    plt = pyplot()
     source = FlowRun(run)
     nodes = trajectory(run).node_parameters
     rows = []
@@ -233,7 +234,7 @@ def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> 
     figure.suptitle(f"{Path(run.path).stem}: flow inside the enclosure (fluid "
                     f"{run.scene['fluid']['model']}); streamlines of u, colour: pressure "
                     "(gauge: zero mean normal wall traction)", fontsize=10)
-    _save(figure, path)
+    save(figure, path)
     for row in rows:
         for key in ("curve", "grid", "field"):
             del row[key]
@@ -268,8 +269,9 @@ def _stream_density(x: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return (span_x / short, span_y / short)
 
 
-def _save(figure, path: Path) -> None:
-    plt = _pyplot()
+def save(figure, path: Path) -> None:
+    """Write ``figure`` to ``path`` (110 dpi) and close it, also when writing fails."""
+    plt = pyplot()
     try:
         figure.savefig(path, dpi=110)
     finally:

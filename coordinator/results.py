@@ -248,17 +248,8 @@ class ResultWriter:
                 f"output.checkpoint_every: must be >= 0 (0 = no checkpoints), "
                 f"got {checkpoint_every}"
             )
-        self.path = Path(path)
-        self.fields = recorded_fields(fields)
-        self.checkpoint_every = checkpoint_every
-        self.flush_seconds = flush_seconds
-        self.steps_written = 0
-        self.steps_recorded = 0
-        self._pending: list[dict[str, np.ndarray]] = []
-        self._layout: dict[str, tuple[Any, tuple[int, ...]]] = {}
-        self._last_write = monotonic()
-        self._n_nodes: int | None = None
-        self._file: h5py.File | None = h5py.File(self.path, "w", locking=False)
+        self._attach(Path(path), h5py.File(path, "w", locking=False),
+                     recorded_fields(fields), checkpoint_every, flush_seconds)
         attrs = self._file.attrs
         attrs["layout_version"] = LAYOUT_VERSION
         attrs["software_version"] = software_version()
@@ -280,27 +271,22 @@ class ResultWriter:
 
         Raises ValueError naming the file if it is not a results file with steps.
         """
-        writer = cls.__new__(cls)
-        writer.path = Path(path)
         try:
-            h5 = h5py.File(writer.path, "r+", locking=False)
+            h5 = h5py.File(path, "r+", locking=False)
         except OSError as error:
             raise ValueError(f"results file {path}: cannot be opened for writing "
                              f"({error})") from None
         if "steps" not in h5 or "initial" not in h5:
             h5.close()
             raise ValueError(f"results file {path}: has no initial state or steps to go on from")
-        writer._file = h5
-        writer.fields = tuple(str(name) for name in h5.attrs["fields"])
-        writer.checkpoint_every = int(h5.attrs["checkpoint_every"])
-        writer.flush_seconds = flush_seconds
-        writer._layout = {name: (h5["steps"][name].dtype, h5["steps"][name].shape[1:])
-                          for name in writer.fields}
-        writer._n_nodes = int(h5["initial"].attrs["n_nodes"])
-        writer.steps_written = min(h5["steps"][name].shape[0] for name in writer.fields)
-        writer.steps_recorded = writer.steps_written
-        writer._pending = []
-        writer._last_write = monotonic()
+        fields = tuple(str(name) for name in h5.attrs["fields"])
+        writer = cls.__new__(cls)  # not __init__: that creates a new file
+        writer._attach(
+            Path(path), h5, fields, int(h5.attrs["checkpoint_every"]), flush_seconds,
+            layout={name: (h5["steps"][name].dtype, h5["steps"][name].shape[1:])
+                    for name in fields},
+            n_nodes=int(h5["initial"].attrs["n_nodes"]),
+            steps=min(h5["steps"][name].shape[0] for name in fields))
         for key in SUMMARY_KEYS:
             if key in h5.attrs:
                 del h5.attrs[key]
@@ -311,6 +297,22 @@ class ResultWriter:
         h5.attrs["message"] = ""
         h5.flush()
         return writer
+
+    def _attach(self, path: Path, h5: h5py.File, fields: tuple[str, ...],
+                checkpoint_every: int, flush_seconds: float,
+                layout: dict[str, tuple[Any, tuple[int, ...]]] | None = None,
+                n_nodes: int | None = None, steps: int = 0) -> None:
+        """The writer's state for the open file ``h5`` holding ``steps`` rows."""
+        self.path = path
+        self.fields = fields
+        self.checkpoint_every = checkpoint_every
+        self.flush_seconds = flush_seconds
+        self.steps_written = self.steps_recorded = steps
+        self._pending: list[dict[str, np.ndarray]] = []
+        self._layout = dict(layout or {})
+        self._last_write = monotonic()
+        self._n_nodes = n_nodes
+        self._file: h5py.File | None = h5
 
     def rewind(self, step_index: int) -> None:
         """Cut the file back to committed step ``step_index``: the steps after it and the

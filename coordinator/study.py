@@ -518,9 +518,9 @@ def write(study: AccuracyStudy, out: Path) -> None:
 def front(study: AccuracyStudy, path: Path) -> None:
     """Error (largest over the comparison times) against wall time, log-log: one curve
     per (fluid, swept setting), each point labelled with its value."""
-    from coordinator.plots import _pyplot
+    from coordinator.plots import pyplot
 
-    plt = _pyplot()
+    plt = pyplot()
     figure, axes = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)
     groups: dict[tuple[str, str], list[AccuracyRun]] = {}
     for run in study.runs:

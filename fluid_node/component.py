@@ -50,6 +50,7 @@ class FluidComponent:
         name = fluid.pop("model", DEFAULT_MODEL)
         self._model = load_model(name, fluid)
         self._name = name
+        self._step: tuple[float, float] | None = None
         # a plugin written against solve(X, U, inflow) is served without the panel fluxes
         self._takes_panel_flux = "panel_flux" in inspect.signature(self._model.solve).parameters
         # quasi-steady models: the traction depends on the interface alone, so the
@@ -76,6 +77,11 @@ class FluidComponent:
             return self._failed("error", f"bad do_step inputs: {error}", inputs)
         wanted = self._takes_panel_flux and panel_flux is not None
         extra = {"panel_flux": panel_flux} if wanted else {}
+        if (t, dt) != self._step and hasattr(model, "new_step"):
+            # a new step (not a later coupling iteration of the last one): the model may
+            # reuse what it factorised in this step's first solve, never an older step's
+            model.new_step()
+        self._step = (t, dt)
         try:
             traction = model.solve(X, U, {"flux": flux}, **extra)
         except (ValueError, np.linalg.LinAlgError) as error:
@@ -185,6 +191,7 @@ class FluidComponent:
         except (UnicodeDecodeError, json.JSONDecodeError) as error:
             raise ValueError(f"fluid state bytes are not a fluid state: {error}") from None
         self.set_state(token)
+        self._step = None
 
     def terminate(self) -> None:
         """Release the model."""

@@ -66,6 +66,7 @@ from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
+from scipy.linalg import lapack
 
 from inflatables_settings import Setting, check_all, permissive
 
@@ -203,11 +204,19 @@ def _flux(inflow: dict[str, Any]) -> float:
     return float(flux)
 
 
-def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str) -> np.ndarray:
-    """np.linalg.solve, with a singular system or a non-finite solution (the traction or the
-    constraint multipliers) raised as :class:`StepRejected` instead of returned."""
+_getrf, _getrs = lapack.dgetrf, lapack.dgetrs
+
+
+def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str,
+                   reused: StepFactorization | None = None) -> np.ndarray:
+    """Solve the dense system, with a singular system or a non-finite solution (the traction
+    or the constraint multipliers) raised as :class:`StepRejected` instead of returned.
+
+    ``reused``: the time step's factorization (:class:`StepFactorization`), refined to
+    this system; None: a direct LU solve (LAPACK getrf/getrs)."""
     try:
-        solution = np.linalg.solve(system, rhs)
+        solution = (reused.solve(system, rhs) if reused is not None
+                    else _factorized(system).solve(rhs))
     except np.linalg.LinAlgError as error:
         raise StepRejected(f"{model} boundary-element system is singular ({error})") from error
     if not np.isfinite(solution).all():
@@ -217,6 +226,92 @@ def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str) -> np.ndarra
             "or the constraint multipliers (a near-singular system)"
         )
     return solution
+
+
+class _LU:
+    """LAPACK LU factors (getrf) of a square matrix; :meth:`solve` applies the inverse."""
+
+    def __init__(self, lu: np.ndarray, pivots: np.ndarray) -> None:
+        self.lu, self.pivots = lu, pivots
+
+    def solve(self, rhs: np.ndarray) -> np.ndarray:
+        x, info = _getrs(self.lu, self.pivots, rhs)
+        if info != 0:  # pragma: no cover - getrs fails only on bad arguments
+            raise np.linalg.LinAlgError(f"getrs info {info}")
+        return x
+
+
+def _factorized(system: np.ndarray) -> _LU:
+    """LU factors of ``system`` (overwritten); LinAlgError when a pivot is exactly zero."""
+    lu, pivots, info = _getrf(system, overwrite_a=True)
+    if info > 0:
+        raise np.linalg.LinAlgError(f"exactly zero pivot {info} of {len(system)}")
+    if info < 0:  # pragma: no cover - getrf fails only on bad arguments
+        raise np.linalg.LinAlgError(f"getrf info {info}")
+    return _LU(lu, pivots)
+
+
+class StepFactorization:
+    """The LU factors of a time step's first dense system, reused for the step's later ones.
+
+    Within one time step the coupling iterations solve systems A_k x = b_k whose wall
+    geometry differs by the coupling corrections only, so the factors of the first, A_0,
+    make an excellent preconditioner: iterative refinement
+
+        x <- x + A_0^{-1} (b_k - A_k x),    starting from x = A_0^{-1} b_k,
+
+    contracts by about |A_0^{-1} (A_k - A_0)| per pass. It stops once the residual is at
+    round-off, |b_k - A_k x|_inf <= ROUNDOFF (|A_k|_inf |x|_inf + |b_k|_inf): the same
+    backward error as a direct LU solve, so the answer is the direct one to round-off
+    times the condition number (measured: docs/design.md#performance), at O(N^2) per pass
+    instead of the O(N^3) of a factorization. A system the old factors do not bring to
+    round-off in MAX_REFINEMENTS passes, or do not at least halve the residual of, is
+    factorized afresh, and those factors serve the rest of the step.
+
+    The factors never outlive the step (:meth:`new_step` drops them): the answer of a
+    solve depends on the step's earlier solves only, never on the run's history, so a
+    restarted or resumed run repeats the uninterrupted one bit for bit.
+    """
+
+    MAX_REFINEMENTS = 8
+    ROUNDOFF = 4.0 * np.finfo(np.float64).eps
+
+    def __init__(self) -> None:
+        self.factors: _LU | None = None
+        self.refinements = 0
+        self.factorizations = 0
+
+    def new_step(self) -> None:
+        """The next solve opens a new time step: factorize it afresh."""
+        self.factors = None
+
+    def solve(self, system: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """x with system @ x = rhs to round-off (``system`` is not modified)."""
+        self.refinements = 0
+        if self.factors is not None:
+            x = self._refined(system, rhs)
+            if x is not None:
+                return x
+        self.factors = _factorized(system.copy())
+        self.factorizations += 1
+        return self.factors.solve(rhs)
+
+    def _refined(self, system: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
+        scale = float(np.abs(system).sum(axis=1).max())
+        b_norm = float(np.abs(rhs).max())
+        x = self.factors.solve(rhs)
+        previous = math.inf
+        for _ in range(self.MAX_REFINEMENTS):
+            residual = rhs - system @ x
+            size = float(np.abs(residual).max())
+            if not math.isfinite(size) or size > 0.5 * previous:
+                return None
+            if size <= self.ROUNDOFF * (scale * float(np.abs(x).max()) + b_norm):
+                return x
+            x += self.factors.solve(residual)
+            self.refinements += 1
+            previous = size
+        return None
 
 
 def _relative(mismatch: float, scale: float) -> float:
@@ -355,6 +450,17 @@ class FluidModel:
             self.inlet_fractions = inlet_fractions(self.config["inlet_panels"],
                                                    self.config["inlet_refinement"])
         self.last_diagnostics: dict[str, float] = {}
+        self._step_factors: StepFactorization | None = None
+
+    def new_step(self) -> None:
+        """The :meth:`solve` calls from now on belong to one time step (its coupling
+        iterations) until the next ``new_step``: a model with a dense system reuses the
+        step's first factorization for them (:class:`StepFactorization`). Without any
+        ``new_step`` call every solve is a direct one. The fluid component calls this when
+        a ``do_step`` opens a new (t, dt)."""
+        if self._step_factors is None:
+            self._step_factors = StepFactorization()
+        self._step_factors.new_step()
 
     #: Dense float64 matrices of the size of the model's system held at once (assembled
     #: operators, the bordered system and the solver's copy); 0: no dense system.
@@ -379,7 +485,7 @@ class FluidModel:
         taken over the whole closed boundary.
         """
         panels, V, bubble, hinges, diagnostics = self._wall_problem(X, U, inflow, panel_flux)
-        traction, core, _ = self._closed_contour(panels, V, hinges, bubble)
+        traction, core, _ = self._closed_contour(panels, V, hinges, bubble, self._step_factors)
         self.last_diagnostics = {**core, **diagnostics}
         return traction[: len(U)]
 
@@ -464,10 +570,13 @@ class FluidModel:
             )
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
-                        bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict, dict]:
+                        bubble: np.ndarray | None = None,
+                        factors: StepFactorization | None = None) -> tuple[np.ndarray, dict, dict]:
         """Traction at the nodes of the closed polygon, the model's diagnostics and the
         boundary densities it solved for (what :meth:`_field` needs), for nodal
-        velocities V plus the panels' normal bubbles (amplitudes ``bubble``)."""
+        velocities V plus the panels' normal bubbles (amplitudes ``bubble``); ``factors``:
+        the time step's factorization to reuse (:meth:`new_step`), None for a direct
+        solve."""
         raise NotImplementedError
 
     def _field(self, panels: Panels, V: np.ndarray, bubble: np.ndarray, density: dict,
@@ -536,7 +645,8 @@ class PotentialFlow(FluidModel):
     dense_matrices = 6  # single (2), double, bubble single layer, system, solver copy
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
-                        bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+                        bubble: np.ndarray | None = None,
+                        factors: StepFactorization | None = None) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
         single0, single1, double, single_bubble = laplace_operators(panels)
@@ -552,7 +662,7 @@ class PotentialFlow(FluidModel):
         rhs[:n] = single0 @ q_start + single1 @ q_end
         if bubble is not None:
             rhs[:n] += single_bubble @ bubble
-        solution = _solve_checked(system, rhs, self.name)
+        solution = _solve_checked(system, rhs, self.name, factors)
         solved = time.perf_counter()
         phi = solution[:n]
         h_prev = _previous(panels.lengths)
@@ -586,6 +696,7 @@ class PotentialFlow(FluidModel):
             "mean_speed_sq": gauge,
             "assembly_time": assembled - started,
             "solve_time": solved - assembled,
+            "refinements": float(factors.refinements if factors is not None else 0),
         }
         density = {"potential": (phi, _following(phi)), "flux": (q_start, q_end),
                    "mean_speed_sq": gauge}
@@ -664,7 +775,8 @@ class StokesFlow(FluidModel):
     unknowns_per_node = 2
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
-                        bubble: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
+                        bubble: np.ndarray | None = None,
+                        factors: StepFactorization | None = None) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
         split = np.asarray(hinges, dtype=int).reshape(-1, 2)
@@ -709,7 +821,7 @@ class StokesFlow(FluidModel):
         system[unknowns + 2, 2 * n + k : 2 * n + 2 * k] = extra_weights / length
         rhs = np.zeros(unknowns + 3)
         rhs[:unknowns] = applied
-        solution = _solve_checked(system, rhs, self.name)
+        solution = _solve_checked(system, rhs, self.name, factors)
         solved = time.perf_counter()
         traction = -solution[: 2 * n].reshape(2, n).T
         speed = float(np.max(np.abs(V)))
@@ -719,6 +831,7 @@ class StokesFlow(FluidModel):
             "translation_multiplier": _relative(float(np.max(multipliers[1:])), speed),
             "assembly_time": assembled - started,
             "solve_time": solved - assembled,
+            "refinements": float(factors.refinements if factors is not None else 0),
         }
         self.last_split_traction = -solution[2 * n : unknowns].reshape(2, k).T
         # f at the start and the end of every panel, the inlet-side values at the hinges

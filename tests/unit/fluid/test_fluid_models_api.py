@@ -148,18 +148,22 @@ def test_bad_velocity_and_inflow():
 @pytest.mark.parametrize("model_name", ["stokes", "potential"])
 @pytest.mark.parametrize("where", ["traction", "multiplier", "singular"])
 def test_non_finite_or_singular_solve_is_rejected(monkeypatch, model_name, where):
-    """np.linalg.solve returns non-finite values (near-singular system) without raising:
+    """A near-singular system can give non-finite values without any LAPACK error:
     the models check the traction and the constraint multipliers."""
-    real = np.linalg.solve
+    real = fluid_node.models._factorized
 
-    def broken(system, rhs):
-        if where == "singular":
-            raise np.linalg.LinAlgError("Singular matrix")
-        solution = real(system, rhs)
-        solution[2 if where == "traction" else -1] = np.inf if where == "traction" else np.nan
-        return solution
+    class Broken:
+        def __init__(self, system):
+            if where == "singular":
+                raise np.linalg.LinAlgError("exactly zero pivot")
+            self.factors = real(system)
 
-    monkeypatch.setattr(fluid_node.models.np.linalg, "solve", broken)
+        def solve(self, rhs):
+            solution = self.factors.solve(rhs)
+            solution[2 if where == "traction" else -1] = np.inf if where == "traction" else np.nan
+            return solution
+
+    monkeypatch.setattr(fluid_node.models, "_factorized", Broken)
     model = load_model(model_name, {})
     match = "singular" if where == "singular" else "non-finite value"
     with pytest.raises(StepRejected, match=match):
@@ -167,6 +171,72 @@ def test_non_finite_or_singular_solve_is_rejected(monkeypatch, model_name, where
     wall = pancake_wall(4)
     with pytest.raises(StepRejected, match=match):
         model.solve(wall, 0 * wall, {"flux": 0.0})
+
+
+def test_an_exactly_singular_system_is_rejected():
+    system = np.array([[1.0, 2.0], [2.0, 4.0]])
+    with pytest.raises(StepRejected, match="stokes boundary-element system is singular"):
+        fluid_node.models._solve_checked(system, np.ones(2), "stokes")
+
+
+def test_step_factorization_refines_to_the_direct_solution():
+    """The first system of a step is factorized; a nearby one (relative change 1e-6) is
+    solved by refinement with those factors to the direct answer at round-off; a far one
+    (or a new step) is factorized afresh."""
+    rng = np.random.default_rng(3)
+    first = rng.standard_normal((60, 60)) + 60.0 * np.eye(60)
+    rhs = rng.standard_normal(60)
+    step = fluid_node.models.StepFactorization()
+    assert np.allclose(first @ step.solve(first, rhs), rhs, rtol=0, atol=1e-12)
+    assert (step.factorizations, step.refinements) == (1, 0)
+    near = first * (1.0 + 1e-6 * rng.standard_normal(first.shape))
+    kept = near.copy()
+    solution = step.solve(near, rhs)
+    np.testing.assert_array_equal(near, kept)  # not overwritten
+    direct = np.linalg.solve(near, rhs)
+    assert np.max(np.abs(solution - direct)) <= 1e-14 * np.max(np.abs(direct))
+    assert step.factorizations == 1 and 1 <= step.refinements <= 3
+    far = rng.standard_normal((60, 60))  # no longer diagonally dominant: refinement diverges
+    solution = step.solve(far, rhs)
+    assert step.factorizations == 2
+    assert np.max(np.abs(far @ solution - rhs)) <= 1e-10 * np.max(np.abs(far)) * np.max(
+        np.abs(solution))
+    step.new_step()
+    step.solve(near, rhs)
+    assert (step.factorizations, step.refinements) == (3, 0)
+
+
+def test_fluid_component_reuses_factors_within_a_step_only():
+    """do_step calls with the same (t, dt) are coupling iterations of one step: the
+    later ones refine the first's factors; a new (t, dt) factorizes afresh, so the
+    traction of a step's first call equals a fresh component's bit for bit."""
+    from fluid_node.component import FluidComponent
+
+    wall = pancake_wall(8)
+    theta = np.linspace(0.0, np.pi, len(wall))
+    moved = wall + 1e-3 * np.column_stack((np.zeros(len(wall)), np.sin(theta)))
+    velocity = np.zeros_like(wall)
+    velocity[1:-1, 0] = 1e-2  # sideways: a flow to solve for (the hinges are fixed)
+
+    def step(component, t, X):
+        out = component.do_step(t, 0.5, {"X": X, "U": velocity, "flux": 0.0})
+        assert out["status"] == "ok", out["message"]
+        return out
+
+    component = FluidComponent()
+    component.instantiate({"fluid": {"model": "stokes"}})
+    first = step(component, 0.0, wall)
+    again = step(component, 0.0, moved)
+    assert first["diagnostics"]["refinements"] == 0
+    assert again["diagnostics"]["refinements"] >= 1
+    fresh = FluidComponent()
+    fresh.instantiate({"fluid": {"model": "stokes"}})
+    direct = step(fresh, 0.0, moved)
+    scale = np.max(np.abs(direct["traction"]))
+    assert np.max(np.abs(again["traction"] - direct["traction"])) <= 1e-12 * scale
+    later = step(component, 0.5, moved)
+    assert later["diagnostics"]["refinements"] == 0
+    np.testing.assert_array_equal(later["traction"], step(fresh, 0.5, moved)["traction"])
 
 
 def test_incompatible_flux_is_an_error_not_a_silent_solve():
@@ -244,7 +314,14 @@ def test_component_discards_what_a_smaller_step_can_cure(model_name, X, U, flux,
 
 
 def test_component_discards_a_non_finite_solve(monkeypatch):
-    monkeypatch.setattr(fluid_node.models.np.linalg, "solve", lambda a, b: np.full(len(b), np.nan))
+    class NotFinite:
+        def __init__(self, system):
+            pass
+
+        def solve(self, rhs):
+            return np.full(len(rhs), np.nan)
+
+    monkeypatch.setattr(fluid_node.models, "_factorized", NotFinite)
     out = _component().do_step(0.0, 0.44, {"X": WALL, "U": 0 * WALL, "flux": 0.0})
     assert out["status"] == "discard" and "non-finite" in out["message"]
 

@@ -41,6 +41,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Mapping
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -61,6 +62,7 @@ __all__ = [
     "ConstantRelaxation",
     "InterfaceQuasiNewtonILS",
     "LinearPredictor",
+    "ParallelScheme",
     "RelativeTractionResidual",
     "SerialScheme",
     "StepResult",
@@ -665,6 +667,64 @@ class CouplingScheme:
         """Continue from ``state()`` of a scheme built from the same keys."""
 
 
+class _Attempt:
+    """One attempt at a step: the components' checkpoint, and the ways it ends (shared by
+    the schemes)."""
+
+    def __init__(self, components: CoupledComponents, acceleration: Acceleration) -> None:
+        self.structure, self.fluid = components.structure, components.fluid
+        self.rolls_back = components.fluid_rolls_back
+        self.acceleration = acceleration
+        self.token = self.structure.get_state()
+        self.fluid_token = self.fluid.get_state() if self.rolls_back else None
+
+    def back_to_checkpoint(self) -> None:
+        """Restore both components to the step's start (before a further iteration)."""
+        self.structure.set_state(self.token)
+        if self.rolls_back:
+            self.fluid.set_state(self.fluid_token)
+
+    def rollback(self, outcome: str, reason: str) -> StepResult:
+        """End a failed attempt: roll back for a retry ("reject"), not when "fatal".
+
+        After a fatal outcome (a component reported "error") the run ends and nothing
+        is retried, so no set_state is sent: a component that cannot go on is not
+        asked to restore a state, and over the wire that deferred command would
+        travel with terminate and, failing, keep terminate from being executed.
+        """
+        if outcome != "fatal":
+            self.back_to_checkpoint()
+        self.acceleration.end_step(False)
+        return StepResult(outcome, reason)
+
+    def failed(self, name: str, out: dict, iteration: int) -> StepResult:
+        """Roll back after component ``name`` answered a status other than ok."""
+        status = out["status"]
+        return self.rollback(
+            status_outcome(status),
+            f"{name} {status} in coupling iteration {iteration}: {out.get('message', '')}",
+        )
+
+    def not_converged(self, max_iterations: int, residual: float, tolerance: float,
+                      adaptations: list[str]) -> StepResult:
+        restarts = sum(action.startswith(f"{self.acceleration.name} restarted")
+                       for action in adaptations)
+        return self.rollback(
+            "reject",
+            f"coupling not converged in {max_iterations} iterations "
+            f"(relative residual {residual:.3e}, tolerance {tolerance:g}"
+            + (f"; {restarts} restart(s) of {self.acceleration.name}" if restarts else "") + ")",
+        )
+
+
+def _interface(out: dict, flux: float) -> dict:
+    """The fluid's inputs from the structure's do_step answer ``out``."""
+    interface = {"X": out["X"], "U": out["U"], "flux": flux}
+    if "panel_flux" in out:  # the membrane's flux between the interface points
+        interface["panel_flux"] = out["panel_flux"]
+    return interface
+
+
 class SerialScheme(CouplingScheme):
     """Serial (Gauss-Seidel) implicit coupling: structure, then fluid, until converged.
 
@@ -708,34 +768,8 @@ class SerialScheme(CouplingScheme):
         flux: float,
         traction_guess: np.ndarray,
     ) -> StepResult:
-        structure, fluid = components.structure, components.fluid
-        rolls_back, shape = components.fluid_rolls_back, components.traction_shape
-        token = structure.get_state()
-        fluid_token = fluid.get_state() if rolls_back else None
-
-        def rollback(outcome: str, reason: str) -> StepResult:
-            """End a failed attempt: roll back for a retry ("reject"), not when "fatal".
-
-            After a fatal outcome (a component reported "error") the run ends and nothing
-            is retried, so no set_state is sent: a component that cannot go on is not
-            asked to restore a state, and over the wire that deferred command would
-            travel with terminate and, failing, keep terminate from being executed.
-            """
-            if outcome != "fatal":
-                structure.set_state(token)
-                if rolls_back:
-                    fluid.set_state(fluid_token)
-            self.acceleration.end_step(False)
-            return StepResult(outcome, reason)
-
-        def failed(name: str, out: dict, iteration: int) -> StepResult:
-            """Roll back after component ``name`` answered a status other than ok."""
-            status = out["status"]
-            return rollback(
-                status_outcome(status),
-                f"{name} {status} in coupling iteration {iteration}: {out.get('message', '')}",
-            )
-
+        structure, fluid, shape = components.structure, components.fluid, components.traction_shape
+        attempt = _Attempt(components, self.acceleration)
         self.acceleration.begin_step(dt)
         traction_in = traction_guess
         newton_iterations = 0
@@ -744,26 +778,21 @@ class SerialScheme(CouplingScheme):
         adaptations: list[str] = []
         for iteration in range(1, self.max_iterations + 1):
             if iteration > 1:
-                structure.set_state(token)
-                if rolls_back:
-                    fluid.set_state(fluid_token)
+                attempt.back_to_checkpoint()
             out = structure.do_step(
                 t,
                 dt,
                 {"traction": traction_in.reshape(shape).copy(), "target_volume": target_volume},
             )
             if out["status"] != "ok":
-                return failed("structure", out, iteration)
+                return attempt.failed("structure", out, iteration)
             newton_iterations += int(out["newton_iterations"])
-            interface = {"X": out["X"], "U": out["U"], "flux": flux}
-            if "panel_flux" in out:  # the membrane's flux between the interface points
-                interface["panel_flux"] = out["panel_flux"]
-            fluid_out = fluid.do_step(t, dt, interface)
+            fluid_out = fluid.do_step(t, dt, _interface(out, flux))
             if fluid_out["status"] != "ok":
-                return failed("fluid", fluid_out, iteration)
+                return attempt.failed("fluid", fluid_out, iteration)
             traction_out, problem = _checked_traction(fluid_out.get("traction"), shape)
             if problem:
-                return rollback(
+                return attempt.rollback(
                     "reject", f"fluid discard in coupling iteration {iteration}: {problem}"
                 )
             residual = self.criterion.relative_residual(traction_in, traction_out, out["pressure"])
@@ -780,20 +809,260 @@ class SerialScheme(CouplingScheme):
                     adaptations=adaptations,
                 )
             residuals.append(residual)
-            if (len(adaptations) < MAX_RESTARTS_PER_STEP and _stagnates(residuals)
-                    and self.acceleration.restart()):
-                adaptations.append(
-                    f"{self.acceleration.name} restarted at coupling iteration {iteration} "
-                    f"(residual {residual:.2e}, not halved in {STAGNATION_WINDOW} iterations)")
-                residuals.clear()
+            _restart_if_stagnating(self.acceleration, residuals, iteration, residual, adaptations)
             traction_in = self.acceleration.update(traction_in, traction_out)
-        return rollback(
-            "reject",
-            f"coupling not converged in {self.max_iterations} iterations "
-            f"(relative traction residual {residual:.3e}, tolerance {self.criterion.tolerance:g}"
-            + (f"; {len(adaptations)} restart(s) of {self.acceleration.name}" if adaptations
-               else "") + ")",
-        )
+        return attempt.not_converged(self.max_iterations, residual, self.criterion.tolerance,
+                                     adaptations)
+
+
+class ParallelScheme(SerialScheme):
+    """Parallel (Jacobi) implicit coupling: structure and fluid solve at the same time.
+
+    Iteration k of a step hands the structure the traction T_k and, at the same time,
+    the fluid the interface Y_k = (X, U, panel_flux), and gets back the structure's
+    interface S(T_k) and the fluid's traction F(Y_k). With the components in their own
+    processes both solve at once (the fluid's call runs on a second thread of the
+    coordinator, which only waits for the answers); in one process they take turns,
+    with the same iterates. The acceleration (IQN-ILS, as in preCICE's parallel
+    schemes) acts on the joint vector z = (T / s_T, X / L, U dt / L, panel_flux dt / L^2)
+    of both inputs, each block scaled to be dimensionless and of order one: s_T the
+    traction scale of ``RelativeTractionResidual``, L the interface's extent (its
+    largest coordinate range), dt the step. A step is converged when the traction
+    residual |F(Y_k) - T_k| passes the serial criterion and the positions' residual
+    |X(S(T_k)) - X_k| / (sqrt(m) L) is at most the same tolerance: the committed state
+    is the structure's answer to T_k, with a fluid traction that belongs to that
+    interface to the tolerance.
+
+    The first interface of a step, Y_1, is predicted from the last committed step
+    (X + dt U, U, and panel_flux scaled by the ratio of the fluxes, so that the fluid's
+    flux check passes). Without a prediction (the first step, a flux starting from 0,
+    a step after a rejection) the first iteration is serial: the structure first, then
+    the fluid on the structure's interface.
+
+    Parameters
+    ----------
+    coupling : mapping
+        As :class:`SerialScheme`.
+    """
+
+    name = "parallel"
+
+    def __init__(self, coupling: Mapping[str, Any]) -> None:
+        super().__init__(coupling)
+        self._last: dict[str, Any] | None = None  # the last committed interface
+        self._balance: float | None = None  # weight of the interface blocks in z
+        self._pool: ThreadPoolExecutor | None = None
+
+    def state(self) -> dict[str, Any]:
+        return {**super().state(), "last_interface": self._last, "balance": self._balance}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        super().restore(state)
+        self._balance = state.get("balance")
+        last = state.get("last_interface")
+        self._last = None if last is None else {
+            key: (float(value) if key == "flux" else np.array(value, dtype=float))
+            for key, value in last.items()}
+
+    def _predicted(self, dt: float, flux: float) -> dict | None:
+        """Y_1 from the last committed interface, or None (module docstring)."""
+        last = self._last
+        if last is None:
+            return None
+        if last["flux"] == 0.0:
+            ratio = 1.0 if flux == 0.0 else None
+        else:
+            ratio = flux / last["flux"]
+        if ratio is None or not 0.0 <= ratio <= 2.0:
+            return None
+        predicted = {"X": last["X"] + dt * last["U"], "U": last["U"].copy(), "flux": flux}
+        if "panel_flux" in last:
+            predicted["panel_flux"] = ratio * last["panel_flux"]
+        return predicted
+
+    def _rebalance(self, blocks: _JointVector, traction_in, traction_out, interface_in,
+                   interface_out) -> None:
+        """Weigh the interface blocks of z so that their residual is as large as the
+        traction's (preCICE's residual-sum preconditioning, frozen): the structure answers
+        a traction change with a tiny interface change, the fluid a tiny interface change
+        with a large traction change, and unweighted the least squares of IQN-ILS see the
+        interface part as round-off. The weight is kept across steps and set afresh
+        (dropping the acceleration's columns, which are in the old weights) only when the
+        balance it gives is off by more than REBALANCE."""
+        traction_part = np.linalg.norm(blocks.join(traction_out, {}, 0.0)
+                                       - blocks.join(traction_in, {}, 0.0))
+        interface_part = np.linalg.norm(blocks.join(0.0 * traction_out, interface_out, 1.0)
+                                        - blocks.join(0.0 * traction_in, interface_in, 1.0))
+        if traction_part == 0.0 or interface_part == 0.0:
+            return
+        wanted = float(traction_part / interface_part)
+        if self._balance is None or not (
+                1.0 / REBALANCE <= wanted / self._balance <= REBALANCE):
+            self._balance = wanted
+            self.acceleration.restart()
+
+    def _both(self, structure_call: Callable[[], dict], fluid_call: Callable[[], dict]):
+        """Run the two calls at once (the fluid's on the pool's thread); both are waited
+        for, whatever happens to either."""
+        if self._pool is None:
+            self._pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="fluid-call")
+        pending = self._pool.submit(fluid_call)
+        try:
+            out = structure_call()
+        finally:
+            fluid_out = pending.result()
+        return out, fluid_out
+
+    def solve_step(
+        self,
+        components: CoupledComponents,
+        t: float,
+        dt: float,
+        target_volume: float,
+        flux: float,
+        traction_guess: np.ndarray,
+    ) -> StepResult:
+        structure, fluid, shape = components.structure, components.fluid, components.traction_shape
+        attempt = _Attempt(components, self.acceleration)
+        self.acceleration.begin_step(dt)
+        interface_in = self._predicted(dt, flux)
+        traction_in = traction_guess
+        newton_iterations = 0
+        residual = math.inf
+        residuals: list[float] = []
+        adaptations: list[str] = []
+        blocks: _JointVector | None = None
+        balanced = False  # the weights are checked once per step, before the first update
+
+        def structure_call() -> dict:
+            return structure.do_step(
+                t, dt,
+                {"traction": traction_in.reshape(shape).copy(), "target_volume": target_volume})
+
+        for iteration in range(1, self.max_iterations + 1):
+            if iteration > 1:
+                attempt.back_to_checkpoint()
+            if interface_in is None:  # no prediction: a serial first iteration
+                out = structure_call()
+                if out["status"] != "ok":
+                    return attempt.failed("structure", out, iteration)
+                fluid_out = fluid.do_step(t, dt, _interface(out, flux))
+            else:
+                fluid_in = interface_in
+                out, fluid_out = self._both(structure_call,
+                                            lambda inputs=fluid_in: fluid.do_step(t, dt, inputs))
+                if out["status"] != "ok":
+                    return attempt.failed("structure", out, iteration)
+            newton_iterations += int(out["newton_iterations"])
+            interface_out = _interface(out, flux)
+            if interface_in is None:
+                interface_in = interface_out  # the serial first iteration
+            elif fluid_out["status"] == "discard":
+                # the fluid refused a predicted or accelerated interface (e.g. one whose
+                # flux is too far from the inflow): this iteration goes serial, the fluid
+                # on the structure's own answer, which always carries the inflow
+                adaptations.append(f"serial coupling iteration {iteration} (the fluid "
+                                   f"discarded the predicted interface: "
+                                   f"{fluid_out.get('message', '')})")
+                interface_in = interface_out
+                fluid_out = fluid.do_step(t, dt, interface_in)
+            if fluid_out["status"] != "ok":
+                return attempt.failed("fluid", fluid_out, iteration)
+            traction_out, problem = _checked_traction(fluid_out.get("traction"), shape)
+            if problem:
+                return attempt.rollback(
+                    "reject", f"fluid discard in coupling iteration {iteration}: {problem}"
+                )
+            if blocks is None:
+                blocks = _JointVector(interface_out, dt, traction_out, out["pressure"],
+                                      self.criterion)
+            traction_residual = self.criterion.relative_residual(
+                traction_in, traction_out, out["pressure"])
+            position_residual = blocks.position_residual(interface_in, interface_out)
+            residual = max(traction_residual, position_residual)
+            if not balanced:
+                self._rebalance(blocks, traction_in, traction_out, interface_in, interface_out)
+            balanced = balanced or position_residual > 0.0
+            z_in = blocks.join(traction_in, interface_in, self._balance or 1.0)
+            z_out = blocks.join(traction_out, interface_out, self._balance or 1.0)
+            if self.criterion.converged(residual):
+                self.acceleration.end_step(True, z_in, z_out)
+                self._last = {key: (value if key == "flux" else np.array(value, dtype=float))
+                              for key, value in interface_out.items()}
+                return StepResult(
+                    "ok",
+                    structure_out=out,
+                    traction=traction_in.reshape(shape),
+                    fluid_diagnostics=fluid_out.get("diagnostics", {}),
+                    coupling_iterations=iteration,
+                    newton_iterations=newton_iterations,
+                    residual=residual,
+                    adaptations=adaptations,
+                )
+            residuals.append(residual)
+            _restart_if_stagnating(self.acceleration, residuals, iteration, residual, adaptations)
+            traction_in, interface_in = blocks.split(self.acceleration.update(z_in, z_out), flux,
+                                                     self._balance or 1.0)
+        self._last = None
+        return attempt.not_converged(self.max_iterations, residual, self.criterion.tolerance,
+                                     adaptations)
+
+
+class _JointVector:
+    """The parallel scheme's joint vector of a step: the traction and the interface
+    blocks, scaled (:class:`ParallelScheme`), as one flat array and back."""
+
+    def __init__(self, interface: dict, dt: float, traction: np.ndarray, pressure: float,
+                 criterion: RelativeTractionResidual) -> None:
+        X = np.asarray(interface["X"], dtype=float)
+        self.shape = X.shape
+        self.extent = max(float(np.ptp(X, axis=0).max()), RelativeTractionResidual.ABSOLUTE_FLOOR)
+        size = traction.size
+        self.traction_scale = max(float(np.linalg.norm(traction)) / np.sqrt(size),
+                                  abs(float(pressure)), criterion.ABSOLUTE_FLOOR)
+        self.scales = {"X": self.extent, "U": self.extent / dt,
+                       "panel_flux": self.extent**2 / dt}
+        self.keys = [key for key in ("X", "U", "panel_flux") if key in interface]
+        self.sizes = [np.asarray(interface[key]).size for key in self.keys]
+
+    def join(self, traction: np.ndarray, interface: dict, weight: float) -> np.ndarray:
+        """z: the traction over its scale, then the interface blocks over theirs times
+        ``weight`` (zeros for blocks missing from ``interface``)."""
+        parts = [np.ravel(traction) / self.traction_scale]
+        parts += [np.ravel(interface[key]) * (weight / self.scales[key]) if key in interface
+                  else np.zeros(count) for key, count in zip(self.keys, self.sizes, strict=True)]
+        return np.concatenate(parts)
+
+    def split(self, z: np.ndarray, flux: float, weight: float) -> tuple[np.ndarray, dict]:
+        """The traction and the interface (with ``flux``) of a joint vector ``z``."""
+        size = int(np.prod(self.shape))
+        traction = z[:size] * self.traction_scale
+        interface: dict[str, Any] = {"flux": flux}
+        offset = size
+        for key, count in zip(self.keys, self.sizes, strict=True):
+            block = z[offset : offset + count] * (self.scales[key] / weight)
+            interface[key] = block.reshape(self.shape) if key != "panel_flux" else block
+            offset += count
+        return traction, interface
+
+    def position_residual(self, interface_in: dict, interface_out: dict) -> float:
+        """|X_out - X_in| / (sqrt(m) L), m the number of coordinates."""
+        difference = np.asarray(interface_out["X"]) - np.asarray(interface_in["X"])
+        return float(np.linalg.norm(difference)) / (np.sqrt(difference.size) * self.extent)
+
+
+def _restart_if_stagnating(acceleration: Acceleration, residuals: list[float], iteration: int,
+                           residual: float, adaptations: list[str]) -> None:
+    """Restart the acceleration (at most MAX_RESTARTS_PER_STEP times per attempt) when the
+    residual has not halved over STAGNATION_WINDOW iterations; records the adaptation and
+    clears ``residuals``."""
+    restarted = sum(action.startswith(f"{acceleration.name} restarted") for action in adaptations)
+    if (restarted < MAX_RESTARTS_PER_STEP and _stagnates(residuals)
+            and acceleration.restart()):
+        adaptations.append(
+            f"{acceleration.name} restarted at coupling iteration {iteration} "
+            f"(residual {residual:.2e}, not halved in {STAGNATION_WINDOW} iterations)")
+        residuals.clear()
 
 
 STAGNATION_WINDOW = 8
@@ -802,6 +1071,10 @@ iterations; the acceleration then starts afresh (``Acceleration.restart``)."""
 
 MAX_RESTARTS_PER_STEP = 2
 """Restarts of the acceleration within one step attempt before the step is rejected."""
+
+REBALANCE = 10.0
+"""The parallel scheme re-weighs its joint vector when the residual balance is off by more
+than this factor (``ParallelScheme._rebalance``)."""
 
 
 def _stagnates(residuals: list[float]) -> bool:
@@ -812,6 +1085,7 @@ def _stagnates(residuals: list[float]) -> bool:
 
 COUPLING_SCHEMES: dict[str, Callable[[Mapping[str, Any]], CouplingScheme]] = {
     "serial": SerialScheme,
+    "parallel": ParallelScheme,
 }
 """Coupling schemes by the name used in ``coupling.scheme``."""
 

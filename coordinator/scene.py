@@ -105,9 +105,9 @@ INFLOW_SETTINGS: dict[str, Setting] = {
 }
 
 COUPLING_SETTINGS: dict[str, Setting] = {
-    "scheme": Setting(str, "serial", choices=("serial",),
-                      doc="coupling scheme: the serial (Gauss-Seidel) iteration of a step "
-                      "(coordinator.coupling.COUPLING_SCHEMES)"),
+    "scheme": Setting(str, "serial", choices=("serial", "parallel"),
+                      doc="coupling scheme: serial (Gauss-Seidel: structure, then fluid) or "
+                      "parallel (Jacobi: both at once) (coordinator.coupling.COUPLING_SCHEMES)"),
     "acceleration": Setting(str, "iqn-ils", choices=("constant", "aitken", "iqn-ils"),
                             doc="coupling acceleration"),
     "tolerance": Setting(float, 1e-6, low=0, high=1, low_open=True, high_open=True,

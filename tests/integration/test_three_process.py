@@ -112,6 +112,17 @@ def test_three_process_equals_in_process(model: str, solo) -> None:
         assert sent["fluid"] >= sum(s["coupling_iterations"] for s in steps) + 3
 
 
+def test_parallel_scheme_three_process_equals_in_process() -> None:
+    """The parallel scheme's fluid call runs on a second thread while the structure
+    solves: over zenoh both nodes work at once, and the iterates are those of the
+    in-process run (the same arithmetic, only the waiting overlaps)."""
+    scene = coarse_scene("stokes", "coupling.scheme=parallel")
+    expected = run_in_process(scene)
+    assert expected[0].status == "ok" and expected[0].steps >= 5, expected[0].message
+    summary, steps, _, _ = run_three_process(scene, new_run_id())
+    assert_same_run(expected, (summary, steps))
+
+
 def test_uniform_run_sends_no_fluid_message(solo) -> None:
     run_id = new_run_id()
     summary, steps, names, sent = run_three_process(coarse_scene("uniform"), run_id)

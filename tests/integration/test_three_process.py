@@ -61,9 +61,12 @@ def run_three_process(scene, run_id: str):
     try:
         with launch_nodes(run_id, ["structure"] if uniform else ["structure", "fluid"]) as nodes:
             names = [p.name for p in nodes.processes]
-            summary = run_coupled(
-                scene, nodes["structure"], None if uniform else nodes["fluid"], recorder=recorder
-            )
+            # the coordinator's own linear algebra (IQN-ILS) on one BLAS thread as well,
+            # as `inflatables run` does: the parallel scheme's joint vector is long
+            # enough for OpenBLAS to split its products otherwise (other round-off)
+            with threadpool_limits(1):
+                summary = run_coupled(scene, nodes["structure"],
+                                      None if uniform else nodes["fluid"], recorder=recorder)
     finally:
         assert processes_of(run_id) == [], "node processes left behind"
         assert not socket_path(run_id).exists()

@@ -540,6 +540,10 @@ def _print_summary(summary: Any, out: Path) -> None:
         f"to t = {summary.final_time:.6g}, {summary.mean_coupling_iterations:.2f} "
         f"coupling iterations per step, wall time {summary.wall_time:.3g} s"
     )
+    if summary.peak_memory:
+        from coordinator.results import memory_listing
+
+        line += "; peak memory " + memory_listing(summary.peak_memory)
     if summary.restarts:
         nodes = ", ".join(f"{entry['node']} at t = {entry['time']:.6g}"
                           for entry in summary.restarts)

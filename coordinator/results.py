@@ -154,6 +154,11 @@ def _row_shape(shape: tuple[int | str, ...], axes: Mapping[str, int]) -> tuple[i
     return tuple(axes[axis] if isinstance(axis, str) else int(axis) for axis in shape)
 
 
+def memory_listing(peaks: dict[str, int]) -> str:
+    """``RunSummary.peak_memory`` as text, e.g. "coordinator 180 MB, fluid 95 MB"."""
+    return ", ".join(f"{name} {value / 1e6:.0f} MB" for name, value in peaks.items())
+
+
 def _attribute_value(value: Any) -> Any:
     """A summary value as an HDF5 attribute (None becomes an empty string)."""
     if value is None:
@@ -855,6 +860,9 @@ def describe(results: Results) -> str:
                      f"back to step {int(entry['step'])}: {entry['cause']}")
     if "wall_time" in attrs and attrs["wall_time"] != "":
         lines.append(f"wall time: {float(attrs['wall_time']):.3g} s")
+    peaks = json.loads(attrs["peak_memory"]) if attrs.get("peak_memory") else {}
+    if peaks:
+        lines.append(f"memory:    peak {memory_listing(peaks)}")
     lines.append(f"fields:    {', '.join(attrs.get('fields', list(steps)))}")
     lines.append(
         "checkpoints: " + _listing(list(results.checkpoints))

@@ -129,6 +129,12 @@ class RunSummary:
     adaptations : list of dict
         What the coupling scheme changed by itself in committed steps to converge:
         {"time", "action"} (e.g. IQN-ILS restarted when its residual stagnated).
+    peak_memory : dict
+        Peak resident memory in bytes by process: "coordinator" (this process, which
+        also holds the components of an in-process run) and each component served by a
+        node ("structure", "fluid"), as the node reported it with its last answer. The
+        fluid's dense boundary-element matrices are the only storage that grows as N^2
+        (docs/design.md#performance).
     """
 
     status: str
@@ -144,6 +150,7 @@ class RunSummary:
     restarts: list[dict] = field(default_factory=list)
     warnings: list[dict] = field(default_factory=list)
     adaptations: list[dict] = field(default_factory=list)
+    peak_memory: dict[str, int] = field(default_factory=dict)
 
 
 NODE_FAILURES = (NodeDied, NodeTimeout, NodeUnavailable)
@@ -421,7 +428,17 @@ class _CoupledRun:
             restarts=list(self.restarts),
             warnings=list(self.warnings),
             adaptations=list(self.adaptations),
+            peak_memory=self.peak_memory(),
         )
+
+    def peak_memory(self) -> dict[str, int]:
+        """RunSummary.peak_memory: this process's, and each node's last report."""
+        peaks = {"coordinator": codec.peak_memory()}
+        for name, component in (("structure", self.structure), ("fluid", self.fluid)):
+            reported = getattr(component, "peak_memory", None)
+            if isinstance(reported, int):
+                peaks[name] = reported
+        return peaks
 
     def _instantiate(self) -> dict:
         scene = self.scene

@@ -21,7 +21,9 @@ an unknown call, a version mismatch, another run id, a malformed payload, wrong
 arguments, or an exception raised by the component. When a deferred command fails, the
 reply also has
 ``"deferred": [call, handle]`` naming it, and neither the later deferred commands nor
-the call are executed. An error never stops the node.
+the call are executed. An error never stops the node. Every reply of a node also
+carries ``"peak_memory"``: the node process's peak resident memory so far, in bytes
+(:func:`peak_memory`), which the proxy keeps (the run's summary reports it).
 
 A numpy array travels as ``{"__ndarray__": True, "dtype": dtype.str, "shape": [...],
 "bytes": C-order raw bytes}`` (``"scalar": True`` for a numpy scalar), so every dtype
@@ -313,6 +315,16 @@ def parse_request(
             f"'deferred' must be a list of [call, handle] with call in {list(STATE_CALLS)}",
         )
     return [args[name] for name in expected], deferred
+
+
+def peak_memory() -> int:
+    """The peak resident memory of this process so far, in bytes (getrusage's ru_maxrss,
+    which Linux gives in KiB and macOS in bytes)."""
+    import resource
+    import sys
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return int(peak if sys.platform == "darwin" else peak * 1024)
 
 
 def ok_reply(result: Any) -> dict:

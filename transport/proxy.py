@@ -118,6 +118,7 @@ class RemoteComponent:
         self._terminated = False
         self._timed_out = False
         self._pending: queue.SimpleQueue | None = None
+        self.peak_memory: int | None = None  # the node's, from its last reply (bytes)
         self._lock = threading.Lock()
         self._closed = False
         self._watch = session.liveliness().declare_subscriber(
@@ -266,6 +267,8 @@ class RemoteComponent:
 
     def _result(self, call: str, message: Any) -> Any:
         """The result of an answer to ``call``, or its error raised as an exception."""
+        if isinstance(message, dict) and isinstance(message.get("peak_memory"), int):
+            self.peak_memory = message["peak_memory"]
         return reply_result(self.name, call, message)
 
     def call(self, call: str, *args: Any, timeout: float | None = None) -> Any:

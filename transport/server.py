@@ -24,6 +24,7 @@ from transport.codec import (
     error_reply,
     ok_reply,
     parse_request,
+    peak_memory,
 )
 from transport.keys import COORDINATOR, alive_key, calls_key
 
@@ -163,6 +164,7 @@ def serve_component(
                 call = str(query.key_expr).rsplit("/", 1)[-1]
                 payload = query.payload.to_bytes() if query.payload is not None else b""
                 reply = server.answer(call, payload)
+                reply["peak_memory"] = peak_memory()
                 try:
                     data = encode(reply)
                 except Exception as error:  # TypeError, OverflowError (int > 64 bits), ...

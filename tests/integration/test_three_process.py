@@ -106,6 +106,10 @@ def test_three_process_equals_in_process(model: str, solo) -> None:
     assert expected[0].steps >= 5, expected[0].message  # a comparison with substance
     summary, steps, names, sent = run_three_process(coarse_scene(model), new_run_id())
     assert_same_run(expected, (summary, steps))
+    # each node reports its peak memory with its answers; in process there is one process
+    assert set(expected[0].peak_memory) == {"coordinator"}
+    assert set(summary.peak_memory) == {"coordinator", *names}
+    assert all(peak > 20e6 for peak in summary.peak_memory.values())  # Python + numpy
     if model == "uniform":
         assert names == ["structure"]
         assert "fluid" not in sent

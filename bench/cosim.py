@@ -1,13 +1,14 @@
 """Co-simulation benchmark: the paper's full case, three-process against in-process.
 
-Runs the pancake (w = 9, 64 elements, dt = 0.44, t = 0..500) with each fluid model, once
-as three processes over zenoh and once in one process with direct calls, and prints
-per fluid and mode the median wall time over the repeats, the steps, rejected steps
-and mean coupling iterations per step, and the ratio three-process / in-process
-(measured in the same process, run after run, so both see the same machine load).
+Runs the pancake (w = 9, 64 elements, dt = 0.44, t = 0..500) with each fluid model and
+coupling scheme, once as three processes over zenoh and once in one process with direct
+calls, and prints per case and mode the median wall time over the repeats, the steps,
+rejected steps and mean coupling iterations per step, the peak memory of the largest
+process, and the ratios against the in-process serial run of the same fluid (measured in
+the same process, run after run, so all see the same machine load).
 
     python bench/cosim.py                    # full paper case, 3 repeats
-    python bench/cosim.py --t-end 50 --repeats 1 --fluids stokes
+    python bench/cosim.py --t-end 50 --repeats 1 --fluids stokes --schemes serial
 """
 
 from __future__ import annotations
@@ -27,10 +28,11 @@ from structure_node.component import StructureComponent
 MODES = ("in-process", "three-process")
 
 
-def run_once(fluid: str, mode: str, t_end: float) -> tuple[RunSummary, float]:
-    """One run of the paper's case with ``fluid``; returns its summary and wall time."""
+def run_once(fluid: str, scheme: str, mode: str, t_end: float,
+             more: list[str]) -> tuple[RunSummary, float]:
+    """One run of the paper's case; returns its summary and wall time."""
     scene = load_scene(None, [f"fluid.model={fluid}", f"run.t_end={t_end}",
-                              "output.checkpoint_every=0"])
+                              f"coupling.scheme={scheme}", "output.checkpoint_every=0", *more])
     uniform = fluid == "uniform"
     started = time.perf_counter()
     # one BLAS thread in every process, as `inflatables run` does
@@ -52,29 +54,38 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--t-end", type=float, default=500.0)
     parser.add_argument("--fluids", nargs="+", default=["uniform", "potential", "stokes"])
+    parser.add_argument("--schemes", nargs="+", default=["serial", "parallel"],
+                        help="coupling schemes (the uniform fluid has no coupling: serial only)")
+    parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                        help="further scene overrides, e.g. --set geometry.w=20")
     args = parser.parse_args(argv)
 
-    header = (f"{'fluid':<10} {'mode':<14} {'wall s':>8} {'loop s':>8} {'steps':>6} "
-              f"{'rejected':>8} {'coupling it':>11} {'status':>7} {'ratio wall':>10} "
-              f"{'ratio loop':>10}")
-    print(f"paper case to t = {args.t_end:g}, median of {args.repeats} run(s); wall: "
-          "including node start-up, loop: the time loop alone; ratio: / in-process")
+    header = (f"{'fluid':<10} {'scheme':<9} {'mode':<14} {'wall s':>8} {'loop s':>8} "
+              f"{'steps':>6} {'rejected':>8} {'coupling it':>11} {'peak MB':>8} {'status':>7} "
+              f"{'ratio wall':>10} {'ratio loop':>10}")
+    print(f"paper case to t = {args.t_end:g} {' '.join(args.set)}, median of {args.repeats} "
+          "run(s); wall: including node start-up, loop: the time loop alone; ratio: / the "
+          "in-process serial run; peak: the largest process")
     print(header)
     print("-" * len(header))
     for fluid in args.fluids:
-        wall, loop = {}, {}
-        for mode in MODES:
-            runs = [run_once(fluid, mode, args.t_end) for _ in range(args.repeats)]
-            summary = runs[-1][0]
-            wall[mode] = statistics.median(seconds for _, seconds in runs)
-            loop[mode] = statistics.median(s.wall_time for s, _ in runs)
-            print(f"{fluid:<10} {mode:<14} {wall[mode]:8.2f} {loop[mode]:8.2f} "
-                  f"{summary.steps:6d} {summary.rejected_steps:8d} "
-                  f"{summary.mean_coupling_iterations:11.2f} {summary.status:>7} "
-                  f"{wall[mode] / wall['in-process']:10.2f} "
-                  f"{loop[mode] / loop['in-process']:10.2f}")
-            if summary.status != "ok":
-                print(f"    {summary.message}")
+        baseline: dict[str, float] = {}
+        for scheme in (["serial"] if fluid == "uniform" else args.schemes):
+            for mode in MODES:
+                runs = [run_once(fluid, scheme, mode, args.t_end, args.set)
+                        for _ in range(args.repeats)]
+                summary = runs[-1][0]
+                wall = statistics.median(seconds for _, seconds in runs)
+                loop = statistics.median(s.wall_time for s, _ in runs)
+                baseline = baseline or {"wall": wall, "loop": loop}
+                peak = max(summary.peak_memory.values()) / 1e6
+                print(f"{fluid:<10} {scheme:<9} {mode:<14} {wall:8.2f} {loop:8.2f} "
+                      f"{summary.steps:6d} {summary.rejected_steps:8d} "
+                      f"{summary.mean_coupling_iterations:11.2f} {peak:8.0f} "
+                      f"{summary.status:>7} {wall / baseline['wall']:10.2f} "
+                      f"{loop / baseline['loop']:10.2f}", flush=True)
+                if summary.status != "ok":
+                    print(f"    {summary.message}")
 
 
 if __name__ == "__main__":

@@ -50,7 +50,10 @@ class FluidComponent:
         name = fluid.pop("model", DEFAULT_MODEL)
         self._model = load_model(name, fluid)
         self._name = name
-        self._step: tuple[float, float] | None = None
+        if hasattr(self._model, "reuse_factors"):
+            # successive solves reuse the LU factors of an earlier one (refined to
+            # round-off); the factors' wall is the component's state (serialize_state)
+            self._model.reuse_factors()
         # a plugin written against solve(X, U, inflow) is served without the panel fluxes
         self._takes_panel_flux = "panel_flux" in inspect.signature(self._model.solve).parameters
         # quasi-steady models: the traction depends on the interface alone, so the
@@ -77,11 +80,6 @@ class FluidComponent:
             return self._failed("error", f"bad do_step inputs: {error}", inputs)
         wanted = self._takes_panel_flux and panel_flux is not None
         extra = {"panel_flux": panel_flux} if wanted else {}
-        if (t, dt) != self._step and hasattr(model, "new_step"):
-            # a new step (not a later coupling iteration of the last one): the model may
-            # reuse what it factorised in this step's first solve, never an older step's
-            model.new_step()
-        self._step = (t, dt)
         try:
             traction = model.solve(X, U, {"flux": flux}, **extra)
         except (ValueError, np.linalg.LinAlgError) as error:
@@ -181,17 +179,26 @@ class FluidComponent:
             raise ValueError(f"fluid state token {token!r} does not belong to model {self._name!r}")
 
     def serialize_state(self) -> bytes:
-        """The state token as bytes."""
-        return json.dumps(self.get_state()).encode()
+        """The state token as bytes, with the wall whose LU factors the model reuses
+        (``FluidModel.factors_anchor``), so that a run continued from it repeats the
+        uninterrupted one bit for bit (JSON: floats round-trip exactly)."""
+        model = self._require()
+        anchor = getattr(model, "factors_anchor", lambda: None)()
+        return json.dumps({**self.get_state(),
+                           "factors_anchor": None if anchor is None else anchor.tolist()}).encode()
 
     def deserialize_state(self, data: bytes) -> None:
-        """Restore from :meth:`serialize_state` bytes."""
+        """Restore from :meth:`serialize_state` bytes (the reused factors re-made)."""
         try:
             token = json.loads(bytes(data).decode())
         except (UnicodeDecodeError, json.JSONDecodeError) as error:
             raise ValueError(f"fluid state bytes are not a fluid state: {error}") from None
+        if not isinstance(token, dict):
+            raise ValueError(f"fluid state bytes are not a fluid state: {token!r}")
+        anchor = token.pop("factors_anchor", None)
         self.set_state(token)
-        self._step = None
+        if hasattr(self._model, "restore_factors"):
+            self._model.restore_factors(anchor)
 
     def terminate(self) -> None:
         """Release the model."""

@@ -208,14 +208,15 @@ _getrf, _getrs = lapack.dgetrf, lapack.dgetrs
 
 
 def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str,
-                   reused: StepFactorization | None = None) -> np.ndarray:
+                   reused: ReusedFactorization | None = None,
+                   anchor: np.ndarray | None = None) -> np.ndarray:
     """Solve the dense system, with a singular system or a non-finite solution (the traction
     or the constraint multipliers) raised as :class:`StepRejected` instead of returned.
 
-    ``reused``: the time step's factorization (:class:`StepFactorization`), refined to
-    this system; None: a direct LU solve (LAPACK getrf/getrs)."""
+    ``reused``: earlier factors (:class:`ReusedFactorization`), refined to this system,
+    which belongs to the wall ``anchor``; None: a direct LU solve (LAPACK getrf/getrs)."""
     try:
-        solution = (reused.solve(system, rhs) if reused is not None
+        solution = (reused.solve(system, rhs, anchor) if reused is not None
                     else _factorized(system).solve(rhs))
     except np.linalg.LinAlgError as error:
         raise StepRejected(f"{model} boundary-element system is singular ({error})") from error
@@ -251,48 +252,51 @@ def _factorized(system: np.ndarray) -> _LU:
     return _LU(lu, pivots)
 
 
-class StepFactorization:
-    """The LU factors of a time step's first dense system, reused for the step's later ones.
+class ReusedFactorization:
+    """LU factors of an earlier dense system, reused by iterative refinement.
 
-    Within one time step the coupling iterations solve systems A_k x = b_k whose wall
-    geometry differs by the coupling corrections only, so the factors of the first, A_0,
-    make an excellent preconditioner: iterative refinement
+    From one coupling iteration or time step to the next the wall moves a little, so
+    the systems A_k x = b_k of successive solves differ little, and the LU factors of an
+    earlier one, A_0, make an excellent preconditioner: iterative refinement
 
         x <- x + A_0^{-1} (b_k - A_k x),    starting from x = A_0^{-1} b_k,
 
     contracts by about |A_0^{-1} (A_k - A_0)| per pass. It stops once the residual is at
-    round-off, |b_k - A_k x|_inf <= ROUNDOFF (|A_k|_inf |x|_inf + |b_k|_inf): the same
-    backward error as a direct LU solve, so the answer is the direct one to round-off
-    times the condition number (measured: docs/design.md#performance), at O(N^2) per pass
-    instead of the O(N^3) of a factorization. A system the old factors do not bring to
-    round-off in MAX_REFINEMENTS passes, or do not at least halve the residual of, is
-    factorized afresh, and those factors serve the rest of the step.
+    round-off, |b_k - A_k x|_inf <= ROUNDOFF (|A_k|_inf |x|_inf + |b_k|_inf): the backward
+    error of a direct LU solve, so the answer is the direct one to round-off times the
+    condition number (measured: docs/design.md#performance), at O(N^2) per pass instead
+    of the O(N^3) of a factorization. A system that the old factors do not bring to
+    round-off within max(REFRESH_AFTER, N / PASSES_PER_UNKNOWN) passes (a pass costs
+    about 1/40 of a factorization of N unknowns here: BLAS-2 against LAPACK's BLAS-3), or
+    whose residual a pass fails to halve, is factorized afresh and solved with its own
+    factors, which serve the later solves.
 
-    The factors never outlive the step (:meth:`new_step` drops them): the answer of a
-    solve depends on the step's earlier solves only, never on the run's history, so a
-    restarted or resumed run repeats the uninterrupted one bit for bit.
+    The factors are part of the model's state: :attr:`anchor` is the wall (X) whose
+    system they factorize, and a model restored from it (:meth:`FluidModel.restore_factors`)
+    re-assembles and re-factorizes that system bit for bit, so a restarted or resumed run
+    repeats the uninterrupted one exactly.
     """
 
-    MAX_REFINEMENTS = 8
+    REFRESH_AFTER = 4
+    PASSES_PER_UNKNOWN = 40
     ROUNDOFF = 4.0 * np.finfo(np.float64).eps
 
     def __init__(self) -> None:
         self.factors: _LU | None = None
+        self.anchor: np.ndarray | None = None
         self.refinements = 0
         self.factorizations = 0
 
-    def new_step(self) -> None:
-        """The next solve opens a new time step: factorize it afresh."""
-        self.factors = None
-
-    def solve(self, system: np.ndarray, rhs: np.ndarray) -> np.ndarray:
-        """x with system @ x = rhs to round-off (``system`` is not modified)."""
+    def solve(self, system: np.ndarray, rhs: np.ndarray, anchor: np.ndarray) -> np.ndarray:
+        """x with system @ x = rhs to round-off (``system`` is not modified); ``anchor``:
+        the wall X the system belongs to (kept when it is factorized)."""
         self.refinements = 0
         if self.factors is not None:
             x = self._refined(system, rhs)
             if x is not None:
                 return x
         self.factors = _factorized(system.copy())
+        self.anchor = np.array(anchor, dtype=np.float64)
         self.factorizations += 1
         return self.factors.solve(rhs)
 
@@ -301,17 +305,18 @@ class StepFactorization:
         b_norm = float(np.abs(rhs).max())
         x = self.factors.solve(rhs)
         previous = math.inf
-        for _ in range(self.MAX_REFINEMENTS):
+        most = max(self.REFRESH_AFTER, len(rhs) // self.PASSES_PER_UNKNOWN)
+        for passes in range(most + 1):
             residual = rhs - system @ x
             size = float(np.abs(residual).max())
-            if not math.isfinite(size) or size > 0.5 * previous:
-                return None
             if size <= self.ROUNDOFF * (scale * float(np.abs(x).max()) + b_norm):
+                self.refinements = passes
                 return x
+            if passes == most or not size <= 0.5 * previous:
+                return None
             x += self.factors.solve(residual)
-            self.refinements += 1
             previous = size
-        return None
+        return None  # pragma: no cover - the loop returns
 
 
 def _relative(mismatch: float, scale: float) -> float:
@@ -450,17 +455,32 @@ class FluidModel:
             self.inlet_fractions = inlet_fractions(self.config["inlet_panels"],
                                                    self.config["inlet_refinement"])
         self.last_diagnostics: dict[str, float] = {}
-        self._step_factors: StepFactorization | None = None
+        self._reused: ReusedFactorization | None = None
 
-    def new_step(self) -> None:
-        """The :meth:`solve` calls from now on belong to one time step (its coupling
-        iterations) until the next ``new_step``: a model with a dense system reuses the
-        step's first factorization for them (:class:`StepFactorization`). Without any
-        ``new_step`` call every solve is a direct one. The fluid component calls this when
-        a ``do_step`` opens a new (t, dt)."""
-        if self._step_factors is None:
-            self._step_factors = StepFactorization()
-        self._step_factors.new_step()
+    def reuse_factors(self) -> None:
+        """From now on :meth:`solve` reuses the LU factors of an earlier solve by iterative
+        refinement (:class:`ReusedFactorization`), for the coupling iterations and time
+        steps of a run: the fluid component turns this on. Without it every solve is a
+        direct one."""
+        if self._reused is None:
+            self._reused = ReusedFactorization()
+
+    def factors_anchor(self) -> np.ndarray | None:
+        """The wall X whose system the reused factors factorize (None: no factors), the
+        model's only state (:meth:`restore_factors`)."""
+        return None if self._reused is None else self._reused.anchor
+
+    def restore_factors(self, anchor: np.ndarray | None) -> None:
+        """Continue with the factors of :meth:`factors_anchor`: the system of the wall
+        ``anchor`` is assembled and factorized again, bit for bit the same (None: no
+        factors). Needs :meth:`reuse_factors`."""
+        if self._reused is None:
+            raise ValueError("restore_factors: the model does not reuse factors "
+                             "(call reuse_factors first)")
+        self._reused = ReusedFactorization()
+        if anchor is not None:
+            X = _nodal_array(anchor, "anchor")
+            self.solve(X, np.zeros_like(X), {"flux": 0.0})
 
     #: Dense float64 matrices of the size of the model's system held at once (assembled
     #: operators, the bordered system and the solver's copy); 0: no dense system.
@@ -485,7 +505,7 @@ class FluidModel:
         taken over the whole closed boundary.
         """
         panels, V, bubble, hinges, diagnostics = self._wall_problem(X, U, inflow, panel_flux)
-        traction, core, _ = self._closed_contour(panels, V, hinges, bubble, self._step_factors)
+        traction, core, _ = self._closed_contour(panels, V, hinges, bubble, self._reused, X)
         self.last_diagnostics = {**core, **diagnostics}
         return traction[: len(U)]
 
@@ -571,12 +591,13 @@ class FluidModel:
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None,
-                        factors: StepFactorization | None = None) -> tuple[np.ndarray, dict, dict]:
+                        factors: ReusedFactorization | None = None,
+                        anchor: np.ndarray | None = None) -> tuple[np.ndarray, dict, dict]:
         """Traction at the nodes of the closed polygon, the model's diagnostics and the
         boundary densities it solved for (what :meth:`_field` needs), for nodal
         velocities V plus the panels' normal bubbles (amplitudes ``bubble``); ``factors``:
-        the time step's factorization to reuse (:meth:`new_step`), None for a direct
-        solve."""
+        earlier factors to reuse (:meth:`reuse_factors`) for the system of the wall
+        ``anchor``, None for a direct solve."""
         raise NotImplementedError
 
     def _field(self, panels: Panels, V: np.ndarray, bubble: np.ndarray, density: dict,
@@ -646,7 +667,8 @@ class PotentialFlow(FluidModel):
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None,
-                        factors: StepFactorization | None = None) -> tuple[np.ndarray, dict]:
+                        factors: ReusedFactorization | None = None,
+                        anchor: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
         single0, single1, double, single_bubble = laplace_operators(panels)
@@ -662,7 +684,7 @@ class PotentialFlow(FluidModel):
         rhs[:n] = single0 @ q_start + single1 @ q_end
         if bubble is not None:
             rhs[:n] += single_bubble @ bubble
-        solution = _solve_checked(system, rhs, self.name, factors)
+        solution = _solve_checked(system, rhs, self.name, factors, anchor)
         solved = time.perf_counter()
         phi = solution[:n]
         h_prev = _previous(panels.lengths)
@@ -776,7 +798,8 @@ class StokesFlow(FluidModel):
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None,
-                        factors: StepFactorization | None = None) -> tuple[np.ndarray, dict]:
+                        factors: ReusedFactorization | None = None,
+                        anchor: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
         split = np.asarray(hinges, dtype=int).reshape(-1, 2)
@@ -821,7 +844,7 @@ class StokesFlow(FluidModel):
         system[unknowns + 2, 2 * n + k : 2 * n + 2 * k] = extra_weights / length
         rhs = np.zeros(unknowns + 3)
         rhs[:unknowns] = applied
-        solution = _solve_checked(system, rhs, self.name, factors)
+        solution = _solve_checked(system, rhs, self.name, factors, anchor)
         solved = time.perf_counter()
         traction = -solution[: 2 * n].reshape(2, n).T
         speed = float(np.max(np.abs(V)))

@@ -179,42 +179,42 @@ def test_an_exactly_singular_system_is_rejected():
         fluid_node.models._solve_checked(system, np.ones(2), "stokes")
 
 
-def test_step_factorization_refines_to_the_direct_solution():
-    """The first system of a step is factorized; a nearby one (relative change 1e-6) is
-    solved by refinement with those factors to the direct answer at round-off; a far one
-    (or a new step) is factorized afresh."""
+def test_reused_factors_refine_to_the_direct_solution():
+    """The first system is factorized; a nearby one (relative change 1e-6) is solved by
+    refinement with those factors to the direct answer at round-off; a far one is
+    factorized afresh, and its wall becomes the anchor."""
     rng = np.random.default_rng(3)
     first = rng.standard_normal((60, 60)) + 60.0 * np.eye(60)
     rhs = rng.standard_normal(60)
-    step = fluid_node.models.StepFactorization()
-    assert np.allclose(first @ step.solve(first, rhs), rhs, rtol=0, atol=1e-12)
-    assert (step.factorizations, step.refinements) == (1, 0)
+    reused = fluid_node.models.ReusedFactorization()
+    assert np.allclose(first @ reused.solve(first, rhs, np.zeros(1)), rhs, rtol=0, atol=1e-12)
+    assert (reused.factorizations, reused.refinements) == (1, 0)
     near = first * (1.0 + 1e-6 * rng.standard_normal(first.shape))
     kept = near.copy()
-    solution = step.solve(near, rhs)
+    solution = reused.solve(near, rhs, np.ones(1))
     np.testing.assert_array_equal(near, kept)  # not overwritten
     direct = np.linalg.solve(near, rhs)
     assert np.max(np.abs(solution - direct)) <= 1e-14 * np.max(np.abs(direct))
-    assert step.factorizations == 1 and 1 <= step.refinements <= 3
+    assert reused.factorizations == 1 and 1 <= reused.refinements <= 3
+    assert reused.anchor.tolist() == [0.0]  # still the first system's factors
     far = rng.standard_normal((60, 60))  # no longer diagonally dominant: refinement diverges
-    solution = step.solve(far, rhs)
-    assert step.factorizations == 2
+    solution = reused.solve(far, rhs, np.full(1, 2.0))
+    assert reused.factorizations == 2 and reused.anchor.tolist() == [2.0]
     assert np.max(np.abs(far @ solution - rhs)) <= 1e-10 * np.max(np.abs(far)) * np.max(
         np.abs(solution))
-    step.new_step()
-    step.solve(near, rhs)
-    assert (step.factorizations, step.refinements) == (3, 0)
 
 
-def test_fluid_component_reuses_factors_within_a_step_only():
-    """do_step calls with the same (t, dt) are coupling iterations of one step: the
-    later ones refine the first's factors; a new (t, dt) factorizes afresh, so the
-    traction of a step's first call equals a fresh component's bit for bit."""
+def test_fluid_component_reuses_factors_and_keeps_them_in_its_state():
+    """Successive do_step calls refine the first call's factors; a component restored
+    from serialize_state re-makes the same factors, so its next traction equals the
+    original component's bit for bit; the tractions agree with a direct solve to
+    round-off."""
     from fluid_node.component import FluidComponent
 
     wall = pancake_wall(8)
     theta = np.linspace(0.0, np.pi, len(wall))
     moved = wall + 1e-3 * np.column_stack((np.zeros(len(wall)), np.sin(theta)))
+    further = wall + 2e-3 * np.column_stack((np.zeros(len(wall)), np.sin(theta)))
     velocity = np.zeros_like(wall)
     velocity[1:-1, 0] = 1e-2  # sideways: a flow to solve for (the hinges are fixed)
 
@@ -223,20 +223,27 @@ def test_fluid_component_reuses_factors_within_a_step_only():
         assert out["status"] == "ok", out["message"]
         return out
 
-    component = FluidComponent()
-    component.instantiate({"fluid": {"model": "stokes"}})
+    def fresh():
+        component = FluidComponent()
+        component.instantiate({"fluid": {"model": "stokes"}})
+        return component
+
+    component = fresh()
     first = step(component, 0.0, wall)
     again = step(component, 0.0, moved)
     assert first["diagnostics"]["refinements"] == 0
     assert again["diagnostics"]["refinements"] >= 1
-    fresh = FluidComponent()
-    fresh.instantiate({"fluid": {"model": "stokes"}})
-    direct = step(fresh, 0.0, moved)
-    scale = np.max(np.abs(direct["traction"]))
-    assert np.max(np.abs(again["traction"] - direct["traction"])) <= 1e-12 * scale
-    later = step(component, 0.5, moved)
-    assert later["diagnostics"]["refinements"] == 0
-    np.testing.assert_array_equal(later["traction"], step(fresh, 0.5, moved)["traction"])
+    direct = load_model("stokes", {}).solve(moved, velocity, {"flux": 0.0})
+    scale = np.max(np.abs(direct))
+    assert np.max(np.abs(again["traction"] - direct)) <= 1e-12 * scale
+    restored = fresh()
+    restored.deserialize_state(component.serialize_state())
+    np.testing.assert_array_equal(step(restored, 0.5, further)["traction"],
+                                  step(component, 0.5, further)["traction"])
+    # a state without factors (an older file, or a fresh component) restores to none
+    plain = fresh()
+    plain.deserialize_state(b'{"model": "stokes"}')
+    np.testing.assert_array_equal(step(plain, 0.0, wall)["traction"], first["traction"])
 
 
 def test_incompatible_flux_is_an_error_not_a_silent_solve():
@@ -277,7 +284,8 @@ def test_component_life_cycle():
     token = component.get_state()
     component.set_state(token)
     data = component.serialize_state()
-    assert json.loads(data) == token
+    # the state is the token and the wall whose factors the model reuses (the last solve's)
+    assert json.loads(data) == {**token, "factors_anchor": wall.tolist()}
     component.deserialize_state(data)
     with pytest.raises(ValueError, match="does not belong"):
         component.set_state({"model": "potential"})

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from structure_node import kernels
 from structure_node.hermite import HermiteMesh
 
 __all__ = [
@@ -33,17 +34,14 @@ __all__ = [
     "area_gradient",
     "area_hessian",
     "BendingForce",
+    "ElementOperator",
     "bending_matrix",
+    "enclosed_area",
     "mass_matrix",
 ]
 
 ROTATION = np.array([[0.0, 1.0], [-1.0, 0.0]])
 """J: (J a)_k = ROTATION[k, m] a_m = (a_y, -a_x), the outward normal of a CCW tangent."""
-
-
-def _norm(vectors: np.ndarray) -> np.ndarray:
-    """|v| over the last axis of (Q, E, 2) (faster than linalg.norm for two components)."""
-    return np.sqrt(vectors[..., 0] * vectors[..., 0] + vectors[..., 1] * vectors[..., 1])
 
 
 def _times_identity(weights: np.ndarray) -> np.ndarray:
@@ -67,14 +65,16 @@ class MembraneForm:
         self.model = model
         self.stiffness = stiffness
 
+    @property
+    def kirchhoff(self) -> bool:
+        """The Kirchhoff-Love law (else the string's), as the kernels take it."""
+        return self.model == "kirchhoff-love"
+
     def coefficients(self, stretch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """f(nu) and g(nu) = f'(nu)/nu of the tension law at stretches nu."""
-        c = self.stiffness
-        if self.model == "string":
-            inverse = 1.0 / stretch
-            return c * (1.0 - inverse), c * inverse * inverse * inverse
-        ck = 0.5 * c
-        return ck * (stretch**2 - 1.0), np.full_like(stretch, 2.0 * ck)
+        """f(nu) and g(nu) = f'(nu)/nu of the tension law at stretches nu
+        (`kernels.tension`)."""
+        return kernels.tension(np.asarray(stretch, dtype=float), float(self.stiffness),
+                               self.kirchhoff)
 
     def energy(self, Dx: np.ndarray) -> float:
         """Stored energy int psi(|Dx|) ds."""
@@ -87,18 +87,19 @@ class MembraneForm:
         return float(np.sum(self.mesh.weights * density))
 
     def residual(self, Dx: np.ndarray) -> np.ndarray:
-        """Element vectors of (f Dx, Dw), (4, E, 2)."""
-        f, _ = self.coefficients(_norm(Dx))
-        return self.mesh.integrate_vector(1, (self.mesh.weights * f)[:, :, None] * Dx)
+        """Element vectors of (f Dx, Dw), (4, E, 2) (`kernels.membrane_vectors`)."""
+        mesh = self.mesh
+        return kernels.membrane_vectors(np.ascontiguousarray(Dx, dtype=float), mesh.weights,
+                                        mesh.tables[1], mesh.lengths, float(self.stiffness),
+                                        self.kirchhoff)
 
     def tangent(self, Dx: np.ndarray) -> np.ndarray:
-        """Element matrices of (C Du, Dw), C = f I + g Dx Dx^T, (4, 4, E, 2, 2)."""
-        f, g = self.coefficients(_norm(Dx))
-        wf, wg = self.mesh.weights * f, self.mesh.weights * g
-        dx, dy = Dx[..., 0], Dx[..., 1]
-        mixed = wg * dx * dy
-        density = np.stack([wg * dx * dx + wf, mixed, mixed, wg * dy * dy + wf], axis=-1)
-        return self.mesh.integrate_matrix(1, 1, density)
+        """Element matrices of (C Du, Dw), C = f I + g Dx Dx^T, (4, 4, E, 2, 2)
+        (`kernels.membrane_matrices`)."""
+        mesh = self.mesh
+        return kernels.membrane_matrices(np.ascontiguousarray(Dx, dtype=float), mesh.weights,
+                                         mesh.tables[1], mesh.lengths, float(self.stiffness),
+                                         self.kirchhoff)
 
 
 def bending_matrix(mesh: HermiteMesh, bending: float) -> np.ndarray:
@@ -106,9 +107,38 @@ def bending_matrix(mesh: HermiteMesh, bending: float) -> np.ndarray:
     return mesh.integrate_matrix(2, 2, _times_identity(bending * mesh.weights))
 
 
-class BendingForce:
-    """The global vector of d (D2x, D2w), evaluated element by element on positions
-    relative to the element's first node.
+class ElementOperator:
+    """The assembled matrix of element matrices, applied element by element:
+    ``operator @ dofs`` = sum_e K_e u_e over all dofs (`kernels.element_products`).
+
+    Parameters
+    ----------
+    mesh : HermiteMesh
+    matrices : (4, 4, E, 2, 2) element matrices.
+
+    Attributes
+    ----------
+    stacked : ndarray, shape (E, 8, 8)
+        One 8 x 8 matrix per element, rows and columns the local dofs i = 2 a + k.
+    """
+
+    relative = False
+    """Positions relative to each element's first node (`BendingForce`)."""
+
+    def __init__(self, mesh: HermiteMesh, matrices: np.ndarray) -> None:
+        self.mesh = mesh
+        # (a, b, e, k, m) -> (e, (a, k), (b, m))
+        self.stacked = np.ascontiguousarray(
+            matrices.transpose(2, 0, 3, 1, 4).reshape(mesh.elements, 8, 8))
+
+    def __matmul__(self, dofs: np.ndarray) -> np.ndarray:
+        return kernels.element_products(self.stacked, np.ascontiguousarray(dofs, dtype=float),
+                                        self.relative)
+
+
+class BendingForce(ElementOperator):
+    """The global vector of d (D2x, D2w), ``force(dofs)``, evaluated element by element on
+    positions relative to the element's first node.
 
     Why: D2 of a translation vanishes, so this is the same force as ``B @ dofs`` in exact
     arithmetic, but its round-off is eps d / h^2 instead of eps d |x| / h^3, which on the
@@ -121,21 +151,10 @@ class BendingForce:
     matrices : (4, 4, E, 2, 2) element matrices of :func:`bending_matrix`.
     """
 
-    def __init__(self, mesh: HermiteMesh, matrices: np.ndarray) -> None:
-        self.mesh = mesh
-        elements = mesh.elements
-        # (a, b, e, k, m) -> (e, (a, k), (b, m)): one 8 x 8 matrix per element
-        self._stacked = np.ascontiguousarray(
-            matrices.transpose(2, 0, 3, 1, 4).reshape(elements, 8, 8))
+    relative = True
 
     def __call__(self, dofs: np.ndarray) -> np.ndarray:
-        mesh = self.mesh
-        local = mesh.element_dofs(dofs).copy()         # (4, E, 2): x_e, Dx_e, x_e+1, Dx_e+1
-        local[2] -= local[0]
-        local[0] = 0.0
-        vectors = local.transpose(1, 0, 2).reshape(mesh.elements, 8, 1)
-        forces = np.matmul(self._stacked, vectors).reshape(mesh.elements, 4, 2)
-        return mesh.assemble_vector(forces.transpose(1, 0, 2))
+        return self @ dofs
 
 
 def mass_matrix(mesh: HermiteMesh, density: float) -> np.ndarray:
@@ -155,9 +174,15 @@ def area(mesh: HermiteMesh, x: np.ndarray, Dx: np.ndarray, hinges: np.ndarray) -
     chord runs from the upper hinge X_N to the lower hinge X_0.
     """
     cross = x[..., 0] * Dx[..., 1] - x[..., 1] * Dx[..., 0]
+    return enclosed_area(float(np.sum(mesh.weights * cross)), hinges)
+
+
+def enclosed_area(integral: float, hinges: np.ndarray) -> float:
+    """A = 1/2 (int (x Dy - y Dx) ds + X_N x X_0) from the ``integral`` over the curve
+    (the chord closes the contour from the upper hinge X_N to the lower X_0)."""
     lower, upper = hinges
     chord = upper[0] * lower[1] - upper[1] * lower[0]
-    return 0.5 * float(np.sum(mesh.weights * cross) + chord)
+    return 0.5 * (integral + chord)
 
 
 def area_gradient(mesh: HermiteMesh, Dx: np.ndarray) -> np.ndarray:

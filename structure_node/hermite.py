@@ -12,15 +12,16 @@ dofs are Dx at the nodes and the curve is C^1 in s.
 Every derivative order factorises into a reference table on [0, 1] times a per-element
 scaling, D^j N_a(s) = hat_j[q, a] * scale_j[a, e] (scale_0 = [1, h, 1, h],
 scale_1 = [1/h, 1, 1/h, 1], scale_2 = [1/h^2, 1/h, 1/h^2, 1/h]), so interpolation and
-integration over all elements are single matrix products (BLAS), not loops or batched
-tiny products.
+integration over all elements are compiled loops over the elements
+(:mod:`structure_node.kernels`) or single matrix products (the element matrices built once).
 
 Layouts: fields at the quadrature points are (Q, E, 2) (point, element, component);
 element vectors are (4, E, 2) (shape function a, element, component k); element matrices
 (4, 4, E, 2, 2) (a, b, e, k, m). Global dof vector: per node [x, y, Dx_x, Dx_y], so the
 local dof (a, k) of element e is the global dof 4 e + 2 a + k. The hinges fix the
 position dofs of the first and last node; the slopes there are free (zero moment is the
-natural condition). Assembly is `bincount` on index arrays built once.
+natural condition). Assembly of the constant matrices is `bincount` on index arrays built
+once; the solver's residual and tangent are assembled by the kernels.
 
 Interface points (docs/design.md#interface-transfer): with k = ``interface_points`` the P1
 interface handed to the fluid has the points xi = j/k, j = 0..k-1, of every element plus the
@@ -28,7 +29,8 @@ last end point, n_interface = k E + 1, in the order of s (k = 1: the element end
 The fluid's traction is piecewise linear between consecutive interface points, so the load
 term integrates each of the k sub-intervals of an element with its own Q Gauss points: the
 load rule has k Q points per element (``load_*``; for k = 1 it IS the main rule, the same
-arrays, so results are bit-identical to the end-point interface).
+arrays, so results are bit-identical to the end-point interface). ``corner_values`` are the
+shape functions at the k + 1 panel end points xi = l/k, l = 0..k, of an element.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import sparse
+
+from structure_node import kernels
 
 __all__ = ["BANDWIDTH", "BAND_ROWS", "HermiteMesh"]
 
@@ -48,15 +52,15 @@ BAND_ROWS = 3 * BANDWIDTH + 1
 then the 2 BANDWIDTH + 1 diagonals; A[i, j] sits in row 2 BANDWIDTH + i - j."""
 
 
-def _reference_tables(xi: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """hat_0, hat_1, hat_2 (Q, 4): shape functions and xi-derivatives with h = 1."""
+def _reference_tables(xi: np.ndarray) -> np.ndarray:
+    """hat_0, hat_1, hat_2 stacked, (3, Q, 4): shape functions and xi-derivatives, h = 1."""
     x = xi[:, None]
     values = np.hstack([1 - 3 * x**2 + 2 * x**3, x - 2 * x**2 + x**3,
                         3 * x**2 - 2 * x**3, -(x**2) + x**3])
     first = np.hstack([-6 * x + 6 * x**2, 1 - 4 * x + 3 * x**2,
                        6 * x - 6 * x**2, -2 * x + 3 * x**2])
     second = np.hstack([-6 + 12 * x, -4 + 6 * x, 6 - 12 * x, -2 + 6 * x])
-    return values, first, second
+    return np.stack([values, first, second])
 
 
 @dataclass
@@ -74,14 +78,22 @@ class HermiteMesh:
 
     Attributes
     ----------
+    lengths : ndarray, shape (E,)
+        Element lengths h_e.
     weights : ndarray, shape (Q, E)
         Quadrature weights times h_e (integrals over the reference parameter s).
     xi : ndarray, shape (Q,)
         Quadrature points on [0, 1] (for fields linear in xi, e.g. the traction).
     free : ndarray
         Global indices of the free dofs (all but the hinge positions).
+    free_index : ndarray of int, shape (4 (E + 1),)
+        The free index of every global dof, -1 for the hinge positions.
+    tables : ndarray, shape (3, Q, 4)
+        hat_0, hat_1, hat_2 at the quadrature points.
     load_points : int
         Points per element of the load rule, k Q.
+    load_tables : ndarray, shape (3, k Q, 4)
+        hat_0, hat_1, hat_2 at the load rule's points (``tables`` for k = 1).
     load_weights : ndarray, shape (k Q, E)
         Weights of the load rule times h_e (Q Gauss points on each of the k sub-intervals).
     load_segment, load_xi : ndarray, shape (k Q,)
@@ -89,6 +101,8 @@ class HermiteMesh:
         (for the traction, linear on each sub-interval).
     interface_parameters : ndarray, shape (k E + 1,)
         Reference parameters s of the interface points.
+    corner_values : ndarray, shape (k + 1, 4)
+        hat_0 at xi = l / k, l = 0..k (the panel end points of an element).
     """
 
     node_parameters: np.ndarray
@@ -102,15 +116,16 @@ class HermiteMesh:
         s = np.asarray(self.node_parameters, dtype=float)
         self.node_parameters = s
         h = np.diff(s)
+        self.lengths = h
         points, weights = np.polynomial.legendre.leggauss(self.quadrature_points)
         self.xi = 0.5 * (points + 1.0)
         self.weights = 0.5 * weights[:, None] * h[None, :]
-        self._tables = _reference_tables(self.xi)
+        self.tables = _reference_tables(self.xi)
         self._build_interface(s, h, points, weights)
         one = np.ones_like(h)
         self._scales = (np.stack([one, h, one, h]), np.stack([1 / h, one, 1 / h, one]),
                         np.stack([1 / h**2, 1 / h, 1 / h**2, 1 / h]))
-        self._pair_cache: dict[tuple[int, int, int], tuple[np.ndarray, np.ndarray]] = {}
+        self._pair_cache: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
         n_dofs = self.n_dofs
         fixed = np.array([0, 1, n_dofs - 4, n_dofs - 3])
         self.free = np.setdiff1d(np.arange(n_dofs), fixed)
@@ -148,12 +163,13 @@ class HermiteMesh:
             raise ValueError(f"interface_points = {k}: expected an integer >= 1")
         self.interface_points = k
         Q = self.quadrature_points
+        self.corner_values = _reference_tables(np.arange(k + 1) / k)[0]
         if k == 1:
             self.load_points = Q
             self.load_weights = self.weights
             self.load_segment = np.zeros(Q, dtype=int)
             self.load_xi = self.xi
-            self._load_tables = self._tables
+            self.load_tables = self.tables
             self.interface_parameters = s.copy()
             self._interface_tables = None
             return
@@ -161,10 +177,9 @@ class HermiteMesh:
         self.load_segment = np.repeat(np.arange(k), Q)
         self.load_xi = np.tile(self.xi, k)
         self.load_weights = np.tile(0.5 * weights / k, k)[:, None] * h[None, :]
-        self._load_tables = _reference_tables((self.load_segment + self.load_xi) / k)
-        corners = np.arange(k) / k
-        self._interface_tables = _reference_tables(corners)[0]          # (k, 4)
-        inner = s[:-1, None] + h[:, None] * corners[None, :]            # (E, k)
+        self.load_tables = _reference_tables((self.load_segment + self.load_xi) / k)
+        self._interface_tables = self.corner_values[:-1]                # (k, 4)
+        inner = s[:-1, None] + h[:, None] * (np.arange(k) / k)[None, :]  # (E, k)
         self.interface_parameters = np.append(inner.ravel(), s[-1])
 
     def _build_indices(self) -> None:
@@ -176,8 +191,9 @@ class HermiteMesh:
         rows = (4 * e + 2 * a + k).ravel()
         cols = (4 * e + 2 * b + m).ravel()
         self._matrix_rows, self._matrix_cols = rows, cols
-        free_index = np.full(self.n_dofs, -1)
+        free_index = np.full(self.n_dofs, -1, dtype=np.int64)
         free_index[self.free] = np.arange(self.n_free)
+        self.free_index = free_index
         i, j = free_index[rows], free_index[cols]
         n = self.n_free
         # Entries of a hinge row or column go to one extra bin past the band, dropped.
@@ -186,22 +202,13 @@ class HermiteMesh:
 
     # -- fields ----------------------------------------------------------------------
 
-    def element_dofs(self, dofs: np.ndarray) -> np.ndarray:
-        """Gather the global dof vector (4 (E+1),) into element dofs u[a, e, k], (4, E, 2)."""
-        nodal = dofs.reshape(self.n_nodes, 2, 2).transpose(1, 0, 2)
-        return np.concatenate([nodal[:, :-1], nodal[:, 1:]], axis=0)
-
     def field(self, order: int, dofs: np.ndarray) -> np.ndarray:
         """D^order x at the quadrature points, (Q, E, 2)."""
-        return self._field(self._tables[order], order, dofs)
-
-    def load_field(self, order: int, dofs: np.ndarray) -> np.ndarray:
-        """D^order x at the load rule's points, (k Q, E, 2) (= `field` for k = 1)."""
-        return self._field(self._load_tables[order], order, dofs)
+        return self._field(self.tables[order], order, dofs)
 
     def _field(self, table: np.ndarray, order: int, dofs: np.ndarray) -> np.ndarray:
-        scaled = self._scales[order][:, :, None] * self.element_dofs(dofs)
-        return (table @ scaled.reshape(4, -1)).reshape(len(table), self.elements, 2)
+        return kernels.fields(table, order, self.lengths,
+                              np.ascontiguousarray(dofs, dtype=float))
 
     def interface_values(self, dofs: np.ndarray) -> np.ndarray:
         """The curve given by ``dofs`` at the interface points, (k E + 1, 2).
@@ -222,7 +229,7 @@ class HermiteMesh:
 
     def shape_values(self, order: int) -> np.ndarray:
         """D^order N_a at the quadrature points, (Q, E, 4) (for checks)."""
-        return self._tables[order][:, None, :] * self._scales[order].T[None, :, :]
+        return self.tables[order][:, None, :] * self._scales[order].T[None, :, :]
 
     # -- integration -----------------------------------------------------------------
 
@@ -231,14 +238,7 @@ class HermiteMesh:
 
         ``density`` (Q, E, 2) already includes the quadrature weights.
         """
-        return self._integrate_vector(self._tables[order], order, density)
-
-    def integrate_load_vector(self, order: int, density: np.ndarray) -> np.ndarray:
-        """`integrate_vector` on the load rule, ``density`` (k Q, E, 2) with its weights."""
-        return self._integrate_vector(self._load_tables[order], order, density)
-
-    def _integrate_vector(self, table: np.ndarray, order: int,
-                          density: np.ndarray) -> np.ndarray:
+        table = self.tables[order]
         out = (table.T @ density.reshape(len(table), -1)).reshape(4, self.elements, 2)
         out *= self._scales[order][:, :, None]
         return out
@@ -250,16 +250,8 @@ class HermiteMesh:
         ``density`` (Q, E, 2, 2) already includes the quadrature weights; i = order_test
         (rows, the test function), j = order_trial (columns).
         """
-        return self._integrate_matrix(self._tables, order_test, order_trial, density)
-
-    def integrate_load_matrix(self, order_test: int, order_trial: int,
-                              density: np.ndarray) -> np.ndarray:
-        """`integrate_matrix` on the load rule, ``density`` (k Q, E, 2, 2) with weights."""
-        return self._integrate_matrix(self._load_tables, order_test, order_trial, density)
-
-    def _integrate_matrix(self, tables: tuple, order_test: int, order_trial: int,
-                          density: np.ndarray) -> np.ndarray:
-        key = (id(tables), order_test, order_trial)
+        tables = self.tables
+        key = (order_test, order_trial)
         if key not in self._pair_cache:
             pairs = (tables[order_test][:, :, None]
                      * tables[order_trial][:, None, :]).reshape(-1, 16).T

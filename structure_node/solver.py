@@ -56,7 +56,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.linalg import lapack
 
-from structure_node import forms
+from structure_node import forms, kernels
 from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import BANDWIDTH, HermiteMesh
 from structure_node.transfer import InterfaceTransfer
@@ -74,6 +74,8 @@ within this factor of the convergence test (the round-off floor ``_roundoff_floo
 estimates can be low: a slowed-down inflation, nearly static and taut, stagnated at
 1.7e-10 against the tolerance 1e-10 and every retry failed the same way)."""
 _MAX_BACKTRACKS = 30
+_NO_TRACTION = np.empty((0, 2))
+_NO_PREDICTOR = np.empty(0)
 
 
 def time_derivative_weights(scheme: str, dt: float,
@@ -161,14 +163,14 @@ class _Evaluation:
     area_gradient: np.ndarray     # A'(x) on free dofs
     scale: float                  # force scale s
     slopes: np.ndarray            # Dx at the quadrature points
+    residual_norm: float          # |R|
+    is_finite: bool               # R, the volume and the scale are finite
 
     def relative(self, target_volume: float) -> tuple[float, float]:
-        return (float(np.linalg.norm(self.residual)) / self.scale,
-                abs(self.volume_error) / target_volume)
+        return self.residual_norm / self.scale, abs(self.volume_error) / target_volume
 
     def finite(self) -> bool:
-        return bool(np.isfinite(self.residual).all() and np.isfinite(self.volume)
-                    and np.isfinite(self.scale))
+        return self.is_finite
 
 
 class StructureSolver:
@@ -198,15 +200,22 @@ class StructureSolver:
         hessian = forms.area_hessian(mesh)
         self._bending = forms.BendingForce(mesh, bending)
         self._bending_band = mesh.assemble_banded(bending)
-        self._area_hessian = mesh.assemble_sparse(hessian)
+        self._area_hessian = forms.ElementOperator(mesh, hessian)
         self._area_hessian_band = mesh.assemble_banded(hessian)
         if self.inertia:
             mass = forms.mass_matrix(mesh, structure["density"])
-            self._mass = mesh.assemble_sparse(mass)
+            self._mass = forms.ElementOperator(mesh, mass)
             self._mass_band = mesh.assemble_banded(mass)
+            mass_stack = self._mass.stacked
         else:  # the metric of the quasi-static predictor (``_expanded``)
             self._metric_band = mesh.assemble_banded(forms.mass_matrix(mesh, 1.0))
+            mass_stack = np.empty((0, 8, 8))
         self._constant_band: tuple[float, np.ndarray] | None = None
+        # the kernels' arguments that do not change (``_evaluate``, ``_tangent``)
+        self._rule = (mesh.lengths, mesh.weights, mesh.tables, mesh.load_weights,
+                      mesh.load_tables, mesh.load_segment, mesh.corner_values, mesh.free_index)
+        self._operators = (self._bending.stacked, self._area_hessian.stacked, mass_stack)
+        self._material = (float(structure["stiffness"]), self.membrane.kirchhoff)
 
     # -- public ----------------------------------------------------------------------
 
@@ -229,6 +238,8 @@ class StructureSolver:
         """
         if traction is not None and not np.any(traction):
             traction = None
+        if traction is not None:
+            traction = np.ascontiguousarray(traction, dtype=float)
         weights = time_derivative_weights(self.time_scheme, dt, state.previous_dt)
         mass_predictor = None
         if self.inertia:
@@ -274,7 +285,7 @@ class StructureSolver:
                 trial_pressure = pressure + alpha * pressure_increment
                 trial = self._evaluate(trial_dofs, trial_pressure, problem)
                 if trial.finite():
-                    force = float(np.linalg.norm(trial.residual)) / evaluation.scale
+                    force = trial.residual_norm / evaluation.scale
                     volume = abs(trial.volume_error) / target_volume
                     if force**2 + volume**2 <= (1.0 - 2.0 * _ARMIJO * alpha) * merit:
                         break
@@ -296,28 +307,19 @@ class StructureSolver:
     # -- internals -------------------------------------------------------------------
 
     def _evaluate(self, dofs: np.ndarray, pressure: float, problem: tuple) -> _Evaluation:
+        """Residual, volume, area gradient and force scale at (dofs, pressure)
+        (`kernels.step_residual`, one pass over the elements)."""
         weights, traction, target_volume, mass_predictor, previous = problem
-        mesh, free = self.mesh, self.mesh.free
-        x = mesh.field(0, dofs)
-        slopes = mesh.field(1, dofs)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            internal = mesh.assemble_vector(self.membrane.residual(slopes))
-        internal += self._bending(dofs)
-        gradient = (self._area_hessian @ dofs)[free]
-        residual = internal[free] - pressure * gradient
-        scale = float(np.linalg.norm(internal[free])) + abs(pressure) * float(
-            np.linalg.norm(gradient))
-        if mass_predictor is not None:
-            inertia = (weights[0] ** 2 * (self._mass @ dofs) - mass_predictor)[free]
-            residual += inertia
-            scale += float(np.linalg.norm(inertia))
-        if traction is not None:
-            load = mesh.assemble_vector(self.transfer.load(dofs, previous, traction))[free]
-            residual -= load
-            scale += float(np.linalg.norm(load))
-        volume = forms.area(mesh, x, slopes, self.hinges)
+        mesh = self.mesh
+        residual, gradient = np.empty(mesh.n_free), np.empty(mesh.n_free)
+        slopes = np.empty((mesh.quadrature_points, mesh.elements, 2))
+        scale, cross, norm, finite = kernels.step_residual(
+            dofs, previous, _NO_TRACTION if traction is None else traction, float(pressure),
+            weights[0] ** 2, _NO_PREDICTOR if mass_predictor is None else mass_predictor,
+            *self._rule, *self._operators, *self._material, residual, gradient, slopes)
+        volume = forms.enclosed_area(cross, self.hinges)
         return _Evaluation(residual, volume - target_volume, volume, gradient,
-                           max(scale, np.finfo(float).tiny), slopes)
+                           max(scale, np.finfo(float).tiny), slopes, norm, finite)
 
     def _constant_tangent(self, c0: float) -> np.ndarray:
         """Bending (+ c0^2 mass; c0 = 1 / dt for backward Euler) in band storage, cached
@@ -331,15 +333,13 @@ class StructureSolver:
 
     def _tangent(self, dofs: np.ndarray, slopes: np.ndarray, pressure: float,
                  problem: tuple) -> np.ndarray:
-        """Tangent in band storage (exact; the traction load's from the transfer)."""
+        """Tangent in band storage (exact; `kernels.step_tangent`), the membrane's at
+        ``slopes`` (Dx of ``dofs`` at the quadrature points, as `_evaluate` returns them)."""
         weights, traction, previous = problem[0], problem[1], problem[4]
-        band = self.mesh.assemble_banded(self.membrane.tangent(slopes))
-        band += self._constant_tangent(weights[0])
-        band -= pressure * self._area_hessian_band
-        if traction is not None:
-            band -= self.mesh.assemble_banded(
-                self.transfer.load_tangent(dofs, previous, traction))
-        return band
+        return kernels.step_tangent(
+            dofs, previous, _NO_TRACTION if traction is None else traction, slopes,
+            float(pressure), self._constant_tangent(weights[0]), self._area_hessian_band,
+            *self._rule, *self._material)
 
     def _expanded(self, dofs: np.ndarray, target_volume: float) -> np.ndarray:
         """Quasi-static predictor: ``dofs`` moved along the uniform expansion to the target

@@ -43,19 +43,20 @@ fixed) is exact: h_j, nu_j and tau_j depend on the panel's end points X_j, X_{j+
 (through e_j = X_{j+1} - X_j), the bubble integral on D xbar = (D x_n + D x) / 2.
 
 Layouts follow ``structure_node.hermite``: panel j = k e + l is sub-interval l of
-element e; element vectors (4, E, 2), element matrices (4, 4, E, 2, 2).
+element e; element vectors (4, E, 2), element matrices (4, 4, E, 2, 2). The loops over the
+elements are compiled (``structure_node.kernels``: `load_vectors`, `load_matrices`,
+`panel_fluxes`; the solver's `step_residual` and `step_tangent` assemble the same element
+terms directly).
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from structure_node.hermite import HermiteMesh, _reference_tables
+from structure_node import kernels
+from structure_node.hermite import HermiteMesh
 
 __all__ = ["InterfaceTransfer"]
-
-ROTATION = np.array([[0.0, 1.0], [-1.0, 0.0]])
-"""J: (J a)_k = ROTATION[k, m] a_m = (a_y, -a_x), the outward normal of a CCW tangent."""
 
 
 class InterfaceTransfer:
@@ -69,35 +70,14 @@ class InterfaceTransfer:
 
     def __init__(self, mesh: HermiteMesh) -> None:
         self.mesh = mesh
-        k = mesh.interface_points
-        corners = np.arange(k + 1) / k
-        values = _reference_tables(corners)[0]                       # (k + 1, 4)
-        scale = mesh._scales[0]                                      # (4, E)
-        # N_a at the start and the end point of every panel of every element, (k, 4, E)
-        self._start = values[:-1, :, None] * scale[None]
-        self._end = values[1:, :, None] * scale[None]
-        self._difference = self._end - self._start                   # de_j / dx_a
 
-    # -- panel geometry --------------------------------------------------------------
-
-    def _panels(self, dofs: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """e_j (E, k, 2), h_j (E, k), nu_j = J e_j (E, k, 2) of the interface polygon."""
+    @property
+    def load_rule(self) -> tuple:
+        """The kernels' mesh arguments of the load: lengths, corner values, load tables,
+        weights and segments."""
         mesh = self.mesh
-        points = mesh.interface_values(dofs)
-        edges = np.diff(points, axis=0).reshape(mesh.elements, mesh.interface_points, 2)
-        lengths = np.hypot(edges[..., 0], edges[..., 1])
-        return edges, lengths, edges @ ROTATION.T
-
-    def _segment_integral(self, density: np.ndarray) -> np.ndarray:
-        """Sum over the Q load points of sub-interval l of element e (the load rule is
-        ordered by sub-interval), (kQ, E, ...) -> (E, k, ...)."""
-        k = self.mesh.interface_points
-        segments = density.reshape((k, -1) + density.shape[1:]).sum(axis=1)
-        return np.moveaxis(segments, 0, 1)
-
-    def _mean_slopes(self, dofs: np.ndarray, previous: np.ndarray) -> np.ndarray:
-        """D xbar = (D x_n + D x) / 2 at the load points, (kQ, E, 2)."""
-        return 0.5 * self.mesh.load_field(1, dofs + previous)
+        return (mesh.lengths, mesh.corner_values, mesh.load_tables, mesh.load_weights,
+                mesh.load_segment)
 
     # -- what the fluid sees ---------------------------------------------------------
 
@@ -113,26 +93,13 @@ class InterfaceTransfer:
         sum_j tau_j times that term, O(dt) (docs/design.md#interface-transfer).
         """
         mesh = self.mesh
-        v = mesh.load_field(0, velocity)
-        mean = self._mean_slopes(dofs, previous)
-        cross = v[..., 0] * mean[..., 1] - v[..., 1] * mean[..., 0]
-        if c2:
-            moved = mesh.load_field(0, previous - older)
-            spread = 0.5 * mesh.load_field(1, dofs - older)
-            cross = cross + c2 * (moved[..., 0] * spread[..., 1] - moved[..., 1] * spread[..., 0])
-        return self._segment_integral(mesh.load_weights * cross).ravel()
+        dofs, previous, velocity = _vectors(dofs, previous, velocity)
+        older = previous if older is None else _vectors(older)[0]
+        return kernels.panel_fluxes(dofs, previous, velocity, older, float(c2), mesh.lengths,
+                                    mesh.load_tables, mesh.load_weights, mesh.load_segment,
+                                    mesh.interface_points)
 
     # -- the load back ---------------------------------------------------------------
-
-    def _traction_terms(self, dofs: np.ndarray, traction: np.ndarray):
-        mesh = self.mesh
-        k = mesh.interface_points
-        edges, lengths, rotated = self._panels(dofs)
-        start = traction[:-1].reshape(mesh.elements, k, 2)
-        end = traction[1:].reshape(mesh.elements, k, 2)
-        mean = 0.5 * (start + end)
-        tau = np.einsum("elk,elk->el", mean, rotated) / lengths
-        return edges, lengths, rotated, start, end, mean, tau
 
     def load(self, dofs: np.ndarray, previous: np.ndarray,
              traction: np.ndarray) -> np.ndarray:
@@ -141,42 +108,19 @@ class InterfaceTransfer:
         ``dofs`` x_{n+1}, ``previous`` x_n (global dof vectors), ``traction`` (k E + 1, 2)
         at the interface points.
         """
-        mesh = self.mesh
-        edges, lengths, rotated, start, end, mean, tau = self._traction_terms(dofs, traction)
-        half = 0.5 * tau[..., None] * rotated
-        c0 = lengths[..., None] * (2.0 * start + end) / 6.0 - half
-        c1 = lengths[..., None] * (start + 2.0 * end) / 6.0 - half
-        nodal = (np.einsum("lae,elk->aek", self._start, c0)
-                 + np.einsum("lae,elk->aek", self._end, c1))
-        tau_at_points = tau[:, mesh.load_segment].T                      # (kQ, E)
-        normal = self._mean_slopes(dofs, previous) @ ROTATION.T
-        bubble = mesh.integrate_load_vector(
-            0, (mesh.load_weights * tau_at_points)[..., None] * normal)
-        return nodal + bubble
+        lengths, corners, tables, weights, segment = self.load_rule
+        return kernels.load_vectors(*_vectors(dofs, previous, traction), lengths, corners,
+                                    tables, weights, segment)
 
     def load_tangent(self, dofs: np.ndarray, previous: np.ndarray,
                      traction: np.ndarray) -> np.ndarray:
         """Element matrices (4, 4, E, 2, 2) of df/dx (traction fixed), same arguments as
         :meth:`load`."""
-        mesh = self.mesh
-        edges, lengths, rotated, start, end, mean, tau = self._traction_terms(dofs, traction)
-        tangent = edges / lengths[..., None]
-        # d tau / d e = (J^T Tbar) / h - tau t / h, a row vector per panel (E, k, 2)
-        dtau = (mean @ ROTATION - tau[..., None] * tangent) / lengths[..., None]
-        # d (tau nu) / d e = nu dtau^T + tau J                              (E, k, 2, 2)
-        dhalf = 0.5 * (rotated[..., :, None] * dtau[..., None, :] + tau[..., None, None] * ROTATION)
-        d0 = ((2.0 * start + end) / 6.0)[..., :, None] * tangent[..., None, :] - dhalf
-        d1 = ((start + 2.0 * end) / 6.0)[..., :, None] * tangent[..., None, :] - dhalf
-        nodal = (np.einsum("lae,lbe,elkm->abekm", self._start, self._difference, d0)
-                 + np.einsum("lae,lbe,elkm->abekm", self._end, self._difference, d1))
-        # bubble: tau_j int N J D xbar, with D xbar = (D x_n + D x) / 2
-        tau_at_points = tau[:, mesh.load_segment].T
-        bubble = mesh.integrate_load_matrix(
-            0, 1, 0.5 * (mesh.load_weights * tau_at_points)[..., None, None] * ROTATION)
-        normal = self._mean_slopes(dofs, previous) @ ROTATION.T
-        moment = self._segment_integral(
-            mesh.load_weights[..., None, None]
-            * mesh._load_tables[0][:, None, :, None] * mesh._scales[0].T[None, :, :, None]
-            * normal[:, :, None, :])                                     # (E, k, 4, 2)
-        cross = np.einsum("elak,elm,lbe->abekm", moment, dtau, self._difference)
-        return nodal + bubble + cross
+        lengths, corners, tables, weights, segment = self.load_rule
+        return kernels.load_matrices(*_vectors(dofs, previous, traction), lengths, corners,
+                                     tables, weights, segment)
+
+
+def _vectors(*arrays: np.ndarray) -> tuple[np.ndarray, ...]:
+    """The arrays as C-contiguous float arrays (the kernels' types, no copy if they are)."""
+    return tuple(np.ascontiguousarray(array, dtype=float) for array in arrays)

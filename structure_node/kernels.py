@@ -1,0 +1,631 @@
+"""Compiled (numba) element loops of the membrane: fields, forms, traction load, assembly.
+
+Why: on the paper's meshes (80 elements, 6 Gauss points) every array of a Newton iteration
+has a few hundred entries, so the time went into the Python and numpy call overhead of
+dozens of small array operations per residual and tangent, not into arithmetic. These
+kernels do each job in one loop over the elements, with no temporaries per element.
+
+Conventions (as :mod:`structure_node.hermite`): the local dof (a, k) of element e is the
+global dof 4 e + 2 a + k, so the 8 local dofs of element e are ``dofs[4 e : 4 e + 8]`` and
+a local vector or matrix is indexed by i = 2 a + k. D^j N_a(s) = hat_j[q, a] scale_j[a]
+with, on an element of length h,
+
+    scale_0 = (1, h, 1, h),   scale_1 = (1/h, 1, 1/h, 1),   scale_2 = (1/h^2, 1/h, 1/h^2, 1/h),
+
+and the fields at the points of a table are D^j x(q) = sum_a hat_j[q, a] (scale_j[a] u_a).
+``tables`` stacks hat_0, hat_1, hat_2, shape (3, Q, 4). The band storage is LAPACK's
+``gbsv`` layout of `hermite.BAND_ROWS` rows: A[i, j] in row 2 BANDWIDTH + i - j, column j,
+with BANDWIDTH = (rows - 1) / 3, over the free dofs (``free_index`` maps a global dof to its
+free index, -1 for the hinge positions). The formulas of the forms and of the traction load
+are derived in :mod:`structure_node.forms` and :mod:`structure_node.transfer`; J a =
+(a_y, -a_x).
+
+All kernels are compiled with ``cache=True`` (the first import compiles and writes the cache
+beside this file; later processes load it) and numpy's error model: a division by zero
+gives inf or nan, as in numpy, and the solver's finiteness checks see it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+__all__ = [
+    "element_products",
+    "fields",
+    "load_matrices",
+    "load_vectors",
+    "membrane_matrices",
+    "membrane_vectors",
+    "panel_fluxes",
+    "step_residual",
+    "step_tangent",
+    "tension",
+]
+
+_JIT = {"cache": True, "error_model": "numpy"}
+
+
+# -- building blocks ---------------------------------------------------------------------
+
+@njit(**_JIT)
+def _scale(order, h):
+    """scale_order of an element of length h (module docstring), a 4-tuple."""
+    if order == 0:
+        return 1.0, h, 1.0, h
+    inverse = 1.0 / h
+    if order == 1:
+        return inverse, 1.0, inverse, 1.0
+    inverse_squared = 1.0 / (h * h)
+    return inverse_squared, inverse, inverse_squared, inverse
+
+
+@njit(**_JIT)
+def _value(table, q, scale, vector, base, k):
+    """sum_a table[q, a] (scale[a] vector[base + 2 a + k]): component k at point q."""
+    return (table[q, 0] * (scale[0] * vector[base + k])
+            + table[q, 1] * (scale[1] * vector[base + 2 + k])
+            + table[q, 2] * (scale[2] * vector[base + 4 + k])
+            + table[q, 3] * (scale[3] * vector[base + 6 + k]))
+
+
+@njit(**_JIT)
+def _combined(first, second, sign, base):
+    """The 8 local dofs of first + sign * second from global dof ``base`` on, a tuple."""
+    return (first[base] + sign * second[base], first[base + 1] + sign * second[base + 1],
+            first[base + 2] + sign * second[base + 2], first[base + 3] + sign * second[base + 3],
+            first[base + 4] + sign * second[base + 4], first[base + 5] + sign * second[base + 5],
+            first[base + 6] + sign * second[base + 6], first[base + 7] + sign * second[base + 7])
+
+
+@njit(**_JIT)
+def tension(stretch, stiffness, kirchhoff):
+    """Tension law f(nu) and g(nu) = f'(nu) / nu at stretches nu (scalars or arrays).
+
+    String: f = c (1 - 1/nu), g = c / nu^3; Kirchhoff-Love (c_k = c / 2):
+    f = c_k (nu^2 - 1), g = 2 c_k.
+
+    Parameters
+    ----------
+    stretch : float or ndarray
+        nu = |Dx|.
+    stiffness : float
+        c.
+    kirchhoff : bool
+        The Kirchhoff-Love law, else the string's.
+    """
+    if kirchhoff:
+        ck = 0.5 * stiffness
+        return ck * (stretch * stretch - 1.0), 2.0 * ck + 0.0 * stretch
+    inverse = 1.0 / stretch
+    return stiffness * (1.0 - inverse), stiffness * inverse * inverse * inverse
+
+
+@njit(**_JIT)
+def _scatter_band(matrix, base, free_index, band):
+    """band += the local 8 x 8 ``matrix`` of the element whose first dof is ``base``
+    (hinge rows and columns dropped)."""
+    diagonal = 2 * ((band.shape[0] - 1) // 3)
+    for i in range(8):
+        row = free_index[base + i]
+        if row < 0:
+            continue
+        for j in range(8):
+            column = free_index[base + j]
+            if column >= 0:
+                band[diagonal + row - column, column] += matrix[i, j]
+
+
+@njit(**_JIT)
+def _element_product(stacked, e, dofs, relative, out):
+    """out = K_e u_e, the 8 x 8 element matrix ``stacked[e]`` times the local dofs u_e;
+    ``relative``: positions relative to the element's first node (u_0 := 0,
+    u_2 := x_{e+1} - x_e, exact for a matrix that annihilates translations)."""
+    base = 4 * e
+    local = (0.0, 0.0, dofs[base + 2], dofs[base + 3], dofs[base + 4] - dofs[base],
+             dofs[base + 5] - dofs[base + 1], dofs[base + 6], dofs[base + 7])
+    if not relative:
+        local = (dofs[base], dofs[base + 1], dofs[base + 2], dofs[base + 3], dofs[base + 4],
+                 dofs[base + 5], dofs[base + 6], dofs[base + 7])
+    for i in range(8):
+        total = 0.0
+        for j in range(8):
+            total += stacked[e, i, j] * local[j]
+        out[i] = total
+
+
+@njit(**_JIT)
+def _membrane_vector(slopes, e, weights, table, h, stiffness, kirchhoff, out):
+    """out (8,) = element vector of (f(|Dx|) Dx, Dw) on element e:
+    sum_q hat_1[q, a] w_q f(nu_q) Dx_k(q), times scale_1[a]."""
+    scale = _scale(1, h)
+    out[:] = 0.0
+    for q in range(table.shape[0]):
+        dx, dy = slopes[q, e, 0], slopes[q, e, 1]
+        f, _ = tension(math.sqrt(dx * dx + dy * dy), stiffness, kirchhoff)
+        wf = weights[q, e] * f
+        density_x, density_y = wf * dx, wf * dy
+        for a in range(4):
+            out[2 * a] += table[q, a] * density_x
+            out[2 * a + 1] += table[q, a] * density_y
+    for a in range(4):
+        out[2 * a] *= scale[a]
+        out[2 * a + 1] *= scale[a]
+
+
+@njit(**_JIT)
+def _membrane_matrix(slopes, e, weights, table, h, stiffness, kirchhoff, out):
+    """out (8, 8) = element matrix of (C Du, Dw), C = f I + g Dx Dx^T:
+    sum_q hat_1[q, a] hat_1[q, b] w_q C_km(q), times scale_1[a] scale_1[b]."""
+    scale = _scale(1, h)
+    out[:, :] = 0.0
+    for q in range(table.shape[0]):
+        dx, dy = slopes[q, e, 0], slopes[q, e, 1]
+        f, g = tension(math.sqrt(dx * dx + dy * dy), stiffness, kirchhoff)
+        wf, wg = weights[q, e] * f, weights[q, e] * g
+        mixed = wg * dx * dy
+        xx, yy = wg * dx * dx + wf, wg * dy * dy + wf
+        for a in range(4):
+            for b in range(4):
+                pair = table[q, a] * table[q, b]
+                out[2 * a, 2 * b] += pair * xx
+                out[2 * a, 2 * b + 1] += pair * mixed
+                out[2 * a + 1, 2 * b] += pair * mixed
+                out[2 * a + 1, 2 * b + 1] += pair * yy
+    for a in range(4):
+        for b in range(4):
+            pair = scale[a] * scale[b]
+            for k in range(2):
+                for m in range(2):
+                    out[2 * a + k, 2 * b + m] *= pair
+
+
+# -- traction load (structure_node.transfer) ----------------------------------------------
+
+@njit(**_JIT)
+def _panel_terms(dofs, previous, traction, e, h, corners, tables, segment, panels, normal):
+    """Panel geometry and traction of element e, and J D xbar at its load points.
+
+    With k = len(corners) - 1 panels per element, panel l runs from X_l to X_{l+1}
+    (X_l = x at xi = l / k, ``corners`` = hat_0 there), e_l = X_{l+1} - X_l, h_l = |e_l|,
+    nu_l = J e_l and tau_l = (T_j + T_{j+1}) / 2 . nu_l / h_l with j = k e + l. Fills
+    ``panels[l] = (e_x, e_y, h_l, tau_l)`` and ``normal[q] = J D xbar(q)``,
+    D xbar = D (x + x_n) / 2, at the load points (``tables``: the load rule's).
+    """
+    k = corners.shape[0] - 1
+    base = 4 * e
+    position = _scale(0, h)
+    start_x = _value(corners, 0, position, dofs, base, 0)
+    start_y = _value(corners, 0, position, dofs, base, 1)
+    for l in range(k):
+        end_x = _value(corners, l + 1, position, dofs, base, 0)
+        end_y = _value(corners, l + 1, position, dofs, base, 1)
+        ex, ey = end_x - start_x, end_y - start_y
+        length = math.hypot(ex, ey)
+        j = k * e + l
+        mean_x = 0.5 * (traction[j, 0] + traction[j + 1, 0])
+        mean_y = 0.5 * (traction[j, 1] + traction[j + 1, 1])
+        panels[l, 0], panels[l, 1], panels[l, 2] = ex, ey, length
+        panels[l, 3] = (mean_x * ey + mean_y * -ex) / length
+        start_x, start_y = end_x, end_y
+    slope = _scale(1, h)
+    mean = _combined(dofs, previous, 1.0, base)
+    for q in range(segment.shape[0]):
+        normal[q, 0] = 0.5 * _value(tables[1], q, slope, mean, 0, 1)
+        normal[q, 1] = -(0.5 * _value(tables[1], q, slope, mean, 0, 0))
+
+
+@njit(**_JIT)
+def _load_vector(traction, e, h, corners, tables, weights, segment, panels, normal, bubble,
+                 out):
+    """out (8,) = element vector of the load f on element e (after `_panel_terms`):
+
+        f = sum_l [N(s_l) c0_l + N(s_{l+1}) c1_l] + sum_l tau_l int_l N J D xbar ds,
+        c0_l = h_l (2 T_j + T_{j+1}) / 6 - tau_l nu_l / 2,
+        c1_l = h_l (T_j + 2 T_{j+1}) / 6 - tau_l nu_l / 2.
+    """
+    k = corners.shape[0] - 1
+    scale = _scale(0, h)
+    out[:] = 0.0
+    bubble[:] = 0.0
+    for l in range(k):
+        ex, ey, length, tau = panels[l, 0], panels[l, 1], panels[l, 2], panels[l, 3]
+        half_x, half_y = 0.5 * tau * ey, 0.5 * tau * -ex
+        j = k * e + l
+        c0_x = length * (2.0 * traction[j, 0] + traction[j + 1, 0]) / 6.0 - half_x
+        c0_y = length * (2.0 * traction[j, 1] + traction[j + 1, 1]) / 6.0 - half_y
+        c1_x = length * (traction[j, 0] + 2.0 * traction[j + 1, 0]) / 6.0 - half_x
+        c1_y = length * (traction[j, 1] + 2.0 * traction[j + 1, 1]) / 6.0 - half_y
+        for a in range(4):
+            start, end = corners[l, a] * scale[a], corners[l + 1, a] * scale[a]
+            out[2 * a] += start * c0_x + end * c1_x
+            out[2 * a + 1] += start * c0_y + end * c1_y
+    for q in range(segment.shape[0]):
+        w = weights[q, e] * panels[segment[q], 3]
+        density_x, density_y = w * normal[q, 0], w * normal[q, 1]
+        for a in range(4):
+            bubble[2 * a] += tables[0, q, a] * density_x
+            bubble[2 * a + 1] += tables[0, q, a] * density_y
+    for a in range(4):
+        out[2 * a] += bubble[2 * a] * scale[a]
+        out[2 * a + 1] += bubble[2 * a + 1] * scale[a]
+
+
+@njit(**_JIT)
+def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, normal, pairs,
+                 moment, out):
+    """out (8, 8) = element matrix of df/dx on element e (traction fixed; after
+    `_panel_terms`). With t_l = e_l / h_l and de_l/du_b = N_b(s_{l+1}) - N_b(s_l) =: d_lb,
+
+        d tau / d e = (J^T Tbar - tau t) / h,    d (tau nu) / d e = nu (d tau/d e)^T + tau J,
+        df_a/du_b = sum_l d_lb [N_a(s_l) D0_l + N_a(s_{l+1}) D1_l]           (end points)
+                  + sum_q N_a D N_b w_q tau_l(q) J / 2                       (bubble, D xbar)
+                  + sum_l M_la (d tau_l / d e)^T d_lb                        (bubble, tau)
+
+    with D0 = (2 T_j + T_{j+1}) / 6 t^T - d(tau nu)/de / 2, D1 likewise with
+    (T_j + 2 T_{j+1}) / 6, and M_la = int_l N_a J D xbar ds.
+    """
+    k = corners.shape[0] - 1
+    position, slope = _scale(0, h), _scale(1, h)
+    out[:, :] = 0.0
+    pairs[:, :] = 0.0
+    moment[:, :, :] = 0.0
+    for q in range(segment.shape[0]):
+        l = segment[q]
+        half = 0.5 * (weights[q, e] * panels[l, 3])
+        for a in range(4):
+            weighted = weights[q, e] * tables[0, q, a] * position[a]
+            moment[l, a, 0] += weighted * normal[q, 0]
+            moment[l, a, 1] += weighted * normal[q, 1]
+            for b in range(4):
+                pairs[a, b] += tables[0, q, a] * tables[1, q, b] * half
+    for a in range(4):
+        for b in range(4):
+            bubble = pairs[a, b] * (position[a] * slope[b])
+            out[2 * a, 2 * b + 1] += bubble
+            out[2 * a + 1, 2 * b] -= bubble
+    for l in range(k):
+        ex, ey, length, tau = panels[l, 0], panels[l, 1], panels[l, 2], panels[l, 3]
+        tx, ty = ex / length, ey / length
+        j = k * e + l
+        mean_x = 0.5 * (traction[j, 0] + traction[j + 1, 0])
+        mean_y = 0.5 * (traction[j, 1] + traction[j + 1, 1])
+        dtau_x, dtau_y = (-mean_y - tau * tx) / length, (mean_x - tau * ty) / length
+        nu_x, nu_y = ey, -ex
+        # d (tau nu)/d e / 2, J = [[0, 1], [-1, 0]]
+        half_xx, half_xy = 0.5 * (nu_x * dtau_x), 0.5 * (nu_x * dtau_y + tau)
+        half_yx, half_yy = 0.5 * (nu_y * dtau_x - tau), 0.5 * (nu_y * dtau_y)
+        w0_x = (2.0 * traction[j, 0] + traction[j + 1, 0]) / 6.0
+        w0_y = (2.0 * traction[j, 1] + traction[j + 1, 1]) / 6.0
+        w1_x = (traction[j, 0] + 2.0 * traction[j + 1, 0]) / 6.0
+        w1_y = (traction[j, 1] + 2.0 * traction[j + 1, 1]) / 6.0
+        d0 = (w0_x * tx - half_xx, w0_x * ty - half_xy, w0_y * tx - half_yx, w0_y * ty - half_yy)
+        d1 = (w1_x * tx - half_xx, w1_x * ty - half_xy, w1_y * tx - half_yx, w1_y * ty - half_yy)
+        for b in range(4):
+            difference = corners[l + 1, b] * position[b] - corners[l, b] * position[b]
+            for a in range(4):
+                start = corners[l, a] * position[a] * difference
+                end = corners[l + 1, a] * position[a] * difference
+                out[2 * a, 2 * b] += start * d0[0] + end * d1[0]
+                out[2 * a, 2 * b + 1] += start * d0[1] + end * d1[1]
+                out[2 * a + 1, 2 * b] += start * d0[2] + end * d1[2]
+                out[2 * a + 1, 2 * b + 1] += start * d0[3] + end * d1[3]
+                mx, my = moment[l, a, 0] * difference, moment[l, a, 1] * difference
+                out[2 * a, 2 * b] += mx * dtau_x
+                out[2 * a, 2 * b + 1] += mx * dtau_y
+                out[2 * a + 1, 2 * b] += my * dtau_x
+                out[2 * a + 1, 2 * b + 1] += my * dtau_y
+
+
+# -- element arrays (the forms' and the transfer's public API) ----------------------------
+
+@njit(**_JIT)
+def fields(table, order, lengths, dofs):
+    """D^order x at the points of ``table`` (P, 4) on every element, (P, E, 2).
+
+    D^j x(q) = sum_a hat_j[q, a] scale_j[a] u_a (module docstring).
+    """
+    out = np.empty((table.shape[0], lengths.shape[0], 2))
+    for e in range(lengths.shape[0]):
+        scale = _scale(order, lengths[e])
+        for q in range(table.shape[0]):
+            out[q, e, 0] = _value(table, q, scale, dofs, 4 * e, 0)
+            out[q, e, 1] = _value(table, q, scale, dofs, 4 * e, 1)
+    return out
+
+
+@njit(**_JIT)
+def membrane_vectors(slopes, weights, table, lengths, stiffness, kirchhoff):
+    """Element vectors (4, E, 2) of the membrane form (f(|Dx|) Dx, Dw).
+
+    Parameters
+    ----------
+    slopes : ndarray, shape (Q, E, 2)
+        Dx at the quadrature points.
+    weights : ndarray, shape (Q, E)
+        Quadrature weights times h_e.
+    table : ndarray, shape (Q, 4)
+        hat_1.
+    lengths : ndarray, shape (E,)
+    stiffness, kirchhoff
+        As `tension`.
+    """
+    out = np.empty((4, lengths.shape[0], 2))
+    local = np.empty(8)
+    for e in range(lengths.shape[0]):
+        _membrane_vector(slopes, e, weights, table, lengths[e], stiffness, kirchhoff, local)
+        for i in range(8):
+            out[i // 2, e, i % 2] = local[i]
+    return out
+
+
+@njit(**_JIT)
+def membrane_matrices(slopes, weights, table, lengths, stiffness, kirchhoff):
+    """Element matrices (4, 4, E, 2, 2) of the membrane tangent (C Du, Dw),
+    C = f I + g Dx Dx^T (arguments as `membrane_vectors`)."""
+    out = np.empty((4, 4, lengths.shape[0], 2, 2))
+    local = np.empty((8, 8))
+    for e in range(lengths.shape[0]):
+        _membrane_matrix(slopes, e, weights, table, lengths[e], stiffness, kirchhoff, local)
+        for i in range(8):
+            for j in range(8):
+                out[i // 2, j // 2, e, i % 2, j % 2] = local[i, j]
+    return out
+
+
+@njit(**_JIT)
+def element_products(stacked, dofs, relative):
+    """Global vector sum_e K_e u_e of the element matrices ``stacked`` (E, 8, 8) (rows
+    and columns i = 2 a + k); ``relative``: each element's positions relative to its first
+    node (exact for matrices that annihilate translations, with the round-off of the
+    relative positions)."""
+    out = np.zeros(dofs.shape[0])
+    local = np.empty(8)
+    for e in range(stacked.shape[0]):
+        _element_product(stacked, e, dofs, relative, local)
+        for i in range(8):
+            out[4 * e + i] += local[i]
+    return out
+
+
+@njit(**_JIT)
+def load_vectors(dofs, previous, traction, lengths, corners, tables, weights, segment):
+    """Element vectors (4, E, 2) of the traction load f = dP/dv.
+
+    Parameters
+    ----------
+    dofs, previous : ndarray, shape (4 (E + 1),)
+        x_{n+1} and x_n.
+    traction : ndarray, shape (k E + 1, 2)
+        At the interface points.
+    lengths : ndarray, shape (E,)
+    corners : ndarray, shape (k + 1, 4)
+        hat_0 at xi = l / k, l = 0..k.
+    tables : ndarray, shape (3, k Q, 4)
+        The load rule's hat_j.
+    weights : ndarray, shape (k Q, E)
+        The load rule's weights times h_e.
+    segment : ndarray of int, shape (k Q,)
+        Sub-interval of each load point.
+    """
+    k = corners.shape[0] - 1
+    out = np.empty((4, lengths.shape[0], 2))
+    panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
+    local, bubble = np.empty(8), np.empty(8)
+    for e in range(lengths.shape[0]):
+        _panel_terms(dofs, previous, traction, e, lengths[e], corners, tables, segment, panels,
+                     normal)
+        _load_vector(traction, e, lengths[e], corners, tables, weights, segment, panels, normal,
+                     bubble, local)
+        for i in range(8):
+            out[i // 2, e, i % 2] = local[i]
+    return out
+
+
+@njit(**_JIT)
+def load_matrices(dofs, previous, traction, lengths, corners, tables, weights, segment):
+    """Element matrices (4, 4, E, 2, 2) of the load tangent df/dx (traction fixed),
+    arguments as `load_vectors`."""
+    k = corners.shape[0] - 1
+    out = np.empty((4, 4, lengths.shape[0], 2, 2))
+    panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
+    pairs, moment, local = np.empty((4, 4)), np.empty((k, 4, 2)), np.empty((8, 8))
+    for e in range(lengths.shape[0]):
+        _panel_terms(dofs, previous, traction, e, lengths[e], corners, tables, segment, panels,
+                     normal)
+        _load_matrix(traction, e, lengths[e], corners, tables, weights, segment, panels, normal,
+                     pairs, moment, local)
+        for i in range(8):
+            for j in range(8):
+                out[i // 2, j // 2, e, i % 2, j % 2] = local[i, j]
+    return out
+
+
+@njit(**_JIT)
+def panel_fluxes(dofs, previous, velocity, older, c2, lengths, tables, weights, segment,
+                 panels):
+    """Panel fluxes F_j = int_j v x D xbar ds, (k E,) in the order of s, plus with
+    c2 != 0 (BDF2) c2 int_j (x_n - x_{n-1}) x D (x_{n+1} - x_{n-1}) / 2 ds
+    (`InterfaceTransfer.panel_flux`); ``panels`` = k, the rest as `load_vectors`,
+    ``velocity`` v and ``older`` x_{n-1}."""
+    out = np.zeros(panels * lengths.shape[0])
+    for e in range(lengths.shape[0]):
+        base = 4 * e
+        position, slope = _scale(0, lengths[e]), _scale(1, lengths[e])
+        mean = _combined(dofs, previous, 1.0, base)
+        moved = _combined(previous, older, -1.0, base)
+        spread = _combined(dofs, older, -1.0, base)
+        for q in range(segment.shape[0]):
+            vx = _value(tables[0], q, position, velocity, base, 0)
+            vy = _value(tables[0], q, position, velocity, base, 1)
+            mx = 0.5 * _value(tables[1], q, slope, mean, 0, 0)
+            my = 0.5 * _value(tables[1], q, slope, mean, 0, 1)
+            cross = vx * my - vy * mx
+            if c2 != 0.0:
+                moved_x = _value(tables[0], q, position, moved, 0, 0)
+                moved_y = _value(tables[0], q, position, moved, 0, 1)
+                spread_x = 0.5 * _value(tables[1], q, slope, spread, 0, 0)
+                spread_y = 0.5 * _value(tables[1], q, slope, spread, 0, 1)
+                cross = cross + c2 * (moved_x * spread_y - moved_y * spread_x)
+            out[panels * e + segment[q]] += weights[q, e] * cross
+    return out
+
+
+# -- the solver's residual and tangent ---------------------------------------------------
+
+@njit(**_JIT)
+def step_residual(dofs, previous, traction, pressure, mass_weight, predictor, lengths,
+                  weights, tables, load_weights, load_tables, segment, corners, free_index,
+                  bending, hessian, mass, stiffness, kirchhoff, residual, gradient, slopes):
+    """The step residual on the free dofs and what the solver's tests need, in one pass.
+
+    Over all dofs (`StructureSolver._evaluate`)::
+
+        internal = a(x) + B x                 (membrane form + bending, relative positions)
+        gradient = A'' x = A'(x)              (the area gradient)
+        inertia  = c0^2 M x - predictor       (if ``mass`` has elements)
+        R = internal - lambda gradient + inertia - F(x)   (F: if ``traction`` has rows)
+
+    Parameters
+    ----------
+    dofs, previous : ndarray, shape (4 (E + 1),)
+        x and x_n.
+    traction : ndarray, shape (k E + 1, 2) or (0, 2)
+        None: no rows.
+    pressure, mass_weight : float
+        lambda and c0^2.
+    predictor : ndarray, shape (4 (E + 1),) or (0,)
+        The known part of the mass term, M (c0 (c1 x_n + c2 x_{n-1}) + c1 v_n + c2 v_{n-1}).
+    lengths, weights, tables : mesh data
+        Element lengths (E,), quadrature weights (Q, E), hat_j (3, Q, 4).
+    load_weights, load_tables, segment, corners : load rule
+        As `load_vectors`.
+    free_index : ndarray of int, shape (4 (E + 1),)
+    bending, hessian, mass : ndarray, shape (E, 8, 8)
+        Element matrices of B, A'' and M (mass: shape (0, 8, 8) without inertia).
+    stiffness, kirchhoff
+        As `tension`.
+    residual, gradient : ndarray, shape (n_free,)
+        Output: R and A'(x) on the free dofs.
+    slopes : ndarray, shape (Q, E, 2)
+        Output: Dx at the quadrature points.
+
+    Returns
+    -------
+    scale : float
+        |internal| + |lambda| |gradient| + |inertia| + |F| (free dofs, 2-norms).
+    cross : float
+        sum_q w_q (x Dy - y Dx), twice the area under the curve (`forms.area`).
+    norm : float
+        |R|.
+    finite : bool
+        R, the area and the scale are finite.
+    """
+    n = dofs.shape[0]
+    elements = lengths.shape[0]
+    loaded = traction.shape[0] > 0
+    inertial = mass.shape[0] > 0
+    membrane, bent = np.zeros(n), np.zeros(n)
+    area, moving, load = np.zeros(n), np.zeros(n), np.zeros(n)
+    local, bubble = np.empty(8), np.empty(8)
+    k = corners.shape[0] - 1
+    panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
+    cross = 0.0
+    for e in range(elements):
+        base = 4 * e
+        h = lengths[e]
+        position, slope = _scale(0, h), _scale(1, h)
+        for q in range(tables.shape[1]):
+            x = _value(tables[0], q, position, dofs, base, 0)
+            y = _value(tables[0], q, position, dofs, base, 1)
+            dx = _value(tables[1], q, slope, dofs, base, 0)
+            dy = _value(tables[1], q, slope, dofs, base, 1)
+            slopes[q, e, 0], slopes[q, e, 1] = dx, dy
+            cross += weights[q, e] * (x * dy - y * dx)
+        _membrane_vector(slopes, e, weights, tables[1], h, stiffness, kirchhoff, local)
+        for i in range(8):
+            membrane[base + i] += local[i]
+        _element_product(bending, e, dofs, True, local)
+        for i in range(8):
+            bent[base + i] += local[i]
+        _element_product(hessian, e, dofs, False, local)
+        for i in range(8):
+            area[base + i] += local[i]
+        if inertial:
+            _element_product(mass, e, dofs, False, local)
+            for i in range(8):
+                moving[base + i] += local[i]
+        if loaded:
+            _panel_terms(dofs, previous, traction, e, h, corners, load_tables, segment, panels,
+                         normal)
+            _load_vector(traction, e, h, corners, load_tables, load_weights, segment, panels,
+                         normal, bubble, local)
+            for i in range(8):
+                load[base + i] += local[i]
+    internal_squared = gradient_squared = inertia_squared = load_squared = norm_squared = 0.0
+    for g in range(n):
+        f = free_index[g]
+        if f < 0:
+            continue
+        internal = membrane[g] + bent[g]
+        internal_squared += internal * internal
+        gradient[f] = area[g]
+        gradient_squared += area[g] * area[g]
+        value = internal - pressure * area[g]
+        if inertial:
+            inertia = mass_weight * moving[g] - predictor[g]
+            inertia_squared += inertia * inertia
+            value += inertia
+        if loaded:
+            load_squared += load[g] * load[g]
+            value -= load[g]
+        residual[f] = value
+        norm_squared += value * value
+    scale = (math.sqrt(internal_squared) + abs(pressure) * math.sqrt(gradient_squared)
+             + math.sqrt(inertia_squared) + math.sqrt(load_squared))
+    norm = math.sqrt(norm_squared)
+    finite = math.isfinite(scale) and math.isfinite(cross)
+    for f in range(residual.shape[0]):
+        finite = finite and math.isfinite(residual[f])
+    return scale, cross, norm, finite
+
+
+@njit(**_JIT)
+def step_tangent(dofs, previous, traction, slopes, pressure, constant, hessian, lengths,
+                 weights, tables, load_weights, load_tables, segment, corners, free_index,
+                 stiffness, kirchhoff):
+    """The step tangent on the free dofs in band storage (`StructureSolver._tangent`)::
+
+        K = a'(x) + constant - lambda A'' - F'(x)
+
+    with the membrane tangent at ``slopes`` (Dx at the quadrature points), ``constant``
+    (bending + c0^2 mass) and ``hessian`` (A'') already in band storage, and the load
+    tangent if ``traction`` has rows; other arguments as `step_residual`.
+
+    Returns
+    -------
+    band : ndarray, shape (BAND_ROWS, n_free)
+    """
+    band = np.zeros(constant.shape)
+    local, load = np.empty((8, 8)), np.empty((8, 8))
+    for e in range(lengths.shape[0]):
+        _membrane_matrix(slopes, e, weights, tables[1], lengths[e], stiffness, kirchhoff, local)
+        _scatter_band(local, 4 * e, free_index, band)
+    band += constant
+    band -= pressure * hessian
+    if traction.shape[0] > 0:
+        k = corners.shape[0] - 1
+        panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
+        pairs, moment = np.empty((4, 4)), np.empty((k, 4, 2))
+        for e in range(lengths.shape[0]):
+            _panel_terms(dofs, previous, traction, e, lengths[e], corners, load_tables, segment,
+                         panels, normal)
+            _load_matrix(traction, e, lengths[e], corners, load_tables, load_weights, segment,
+                         panels, normal, pairs, moment, load)
+            for i in range(8):
+                for j in range(8):
+                    load[i, j] = -load[i, j]
+            _scatter_band(load, 4 * e, free_index, band)
+    return band

@@ -33,13 +33,16 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "banded_solve",
     "element_products",
     "fields",
     "load_matrices",
     "load_vectors",
+    "max_strain",
     "membrane_matrices",
     "membrane_vectors",
     "panel_fluxes",
+    "roundoff_floor",
     "step_residual",
     "step_tangent",
     "tension",
@@ -156,30 +159,33 @@ def _membrane_vector(slopes, e, weights, table, h, stiffness, kirchhoff, out):
 
 
 @njit(**_JIT)
-def _membrane_matrix(slopes, e, weights, table, h, stiffness, kirchhoff, out):
+def _membrane_matrix(slopes, e, weights, table, h, stiffness, kirchhoff, density, out):
     """out (8, 8) = element matrix of (C Du, Dw), C = f I + g Dx Dx^T:
-    sum_q hat_1[q, a] hat_1[q, b] w_q C_km(q), times scale_1[a] scale_1[b]."""
+    sum_q hat_1[q, a] hat_1[q, b] w_q C_km(q), times scale_1[a] scale_1[b] (symmetric);
+    ``density`` (Q, 3) is workspace for w C_xx, w C_xy, w C_yy."""
     scale = _scale(1, h)
-    out[:, :] = 0.0
-    for q in range(table.shape[0]):
+    points = table.shape[0]
+    for q in range(points):
         dx, dy = slopes[q, e, 0], slopes[q, e, 1]
         f, g = tension(math.sqrt(dx * dx + dy * dy), stiffness, kirchhoff)
         wf, wg = weights[q, e] * f, weights[q, e] * g
-        mixed = wg * dx * dy
-        xx, yy = wg * dx * dx + wf, wg * dy * dy + wf
-        for a in range(4):
-            for b in range(4):
-                pair = table[q, a] * table[q, b]
-                out[2 * a, 2 * b] += pair * xx
-                out[2 * a, 2 * b + 1] += pair * mixed
-                out[2 * a + 1, 2 * b] += pair * mixed
-                out[2 * a + 1, 2 * b + 1] += pair * yy
+        density[q, 0] = wg * dx * dx + wf
+        density[q, 1] = wg * dx * dy
+        density[q, 2] = wg * dy * dy + wf
     for a in range(4):
-        for b in range(4):
+        for b in range(a, 4):
+            xx = xy = yy = 0.0
+            for q in range(points):
+                pair = table[q, a] * table[q, b]
+                xx += pair * density[q, 0]
+                xy += pair * density[q, 1]
+                yy += pair * density[q, 2]
             pair = scale[a] * scale[b]
-            for k in range(2):
-                for m in range(2):
-                    out[2 * a + k, 2 * b + m] *= pair
+            xx, xy, yy = xx * pair, xy * pair, yy * pair
+            out[2 * a, 2 * b], out[2 * a, 2 * b + 1] = xx, xy
+            out[2 * a + 1, 2 * b], out[2 * a + 1, 2 * b + 1] = xy, yy
+            out[2 * b, 2 * a], out[2 * b + 1, 2 * a] = xx, xy
+            out[2 * b, 2 * a + 1], out[2 * b + 1, 2 * a + 1] = xy, yy
 
 
 # -- traction load (structure_node.transfer) ----------------------------------------------
@@ -199,16 +205,16 @@ def _panel_terms(dofs, previous, traction, e, h, corners, tables, segment, panel
     position = _scale(0, h)
     start_x = _value(corners, 0, position, dofs, base, 0)
     start_y = _value(corners, 0, position, dofs, base, 1)
-    for l in range(k):
-        end_x = _value(corners, l + 1, position, dofs, base, 0)
-        end_y = _value(corners, l + 1, position, dofs, base, 1)
+    for panel in range(k):
+        end_x = _value(corners, panel + 1, position, dofs, base, 0)
+        end_y = _value(corners, panel + 1, position, dofs, base, 1)
         ex, ey = end_x - start_x, end_y - start_y
         length = math.hypot(ex, ey)
-        j = k * e + l
+        j = k * e + panel
         mean_x = 0.5 * (traction[j, 0] + traction[j + 1, 0])
         mean_y = 0.5 * (traction[j, 1] + traction[j + 1, 1])
-        panels[l, 0], panels[l, 1], panels[l, 2] = ex, ey, length
-        panels[l, 3] = (mean_x * ey + mean_y * -ex) / length
+        panels[panel, 0], panels[panel, 1], panels[panel, 2] = ex, ey, length
+        panels[panel, 3] = (mean_x * ey + mean_y * -ex) / length
         start_x, start_y = end_x, end_y
     slope = _scale(1, h)
     mean = _combined(dofs, previous, 1.0, base)
@@ -230,16 +236,16 @@ def _load_vector(traction, e, h, corners, tables, weights, segment, panels, norm
     scale = _scale(0, h)
     out[:] = 0.0
     bubble[:] = 0.0
-    for l in range(k):
-        ex, ey, length, tau = panels[l, 0], panels[l, 1], panels[l, 2], panels[l, 3]
+    for panel in range(k):
+        ex, ey, length, tau = panels[panel, 0], panels[panel, 1], panels[panel, 2], panels[panel, 3]
         half_x, half_y = 0.5 * tau * ey, 0.5 * tau * -ex
-        j = k * e + l
+        j = k * e + panel
         c0_x = length * (2.0 * traction[j, 0] + traction[j + 1, 0]) / 6.0 - half_x
         c0_y = length * (2.0 * traction[j, 1] + traction[j + 1, 1]) / 6.0 - half_y
         c1_x = length * (traction[j, 0] + 2.0 * traction[j + 1, 0]) / 6.0 - half_x
         c1_y = length * (traction[j, 1] + 2.0 * traction[j + 1, 1]) / 6.0 - half_y
         for a in range(4):
-            start, end = corners[l, a] * scale[a], corners[l + 1, a] * scale[a]
+            start, end = corners[panel, a] * scale[a], corners[panel + 1, a] * scale[a]
             out[2 * a] += start * c0_x + end * c1_x
             out[2 * a + 1] += start * c0_y + end * c1_y
     for q in range(segment.shape[0]):
@@ -254,8 +260,7 @@ def _load_vector(traction, e, h, corners, tables, weights, segment, panels, norm
 
 
 @njit(**_JIT)
-def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, normal, pairs,
-                 moment, out):
+def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, normal, half, out):
     """out (8, 8) = element matrix of df/dx on element e (traction fixed; after
     `_panel_terms`). With t_l = e_l / h_l and de_l/du_b = N_b(s_{l+1}) - N_b(s_l) =: d_lb,
 
@@ -265,31 +270,27 @@ def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, norm
                   + sum_l M_la (d tau_l / d e)^T d_lb                        (bubble, tau)
 
     with D0 = (2 T_j + T_{j+1}) / 6 t^T - d(tau nu)/de / 2, D1 likewise with
-    (T_j + 2 T_{j+1}) / 6, and M_la = int_l N_a J D xbar ds.
+    (T_j + 2 T_{j+1}) / 6, and M_la = int_l N_a J D xbar ds (the load points are ordered
+    by sub-interval, Q of each). ``half`` (k Q,) is workspace for w_q tau_l(q) / 2.
     """
     k = corners.shape[0] - 1
+    points = segment.shape[0]
+    per_panel = points // k
     position, slope = _scale(0, h), _scale(1, h)
-    out[:, :] = 0.0
-    pairs[:, :] = 0.0
-    moment[:, :, :] = 0.0
-    for q in range(segment.shape[0]):
-        l = segment[q]
-        half = 0.5 * (weights[q, e] * panels[l, 3])
-        for a in range(4):
-            weighted = weights[q, e] * tables[0, q, a] * position[a]
-            moment[l, a, 0] += weighted * normal[q, 0]
-            moment[l, a, 1] += weighted * normal[q, 1]
-            for b in range(4):
-                pairs[a, b] += tables[0, q, a] * tables[1, q, b] * half
+    for q in range(points):
+        half[q] = 0.5 * (weights[q, e] * panels[segment[q], 3])
     for a in range(4):
         for b in range(4):
-            bubble = pairs[a, b] * (position[a] * slope[b])
-            out[2 * a, 2 * b + 1] += bubble
-            out[2 * a + 1, 2 * b] -= bubble
-    for l in range(k):
-        ex, ey, length, tau = panels[l, 0], panels[l, 1], panels[l, 2], panels[l, 3]
+            total = 0.0
+            for q in range(points):
+                total += tables[0, q, a] * tables[1, q, b] * half[q]
+            bubble = total * (position[a] * slope[b])
+            out[2 * a, 2 * b], out[2 * a, 2 * b + 1] = 0.0, bubble
+            out[2 * a + 1, 2 * b], out[2 * a + 1, 2 * b + 1] = -bubble, 0.0
+    for panel in range(k):
+        ex, ey, length, tau = panels[panel, 0], panels[panel, 1], panels[panel, 2], panels[panel, 3]
         tx, ty = ex / length, ey / length
-        j = k * e + l
+        j = k * e + panel
         mean_x = 0.5 * (traction[j, 0] + traction[j + 1, 0])
         mean_y = 0.5 * (traction[j, 1] + traction[j + 1, 1])
         dtau_x, dtau_y = (-mean_y - tau * tx) / length, (mean_x - tau * ty) / length
@@ -303,20 +304,21 @@ def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, norm
         w1_y = (traction[j, 1] + 2.0 * traction[j + 1, 1]) / 6.0
         d0 = (w0_x * tx - half_xx, w0_x * ty - half_xy, w0_y * tx - half_yx, w0_y * ty - half_yy)
         d1 = (w1_x * tx - half_xx, w1_x * ty - half_xy, w1_y * tx - half_yx, w1_y * ty - half_yy)
-        for b in range(4):
-            difference = corners[l + 1, b] * position[b] - corners[l, b] * position[b]
-            for a in range(4):
-                start = corners[l, a] * position[a] * difference
-                end = corners[l + 1, a] * position[a] * difference
-                out[2 * a, 2 * b] += start * d0[0] + end * d1[0]
-                out[2 * a, 2 * b + 1] += start * d0[1] + end * d1[1]
-                out[2 * a + 1, 2 * b] += start * d0[2] + end * d1[2]
-                out[2 * a + 1, 2 * b + 1] += start * d0[3] + end * d1[3]
-                mx, my = moment[l, a, 0] * difference, moment[l, a, 1] * difference
-                out[2 * a, 2 * b] += mx * dtau_x
-                out[2 * a, 2 * b + 1] += mx * dtau_y
-                out[2 * a + 1, 2 * b] += my * dtau_x
-                out[2 * a + 1, 2 * b + 1] += my * dtau_y
+        for a in range(4):
+            moment_x = moment_y = 0.0
+            for q in range(panel * per_panel, (panel + 1) * per_panel):
+                weighted = weights[q, e] * tables[0, q, a] * position[a]
+                moment_x += weighted * normal[q, 0]
+                moment_y += weighted * normal[q, 1]
+            start_a, end_a = corners[panel, a] * position[a], corners[panel + 1, a] * position[a]
+            for b in range(4):
+                difference = corners[panel + 1, b] * position[b] - corners[panel, b] * position[b]
+                start, end = start_a * difference, end_a * difference
+                mx, my = moment_x * difference, moment_y * difference
+                out[2 * a, 2 * b] += start * d0[0] + end * d1[0] + mx * dtau_x
+                out[2 * a, 2 * b + 1] += start * d0[1] + end * d1[1] + mx * dtau_y
+                out[2 * a + 1, 2 * b] += start * d0[2] + end * d1[2] + my * dtau_x
+                out[2 * a + 1, 2 * b + 1] += start * d0[3] + end * d1[3] + my * dtau_y
 
 
 # -- element arrays (the forms' and the transfer's public API) ----------------------------
@@ -366,9 +368,10 @@ def membrane_matrices(slopes, weights, table, lengths, stiffness, kirchhoff):
     """Element matrices (4, 4, E, 2, 2) of the membrane tangent (C Du, Dw),
     C = f I + g Dx Dx^T (arguments as `membrane_vectors`)."""
     out = np.empty((4, 4, lengths.shape[0], 2, 2))
-    local = np.empty((8, 8))
+    local, density = np.empty((8, 8)), np.empty((table.shape[0], 3))
     for e in range(lengths.shape[0]):
-        _membrane_matrix(slopes, e, weights, table, lengths[e], stiffness, kirchhoff, local)
+        _membrane_matrix(slopes, e, weights, table, lengths[e], stiffness, kirchhoff, density,
+                         local)
         for i in range(8):
             for j in range(8):
                 out[i // 2, j // 2, e, i % 2, j % 2] = local[i, j]
@@ -431,12 +434,12 @@ def load_matrices(dofs, previous, traction, lengths, corners, tables, weights, s
     k = corners.shape[0] - 1
     out = np.empty((4, 4, lengths.shape[0], 2, 2))
     panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
-    pairs, moment, local = np.empty((4, 4)), np.empty((k, 4, 2)), np.empty((8, 8))
+    half, local = np.empty(segment.shape[0]), np.empty((8, 8))
     for e in range(lengths.shape[0]):
         _panel_terms(dofs, previous, traction, e, lengths[e], corners, tables, segment, panels,
                      normal)
         _load_matrix(traction, e, lengths[e], corners, tables, weights, segment, panels, normal,
-                     pairs, moment, local)
+                     half, local)
         for i in range(8):
             for j in range(8):
                 out[i // 2, j // 2, e, i % 2, j % 2] = local[i, j]
@@ -609,23 +612,141 @@ def step_tangent(dofs, previous, traction, slopes, pressure, constant, hessian, 
     band : ndarray, shape (BAND_ROWS, n_free)
     """
     band = np.zeros(constant.shape)
-    local, load = np.empty((8, 8)), np.empty((8, 8))
+    local, density = np.empty((8, 8)), np.empty((tables.shape[1], 3))
     for e in range(lengths.shape[0]):
-        _membrane_matrix(slopes, e, weights, tables[1], lengths[e], stiffness, kirchhoff, local)
+        _membrane_matrix(slopes, e, weights, tables[1], lengths[e], stiffness, kirchhoff, density,
+                         local)
         _scatter_band(local, 4 * e, free_index, band)
     band += constant
     band -= pressure * hessian
     if traction.shape[0] > 0:
         k = corners.shape[0] - 1
         panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
-        pairs, moment = np.empty((4, 4)), np.empty((k, 4, 2))
+        half = np.empty(segment.shape[0])
         for e in range(lengths.shape[0]):
             _panel_terms(dofs, previous, traction, e, lengths[e], corners, load_tables, segment,
                          panels, normal)
             _load_matrix(traction, e, lengths[e], corners, load_tables, load_weights, segment,
-                         panels, normal, pairs, moment, load)
+                         panels, normal, half, local)
             for i in range(8):
                 for j in range(8):
-                    load[i, j] = -load[i, j]
-            _scatter_band(load, 4 * e, free_index, band)
+                    local[i, j] = -local[i, j]
+            _scatter_band(local, 4 * e, free_index, band)
     return band
+
+
+@njit(**_JIT)
+def roundoff_floor(band, dofs):
+    """eps |K|_1 max|x| sqrt(n): the round-off level of the residual |R|
+    (`StructureSolver._roundoff_floor`; |K|_1 the largest absolute column sum of the band
+    matrix ``band``, n its number of columns, x = ``dofs``)."""
+    column = 0.0
+    for j in range(band.shape[1]):
+        total = 0.0
+        for i in range(band.shape[0]):
+            total += abs(band[i, j])
+        column = max(column, total)
+    largest = 0.0
+    for i in range(dofs.shape[0]):
+        largest = max(largest, abs(dofs[i]))
+    return np.finfo(np.float64).eps * column * largest * math.sqrt(band.shape[1])
+
+
+@njit(**_JIT)
+def max_strain(slopes):
+    """max_q |nu_q - 1|, nu = |Dx| over the points of ``slopes`` (Q, E, 2)."""
+    largest = 0.0
+    for q in range(slopes.shape[0]):
+        for e in range(slopes.shape[1]):
+            dx, dy = slopes[q, e, 0], slopes[q, e, 1]
+            largest = max(largest, abs(math.sqrt(dx * dx + dy * dy) - 1.0))
+    return largest
+
+
+# -- banded LU (LAPACK dgbsv) -------------------------------------------------------------
+
+@njit(**_JIT)
+def banded_solve(band, rhs):
+    """Solve A X = B in place, LAPACK ``dgbsv``'s algorithm (``dgbtf2``, ``dgbtrs``).
+
+    LU with partial pivoting of the band matrix A with kl = ku = (rows - 1) / 3 sub- and
+    superdiagonals in ``gbsv`` storage (module docstring; the first kl rows are workspace
+    for the fill-in of the row interchanges, U gets kl + ku superdiagonals): for each column
+    j the pivot is the largest |A[i, j]|, i = j..j + kl (the first of equal ones), rows j
+    and the pivot's are swapped over the columns the fill-in reaches, the multipliers
+    l_ij = A[i, j] (1 / A[j, j]) are stored in place and the trailing block gets
+    A[i, c] -= l_ij A[j, c]. Then L y = P B forward and U X = y backward,
+    X[j] = (y[j] - sum_c U[j, c] X[c]) / U[j, j] (column-oriented, as ``dtbsv``).
+
+    Parameters
+    ----------
+    band : ndarray, shape (3 kl + 1, n)
+        Overwritten by the factors.
+    rhs : ndarray, shape (n, m)
+        B, overwritten by X.
+
+    Returns
+    -------
+    info : int
+        0, or j + 1 when U[j, j] is exactly zero (then ``rhs`` is not solved; a non-finite
+        matrix gives a non-finite X).
+    """
+    n = band.shape[1]
+    kl = ku = (band.shape[0] - 1) // 3
+    kv = kl + ku                                  # the diagonal's row
+    for j in range(ku + 1, min(kv, n)):
+        for i in range(kv - j, kl):
+            band[i, j] = 0.0
+    pivots = np.empty(n, dtype=np.int64)
+    reach = 0
+    info = 0
+    for j in range(n):
+        if j + kv < n:
+            for i in range(kl):
+                band[i, j + kv] = 0.0
+        below = min(kl, n - 1 - j)
+        pivot, largest = 0, abs(band[kv, j])
+        for p in range(1, below + 1):
+            if abs(band[kv + p, j]) > largest:
+                pivot, largest = p, abs(band[kv + p, j])
+        pivots[j] = j + pivot
+        if band[kv + pivot, j] == 0.0:
+            if info == 0:
+                info = j + 1
+            continue
+        reach = max(reach, min(j + ku + pivot, n - 1))
+        if pivot != 0:
+            for c in range(j, reach + 1):
+                row = kv + j - c
+                band[row, c], band[row + pivot, c] = band[row + pivot, c], band[row, c]
+        if below > 0:
+            inverse = 1.0 / band[kv, j]
+            for p in range(1, below + 1):
+                band[kv + p, j] *= inverse
+            for c in range(j + 1, reach + 1):
+                value = band[kv + j - c, c]
+                if value != 0.0:
+                    for p in range(1, below + 1):
+                        band[kv + j + p - c, c] -= band[kv + p, j] * value
+    if info != 0:
+        return info
+    columns = rhs.shape[1]
+    for j in range(n - 1):
+        below = min(kl, n - 1 - j)
+        target = pivots[j]
+        if target != j:
+            for r in range(columns):
+                rhs[j, r], rhs[target, r] = rhs[target, r], rhs[j, r]
+        for r in range(columns):
+            value = rhs[j, r]
+            if value != 0.0:
+                for p in range(1, below + 1):
+                    rhs[j + p, r] -= band[kv + p, j] * value
+    for r in range(columns):
+        for j in range(n - 1, -1, -1):
+            if rhs[j, r] != 0.0:
+                rhs[j, r] /= band[kv, j]
+                value = rhs[j, r]
+                for i in range(j - 1, max(0, j - kv) - 1, -1):
+                    rhs[i, r] -= value * band[kv + i - j, j]
+    return 0

@@ -35,7 +35,8 @@ Newton on the saddle-point system (K = dR/dx, a = A'(x) on free dofs)::
     [ K    -a ] [dx     ]   [ -R    ]
     [ -a^T  0 ] [dlambda] = [ A - V ]
 
-by bordering: one LAPACK banded LU of K (half bandwidth 7) with two right-hand sides,
+by bordering: one banded LU of K (half bandwidth 7, LAPACK dgbsv's algorithm compiled in
+`kernels.banded_solve`) with two right-hand sides,
 K z1 = R and K z2 = a, then dlambda = (a^T z1 - (A - V)) / (a^T z2), dx = -z1 + z2 dlambda.
 Each iteration costs O(elements). A backtracking line search on the merit
 phi = (|R| / s)^2 + ((A - V)/V)^2 (s the force scale of the current iterate) keeps Newton
@@ -54,11 +55,10 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.linalg import lapack
 
 from structure_node import forms, kernels
 from structure_node.geometry import ReferenceCurve
-from structure_node.hermite import BANDWIDTH, HermiteMesh
+from structure_node.hermite import HermiteMesh
 from structure_node.transfer import InterfaceTransfer
 
 __all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE",
@@ -349,11 +349,11 @@ class StructureSolver:
         where Newton converges."""
         free = self.mesh.free
         gradient = (self._area_hessian @ dofs)[free]
-        band = self._metric_band.copy()
-        _, _, direction, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, gradient[:, None],
-                                             overwrite_ab=1)
+        direction = gradient[:, None].copy()
+        if kernels.banded_solve(self._metric_band.copy(), direction) != 0:
+            return dofs
         rate = float(gradient @ direction[:, 0])
-        if info != 0 or not rate > 0.0:
+        if not rate > 0.0:
             return dofs
         moved = dofs.copy()
         moved[free] += (target_volume - self.volume(dofs)) / rate * direction[:, 0]
@@ -362,17 +362,16 @@ class StructureSolver:
     @staticmethod
     def _roundoff_floor(band: np.ndarray, dofs: np.ndarray) -> float:
         """Round-off level of |R|: representing x to eps |x| moves R by up to
-        |K|_1 eps max|x| per entry (|K|_1 the largest absolute column sum)."""
-        column_sums = np.abs(band).sum(axis=0)
-        return float(np.finfo(float).eps * column_sums.max()
-                     * np.max(np.abs(dofs)) * np.sqrt(band.shape[1]))
+        |K|_1 eps max|x| per entry (|K|_1 the largest absolute column sum), times
+        sqrt(n) for the norm (`kernels.roundoff_floor`)."""
+        return kernels.roundoff_floor(band, dofs)
 
     def _newton_direction(self, band: np.ndarray,
                           evaluation: _Evaluation) -> tuple[np.ndarray, float] | None:
-        """Bordered solve of the saddle-point system (overwrites ``band``)."""
-        rhs = np.column_stack([evaluation.residual, evaluation.area_gradient])
-        _, _, z, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, rhs, overwrite_ab=1,
-                                     overwrite_b=1)
+        """Bordered solve of the saddle-point system (overwrites ``band``; the banded LU
+        of `kernels.banded_solve`, LAPACK's dgbsv)."""
+        z = np.column_stack([evaluation.residual, evaluation.area_gradient])
+        info = kernels.banded_solve(band, z)
         if info != 0 or not np.isfinite(z).all():
             return None
         gradient = evaluation.area_gradient
@@ -408,8 +407,7 @@ class StructureSolver:
 
     def max_strain(self, dofs: np.ndarray) -> float:
         """The largest |nu - 1| over the quadrature points (nu = |Dx|, the stretch)."""
-        stretch = np.linalg.norm(self.mesh.field(1, dofs), axis=-1)
-        return float(np.max(np.abs(stretch - 1.0)))
+        return kernels.max_strain(self.mesh.field(1, dofs))
 
     def _min_tension(self, dofs: np.ndarray) -> float:
         """Smallest membrane tension f(nu) nu over the quadrature points (< 0: compressed)."""

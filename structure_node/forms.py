@@ -36,7 +36,7 @@ __all__ = [
     "BendingForce",
     "ElementOperator",
     "bending_matrix",
-    "enclosed_area",
+    "inlet_chord",
     "mass_matrix",
 ]
 
@@ -174,15 +174,14 @@ def area(mesh: HermiteMesh, x: np.ndarray, Dx: np.ndarray, hinges: np.ndarray) -
     chord runs from the upper hinge X_N to the lower hinge X_0.
     """
     cross = x[..., 0] * Dx[..., 1] - x[..., 1] * Dx[..., 0]
-    return enclosed_area(float(np.sum(mesh.weights * cross)), hinges)
+    return 0.5 * float(np.sum(mesh.weights * cross) + inlet_chord(hinges))
 
 
-def enclosed_area(integral: float, hinges: np.ndarray) -> float:
-    """A = 1/2 (int (x Dy - y Dx) ds + X_N x X_0) from the ``integral`` over the curve
-    (the chord closes the contour from the upper hinge X_N to the lower X_0)."""
+def inlet_chord(hinges: np.ndarray) -> float:
+    """X_N x X_0 = int (x dy - y dx) along the inlet chord from the upper hinge X_N to the
+    lower hinge X_0 (``hinges`` = [lower, upper]), the chord's part of twice the area."""
     lower, upper = hinges
-    chord = upper[0] * lower[1] - upper[1] * lower[0]
-    return 0.5 * (integral + chord)
+    return float(upper[0] * lower[1] - upper[1] * lower[0])
 
 
 def area_gradient(mesh: HermiteMesh, Dx: np.ndarray) -> np.ndarray:

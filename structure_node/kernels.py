@@ -34,6 +34,7 @@ from numba import njit
 
 __all__ = [
     "banded_solve",
+    "bordered_direction",
     "element_products",
     "fields",
     "load_matrices",
@@ -457,9 +458,10 @@ def panel_fluxes(dofs, previous, velocity, older, c2, lengths, tables, weights, 
     for e in range(lengths.shape[0]):
         base = 4 * e
         position, slope = _scale(0, lengths[e]), _scale(1, lengths[e])
-        mean = _combined(dofs, previous, 1.0, base)
-        moved = _combined(previous, older, -1.0, base)
-        spread = _combined(dofs, older, -1.0, base)
+        mean = moved = spread = _combined(dofs, previous, 1.0, base)
+        if c2 != 0.0:
+            moved = _combined(previous, older, -1.0, base)
+            spread = _combined(dofs, older, -1.0, base)
         for q in range(segment.shape[0]):
             vx = _value(tables[0], q, position, velocity, base, 0)
             vy = _value(tables[0], q, position, velocity, base, 1)
@@ -481,7 +483,8 @@ def panel_fluxes(dofs, previous, velocity, older, c2, lengths, tables, weights, 
 @njit(**_JIT)
 def step_residual(dofs, previous, traction, pressure, mass_weight, predictor, lengths,
                   weights, tables, load_weights, load_tables, segment, corners, free_index,
-                  bending, hessian, mass, stiffness, kirchhoff, residual, gradient, slopes):
+                  bending, hessian, mass, stiffness, kirchhoff, chord, residual, gradient,
+                  slopes):
     """The step residual on the free dofs and what the solver's tests need, in one pass.
 
     Over all dofs (`StructureSolver._evaluate`)::
@@ -510,6 +513,8 @@ def step_residual(dofs, previous, traction, pressure, mass_weight, predictor, le
         Element matrices of B, A'' and M (mass: shape (0, 8, 8) without inertia).
     stiffness, kirchhoff
         As `tension`.
+    chord : float
+        The inlet chord's part of twice the area (`forms.inlet_chord`).
     residual, gradient : ndarray, shape (n_free,)
         Output: R and A'(x) on the free dofs.
     slopes : ndarray, shape (Q, E, 2)
@@ -519,8 +524,8 @@ def step_residual(dofs, previous, traction, pressure, mass_weight, predictor, le
     -------
     scale : float
         |internal| + |lambda| |gradient| + |inertia| + |F| (free dofs, 2-norms).
-    cross : float
-        sum_q w_q (x Dy - y Dx), twice the area under the curve (`forms.area`).
+    volume : float
+        A = (sum_q w_q (x Dy - y Dx) + chord) / 2, the enclosed area (`forms.area`).
     norm : float
         |R|.
     finite : bool
@@ -589,10 +594,11 @@ def step_residual(dofs, previous, traction, pressure, mass_weight, predictor, le
     scale = (math.sqrt(internal_squared) + abs(pressure) * math.sqrt(gradient_squared)
              + math.sqrt(inertia_squared) + math.sqrt(load_squared))
     norm = math.sqrt(norm_squared)
-    finite = math.isfinite(scale) and math.isfinite(cross)
+    volume = 0.5 * (cross + chord)
+    finite = math.isfinite(scale) and math.isfinite(volume)
     for f in range(residual.shape[0]):
         finite = finite and math.isfinite(residual[f])
-    return scale, cross, norm, finite
+    return scale, volume, norm, finite
 
 
 @njit(**_JIT)
@@ -611,27 +617,27 @@ def step_tangent(dofs, previous, traction, slopes, pressure, constant, hessian, 
     -------
     band : ndarray, shape (BAND_ROWS, n_free)
     """
-    band = np.zeros(constant.shape)
-    local, density = np.empty((8, 8)), np.empty((tables.shape[1], 3))
+    band = np.empty(constant.shape)
+    for i in range(band.shape[0]):
+        for j in range(band.shape[1]):
+            band[i, j] = constant[i, j] - pressure * hessian[i, j]
+    loaded = traction.shape[0] > 0
+    k = corners.shape[0] - 1
+    local, load = np.empty((8, 8)), np.empty((8, 8))
+    density, half = np.empty((tables.shape[1], 3)), np.empty(segment.shape[0])
+    panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
     for e in range(lengths.shape[0]):
         _membrane_matrix(slopes, e, weights, tables[1], lengths[e], stiffness, kirchhoff, density,
                          local)
-        _scatter_band(local, 4 * e, free_index, band)
-    band += constant
-    band -= pressure * hessian
-    if traction.shape[0] > 0:
-        k = corners.shape[0] - 1
-        panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
-        half = np.empty(segment.shape[0])
-        for e in range(lengths.shape[0]):
+        if loaded:
             _panel_terms(dofs, previous, traction, e, lengths[e], corners, load_tables, segment,
                          panels, normal)
             _load_matrix(traction, e, lengths[e], corners, load_tables, load_weights, segment,
-                         panels, normal, half, local)
+                         panels, normal, half, load)
             for i in range(8):
                 for j in range(8):
-                    local[i, j] = -local[i, j]
-            _scatter_band(local, 4 * e, free_index, band)
+                    local[i, j] -= load[i, j]
+        _scatter_band(local, 4 * e, free_index, band)
     return band
 
 
@@ -750,3 +756,55 @@ def banded_solve(band, rhs):
                 for i in range(j - 1, max(0, j - kv) - 1, -1):
                     rhs[i, r] -= value * band[kv + i - j, j]
     return 0
+
+
+@njit(**_JIT)
+def bordered_direction(band, residual, gradient, volume_error, free_index):
+    """Newton direction of the saddle-point system by bordering (`StructureSolver.step`)::
+
+        [ K    -a ] [dx     ]   [ -R    ]
+        [ -a^T  0 ] [dlambda] = [ A - V ]
+
+    K z1 = R and K z2 = a with one LU (`banded_solve`, overwrites ``band``), then
+    dlambda = (a^T z1 - (A - V)) / (a^T z2) and dx = -z1 + z2 dlambda.
+
+    Parameters
+    ----------
+    band : ndarray, shape (BAND_ROWS, n_free)
+        K in band storage.
+    residual, gradient : ndarray, shape (n_free,)
+        R and a = A'(x).
+    volume_error : float
+        A - V.
+    free_index : ndarray of int, shape (4 (E + 1),)
+
+    Returns
+    -------
+    increment : ndarray, shape (4 (E + 1),)
+        dx on all dofs (zero at the hinge positions).
+    pressure_increment : float
+    ok : bool
+        False if K is singular (an exact zero pivot), z is not finite or a^T z2 is zero
+        or not finite.
+    """
+    n = residual.shape[0]
+    z = np.empty((n, 2))
+    z[:, 0] = residual
+    z[:, 1] = gradient
+    increment = np.zeros(free_index.shape[0])
+    if banded_solve(band, z) != 0:
+        return increment, 0.0, False
+    schur = first = 0.0
+    for i in range(n):
+        if not (math.isfinite(z[i, 0]) and math.isfinite(z[i, 1])):
+            return increment, 0.0, False
+        first += gradient[i] * z[i, 0]
+        schur += gradient[i] * z[i, 1]
+    if schur == 0.0 or not math.isfinite(schur):
+        return increment, 0.0, False
+    pressure_increment = (first - volume_error) / schur
+    for g in range(free_index.shape[0]):
+        f = free_index[g]
+        if f >= 0:
+            increment[g] = -z[f, 0] + z[f, 1] * pressure_increment
+    return increment, pressure_increment, True

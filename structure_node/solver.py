@@ -75,6 +75,7 @@ estimates can be low: a slowed-down inflation, nearly static and taut, stagnated
 1.7e-10 against the tolerance 1e-10 and every retry failed the same way)."""
 _MAX_BACKTRACKS = 30
 _NO_TRACTION = np.empty((0, 2))
+_TINY = float(np.finfo(float).tiny)
 _NO_PREDICTOR = np.empty(0)
 
 
@@ -216,6 +217,7 @@ class StructureSolver:
                       mesh.load_tables, mesh.load_segment, mesh.corner_values, mesh.free_index)
         self._operators = (self._bending.stacked, self._area_hessian.stacked, mass_stack)
         self._material = (float(structure["stiffness"]), self.membrane.kirchhoff)
+        self._chord = forms.inlet_chord(self.hinges)
 
     # -- public ----------------------------------------------------------------------
 
@@ -256,7 +258,6 @@ class StructureSolver:
         pressure = state.pressure
         evaluation = self._evaluate(dofs, pressure, problem)
         history: list[tuple[float, float]] = []
-        free = self.mesh.free
         floor = 0.0
         for iteration in range(self.max_iterations + 1):
             if not evaluation.finite():
@@ -280,8 +281,7 @@ class StructureSolver:
             merit = relative_force**2 + relative_volume**2
             alpha = 1.0
             for _ in range(_MAX_BACKTRACKS):
-                trial_dofs = dofs.copy()
-                trial_dofs[free] += alpha * increment
+                trial_dofs = dofs + alpha * increment
                 trial_pressure = pressure + alpha * pressure_increment
                 trial = self._evaluate(trial_dofs, trial_pressure, problem)
                 if trial.finite():
@@ -313,13 +313,13 @@ class StructureSolver:
         mesh = self.mesh
         residual, gradient = np.empty(mesh.n_free), np.empty(mesh.n_free)
         slopes = np.empty((mesh.quadrature_points, mesh.elements, 2))
-        scale, cross, norm, finite = kernels.step_residual(
+        scale, volume, norm, finite = kernels.step_residual(
             dofs, previous, _NO_TRACTION if traction is None else traction, float(pressure),
             weights[0] ** 2, _NO_PREDICTOR if mass_predictor is None else mass_predictor,
-            *self._rule, *self._operators, *self._material, residual, gradient, slopes)
-        volume = forms.enclosed_area(cross, self.hinges)
+            *self._rule, *self._operators, *self._material, self._chord, residual, gradient,
+            slopes)
         return _Evaluation(residual, volume - target_volume, volume, gradient,
-                           max(scale, np.finfo(float).tiny), slopes, norm, finite)
+                           max(scale, _TINY), slopes, norm, finite)
 
     def _constant_tangent(self, c0: float) -> np.ndarray:
         """Bending (+ c0^2 mass; c0 = 1 / dt for backward Euler) in band storage, cached
@@ -368,18 +368,13 @@ class StructureSolver:
 
     def _newton_direction(self, band: np.ndarray,
                           evaluation: _Evaluation) -> tuple[np.ndarray, float] | None:
-        """Bordered solve of the saddle-point system (overwrites ``band``; the banded LU
-        of `kernels.banded_solve`, LAPACK's dgbsv)."""
-        z = np.column_stack([evaluation.residual, evaluation.area_gradient])
-        info = kernels.banded_solve(band, z)
-        if info != 0 or not np.isfinite(z).all():
-            return None
-        gradient = evaluation.area_gradient
-        schur = float(gradient @ z[:, 1])
-        if schur == 0.0 or not np.isfinite(schur):
-            return None
-        pressure_increment = (float(gradient @ z[:, 0]) - evaluation.volume_error) / schur
-        return -z[:, 0] + z[:, 1] * pressure_increment, pressure_increment
+        """Bordered solve of the saddle-point system (overwrites ``band``;
+        `kernels.bordered_direction`): the increment of all dofs (zero at the hinges) and
+        of the pressure, None if the system is singular or the solution not finite."""
+        increment, pressure_increment, ok = kernels.bordered_direction(
+            band, evaluation.residual, evaluation.area_gradient, evaluation.volume_error,
+            self.mesh.free_index)
+        return (increment, pressure_increment) if ok else None
 
     @staticmethod
     def _accept(state: StructureState, dofs: np.ndarray, pressure: float, dt: float,

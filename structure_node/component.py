@@ -208,7 +208,7 @@ class StructureComponent:
             raise ValueError("state: non-finite values (or a negative previous step)")
         return state
 
-    def _check_inputs(self, inputs: dict) -> tuple[np.ndarray, float]:
+    def _check_inputs(self, inputs: dict) -> tuple[np.ndarray | None, float]:
         if not isinstance(inputs, dict):
             raise ValueError("inputs: expected a dict with keys traction, target_volume")
         unknown = sorted(set(inputs) - {"traction", "target_volume"})
@@ -222,8 +222,10 @@ class StructureComponent:
             raise ValueError(f"target_volume = {target_volume!r}: expected a finite real "
                              "number > 0")
         n_nodes = self._solver.mesh.n_interface
+        if "traction" not in inputs:
+            return None, target_volume
         try:
-            traction = np.asarray(inputs.get("traction", np.zeros((n_nodes, 2))))
+            traction = np.asarray(inputs["traction"])
         except (TypeError, ValueError) as error:
             raise ValueError(f"traction: expected a float array of shape ({n_nodes}, 2) "
                              f"({error})") from error

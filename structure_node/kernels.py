@@ -704,6 +704,7 @@ def banded_solve(band, rhs):
         for i in range(kv - j, kl):
             band[i, j] = 0.0
     pivots = np.empty(n, dtype=np.int64)
+    multipliers = np.empty(kl)
     reach = 0
     info = 0
     for j in range(n):
@@ -727,13 +728,14 @@ def banded_solve(band, rhs):
                 band[row, c], band[row + pivot, c] = band[row + pivot, c], band[row, c]
         if below > 0:
             inverse = 1.0 / band[kv, j]
-            for p in range(1, below + 1):
-                band[kv + p, j] *= inverse
+            for p in range(below):
+                multipliers[p] = band[kv + 1 + p, j] = band[kv + 1 + p, j] * inverse
             for c in range(j + 1, reach + 1):
-                value = band[kv + j - c, c]
+                row = kv + j - c
+                value = band[row, c]
                 if value != 0.0:
-                    for p in range(1, below + 1):
-                        band[kv + j + p - c, c] -= band[kv + p, j] * value
+                    for p in range(below):
+                        band[row + 1 + p, c] -= multipliers[p] * value
     if info != 0:
         return info
     columns = rhs.shape[1]
@@ -748,8 +750,8 @@ def banded_solve(band, rhs):
             if value != 0.0:
                 for p in range(1, below + 1):
                     rhs[j + p, r] -= band[kv + p, j] * value
-    for r in range(columns):
-        for j in range(n - 1, -1, -1):
+    for j in range(n - 1, -1, -1):            # the columns of X independently, in one sweep
+        for r in range(columns):
             if rhs[j, r] != 0.0:
                 rhs[j, r] /= band[kv, j]
                 value = rhs[j, r]

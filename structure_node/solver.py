@@ -218,6 +218,7 @@ class StructureSolver:
         self._operators = (self._bending.stacked, self._area_hessian.stacked, mass_stack)
         self._material = (float(structure["stiffness"]), self.membrane.kirchhoff)
         self._chord = forms.inlet_chord(self.hinges)
+        self._sizes = (mesh.n_free, (mesh.quadrature_points, mesh.elements, 2))
 
     # -- public ----------------------------------------------------------------------
 
@@ -310,9 +311,8 @@ class StructureSolver:
         """Residual, volume, area gradient and force scale at (dofs, pressure)
         (`kernels.step_residual`, one pass over the elements)."""
         weights, traction, target_volume, mass_predictor, previous = problem
-        mesh = self.mesh
-        residual, gradient = np.empty(mesh.n_free), np.empty(mesh.n_free)
-        slopes = np.empty((mesh.quadrature_points, mesh.elements, 2))
+        n_free, points = self._sizes
+        residual, gradient, slopes = np.empty(n_free), np.empty(n_free), np.empty(points)
         scale, volume, norm, finite = kernels.step_residual(
             dofs, previous, _NO_TRACTION if traction is None else traction, float(pressure),
             weights[0] ** 2, _NO_PREDICTOR if mass_predictor is None else mass_predictor,

@@ -2,7 +2,9 @@
 
 Conventions: integrals run over the reference arc length s (docs/design.md#units); D = d/ds;
 fields at the quadrature points are (Q, E, 2), element vectors (4, E, 2) and element
-matrices (4, 4, E, 2, 2), as `HermiteMesh` integrates and assembles them. The rotation
+matrices (4, 4, E, 2, 2), as `HermiteMesh` integrates and assembles them (the membrane
+form's element loops are compiled, `structure_node.kernels`; the solver assembles the
+same element terms there, in one pass per residual or tangent). The rotation
 J(a_x, a_y) = (a_y, -a_x) turns the counter-clockwise tangent into the outward normal,
 n |Dx| = J Dx.
 

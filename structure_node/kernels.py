@@ -20,9 +20,10 @@ free index, -1 for the hinge positions). The formulas of the forms and of the tr
 are derived in :mod:`structure_node.forms` and :mod:`structure_node.transfer`; J a =
 (a_y, -a_x).
 
-All kernels are compiled with ``cache=True`` (the first import compiles and writes the cache
-beside this file; later processes load it) and numpy's error model: a division by zero
-gives inf or nan, as in numpy, and the solver's finiteness checks see it.
+All kernels are compiled with ``cache=True`` (the first call of a kernel compiles it and writes
+the cache beside this file, about 13 s for all of them; later processes load it, about 0.3 s)
+and numpy's error model: a division by zero gives inf or nan, as in numpy, and the solver's
+finiteness checks see it. No fastmath: the operations are those written, in that order.
 """
 
 from __future__ import annotations
@@ -102,7 +103,7 @@ def tension(stretch, stiffness, kirchhoff):
     """
     if kirchhoff:
         ck = 0.5 * stiffness
-        return ck * (stretch * stretch - 1.0), 2.0 * ck + 0.0 * stretch
+        return ck * (stretch * stretch - 1.0), 2.0 * ck + 0.0 * stretch  # g shaped as nu
     inverse = 1.0 / stretch
     return stiffness * (1.0 - inverse), stiffness * inverse * inverse * inverse
 
@@ -128,9 +129,10 @@ def _element_product(stacked, e, dofs, relative, out):
     ``relative``: positions relative to the element's first node (u_0 := 0,
     u_2 := x_{e+1} - x_e, exact for a matrix that annihilates translations)."""
     base = 4 * e
-    local = (0.0, 0.0, dofs[base + 2], dofs[base + 3], dofs[base + 4] - dofs[base],
-             dofs[base + 5] - dofs[base + 1], dofs[base + 6], dofs[base + 7])
-    if not relative:
+    if relative:
+        local = (0.0, 0.0, dofs[base + 2], dofs[base + 3], dofs[base + 4] - dofs[base],
+                 dofs[base + 5] - dofs[base + 1], dofs[base + 6], dofs[base + 7])
+    else:
         local = (dofs[base], dofs[base + 1], dofs[base + 2], dofs[base + 3], dofs[base + 4],
                  dofs[base + 5], dofs[base + 6], dofs[base + 7])
     for i in range(8):

@@ -47,9 +47,14 @@ def test_w20_coarse_stokes_fast_inflow(model):
                        f"structure.model={model}")
     # measured: string 109 steps, 3 rejected (coupling not converged), coupling 5.72 / 21,
     # gap 0.389, KE 2.73 just after the inflow -> 1.63 at t = 45 (0.93 at t = 60);
-    # Kirchhoff-Love 107 steps, 2 rejected, 4.97 / 19, gap 0.419, KE 3.00 -> 1.80
+    # Kirchhoff-Love 107 steps, 2 rejected, 4.97 / 19, gap 0.419, KE 3.00 -> 1.80.
+    # The mean coupling iterations of this stressed case move with round-off: 4.97-6.37
+    # measured across changes that alter only round-off (the compiled kernels, the reused
+    # LU factors; 2026-12-16, e.g. Kirchhoff-Love 6.02 with 0 rejected). The bound was
+    # 6.0, inside that spread (flaky); 7.5 is above it and still far below a stalling
+    # coupling (tens of iterations per step, or rejections, which are bounded above).
     assert facts.rejected <= 5
-    assert facts.mean_coupling < 6.0
+    assert facts.mean_coupling < 7.5
     assert facts.smallest_gap > 0.3  # of the initial 2r = 0.667
 
 

@@ -15,8 +15,9 @@ Laplace (G = -log r / (2 pi)); interior Green identity at a boundary node x,
 Stokes: c(x) u(x) + (K_s u)(x) = (V_s f)(x) with the Stokeslet (V_s) and the stresslet
 (K_s) of :mod:`fluid_node.kernels`. The single layer V_s is formed (it is the matrix
 of the solve); the double layer is applied to the boundary velocity in the same pass,
-never formed (:func:`stokes_collocation_system`; :func:`stokes_operators` forms it
-from the same assembly, for tests).
+never formed (:func:`stokes_collocation_system`, a compiled kernel:
+:mod:`fluid_node.stokes_kernel`; :func:`stokes_operators` forms it from the same
+assembly, for tests).
 
 The free terms c are not computed from corner angles: they follow from the rigid
 modes that the discrete operators reproduce exactly. A constant potential has
@@ -55,7 +56,8 @@ __all__ = [
     "ON_BOUNDARY",
 ]
 
-# Target-panel pairs per block: keeps the kernel temporaries (block x N) cache-sized.
+# Target-panel pairs per block of the Laplace assembly: keeps the kernel temporaries
+# (block x N) cache-sized.
 ASSEMBLY_PAIRS = 16384
 
 
@@ -116,100 +118,6 @@ def laplace_operators(panels: Panels):
         bubble[rows] = laplace_bubble_single(moments)
     double[np.diag_indices(n)] -= double.sum(axis=1)
     return single0, single1, double, bubble
-
-
-def _stokes_frames(panels: Panels):
-    t, nrm = panels.tangents, panels.normals
-    return {
-        "tt": np.einsum("pi,pj->ijp", t, t),
-        "tn": np.einsum("pi,pj->ijp", t, nrm) + np.einsum("pi,pj->ijp", nrm, t),
-        "nn": np.einsum("pi,pj->ijp", nrm, nrm),
-    }
-
-
-def _stokes_block(moments, frames, split_node, split_panel, single, extra, rows, weights,
-                  bubble_weights=None):
-    """Fill single[:, rows] (nodal, (2, *, 2, n)) and the split columns extra[:, rows]
-    ((2, *, 2, k)) from the panel integrals at the block's targets, and return the
-    stresslet rows contracted with the ``weights`` of :func:`_double_weights` ((rows, c)
-    with the c columns of the weights): K_s is applied, never formed. ``bubble_weights``
-    (3, n, 2q) of :func:`_bubble_weights` add the stresslet of the panels' normal bubbles
-    to the velocity columns."""
-    single_moments, double_moments = stokes_moments(moments)
-    log, s_tt, s_tn, s_nn = stokes_single_integrals(moments, single_moments)
-    at_end = split_panel != split_node  # the split value is the end value of its panel
-    # The Stokeslet is symmetric in the two components: (0, 1) and (1, 0) coincide.
-    for i, j in ((0, 0), (0, 1), (1, 1)):
-        f_tt, f_tn, f_nn = frames["tt"][i, j], frames["tn"][i, j], frames["nn"][i, j]
-        sl = [s_tt[k] * f_tt + s_tn[k] * f_tn + s_nn[k] * f_nn for k in (0, 1)]
-        if i == j:
-            sl = [sl[k] + log[k] for k in (0, 1)]
-        nodal = _nodal(*sl)
-        if len(split_node):
-            piece = np.where(at_end, sl[1][:, split_panel], sl[0][:, split_panel])
-            nodal[:, split_node] -= piece
-            extra[i, rows, j] = piece
-        single[i, rows, j] = nodal
-    single[1, rows, 0] = single[0, rows, 1]
-    if len(split_node):
-        extra[1, rows, 0] = extra[0, rows, 1]
-    # In the moments against s = u + a, S_1 = first + a zeroth, S_2 = second + a (first + S_1):
-    # sum_k int K N_k w_k = zeroth @ w_0 + S_1 @ ((w_1 - w_0) / h), and the bubble
-    # int K 6 s (h - s) / h^2 b = S_1 @ (6 b / h) - S_2 @ (6 b / h^2), its first part
-    # already folded into the weights of S_1 (:func:`_bubble_weights`).
-    applied = 0.0
-    second = None if bubble_weights is None else stokes_double_second_moments(
-        moments, double_moments)
-    a = moments.a
-    velocity_columns = slice(0, None if bubble_weights is None else bubble_weights.shape[2])
-    for c, key in enumerate(("tt", "tn", "nn")):
-        zeroth, first = double_moments[key]
-        along = first + a * zeroth
-        applied = applied + zeroth @ weights[0, c] + along @ weights[1, c]
-        if second is not None:
-            applied[:, velocity_columns] -= (second[key] + a * (first + along)) @ bubble_weights[c]
-    return applied
-
-
-def _bubble_weights(frames, panels: Panels, bubble: np.ndarray, weights: np.ndarray):
-    """Fold the panels' normal bubbles (n, q) into the stresslet weights (see
-    :func:`_stokes_block`): with b_c the frame of kind c (and its factor) applied to
-    beta_j n_j, adds 6 b_c / h to the S_1 weights of the velocity columns of ``weights``
-    (in place) and returns the (3, n, 2q) weights 6 b_c / h^2 of S_2, which the caller
-    subtracts."""
-    n, q = bubble.shape
-    vector = bubble[:, None, :] * panels.normals[:, :, None]
-    frame_applied = np.stack([
-        np.einsum("ijp,pjq->pqi", DOUBLE_FACTORS[key] * frames[key], vector).reshape(n, 2 * q)
-        for key in ("tt", "tn", "nn")
-    ])
-    h = panels.lengths[None, :, None]
-    weights[1, :, :, : 2 * q] += 6.0 * frame_applied / h
-    return 6.0 * frame_applied / h**2
-
-
-def _double_weights(panels: Panels, frames, velocity: np.ndarray) -> np.ndarray:
-    """(2, 3, n, 2q + 4) weights that contract the stresslet moments of frame kind c (tt,
-    tn, nn; :func:`fluid_node.kernels.stokes_moments`) with the q velocity fields
-    ``velocity`` (n, 2, q) without forming K_s: columns 2 v, 2 v + 1 give (K_s u_v)_x,
-    (K_s u_v)_y at the targets, the last four the row sums (K_s e_j)_i at (i, j) = (0, 0),
-    (0, 1), (1, 0), (1, 1) (the free term). Index 0: weights of the zeroth moment, w_0;
-    index 1: (w_1 - w_0) / h for the N1 combination (see :func:`_stokes_block`), w_k
-    those of the shape function N_k, including the kind's factor."""
-    n, _, q = velocity.shape
-    ends = (velocity, np.concatenate((velocity[1:], velocity[:1])))  # start, end node
-    per_shape = np.empty((2, 3, n, 2 * q + 4))
-    for c, key in enumerate(("tt", "tn", "nn")):
-        f = DOUBLE_FACTORS[key] * frames[key]
-        g = f[:, :, :, None]
-        for k, v in enumerate(ends):
-            per_shape[k, c, :, 0 : 2 * q : 2] = g[0, 0] * v[:, 0] + g[0, 1] * v[:, 1]
-            per_shape[k, c, :, 1 : 2 * q : 2] = g[1, 0] * v[:, 0] + g[1, 1] * v[:, 1]
-            per_shape[k, c, :, 2 * q :] = f.reshape(4, n).T
-    weights = np.empty_like(per_shape)
-    weights[0] = per_shape[0]
-    weights[1] = (per_shape[1] - per_shape[0]) / panels.lengths[:, None]
-    return weights
 
 
 def _split_arrays(panels: Panels, split):
@@ -287,63 +195,44 @@ def stokes_operators(panels: Panels, viscosity: float, nodes=None, panel=(), fra
 def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity,
                  bubble):
     """The rows of :func:`stokes_collocation_system` for velocity (n, 2, q) and bubble
-    (n, q) or None: V_s (2r, 2n + 2k) and (c + K_s) u (2r, q)."""
+    (n, q) or None: V_s (2r, 2n + 2k) and (c + K_s) u (2r, q).
+
+    The numerical work is one pass of the compiled kernel
+    :func:`fluid_node.stokes_kernel.stokes_rows` over the (target, panel) pairs; here
+    only the arguments are checked and laid out. The kernel module (and numba) is
+    imported on the first call, so that importing the package compiles nothing.
+    """
+    from .stokes_kernel import stokes_rows
+
     n = panels.n
     q = velocity.shape[2]
-    nodes = np.asarray(nodes, dtype=int).reshape(-1)
-    panel = np.asarray(panel, dtype=int).reshape(-1)
-    fraction = np.asarray(fraction, dtype=np.float64).reshape(-1)
-    m, p = len(nodes), len(panel)
-    count = m + p
-    split_node, split_panel = _split_arrays(panels, split)
+    nodes = np.ascontiguousarray(nodes, dtype=np.int64).reshape(-1)
+    panel = np.ascontiguousarray(panel, dtype=np.int64).reshape(-1)
+    fraction = np.ascontiguousarray(fraction, dtype=np.float64).reshape(-1)
+    if len(panel) != len(fraction):
+        raise ValueError(f"panel and fraction differ in length ({len(panel)}, {len(fraction)})")
+    split_node, split_panel = (np.ascontiguousarray(a, dtype=np.int64)
+                               for a in _split_arrays(panels, split))
+    for name, index in (("nodes", nodes), ("panel", panel), ("split", split_node),
+                        ("split", split_panel)):
+        if len(index) and not (0 <= index.min() and index.max() < n):
+            raise ValueError(f"{name}: indices must lie in [0, {n}), got {index.min()} to "
+                             f"{index.max()}")
+    count = len(nodes) + len(panel)
     k = len(split_node)
-    if p:
-        points = (
-            panels.nodes[panel]
-            + (fraction * panels.lengths[panel])[:, None] * panels.tangents[panel]
-        )
-        targets = np.concatenate((panels.nodes[nodes], points))
+    if bubble is None:
+        bubble = np.empty((n, 0))
     else:
-        targets = panels.nodes[nodes]
-    target_index = np.concatenate((nodes, np.full(p, -1)))
-    target_panel = np.concatenate((np.full(m, -1), panel)) if p else None
-    frames = _stokes_frames(panels)
-    # V_s with its split columns, filled through two views of one array
-    out = np.empty((2 * count, 2 * n + 2 * k))
-    # (only the row and the column axis are split: always views, never copies)
-    single = out[:, : 2 * n].reshape(2, count, 2, n)
-    extra = out[:, 2 * n :].reshape(2, count, 2, k)
-    assert np.may_share_memory(single, out) and (k == 0 or np.may_share_memory(extra, out))
-    weights = _double_weights(panels, frames, velocity)
-    bubble_weights = None if bubble is None else _bubble_weights(frames, panels, bubble, weights)
-    applied = np.empty((count, 2 * q + 4))
-    for rows in _node_blocks(count):
-        moments = panel_moments(
-            targets[rows],
-            panels.nodes,
-            panels.tangents,
-            panels.normals,
-            panels.lengths,
-            target_index=target_index[rows],
-            target_panel=None if target_panel is None else target_panel[rows],
-        )
-        applied[rows] = _stokes_block(
-            moments, frames, split_node, split_panel, single, extra, rows, weights,
-            bubble_weights,
-        )
-    out *= 1.0 / (4.0 * np.pi * viscosity)
-    # the free term acts on the velocity at the collocation point
-    at_point = velocity[nodes]
-    if p:
-        xi = fraction[:, None, None]
-        inside = (1.0 - xi) * velocity[panel] + xi * velocity[(panel + 1) % n]
-        if bubble is not None:
-            inside += ((6.0 * xi[:, 0] * (1.0 - xi[:, 0]) * bubble[panel])[:, None, :]
-                       * panels.normals[panel][:, :, None])
-        at_point = np.concatenate((at_point, inside))
-    free = applied[:, 2 * q :].reshape(count, 2, 2)
-    result = applied[:, : 2 * q].reshape(count, q, 2) - np.einsum("rij,rjq->rqi", free, at_point)
-    return out, result.transpose(2, 0, 1).reshape(2 * count, q)
+        bubble = np.ascontiguousarray(np.broadcast_to(bubble, (n, q)))
+    single = np.empty((2 * count, 2 * n + 2 * k))  # the kernel sets every entry
+    applied = np.empty((2 * count, q))
+    stokes_rows(
+        np.ascontiguousarray(panels.nodes), np.ascontiguousarray(panels.tangents),
+        np.ascontiguousarray(panels.normals), np.ascontiguousarray(panels.lengths),
+        nodes, panel, fraction, split_node, split_panel, np.ascontiguousarray(velocity),
+        bubble, 1.0 / (4.0 * np.pi * viscosity), single, applied,
+    )
+    return single, applied
 
 
 # ----------------------------------------------------------------- interior evaluation

@@ -1,0 +1,239 @@
+"""The compiled Stokes assembly (fluid_node.stokes_kernel) against the numpy assembly it
+replaced (stokes_reference.py, built from the numpy kernels of fluid_node.kernels), against
+the same formulas in extended precision, and against facts of its own: quadrature, the
+symmetry of the Stokeslet, the translation identity and the split columns."""
+
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from scipy.integrate import quad
+from stokes_reference import stokes_rows_reference
+
+from fluid_node.operators import stokes_collocation_system, stokes_operators
+from fluid_node.panels import Panels
+from fluid_node.stokes_kernel import CHUNK
+
+VISCOSITY = 0.3
+TOLERANCE = 1e-12
+"""Largest difference to the numpy assembly, relative to the largest entry."""
+
+
+def _polygon(kind: str, n: int, seed: int) -> Panels:
+    """Random polygons with n nodes: convex (an ellipse at jittered angles) or not (a star
+    with random radii, simple because the angles increase). The angles are uniform up to
+    +-40 % of their spacing: the closed forms lose digits as powers of r / h for short
+    panels seen from far away (test_as_accurate_as_the_numpy_assembly_in_extended_precision),
+    so that two faithful evaluations of them differ by more than round-off there."""
+    rng = np.random.default_rng(seed)
+    angle = 2.0 * np.pi * (np.arange(n) + rng.uniform(-0.4, 0.4, n)) / n
+    if kind == "convex":
+        points = np.column_stack((1.3 * np.cos(angle), 0.7 * np.sin(angle)))
+    else:
+        radius = 1.0 + 0.35 * rng.uniform(-1.0, 1.0, n)
+        points = np.column_stack((radius * np.cos(angle), radius * np.sin(angle)))
+    return Panels.from_polygon(points + rng.uniform(-1.0, 1.0, 2))
+
+
+def _case(panels: Panels, seed: int, hinges: bool, points: bool, q: int, bubble: bool):
+    """Rows, points, splits, velocity fields (n, 2, q) and bubbles of one comparison: with
+    hinges the nodes 0 and n // 2 (a chunk boundary too when n > CHUNK) are split, their
+    rows replaced by points inside their panels, as StokesFlow does."""
+    rng = np.random.default_rng(seed)
+    n = panels.n
+    split = np.empty((0, 2), dtype=int)
+    nodes = np.arange(n)
+    panel, fraction = np.empty(0, dtype=int), np.empty(0)
+    if hinges:
+        corner = n // 2 if n <= CHUNK else CHUNK
+        split = np.array([[0, n - 1], [corner, corner]])
+        nodes = np.setdiff1d(nodes, split[:, 0])
+        panel = np.array([0, n - 1, corner - 1, corner])
+        fraction = np.full(4, 0.5)
+    if points:
+        extra = rng.choice(n, 5, replace=False)
+        panel = np.concatenate((panel, extra))
+        fraction = np.concatenate((fraction, rng.uniform(0.05, 0.95, 5)))
+    velocity = rng.normal(size=(n, 2, q))
+    amplitudes = rng.normal(size=(n, q)) if bubble else None
+    return nodes, panel, fraction, split, velocity, amplitudes
+
+
+def _compiled(panels, nodes, panel, fraction, split, velocity, bubble):
+    return stokes_collocation_system(panels, VISCOSITY, velocity, nodes, panel, fraction,
+                                     split, bubble)
+
+
+def _relative(got: np.ndarray, expected: np.ndarray) -> float:
+    return float(np.abs(got - expected).max() / np.abs(expected).max())
+
+
+CASES = [
+    # kind, n, hinges, points, q, bubble
+    ("convex", 24, False, False, 1, False),
+    ("convex", 57, True, True, 3, True),
+    ("star", 40, False, True, 2, True),
+    ("star", 61, True, False, 1, True),
+    ("star", 96, True, True, 4, False),
+    ("convex", CHUNK, True, False, 1, True),
+    ("star", CHUNK + 37, True, True, 2, True),  # two chunks, a split node at the boundary
+]
+
+
+@pytest.mark.parametrize("kind, n, hinges, points, q, bubble", CASES)
+def test_compiled_rows_equal_the_numpy_assembly(kind, n, hinges, points, q, bubble):
+    panels = _polygon(kind, n, seed=n)
+    nodes, panel, fraction, split, velocity, amplitudes = _case(panels, n + 1, hinges, points,
+                                                                q, bubble)
+    single, applied = _compiled(panels, nodes, panel, fraction, split, velocity, amplitudes)
+    ref_single, ref_applied = stokes_rows_reference(panels, VISCOSITY, nodes, panel, fraction,
+                                                    split, velocity, amplitudes)
+    assert single.shape == ref_single.shape and applied.shape == ref_applied.shape
+    assert _relative(single, ref_single) <= TOLERANCE
+    assert _relative(applied, ref_applied) <= TOLERANCE
+
+
+def test_single_field_and_bubble_vector_forms():
+    """velocity (n, 2) and bubble (n,) give the (2r,) form of the (n, 2, 1) call."""
+    panels = _polygon("star", 30, seed=5)
+    nodes, panel, fraction, split, velocity, amplitudes = _case(panels, 6, True, True, 1, True)
+    single, applied = _compiled(panels, nodes, panel, fraction, split, velocity[:, :, 0],
+                                amplitudes[:, 0])
+    wide_single, wide_applied = _compiled(panels, nodes, panel, fraction, split, velocity,
+                                          amplitudes)
+    assert applied.shape == (single.shape[0],)
+    assert np.array_equal(single, wide_single) and np.array_equal(applied, wide_applied[:, 0])
+
+
+def test_as_accurate_as_the_numpy_assembly_in_extended_precision():
+    """Where the closed forms lose digits (short panels seen from far away: the hinge panels
+    of the pancake, h / r ~ 1e-4) the numpy and the compiled assembly differ from the same
+    formulas evaluated in long double by the same amount."""
+    angle = np.linspace(-0.5 * np.pi, 0.5 * np.pi, 41)
+    wall = np.column_stack((2.5 * np.cos(angle), np.sin(angle)))
+    graded = np.concatenate(([0.0], 0.5 ** np.arange(10, 0, -1), [1.0]))
+    inlet = np.column_stack((np.zeros(10), 1.0 - 2.0 * graded[1:-1]))
+    panels = Panels.from_polygon(np.concatenate((wall, inlet)))
+    nodes, panel, fraction, split, velocity, amplitudes = _case(panels, 3, True, True, 1, True)
+    single, applied = _compiled(panels, nodes, panel, fraction, split, velocity, amplitudes)
+    reference = stokes_rows_reference(panels, VISCOSITY, nodes, panel, fraction, split,
+                                      velocity, amplitudes)
+    long = np.longdouble
+    extended = Panels(*(np.asarray(getattr(panels, name), dtype=long)
+                        for name in ("nodes", "lengths", "tangents", "normals")))
+    exact = stokes_rows_reference(extended, VISCOSITY, nodes, panel, fraction, split,
+                                  velocity.astype(long), amplitudes.astype(long))
+    for got, numpy_value, best in zip((single, applied), reference, exact, strict=True):
+        numpy_error = float(np.abs(numpy_value - best).max())
+        error = float(np.abs(got - best).max())
+        assert error <= 2.0 * numpy_error + 1e-15 * float(np.abs(best).max())
+
+
+def _stokeslet_by_quadrature(panels: Panels, target, j, shape, i, k):
+    """int_panel j S_ik(target - y) N_shape ds by adaptive quadrature, 1/(4 pi mu) included."""
+    start, t, h = panels.nodes[j], panels.tangents[j], panels.lengths[j]
+
+    def integrand(s):
+        r = target - (start + s * t)
+        r_sq = r @ r
+        if r_sq == 0.0:
+            return 0.0
+        weight = s / h if shape else 1.0 - s / h
+        value = -0.5 * np.log(r_sq) * (i == k) + r[i] * r[k] / r_sq
+        return value * weight / (4.0 * np.pi * VISCOSITY)
+
+    along = float((target - start) @ t)
+    points = [along] if 0.0 < along < h else None  # the log singularity on the panel
+    return quad(integrand, 0.0, h, points=points, limit=200, epsabs=1e-14, epsrel=1e-12)[0]
+
+
+@pytest.mark.filterwarnings("ignore::scipy.integrate.IntegrationWarning")
+def test_nodal_and_split_columns_match_quadrature():
+    """Entries of V_s far from and next to the target, in the nodal columns and the split
+    columns, on two chunks (the split node at the chunk boundary)."""
+    n = CHUNK + 9
+    panels = _polygon("convex", n, seed=2)
+    corner = CHUNK
+    split = np.array([[0, n - 1], [corner, corner]])
+    nodes = np.array([3, corner - 2, corner + 4])
+    panel, fraction = np.array([corner, n - 1]), np.array([0.5, 0.25])
+    single, _ = stokes_collocation_system(panels, VISCOSITY, np.zeros((n, 2)), nodes, panel,
+                                          fraction, split)
+    count = len(nodes) + len(panel)
+    points = panels.nodes[panel] + (fraction * panels.lengths[panel])[:, None] * panels.tangents[
+        panel]
+    targets = np.concatenate((panels.nodes[nodes], points))
+    for row in (0, 1, 2, 3, 4):
+        for i, k in ((0, 0), (0, 1), (1, 1)):
+            # a plain node column: the end of panel col - 1 plus the start of panel col
+            for col in (2, corner - 1, corner + 3, n - 2):
+                expected = (_stokeslet_by_quadrature(panels, targets[row], col - 1, 1, i, k)
+                            + _stokeslet_by_quadrature(panels, targets[row], col, 0, i, k))
+                got = single[i * count + row, k * n + col]
+                assert got == pytest.approx(expected, rel=1e-9, abs=1e-12)
+            # node 0 keeps panel 0's start, its split value is panel n - 1's end; the corner
+            # keeps panel corner - 1's end, its split value is panel corner's start
+            for column, j, shape in ((0, 0, 0), (corner, corner - 1, 1)):
+                got = single[i * count + row, k * n + column]
+                assert got == pytest.approx(
+                    _stokeslet_by_quadrature(panels, targets[row], j, shape, i, k),
+                    rel=1e-9, abs=1e-12)
+            for e, (j, shape) in enumerate(((n - 1, 1), (corner, 0))):
+                got = single[i * count + row, 2 * n + k * 2 + e]
+                assert got == pytest.approx(
+                    _stokeslet_by_quadrature(panels, targets[row], j, shape, i, k),
+                    rel=1e-9, abs=1e-12)
+
+
+def test_stokeslet_symmetry_translation_and_split_columns():
+    """V_s (x, y) = (y, x) exactly; a uniform translation gives (c + K_s) u = 0 at the
+    nodes and at the points; a split node's two columns add up to its nodal column."""
+    n = CHUNK + 21
+    panels = _polygon("star", n, seed=11)
+    nodes, panel, fraction, split, _, _ = _case(panels, 12, True, True, 1, False)
+    count = len(nodes) + len(panel)
+    translation = np.tile([0.4, -1.7], (n, 1))
+    single, applied = stokes_collocation_system(panels, VISCOSITY, translation, nodes, panel,
+                                                fraction, split)
+    assert np.array_equal(single[:count, n : 2 * n], single[count:, :n])
+    assert np.abs(applied).max() < 1e-12
+    merged, _ = stokes_collocation_system(panels, VISCOSITY, translation, nodes, panel,
+                                          fraction)
+    combined = single[:, : 2 * n].copy()
+    k = len(split)
+    combined[:, split[:, 0]] += single[:, 2 * n : 2 * n + k]
+    combined[:, n + split[:, 0]] += single[:, 2 * n + k :]
+    assert np.abs(combined - merged).max() <= 1e-14 * np.abs(merged).max()
+
+
+def test_formed_double_layer_reproduces_the_applied_one():
+    """stokes_operators (the kernel applied to the 2n unit velocities) against the applied
+    form for a random velocity."""
+    panels = _polygon("star", 33, seed=8)
+    nodes, panel, fraction, split, velocity, _ = _case(panels, 9, True, True, 1, False)
+    _, double = stokes_operators(panels, VISCOSITY, nodes, panel, fraction, split)
+    _, applied = stokes_collocation_system(panels, VISCOSITY, velocity[:, :, 0], nodes, panel,
+                                           fraction, split)
+    exact = double @ velocity[:, :, 0].T.reshape(-1)
+    assert np.abs(applied - exact).max() <= 1e-13 * np.abs(exact).max()
+
+
+@pytest.mark.parametrize("argument, value", [("nodes", [0, 99]), ("panel", [-1])])
+def test_indices_out_of_range_are_rejected(argument, value):
+    panels = _polygon("convex", 12, seed=1)
+    call = {"nodes": np.arange(12), "panel": (), "fraction": ()}
+    call[argument] = value
+    if argument == "panel":
+        call["fraction"] = [0.5]
+    with pytest.raises(ValueError, match=argument):
+        stokes_collocation_system(panels, VISCOSITY, np.zeros((12, 2)), **call)
+
+
+def test_importing_the_package_compiles_nothing():
+    """numba (and the kernel) are imported on the first assembly, not with fluid_node."""
+    code = ("import sys, fluid_node, fluid_node.models, fluid_node.component; "
+            "print('numba' in sys.modules, 'fluid_node.stokes_kernel' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         check=True).stdout.split()
+    assert out == ["False", "False"]

@@ -164,7 +164,7 @@ def _validated(polygon: np.ndarray, name: str):
     if not np.all(np.isfinite(nodes)):
         bad = int(np.argwhere(~np.isfinite(nodes))[0, 0])
         raise ValueError(f"{name} must be finite (NaN or inf at node {bad})")
-    diameter = float(np.max(np.ptp(nodes, axis=0)))
+    diameter = float(np.max(nodes.max(axis=0) - nodes.min(axis=0)))  # (np.ptp, faster)
     edges = _following(nodes) - nodes
     lengths = np.hypot(edges[:, 0], edges[:, 1])
     if diameter == 0.0 or np.min(lengths) <= 1e-14 * diameter:
@@ -184,59 +184,24 @@ def _validated(polygon: np.ndarray, name: str):
 def _check_simple(
     nodes: np.ndarray, edges: np.ndarray, tangents: np.ndarray, diameter: float, name: str
 ) -> None:
-    """Raise if two panels intersect or touch, or the contour doubles back at a node."""
-    t_in = _previous(tangents)
-    cross = t_in[:, 0] * tangents[:, 1] - t_in[:, 1] * tangents[:, 0]
-    dot = np.einsum("ij,ij->i", t_in, tangents)
-    folded = (np.abs(cross) < 1e-12) & (dot < 0.0)
-    if np.any(folded):
+    """Raise if two panels intersect or touch, or the contour doubles back at a node.
+
+    The tests (:func:`fluid_node.polygon_kernel.first_defect`, compiled; numba is
+    imported on the first check): a node where the panel directions reverse (|cross| <
+    1e-12, dot < 0); and, for every pair of non-adjacent panels whose bounding boxes
+    (widened by sqrt(tol)) overlap, the segment intersection by orientations that count
+    as zero within tol = ``_COLLINEAR`` diameter^2, collinear end points touching the
+    other segment included. The first defect (by node, by panel pair) is reported.
+    """
+    from .polygon_kernel import first_defect
+
+    kind, first, second = first_defect(
+        np.ascontiguousarray(nodes), np.ascontiguousarray(edges),
+        np.ascontiguousarray(tangents), _COLLINEAR * diameter**2)
+    if kind == 1:
+        raise ValueError(f"{name} is self-intersecting (it doubles back at node {first})")
+    if kind == 2:
         raise ValueError(
-            f"{name} is self-intersecting (it doubles back at node {int(np.argmax(folded))})"
-        )
-    tol = _COLLINEAR * diameter**2
-    first, second = _candidate_pairs(nodes, edges, np.sqrt(tol))
-    p1, p2 = nodes[first], nodes[first] + edges[first]
-    p3, p4 = nodes[second], nodes[second] + edges[second]
-    d1 = _orientation(p3, p4, p1, tol)
-    d2 = _orientation(p3, p4, p2, tol)
-    d3 = _orientation(p1, p2, p3, tol)
-    d4 = _orientation(p1, p2, p4, tol)
-    hit = ((d1 * d2) < 0) & ((d3 * d4) < 0)
-    hit |= (d1 == 0) & _within(p1, p3, p4, tol)
-    hit |= (d2 == 0) & _within(p2, p3, p4, tol)
-    hit |= (d3 == 0) & _within(p3, p1, p2, tol)
-    hit |= (d4 == 0) & _within(p4, p1, p2, tol)
-    if np.any(hit):
-        k = int(np.argmax(hit))
-        raise ValueError(
-            f"{name} is self-intersecting (panels {first[k]} and {second[k]} meet); "
+            f"{name} is self-intersecting (panels {first} and {second} meet); "
             "a simple closed polygon is required"
         )
-
-
-def _candidate_pairs(nodes: np.ndarray, edges: np.ndarray, slack: float):
-    """Non-adjacent panel pairs (i < j) whose bounding boxes overlap (O(N^2) boolean test)."""
-    n = len(nodes)
-    lo = np.minimum(nodes, nodes + edges) - slack
-    hi = np.maximum(nodes, nodes + edges) + slack
-    overlap = (lo[:, None, 0] <= hi[None, :, 0]) & (lo[None, :, 0] <= hi[:, None, 0])
-    overlap &= (lo[:, None, 1] <= hi[None, :, 1]) & (lo[None, :, 1] <= hi[:, None, 1])
-    first, second = np.nonzero(np.triu(overlap, 2))
-    keep = ~((first == 0) & (second == n - 1))
-    return first[keep], second[keep]
-
-
-def _orientation(p: np.ndarray, q: np.ndarray, r: np.ndarray, tol: float) -> np.ndarray:
-    """Sign (-1, 0, 1) of cross(q - p, r - p), zero within ``tol``."""
-    cross = (q[..., 0] - p[..., 0]) * (r[..., 1] - p[..., 1]) - (q[..., 1] - p[..., 1]) * (
-        r[..., 0] - p[..., 0]
-    )
-    return np.where(np.abs(cross) <= tol, 0, np.sign(cross))
-
-
-def _within(r: np.ndarray, p: np.ndarray, q: np.ndarray, tol: float) -> np.ndarray:
-    """Whether r (known collinear with p, q) lies in the segment's bounding box."""
-    slack = np.sqrt(tol)
-    lo = np.minimum(p, q) - slack
-    hi = np.maximum(p, q) + slack
-    return np.all((r >= lo) & (r <= hi), axis=-1)

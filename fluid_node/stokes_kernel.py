@@ -160,10 +160,8 @@ def _angles(g, w, length):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _on_the_line(g, w, j, a_exact, set_a):
-    """Exact local coordinates of a target on panel j's line (b = 0, theta = 0), with
-    a = ``a_exact`` if ``set_a``."""
-    a = a_exact if set_a else w[_A + j]
+def _on_the_line(g, w, j, a):
+    """Exact local coordinates of a target on panel j's line: a, b = 0, theta = 0."""
     u0 = -a
     u1 = g[_H + j] - a
     w[_A + j] = a
@@ -272,20 +270,27 @@ def _nodal_columns(w, x_x, x_y, y_x, y_y, skip, scale):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _stresslet_sums(w, u_x, u_y, d_x, d_y, beta, with_bubble, total_x, total_y):
-    """Pass 5: K_s u over the chunk's panels added to ``total_x``, ``total_y``: m u_j
-    + l (u_{j+1} - u_j) / h_j (u_x, d_x: the chunk's start velocities and slopes), plus
-    the bubbles' stresslet times their amplitudes ``beta``."""
-    for j in range(u_x.shape[0]):
-        m_xx, m_xy, m_yy = w[_M + j], w[_M + STRIDE + j], w[_M + 2 * STRIDE + j]
-        l_xx, l_xy, l_yy = w[_L + j], w[_L + STRIDE + j], w[_L + 2 * STRIDE + j]
-        total_x += m_xx * u_x[j] + m_xy * u_y[j] + l_xx * d_x[j] + l_xy * d_y[j]
-        total_y += m_xy * u_x[j] + m_yy * u_y[j] + l_xy * d_x[j] + l_yy * d_y[j]
-    if with_bubble:
-        for j in range(u_x.shape[0]):
-            total_x += w[_W + j] * beta[j]
-            total_y += w[_W + STRIDE + j] * beta[j]
-    return total_x, total_y
+def _stresslet_sums(w, start_x, start_y, slope_x, slope_y, beta, first, length, with_bubble,
+                    k_x, k_y):
+    """Pass 5: K_s u of the chunk's panels first .. first + length - 1 added to ``k_x``,
+    ``k_y`` (q,): m u_j + l (u_{j+1} - u_j) / h_j, with the start velocities and slopes
+    (q, n), plus the bubbles' stresslet times their amplitudes ``beta`` (q, n)."""
+    for v in range(k_x.shape[0]):
+        total_x = k_x[v]
+        total_y = k_y[v]
+        for j in range(length):
+            p = first + j
+            m_xx, m_xy, m_yy = w[_M + j], w[_M + STRIDE + j], w[_M + 2 * STRIDE + j]
+            l_xx, l_xy, l_yy = w[_L + j], w[_L + STRIDE + j], w[_L + 2 * STRIDE + j]
+            u_x, u_y, d_x, d_y = start_x[v, p], start_y[v, p], slope_x[v, p], slope_y[v, p]
+            total_x += m_xx * u_x + m_xy * u_y + l_xx * d_x + l_xy * d_y
+            total_y += m_xy * u_x + m_yy * u_y + l_xy * d_x + l_yy * d_y
+        if with_bubble:
+            for j in range(length):
+                total_x += w[_W + j] * beta[v, first + j]
+                total_y += w[_W + STRIDE + j] * beta[v, first + j]
+        k_x[v] = total_x
+        k_y[v] = total_y
 
 
 @numba.njit(cache=True, error_model="numpy")
@@ -365,11 +370,11 @@ def stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel, point
             _coordinates(g, w, x, y, length)
             _angles(g, w, length)
             if first <= on_panel < first + length:
-                _on_the_line(g, w, on_panel - first, 0.0, False)
+                _on_the_line(g, w, on_panel - first, w[_A + on_panel - first])
             if first <= own_start < first + length:
-                _on_the_line(g, w, own_start - first, 0.0, True)
+                _on_the_line(g, w, own_start - first, 0.0)
             if first <= own_end < first + length:
-                _on_the_line(g, w, own_end - first, lengths[own_end], True)
+                _on_the_line(g, w, own_end - first, lengths[own_end])
             _logs(w, length)
             # V_s: position 0 of the end values takes the previous chunk's last panel's
             for c in range(3):
@@ -395,11 +400,8 @@ def stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel, point
                 sum_xx += w[_M + j]
                 sum_xy += w[_M + STRIDE + j]
                 sum_yy += w[_M + 2 * STRIDE + j]
-            for v in range(q):
-                k_x[v], k_y[v] = _stresslet_sums(
-                    w, start_x[v, first:last], start_y[v, first:last],
-                    slope_x[v, first:last], slope_y[v, first:last], beta[v, first:last],
-                    with_bubble, k_x[v], k_y[v])
+            _stresslet_sums(w, start_x, start_y, slope_x, slope_y, beta, first, length,
+                            with_bubble, k_x, k_y)
         # node 0: panel 0's start values and panel n - 1's end values
         last = (n - 1) % CHUNK + 1
         end_xx = w[_S1 + last]

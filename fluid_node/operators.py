@@ -192,6 +192,25 @@ def stokes_operators(panels: Panels, viscosity: float, nodes=None, panel=(), fra
     return stokes_collocation_system(panels, viscosity, unit, nodes, panel, fraction, split)
 
 
+_STOKES_ROWS = []
+
+
+def _plain(array, dtype=np.float64) -> np.ndarray:
+    """``array`` as a C-contiguous, writeable array of ``dtype`` (copied only if it is not):
+    the one layout the kernels are compiled for (numba compiles, and caches, one version
+    per layout and per read-only flag)."""
+    return np.require(array, dtype, ("C", "W"))
+
+
+def _compiled_rows():
+    """:func:`fluid_node.stokes_kernel.stokes_rows`, imported on the first call."""
+    if not _STOKES_ROWS:
+        from .stokes_kernel import stokes_rows
+
+        _STOKES_ROWS.append(stokes_rows)
+    return _STOKES_ROWS[0]
+
+
 def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity,
                  bubble):
     """The rows of :func:`stokes_collocation_system` for velocity (n, 2, q) and bubble
@@ -200,38 +219,36 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     The numerical work is one pass of the compiled kernel
     :func:`fluid_node.stokes_kernel.stokes_rows` over the (target, panel) pairs; here
     only the arguments are checked and laid out. The kernel module (and numba) is
-    imported on the first call, so that importing the package compiles nothing.
+    imported on the first call (:func:`_compiled_rows`), so that importing the package
+    compiles nothing.
     """
-    from .stokes_kernel import stokes_rows
-
+    stokes_rows = _compiled_rows()
     n = panels.n
     q = velocity.shape[2]
-    nodes = np.ascontiguousarray(nodes, dtype=np.int64).reshape(-1)
-    panel = np.ascontiguousarray(panel, dtype=np.int64).reshape(-1)
-    fraction = np.ascontiguousarray(fraction, dtype=np.float64).reshape(-1)
+    nodes = _plain(nodes, np.int64).reshape(-1)
+    panel = _plain(panel, np.int64).reshape(-1)
+    fraction = _plain(fraction, np.float64).reshape(-1)
     if len(panel) != len(fraction):
         raise ValueError(f"panel and fraction differ in length ({len(panel)}, {len(fraction)})")
-    split_node, split_panel = (np.ascontiguousarray(a, dtype=np.int64)
-                               for a in _split_arrays(panels, split))
-    for name, index in (("nodes", nodes), ("panel", panel), ("split", split_node),
-                        ("split", split_panel)):
-        if len(index) and not (0 <= index.min() and index.max() < n):
-            raise ValueError(f"{name}: indices must lie in [0, {n}), got {index.min()} to "
-                             f"{index.max()}")
+    split_node, split_panel = (_plain(a, np.int64) for a in _split_arrays(panels, split))
     count = len(nodes) + len(panel)
     k = len(split_node)
     if bubble is None:
         bubble = np.empty((n, 0))
-    else:
-        bubble = np.ascontiguousarray(np.broadcast_to(bubble, (n, q)))
+    elif bubble.shape != (n, q):
+        bubble = np.broadcast_to(bubble, (n, q))
     single = np.empty((2 * count, 2 * n + 2 * k))  # the kernel sets every entry
     applied = np.empty((2 * count, q))
-    stokes_rows(
-        np.ascontiguousarray(panels.nodes), np.ascontiguousarray(panels.tangents),
-        np.ascontiguousarray(panels.normals), np.ascontiguousarray(panels.lengths),
-        nodes, panel, fraction, split_node, split_panel, np.ascontiguousarray(velocity),
-        bubble, 1.0 / (4.0 * np.pi * viscosity), single, applied,
+    bad = stokes_rows(
+        _plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
+        _plain(panels.lengths), nodes, panel, fraction, split_node, split_panel,
+        _plain(velocity), _plain(bubble), 1.0 / (4.0 * np.pi * viscosity), single, applied,
     )
+    if bad:
+        name, index = (("nodes", nodes), ("panel", panel), ("split", split_node),
+                       ("split", split_panel))[bad - 1]
+        raise ValueError(f"{name}: indices must lie in [0, {n}), got {index.min()} to "
+                         f"{index.max()}")
     return single, applied
 
 

@@ -316,8 +316,17 @@ def stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel, point
     applied : (2r, q): set to (c + K_s) u, the free term c being minus the row sums of
         K_s, acting on the velocity at the target (at a panel point the P1 interpolant
         plus the bubble).
+
+    Returns
+    -------
+    0, or (nothing set) the position 1, 2, 3, 4 of the first of row_nodes, point_panel,
+    split_node, split_panel with an index outside [0, n).
     """
     n = lengths.shape[0]
+    for position, index in enumerate((row_nodes, point_panel, split_node, split_panel)):
+        for value in index:
+            if not 0 <= value < n:
+                return position + 1
     q = velocity.shape[2]
     with_bubble = bubble.shape[1] > 0
     m = row_nodes.shape[0]
@@ -444,3 +453,4 @@ def stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel, point
             applied[row, v] = k_x[v] - (sum_xx * at_target[0, v] + sum_xy * at_target[1, v])
             applied[count + row, v] = k_y[v] - (sum_xy * at_target[0, v]
                                                 + sum_yy * at_target[1, v])
+    return 0

@@ -9,23 +9,51 @@ smooth velocity, the median over repeats of
 
 with the operator memory (bytes of the dense matrices) and the tracemalloc peak of one
 call, and the growth factor of the total time per doubling of N (O(N^2) is 4, O(N^3)
-is 8). BLAS runs on one thread (docs/design.md#linear-algebra-and-threads).
-Usage: ``python bench/bem.py [--max N]``.
+is 8). For the Stokes model it adds the assembly of the numpy implementation the
+compiled kernel replaced (tests/unit/fluid/stokes_reference.py, the same rows, measured
+in the same process) and the ratio of the two.
+
+Then the paper's case: one ``StokesFlow.solve(X, U, {"flux": Q}, panel_flux)`` on the
+pancake's interface after ten uniform-pressure steps of the structure (the default scene,
+104 fluid panels, and ``geometry.elements=32, geometry.hinge_refinement=7``, 70 panels),
+median of repeats, with its assembly and dense-solve parts, and the same solve with the
+numpy assembly. BLAS runs on one thread (docs/design.md#linear-algebra-and-threads).
+Usage: ``python bench/bem.py [--max N] [--no-reference]``.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import sys
 import time
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 from threadpoolctl import threadpool_limits
 
 from fluid_node import load_model
+from fluid_node import operators as fluid_operators
+from fluid_node.panels import Panels
 
 PANELS = (70, 160, 320, 640, 1280, 2560)
+
+PAPER_CASES = {
+    "default scene": (),
+    "70 panels": ("geometry.elements=32", "geometry.hinge_refinement=7"),
+}
+"""The scenes of the paper section: overrides of load_scene(None, ...)."""
+
+PAPER_REPEATS = 101
+
+
+def _reference():
+    """The numpy Stokes assembly of the tests (tests/unit/fluid/stokes_reference.py)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests" / "unit" / "fluid"))
+    from stokes_reference import stokes_rows_reference
+
+    return stokes_rows_reference
 
 
 def _case(n: int):
@@ -57,10 +85,104 @@ def _measure(model, n: int):
     return statistics.median(assembly), statistics.median(solve), statistics.median(total), peak
 
 
+def _median_time(call, repeats: int) -> float:
+    call()  # warm up
+    times = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        call()
+        times.append(time.perf_counter() - started)
+    return statistics.median(times)
+
+
+def _stokes_assembly(n: int, reference) -> tuple[float, float]:
+    """Median assembly time of the compiled kernel and of the numpy reference (node rows,
+    one velocity field) on the benchmark ellipse."""
+    polygon, velocity = _case(n)
+    panels = Panels.from_polygon(polygon)
+    nodes, fields = np.arange(n), velocity[:, :, None]
+    compiled = _median_time(
+        lambda: fluid_operators._stokes_rows(panels, 5e-3, nodes, (), (), (), fields, None),
+        _repeats(n))
+    if reference is None:
+        return compiled, float("nan")
+    numpy_time = _median_time(
+        lambda: reference(panels, 5e-3, nodes, (), (), (), fields, None), max(3, _repeats(n) // 3))
+    return compiled, numpy_time
+
+
+def _paper_interface(overrides):
+    """X, U, Q, panel_flux and the fluid section of the pancake after ten steps of the
+    structure under a uniform pressure (zero traction) from the scene's inflow."""
+    from coordinator.inflow import InflowSchedule
+    from coordinator.scene import load_scene
+    from structure_node.component import StructureComponent
+
+    scene = load_scene(None, list(overrides))
+    structure = StructureComponent()
+    structure.instantiate({"geometry": dict(scene["geometry"]),
+                           "structure": dict(scene["structure"])})
+    initial = structure.initialize(0.0)
+    schedule = InflowSchedule(scene["inflow"], scene["geometry"], initial["volume"])
+    dt, t = scene["run"]["dt"], 0.0
+    for _ in range(10):
+        out = structure.do_step(t, dt, {"traction": np.zeros_like(initial["X"]),
+                                        "target_volume": schedule.volume(t + dt)})
+        if out["status"] != "ok":
+            raise RuntimeError(f"structure step failed: {out['message']}")
+        t += dt
+    return out["X"], out["U"], schedule.flux(t - dt, dt), out["panel_flux"], scene["fluid"]
+
+
+def _paper_solves(reference) -> None:
+    header = (f"{'case':<15}{'panels':>8}{'solve ms':>10}{'assembly ms':>13}{'dense ms':>10}"
+              f"{'numpy solve ms':>16}{'ratio':>7}")
+    print()
+    print("StokesFlow.solve on the pancake (median of", PAPER_REPEATS, "calls)")
+    print(header)
+    print("-" * len(header))
+    for name, overrides in PAPER_CASES.items():
+        X, U, flux, panel_flux, fluid = _paper_interface(overrides)
+        model = load_model("stokes", dict(fluid))
+
+        def solve(model=model, X=X, U=U, flux=flux, panel_flux=panel_flux):
+            model.solve(X, U, {"flux": flux}, panel_flux)
+
+        solve()
+        total, assembly, dense = [], [], []
+        for _ in range(PAPER_REPEATS):
+            started = time.perf_counter()
+            solve()
+            total.append(time.perf_counter() - started)
+            assembly.append(model.last_diagnostics["assembly_time"])
+            dense.append(model.last_diagnostics["solve_time"])
+        panels = len(X) - 1 + int(model.last_diagnostics["inlet_panels"])
+        numpy_total = float("nan")
+        if reference is not None:
+            compiled_rows = fluid_operators._stokes_rows
+
+            def numpy_rows(panels, viscosity, nodes, panel, fraction, split, velocity, bubble):
+                return reference(panels, viscosity, nodes, panel, fraction, split, velocity,
+                                 bubble)
+
+            fluid_operators._stokes_rows = numpy_rows
+            try:
+                numpy_total = _median_time(solve, PAPER_REPEATS // 4)
+            finally:
+                fluid_operators._stokes_rows = compiled_rows
+        median = statistics.median(total)
+        print(f"{name:<15}{panels:>8}{median * 1e3:>10.3f}"
+              f"{statistics.median(assembly) * 1e3:>13.3f}{statistics.median(dense) * 1e3:>10.3f}"
+              f"{numpy_total * 1e3:>16.3f}{numpy_total / median:>7.1f}", flush=True)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max", type=int, default=PANELS[-1], help="largest panel count")
+    parser.add_argument("--no-reference", action="store_true",
+                        help="skip the numpy assembly (the slow part at large N)")
     args = parser.parse_args(argv)
+    reference = None if args.no_reference else _reference()
     models = {
         "potential": load_model("potential", {}),
         "stokes": load_model("stokes", {"viscosity": 5e-3}),
@@ -87,6 +209,16 @@ def main(argv=None) -> None:
                     flush=True,
                 )
                 previous = total
+        header = f"{'N':>6}{'compiled ms':>13}{'numpy ms':>10}{'ratio':>7}"
+        print()
+        print("Stokes assembly alone (stokes_collocation_system's rows, median)")
+        print(header)
+        print("-" * len(header))
+        for n in (p for p in PANELS if p <= args.max):
+            compiled, numpy_time = _stokes_assembly(n, reference)
+            print(f"{n:>6}{compiled * 1e3:>13.2f}{numpy_time * 1e3:>10.2f}"
+                  f"{numpy_time / compiled:>7.1f}", flush=True)
+        _paper_solves(reference)
 
 
 if __name__ == "__main__":

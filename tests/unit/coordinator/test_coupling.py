@@ -12,6 +12,7 @@ from coordinator.coupling import (
     AitkenRelaxation,
     ConstantPredictor,
     ConstantRelaxation,
+    CoupledComponents,
     InterfaceQuasiNewtonILS,
     LinearPredictor,
     RelativeTractionResidual,
@@ -334,33 +335,83 @@ def test_the_coupling_scheme_is_chosen_by_name_with_serial_the_default():
         make_scheme({**coupling, "max_iterations": 0})
 
 
-def test_a_stagnating_iqn_ils_restarts_itself_and_records_it(monkeypatch):
-    """A coarse BDF2 pancake with a fast inflow (16 elements, t1 = 5, t2 = 10): at
-    t = 6.16 IQN-ILS with the columns reused from earlier steps stagnates (residual 1.6e-3
-    after 50 iterations, the step rejected and halved). Restarting the acceleration when
-    the residual has not halved in 8 iterations converges the step (measured: restart at
-    iteration 31 of the step at t = 5.72, no rejection), and the run records it."""
-    from threadpoolctl import threadpool_limits
+class _Structure:
+    """A structure whose interface is the traction it is given (X = T), state-free."""
 
+    def get_state(self):
+        return 0
+
+    def set_state(self, token):
+        pass
+
+    def do_step(self, t, dt, inputs):
+        traction = np.asarray(inputs["traction"], dtype=float)
+        return {"status": "ok", "X": traction.copy(), "U": 0 * traction, "pressure": 1.0,
+                "newton_iterations": 1}
+
+
+class _Fluid:
+    """A fluid whose traction is the affine map A X + b of the interface."""
+
+    def __init__(self, operator, offset):
+        self.operator, self.offset = operator, offset
+
+    def do_step(self, t, dt, interface):
+        x = np.asarray(interface["X"]).ravel()
+        return {"status": "ok", "traction": (self.operator @ x + self.offset).reshape(-1, 2)}
+
+
+class _StuckUntilRestarted(InterfaceQuasiNewtonILS):
+    """IQN-ILS whose updates make no progress (they return the input) until restarted."""
+
+    def __init__(self):
+        super().__init__(relaxation=0.5, reuse=8, filter=1e-10)
+        self.stuck = True
+
+    def update(self, x_in, x_out):
+        return x_in.copy() if self.stuck else super().update(x_in, x_out)
+
+    def restart(self):
+        self.stuck = False
+        return True
+
+
+def _affine_components(dim=6):
+    operator, offset = random_operator(dim, np.linspace(-0.6, 0.6, dim), seed=4), np.ones(dim)
+    return CoupledComponents(_Structure(), _Fluid(operator, offset), False, (dim // 2, 2))
+
+
+def test_a_stagnating_acceleration_is_restarted_and_recorded():
+    """The residual that has not halved over STAGNATION_WINDOW iterations restarts the
+    acceleration (once it is stuck, at iteration STAGNATION_WINDOW + 1), the step then
+    converges, and the restart is the step's adaptation."""
     from coordinator import coupling
-    from coordinator.scene import load_scene
-    from coordinator.timeloop import run_coupled
-    from fluid_node.component import FluidComponent
-    from structure_node.component import StructureComponent
 
-    scene = load_scene(None, ["geometry.elements=16", "run.t_end=8", "inflow.t1=5",
-                              "inflow.t2=10", "structure.time_scheme=bdf2",
-                              "output.checkpoint_every=0"])
-    with threadpool_limits(1):
-        adapted = run_coupled(scene, StructureComponent(), FluidComponent())
-        monkeypatch.setattr(coupling, "MAX_RESTARTS_PER_STEP", 0)
-        plain = run_coupled(scene, StructureComponent(), FluidComponent())
-    assert adapted.status == plain.status == "ok"
-    assert adapted.rejected_steps == 0 and adapted.adaptations
-    assert adapted.adaptations[0]["action"].startswith("iqn-ils restarted at coupling "
-                                                       "iteration")
-    assert plain.rejected_steps >= 1 and not plain.adaptations
-    assert "coupling not converged in 50 iterations" in plain.rejections[0]["reason"]
+    scheme = make_scheme({**COUPLING, "tolerance": 1e-10, "max_iterations": 50})
+    scheme.acceleration = _StuckUntilRestarted()
+    result = scheme.solve_step(_affine_components(), 0.0, 1.0, 1.0, 0.0, np.zeros(6))
+    assert result.outcome == "ok", result.reason
+    assert len(result.adaptations) == 1
+    assert result.adaptations[0].startswith(
+        f"iqn-ils restarted at coupling iteration {coupling.STAGNATION_WINDOW + 1} ")
+    assert result.coupling_iterations <= coupling.STAGNATION_WINDOW + 1 + 8  # dim + 2
+
+
+def test_restarts_per_step_are_limited_and_named_in_the_rejection(monkeypatch):
+    """An acceleration that stays stuck after its restarts: the step is rejected after
+    max_iterations, and the reason counts MAX_RESTARTS_PER_STEP restarts."""
+    from coordinator import coupling
+
+    class AlwaysStuck(_StuckUntilRestarted):
+        def restart(self):
+            return True
+
+    scheme = make_scheme({**COUPLING, "tolerance": 1e-10, "max_iterations": 40})
+    scheme.acceleration = AlwaysStuck()
+    result = scheme.solve_step(_affine_components(), 0.0, 1.0, 1.0, 0.0, np.zeros(6))
+    assert result.outcome == "reject"
+    assert result.reason.startswith("coupling not converged in 40 iterations")
+    assert f"; {coupling.MAX_RESTARTS_PER_STEP} restart(s) of iqn-ils)" in result.reason
 
 
 def test_the_parallel_scheme_converges_to_the_serial_solution():

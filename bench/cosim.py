@@ -9,6 +9,7 @@ the same process, run after run, so all see the same machine load).
 
     python bench/cosim.py                    # full paper case, 3 repeats
     python bench/cosim.py --t-end 50 --repeats 1 --fluids stokes --schemes serial
+    python bench/cosim.py --scene pancake-w20 --fluids stokes --repeats 1
 """
 
 from __future__ import annotations
@@ -28,10 +29,10 @@ from structure_node.component import StructureComponent
 MODES = ("in-process", "three-process")
 
 
-def run_once(fluid: str, scheme: str, mode: str, t_end: float,
+def run_once(scene_name: str | None, fluid: str, scheme: str, mode: str, t_end: float,
              more: list[str]) -> tuple[RunSummary, float]:
-    """One run of the paper's case; returns its summary and wall time."""
-    scene = load_scene(None, [f"fluid.model={fluid}", f"run.t_end={t_end}",
+    """One run of the scene (None: the paper's case); returns its summary and wall time."""
+    scene = load_scene(scene_name, [f"fluid.model={fluid}", f"run.t_end={t_end}",
                               f"coupling.scheme={scheme}", "output.checkpoint_every=0", *more])
     uniform = fluid == "uniform"
     started = time.perf_counter()
@@ -56,6 +57,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--fluids", nargs="+", default=["uniform", "potential", "stokes"])
     parser.add_argument("--schemes", nargs="+", default=["serial", "parallel"],
                         help="coupling schemes (the uniform fluid has no coupling: serial only)")
+    parser.add_argument("--scene", default=None,
+                        help="a shipped scene or a scene file (default: the paper's case)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="further scene overrides, e.g. --set geometry.w=20")
     args = parser.parse_args(argv)
@@ -63,7 +66,8 @@ def main(argv: list[str] | None = None) -> None:
     header = (f"{'fluid':<10} {'scheme':<9} {'mode':<14} {'wall s':>8} {'loop s':>8} "
               f"{'steps':>6} {'rejected':>8} {'coupling it':>11} {'peak MB':>8} {'status':>7} "
               f"{'ratio wall':>10} {'ratio loop':>10}")
-    print(f"paper case to t = {args.t_end:g} {' '.join(args.set)}, median of {args.repeats} "
+    print(f"{args.scene or 'paper case'} to t = {args.t_end:g} {' '.join(args.set)}, median of "
+          f"{args.repeats} "
           "run(s); wall: including node start-up, loop: the time loop alone; ratio: / the "
           "in-process serial run; peak: the largest process")
     print(header)
@@ -72,7 +76,7 @@ def main(argv: list[str] | None = None) -> None:
         baseline: dict[str, float] = {}
         for scheme in (["serial"] if fluid == "uniform" else args.schemes):
             for mode in MODES:
-                runs = [run_once(fluid, scheme, mode, args.t_end, args.set)
+                runs = [run_once(args.scene, fluid, scheme, mode, args.t_end, args.set)
                         for _ in range(args.repeats)]
                 summary = runs[-1][0]
                 wall = statistics.median(seconds for _, seconds in runs)

@@ -373,32 +373,32 @@ def checked_scene_key(section: str, key: str, values: Mapping[str, Any]) -> Any:
 def qr_filtered(columns: np.ndarray, threshold: float) -> tuple[np.ndarray, np.ndarray, list[int]]:
     """Thin QR of ``columns`` dropping nearly dependent ones, left to right.
 
-    A column c is kept when |c - Q Q^T c| >= threshold |c| (Gram-Schmidt against the
-    columns already kept, twice for orthogonality to round-off) and |c| > 0.
+    A column c is kept when its part orthogonal to the columns already kept is at least
+    ``threshold`` |c| (and |c| > 0). That part's norm is |R_jj| of the QR decomposition of
+    the kept columns and c, so one Householder QR (LAPACK, orthogonal to round-off) of
+    the candidates decides all of them; when a column fails, the first failing one is
+    dropped and the rest decomposed again (rare: most updates keep every column).
 
     Returns
     -------
     q : (n, k) orthonormal columns
-    r : (k, k) upper triangular, columns[:, kept] = q @ r
+    r : (k, k) upper triangular with a positive diagonal, columns[:, kept] = q @ r
     kept : list of int, the indices of the kept columns in their original order
     """
-    n = columns.shape[0]
-    q = np.empty((n, 0))
-    kept: list[int] = []
-    for index in range(columns.shape[1]):
-        column = columns[:, index]
-        norm = float(np.linalg.norm(column))
-        if norm == 0.0:
-            continue
-        orthogonal = column - q @ (q.T @ column)
-        orthogonal = orthogonal - q @ (q.T @ orthogonal)
-        orthogonal_norm = float(np.linalg.norm(orthogonal))
-        if orthogonal_norm < threshold * norm or orthogonal_norm == 0.0:
-            continue
-        q = np.column_stack([q, orthogonal / orthogonal_norm])
-        kept.append(index)
-    r = np.triu(q.T @ columns[:, kept])
-    return q, r, kept
+    rows = columns.shape[0]
+    norms = np.linalg.norm(columns, axis=0)
+    candidates = [index for index in range(columns.shape[1]) if norms[index] > 0.0]
+    while candidates:
+        # n independent columns span the space: any later one has no orthogonal part
+        kept = candidates[:rows]
+        q, r = np.linalg.qr(columns[:, kept])
+        orthogonal = np.abs(np.diag(r))
+        failing = np.flatnonzero((orthogonal < threshold * norms[kept]) | (orthogonal == 0.0))
+        if not failing.size:
+            signs = np.where(np.diag(r) < 0.0, -1.0, 1.0)
+            return q * signs, r * signs[:, None], kept
+        del candidates[int(failing[0])]
+    return np.empty((rows, 0)), np.empty((0, 0)), []
 
 
 class RelativeTractionResidual:

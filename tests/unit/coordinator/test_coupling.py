@@ -447,3 +447,42 @@ def test_the_parallel_scheme_converges_to_the_serial_solution():
         assert np.max(np.abs(np.asarray(a["X"]) - np.asarray(b["X"]))) <= 1e-6 * extent
     # Jacobi needs more iterations than Gauss-Seidel on this strongly coupled problem
     assert parallel.mean_coupling_iterations > serial.mean_coupling_iterations
+
+
+def _sequential_filter(columns, threshold):
+    """The QR2 filter's definition: Gram-Schmidt (twice) left to right, a column kept when
+    its part orthogonal to the kept ones is at least threshold times its norm."""
+    q, kept = np.empty((columns.shape[0], 0)), []
+    for index in range(columns.shape[1]):
+        column = columns[:, index]
+        norm = np.linalg.norm(column)
+        orthogonal = column - q @ (q.T @ column)
+        orthogonal = orthogonal - q @ (q.T @ orthogonal)
+        size = np.linalg.norm(orthogonal)
+        if norm > 0.0 and size > 0.0 and size >= threshold * norm:
+            q = np.column_stack([q, orthogonal / size])
+            kept.append(index)
+    return kept
+
+
+def test_qr_filter_keeps_the_columns_of_its_sequential_definition():
+    """The one-QR filter keeps exactly the columns of the sequential Gram-Schmidt filter,
+    on random sets with nearly dependent (1e-14 .. 1e-7 off the span), zero and surplus
+    columns (more than the dimension), and q r reproduces the kept columns."""
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        rows, count = int(rng.integers(2, 12)), int(rng.integers(1, 16))
+        columns = rng.standard_normal((rows, count))
+        for j in range(1, count):
+            if rng.random() < 0.3:
+                columns[:, j] = (columns[:, :j] @ rng.standard_normal(j)
+                                 + 10.0 ** rng.integers(-14, -6) * rng.standard_normal(rows))
+            if rng.random() < 0.05:
+                columns[:, j] = 0.0
+        threshold = 10.0 ** float(rng.integers(-12, -4))
+        q, r, kept = qr_filtered(columns, threshold)
+        assert kept == _sequential_filter(columns, threshold)
+        if kept:
+            np.testing.assert_allclose(q @ r, columns[:, kept], atol=1e-12)
+            np.testing.assert_allclose(q.T @ q, np.eye(len(kept)), atol=1e-12)
+            assert np.all(np.diag(r) > 0.0)

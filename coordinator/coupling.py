@@ -12,7 +12,8 @@ the small, swappable parts of that iteration, each chosen by name in the scene's
 
 - a *coupling scheme* (``make_scheme``, ``COUPLING_SCHEMES``): the iteration of one step
   itself, from the step's checkpoint to its committed outputs or a failure reason
-  (``SerialScheme``: structure, then fluid, Gauss-Seidel); the time loop only calls
+  (``SerialScheme``: structure, then fluid, Gauss-Seidel; ``ParallelScheme``: both at
+  once, Jacobi, accelerated on the joint vector); the time loop only calls
   ``scheme.solve_step`` and gets a ``StepResult``;
 - an *acceleration* (``make_acceleration``): the rule that turns (x_in, x_out) into the
   next x_in: constant under-relaxation, Aitken's dynamic relaxation, or IQN-ILS
@@ -32,9 +33,10 @@ Every acceleration has the same life cycle, driven by the scheme (``SerialScheme
         x_in = accel.update(x_in, x_out)
     accel.end_step(converged, x_in, x_out)
 
-Everything is deterministic (no randomness, no threads, fixed operation order), so the
-same inputs give bit-identical iterates whether the components run in process or over
-the bus.
+Everything is deterministic (no randomness, fixed operation order; the parallel scheme's
+second thread only carries the fluid's call, whose inputs are fixed before it starts), so
+the same inputs give bit-identical iterates whether the components run in process or over
+the bus (with the coordinator's BLAS on one thread, as for every process of a run).
 """
 
 from __future__ import annotations
@@ -705,6 +707,22 @@ class _Attempt:
             f"{name} {status} in coupling iteration {iteration}: {out.get('message', '')}",
         )
 
+    @staticmethod
+    def committed(out: dict, traction: np.ndarray, fluid_out: dict, iteration: int,
+                  newton_iterations: int, residual: float, adaptations: list[str]) -> StepResult:
+        """The converged attempt: the step committed as it stands, the structure's answer
+        ``out`` to ``traction`` with the fluid's diagnostics and the counts."""
+        return StepResult(
+            "ok",
+            structure_out=out,
+            traction=traction,
+            fluid_diagnostics=fluid_out.get("diagnostics", {}),
+            coupling_iterations=iteration,
+            newton_iterations=newton_iterations,
+            residual=residual,
+            adaptations=adaptations,
+        )
+
     def not_converged(self, max_iterations: int, residual: float, tolerance: float,
                       adaptations: list[str]) -> StepResult:
         restarts = sum(action.startswith(f"{self.acceleration.name} restarted")
@@ -798,16 +816,8 @@ class SerialScheme(CouplingScheme):
             residual = self.criterion.relative_residual(traction_in, traction_out, out["pressure"])
             if self.criterion.converged(residual):
                 self.acceleration.end_step(True, traction_in, traction_out)
-                return StepResult(
-                    "ok",
-                    structure_out=out,
-                    traction=traction_in.reshape(shape),
-                    fluid_diagnostics=fluid_out.get("diagnostics", {}),
-                    coupling_iterations=iteration,
-                    newton_iterations=newton_iterations,
-                    residual=residual,
-                    adaptations=adaptations,
-                )
+                return attempt.committed(out, traction_in.reshape(shape), fluid_out, iteration,
+                                         newton_iterations, residual, adaptations)
             residuals.append(residual)
             _restart_if_stagnating(self.acceleration, residuals, iteration, residual, adaptations)
             traction_in = self.acceleration.update(traction_in, traction_out)
@@ -989,16 +999,8 @@ class ParallelScheme(SerialScheme):
                 self.acceleration.end_step(True, z_in, z_out)
                 self._last = {key: (value if key == "flux" else np.array(value, dtype=float))
                               for key, value in interface_out.items()}
-                return StepResult(
-                    "ok",
-                    structure_out=out,
-                    traction=traction_in.reshape(shape),
-                    fluid_diagnostics=fluid_out.get("diagnostics", {}),
-                    coupling_iterations=iteration,
-                    newton_iterations=newton_iterations,
-                    residual=residual,
-                    adaptations=adaptations,
-                )
+                return attempt.committed(out, traction_in.reshape(shape), fluid_out, iteration,
+                                         newton_iterations, residual, adaptations)
             residuals.append(residual)
             _restart_if_stagnating(self.acceleration, residuals, iteration, residual, adaptations)
             traction_in, interface_in = blocks.split(self.acceleration.update(z_in, z_out), flux,

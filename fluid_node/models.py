@@ -60,6 +60,7 @@ used as given.
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from dataclasses import replace
@@ -397,7 +398,8 @@ def inlet_contour(
             "ij,ij->i", panels.normals[wall], 0.5 * (U[:-1] + U[1:]))
         bubble[wall] = (panel_flux - nodal_flux) / panels.lengths[wall]
     wall_flux = panels.normal_flux(V) + float(np.dot(panels.lengths, bubble))
-    size = panels.absolute_normal_flux(V)
+    # the mismatch's scale without inflow: the gross wall motion (before the corrections)
+    size = 0.0 if flux else panels.absolute_normal_flux(V)
     half_lengths = 0.5 * r * np.diff(fractions)
     amplitude = flux / float(np.dot(profile, half_lengths[:-1] + half_lengths[1:]))
     V[len(X) :] = -amplitude * profile[:, None] * normal
@@ -885,8 +887,15 @@ def _hinge_points(panels: Panels, split: np.ndarray):
     """Collocation of the double nodes (StokesFlow): the corner node's own equation is
     replaced by one at a smooth point inside each of its two panels, HINGE_FRACTION of
     the panel length from the corner. Returns the points' panels, their fractions along
-    the panels and the nodes whose equations are kept."""
-    n = panels.n
+    the panels and the nodes whose equations are kept. They depend on the topology alone,
+    so they are built once per node count and split and shared: callers only read them."""
+    return _hinge_topology(panels.n, tuple(map(tuple, split.tolist())))
+
+
+@functools.lru_cache(maxsize=16)
+def _hinge_topology(n: int, split: tuple[tuple[int, int], ...]):
+    """:func:`_hinge_points` for n nodes and the (node, panel) pairs ``split``."""
+    split = np.array(split, dtype=int).reshape(-1, 2)
     node, extra = split[:, 0], split[:, 1]
     other = np.where(extra == node, (node - 1) % n, node)
     panel = np.concatenate((other, extra))

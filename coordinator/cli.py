@@ -287,6 +287,25 @@ def main(argv: Sequence[str] | None = None) -> int:
             signal.signal(signal.SIGTERM, previous)
 
 
+COMPILED_MODULES = ("structure_node.kernels", "fluid_node.stokes_kernel",
+                    "fluid_node.polygon_kernel")
+"""The modules of numba kernels a run uses (docs/design.md#performance)."""
+
+
+def kernels_cached() -> bool:
+    """Whether numba's cache holds kernels of every module of ``COMPILED_MODULES``: its
+    index files (``<module>.<kernel>-<line>.pyXY.nbi``) next to the module, in
+    ``__pycache__``. A heuristic for the first-run message only: a cache elsewhere
+    (``NUMBA_CACHE_DIR``) reads as missing, a stale one (changed sources) as present."""
+    import importlib.util
+
+    for module in COMPILED_MODULES:
+        source = Path(importlib.util.find_spec(module).origin)
+        if not any((source.parent / "__pycache__").glob(f"{source.stem}.*.nbi")):
+            return False
+    return True
+
+
 def _run(args: argparse.Namespace) -> int:
     from coordinator.progress import ProgressBar
     from coordinator.results import ResultWriter
@@ -317,6 +336,9 @@ def _run(args: argparse.Namespace) -> int:
             raise CommandError(f"cannot write results file {str(out)!r}: {error}",
                                EXIT_BAD_INPUT) from error
     show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
+    if not args.quiet and not kernels_cached():
+        print("inflatables: first run after an installation: the components compile their "
+              "numba kernels (about 20 s, once)", file=sys.stderr)
     try:
         with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
             summary = run_components(scene, args.in_process, writer, progress, nodes,

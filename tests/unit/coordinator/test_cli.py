@@ -550,3 +550,20 @@ def test_bad_node_options_are_one_line_errors(capsys, tmp_path, argv, message):
     assert err.startswith("inflatables: error: ") and message in err
     assert len(err.strip().splitlines()) == 1
     assert not out_file.exists()
+
+
+def test_the_first_run_says_that_the_kernels_compile(capsys, tmp_path, monkeypatch):
+    """After the session's warm-up every kernel module has numba index files; a module
+    without them reads as not compiled, and a run then says so before it starts (the
+    first run after an installation pauses while the kernels compile)."""
+    assert cli.kernels_cached()
+    monkeypatch.setattr(cli, "COMPILED_MODULES", (*cli.COMPILED_MODULES, "coordinator.scene"))
+    assert not cli.kernels_cached()
+    code, _, err = run_cli(capsys, "run", "--in-process", "--out", str(tmp_path / "a.h5"),
+                           *TINY_RUN)
+    assert code == 0, err
+    assert "first run after an installation: the components compile their numba kernels" in err
+    monkeypatch.undo()
+    code, _, err = run_cli(capsys, "run", "--in-process", "--out", str(tmp_path / "b.h5"),
+                           *TINY_RUN)
+    assert code == 0 and "compile" not in err

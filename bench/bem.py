@@ -4,7 +4,7 @@ Prints, for the potential and the Stokes model on an ellipse (aspect 2) with a
 smooth velocity, the median over repeats of
 
 - assembly: the dense operators (closed-form panel integrals for all pairs),
-- solve: the bordered dense system (LAPACK via numpy.linalg.solve),
+- solve: the bordered dense system (LAPACK getrf/getrs, a direct solve: no reused factors),
 - total: one ``traction_on_closed_contour`` call (validation, assembly, solve, traction),
 
 with the operator memory (bytes of the dense matrices) and the tracemalloc peak of one

@@ -834,10 +834,11 @@ class ParallelScheme(SerialScheme):
     processes both solve at once (the fluid's call runs on a second thread of the
     coordinator, which only waits for the answers); in one process they take turns,
     with the same iterates. The acceleration (IQN-ILS, as in preCICE's parallel
-    schemes) acts on the joint vector z = (T / s_T, X / L, U dt / L, panel_flux dt / L^2)
-    of both inputs, each block scaled to be dimensionless and of order one: s_T the
-    traction scale of ``RelativeTractionResidual``, L the interface's extent (its
-    largest coordinate range), dt the step. A step is converged when the traction
+    schemes) acts on the joint vector
+    z = (T / s_T, w X / L, w U dt / L, w panel_flux dt / L^2) of both inputs, each block
+    scaled to be dimensionless: s_T the traction scale of ``RelativeTractionResidual``, L
+    the interface's extent (its largest coordinate range), dt the step, and w the weight
+    that balances the two residuals (:meth:`_rebalance`). A step is converged when the traction
     residual |F(Y_k) - T_k| passes the serial criterion and the positions' residual
     |X(S(T_k)) - X_k| / (sqrt(m) L) is at most the same tolerance: the committed state
     is the structure's answer to T_k, with a fluid traction that belongs to that
@@ -846,8 +847,8 @@ class ParallelScheme(SerialScheme):
     The first interface of a step, Y_1, is predicted from the last committed step
     (X + dt U, U, and panel_flux scaled by the ratio of the fluxes, so that the fluid's
     flux check passes). Without a prediction (the first step, a flux starting from 0,
-    a step after a rejection) the first iteration is serial: the structure first, then
-    the fluid on the structure's interface.
+    the retry of a step that did not converge) the first iteration is serial: the
+    structure first, then the fluid on the structure's interface.
 
     Parameters
     ----------
@@ -899,10 +900,10 @@ class ParallelScheme(SerialScheme):
         interface part as round-off. The weight is kept across steps and set afresh
         (dropping the acceleration's columns, which are in the old weights) only when the
         balance it gives is off by more than REBALANCE."""
-        traction_part = np.linalg.norm(blocks.join(traction_out, {}, 0.0)
-                                       - blocks.join(traction_in, {}, 0.0))
-        interface_part = np.linalg.norm(blocks.join(0.0 * traction_out, interface_out, 1.0)
-                                        - blocks.join(0.0 * traction_in, interface_in, 1.0))
+        traction_part = np.linalg.norm(blocks.traction(traction_out)
+                                       - blocks.traction(traction_in))
+        interface_part = np.linalg.norm(blocks.interface(interface_out, 1.0)
+                                        - blocks.interface(interface_in, 1.0))
         if traction_part == 0.0 or interface_part == 0.0:
             return
         wanted = float(traction_part / interface_part)
@@ -984,8 +985,7 @@ class ParallelScheme(SerialScheme):
                     "reject", f"fluid discard in coupling iteration {iteration}: {problem}"
                 )
             if blocks is None:
-                blocks = _JointVector(interface_out, dt, traction_out, out["pressure"],
-                                      self.criterion)
+                blocks = _JointVector(interface_out, dt, traction_out, out["pressure"])
             traction_residual = self.criterion.relative_residual(
                 traction_in, traction_out, out["pressure"])
             position_residual = blocks.position_residual(interface_in, interface_out)
@@ -1014,26 +1014,31 @@ class _JointVector:
     """The parallel scheme's joint vector of a step: the traction and the interface
     blocks, scaled (:class:`ParallelScheme`), as one flat array and back."""
 
-    def __init__(self, interface: dict, dt: float, traction: np.ndarray, pressure: float,
-                 criterion: RelativeTractionResidual) -> None:
+    def __init__(self, interface: dict, dt: float, traction: np.ndarray,
+                 pressure: float) -> None:
+        floor = RelativeTractionResidual.ABSOLUTE_FLOOR
         X = np.asarray(interface["X"], dtype=float)
         self.shape = X.shape
-        self.extent = max(float(np.ptp(X, axis=0).max()), RelativeTractionResidual.ABSOLUTE_FLOOR)
-        size = traction.size
-        self.traction_scale = max(float(np.linalg.norm(traction)) / np.sqrt(size),
-                                  abs(float(pressure)), criterion.ABSOLUTE_FLOOR)
+        self.extent = max(float(np.ptp(X, axis=0).max()), floor)
+        self.traction_scale = max(float(np.linalg.norm(traction)) / np.sqrt(traction.size),
+                                  abs(float(pressure)), floor)
         self.scales = {"X": self.extent, "U": self.extent / dt,
                        "panel_flux": self.extent**2 / dt}
         self.keys = [key for key in ("X", "U", "panel_flux") if key in interface]
         self.sizes = [np.asarray(interface[key]).size for key in self.keys]
 
+    def traction(self, traction: np.ndarray) -> np.ndarray:
+        """The traction block of z: the traction over its scale."""
+        return np.ravel(traction) / self.traction_scale
+
+    def interface(self, interface: dict, weight: float) -> np.ndarray:
+        """The interface blocks of z: each over its scale, times ``weight``."""
+        return np.concatenate([np.ravel(interface[key]) * (weight / self.scales[key])
+                               for key in self.keys])
+
     def join(self, traction: np.ndarray, interface: dict, weight: float) -> np.ndarray:
-        """z: the traction over its scale, then the interface blocks over theirs times
-        ``weight`` (zeros for blocks missing from ``interface``)."""
-        parts = [np.ravel(traction) / self.traction_scale]
-        parts += [np.ravel(interface[key]) * (weight / self.scales[key]) if key in interface
-                  else np.zeros(count) for key, count in zip(self.keys, self.sizes, strict=True)]
-        return np.concatenate(parts)
+        """z: the traction block, then the interface blocks."""
+        return np.concatenate((self.traction(traction), self.interface(interface, weight)))
 
     def split(self, z: np.ndarray, flux: float, weight: float) -> tuple[np.ndarray, dict]:
         """The traction and the interface (with ``flux``) of a joint vector ``z``."""

@@ -304,10 +304,10 @@ class ReusedFactorization:
     def _refined(self, system: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
         scale = float(np.abs(system).sum(axis=1).max())
         b_norm = float(np.abs(rhs).max())
-        x = self.factors.solve(rhs)
-        previous = math.inf
         most = max(self.REFRESH_AFTER, len(rhs) // self.PASSES_PER_UNKNOWN)
-        for passes in range(most + 1):
+        x = self.factors.solve(rhs)
+        previous, passes = math.inf, 0
+        while True:
             residual = rhs - system @ x
             size = float(np.abs(residual).max())
             if size <= self.ROUNDOFF * (scale * float(np.abs(x).max()) + b_norm):
@@ -316,8 +316,7 @@ class ReusedFactorization:
             if passes == most or not size <= 0.5 * previous:
                 return None
             x += self.factors.solve(residual)
-            previous = size
-        return None  # pragma: no cover - the loop returns
+            previous, passes = size, passes + 1
 
 
 def _relative(mismatch: float, scale: float) -> float:

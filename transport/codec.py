@@ -42,6 +42,8 @@ them deferred, with its next call (no round trip of their own).
 from __future__ import annotations
 
 import math
+import resource
+import sys
 from typing import Any
 
 import msgpack
@@ -320,9 +322,6 @@ def parse_request(
 def peak_memory() -> int:
     """The peak resident memory of this process so far, in bytes (getrusage's ru_maxrss,
     which Linux gives in KiB and macOS in bytes)."""
-    import resource
-    import sys
-
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
     return int(peak if sys.platform == "darwin" else peak * 1024)
 

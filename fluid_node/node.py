@@ -15,11 +15,35 @@ from collections.abc import Sequence
 from transport.node import node_main
 
 
+def warm_up() -> None:
+    """One Stokes solve on a fluid at rest in an open circle of 16 panels (the inlet gap
+    closes it): loads the compiled kernels of the Stokes model and of the polygon check,
+    which every model uses (docs/design.md#performance).
+
+    Raises
+    ------
+    RuntimeError
+        If the solve does not succeed (the node then fails at its start, not in a call).
+    """
+    import numpy as np
+
+    from fluid_node.component import FluidComponent
+
+    angle = np.linspace(0.3, 2.0 * np.pi - 0.3, 17)
+    X = np.column_stack([np.cos(angle), np.sin(angle)])
+    component = FluidComponent()
+    component.instantiate({"fluid": {"model": "stokes"}})
+    out = component.do_step(0.0, 0.1, {"X": X, "U": np.zeros_like(X), "flux": 0.0,
+                                       "panel_flux": np.zeros(len(X) - 1)})
+    if out["status"] != "ok":
+        raise RuntimeError(f"fluid warm-up solve failed: {out['message']}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Serve the fluid component until terminated (SIGTERM/SIGINT or ``terminate``)."""
     from fluid_node.component import FluidComponent
 
-    return node_main("fluid", FluidComponent, argv)
+    return node_main("fluid", FluidComponent, argv, warm_up)
 
 
 if __name__ == "__main__":

@@ -15,11 +15,33 @@ from collections.abc import Sequence
 from transport.node import node_main
 
 
+def warm_up() -> None:
+    """One step of a coarse pancake (8 elements, zero traction, the volume up by 0.1 %):
+    loads the compiled kernels that every run of this node uses (docs/design.md#performance).
+
+    Raises
+    ------
+    RuntimeError
+        If the step does not succeed (the node then fails at its start, not in a call).
+    """
+    import numpy as np
+
+    from structure_node.component import StructureComponent
+
+    component = StructureComponent()
+    component.instantiate({"geometry": {"kind": "pancake", "elements": 8}, "structure": {}})
+    initial = component.initialize(0.0)
+    out = component.do_step(0.0, 0.1, {"traction": np.zeros_like(initial["X"]),
+                                       "target_volume": 1.001 * initial["volume"]})
+    if out["status"] != "ok":
+        raise RuntimeError(f"structure warm-up step failed: {out['message']}")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Serve the structure component until terminated (SIGTERM/SIGINT or ``terminate``)."""
     from structure_node.component import StructureComponent
 
-    return node_main("structure", StructureComponent, argv)
+    return node_main("structure", StructureComponent, argv, warm_up)
 
 
 if __name__ == "__main__":

@@ -24,8 +24,14 @@ def node_main(
     name: str,
     component_factory: Callable[[], Any],
     argv: Sequence[str] | None = None,
+    warm_up: Callable[[], None] | None = None,
 ) -> int:
     """Run one node: parse ``--run-id/--connect/--listen``, serve, close cleanly.
+
+    ``warm_up`` (optional) runs once before the node declares itself alive, e.g. a tiny
+    computation that loads (or, after an installation, compiles) the component's
+    compiled kernels: the nodes of a run then load theirs at the same time, while the
+    launcher waits for them, and not one after the other inside the first calls.
 
     The BLAS of the process is limited to one thread (three processes share the
     machine's cores). The node serves until ``terminate`` is called, the coordinator's
@@ -94,6 +100,8 @@ def node_main(
         except zenoh.ZError as error:
             say(f"cannot open the endpoints ({where}): {error_text(error)}")
             return 2
+        if warm_up is not None:
+            warm_up()
         component = component_factory()
         watcher = session.liveliness().declare_subscriber(coordinator, on_coordinator,
                                                           history=True)

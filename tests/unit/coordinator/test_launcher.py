@@ -360,3 +360,48 @@ def test_external_argument_errors_and_commands(run_ids) -> None:
         "inflatables", "node", "fluid", "--run-id", "abc",
         "--connect", f"tcp/{host}:7447", "--connect", "tcp/10.0.0.2:7448",
     ]  # fmt: skip
+
+
+_WARM_UP_CHECK = """
+import numpy as np
+from numba.core.registry import CPUDispatcher
+import structure_node.kernels, fluid_node.stokes_kernel, fluid_node.polygon_kernel
+from {package}.node import warm_up
+
+def overloads():
+    modules = (structure_node.kernels, fluid_node.stokes_kernel, fluid_node.polygon_kernel)
+    return {{f"{{m.__name__}}.{{n}}": len(d.signatures) for m in modules
+            for n, d in vars(m).items() if isinstance(d, CPUDispatcher)}}
+
+warm_up()
+after_warm_up = overloads()
+from coordinator.scene import load_scene
+from coordinator.timeloop import run_coupled
+from fluid_node.component import FluidComponent
+from structure_node.component import StructureComponent
+run_coupled(load_scene(None, ["run.t_end=0.88", "geometry.elements=16",
+                              "output.checkpoint_every=0"]),
+            StructureComponent(), FluidComponent())
+after_run = overloads()
+print(sorted(k for k in {kernels} if after_warm_up[k] == 0))
+print(sorted(k for k in after_run if after_run[k] > after_warm_up[k] and k in {kernels}))
+"""
+
+
+@pytest.mark.parametrize("package, prefixes", [
+    ("structure_node", ("structure_node.",)),
+    ("fluid_node", ("fluid_node.stokes_kernel.", "fluid_node.polygon_kernel.")),
+])
+def test_a_node_warm_up_loads_the_kernels_a_run_uses(package: str, prefixes: tuple) -> None:
+    """In a fresh process: after the node's warm_up, the public kernels of its package that
+    a run calls have their overloads, and a coupled Stokes run adds none (the warm-up
+    passed the same types, so it loaded what the run uses instead of something else)."""
+    kernels = ("[k for k in after_run if after_run[k] and k.split('.')[-1][0] != '_' "
+               f"and k.startswith({prefixes!r})]")
+    script = _WARM_UP_CHECK.format(package=package, kernels=kernels)
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    missing, added = done.stdout.splitlines()
+    assert missing == "[]", f"kernels the warm-up did not load: {missing}"
+    assert added == "[]", f"kernels the run needed other types of: {added}"

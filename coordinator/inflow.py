@@ -89,8 +89,25 @@ class InflowSchedule:
         return rate / t2 if rate.ndim else float(rate) / t2
 
     def cumulative(self, t: float | np.ndarray) -> float | np.ndarray:
-        """Theta(t) = integral of theta from 0 to t, in closed form (0 -> 1)."""
+        """Theta(t) = integral of theta from 0 to t, in closed form (0 -> 1).
+
+        A scalar t (the time loop's, several per step) is evaluated on its own branch with
+        ``math``; an array with ``np.select`` over all branches."""
         t1, t2 = self.t1, self.t2
+        if np.ndim(t) == 0:
+            t = float(t)
+            if t <= 0:
+                area = 0.0
+            elif t <= t1:
+                area = (t - t1 / math.pi * math.sin(math.pi * t / t1)) / 2
+            elif t <= t2:
+                area = t - t1 / 2
+            elif t <= t1 + t2:
+                tail = t - t2
+                area = t2 - t1 / 2 + (tail + t1 / math.pi * math.sin(math.pi * tail / t1)) / 2
+            else:
+                area = t2
+            return area / t2
         t = np.asarray(t, dtype=float)
         ramp_up = (t - t1 / np.pi * np.sin(np.pi * t / t1)) / 2
         tail = t - t2
@@ -100,7 +117,7 @@ class InflowSchedule:
             [0.0, ramp_up, t - t1 / 2, ramp_down],
             t2,
         )
-        return area / t2 if area.ndim else float(area) / t2
+        return area / t2
 
     def volume(self, t: float | np.ndarray) -> float | np.ndarray:
         """Target enclosed area v(t) = initial_volume + injected_volume * Theta(t)."""

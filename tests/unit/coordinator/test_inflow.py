@@ -39,6 +39,16 @@ def test_theta_integrates_to_one_and_matches_the_cumulative():
         assert math.isclose(schedule.cumulative(t), value, rel_tol=1e-12, abs_tol=1e-14)
 
 
+def test_the_scalar_cumulative_is_the_array_one():
+    """The time loop's scalar branch and the array evaluation (plots) agree on every
+    piece of the schedule and at its breaks, to round-off."""
+    schedule = InflowSchedule(PAPER_INFLOW, PANCAKE, initial_volume=6.0)
+    times = np.concatenate([np.linspace(-10.0, 420.0, 4301), [0.0, 100.0, 200.0, 300.0]])
+    scalars = np.array([schedule.cumulative(float(t)) for t in times])
+    assert all(isinstance(schedule.cumulative(float(t)), float) for t in times[:3])
+    np.testing.assert_allclose(scalars, schedule.cumulative(times), rtol=0, atol=1e-15)
+
+
 def test_theta_is_continuous_at_the_breaks():
     schedule = InflowSchedule(PAPER_INFLOW, PANCAKE, initial_volume=6.0)
     for t in [100.0, 200.0, 300.0]:

@@ -48,7 +48,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy.linalg import solve_triangular
+from scipy.linalg import lapack
 
 from .scene import SCHEMA
 
@@ -342,7 +342,7 @@ class InterfaceQuasiNewtonILS(Acceleration):
         self.columns_used = len(kept)
         if not kept:
             return x_in + self.relaxation * residual
-        coefficients = solve_triangular(r, -(q.T @ residual))
+        coefficients, _ = lapack.dtrtrs(r, -(q.T @ residual))  # r c = -q^T r
         return x_out + w[:, kept] @ coefficients
 
 
@@ -393,11 +393,16 @@ def qr_filtered(columns: np.ndarray, threshold: float) -> tuple[np.ndarray, np.n
     while candidates:
         # n independent columns span the space: any later one has no orthogonal part
         kept = candidates[:rows]
-        q, r = np.linalg.qr(columns[:, kept])
-        orthogonal = np.abs(np.diag(r))
+        # LAPACK's QR called directly (geqrf, then orgqr for the thin Q): numpy's and
+        # scipy's wrappers cost more than the decomposition of these few columns
+        factors, tau, _, _ = lapack.dgeqrf(columns[:, kept])
+        diagonal = np.diagonal(factors).copy()
+        orthogonal = np.abs(diagonal)
         failing = np.flatnonzero((orthogonal < threshold * norms[kept]) | (orthogonal == 0.0))
         if not failing.size:
-            signs = np.where(np.diag(r) < 0.0, -1.0, 1.0)
+            signs = np.where(diagonal < 0.0, -1.0, 1.0)
+            r = np.triu(factors[: len(kept)])
+            q, _, _ = lapack.dorgqr(factors, tau, overwrite_a=True)
             return q * signs, r * signs[:, None], kept
         del candidates[int(failing[0])]
     return np.empty((rows, 0)), np.empty((0, 0)), []

@@ -28,10 +28,11 @@ def node_main(
 ) -> int:
     """Run one node: parse ``--run-id/--connect/--listen``, serve, close cleanly.
 
-    ``warm_up`` (optional) runs once before the node declares itself alive, e.g. a tiny
-    computation that loads (or, after an installation, compiles) the component's
-    compiled kernels: the nodes of a run then load theirs at the same time, while the
-    launcher waits for them, and not one after the other inside the first calls.
+    ``warm_up`` (optional) runs once when the node is alive, before it takes its first
+    call (:func:`transport.server.serve_component`), e.g. a tiny computation that loads
+    (after an installation: compiles) the component's compiled kernels: the nodes of a
+    run then load theirs at the same time, and not one after the other inside their
+    first calls.
 
     The BLAS of the process is limited to one thread (three processes share the
     machine's cores). The node serves until ``terminate`` is called, the coordinator's
@@ -100,14 +101,13 @@ def node_main(
         except zenoh.ZError as error:
             say(f"cannot open the endpoints ({where}): {error_text(error)}")
             return 2
-        if warm_up is not None:
-            warm_up()
         component = component_factory()
         watcher = session.liveliness().declare_subscriber(coordinator, on_coordinator,
                                                           history=True)
         say(f"waiting for the coordinator (its liveliness token {coordinator}; {where})")
         try:
-            serve_component(session, args.run_id, name, component, watch_coordinator=True)
+            serve_component(session, args.run_id, name, component, watch_coordinator=True,
+                            warm_up=warm_up)
         finally:
             watcher.undeclare()
     except Stop:

@@ -9,10 +9,10 @@ request and the reply maps are :mod:`transport.codec`.
 from __future__ import annotations
 
 import collections
-import queue
 import signal
 import threading
 import traceback
+from collections.abc import Callable
 from typing import Any
 
 import zenoh
@@ -27,6 +27,9 @@ from transport.codec import (
     peak_memory,
 )
 from transport.keys import COORDINATOR, alive_key, calls_key
+
+QUEUED_CALLS = 16
+"""Calls a node's channel holds while it executes one (a coordinator sends one at a time)."""
 
 STATE_HANDLES_KEPT = 256
 """How many ``get_state`` handles a node keeps (the oldest are forgotten first)."""
@@ -106,12 +109,13 @@ def serve_component(
     component: Any,
     stop: threading.Event | None = None,
     watch_coordinator: bool = False,
+    warm_up: Callable[[], None] | None = None,
 ) -> None:
     """Serve the component calls of ``component`` under ``name`` until it is terminated.
 
-    One queryable on ``inflatables/<run_id>/<name>/*`` receives every call; the zenoh
-    callback only queues the query, and the calling thread (the node's main thread)
-    decodes, runs the component and replies, one call at a time, in arrival order. The
+    One queryable on ``inflatables/<run_id>/<name>/*`` receives every call into zenoh's
+    channel, and the calling thread (the node's main thread) takes them from it, decodes,
+    runs the component and replies, one call at a time, in arrival order. The
     liveliness token ``inflatables/<run_id>/<name>/alive`` is declared after the
     queryable and undeclared with it on return.
 
@@ -128,37 +132,59 @@ def serve_component(
     watch_coordinator : bool
         Also stop when the coordinator's liveliness token of this run, once seen,
         disappears (a node outlives no coordinator).
+    warm_up : callable, optional
+        Called once when the token is declared, before the first call is taken (calls
+        that arrive meanwhile wait in the channel), e.g. to load the component's
+        compiled kernels while the coordinator starts the other nodes.
 
     Returns when ``terminate`` has been answered, ``stop`` is set, or the coordinator is
     gone; exceptions of the serving thread (e.g. from a signal handler) propagate after
     the queryable and the token are undeclared.
     """
-    work: queue.SimpleQueue = queue.SimpleQueue()
     server = _Server(component, run_id)
-    # The callback only queues the query, so it may run on zenoh's own thread
-    # (indirect=False saves a thread hand-off per call, ~0.2 ms measured).
-    queryable = session.declare_queryable(
-        calls_key(run_id, name),
-        zenoh.handlers.Callback(work.put, indirect=False),
-    )
+    # The queries wait in zenoh's own channel and this thread blocks in its recv() (the
+    # GIL released; signals still interrupt it): no Python callback runs on zenoh's
+    # threads per call, which saves a thread hand-off (0.03-0.04 ms a call measured).
+    # Undeclaring the queryable closes the channel and ends the wait: that is how the
+    # coordinator's disappearance and the stop event end serving.
+    queryable = session.declare_queryable(calls_key(run_id, name),
+                                          zenoh.handlers.FifoChannel(QUEUED_CALLS))
+    calls = queryable.handler
+    closing = threading.Lock()
+    closed = threading.Event()
+
+    def close_calls() -> None:
+        with closing:
+            if not closed.is_set():
+                closed.set()
+                queryable.undeclare()
+
     watcher = None
     if watch_coordinator:
 
         def on_coordinator(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:
-                work.put(None)
+                close_calls()
 
         watcher = session.liveliness().declare_subscriber(
             alive_key(run_id, COORDINATOR), on_coordinator, history=True
         )
+    if stop is not None:
+
+        def watch_stop() -> None:
+            while not closed.is_set():
+                if stop.wait(0.1):
+                    close_calls()
+
+        threading.Thread(target=watch_stop, name=f"{name}-stop", daemon=True).start()
     token = session.liveliness().declare_token(alive_key(run_id, name))
     try:
-        while not server.terminated and not (stop is not None and stop.is_set()):
+        if warm_up is not None:
+            warm_up()
+        while not server.terminated:
             try:
-                query = work.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            if query is None:
+                query = calls.recv()
+            except zenoh.ZError:  # the channel closed: the queryable was undeclared
                 break
             with query:
                 call = str(query.key_expr).rsplit("/", 1)[-1]
@@ -175,4 +201,4 @@ def serve_component(
         token.undeclare()
         if watcher is not None:
             watcher.undeclare()
-        queryable.undeclare()
+        close_calls()

@@ -65,6 +65,7 @@ __all__ = [
     "InterfaceQuasiNewtonILS",
     "LinearPredictor",
     "ParallelScheme",
+    "QuadraticPredictor",
     "RelativeTractionResidual",
     "SerialScheme",
     "StepResult",
@@ -516,6 +517,58 @@ class LinearPredictor:
         self._last_dt = float(state["last_dt"])
 
 
+class QuadraticPredictor(LinearPredictor):
+    """First guess by quadratic extrapolation in time through the last three committed steps.
+
+    With the committed tractions T_{n-2}, T_{n-1}, T_n at the times -(h_1 + h_0), -h_0
+    and 0 (h_0 the last step, h_1 the one before) the guess at dt is the value of their
+    interpolating parabola (Lagrange form):
+
+        T_{n+1}^0 = l_0 T_{n-2} + l_1 T_{n-1} + l_2 T_n,
+        l_0 = dt (dt + h_0) / (h_1 (h_1 + h_0)),
+        l_1 = -dt (dt + h_0 + h_1) / (h_0 h_1),
+        l_2 = (dt + h_0) (dt + h_0 + h_1) / (h_0 (h_0 + h_1)),
+
+    (l_0 + l_1 + l_2 = 1; with equal steps 3 T_n - 3 T_{n-1} + T_{n-2}). Before three
+    tractions are committed it is the linear predictor. Its error is O(dt^3) on a smooth
+    traction history: on the paper's case the first coupling iteration of 50 of the 1137
+    steps converges, on w = 20 (dt = 0.065) of 658 in 2308 (to t = 150), against none
+    with the linear guess (docs/design.md#performance).
+    """
+
+    name = "quadratic"
+
+    def __init__(self, initial: np.ndarray) -> None:
+        super().__init__(initial)
+        self._older: np.ndarray | None = None
+        self._previous_dt = 0.0
+
+    def predict(self, dt: float) -> np.ndarray:
+        if self._older is None:
+            return super().predict(dt)
+        h0, h1 = self._last_dt, self._previous_dt
+        l0 = dt * (dt + h0) / (h1 * (h1 + h0))
+        l1 = -dt * (dt + h0 + h1) / (h0 * h1)
+        l2 = (dt + h0) * (dt + h0 + h1) / (h0 * (h0 + h1))
+        return l0 * self._older + l1 * self._previous + l2 * self._last
+
+    def commit(self, traction: np.ndarray, dt: float) -> None:
+        """Record the traction of an accepted step of size ``dt``."""
+        self._older = self._previous
+        self._previous_dt = self._last_dt
+        super().commit(traction, dt)
+
+    def state(self) -> dict[str, Any]:
+        """The last three committed tractions and the last two step sizes."""
+        return {**super().state(), "older": self._older, "previous_dt": self._previous_dt}
+
+    def restore(self, state: Mapping[str, Any]) -> None:
+        super().restore(state)
+        older = state.get("older")  # absent in the state of a linear predictor
+        self._older = None if older is None else np.array(older, dtype=float)
+        self._previous_dt = float(state.get("previous_dt", 0.0))
+
+
 ACCELERATIONS: dict[str, Callable[[Mapping[str, Any]], Acceleration]] = {
     "constant": lambda cfg: ConstantRelaxation(cfg["relaxation"]),
     "aitken": lambda cfg: AitkenRelaxation(cfg["relaxation"]),
@@ -523,7 +576,8 @@ ACCELERATIONS: dict[str, Callable[[Mapping[str, Any]], Acceleration]] = {
 }
 """Acceleration schemes by the name used in ``coupling.acceleration``."""
 
-PREDICTORS: dict[str, type] = {"constant": ConstantPredictor, "linear": LinearPredictor}
+PREDICTORS: dict[str, type] = {"constant": ConstantPredictor, "linear": LinearPredictor,
+                               "quadratic": QuadraticPredictor}
 """Predictors by the name used in ``coupling.predictor``."""
 
 DEFAULT_PREDICTOR = SCHEMA["coupling"]["predictor"].default
@@ -556,7 +610,8 @@ def make_acceleration(coupling: Mapping[str, Any]) -> Acceleration:
 def make_predictor(
     coupling: Mapping[str, Any], initial: np.ndarray
 ) -> ConstantPredictor | LinearPredictor:
-    """Build the predictor named by ``coupling["predictor"]`` (default "linear").
+    """Build the predictor named by ``coupling["predictor"]`` (the scene's default:
+    ``DEFAULT_PREDICTOR``).
 
     Parameters
     ----------

@@ -118,8 +118,9 @@ COUPLING_SETTINGS: dict[str, Setting] = {
         doc="constant relaxation factor (also the first iteration of Aitken and IQN-ILS)"),
     "reuse": Setting(int, 8, low=0, doc="IQN-ILS: time steps whose columns are kept"),
     "predictor": Setting(
-        str, "linear", choices=("constant", "linear"),
-        doc="first traction guess of a step: the last one, or linear extrapolation"),
+        str, "quadratic", choices=("constant", "linear", "quadratic"),
+        doc="first traction guess of a step: the last one, or extrapolation (linear, "
+            "quadratic) through the last committed ones"),
     "filter": Setting(float, 1e-10, low=0, high=1, high_open=True,
                       doc="IQN-ILS: QR filter threshold for nearly dependent columns"),
 }

@@ -164,7 +164,8 @@ def serve_component(
 
         def on_coordinator(sample: zenoh.Sample) -> None:
             if sample.kind == zenoh.SampleKind.DELETE:
-                close_calls()
+                # not on zenoh's callback thread: undeclaring from there can wait on it
+                threading.Thread(target=close_calls, name=f"{name}-close", daemon=True).start()
 
         watcher = session.liveliness().declare_subscriber(
             alive_key(run_id, COORDINATOR), on_coordinator, history=True

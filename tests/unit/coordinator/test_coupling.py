@@ -15,6 +15,7 @@ from coordinator.coupling import (
     CoupledComponents,
     InterfaceQuasiNewtonILS,
     LinearPredictor,
+    QuadraticPredictor,
     RelativeTractionResidual,
     SerialScheme,
     make_acceleration,
@@ -246,6 +247,36 @@ def test_predictors():
     assert np.array_equal(linear.predict(0.25), [2.5, 3.5])
 
 
+def test_the_quadratic_predictor_is_exact_on_a_parabola_with_changing_steps():
+    """Tractions T(t) = a + b t + c t^2 committed at the end times of steps of 0.5, 0.3
+    and 0.2 (the initial one counts as the first); each guess from three of them, for
+    next steps of 0.1 and 0.4, is T at that time to round-off. With two committed it is
+    the linear guess."""
+    def parabola(t: float) -> np.ndarray:
+        return np.array([1.0 - 2.0 * t + 3.0 * t**2, 0.5 * t**2])
+
+    quadratic, linear = QuadraticPredictor(parabola(0.0)), LinearPredictor(parabola(0.0))
+    for predictor in (quadratic, linear):
+        predictor.commit(parabola(0.5), 0.5)
+    assert np.array_equal(quadratic.predict(0.3), linear.predict(0.3))
+    time = 0.5
+    for dt in (0.3, 0.2):
+        time += dt
+        for predictor in (quadratic, linear):
+            predictor.commit(parabola(time), dt)
+        for guess in (0.1, 0.4):
+            np.testing.assert_allclose(quadratic.predict(guess), parabola(time + guess),
+                                       rtol=0, atol=1e-14)
+        assert not np.allclose(linear.predict(0.4), parabola(time + 0.4))
+    copy = QuadraticPredictor(np.zeros(2))
+    copy.restore(quadratic.state())
+    assert np.array_equal(copy.predict(0.4), quadratic.predict(0.4))
+    # the state of a linear predictor (a checkpoint written with "linear") restores to
+    # the linear guess until a third traction is committed
+    copy.restore(linear.state())
+    assert np.array_equal(copy.predict(0.4), linear.predict(0.4))
+
+
 def test_factories_choose_by_name_and_name_bad_keys():
     assert isinstance(make_acceleration(COUPLING), InterfaceQuasiNewtonILS)
     assert isinstance(make_acceleration({**COUPLING, "acceleration": "aitken"}), AitkenRelaxation)
@@ -260,7 +291,8 @@ def test_factories_choose_by_name_and_name_bad_keys():
         make_acceleration({**COUPLING, "filter": 1.0})
     with pytest.raises(ValueError, match="coupling.reuse"):
         make_acceleration({**COUPLING, "reuse": -1})
-    assert isinstance(make_predictor(COUPLING, np.zeros(2)), LinearPredictor)
+    assert isinstance(make_predictor(COUPLING, np.zeros(2)), QuadraticPredictor)
+    assert type(make_predictor({**COUPLING, "predictor": "linear"}, np.zeros(2))) is LinearPredictor
     assert isinstance(
         make_predictor({**COUPLING, "predictor": "constant"}, np.zeros(2)), ConstantPredictor
     )

@@ -67,7 +67,7 @@ from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from inflatables_settings import Setting, check_all, permissive
 
@@ -206,6 +206,15 @@ def _flux(inflow: dict[str, Any]) -> float:
 
 
 _getrf, _getrs = lapack.dgetrf, lapack.dgetrs
+_idamax = blas.idamax
+
+
+def _max_row_sum(matrix: np.ndarray) -> float:
+    """|A|_inf = max_i sum_j |a_ij| (:func:`fluid_node.dense_kernel.max_row_sum`, compiled;
+    the module, and numba, imported on the first call)."""
+    from .dense_kernel import max_row_sum
+
+    return max_row_sum(matrix)
 
 
 def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str,
@@ -302,15 +311,19 @@ class ReusedFactorization:
         return self.factors.solve(rhs)
 
     def _refined(self, system: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
-        scale = float(np.abs(system).sum(axis=1).max())
-        b_norm = float(np.abs(rhs).max())
+        """x refined from the old factors to round-off, None when they do not get there
+        (the sizes are max norms: BLAS idamax picks the entry, a NaN counting as the
+        largest; |A_k|_inf from :func:`fluid_node.dense_kernel.max_row_sum`)."""
+        scale = _max_row_sum(system)
+        b_norm = abs(float(rhs[_idamax(rhs)]))
         most = max(self.REFRESH_AFTER, len(rhs) // self.PASSES_PER_UNKNOWN)
         x = self.factors.solve(rhs)
         previous, passes = math.inf, 0
         while True:
             residual = rhs - system @ x
-            size = float(np.abs(residual).max())
-            if size <= self.ROUNDOFF * (scale * float(np.abs(x).max()) + b_norm):
+            size = abs(float(residual[_idamax(residual)]))
+            x_norm = abs(float(x[_idamax(x)]))
+            if size <= self.ROUNDOFF * (scale * x_norm + b_norm):
                 self.refinements = passes
                 return x
             if passes == most or not size <= 0.5 * previous:

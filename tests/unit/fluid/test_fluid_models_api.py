@@ -204,6 +204,22 @@ def test_reused_factors_refine_to_the_direct_solution():
         np.abs(solution))
 
 
+def test_max_row_sum_is_the_max_norm_of_numpy():
+    """The compiled |A|_inf of the refinement's round-off test equals numpy's to
+    round-off, for row counts that are and are not multiples of the four rows summed at
+    once, and is NaN when an entry is."""
+    from fluid_node.dense_kernel import max_row_sum
+
+    rng = np.random.default_rng(7)
+    for rows, columns in ((1, 1), (3, 5), (4, 4), (9, 7), (215, 215)):
+        matrix = rng.standard_normal((rows, columns)) * rng.uniform(0.1, 10.0, (rows, 1))
+        expected = np.abs(matrix).sum(axis=1).max()
+        assert abs(max_row_sum(matrix) - expected) <= 1e-15 * columns * expected
+    matrix[5, 3] = np.nan
+    assert np.isnan(max_row_sum(matrix))
+    assert max_row_sum(np.zeros((6, 3))) == 0.0
+
+
 def test_fluid_component_reuses_factors_and_keeps_them_in_its_state():
     """Successive do_step calls refine the first call's factors; a component restored
     from serialize_state re-makes the same factors, so its next traction equals the

@@ -818,28 +818,29 @@ class StokesFlow(FluidModel):
         started = time.perf_counter()
         split = np.asarray(hinges, dtype=int).reshape(-1, 2)
         k = len(split)
+        unknowns = 2 * (n + k)
+        half = n + k
+        # Unknowns: f_x at all nodes, f_y, then the split values g_x, g_y (see operators);
+        # V_s is assembled into the system's leading block, the border is set below.
+        system = np.zeros((unknowns + 3, unknowns + 3))
         # Equation rows: x components, then y components (see operators).
         if k:
             point_panel, point_fraction, kept = _hinge_points(panels, split)
             # rows: x at the kept nodes, x at the points, y at the kept nodes, y at the points
-            single, applied = stokes_collocation_system(
-                panels, self.viscosity, V, kept, point_panel, point_fraction, split, bubble
+            _, applied = stokes_collocation_system(
+                panels, self.viscosity, V, kept, point_panel, point_fraction, split, bubble,
+                out=system,
             )
             row_normals = np.concatenate((panels.node_normals[kept], panels.normals[point_panel]))
             assert len(kept) + len(point_panel) == n + k
         else:
-            single, applied = stokes_collocation_system(
-                panels, self.viscosity, V, np.arange(n), split=split, bubble=bubble
+            _, applied = stokes_collocation_system(
+                panels, self.viscosity, V, np.arange(n), split=split, bubble=bubble, out=system
             )
             row_normals = panels.node_normals
         assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
-        unknowns = 2 * (n + k)
-        half = n + k
-        # Unknowns: f_x at all nodes, f_y, then the split values g_x, g_y (see operators).
-        system = np.zeros((unknowns + 3, unknowns + 3))
-        system[:unknowns, :unknowns] = single
         system[:unknowns, unknowns] = scale * row_normals.T.reshape(-1)
         system[:half, unknowns + 1] = scale
         system[half:unknowns, unknowns + 2] = scale

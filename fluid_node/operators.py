@@ -131,7 +131,7 @@ def _split_arrays(panels: Panels, split):
 
 def stokes_collocation_system(
     panels: Panels, viscosity: float, velocity: np.ndarray, nodes, panel=(), fraction=(), split=(),
-    bubble=None,
+    bubble=None, out=None,
 ):
     """Rows of V_s (formed) and of (c + K_s) u (applied) at the nodes ``nodes`` followed
     by the points inside panels (``panel``, ``fraction``), assembled in one pass.
@@ -162,10 +162,14 @@ def stokes_collocation_system(
         The amplitudes beta_j of the panels' normal bubbles (module docstring), added to
         the velocity (also in the free term at points inside panels, where the bubble
         does not vanish).
+    out : C-contiguous float64 array of at least (2r, 2n + 2k), optional
+        V_s is written to its leading block, the rest left as it is (StokesFlow's bordered
+        system, so that V_s is not copied into it).
 
     Returns
     -------
-    single : (2r, 2n + 2k) V_s, including the factor 1 / (4 pi mu), r = len(nodes) + len(panel).
+    single : (2r, 2n + 2k) V_s, including the factor 1 / (4 pi mu), r = len(nodes) + len(panel)
+        (with ``out``: the leading block of ``out``, a view).
     applied : (2r,) (or (2r, q)) (c + K_s) u.
     """
     velocity = np.asarray(velocity, dtype=np.float64)
@@ -173,7 +177,7 @@ def stokes_collocation_system(
     if bubble is not None:
         bubble = np.asarray(bubble, dtype=np.float64).reshape(len(velocity), -1)
     single, applied = _stokes_rows(panels, viscosity, nodes, panel, fraction, split, fields,
-                                   bubble)
+                                   bubble, out)
     return single, applied if velocity.ndim == 3 else applied[:, 0]
 
 
@@ -198,7 +202,11 @@ _STOKES_ROWS = []
 def _plain(array, dtype=np.float64) -> np.ndarray:
     """``array`` as a C-contiguous, writeable array of ``dtype`` (copied only if it is not):
     the one layout the kernels are compiled for (numba compiles, and caches, one version
-    per layout and per read-only flag)."""
+    per layout and per read-only flag). An array that already is one is returned as it is
+    without the cost of np.require."""
+    if (type(array) is np.ndarray and array.dtype == dtype and array.flags.c_contiguous
+            and array.flags.writeable):
+        return array
     return np.require(array, dtype, ("C", "W"))
 
 
@@ -212,9 +220,10 @@ def _compiled_rows():
 
 
 def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity,
-                 bubble):
+                 bubble, out=None):
     """The rows of :func:`stokes_collocation_system` for velocity (n, 2, q) and bubble
-    (n, q) or None: V_s (2r, 2n + 2k) and (c + K_s) u (2r, q).
+    (n, q) or None: V_s (2r, 2n + 2k), in the leading block of ``out`` if given, and
+    (c + K_s) u (2r, q).
 
     The numerical work is one pass of the compiled kernel
     :func:`fluid_node.stokes_kernel.stokes_rows` over the (target, panel) pairs; here
@@ -237,7 +246,16 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
         bubble = np.empty((n, 0))
     elif bubble.shape != (n, q):
         bubble = np.broadcast_to(bubble, (n, q))
-    single = np.empty((2 * count, 2 * n + 2 * k))  # the kernel sets every entry
+    shape = (2 * count, 2 * n + 2 * k)
+    if out is None:
+        single = np.empty(shape)  # the kernel sets every entry
+    elif not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.ndim == 2
+              and out.flags.c_contiguous and out.flags.writeable
+              and out.shape[0] >= shape[0] and out.shape[1] >= shape[1]):
+        raise ValueError(f"out must be a writeable C-contiguous float64 array of at least "
+                         f"{shape}, got {getattr(out, 'shape', type(out).__name__)}")
+    else:
+        single = out
     applied = np.empty((2 * count, q))
     bad = stokes_rows(
         _plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
@@ -249,7 +267,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
                        ("split", split_panel))[bad - 1]
         raise ValueError(f"{name}: indices must lie in [0, {n}), got {index.min()} to "
                          f"{index.max()}")
-    return single, applied
+    return single[: shape[0], : shape[1]], applied
 
 
 # ----------------------------------------------------------------- interior evaluation

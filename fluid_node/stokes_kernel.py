@@ -311,8 +311,9 @@ def stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel, point
     velocity : (n, 2, q) nodal velocities; bubble : (n, q) the panels' normal bubble
         amplitudes, or (n, 0) for none.
     scale : 1 / (4 pi mu), applied to V_s.
-    single : (2r, 2n + 2k), r = m + p: set to V_s, component-major (rows x then y at the
-        r targets; columns x, y at the n nodes, then x, y of the k split values).
+    single : (2r, 2n + 2k), r = m + p, or larger: its leading (2r, 2n + 2k) block set to
+        V_s, component-major (rows x then y at the r targets; columns x, y at the n nodes,
+        then x, y of the k split values), the other entries left as they are.
     applied : (2r, q): set to (c + K_s) u, the free term c being minus the row sums of
         K_s, acting on the velocity at the target (at a panel point the P1 interpolant
         plus the bubble).

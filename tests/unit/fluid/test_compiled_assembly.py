@@ -219,6 +219,27 @@ def test_formed_double_layer_reproduces_the_applied_one():
     assert np.abs(applied - exact).max() <= 1e-13 * np.abs(exact).max()
 
 
+def test_rows_written_into_a_larger_matrix():
+    """``out``: V_s in the leading block of a larger matrix, bit for bit the rows of the
+    plain call, the other entries untouched; an out too small or not C-contiguous is
+    rejected."""
+    panels = _polygon("star", 41, seed=4)
+    nodes, panel, fraction, split, velocity, amplitudes = _case(panels, 5, True, True, 1, True)
+    single, applied = _compiled(panels, nodes, panel, fraction, split, velocity, amplitudes)
+    rows, columns = single.shape
+    out = np.full((rows + 3, columns + 3), 7.0)
+    block, into = stokes_collocation_system(panels, VISCOSITY, velocity, nodes, panel,
+                                            fraction, split, amplitudes, out=out)
+    assert np.shares_memory(block, out) and np.array_equal(block, single)
+    assert np.array_equal(into, applied)
+    assert np.all(out[rows:] == 7.0) and np.all(out[:, columns:] == 7.0)
+    for bad in (np.empty((rows, columns - 1)), np.empty((rows + 3, columns + 3), order="F")):
+        expected = rf"out must be a writeable C-contiguous float64 array of at least \({rows}, "
+        with pytest.raises(ValueError, match=expected):
+            stokes_collocation_system(panels, VISCOSITY, velocity, nodes, panel, fraction,
+                                      split, amplitudes, out=bad)
+
+
 @pytest.mark.parametrize("argument, value", [("nodes", [0, 99]), ("panel", [-1])])
 def test_indices_out_of_range_are_rejected(argument, value):
     panels = _polygon("convex", 12, seed=1)

@@ -708,7 +708,7 @@ class PotentialFlow(FluidModel):
         dphi_ds = (h_prev**2 * forward + h_next**2 * backward) / (
             h_prev * h_next * (h_prev + h_next)
         )
-        normals = panels.node_normals
+        normals = panels.node_normals.copy()  # the hinges get their one-sided normals
         dphi_dn = np.einsum("ij,ij->i", V, normals)
         speed_sq = dphi_ds**2 + dphi_dn**2
         weights = np.einsum("ij,ij->i", normals, panels.normal_weights)

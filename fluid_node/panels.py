@@ -61,10 +61,19 @@ class Panels:
 
     @classmethod
     def from_polygon(cls, polygon: np.ndarray, name: str = "polygon") -> Panels:
-        """Validate ``polygon`` (see :func:`validate_polygon`) and build its panels."""
-        nodes, _, lengths, tangents = _validated(polygon, name)
-        normals = np.column_stack((tangents[:, 1], -tangents[:, 0]))
-        return cls(nodes, lengths, tangents, normals)
+        """Validate ``polygon`` (see :func:`validate_polygon`) and build its panels.
+
+        The derived arrays below come with them, from the same compiled pass
+        (:func:`fluid_node.polygon_kernel.panel_frame`, the same bits as their numpy
+        formulas, which serve panels built from their arrays directly)."""
+        frame = _frame(polygon, name)
+        panels = cls(frame[0], frame[2], frame[3], frame[4])
+        node_weights, normal_weights, node_tangents = frame[5:]
+        panels.__dict__.update(  # the cached_property values (the class is frozen)
+            node_weights=_read_only(node_weights), normal_weights=_read_only(normal_weights),
+            node_tangents=_read_only(node_tangents),
+            node_normals=_read_only(_turned(node_tangents)))
+        return panels
 
     @property
     def n(self) -> int:
@@ -101,11 +110,10 @@ class Panels:
         t = h_prev * self.tangents + h_next * _previous(self.tangents)
         return _read_only(t / np.hypot(t[:, 0], t[:, 1])[:, None])
 
-    @property
+    @cached_property
     def node_normals(self) -> np.ndarray:
         """(n, 2) unit outward nodal normals, the nodal tangents turned clockwise."""
-        t = self.node_tangents
-        return np.column_stack((t[:, 1], -t[:, 0]))
+        return _read_only(_turned(self.node_tangents))
 
     @property
     def corner_angles(self) -> np.ndarray:
@@ -127,10 +135,9 @@ class Panels:
         return float(0.5 * np.sum(self.lengths * (np.abs(start) + np.abs(end))))
 
 
-def signed_area(polygon: np.ndarray) -> float:
-    """Shoelace area, positive for a counter-clockwise polygon."""
-    x, y = polygon[:, 0], polygon[:, 1]
-    return 0.5 * float(np.dot(x, _following(y)) - np.dot(_following(x), y))
+def _turned(tangents: np.ndarray) -> np.ndarray:
+    """The unit vectors ``tangents`` (n, 2) turned clockwise: (t_y, -t_x)."""
+    return np.column_stack((tangents[:, 1], -tangents[:, 0]))
 
 
 def validate_polygon(polygon: np.ndarray, name: str = "polygon") -> np.ndarray:
@@ -158,27 +165,32 @@ def validate_polygon(polygon: np.ndarray, name: str = "polygon") -> np.ndarray:
 
 def _validated(polygon: np.ndarray, name: str):
     """:func:`validate_polygon`, also returning the panels' edges, lengths and unit tangents."""
+    return _frame(polygon, name)[:4]
+
+
+def _frame(polygon: np.ndarray, name: str):
+    """:func:`validate_polygon` and the panels of the polygon: nodes, edges, lengths,
+    tangents, normals, node_weights, normal_weights, node_tangents
+    (:func:`fluid_node.polygon_kernel.panel_frame`; numba is imported on the first call)."""
+    from .polygon_kernel import panel_frame
+
     nodes = np.asarray(polygon, dtype=np.float64)
     if nodes.ndim != 2 or nodes.shape[1] != 2 or nodes.shape[0] < 3:
         raise ValueError(f"{name} must have shape (n, 2) with n >= 3, got {nodes.shape}")
-    if not np.all(np.isfinite(nodes)):
-        bad = int(np.argwhere(~np.isfinite(nodes))[0, 0])
+    nodes = np.ascontiguousarray(nodes)
+    bad, diameter, shortest, area, edges, lengths, tangents, *derived = panel_frame(nodes)
+    if bad >= 0:
         raise ValueError(f"{name} must be finite (NaN or inf at node {bad})")
-    diameter = float(np.max(nodes.max(axis=0) - nodes.min(axis=0)))  # (np.ptp, faster)
-    edges = _following(nodes) - nodes
-    lengths = np.hypot(edges[:, 0], edges[:, 1])
-    if diameter == 0.0 or np.min(lengths) <= 1e-14 * diameter:
-        j = int(np.argmin(lengths))
+    if diameter == 0.0 or lengths[shortest] <= 1e-14 * diameter:
         raise ValueError(
-            f"{name} has repeated points (nodes {j} and {(j + 1) % len(nodes)} coincide)"
+            f"{name} has repeated points (nodes {shortest} and {(shortest + 1) % len(nodes)} "
+            "coincide)"
         )
-    tangents = edges / lengths[:, None]
     _check_simple(nodes, edges, tangents, diameter, name)
-    if signed_area(nodes) <= 0.0:
-        raise ValueError(
-            f"{name} must be counter-clockwise (signed area > 0), got area {signed_area(nodes):.3e}"
-        )
-    return nodes, edges, lengths, tangents
+    if area <= 0.0:
+        raise ValueError(f"{name} must be counter-clockwise (signed area > 0), got area "
+                         f"{area:.3e}")
+    return (nodes, edges, lengths, tangents, *derived)
 
 
 def _check_simple(
@@ -195,9 +207,7 @@ def _check_simple(
     """
     from .polygon_kernel import first_defect
 
-    kind, first, second = first_defect(
-        np.ascontiguousarray(nodes), np.ascontiguousarray(edges),
-        np.ascontiguousarray(tangents), _COLLINEAR * diameter**2)
+    kind, first, second = first_defect(nodes, edges, tangents, _COLLINEAR * diameter**2)
     if kind == 1:
         raise ValueError(f"{name} is self-intersecting (it doubles back at node {first})")
     if kind == 2:

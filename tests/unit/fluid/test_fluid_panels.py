@@ -59,3 +59,39 @@ def test_rigid_mode_free_terms_match_the_corner_angles(polygon):
     n = panels.n
     blocks = stokes.reshape(2, n, 2, n)[:, np.arange(n), :, np.arange(n)]
     assert np.trace(blocks, axis1=1, axis2=2) == pytest.approx(alpha / np.pi, abs=1e-12)
+
+
+@pytest.mark.parametrize("seed", range(4))
+def test_compiled_frame_equals_the_numpy_formulas(seed):
+    """Panels.from_polygon takes every array from the compiled pass
+    (fluid_node.polygon_kernel.panel_frame): bit for bit the numpy formulas, which a Panels
+    built from its four arrays uses, on graded polygons with tiny panels."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.integers(3, 200))
+    angle = np.sort(rng.uniform(0.0, 2.0 * np.pi, n))
+    polygon = np.column_stack((3.0 * np.cos(angle), 0.2 * np.sin(angle))) + rng.normal(size=2)
+    panels = Panels.from_polygon(polygon)
+    edges = np.roll(polygon, -1, axis=0) - polygon
+    lengths = np.hypot(edges[:, 0], edges[:, 1])
+    tangents = edges / lengths[:, None]
+    assert np.array_equal(panels.lengths, lengths) and np.array_equal(panels.tangents, tangents)
+    assert np.array_equal(panels.normals, np.column_stack((tangents[:, 1], -tangents[:, 0])))
+    plain = Panels(panels.nodes, panels.lengths, panels.tangents, panels.normals)
+    for name in ("node_weights", "normal_weights", "node_tangents", "node_normals"):
+        compiled, formula = getattr(panels, name), getattr(plain, name)
+        assert np.array_equal(compiled, formula), name
+        assert not compiled.flags.writeable
+
+
+def test_polygon_messages():
+    """The checks of the compiled pass keep their messages."""
+    square = np.array([[0.0, 0.0], [1.0, 0.0], [1.0, 1.0], [0.0, 1.0]])
+    with pytest.raises(ValueError, match=r"wall must be finite \(NaN or inf at node 2\)"):
+        Panels.from_polygon(np.where(np.arange(4)[:, None] == 2, np.inf, square), "wall")
+    with pytest.raises(ValueError, match=r"wall has repeated points \(nodes 4 and 0 coincide\)"):
+        Panels.from_polygon(np.concatenate((square, square[:1])), "wall")
+    with pytest.raises(ValueError, match=r"wall must be counter-clockwise \(signed area > 0\), "
+                                         r"got area -1\.000e\+00"):
+        Panels.from_polygon(square[::-1], "wall")
+    with pytest.raises(ValueError, match=r"wall has repeated points"):
+        Panels.from_polygon(np.zeros((3, 2)), "wall")

@@ -161,9 +161,13 @@ def _paper_solves(reference) -> None:
         if reference is not None:
             compiled_rows = fluid_operators._stokes_rows
 
-            def numpy_rows(panels, viscosity, nodes, panel, fraction, split, velocity, bubble):
-                return reference(panels, viscosity, nodes, panel, fraction, split, velocity,
-                                 bubble)
+            def numpy_rows(panels, viscosity, nodes, panel, fraction, split, velocity, bubble,
+                           out=None):
+                single, applied = reference(panels, viscosity, nodes, panel, fraction, split,
+                                            velocity, bubble)
+                if out is not None:  # the bordered system's leading block, as the kernel
+                    out[: single.shape[0], : single.shape[1]] = single
+                return single, applied
 
             fluid_operators._stokes_rows = numpy_rows
             try:

@@ -67,7 +67,7 @@ from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.linalg import lapack
+from scipy.linalg import blas, lapack
 
 from inflatables_settings import Setting, check_all, permissive
 
@@ -206,6 +206,15 @@ def _flux(inflow: dict[str, Any]) -> float:
 
 
 _getrf, _getrs = lapack.dgetrf, lapack.dgetrs
+_idamax = blas.idamax
+
+
+def _max_row_sum(matrix: np.ndarray) -> float:
+    """|A|_inf = max_i sum_j |a_ij| (:func:`fluid_node.dense_kernel.max_row_sum`, compiled;
+    the module, and numba, imported on the first call)."""
+    from .dense_kernel import max_row_sum
+
+    return max_row_sum(matrix)
 
 
 def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str,
@@ -302,15 +311,19 @@ class ReusedFactorization:
         return self.factors.solve(rhs)
 
     def _refined(self, system: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
-        scale = float(np.abs(system).sum(axis=1).max())
-        b_norm = float(np.abs(rhs).max())
+        """x refined from the old factors to round-off, None when they do not get there
+        (the sizes are max norms: BLAS idamax picks the entry, a NaN counting as the
+        largest; |A_k|_inf from :func:`fluid_node.dense_kernel.max_row_sum`)."""
+        scale = _max_row_sum(system)
+        b_norm = abs(float(rhs[_idamax(rhs)]))
         most = max(self.REFRESH_AFTER, len(rhs) // self.PASSES_PER_UNKNOWN)
         x = self.factors.solve(rhs)
         previous, passes = math.inf, 0
         while True:
             residual = rhs - system @ x
-            size = float(np.abs(residual).max())
-            if size <= self.ROUNDOFF * (scale * float(np.abs(x).max()) + b_norm):
+            size = abs(float(residual[_idamax(residual)]))
+            x_norm = abs(float(x[_idamax(x)]))
+            if size <= self.ROUNDOFF * (scale * x_norm + b_norm):
                 self.refinements = passes
                 return x
             if passes == most or not size <= 0.5 * previous:
@@ -695,7 +708,7 @@ class PotentialFlow(FluidModel):
         dphi_ds = (h_prev**2 * forward + h_next**2 * backward) / (
             h_prev * h_next * (h_prev + h_next)
         )
-        normals = panels.node_normals
+        normals = panels.node_normals.copy()  # the hinges get their one-sided normals
         dphi_dn = np.einsum("ij,ij->i", V, normals)
         speed_sq = dphi_ds**2 + dphi_dn**2
         weights = np.einsum("ij,ij->i", normals, panels.normal_weights)
@@ -805,28 +818,29 @@ class StokesFlow(FluidModel):
         started = time.perf_counter()
         split = np.asarray(hinges, dtype=int).reshape(-1, 2)
         k = len(split)
+        unknowns = 2 * (n + k)
+        half = n + k
+        # Unknowns: f_x at all nodes, f_y, then the split values g_x, g_y (see operators);
+        # V_s is assembled into the system's leading block, the border is set below.
+        system = np.zeros((unknowns + 3, unknowns + 3))
         # Equation rows: x components, then y components (see operators).
         if k:
             point_panel, point_fraction, kept = _hinge_points(panels, split)
             # rows: x at the kept nodes, x at the points, y at the kept nodes, y at the points
-            single, applied = stokes_collocation_system(
-                panels, self.viscosity, V, kept, point_panel, point_fraction, split, bubble
+            _, applied = stokes_collocation_system(
+                panels, self.viscosity, V, kept, point_panel, point_fraction, split, bubble,
+                out=system,
             )
             row_normals = np.concatenate((panels.node_normals[kept], panels.normals[point_panel]))
             assert len(kept) + len(point_panel) == n + k
         else:
-            single, applied = stokes_collocation_system(
-                panels, self.viscosity, V, np.arange(n), split=split, bubble=bubble
+            _, applied = stokes_collocation_system(
+                panels, self.viscosity, V, np.arange(n), split=split, bubble=bubble, out=system
             )
             row_normals = panels.node_normals
         assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
-        unknowns = 2 * (n + k)
-        half = n + k
-        # Unknowns: f_x at all nodes, f_y, then the split values g_x, g_y (see operators).
-        system = np.zeros((unknowns + 3, unknowns + 3))
-        system[:unknowns, :unknowns] = single
         system[:unknowns, unknowns] = scale * row_normals.T.reshape(-1)
         system[:half, unknowns + 1] = scale
         system[half:unknowns, unknowns + 2] = scale

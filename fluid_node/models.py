@@ -850,9 +850,9 @@ class StokesFlow(FluidModel):
         extra_normal = extra_weights[:, None] * panels.normals[split[:, 1]]
         node_weights[split[:, 0]] -= extra_weights
         normal_weights[split[:, 0]] -= extra_normal
-        system[unknowns, :unknowns] = (
-            np.concatenate((normal_weights.T, extra_normal.T), axis=1).reshape(-1) / length
-        )
+        # in the order of the unknowns: x at the nodes, y at the nodes, x and y split
+        system[unknowns, :unknowns] = np.concatenate(
+            (normal_weights.T.reshape(-1), extra_normal.T.reshape(-1))) / length
         system[unknowns + 1, :n] = node_weights / length
         system[unknowns + 1, 2 * n : 2 * n + k] = extra_weights / length
         system[unknowns + 2, n : 2 * n] = node_weights / length

@@ -408,3 +408,29 @@ def test_stokes_inlet_side_hinge_traction_converges():
         ]
         errors.append(np.linalg.norm(inlet_side - expected, axis=1).max() / np.abs(exact).max())
     assert np.all(rates(errors) >= 0.9) and errors[-1] < 1e-2, errors
+
+
+def test_stokes_traction_has_zero_mean_normal_part_with_hinges():
+    """The gauge row: int f . n ds = 0 over the closed boundary (wall and inlet), with the
+    double nodes' inlet-side values on their panels, from the model's own panel values
+    (P1 on each panel: h (f_start + f_end) / 2 . n). A row laid out against the order of
+    the unknowns (f_x, f_y, then the split g_x, g_y) left -2.3e-4 of the 1.5e-2 of
+    int |f . n| ds on the paper's pancake."""
+    wall = pancake_wall(16)
+    model = _model("stokes", wall)
+    captured = {}
+    closed_contour = model._closed_contour
+
+    def capture(panels, *args, **kwargs):
+        captured["panels"], captured["out"] = panels, closed_contour(panels, *args, **kwargs)
+        return captured["out"]
+
+    model._closed_contour = capture
+    model.solve(wall, _poiseuille(wall), {"flux": FLUX},
+                panel_flux=exact_panel_flux(wall, _poiseuille))
+    panels, (_, _, density) = captured["panels"], captured["out"]
+    start, end = density["traction"]
+    normal = 0.5 * panels.lengths * np.einsum("ij,ij->i", start + end, panels.normals)
+    assert len(model.last_split_traction) == 2  # the hinges are double nodes
+    assert abs(normal.sum()) <= 1e-13 * np.abs(normal).sum(), (normal.sum(),
+                                                             np.abs(normal).sum())

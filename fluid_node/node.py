@@ -28,11 +28,12 @@ def warm_up() -> None:
     import numpy as np
 
     from fluid_node.component import FluidComponent
+    from fluid_node.models import StokesFlow
 
     angle = np.linspace(0.3, 2.0 * np.pi - 0.3, 17)
     X = np.column_stack([np.cos(angle), np.sin(angle)])
     component = FluidComponent()
-    component.instantiate({"fluid": {"model": "stokes"}})
+    component.instantiate({"fluid": {"model": StokesFlow.name}})
     out = component.do_step(0.0, 0.1, {"X": X, "U": np.zeros_like(X), "flux": 0.0,
                                        "panel_flux": np.zeros(len(X) - 1)})
     if out["status"] != "ok":

@@ -16,7 +16,8 @@ from transport.node import node_main
 
 
 def warm_up() -> None:
-    """One step of a coarse pancake (8 elements, zero traction, the volume up by 0.1 %):
+    """One step of the default geometry (the pancake) at 8 elements, zero traction, the
+    volume up by 0.1 %:
     loads the compiled kernels that every run of this node uses (docs/design.md#performance).
 
     Raises
@@ -29,7 +30,7 @@ def warm_up() -> None:
     from structure_node.component import StructureComponent
 
     component = StructureComponent()
-    component.instantiate({"geometry": {"kind": "pancake", "elements": 8}, "structure": {}})
+    component.instantiate({"geometry": {"elements": 8}, "structure": {}})  # the pancake
     initial = component.initialize(0.0)
     out = component.do_step(0.0, 0.1, {"traction": np.zeros_like(initial["X"]),
                                        "target_volume": 1.001 * initial["volume"]})

@@ -400,7 +400,11 @@ def test_iqn_ils_needs_fewer_iterations_than_aitken_and_constant():
     compliance = np.linspace(0.2, 1.6, 2 * N_NODES).reshape(N_NODES, 2)  # B C up to 1.6
     means = {}
     for acceleration in ("constant", "aitken", "iqn-ils"):
-        scene = make_scene(coupling={"acceleration": acceleration}, run={"t_end": 8.0, "dt": 0.5})
+        # the linear first guess, with which the bound 4 was measured: this schedule has
+        # a kink every 2 steps (t1 = 1 at dt = 0.5), and the parabola of the default
+        # quadratic predictor through a kink guesses worse (4.44 iterations a step)
+        scene = make_scene(coupling={"acceleration": acceleration, "predictor": "linear"},
+                           run={"t_end": 8.0, "dt": 0.5})
         summary = run_coupled(scene, FakeStructure(compliance), FakeFluid())
         assert summary.status == "ok"
         means[acceleration] = summary.mean_coupling_iterations

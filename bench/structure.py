@@ -88,7 +88,7 @@ def measure(elements: int, repeats: int, steps: int) -> dict:
     band = solver._tangent(predictor, evaluation.slopes, start.pressure, problem)
     samples = []
     for _ in range(repeats):
-        bands = [band.copy() for _ in range(loops)]
+        bands = [band.copy(order="F") for _ in range(loops)]
         begin = time.perf_counter()
         for copy in bands:
             solver._newton_direction(copy, evaluation)

@@ -41,15 +41,9 @@ import numpy as np
 from scipy import sparse
 
 from structure_node import kernels
+from structure_node.kernels import BAND_ROWS, BANDWIDTH  # declared with the band kernels
 
 __all__ = ["BANDWIDTH", "BAND_ROWS", "HermiteMesh"]
-
-BANDWIDTH = 7
-"""Half bandwidth of the free-dof matrices (8 dofs per element, see `HermiteMesh`)."""
-
-BAND_ROWS = 3 * BANDWIDTH + 1
-"""Rows of LAPACK ``gbsv`` band storage: BANDWIDTH workspace rows for the pivoting fill-in,
-then the 2 BANDWIDTH + 1 diagonals; A[i, j] sits in row 2 BANDWIDTH + i - j."""
 
 
 def _reference_tables(xi: np.ndarray) -> np.ndarray:
@@ -271,7 +265,8 @@ class HermiteMesh:
                            minlength=self.n_dofs)
 
     def assemble_banded(self, element_matrices: np.ndarray) -> np.ndarray:
-        """Free-dof matrix in LAPACK ``gbsv`` band storage, shape (BAND_ROWS, n_free).
+        """Free-dof matrix in LAPACK ``gbsv`` band storage, shape (BAND_ROWS, n_free),
+        column-major (as the kernels' bands, `kernels`).
 
         ``element_matrices`` (4, 4, E, 2, 2); entry A[i, j] goes to
         ``ab[2 BANDWIDTH + i - j, j]``.
@@ -279,7 +274,7 @@ class HermiteMesh:
         n = self.n_free
         band = np.bincount(self._band_index, weights=element_matrices.ravel(),
                            minlength=BAND_ROWS * n + 1)
-        return band[:-1].reshape(BAND_ROWS, n)
+        return np.asfortranarray(band[:-1].reshape(BAND_ROWS, n))
 
     def assemble_sparse(self, element_matrices: np.ndarray) -> sparse.csr_matrix:
         """Sparse (CSR) matrix over all dofs, hinge dofs included."""

@@ -14,11 +14,12 @@ with, on an element of length h,
 
 and the fields at the points of a table are D^j x(q) = sum_a hat_j[q, a] (scale_j[a] u_a).
 ``tables`` stacks hat_0, hat_1, hat_2, shape (3, Q, 4). The band storage is LAPACK's
-``gbsv`` layout of `hermite.BAND_ROWS` rows: A[i, j] in row 2 BANDWIDTH + i - j, column j,
-with BANDWIDTH = (rows - 1) / 3, over the free dofs (``free_index`` maps a global dof to its
-free index, -1 for the hinge positions). The formulas of the forms and of the traction load
-are derived in :mod:`structure_node.forms` and :mod:`structure_node.transfer`; J a =
-(a_y, -a_x).
+``gbsv`` layout of BAND_ROWS = 3 BANDWIDTH + 1 rows: A[i, j] in row 2 BANDWIDTH + i - j,
+column j, over the free dofs (``free_index`` maps a global dof to its free index, -1 for the
+hinge positions), in column-major (Fortran) order as LAPACK's, so that a column of the band
+is contiguous in memory (the LU and the assembly run down columns). The formulas of the
+forms and of the traction load are derived in :mod:`structure_node.forms` and
+:mod:`structure_node.transfer`; J a = (a_y, -a_x).
 
 All kernels are compiled with ``cache=True`` (the first call of a kernel compiles it and writes
 the cache beside this file, about 13 s for all of them; later processes load it, about 0.3 s)
@@ -34,6 +35,8 @@ import numpy as np
 from numba import njit
 
 __all__ = [
+    "BANDWIDTH",
+    "BAND_ROWS",
     "banded_solve",
     "bordered_direction",
     "element_products",
@@ -51,6 +54,14 @@ __all__ = [
 ]
 
 _JIT = {"cache": True, "error_model": "numpy"}
+
+BANDWIDTH = 7
+"""Half bandwidth of the free-dof matrices (8 dofs per element, `hermite.HermiteMesh`); a
+compile-time constant of the kernels, so that the LU's inner loops have fixed lengths."""
+
+BAND_ROWS = 3 * BANDWIDTH + 1
+"""Rows of LAPACK ``gbsv`` band storage: BANDWIDTH workspace rows for the pivoting fill-in,
+then the 2 BANDWIDTH + 1 diagonals; A[i, j] sits in row 2 BANDWIDTH + i - j."""
 
 
 # -- building blocks ---------------------------------------------------------------------
@@ -111,16 +122,23 @@ def tension(stretch, stiffness, kirchhoff):
 @njit(**_JIT)
 def _scatter_band(matrix, base, free_index, band):
     """band += the local 8 x 8 ``matrix`` of the element whose first dof is ``base``
-    (hinge rows and columns dropped)."""
-    diagonal = 2 * ((band.shape[0] - 1) // 3)
-    for i in range(8):
-        row = free_index[base + i]
-        if row < 0:
-            continue
+    (hinge rows and columns dropped; column by column, down the band's memory order).
+    An element without hinge dofs has the consecutive free dofs first..first + 7: its
+    entries are added without the index look-ups."""
+    first = free_index[base]
+    if first >= 0 and free_index[base + 7] == first + 7:
         for j in range(8):
-            column = free_index[base + j]
-            if column >= 0:
-                band[diagonal + row - column, column] += matrix[i, j]
+            for i in range(8):
+                band[2 * BANDWIDTH + i - j, first + j] += matrix[i, j]
+        return
+    for j in range(8):
+        column = free_index[base + j]
+        if column < 0:
+            continue
+        for i in range(8):
+            row = free_index[base + i]
+            if row >= 0:
+                band[2 * BANDWIDTH + row - column, column] += matrix[i, j]
 
 
 @njit(**_JIT)
@@ -143,6 +161,18 @@ def _element_product(stacked, e, dofs, relative, out):
 
 
 @njit(**_JIT)
+def _products(first, second):
+    """products[q, a, b] = first[q, a] second[q, b] of two tables (P, 4): the element
+    matrices' integrands that only depend on the rule, formed once per kernel call."""
+    products = np.empty((first.shape[0], 4, 4))
+    for q in range(first.shape[0]):
+        for a in range(4):
+            for b in range(4):
+                products[q, a, b] = first[q, a] * second[q, b]
+    return products
+
+
+@njit(**_JIT)
 def _membrane_vector(slopes, e, weights, table, h, stiffness, kirchhoff, out):
     """out (8,) = element vector of (f(|Dx|) Dx, Dw) on element e:
     sum_q hat_1[q, a] w_q f(nu_q) Dx_k(q), times scale_1[a]."""
@@ -162,12 +192,13 @@ def _membrane_vector(slopes, e, weights, table, h, stiffness, kirchhoff, out):
 
 
 @njit(**_JIT)
-def _membrane_matrix(slopes, e, weights, table, h, stiffness, kirchhoff, density, out):
+def _membrane_matrix(slopes, e, weights, pairs, h, stiffness, kirchhoff, density, out):
     """out (8, 8) = element matrix of (C Du, Dw), C = f I + g Dx Dx^T:
     sum_q hat_1[q, a] hat_1[q, b] w_q C_km(q), times scale_1[a] scale_1[b] (symmetric);
-    ``density`` (Q, 3) is workspace for w C_xx, w C_xy, w C_yy."""
+    ``pairs`` = `_products` (hat_1, hat_1), ``density`` (Q, 3) is workspace for w C_xx,
+    w C_xy, w C_yy."""
     scale = _scale(1, h)
-    points = table.shape[0]
+    points = pairs.shape[0]
     for q in range(points):
         dx, dy = slopes[q, e, 0], slopes[q, e, 1]
         f, g = tension(math.sqrt(dx * dx + dy * dy), stiffness, kirchhoff)
@@ -179,7 +210,7 @@ def _membrane_matrix(slopes, e, weights, table, h, stiffness, kirchhoff, density
         for b in range(a, 4):
             xx = xy = yy = 0.0
             for q in range(points):
-                pair = table[q, a] * table[q, b]
+                pair = pairs[q, a, b]
                 xx += pair * density[q, 0]
                 xy += pair * density[q, 1]
                 yy += pair * density[q, 2]
@@ -263,7 +294,8 @@ def _load_vector(traction, e, h, corners, tables, weights, segment, panels, norm
 
 
 @njit(**_JIT)
-def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, normal, half, out):
+def _load_matrix(traction, e, h, corners, tables, pairs, weights, segment, panels, normal,
+                 half, differences, out):
     """out (8, 8) = element matrix of df/dx on element e (traction fixed; after
     `_panel_terms`). With t_l = e_l / h_l and de_l/du_b = N_b(s_{l+1}) - N_b(s_l) =: d_lb,
 
@@ -274,7 +306,8 @@ def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, norm
 
     with D0 = (2 T_j + T_{j+1}) / 6 t^T - d(tau nu)/de / 2, D1 likewise with
     (T_j + 2 T_{j+1}) / 6, and M_la = int_l N_a J D xbar ds (the load points are ordered
-    by sub-interval, Q of each). ``half`` (k Q,) is workspace for w_q tau_l(q) / 2.
+    by sub-interval, Q of each). ``pairs`` = `_products` (hat_0, hat_1) of the load rule;
+    ``half`` (k Q,) and ``differences`` (4,) are workspace for w_q tau_l(q) / 2 and d_lb.
     """
     k = corners.shape[0] - 1
     points = segment.shape[0]
@@ -286,7 +319,7 @@ def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, norm
         for b in range(4):
             total = 0.0
             for q in range(points):
-                total += tables[0, q, a] * tables[1, q, b] * half[q]
+                total += pairs[q, a, b] * half[q]
             bubble = total * (position[a] * slope[b])
             out[2 * a, 2 * b], out[2 * a, 2 * b + 1] = 0.0, bubble
             out[2 * a + 1, 2 * b], out[2 * a + 1, 2 * b + 1] = -bubble, 0.0
@@ -307,6 +340,8 @@ def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, norm
         w1_y = (traction[j, 1] + 2.0 * traction[j + 1, 1]) / 6.0
         d0 = (w0_x * tx - half_xx, w0_x * ty - half_xy, w0_y * tx - half_yx, w0_y * ty - half_yy)
         d1 = (w1_x * tx - half_xx, w1_x * ty - half_xy, w1_y * tx - half_yx, w1_y * ty - half_yy)
+        for b in range(4):
+            differences[b] = corners[panel + 1, b] * position[b] - corners[panel, b] * position[b]
         for a in range(4):
             moment_x = moment_y = 0.0
             for q in range(panel * per_panel, (panel + 1) * per_panel):
@@ -315,7 +350,7 @@ def _load_matrix(traction, e, h, corners, tables, weights, segment, panels, norm
                 moment_y += weighted * normal[q, 1]
             start_a, end_a = corners[panel, a] * position[a], corners[panel + 1, a] * position[a]
             for b in range(4):
-                difference = corners[panel + 1, b] * position[b] - corners[panel, b] * position[b]
+                difference = differences[b]
                 start, end = start_a * difference, end_a * difference
                 mx, my = moment_x * difference, moment_y * difference
                 out[2 * a, 2 * b] += start * d0[0] + end * d1[0] + mx * dtau_x
@@ -372,8 +407,9 @@ def membrane_matrices(slopes, weights, table, lengths, stiffness, kirchhoff):
     C = f I + g Dx Dx^T (arguments as `membrane_vectors`)."""
     out = np.empty((4, 4, lengths.shape[0], 2, 2))
     local, density = np.empty((8, 8)), np.empty((table.shape[0], 3))
+    pairs = _products(table, table)
     for e in range(lengths.shape[0]):
-        _membrane_matrix(slopes, e, weights, table, lengths[e], stiffness, kirchhoff, density,
+        _membrane_matrix(slopes, e, weights, pairs, lengths[e], stiffness, kirchhoff, density,
                          local)
         for i in range(8):
             for j in range(8):
@@ -437,12 +473,13 @@ def load_matrices(dofs, previous, traction, lengths, corners, tables, weights, s
     k = corners.shape[0] - 1
     out = np.empty((4, 4, lengths.shape[0], 2, 2))
     panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
-    half, local = np.empty(segment.shape[0]), np.empty((8, 8))
+    half, local, differences = np.empty(segment.shape[0]), np.empty((8, 8)), np.empty(4)
+    pairs = _products(tables[0], tables[1])
     for e in range(lengths.shape[0]):
         _panel_terms(dofs, previous, traction, e, lengths[e], corners, tables, segment, panels,
                      normal)
-        _load_matrix(traction, e, lengths[e], corners, tables, weights, segment, panels, normal,
-                     half, local)
+        _load_matrix(traction, e, lengths[e], corners, tables, pairs, weights, segment, panels,
+                     normal, half, differences, local)
         for i in range(8):
             for j in range(8):
                 out[i // 2, j // 2, e, i % 2, j % 2] = local[i, j]
@@ -617,25 +654,28 @@ def step_tangent(dofs, previous, traction, slopes, pressure, constant, hessian, 
 
     Returns
     -------
-    band : ndarray, shape (BAND_ROWS, n_free)
+    band : ndarray, shape (BAND_ROWS, n_free), column-major
     """
-    band = np.empty(constant.shape)
-    for i in range(band.shape[0]):
-        for j in range(band.shape[1]):
+    band = np.empty((constant.shape[1], constant.shape[0])).T
+    for j in range(band.shape[1]):
+        for i in range(band.shape[0]):
             band[i, j] = constant[i, j] - pressure * hessian[i, j]
     loaded = traction.shape[0] > 0
     k = corners.shape[0] - 1
     local, load = np.empty((8, 8)), np.empty((8, 8))
     density, half = np.empty((tables.shape[1], 3)), np.empty(segment.shape[0])
     panels, normal = np.empty((k, 4)), np.empty((segment.shape[0], 2))
+    differences = np.empty(4)
+    slope_pairs = _products(tables[1], tables[1])
+    load_pairs = _products(load_tables[0], load_tables[1])
     for e in range(lengths.shape[0]):
-        _membrane_matrix(slopes, e, weights, tables[1], lengths[e], stiffness, kirchhoff, density,
-                         local)
+        _membrane_matrix(slopes, e, weights, slope_pairs, lengths[e], stiffness, kirchhoff,
+                         density, local)
         if loaded:
             _panel_terms(dofs, previous, traction, e, lengths[e], corners, load_tables, segment,
                          panels, normal)
-            _load_matrix(traction, e, lengths[e], corners, load_tables, load_weights, segment,
-                         panels, normal, half, load)
+            _load_matrix(traction, e, lengths[e], corners, load_tables, load_pairs, load_weights,
+                         segment, panels, normal, half, differences, load)
             for i in range(8):
                 for j in range(8):
                     local[i, j] -= load[i, j]
@@ -673,11 +713,30 @@ def max_strain(slopes):
 
 # -- banded LU (LAPACK dgbsv) -------------------------------------------------------------
 
+@njit(inline="always", **_JIT)
+def _eliminate(band, j, reach, below, multipliers):
+    """Column j of the LU (`banded_solve`, after the row interchange): the multipliers
+    l_ij = A[i, j] (1 / A[j, j]) of the ``below`` rows under the diagonal, stored in place
+    and in ``multipliers``, and A[i, c] -= l_ij A[j, c] for the columns c = j + 1..reach
+    with A[j, c] != 0 (``dger``'s test). Inlined, so a constant ``below`` gives loops of
+    fixed length."""
+    kv = 2 * BANDWIDTH
+    inverse = 1.0 / band[kv, j]
+    for p in range(below):
+        multipliers[p] = band[kv + 1 + p, j] = band[kv + 1 + p, j] * inverse
+    for c in range(j + 1, reach + 1):
+        row = kv + j - c
+        value = band[row, c]
+        if value != 0.0:
+            for p in range(below):
+                band[row + 1 + p, c] -= multipliers[p] * value
+
+
 @njit(**_JIT)
 def banded_solve(band, rhs):
     """Solve A X = B in place, LAPACK ``dgbsv``'s algorithm (``dgbtf2``, ``dgbtrs``).
 
-    LU with partial pivoting of the band matrix A with kl = ku = (rows - 1) / 3 sub- and
+    LU with partial pivoting of the band matrix A with kl = ku = BANDWIDTH sub- and
     superdiagonals in ``gbsv`` storage (module docstring; the first kl rows are workspace
     for the fill-in of the row interchanges, U gets kl + ku superdiagonals): for each column
     j the pivot is the largest |A[i, j]|, i = j..j + kl (the first of equal ones), rows j
@@ -688,8 +747,9 @@ def banded_solve(band, rhs):
 
     Parameters
     ----------
-    band : ndarray, shape (3 kl + 1, n)
-        Overwritten by the factors.
+    band : ndarray, shape (BAND_ROWS, n)
+        Overwritten by the factors; column-major is the fast layout (any layout gives the
+        same result).
     rhs : ndarray, shape (n, m)
         B, overwritten by X.
 
@@ -700,7 +760,7 @@ def banded_solve(band, rhs):
         matrix gives a non-finite X).
     """
     n = band.shape[1]
-    kl = ku = (band.shape[0] - 1) // 3
+    kl = ku = BANDWIDTH
     kv = kl + ku                                  # the diagonal's row
     for j in range(ku + 1, min(kv, n)):
         for i in range(kv - j, kl):
@@ -728,16 +788,10 @@ def banded_solve(band, rhs):
             for c in range(j, reach + 1):
                 row = kv + j - c
                 band[row, c], band[row + pivot, c] = band[row + pivot, c], band[row, c]
-        if below > 0:
-            inverse = 1.0 / band[kv, j]
-            for p in range(below):
-                multipliers[p] = band[kv + 1 + p, j] = band[kv + 1 + p, j] * inverse
-            for c in range(j + 1, reach + 1):
-                row = kv + j - c
-                value = band[row, c]
-                if value != 0.0:
-                    for p in range(below):
-                        band[row + 1 + p, c] -= multipliers[p] * value
+        if below == BANDWIDTH:                    # all but the last kl columns
+            _eliminate(band, j, reach, BANDWIDTH, multipliers)
+        elif below > 0:
+            _eliminate(band, j, reach, below, multipliers)
     if info != 0:
         return info
     columns = rhs.shape[1]

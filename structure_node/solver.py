@@ -325,7 +325,7 @@ class StructureSolver:
         """Bending (+ c0^2 mass; c0 = 1 / dt for backward Euler) in band storage, cached
         for the last c0."""
         if self._constant_band is None or self._constant_band[0] != c0:
-            band = self._bending_band.copy()
+            band = self._bending_band.copy(order="F")
             if self.inertia:
                 band += c0**2 * self._mass_band
             self._constant_band = (c0, band)
@@ -350,7 +350,7 @@ class StructureSolver:
         free = self.mesh.free
         gradient = (self._area_hessian @ dofs)[free]
         direction = gradient[:, None].copy()
-        if kernels.banded_solve(self._metric_band.copy(), direction) != 0:
+        if kernels.banded_solve(self._metric_band.copy(order="F"), direction) != 0:
             return dofs
         rate = float(gradient @ direction[:, 0])
         if not rate > 0.0:

@@ -79,12 +79,21 @@ def _scale(order, h):
 
 
 @njit(**_JIT)
-def _value(table, q, scale, vector, base, k):
-    """sum_a table[q, a] (scale[a] vector[base + 2 a + k]): component k at point q."""
-    return (table[q, 0] * (scale[0] * vector[base + k])
-            + table[q, 1] * (scale[1] * vector[base + 2 + k])
-            + table[q, 2] * (scale[2] * vector[base + 4 + k])
-            + table[q, 3] * (scale[3] * vector[base + 6 + k]))
+def _scaled(scale, vector, base):
+    """The 8 scaled local dofs scale[a] vector[base + 2 a + k], i = 2 a + k, a tuple (the
+    factors of `_point` that do not depend on the point, formed once per element)."""
+    return (scale[0] * vector[base], scale[0] * vector[base + 1],
+            scale[1] * vector[base + 2], scale[1] * vector[base + 3],
+            scale[2] * vector[base + 4], scale[2] * vector[base + 5],
+            scale[3] * vector[base + 6], scale[3] * vector[base + 7])
+
+
+@njit(**_JIT)
+def _point(table, q, scaled, k):
+    """sum_a table[q, a] scaled[2 a + k]: component k at point q of the field whose
+    `_scaled` local dofs are ``scaled``."""
+    return (table[q, 0] * scaled[k] + table[q, 1] * scaled[2 + k]
+            + table[q, 2] * scaled[4 + k] + table[q, 3] * scaled[6 + k])
 
 
 @njit(**_JIT)
@@ -153,11 +162,10 @@ def _element_product(stacked, e, dofs, relative, out):
     else:
         local = (dofs[base], dofs[base + 1], dofs[base + 2], dofs[base + 3], dofs[base + 4],
                  dofs[base + 5], dofs[base + 6], dofs[base + 7])
-    for i in range(8):
-        total = 0.0
-        for j in range(8):
-            total += stacked[e, i, j] * local[j]
-        out[i] = total
+    out[:] = 0.0
+    for j in range(8):                        # the 8 sums side by side, each in j order
+        for i in range(8):
+            out[i] += stacked[e, i, j] * local[j]
 
 
 @njit(**_JIT)
@@ -236,12 +244,12 @@ def _panel_terms(dofs, previous, traction, e, h, corners, tables, segment, panel
     """
     k = corners.shape[0] - 1
     base = 4 * e
-    position = _scale(0, h)
-    start_x = _value(corners, 0, position, dofs, base, 0)
-    start_y = _value(corners, 0, position, dofs, base, 1)
+    position = _scaled(_scale(0, h), dofs, base)
+    start_x = _point(corners, 0, position, 0)
+    start_y = _point(corners, 0, position, 1)
     for panel in range(k):
-        end_x = _value(corners, panel + 1, position, dofs, base, 0)
-        end_y = _value(corners, panel + 1, position, dofs, base, 1)
+        end_x = _point(corners, panel + 1, position, 0)
+        end_y = _point(corners, panel + 1, position, 1)
         ex, ey = end_x - start_x, end_y - start_y
         length = math.hypot(ex, ey)
         j = k * e + panel
@@ -250,11 +258,10 @@ def _panel_terms(dofs, previous, traction, e, h, corners, tables, segment, panel
         panels[panel, 0], panels[panel, 1], panels[panel, 2] = ex, ey, length
         panels[panel, 3] = (mean_x * ey + mean_y * -ex) / length
         start_x, start_y = end_x, end_y
-    slope = _scale(1, h)
-    mean = _combined(dofs, previous, 1.0, base)
+    mean = _scaled(_scale(1, h), _combined(dofs, previous, 1.0, base), 0)
     for q in range(segment.shape[0]):
-        normal[q, 0] = 0.5 * _value(tables[1], q, slope, mean, 0, 1)
-        normal[q, 1] = -(0.5 * _value(tables[1], q, slope, mean, 0, 0))
+        normal[q, 0] = 0.5 * _point(tables[1], q, mean, 1)
+        normal[q, 1] = -(0.5 * _point(tables[1], q, mean, 0))
 
 
 @njit(**_JIT)
@@ -369,10 +376,10 @@ def fields(table, order, lengths, dofs):
     """
     out = np.empty((table.shape[0], lengths.shape[0], 2))
     for e in range(lengths.shape[0]):
-        scale = _scale(order, lengths[e])
+        scaled = _scaled(_scale(order, lengths[e]), dofs, 4 * e)
         for q in range(table.shape[0]):
-            out[q, e, 0] = _value(table, q, scale, dofs, 4 * e, 0)
-            out[q, e, 1] = _value(table, q, scale, dofs, 4 * e, 1)
+            out[q, e, 0] = _point(table, q, scaled, 0)
+            out[q, e, 1] = _point(table, q, scaled, 1)
     return out
 
 
@@ -497,21 +504,22 @@ def panel_fluxes(dofs, previous, velocity, older, c2, lengths, tables, weights, 
     for e in range(lengths.shape[0]):
         base = 4 * e
         position, slope = _scale(0, lengths[e]), _scale(1, lengths[e])
-        mean = moved = spread = _combined(dofs, previous, 1.0, base)
+        mean = moved = spread = _scaled(slope, _combined(dofs, previous, 1.0, base), 0)
         if c2 != 0.0:
-            moved = _combined(previous, older, -1.0, base)
-            spread = _combined(dofs, older, -1.0, base)
+            moved = _scaled(position, _combined(previous, older, -1.0, base), 0)
+            spread = _scaled(slope, _combined(dofs, older, -1.0, base), 0)
+        local_velocity = _scaled(position, velocity, base)
         for q in range(segment.shape[0]):
-            vx = _value(tables[0], q, position, velocity, base, 0)
-            vy = _value(tables[0], q, position, velocity, base, 1)
-            mx = 0.5 * _value(tables[1], q, slope, mean, 0, 0)
-            my = 0.5 * _value(tables[1], q, slope, mean, 0, 1)
+            vx = _point(tables[0], q, local_velocity, 0)
+            vy = _point(tables[0], q, local_velocity, 1)
+            mx = 0.5 * _point(tables[1], q, mean, 0)
+            my = 0.5 * _point(tables[1], q, mean, 1)
             cross = vx * my - vy * mx
             if c2 != 0.0:
-                moved_x = _value(tables[0], q, position, moved, 0, 0)
-                moved_y = _value(tables[0], q, position, moved, 0, 1)
-                spread_x = 0.5 * _value(tables[1], q, slope, spread, 0, 0)
-                spread_y = 0.5 * _value(tables[1], q, slope, spread, 0, 1)
+                moved_x = _point(tables[0], q, moved, 0)
+                moved_y = _point(tables[0], q, moved, 1)
+                spread_x = 0.5 * _point(tables[1], q, spread, 0)
+                spread_y = 0.5 * _point(tables[1], q, spread, 1)
                 cross = cross + c2 * (moved_x * spread_y - moved_y * spread_x)
             out[panels * e + segment[q]] += weights[q, e] * cross
     return out
@@ -583,12 +591,12 @@ def step_residual(dofs, previous, traction, pressure, mass_weight, predictor, le
     for e in range(elements):
         base = 4 * e
         h = lengths[e]
-        position, slope = _scale(0, h), _scale(1, h)
+        position, slope = _scaled(_scale(0, h), dofs, base), _scaled(_scale(1, h), dofs, base)
         for q in range(tables.shape[1]):
-            x = _value(tables[0], q, position, dofs, base, 0)
-            y = _value(tables[0], q, position, dofs, base, 1)
-            dx = _value(tables[1], q, slope, dofs, base, 0)
-            dy = _value(tables[1], q, slope, dofs, base, 1)
+            x = _point(tables[0], q, position, 0)
+            y = _point(tables[0], q, position, 1)
+            dx = _point(tables[1], q, slope, 0)
+            dy = _point(tables[1], q, slope, 1)
             slopes[q, e, 0], slopes[q, e, 1] = dx, dy
             cross += weights[q, e] * (x * dy - y * dx)
         _membrane_vector(slopes, e, weights, tables[1], h, stiffness, kirchhoff, local)

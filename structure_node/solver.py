@@ -239,10 +239,10 @@ class StructureSolver:
         ``traction`` (k E + 1, 2) per current length at the interface points
         (``mesh.interface_parameters``), or None for none.
         """
-        if traction is not None and not np.any(traction):
-            traction = None
         if traction is not None:
             traction = np.ascontiguousarray(traction, dtype=float)
+            if not traction.any():
+                traction = None
         weights = time_derivative_weights(self.time_scheme, dt, state.previous_dt)
         mass_predictor = None
         if self.inertia:

@@ -46,7 +46,10 @@ sqrt(n) is the round-off floor of |R| estimated from the last tangent (when all 
 are tiny, e.g. the floppy start of an inflation or fine meshes, eps |x| |K| exceeds
 newton_tolerance * s and the residual cannot go lower), AND |A - V| <= 1e-12 V.
 A failed line search within STAGNATION_FACTOR of that test is accepted (round-off
-stagnation). Failure (iteration cap, failed line search, singular or non-finite system) returns a
+stagnation). When the force test holds before and after the full Newton step (|R| at its
+round-off floor, fine meshes), that step is taken if it reduces |A - V|: the noise of |R|
+would otherwise defeat the descent test of phi and leave the volume error above its
+tolerance. Failure (iteration cap, failed line search, singular or non-finite system) returns a
 "discard" result and the caller's state is untouched.
 """
 
@@ -280,6 +283,7 @@ class StructureSolver:
                                      iteration + 1, history)
             increment, pressure_increment = step
             merit = relative_force**2 + relative_volume**2
+            force_test = self.tolerance + floor / evaluation.scale
             alpha = 1.0
             for _ in range(_MAX_BACKTRACKS):
                 trial_dofs = dofs + alpha * increment
@@ -289,6 +293,12 @@ class StructureSolver:
                     force = trial.residual_norm / evaluation.scale
                     volume = abs(trial.volume_error) / target_volume
                     if force**2 + volume**2 <= (1.0 - 2.0 * _ARMIJO * alpha) * merit:
+                        break
+                    if (alpha == 1.0 and relative_force <= force_test and force <= force_test
+                            and volume < relative_volume):
+                        # the force residual is at its round-off floor before and after the
+                        # full step, and its noise defeats the descent test (fine meshes):
+                        # the full step, which reduces the volume error, is taken
                         break
                 alpha *= 0.5
             else:

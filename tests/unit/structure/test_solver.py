@@ -146,6 +146,23 @@ def test_volume_constraint_after_every_step():
     assert state.pressure > 0
 
 
+def test_fine_mesh_inflation_converges_at_the_round_off_floor():
+    """bench/structure.py's 2048-element pancake (w = 9, dt = 0.44, +1.5 % area a step):
+    from the fifth step on the force residual is at its round-off floor, whose noise
+    defeats the line search's descent test while the volume error is still above
+    VOLUME_TOLERANCE; the full Newton step, which meets the volume, is taken."""
+    solver = StructureSolver(reference_curve(validate_geometry({"elements": 2048})),
+                             validate_structure({}))
+    state = solver.initial_state(0.0)
+    target = solver.volume(state.dofs)
+    for _ in range(6):
+        target *= 1.015
+        result = solver.step(state, 0.44, None, target)
+        assert result.status == "ok", result.message
+        assert abs(result.volume - target) <= VOLUME_TOLERANCE * target
+        state = result.state
+
+
 def test_quasi_static_from_slack_state_is_discarded_with_reason():
     solver = _pancake_solver(inertia=False, max_newton_iterations=10)
     state = solver.initial_state(0.0)

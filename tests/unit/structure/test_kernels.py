@@ -1,0 +1,105 @@
+"""The compiled kernels against independent references: LAPACK's banded solver, the
+forms' element matrices assembled by `HermiteMesh`, numpy interpolation.
+
+The band kernels keep their band in column-major order (`structure_node.kernels`); any
+layout must give the same numbers, so both are checked where a band is an input.
+"""
+
+import numpy as np
+import pytest
+from scipy.linalg import lapack
+
+from structure_node import forms, kernels
+from structure_node.config import validate_geometry, validate_structure
+from structure_node.geometry import reference_curve
+from structure_node.hermite import BAND_ROWS, BANDWIDTH
+from structure_node.solver import StructureSolver
+
+
+def _random_band(n: int, rng: np.random.Generator) -> np.ndarray:
+    """A band matrix with kl = ku = BANDWIDTH whose diagonal is small against the entries
+    below it, so that partial pivoting swaps rows in nearly every column."""
+    band = np.zeros((BAND_ROWS, n))
+    band[BANDWIDTH:] = rng.standard_normal((2 * BANDWIDTH + 1, n))
+    band[2 * BANDWIDTH] *= 1e-3
+    return band
+
+
+@pytest.fixture(scope="module")
+def pancake():
+    """A dynamic step's solver, state and problem on a pancake with hinge refinement
+    (hinge elements whose scatter drops rows and columns, interior ones that do not)."""
+    solver = StructureSolver(reference_curve(validate_geometry({"elements": 24})),
+                             validate_structure({}))
+    state = solver.initial_state(0.0)
+    rng = np.random.default_rng(11)
+    dofs = state.dofs.copy()
+    dofs[solver.mesh.free] += 0.02 * rng.standard_normal(solver.mesh.n_free)
+    traction = 0.1 * rng.standard_normal((solver.mesh.n_interface, 2))
+    dt, pressure = 0.3, 0.7
+    problem = ((1 / dt, -1 / dt, 0.0), traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2,
+               dofs - 0.01)
+    return solver, dofs, pressure, problem
+
+
+@pytest.mark.parametrize("order", ["F", "C"])
+@pytest.mark.parametrize("n", [5, 9, 60])
+def test_banded_solve_is_lapack_dgbsv_bit_for_bit(order, n):
+    rng = np.random.default_rng(n)
+    band = _random_band(n, rng)
+    rhs = rng.standard_normal((n, 2))
+    factors, _, expected, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, rhs)
+    assert info == 0
+    ours, solution = np.array(band, order=order), rhs.copy()
+    assert kernels.banded_solve(ours, solution) == 0
+    np.testing.assert_array_equal(solution, expected)
+    np.testing.assert_array_equal(ours, factors)
+
+
+def test_banded_solve_of_a_tangent_is_lapack_dgbsv_bit_for_bit(pancake):
+    solver, dofs, pressure, problem = pancake
+    evaluation = solver._evaluate(dofs, pressure, problem)
+    band = solver._tangent(dofs, evaluation.slopes, pressure, problem)
+    assert band.flags.f_contiguous
+    rhs = np.stack([evaluation.residual, evaluation.area_gradient], axis=1)
+    _, _, expected, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, rhs)
+    assert info == 0
+    solution = rhs.copy()
+    assert kernels.banded_solve(band.copy(order="F"), solution) == 0
+    np.testing.assert_array_equal(solution, expected)
+
+
+def test_banded_solve_reports_an_exact_zero_pivot():
+    band = _random_band(12, np.random.default_rng(3))
+    band[BANDWIDTH:, 4] = 0.0                      # column 4 of A is zero
+    assert kernels.banded_solve(np.asfortranarray(band), np.ones((12, 1))) == 5
+
+
+def test_step_tangent_is_the_assembled_element_matrices(pancake):
+    """K = a'(x) + bending + c0^2 M - lambda A'' - F'(x) of `kernels.step_tangent` (its
+    own scatter, with and without hinge dofs) equals the forms' element matrices assembled
+    by `HermiteMesh.assemble_banded` (summed in another order: equal to round-off)."""
+    solver, dofs, pressure, problem = pancake
+    mesh, (c0, _, _), traction, previous = solver.mesh, problem[0], problem[1], problem[4]
+    evaluation = solver._evaluate(dofs, pressure, problem)
+    band = solver._tangent(dofs, evaluation.slopes, pressure, problem)
+    elements = (solver.membrane.tangent(evaluation.slopes)
+                - solver.transfer.load_tangent(dofs, previous, traction)
+                + forms.bending_matrix(mesh, solver.structure["bending"])
+                + c0**2 * forms.mass_matrix(mesh, solver.structure["density"])
+                - pressure * forms.area_hessian(mesh))
+    expected = mesh.assemble_banded(elements)
+    scale = np.abs(expected).max()
+    np.testing.assert_allclose(band, expected, rtol=0.0, atol=1e-13 * scale)
+    np.testing.assert_array_equal(band[:BANDWIDTH], 0.0)
+
+
+@pytest.mark.parametrize("order", [0, 1, 2])
+def test_fields_are_the_shape_functions_times_the_dofs(pancake, order):
+    solver, dofs, _, _ = pancake
+    mesh = solver.mesh
+    local = np.stack([dofs[4 * e: 4 * e + 8].reshape(4, 2) for e in range(mesh.elements)])
+    expected = np.einsum("qea,eak->qek", mesh.shape_values(order), local)
+    field = kernels.fields(mesh.tables[order], order, mesh.lengths, dofs)
+    np.testing.assert_allclose(field, expected, rtol=0.0,
+                               atol=1e-14 * np.abs(expected).max())

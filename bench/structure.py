@@ -50,7 +50,10 @@ def _inflated_state(solver: StructureSolver, warmup_steps: int):
     volume = solver.volume(state.dofs)
     for _ in range(warmup_steps):
         volume *= 1.015
-        state = solver.step(state, DT, None, volume).state
+        result = solver.step(state, DT, None, volume)
+        if result.status != "ok":
+            raise RuntimeError(f"warm-up inflation: {result.message}")
+        state = result.state
     return state, volume
 
 

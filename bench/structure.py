@@ -50,7 +50,10 @@ def _inflated_state(solver: StructureSolver, warmup_steps: int):
     volume = solver.volume(state.dofs)
     for _ in range(warmup_steps):
         volume *= 1.015
-        state = solver.step(state, DT, None, volume).state
+        result = solver.step(state, DT, None, volume)
+        if result.status != "ok":
+            raise RuntimeError(f"warm-up inflation: {result.message}")
+        state = result.state
     return state, volume
 
 
@@ -88,7 +91,7 @@ def measure(elements: int, repeats: int, steps: int) -> dict:
     band = solver._tangent(predictor, evaluation.slopes, start.pressure, problem)
     samples = []
     for _ in range(repeats):
-        bands = [band.copy() for _ in range(loops)]
+        bands = [band.copy(order="F") for _ in range(loops)]
         begin = time.perf_counter()
         for copy in bands:
             solver._newton_direction(copy, evaluation)

@@ -46,7 +46,10 @@ sqrt(n) is the round-off floor of |R| estimated from the last tangent (when all 
 are tiny, e.g. the floppy start of an inflation or fine meshes, eps |x| |K| exceeds
 newton_tolerance * s and the residual cannot go lower), AND |A - V| <= 1e-12 V.
 A failed line search within STAGNATION_FACTOR of that test is accepted (round-off
-stagnation). Failure (iteration cap, failed line search, singular or non-finite system) returns a
+stagnation). When the force test holds before and after the full Newton step (|R| at its
+round-off floor, fine meshes), that step is taken if it reduces |A - V|: the noise of |R|
+would otherwise defeat the descent test of phi and leave the volume error above its
+tolerance. Failure (iteration cap, failed line search, singular or non-finite system) returns a
 "discard" result and the caller's state is untouched.
 """
 
@@ -239,10 +242,10 @@ class StructureSolver:
         ``traction`` (k E + 1, 2) per current length at the interface points
         (``mesh.interface_parameters``), or None for none.
         """
-        if traction is not None and not np.any(traction):
-            traction = None
         if traction is not None:
             traction = np.ascontiguousarray(traction, dtype=float)
+            if not traction.any():
+                traction = None
         weights = time_derivative_weights(self.time_scheme, dt, state.previous_dt)
         mass_predictor = None
         if self.inertia:
@@ -280,6 +283,7 @@ class StructureSolver:
                                      iteration + 1, history)
             increment, pressure_increment = step
             merit = relative_force**2 + relative_volume**2
+            force_test = self.tolerance + floor / evaluation.scale
             alpha = 1.0
             for _ in range(_MAX_BACKTRACKS):
                 trial_dofs = dofs + alpha * increment
@@ -289,6 +293,12 @@ class StructureSolver:
                     force = trial.residual_norm / evaluation.scale
                     volume = abs(trial.volume_error) / target_volume
                     if force**2 + volume**2 <= (1.0 - 2.0 * _ARMIJO * alpha) * merit:
+                        break
+                    if (alpha == 1.0 and relative_force <= force_test and force <= force_test
+                            and volume < relative_volume):
+                        # the force residual is at its round-off floor before and after the
+                        # full step, and its noise defeats the descent test (fine meshes):
+                        # the full step, which reduces the volume error, is taken
                         break
                 alpha *= 0.5
             else:
@@ -325,7 +335,7 @@ class StructureSolver:
         """Bending (+ c0^2 mass; c0 = 1 / dt for backward Euler) in band storage, cached
         for the last c0."""
         if self._constant_band is None or self._constant_band[0] != c0:
-            band = self._bending_band.copy()
+            band = self._bending_band.copy(order="F")
             if self.inertia:
                 band += c0**2 * self._mass_band
             self._constant_band = (c0, band)
@@ -350,7 +360,7 @@ class StructureSolver:
         free = self.mesh.free
         gradient = (self._area_hessian @ dofs)[free]
         direction = gradient[:, None].copy()
-        if kernels.banded_solve(self._metric_band.copy(), direction) != 0:
+        if kernels.banded_solve(self._metric_band.copy(order="F"), direction) != 0:
             return dofs
         rate = float(gradient @ direction[:, 0])
         if not rate > 0.0:

@@ -240,6 +240,21 @@ def test_rows_written_into_a_larger_matrix():
                                       split, amplitudes, out=bad)
 
 
+def test_partial_sums_equal_the_sum():
+    """The four partial sums of the free term (stokes_kernel._row_sum) are the sum: exact
+    where every partial sum is (integers), to round-off otherwise, at every length mod 4."""
+    import math
+
+    from fluid_node.stokes_kernel import _row_sum
+
+    rng = np.random.default_rng(3)
+    for length in range(10):
+        integers = rng.integers(-1000, 1000, length).astype(float)
+        assert _row_sum(integers) == integers.sum()
+        values = rng.normal(size=length + 40)
+        assert abs(_row_sum(values) - math.fsum(values)) <= 1e-14 * np.abs(values).sum()
+
+
 @pytest.mark.parametrize("argument, value", [("nodes", [0, 99]), ("panel", [-1])])
 def test_indices_out_of_range_are_rejected(argument, value):
     panels = _polygon("convex", 12, seed=1)

@@ -28,6 +28,8 @@ discretisation at smooth points and corners alike.
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from .kernels import (
@@ -121,9 +123,18 @@ def laplace_operators(panels: Panels):
 
 
 def _split_arrays(panels: Panels, split):
-    split = np.asarray(split, dtype=int).reshape(-1, 2)
-    node, panel = split[:, 0], split[:, 1]
-    n = panels.n
+    """The split nodes and their panels, (k,) int64 each, checked: each panel is one of
+    its node's two. They depend on the topology alone, so they are built once per node
+    count and split (:func:`_split_topology`) and shared: callers only read them."""
+    split = np.asarray(split, dtype=np.int64).reshape(-1, 2)
+    return _split_topology(panels.n, split.tobytes())
+
+
+@functools.lru_cache(maxsize=16)
+def _split_topology(n: int, pairs: bytes):
+    """:func:`_split_arrays` for n nodes and the (node, panel) pairs as int64 bytes."""
+    split = np.frombuffer(pairs, dtype=np.int64).reshape(-1, 2)
+    node, panel = split[:, 0].copy(), split[:, 1].copy()
     if np.any((panel != node) & (panel != (node - 1) % n)):
         raise ValueError("split: each panel must be one of the two panels of its node")
     return node, panel
@@ -239,7 +250,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     fraction = _plain(fraction, np.float64).reshape(-1)
     if len(panel) != len(fraction):
         raise ValueError(f"panel and fraction differ in length ({len(panel)}, {len(fraction)})")
-    split_node, split_panel = (_plain(a, np.int64) for a in _split_arrays(panels, split))
+    split_node, split_panel = _split_arrays(panels, split)
     count = len(nodes) + len(panel)
     k = len(split_node)
     if bubble is None:

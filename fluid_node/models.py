@@ -72,6 +72,7 @@ from scipy.linalg import blas, lapack
 from inflatables_settings import Setting, check_all, permissive
 
 from .operators import (
+    _split_arrays,
     laplace_interior_field,
     laplace_operators,
     stokes_collocation_system,
@@ -207,6 +208,14 @@ def _flux(inflow: dict[str, Any]) -> float:
 
 _getrf, _getrs = lapack.dgetrf, lapack.dgetrs
 _idamax = blas.idamax
+
+
+def _stokes_border():
+    """:func:`fluid_node.stokes_kernel.stokes_border` (compiled; the module, and numba,
+    imported on the first call)."""
+    from .stokes_kernel import stokes_border
+
+    return stokes_border
 
 
 def _max_row_sum(matrix: np.ndarray) -> float:
@@ -809,6 +818,19 @@ class StokesFlow(FluidModel):
     settings: ClassVar[dict[str, Setting]] = {"viscosity": VISCOSITY, **INLET_SETTINGS}
     dense_matrices = 3  # single layer, bordered system, solver copy
     unknowns_per_node = 2
+    _workspace: np.ndarray | None = None
+
+    def _system(self, size: int) -> np.ndarray:
+        """The (size, size) array of the bordered system, kept from one call to the next
+        while the size stays (a workspace: a fresh one of 2566^2 values, 1280 panels, costs
+        some 4 ms of page faults; every call sets all its entries, V_s by the kernel and
+        the border by :func:`fluid_node.stokes_kernel.stokes_border`, so that no value
+        of an earlier call is left in it). The solvers do not keep it: a direct solve
+        factorizes LAPACK's Fortran-ordered copy, :class:`ReusedFactorization` a copy."""
+        if self._workspace is None or self._workspace.shape[0] != size:
+            self._workspace = None  # the old one is freed before the new one is taken
+            self._workspace = np.empty((size, size))
+        return self._workspace
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None,
@@ -817,12 +839,12 @@ class StokesFlow(FluidModel):
         n = panels.n
         started = time.perf_counter()
         split = np.asarray(hinges, dtype=int).reshape(-1, 2)
+        split_node, split_panel = _split_arrays(panels, split)
         k = len(split)
         unknowns = 2 * (n + k)
-        half = n + k
         # Unknowns: f_x at all nodes, f_y, then the split values g_x, g_y (see operators);
         # V_s is assembled into the system's leading block, the border is set below.
-        system = np.zeros((unknowns + 3, unknowns + 3))
+        system = self._system(unknowns + 3)
         # Equation rows: x components, then y components (see operators).
         if k:
             point_panel, point_fraction, kept = _hinge_points(panels, split)
@@ -831,53 +853,41 @@ class StokesFlow(FluidModel):
                 panels, self.viscosity, V, kept, point_panel, point_fraction, split, bubble,
                 out=system,
             )
-            row_normals = np.concatenate((panels.node_normals[kept], panels.normals[point_panel]))
             assert len(kept) + len(point_panel) == n + k
         else:
+            kept, point_panel = np.arange(n), np.empty(0, dtype=np.int64)
             _, applied = stokes_collocation_system(
-                panels, self.viscosity, V, np.arange(n), split=split, bubble=bubble, out=system
+                panels, self.viscosity, V, kept, split=split, bubble=bubble, out=system
             )
-            row_normals = panels.node_normals
         assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
-        system[:unknowns, unknowns] = scale * row_normals.T.reshape(-1)
-        system[:half, unknowns + 1] = scale
-        system[half:unknowns, unknowns + 2] = scale
-        node_weights = panels.node_weights.copy()
-        normal_weights = panels.normal_weights.copy()
-        extra_weights = 0.5 * panels.lengths[split[:, 1]]
-        extra_normal = extra_weights[:, None] * panels.normals[split[:, 1]]
-        node_weights[split[:, 0]] -= extra_weights
-        normal_weights[split[:, 0]] -= extra_normal
-        # in the order of the unknowns: x at the nodes, y at the nodes, x and y split
-        system[unknowns, :unknowns] = np.concatenate(
-            (normal_weights.T.reshape(-1), extra_normal.T.reshape(-1))) / length
-        system[unknowns + 1, :n] = node_weights / length
-        system[unknowns + 1, 2 * n : 2 * n + k] = extra_weights / length
-        system[unknowns + 2, n : 2 * n] = node_weights / length
-        system[unknowns + 2, 2 * n + k : 2 * n + 2 * k] = extra_weights / length
+        _stokes_border()(system, kept, point_panel, panels.node_normals, panels.normals,
+                         panels.lengths, panels.node_weights, panels.normal_weights,
+                         split_node, split_panel, scale, length)
         rhs = np.zeros(unknowns + 3)
         rhs[:unknowns] = applied
         solution = _solve_checked(system, rhs, self.name, factors, anchor)
         solved = time.perf_counter()
-        traction = -solution[: 2 * n].reshape(2, n).T
-        speed = float(np.max(np.abs(V)))
+        f = solution[: 2 * n].reshape(2, n).T
+        traction = -f
+        speed = float(np.abs(V).max())
         multipliers = scale * np.abs(solution[unknowns:])
         diagnostics = {
             "normal_multiplier": _relative(multipliers[0], speed),
-            "translation_multiplier": _relative(float(np.max(multipliers[1:])), speed),
+            "translation_multiplier": _relative(float(max(multipliers[1], multipliers[2])),
+                                                speed),
             "assembly_time": assembled - started,
             "solve_time": solved - assembled,
             "refinements": float(factors.refinements if factors is not None else 0),
         }
-        self.last_split_traction = -solution[2 * n : unknowns].reshape(2, k).T
+        split_f = solution[2 * n : unknowns].reshape(2, k).T
+        self.last_split_traction = -split_f
         # f at the start and the end of every panel, the inlet-side values at the hinges
-        start, end = -traction, -_following(traction)
-        node, panel = split[:, 0], split[:, 1]
-        own = panel == node
-        start[panel[own]] = -self.last_split_traction[own]
-        end[panel[~own]] = -self.last_split_traction[~own]
+        start, end = f.copy(), _following(f)
+        for node, panel, value in zip(split_node.tolist(), split_panel.tolist(), split_f,
+                                      strict=True):
+            (start if panel == node else end)[panel] = value
         return traction, diagnostics, {"traction": (start, end)}
 
     def _field(self, panels: Panels, V: np.ndarray, bubble: np.ndarray, density: dict,

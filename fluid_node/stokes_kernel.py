@@ -33,6 +33,9 @@ that the rows do not alias in the caches), the calls to ``math.log`` and
 5. V_s at the chunk's nodal columns, and the sums of the stresslet over the chunk, each
    in four partial sums (panels j mod 4) so that four chains of additions run at once.
 
+:func:`stokes_border` sets the border of the bordered system of
+:class:`fluid_node.models.StokesFlow` around V_s.
+
 Importing this module imports numba; the kernel is compiled on its first call, or
 loaded from numba's cache (``__pycache__`` next to this file). :mod:`fluid_node.operators`
 imports the module only then, so importing :mod:`fluid_node` compiles nothing.
@@ -45,7 +48,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["stokes_rows", "CHUNK", "STRIDE"]
+__all__ = ["stokes_rows", "stokes_border", "CHUNK", "STRIDE"]
 
 CHUNK = 512
 """Panels per pass of :func:`stokes_rows` (the length of the work rows)."""
@@ -496,3 +499,56 @@ def stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel, point
             applied[count + row, v] = k_y[v] - (sum_xy * at_target[0, v]
                                                 + sum_yy * at_target[1, v])
     return 0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def stokes_border(system, row_nodes, point_panel, node_normals, normals, lengths,
+                  node_weights, normal_weights, split_node, split_panel, scale, length):
+    """Set the border of the bordered system of :class:`fluid_node.models.StokesFlow`
+    around V_s (its leading (u, u) block, u = 2 (n + k), left as it is).
+
+    With r = n + k rows per component (row_nodes, then point_panel, as
+    :func:`stokes_rows`), the columns u, u + 1, u + 2 are s nu, s e_x, s e_y: nu the
+    row's normal (the nodal normal at a node row, the panel normal at a point), s the
+    column ``scale``, x rows first. The rows u, u + 1, u + 2 are m^T / L, w e_x^T / L,
+    w e_y^T / L in the order of the unknowns (f_x at the n nodes, f_y, then g_x, g_y at
+    the k split nodes), L = ``length``: at a split node (split_node, split_panel) the
+    weights of the split panel's half, h / 2 and h n / 2 of that panel, go to the extra
+    unknown and are taken from the node's weights w_i = (h_{i-1} + h_i) / 2 and
+    m_i = (h_{i-1} n_{i-1} + h_i n_i) / 2. The corner (3, 3) block is zero. The values
+    are those of the numpy expressions they replace, bit for bit.
+    """
+    n = lengths.shape[0]
+    k = split_node.shape[0]
+    half = n + k
+    u = 2 * half
+    m = row_nodes.shape[0]
+    for i in range(half):
+        if i < m:
+            nu_x, nu_y = node_normals[row_nodes[i], 0], node_normals[row_nodes[i], 1]
+        else:
+            nu_x, nu_y = normals[point_panel[i - m], 0], normals[point_panel[i - m], 1]
+        system[i, u] = scale * nu_x
+        system[i, u + 1] = scale
+        system[i, u + 2] = 0.0
+        system[half + i, u] = scale * nu_y
+        system[half + i, u + 1] = 0.0
+        system[half + i, u + 2] = scale
+    system[u:, :] = 0.0
+    for i in range(n):
+        system[u, i] = normal_weights[i, 0] / length
+        system[u, n + i] = normal_weights[i, 1] / length
+        system[u + 1, i] = node_weights[i] / length
+        system[u + 2, n + i] = node_weights[i] / length
+    for e in range(k):
+        node, panel = split_node[e], split_panel[e]
+        extra = 0.5 * lengths[panel]
+        extra_x, extra_y = extra * normals[panel, 0], extra * normals[panel, 1]
+        system[u, node] = (normal_weights[node, 0] - extra_x) / length
+        system[u, n + node] = (normal_weights[node, 1] - extra_y) / length
+        system[u, 2 * n + e] = extra_x / length
+        system[u, 2 * n + k + e] = extra_y / length
+        system[u + 1, node] = (node_weights[node] - extra) / length
+        system[u + 1, 2 * n + e] = extra / length
+        system[u + 2, n + node] = (node_weights[node] - extra) / length
+        system[u + 2, 2 * n + k + e] = extra / length

@@ -273,3 +273,55 @@ def test_importing_the_package_compiles_nothing():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["False", "False"]
+
+
+def _numpy_border(panels, kept, point_panel, split, scale, length):
+    """The border of StokesFlow's bordered system by the numpy expressions that
+    stokes_kernel.stokes_border replaced (the rest of the system zero)."""
+    n, k = panels.n, len(split)
+    unknowns, half = 2 * (n + k), n + k
+    system = np.zeros((unknowns + 3, unknowns + 3))
+    row_normals = np.concatenate((panels.node_normals[kept], panels.normals[point_panel]))
+    system[:unknowns, unknowns] = scale * row_normals.T.reshape(-1)
+    system[:half, unknowns + 1] = scale
+    system[half:unknowns, unknowns + 2] = scale
+    node_weights = panels.node_weights.copy()
+    normal_weights = panels.normal_weights.copy()
+    extra_weights = 0.5 * panels.lengths[split[:, 1]]
+    extra_normal = extra_weights[:, None] * panels.normals[split[:, 1]]
+    node_weights[split[:, 0]] -= extra_weights
+    normal_weights[split[:, 0]] -= extra_normal
+    system[unknowns, :unknowns] = np.concatenate(
+        (normal_weights.T.reshape(-1), extra_normal.T.reshape(-1))) / length
+    system[unknowns + 1, :n] = node_weights / length
+    system[unknowns + 1, 2 * n : 2 * n + k] = extra_weights / length
+    system[unknowns + 2, n : 2 * n] = node_weights / length
+    system[unknowns + 2, 2 * n + k : 2 * n + 2 * k] = extra_weights / length
+    return system
+
+
+@pytest.mark.parametrize("hinges", [False, True])
+def test_border_equals_the_numpy_border(hinges):
+    """stokes_kernel.stokes_border sets the border of StokesFlow's system bit for bit as
+    the numpy expressions it replaced, over whatever the array held, and leaves V_s's
+    block alone."""
+    from fluid_node.models import _hinge_points
+    from fluid_node.stokes_kernel import stokes_border
+
+    panels = _polygon("star", 45, seed=7)
+    n = panels.n
+    split = np.array([[0, n - 1], [20, 20]]) if hinges else np.empty((0, 2), dtype=np.int64)
+    if hinges:
+        point_panel, _, kept = _hinge_points(panels, split)
+    else:
+        point_panel, kept = np.empty(0, dtype=np.int64), np.arange(n)
+    scale, length = 3.7, panels.perimeter
+    expected = _numpy_border(panels, kept, point_panel, split, scale, length)
+    unknowns = len(expected) - 3
+    system = np.full_like(expected, np.nan)
+    stokes_border(system, kept, point_panel, panels.node_normals, panels.normals,
+                  panels.lengths, panels.node_weights, panels.normal_weights,
+                  split[:, 0].copy(), split[:, 1].copy(), scale, length)
+    assert np.isnan(system[:unknowns, :unknowns]).all()
+    system[:unknowns, :unknowns] = 0.0
+    assert np.array_equal(system, expected)

@@ -262,6 +262,41 @@ def test_fluid_component_reuses_factors_and_keeps_them_in_its_state():
     np.testing.assert_array_equal(step(plain, 0.0, wall)["traction"], first["traction"])
 
 
+def test_kept_system_array_leaves_no_trace_of_earlier_calls():
+    """StokesFlow keeps the array of its bordered system from call to call while the size
+    stays; every call sets all of it, so a model that solved other walls before (other
+    sizes, with and without hinges) returns what a fresh model returns, bit for bit; with
+    reused factors, what a fresh model restored to its factors returns (walls of one size:
+    the factors are those of one wall's system)."""
+    wall = pancake_wall(8)
+    theta = np.linspace(0.0, np.pi, len(wall))
+    velocity = np.zeros_like(wall)
+    velocity[1:-1, 0] = 1e-2
+    moved = wall + 1e-3 * np.column_stack((np.zeros(len(wall)), np.sin(theta)))
+    other = pancake_wall(12)
+    rotating = ellipse(40) @ np.array([[0.0, 1.0], [-1.0, 0.0]])  # a rigid rotation
+    calls = [
+        lambda model: model.solve(wall, velocity, {"flux": 0.0}),
+        lambda model: model.solve(moved, velocity, {"flux": 0.0}),
+        lambda model: model.traction_on_closed_contour(ellipse(40), rotating),
+        lambda model: model.solve(other, np.zeros_like(other), {"flux": 0.0}),
+        lambda model: model.solve(wall, velocity, {"flux": 0.0}),
+    ]
+    for reuse in (False, True):
+        model = StokesFlow({})
+        if reuse:
+            model.reuse_factors()
+        kept = []
+        for call in calls[:3] + calls[4:] if reuse else calls:
+            fresh = StokesFlow({})
+            if reuse:
+                fresh.reuse_factors()
+                fresh.restore_factors(model.factors_anchor())
+            np.testing.assert_array_equal(call(model), call(fresh))
+            kept.append(model._workspace)
+        assert kept[0] is kept[1] and kept[1] is not kept[2]
+
+
 def test_incompatible_flux_is_an_error_not_a_silent_solve():
     wall = pancake_wall(4)
     model = load_model("stokes", {"compatibility_tolerance": 0.5})

@@ -362,6 +362,9 @@ def inlet_contour(
 ) -> tuple[Panels, np.ndarray, np.ndarray, dict[str, float]]:
     """Close the wall with the inlet and build compatible boundary velocities.
 
+    The arithmetic is compiled (:mod:`fluid_node.inlet_kernel`, imported, with numba, on
+    the first call); the checks and their messages are here.
+
     Parameters
     ----------
     X, U : (n, 2) wall nodes (lower hinge to upper hinge, counter-clockwise) and velocities.
@@ -388,52 +391,37 @@ def inlet_contour(
         Coinciding hinges, an invalid or self-intersecting closed polygon, or a closed
         polygon without any wall node that could carry the correction.
     """
-    chord = X[0] - X[-1]
-    r = float(np.hypot(*chord))
-    if r == 0.0:
-        raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
+    from .inlet_kernel import inlet_nodes, inlet_velocity
+
     if fractions is None:
         fractions = inlet_fractions(INLET_SETTINGS["inlet_panels"].default,
                                     INLET_SETTINGS["inlet_refinement"].default)
     m = len(fractions) - 1
-    s = r * fractions[1:-1]
-    tangent = chord / r
-    normal = np.array([tangent[1], -tangent[0]])
-    profile = 4.0 * s * (r - s) / r**2
-    P = np.concatenate((X, X[-1] + s[:, None] * tangent))
-    V = np.concatenate((U, np.zeros((m - 1, 2))))
+    X, U, fractions = (np.ascontiguousarray(a, dtype=np.float64) for a in (X, U, fractions))
+    r, t_x, t_y, P, profile = inlet_nodes(X, fractions)
+    if r == 0.0:
+        raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
     try:
         panels = Panels.from_polygon(P, "X (wall closed by the inlet)")
     except ValueError as error:
         raise StepRejected(str(error)) from error
-    bubble = np.zeros(panels.n)
-    if panel_flux is not None:
-        panel_flux = np.asarray(panel_flux, dtype=np.float64)
+    if panel_flux is None:
+        panel_flux = np.empty(0)
+    else:
+        panel_flux = np.ascontiguousarray(panel_flux, dtype=np.float64)
         if panel_flux.shape != (len(X) - 1,):
             raise ValueError(f"panel_flux must have one value per wall panel, shape "
                              f"({len(X) - 1},), got {panel_flux.shape}")
-        if not np.isfinite(panel_flux).all():
-            raise StepRejected("panel_flux must be finite (found NaN or inf)")
-        wall = slice(0, len(X) - 1)
-        nodal_flux = panels.lengths[wall] * np.einsum(
-            "ij,ij->i", panels.normals[wall], 0.5 * (U[:-1] + U[1:]))
-        bubble[wall] = (panel_flux - nodal_flux) / panels.lengths[wall]
-    wall_flux = panels.normal_flux(V) + float(np.dot(panels.lengths, bubble))
-    # the mismatch's scale without inflow: the gross wall motion (before the corrections)
-    size = 0.0 if flux else panels.absolute_normal_flux(V)
-    half_lengths = 0.5 * r * np.diff(fractions)
-    amplitude = flux / float(np.dot(profile, half_lengths[:-1] + half_lengths[1:]))
-    V[len(X) :] = -amplitude * profile[:, None] * normal
-    interior = slice(1, len(X) - 1)
-    normals = panels.node_normals[interior]
-    unit_flux = float(np.einsum("ij,ij->", panels.normal_weights[interior], normals))
+    V, bubble, finite, wall_flux, size, amplitude, unit_flux, correction = inlet_velocity(
+        U, panels.lengths, panels.normals, panels.node_normals, panels.normal_weights,
+        panel_flux, fractions, r, t_x, t_y, profile, float(flux))
+    if not finite:
+        raise StepRejected("panel_flux must be finite (found NaN or inf)")
     if not unit_flux > 0.0:
         raise StepRejected(
             f"X: the wall's interior nodes carry no outward normal flux (P1 flux of a unit "
             f"normal velocity = {unit_flux:.3e}); the wall flux cannot be corrected"
         )
-    correction = (flux - wall_flux) / unit_flux
-    V[interior] += correction * normals
     diagnostics = {
         "flux_mismatch": _relative(wall_flux - flux, abs(flux) if flux else size),
         "wall_flux": wall_flux,

@@ -68,11 +68,10 @@ class Panels:
         formulas, which serve panels built from their arrays directly)."""
         frame = _frame(polygon, name)
         panels = cls(frame[0], frame[2], frame[3], frame[4])
-        node_weights, normal_weights, node_tangents = frame[5:]
+        node_weights, normal_weights, node_tangents, node_normals = frame[5:]
         panels.__dict__.update(  # the cached_property values (the class is frozen)
             node_weights=_read_only(node_weights), normal_weights=_read_only(normal_weights),
-            node_tangents=_read_only(node_tangents),
-            node_normals=_read_only(_turned(node_tangents)))
+            node_tangents=_read_only(node_tangents), node_normals=_read_only(node_normals))
         return panels
 
     @property
@@ -170,7 +169,7 @@ def _validated(polygon: np.ndarray, name: str):
 
 def _frame(polygon: np.ndarray, name: str):
     """:func:`validate_polygon` and the panels of the polygon: nodes, edges, lengths,
-    tangents, normals, node_weights, normal_weights, node_tangents
+    tangents, normals, node_weights, normal_weights, node_tangents, node_normals
     (:func:`fluid_node.polygon_kernel.panel_frame`; numba is imported on the first call)."""
     from .polygon_kernel import panel_frame
 

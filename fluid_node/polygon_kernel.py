@@ -91,12 +91,13 @@ def panel_frame(nodes):
     With panel j from node j to node j + 1 (cyclic): edges e_j, lengths h_j = hypot(e_j),
     unit tangents t_j = e_j / h_j, outward normals (t_y, -t_x), nodal weights
     w_i = (h_i + h_{i-1}) / 2, normal weights m_i = (h_i n_i + h_{i-1} n_{i-1}) / 2 and nodal
-    tangents (h_{i-1} t_i + h_i t_{i-1}) / hypot(...) (:class:`fluid_node.panels.Panels`).
+    tangents (h_{i-1} t_i + h_i t_{i-1}) / hypot(...) with their normals, turned as the
+    panels' (:class:`fluid_node.panels.Panels`).
 
     Returns
     -------
     (bad, diameter, shortest, area, edges, lengths, tangents, normals, node_weights,
-    normal_weights, node_tangents): bad is the first node with a non-finite coordinate
+    normal_weights, node_tangents, node_normals): bad is the first node with a non-finite coordinate
     (-1: none; the arrays are then not set), diameter the larger side of the bounding box,
     shortest the first panel of the smallest length, area the shoelace signed area
     (positive counter-clockwise, summed in node order). A panel of zero length gives
@@ -110,10 +111,11 @@ def panel_frame(nodes):
     node_weights = np.empty(n)
     normal_weights = np.empty((n, 2))
     node_tangents = np.empty((n, 2))
+    node_normals = np.empty((n, 2))
     for i in range(n):
         if not (math.isfinite(nodes[i, 0]) and math.isfinite(nodes[i, 1])):
             return (i, 0.0, 0, 0.0, edges, lengths, tangents, normals, node_weights,
-                    normal_weights, node_tangents)
+                    normal_weights, node_tangents, node_normals)
     low_x, high_x = nodes[0, 0], nodes[0, 0]
     low_y, high_y = nodes[0, 1], nodes[0, 1]
     shortest = 0
@@ -144,6 +146,7 @@ def panel_frame(nodes):
         t_y = h_prev * tangents[i, 1] + h_next * tangents[previous, 1]
         size = math.hypot(t_x, t_y)
         node_tangents[i, 0], node_tangents[i, 1] = t_x / size, t_y / size
+        node_normals[i, 0], node_normals[i, 1] = t_y / size, -(t_x / size)
     diameter = max(high_x - low_x, high_y - low_y)
     return (-1, diameter, shortest, 0.5 * (cross_sum - cross_back), edges, lengths, tangents,
-            normals, node_weights, normal_weights, node_tangents)
+            normals, node_weights, normal_weights, node_tangents, node_normals)

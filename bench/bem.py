@@ -9,9 +9,11 @@ smooth velocity, the median over repeats of
 
 with the operator memory (bytes of the dense matrices) and the tracemalloc peak of one
 call, and the growth factor of the total time per doubling of N (O(N^2) is 4, O(N^3)
-is 8). For the Stokes model it adds the assembly of the numpy implementation the
-compiled kernel replaced (tests/unit/fluid/stokes_reference.py, the same rows, measured
-in the same process) and the ratio of the two.
+is 8). For the Stokes model it adds the assembly alone, into a fresh array and into a
+kept one (as StokesFlow, which keeps the array of its bordered system), and that of the
+numpy implementation the compiled kernel replaced (tests/unit/fluid/stokes_reference.py,
+the same rows, measured in the same process) with the ratio of the numpy one to the
+compiled one into a fresh array.
 
 Then the paper's case: one ``StokesFlow.solve(X, U, {"flux": Q}, panel_flux)`` on the
 pancake's interface after ten uniform-pressure steps of the structure (the default scene,
@@ -95,20 +97,27 @@ def _median_time(call, repeats: int) -> float:
     return statistics.median(times)
 
 
-def _stokes_assembly(n: int, reference) -> tuple[float, float]:
-    """Median assembly time of the compiled kernel and of the numpy reference (node rows,
-    one velocity field) on the benchmark ellipse."""
+def _stokes_assembly(n: int, reference) -> tuple[float, float, float]:
+    """Median assembly time of the compiled kernel into a fresh array, into a kept one (the
+    ``out`` argument, as StokesFlow assembles into the array of its bordered system that
+    it keeps from call to call) and of the numpy reference (node rows, one velocity field)
+    on the benchmark ellipse."""
     polygon, velocity = _case(n)
     panels = Panels.from_polygon(polygon)
     nodes, fields = np.arange(n), velocity[:, :, None]
     compiled = _median_time(
         lambda: fluid_operators._stokes_rows(panels, 5e-3, nodes, (), (), (), fields, None),
         _repeats(n))
+    kept = np.empty((2 * n, 2 * n))
+    into_kept = _median_time(
+        lambda: fluid_operators._stokes_rows(panels, 5e-3, nodes, (), (), (), fields, None,
+                                             kept),
+        _repeats(n))
     if reference is None:
-        return compiled, float("nan")
+        return compiled, into_kept, float("nan")
     numpy_time = _median_time(
         lambda: reference(panels, 5e-3, nodes, (), (), (), fields, None), max(3, _repeats(n) // 3))
-    return compiled, numpy_time
+    return compiled, into_kept, numpy_time
 
 
 def _paper_interface(overrides):
@@ -213,15 +222,15 @@ def main(argv=None) -> None:
                     flush=True,
                 )
                 previous = total
-        header = f"{'N':>6}{'compiled ms':>13}{'numpy ms':>10}{'ratio':>7}"
+        header = f"{'N':>6}{'compiled ms':>13}{'into kept ms':>14}{'numpy ms':>10}{'ratio':>7}"
         print()
         print("Stokes assembly alone (stokes_collocation_system's rows, median)")
         print(header)
         print("-" * len(header))
         for n in (p for p in PANELS if p <= args.max):
-            compiled, numpy_time = _stokes_assembly(n, reference)
-            print(f"{n:>6}{compiled * 1e3:>13.2f}{numpy_time * 1e3:>10.2f}"
-                  f"{numpy_time / compiled:>7.1f}", flush=True)
+            compiled, into_kept, numpy_time = _stokes_assembly(n, reference)
+            print(f"{n:>6}{compiled * 1e3:>13.2f}{into_kept * 1e3:>14.2f}"
+                  f"{numpy_time * 1e3:>10.2f}{numpy_time / compiled:>7.1f}", flush=True)
         _paper_solves(reference)
 
 

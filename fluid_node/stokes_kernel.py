@@ -30,8 +30,9 @@ that the rows do not alias in the caches), the calls to ``math.log`` and
 3. log r0^2 and log r1^2 (0 where r^2 = 0);
 4. the moments and their combinations (Stokeslet at N0 and N1, stresslet frames
    against the zeroth moment and against the N1 combination, the bubble's stresslet);
-5. V_s at the chunk's nodal columns, and the sums of the stresslet over the chunk, each
-   in four partial sums (panels j mod 4) so that four chains of additions run at once.
+5. V_s at the chunk's nodal columns, and the sums of the stresslet over the chunk (those
+   of the free term in four partial sums, panels j mod 4, so that four chains of
+   additions run at once).
 
 :func:`stokes_border` sets the border of the bordered system of
 :class:`fluid_node.models.StokesFlow` around V_s.
@@ -274,58 +275,34 @@ def _nodal_columns(w, x_x, x_y, y_x, y_y, skip, scale):
 
 
 @numba.njit(cache=True, error_model="numpy")
-def _stresslet_term(w, u_x, u_y, d_x, d_y, j):
-    """The x and y terms m u_j + l (u_{j+1} - u_j) / h_j of panel j of the chunk."""
-    m_xx, m_xy, m_yy = w[_M + j], w[_M + STRIDE + j], w[_M + 2 * STRIDE + j]
-    l_xx, l_xy, l_yy = w[_L + j], w[_L + STRIDE + j], w[_L + 2 * STRIDE + j]
-    return (m_xx * u_x[j] + m_xy * u_y[j] + l_xx * d_x[j] + l_xy * d_y[j],
-            m_xy * u_x[j] + m_yy * u_y[j] + l_xy * d_x[j] + l_yy * d_y[j])
-
-
-@numba.njit(cache=True, error_model="numpy")
 def _stresslet_sums(w, start_x, start_y, slope_x, slope_y, beta, first, length, with_bubble,
                     k_x, k_y):
     """Pass 5: K_s u of the chunk's panels first .. first + length - 1 added to ``k_x``,
     ``k_y`` (q,): m u_j + l (u_{j+1} - u_j) / h_j, with the start velocities and slopes
-    (q, n), plus the bubbles' stresslet times their amplitudes ``beta`` (q, n). Each sum
-    in four partial sums (panels j mod 4, added pairwise at the end), so that four
-    chains of additions run at once instead of one."""
-    last = first + length
-    quads = length - length % 4
+    (q, n), plus the bubbles' stresslet times their amplitudes ``beta`` (q, n)."""
     for v in range(k_x.shape[0]):
-        u_x, u_y = start_x[v, first:last], start_y[v, first:last]
-        d_x, d_y = slope_x[v, first:last], slope_y[v, first:last]
-        x0 = x1 = x2 = x3 = y0 = y1 = y2 = y3 = 0.0
-        for j in range(0, quads, 4):
-            t_x, t_y = _stresslet_term(w, u_x, u_y, d_x, d_y, j)
-            x0 += t_x
-            y0 += t_y
-            t_x, t_y = _stresslet_term(w, u_x, u_y, d_x, d_y, j + 1)
-            x1 += t_x
-            y1 += t_y
-            t_x, t_y = _stresslet_term(w, u_x, u_y, d_x, d_y, j + 2)
-            x2 += t_x
-            y2 += t_y
-            t_x, t_y = _stresslet_term(w, u_x, u_y, d_x, d_y, j + 3)
-            x3 += t_x
-            y3 += t_y
-        for j in range(quads, length):
-            t_x, t_y = _stresslet_term(w, u_x, u_y, d_x, d_y, j)
-            x0 += t_x
-            y0 += t_y
+        total_x = k_x[v]
+        total_y = k_y[v]
+        for j in range(length):
+            p = first + j
+            m_xx, m_xy, m_yy = w[_M + j], w[_M + STRIDE + j], w[_M + 2 * STRIDE + j]
+            l_xx, l_xy, l_yy = w[_L + j], w[_L + STRIDE + j], w[_L + 2 * STRIDE + j]
+            u_x, u_y, d_x, d_y = start_x[v, p], start_y[v, p], slope_x[v, p], slope_y[v, p]
+            total_x += m_xx * u_x + m_xy * u_y + l_xx * d_x + l_xy * d_y
+            total_y += m_xy * u_x + m_yy * u_y + l_xy * d_x + l_yy * d_y
         if with_bubble:
-            b = beta[v, first:last]
             for j in range(length):
-                x0 += w[_W + j] * b[j]
-                y0 += w[_W + STRIDE + j] * b[j]
-        k_x[v] += (x0 + x1) + (x2 + x3)
-        k_y[v] += (y0 + y1) + (y2 + y3)
+                total_x += w[_W + j] * beta[v, first + j]
+                total_y += w[_W + STRIDE + j] * beta[v, first + j]
+        k_x[v] = total_x
+        k_y[v] = total_y
 
 
 @numba.njit(cache=True, error_model="numpy")
 def _row_sum(values):
-    """sum_j values[j] in four partial sums (j mod 4, added pairwise at the end), as
-    :func:`_stresslet_sums`: the free term's sums over the chunk's panels."""
+    """sum_j values[j] in four partial sums (j mod 4, added pairwise at the end) instead
+    of one chain of additions, so that four run at once: the free term's sums over the
+    chunk's panels."""
     quads = values.shape[0] - values.shape[0] % 4
     s0 = s1 = s2 = s3 = 0.0
     for j in range(0, quads, 4):

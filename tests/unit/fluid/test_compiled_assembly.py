@@ -241,7 +241,7 @@ def test_rows_written_into_a_larger_matrix():
 
 
 def test_partial_sums_equal_the_sum():
-    """The four partial sums of the free term (stokes_kernel._row_sum) are the sum: exact
+    """The partial sums of the free term (stokes_kernel._row_sum) are the sum: exact
     where every partial sum is (integers), to round-off otherwise, at every length mod 4."""
     import math
 

@@ -72,6 +72,7 @@ from scipy.linalg import blas, lapack
 from inflatables_settings import Setting, check_all, permissive
 
 from .operators import (
+    _split_arrays,
     laplace_interior_field,
     laplace_operators,
     stokes_collocation_system,
@@ -207,6 +208,14 @@ def _flux(inflow: dict[str, Any]) -> float:
 
 _getrf, _getrs = lapack.dgetrf, lapack.dgetrs
 _idamax = blas.idamax
+
+
+def _stokes_border():
+    """:func:`fluid_node.stokes_kernel.stokes_border` (compiled; the module, and numba,
+    imported on the first call)."""
+    from .stokes_kernel import stokes_border
+
+    return stokes_border
 
 
 def _max_row_sum(matrix: np.ndarray) -> float:
@@ -353,6 +362,9 @@ def inlet_contour(
 ) -> tuple[Panels, np.ndarray, np.ndarray, dict[str, float]]:
     """Close the wall with the inlet and build compatible boundary velocities.
 
+    The arithmetic is compiled (:mod:`fluid_node.inlet_kernel`, imported, with numba, on
+    the first call); the checks and their messages are here.
+
     Parameters
     ----------
     X, U : (n, 2) wall nodes (lower hinge to upper hinge, counter-clockwise) and velocities.
@@ -379,52 +391,37 @@ def inlet_contour(
         Coinciding hinges, an invalid or self-intersecting closed polygon, or a closed
         polygon without any wall node that could carry the correction.
     """
-    chord = X[0] - X[-1]
-    r = float(np.hypot(*chord))
-    if r == 0.0:
-        raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
+    from .inlet_kernel import inlet_nodes, inlet_velocity
+
     if fractions is None:
         fractions = inlet_fractions(INLET_SETTINGS["inlet_panels"].default,
                                     INLET_SETTINGS["inlet_refinement"].default)
     m = len(fractions) - 1
-    s = r * fractions[1:-1]
-    tangent = chord / r
-    normal = np.array([tangent[1], -tangent[0]])
-    profile = 4.0 * s * (r - s) / r**2
-    P = np.concatenate((X, X[-1] + s[:, None] * tangent))
-    V = np.concatenate((U, np.zeros((m - 1, 2))))
+    X, U, fractions = (np.ascontiguousarray(a, dtype=np.float64) for a in (X, U, fractions))
+    r, t_x, t_y, P, profile = inlet_nodes(X, fractions)
+    if r == 0.0:
+        raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
     try:
         panels = Panels.from_polygon(P, "X (wall closed by the inlet)")
     except ValueError as error:
         raise StepRejected(str(error)) from error
-    bubble = np.zeros(panels.n)
-    if panel_flux is not None:
-        panel_flux = np.asarray(panel_flux, dtype=np.float64)
+    if panel_flux is None:
+        panel_flux = np.empty(0)
+    else:
+        panel_flux = np.ascontiguousarray(panel_flux, dtype=np.float64)
         if panel_flux.shape != (len(X) - 1,):
             raise ValueError(f"panel_flux must have one value per wall panel, shape "
                              f"({len(X) - 1},), got {panel_flux.shape}")
-        if not np.isfinite(panel_flux).all():
-            raise StepRejected("panel_flux must be finite (found NaN or inf)")
-        wall = slice(0, len(X) - 1)
-        nodal_flux = panels.lengths[wall] * np.einsum(
-            "ij,ij->i", panels.normals[wall], 0.5 * (U[:-1] + U[1:]))
-        bubble[wall] = (panel_flux - nodal_flux) / panels.lengths[wall]
-    wall_flux = panels.normal_flux(V) + float(np.dot(panels.lengths, bubble))
-    # the mismatch's scale without inflow: the gross wall motion (before the corrections)
-    size = 0.0 if flux else panels.absolute_normal_flux(V)
-    half_lengths = 0.5 * r * np.diff(fractions)
-    amplitude = flux / float(np.dot(profile, half_lengths[:-1] + half_lengths[1:]))
-    V[len(X) :] = -amplitude * profile[:, None] * normal
-    interior = slice(1, len(X) - 1)
-    normals = panels.node_normals[interior]
-    unit_flux = float(np.einsum("ij,ij->", panels.normal_weights[interior], normals))
+    V, bubble, finite, wall_flux, size, amplitude, unit_flux, correction = inlet_velocity(
+        U, panels.lengths, panels.normals, panels.node_normals, panels.normal_weights,
+        panel_flux, fractions, r, t_x, t_y, profile, float(flux))
+    if not finite:
+        raise StepRejected("panel_flux must be finite (found NaN or inf)")
     if not unit_flux > 0.0:
         raise StepRejected(
             f"X: the wall's interior nodes carry no outward normal flux (P1 flux of a unit "
             f"normal velocity = {unit_flux:.3e}); the wall flux cannot be corrected"
         )
-    correction = (flux - wall_flux) / unit_flux
-    V[interior] += correction * normals
     diagnostics = {
         "flux_mismatch": _relative(wall_flux - flux, abs(flux) if flux else size),
         "wall_flux": wall_flux,
@@ -809,6 +806,19 @@ class StokesFlow(FluidModel):
     settings: ClassVar[dict[str, Setting]] = {"viscosity": VISCOSITY, **INLET_SETTINGS}
     dense_matrices = 3  # single layer, bordered system, solver copy
     unknowns_per_node = 2
+    _workspace: np.ndarray | None = None
+
+    def _system(self, size: int) -> np.ndarray:
+        """The (size, size) array of the bordered system, kept from one call to the next
+        while the size stays (a workspace: a fresh one of 2566^2 values, 1280 panels, costs
+        some 4 ms of page faults; every call sets all its entries, V_s by the kernel and
+        the border by :func:`fluid_node.stokes_kernel.stokes_border`, so that no value
+        of an earlier call is left in it). The solvers do not keep it: a direct solve
+        factorizes LAPACK's Fortran-ordered copy, :class:`ReusedFactorization` a copy."""
+        if self._workspace is None or self._workspace.shape[0] != size:
+            self._workspace = None  # the old one is freed before the new one is taken
+            self._workspace = np.empty((size, size))
+        return self._workspace
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None,
@@ -817,12 +827,12 @@ class StokesFlow(FluidModel):
         n = panels.n
         started = time.perf_counter()
         split = np.asarray(hinges, dtype=int).reshape(-1, 2)
+        split_node, split_panel = _split_arrays(panels, split)
         k = len(split)
         unknowns = 2 * (n + k)
-        half = n + k
         # Unknowns: f_x at all nodes, f_y, then the split values g_x, g_y (see operators);
         # V_s is assembled into the system's leading block, the border is set below.
-        system = np.zeros((unknowns + 3, unknowns + 3))
+        system = self._system(unknowns + 3)
         # Equation rows: x components, then y components (see operators).
         if k:
             point_panel, point_fraction, kept = _hinge_points(panels, split)
@@ -831,53 +841,41 @@ class StokesFlow(FluidModel):
                 panels, self.viscosity, V, kept, point_panel, point_fraction, split, bubble,
                 out=system,
             )
-            row_normals = np.concatenate((panels.node_normals[kept], panels.normals[point_panel]))
             assert len(kept) + len(point_panel) == n + k
         else:
+            kept, point_panel = np.arange(n), np.empty(0, dtype=np.int64)
             _, applied = stokes_collocation_system(
-                panels, self.viscosity, V, np.arange(n), split=split, bubble=bubble, out=system
+                panels, self.viscosity, V, kept, split=split, bubble=bubble, out=system
             )
-            row_normals = panels.node_normals
         assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
-        system[:unknowns, unknowns] = scale * row_normals.T.reshape(-1)
-        system[:half, unknowns + 1] = scale
-        system[half:unknowns, unknowns + 2] = scale
-        node_weights = panels.node_weights.copy()
-        normal_weights = panels.normal_weights.copy()
-        extra_weights = 0.5 * panels.lengths[split[:, 1]]
-        extra_normal = extra_weights[:, None] * panels.normals[split[:, 1]]
-        node_weights[split[:, 0]] -= extra_weights
-        normal_weights[split[:, 0]] -= extra_normal
-        # in the order of the unknowns: x at the nodes, y at the nodes, x and y split
-        system[unknowns, :unknowns] = np.concatenate(
-            (normal_weights.T.reshape(-1), extra_normal.T.reshape(-1))) / length
-        system[unknowns + 1, :n] = node_weights / length
-        system[unknowns + 1, 2 * n : 2 * n + k] = extra_weights / length
-        system[unknowns + 2, n : 2 * n] = node_weights / length
-        system[unknowns + 2, 2 * n + k : 2 * n + 2 * k] = extra_weights / length
+        _stokes_border()(system, kept, point_panel, panels.node_normals, panels.normals,
+                         panels.lengths, panels.node_weights, panels.normal_weights,
+                         split_node, split_panel, scale, length)
         rhs = np.zeros(unknowns + 3)
         rhs[:unknowns] = applied
         solution = _solve_checked(system, rhs, self.name, factors, anchor)
         solved = time.perf_counter()
-        traction = -solution[: 2 * n].reshape(2, n).T
-        speed = float(np.max(np.abs(V)))
+        f = solution[: 2 * n].reshape(2, n).T
+        traction = -f
+        speed = float(np.abs(V).max())
         multipliers = scale * np.abs(solution[unknowns:])
         diagnostics = {
             "normal_multiplier": _relative(multipliers[0], speed),
-            "translation_multiplier": _relative(float(np.max(multipliers[1:])), speed),
+            "translation_multiplier": _relative(float(max(multipliers[1], multipliers[2])),
+                                                speed),
             "assembly_time": assembled - started,
             "solve_time": solved - assembled,
             "refinements": float(factors.refinements if factors is not None else 0),
         }
-        self.last_split_traction = -solution[2 * n : unknowns].reshape(2, k).T
+        split_f = solution[2 * n : unknowns].reshape(2, k).T
+        self.last_split_traction = -split_f
         # f at the start and the end of every panel, the inlet-side values at the hinges
-        start, end = -traction, -_following(traction)
-        node, panel = split[:, 0], split[:, 1]
-        own = panel == node
-        start[panel[own]] = -self.last_split_traction[own]
-        end[panel[~own]] = -self.last_split_traction[~own]
+        start, end = f.copy(), _following(f)
+        for node, panel, value in zip(split_node.tolist(), split_panel.tolist(), split_f,
+                                      strict=True):
+            (start if panel == node else end)[panel] = value
         return traction, diagnostics, {"traction": (start, end)}
 
     def _field(self, panels: Panels, V: np.ndarray, bubble: np.ndarray, density: dict,

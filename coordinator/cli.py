@@ -288,7 +288,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 COMPILED_MODULES = ("structure_node.kernels", "fluid_node.stokes_kernel",
-                    "fluid_node.polygon_kernel")
+                    "fluid_node.polygon_kernel", "fluid_node.inlet_kernel",
+                    "fluid_node.dense_kernel")
 """The modules of numba kernels a run uses (docs/design.md#performance)."""
 
 

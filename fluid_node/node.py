@@ -16,9 +16,10 @@ from transport.node import node_main
 
 
 def warm_up() -> None:
-    """One Stokes solve on a fluid at rest in an open circle of 16 panels (the inlet gap
-    closes it): loads the compiled kernels of the Stokes model and of the polygon check,
-    which every model uses (docs/design.md#performance).
+    """Two Stokes solves on a fluid at rest in an open circle of 16 panels (the inlet gap
+    closes it), the second with the first one's reused factors: loads the compiled kernels
+    of the Stokes model, of the refinement, and of the inlet and the polygon check, which
+    every model uses (docs/design.md#performance).
 
     Raises
     ------
@@ -34,10 +35,11 @@ def warm_up() -> None:
     X = np.column_stack([np.cos(angle), np.sin(angle)])
     component = FluidComponent()
     component.instantiate({"fluid": {"model": StokesFlow.name}})
-    out = component.do_step(0.0, 0.1, {"X": X, "U": np.zeros_like(X), "flux": 0.0,
-                                       "panel_flux": np.zeros(len(X) - 1)})
-    if out["status"] != "ok":
-        raise RuntimeError(f"fluid warm-up solve failed: {out['message']}")
+    for _ in range(2):  # the second solve refines with the first one's factors
+        out = component.do_step(0.0, 0.1, {"X": X, "U": np.zeros_like(X), "flux": 0.0,
+                                           "panel_flux": np.zeros(len(X) - 1)})
+        if out["status"] != "ok":
+            raise RuntimeError(f"fluid warm-up solve failed: {out['message']}")
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -365,11 +365,12 @@ def test_external_argument_errors_and_commands(run_ids) -> None:
 _WARM_UP_CHECK = """
 import numpy as np
 from numba.core.registry import CPUDispatcher
-import structure_node.kernels, fluid_node.stokes_kernel, fluid_node.polygon_kernel
+import importlib
+from coordinator.cli import COMPILED_MODULES
 from {package}.node import warm_up
 
 def overloads():
-    modules = (structure_node.kernels, fluid_node.stokes_kernel, fluid_node.polygon_kernel)
+    modules = [importlib.import_module(name) for name in COMPILED_MODULES]
     return {{f"{{m.__name__}}.{{n}}": len(d.signatures) for m in modules
             for n, d in vars(m).items() if isinstance(d, CPUDispatcher)}}
 
@@ -390,7 +391,7 @@ print(sorted(k for k in after_run if after_run[k] > after_warm_up[k] and k in {k
 
 @pytest.mark.parametrize("package, prefixes", [
     ("structure_node", ("structure_node.",)),
-    ("fluid_node", ("fluid_node.stokes_kernel.", "fluid_node.polygon_kernel.")),
+    ("fluid_node", ("fluid_node.",)),
 ])
 def test_a_node_warm_up_loads_the_kernels_a_run_uses(package: str, prefixes: tuple) -> None:
     """In a fresh process: after the node's warm_up, the public kernels of its package that

@@ -55,6 +55,7 @@ from pathlib import Path
 from typing import IO, Any
 
 import transport
+import transport.node
 from transport.keys import COORDINATOR, alive_key, call_key
 from transport.proxy import DEFAULT_CALL_TIMEOUT, RemoteComponent, messages_sent
 from transport.session import open_session
@@ -328,6 +329,8 @@ class Nodes:
 def _child_environment() -> dict[str, str]:
     env = dict(os.environ)
     env.update({name: "1" for name in _THREAD_VARIABLES})
+    # a started node leaves with this process, even before it could see its token
+    env[transport.node.COORDINATOR_PID_VARIABLE] = str(os.getpid())
     # The nodes import the same code as the coordinator, also from a source tree.
     source_root = str(Path(transport.__file__).resolve().parents[1])
     paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]

@@ -72,4 +72,5 @@ if __name__ == "__main__":
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
     from transport.node import node_main
 
+    time.sleep(float(os.environ.get("FAKE_NODE_START_DELAY", "0")))  # a slow start
     raise SystemExit(node_main(sys.argv[1], FakeComponent, sys.argv[2:]))

@@ -8,6 +8,8 @@ numerical packages itself (docs/design.md#wire-protocol).
 from __future__ import annotations
 
 import argparse
+import ctypes
+import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -18,6 +20,42 @@ import zenoh
 from transport.keys import COORDINATOR, alive_key, check_name
 from transport.server import Stop, raise_stop, serve_component
 from transport.session import error_text, open_session
+
+COORDINATOR_PID_VARIABLE = "INFLATABLES_COORDINATOR_PID"
+"""Environment variable by which the launcher gives the nodes it starts its own pid."""
+
+_PR_SET_PDEATHSIG = 1  # prctl(2) option: the signal a process gets when its parent dies
+
+
+def leave_with_the_coordinator() -> bool:
+    """For a node started by the launcher (``COORDINATOR_PID_VARIABLE`` is set): ask the
+    kernel (Linux ``prctl(PR_SET_PDEATHSIG, SIGTERM)``) to end this process with SIGTERM
+    when its parent, the coordinator, dies; False if the coordinator is gone already (its
+    pid is neither the parent's nor alive), True otherwise (also where prctl is not
+    available: then the coordinator's liveliness token is the only watch).
+
+    The liveliness watch of :func:`transport.server.serve_component` misses a coordinator
+    that died before the node saw its token at all (a kill -9 during the node's start);
+    this does not.
+    """
+    expected = os.environ.get(COORDINATOR_PID_VARIABLE)
+    if not expected:
+        return True
+    if sys.platform.startswith("linux"):
+        try:
+            libc = ctypes.CDLL(None, use_errno=True)
+            libc.prctl(_PR_SET_PDEATHSIG, int(signal.SIGTERM), 0, 0, 0)
+        except (OSError, AttributeError):
+            pass
+    if str(os.getppid()) == expected:
+        return True
+    try:  # started through a wrapper (a shell script): is the coordinator itself alive?
+        os.kill(int(expected), 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, ValueError):
+        pass
+    return True
 
 
 def node_main(
@@ -95,6 +133,11 @@ def node_main(
         else:
             say("the coordinator is gone; stopping")
 
+    if not leave_with_the_coordinator():
+        say("the coordinator that started this node is gone; not serving")
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        return 0
     try:
         try:
             session = open_session(listen=args.listen, connect=args.connect)

@@ -313,6 +313,42 @@ def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
         claim_run(run_id).release()
 
 
+def test_a_node_leaves_a_coordinator_killed_before_the_node_saw_it(run_ids) -> None:
+    """The coordinator is SIGKILLed while its node is still starting (a 2 s delay before
+    the node's main): the node never sees the coordinator's liveliness token, so only the
+    launcher's pid, handed to the node, tells it to leave; it does, at once."""
+    run_id = run_ids()
+    script = (
+        "import sys; sys.path.insert(0, sys.argv[2]);"
+        "import transport_fake_node as f;"
+        "from coordinator.launcher import launch_nodes\n"
+        "with launch_nodes(sys.argv[1], ['fake'], commands={'fake': f.command()}):\n"
+        "    pass\n"
+    )
+    here = str(Path(transport_fake_node.__file__).parent)
+    coordinator = subprocess.Popen([sys.executable, "-c", script, run_id, here],
+                                   env={**os.environ, "FAKE_NODE_START_DELAY": "2"})
+    try:
+        deadline = time.monotonic() + 30.0
+        while not [p for p in processes_of(run_id) if p != coordinator.pid]:
+            assert time.monotonic() < deadline, "the node did not start"
+            time.sleep(0.02)
+        (node_pid,) = [p for p in processes_of(run_id) if p != coordinator.pid]
+        coordinator.kill()
+        coordinator.wait()
+        killed = time.monotonic()
+        while node_pid in processes_of(run_id):
+            # 2 s of the start delay, then the node's imports; 10 s of margin for load
+            assert time.monotonic() - killed < 12.0, "the node outlived its coordinator"
+            time.sleep(0.05)
+    finally:
+        if coordinator.poll() is None:
+            coordinator.kill()
+        for pid in processes_of(run_id):
+            os.kill(pid, signal.SIGKILL)
+        claim_run(run_id).release()
+
+
 def test_an_external_node_is_waited_for_and_not_started(run_ids, capsys) -> None:
     """The external node is started by hand on an extra listen endpoint (loopback)."""
     run_id = run_ids()

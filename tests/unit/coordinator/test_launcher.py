@@ -282,6 +282,16 @@ def test_node_main_command_line(module: str) -> None:
     assert bad.returncode == 2 and "letters, digits" in bad.stderr
 
 
+def _clean_up_after(coordinator: subprocess.Popen, run_id: str) -> None:
+    """Kill a test's coordinator process and what is left of its run; the dead run's
+    socket, .lock and claim file are stale: the next claim removes them."""
+    if coordinator.poll() is None:
+        coordinator.kill()
+    for pid in processes_of(run_id):
+        os.kill(pid, signal.SIGKILL)
+    claim_run(run_id).release()
+
+
 def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
     """A SIGKILLed coordinator runs no clean-up: its nodes must notice and leave."""
     run_id = run_ids()
@@ -305,12 +315,7 @@ def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
             time.sleep(0.1)
         assert node_pid not in processes_of(run_id) == []  # gone (or a zombie of init)
     finally:
-        if coordinator.poll() is None:
-            coordinator.kill()
-        for pid in processes_of(run_id):
-            os.kill(pid, signal.SIGKILL)
-        # the dead run's socket, .lock and claim file are stale: the next claim removes them
-        claim_run(run_id).release()
+        _clean_up_after(coordinator, run_id)
 
 
 def test_a_node_leaves_a_coordinator_killed_before_the_node_saw_it(run_ids) -> None:
@@ -342,11 +347,7 @@ def test_a_node_leaves_a_coordinator_killed_before_the_node_saw_it(run_ids) -> N
             assert time.monotonic() - killed < 12.0, "the node outlived its coordinator"
             time.sleep(0.05)
     finally:
-        if coordinator.poll() is None:
-            coordinator.kill()
-        for pid in processes_of(run_id):
-            os.kill(pid, signal.SIGKILL)
-        claim_run(run_id).release()
+        _clean_up_after(coordinator, run_id)
 
 
 def test_an_external_node_is_waited_for_and_not_started(run_ids, capsys) -> None:

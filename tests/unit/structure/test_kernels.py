@@ -8,6 +8,7 @@ layout must give the same numbers, so both are checked where a band is an input.
 import numpy as np
 import pytest
 from scipy.linalg import lapack
+from step_problems import random_dynamic_step
 
 from structure_node import forms, kernels
 from structure_node.config import validate_geometry, validate_structure
@@ -31,15 +32,7 @@ def pancake():
     (hinge elements whose scatter drops rows and columns, interior ones that do not)."""
     solver = StructureSolver(reference_curve(validate_geometry({"elements": 24})),
                              validate_structure({}))
-    state = solver.initial_state(0.0)
-    rng = np.random.default_rng(11)
-    dofs = state.dofs.copy()
-    dofs[solver.mesh.free] += 0.02 * rng.standard_normal(solver.mesh.n_free)
-    traction = 0.1 * rng.standard_normal((solver.mesh.n_interface, 2))
-    dt, pressure = 0.3, 0.7
-    problem = ((1 / dt, -1 / dt, 0.0), traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2,
-               dofs - 0.01)
-    return solver, dofs, pressure, problem
+    return solver, *random_dynamic_step(solver, 11, solver.mesh.n_interface)
 
 
 @pytest.mark.parametrize("order", ["F", "C"])

@@ -25,6 +25,7 @@ import numpy as np
 import pytest
 from finite_differences import fd_jacobian, relative_error, step_residual
 from scipy.optimize import brentq
+from step_problems import random_dynamic_step
 
 from structure_node.config import validate_geometry, validate_structure
 from structure_node.geometry import arc_curve, reference_curve
@@ -188,14 +189,7 @@ def test_assembled_step_tangent_against_finite_differences(model):
     - lambda A'' - traction load tangent, hinge rows and columns removed) is the
     derivative of the step residual R(x, lambda) on the free dofs."""
     solver = _pancake_solver(model=model)
-    state = solver.initial_state(0.0)
-    rng = np.random.default_rng(5)
-    dofs = state.dofs.copy()
-    dofs[solver.mesh.free] += 0.02 * rng.standard_normal(solver.mesh.n_free)
-    traction = 0.1 * rng.standard_normal((solver.mesh.n_nodes, 2))
-    dt, pressure = 0.3, 0.7
-    problem = ((1 / dt, -1 / dt, 0.0), traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2,
-               dofs - 0.01)
+    dofs, pressure, problem = random_dynamic_step(solver, 5, solver.mesh.n_nodes)
     evaluation = solver._evaluate(dofs, pressure, problem)
     tangent = solver.mesh.banded_to_dense(
         solver._tangent(dofs, evaluation.slopes, pressure, problem))

@@ -39,11 +39,29 @@ class Stop(BaseException):
     """Raised by the node's signal handler (:func:`raise_stop`) to leave the serve loop."""
 
 
+_stop_signal: list[str] = []  # the signal raise_stop handled, once it has
+
+
 def raise_stop(signum: int, frame: Any) -> None:
-    """Signal handler for SIGTERM and SIGINT: ignore further ones, raise :class:`Stop`."""
+    """Signal handler for SIGTERM and SIGINT: ignore further ones, raise :class:`Stop`.
+
+    The signal is also remembered (:func:`stop_if_signalled`): a Python signal handler runs
+    wherever the main thread is, and an exception raised inside a ctypes callback is
+    printed and dropped ("Exception ignored on calling ctypes callback function"), which is
+    where numba's loading of cached kernels (llvmlite's object cache) spends much of its
+    time. A node told to stop during its warm-up then went on serving, deaf to signals.
+    """
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    raise Stop(signal.Signals(signum).name)
+    name = signal.Signals(signum).name
+    _stop_signal[:] = [name]
+    raise Stop(name)
+
+
+def stop_if_signalled() -> None:
+    """Raise :class:`Stop` if :func:`raise_stop` handled a signal whose Stop was dropped."""
+    if _stop_signal:
+        raise Stop(_stop_signal[0])
 
 
 class _Server:
@@ -183,6 +201,7 @@ def serve_component(
         if warm_up is not None:
             warm_up()
         while not server.terminated:
+            stop_if_signalled()
             try:
                 query = calls.recv()
             except zenoh.ZError:  # the channel closed: the queryable was undeclared

@@ -383,3 +383,32 @@ def test_the_fluid_nodes_flow_field_call_round_trips(served) -> None:
     node.proxy.instantiate({"fluid": {"model": "uniform"}})
     with pytest.raises(RemoteValueError, match="no flow field"):
         node.proxy.flow_field(inputs)
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the drop
+def test_a_stop_dropped_in_a_ctypes_callback_still_stops_the_node():
+    """A signal's Stop raised inside a ctypes callback is printed and dropped (numba's
+    loading of cached kernels runs in llvmlite's callbacks: a node told to stop during
+    its warm-up went on serving, deaf to signals). serve_component raises it once the
+    warm-up returns, before taking any call."""
+    import ctypes
+    import signal
+
+    import transport.server as server
+
+    previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
+    callback = ctypes.CFUNCTYPE(None)(lambda: server.raise_stop(signal.SIGTERM, None))
+    session = open_session()
+    stop = threading.Event()  # without the remembered signal: serving ends here, no Stop
+    timer = threading.Timer(3.0, stop.set)
+    timer.start()
+    try:
+        with pytest.raises(server.Stop, match="SIGTERM"):
+            serve_component(session, new_run_id(), "structure", object(), stop=stop,
+                            warm_up=callback)
+    finally:
+        timer.cancel()
+        server._stop_signal.clear()
+        for s, handler in previous.items():
+            signal.signal(s, handler)
+        session.close()

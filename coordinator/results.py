@@ -68,6 +68,9 @@ LAYOUT_VERSION = 1
 #: Step fields that are recorded whatever ``[output] fields`` says.
 ALWAYS_RECORDED = ("step", "time", "dt")
 
+PARTIAL_CHECKPOINT = "partial-"
+"""Prefix of a checkpoint group while it is written (``ResultWriter.record_checkpoint``)."""
+
 #: Step fields that ``[output] fields`` may select, with their dtype and the shape of one
 #: row: "n" is the interface node axis (k E + 1 with k structure interface_points per
 #: element and E = elements + 2 hinge_refinement), "m" the element end points (E + 1).
@@ -330,7 +333,7 @@ class ResultWriter:
             h5["steps"][name].resize(rows, axis=0)
         self.steps_written = self.steps_recorded = rows
         for name in list(h5["checkpoints"]):
-            if int(h5["checkpoints"][name].attrs["step"]) > step_index:
+            if name.startswith(PARTIAL_CHECKPOINT) or int(name) > step_index:
                 del h5["checkpoints"][name]
         h5.flush()
 
@@ -447,13 +450,20 @@ class ResultWriter:
         h5 = self._open_file()
         checkpoints = h5["checkpoints"]
         name = str(int(step_index))
-        if name in checkpoints:
-            del checkpoints[name]
-        group = checkpoints.create_group(name)
+        # Written whole under a partial name, then renamed (one link operation): a run
+        # interrupted in between (SIGTERM, Ctrl-C land between any two writes) leaves a
+        # partial group that readers skip, never a checkpoint without its time or states.
+        partial = f"{PARTIAL_CHECKPOINT}{name}"
+        if partial in checkpoints:
+            del checkpoints[partial]
+        group = checkpoints.create_group(partial)
         group.attrs["step"] = int(step_index)
         group.attrs["time"] = float(time)
         for component, state in states.items():
             group.create_dataset(component, data=np.frombuffer(bytes(state), dtype=np.uint8))
+        if name in checkpoints:
+            del checkpoints[name]
+        checkpoints.move(partial, name)
         self.flush()
 
     def close(self, summary: Any = None) -> None:
@@ -731,7 +741,9 @@ def _read_once(path: Path) -> Results:
             complete = min(array.shape[0] for array in steps.values())
             steps = {name: array[:complete] for name, array in steps.items()}
         checkpoints = {}
-        for group in h5.get("checkpoints", {}).values():
+        for name, group in h5.get("checkpoints", {}).items():
+            if name.startswith(PARTIAL_CHECKPOINT):  # cut off while it was written
+                continue
             checkpoints[int(group.attrs["step"])] = {
                 "time": float(group.attrs["time"]),
                 "states": {name: data[()].tobytes() for name, data in group.items()},

@@ -190,6 +190,35 @@ def test_a_checkpoint_recorded_again_replaces_the_earlier_one(tmp_path):
     assert results.checkpoints[2]["states"] == {"structure": b"new"}
 
 
+def test_a_checkpoint_cut_off_while_written_leaves_a_readable_file(tmp_path):
+    """SIGTERM or Ctrl-C land between any two writes: a checkpoint interrupted after some
+    of its states leaves a file that reads, without that checkpoint (the earlier ones
+    stay), and a checkpoint written afterwards for the same step replaces the partial one."""
+
+    class Interrupted:
+        def __bytes__(self):
+            raise KeyboardInterrupt
+
+    writer = ResultWriter(tmp_path / "run.h5", fake_scene())
+    writer.record_initial(fake_initial(), {})
+    writer.record_checkpoint(2, 0.5, {"structure": b"two", "fluid": b"2"})
+    with pytest.raises(KeyboardInterrupt):
+        writer.record_checkpoint(4, 1.0, {"structure": b"four", "fluid": Interrupted()})
+    writer.fail("interrupted")
+    results = read_results(tmp_path / "run.h5")
+    assert list(results.checkpoints) == [2]
+    assert results.checkpoints[2]["states"] == {"structure": b"two", "fluid": b"2"}
+    with h5py.File(tmp_path / "run.h5", "r+") as h5:  # the partial group is there
+        assert list(h5["checkpoints"]) == ["2", "partial-4"]
+    writer = ResultWriter(tmp_path / "again.h5", fake_scene())
+    writer.record_initial(fake_initial(), {})
+    with pytest.raises(KeyboardInterrupt):
+        writer.record_checkpoint(4, 1.0, {"structure": b"four", "fluid": Interrupted()})
+    writer.record_checkpoint(4, 1.0, {"structure": b"four", "fluid": b"4"})
+    writer.close(None)
+    assert read_results(tmp_path / "again.h5").checkpoints[4]["states"]["fluid"] == b"4"
+
+
 def test_steps_are_written_in_blocks_bounded_in_time_and_count(tmp_path):
     path = tmp_path / "run.h5"
     writer = ResultWriter(path, fake_scene(), flush_seconds=3600.0)

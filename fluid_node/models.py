@@ -308,9 +308,10 @@ class ReusedFactorization:
 
     def solve(self, system: np.ndarray, rhs: np.ndarray, anchor: np.ndarray) -> np.ndarray:
         """x with system @ x = rhs to round-off (``system`` is not modified); ``anchor``:
-        the wall X the system belongs to (kept when it is factorized)."""
+        the wall X the system belongs to (kept when it is factorized). Factors of a system
+        of another size (another node count) are not tried: the system is factorized."""
         self.refinements = 0
-        if self.factors is not None:
+        if self.factors is not None and self.factors.lu.shape == system.shape:
             x = self._refined(system, rhs)
             if x is not None:
                 return x

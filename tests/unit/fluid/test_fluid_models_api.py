@@ -202,6 +202,11 @@ def test_reused_factors_refine_to_the_direct_solution():
     assert reused.factorizations == 2 and reused.anchor.tolist() == [2.0]
     assert np.max(np.abs(far @ solution - rhs)) <= 1e-10 * np.max(np.abs(far)) * np.max(
         np.abs(solution))
+    # a system of another size (a wall with another node count): factorized, not refined
+    smaller = first[:50, :50]
+    solution = reused.solve(smaller, rhs[:50], np.full(1, 3.0))
+    assert reused.factorizations == 3 and reused.anchor.tolist() == [3.0]
+    np.testing.assert_allclose(smaller @ solution, rhs[:50], rtol=0, atol=1e-12)
 
 
 def test_max_row_sum_is_the_max_norm_of_numpy():

@@ -88,33 +88,36 @@ class InflowSchedule:
         )
         return rate / t2 if rate.ndim else float(rate) / t2
 
+    def _ramp_up(self, t: float | np.ndarray) -> float | np.ndarray:
+        """t2 Theta(t) for 0 < t <= t1."""
+        return (t - self.t1 / np.pi * np.sin(np.pi * t / self.t1)) / 2
+
+    def _ramp_down(self, t: float | np.ndarray) -> float | np.ndarray:
+        """t2 Theta(t) for t2 < t <= t1 + t2."""
+        t1, tail = self.t1, t - self.t2
+        return self.t2 - t1 / 2 + (tail + t1 / np.pi * np.sin(np.pi * tail / t1)) / 2
+
     def cumulative(self, t: float | np.ndarray) -> float | np.ndarray:
         """Theta(t) = integral of theta from 0 to t, in closed form (0 -> 1).
 
-        A scalar t (the time loop's, several per step) is evaluated on its own branch with
-        ``math``; an array with ``np.select`` over all branches."""
+        A scalar t (the time loop's, several per step) is evaluated on its own piece only;
+        an array with ``np.select`` over all pieces."""
         t1, t2 = self.t1, self.t2
         if np.ndim(t) == 0:
             t = float(t)
             if t <= 0:
-                area = 0.0
-            elif t <= t1:
-                area = (t - t1 / math.pi * math.sin(math.pi * t / t1)) / 2
-            elif t <= t2:
-                area = t - t1 / 2
-            elif t <= t1 + t2:
-                tail = t - t2
-                area = t2 - t1 / 2 + (tail + t1 / math.pi * math.sin(math.pi * tail / t1)) / 2
-            else:
-                area = t2
-            return area / t2
+                return 0.0
+            if t <= t1:
+                return float(self._ramp_up(t)) / t2
+            if t <= t2:
+                return (t - t1 / 2) / t2
+            if t <= t1 + t2:
+                return float(self._ramp_down(t)) / t2
+            return 1.0
         t = np.asarray(t, dtype=float)
-        ramp_up = (t - t1 / np.pi * np.sin(np.pi * t / t1)) / 2
-        tail = t - t2
-        ramp_down = t2 - t1 / 2 + (tail + t1 / np.pi * np.sin(np.pi * tail / t1)) / 2
         area = np.select(
             [t <= 0, t <= t1, t <= t2, t <= t1 + t2],
-            [0.0, ramp_up, t - t1 / 2, ramp_down],
+            [0.0, self._ramp_up(t), t - t1 / 2, self._ramp_down(t)],
             t2,
         )
         return area / t2

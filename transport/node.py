@@ -133,12 +133,10 @@ def node_main(
         else:
             say("the coordinator is gone; stopping")
 
-    if not leave_with_the_coordinator():
-        say("the coordinator that started this node is gone; not serving")
-        for s, handler in previous.items():
-            signal.signal(s, handler)
-        return 0
     try:
+        if not leave_with_the_coordinator():
+            say("the coordinator that started this node is gone; not serving")
+            return 0
         try:
             session = open_session(listen=args.listen, connect=args.connect)
         except zenoh.ZError as error:

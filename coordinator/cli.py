@@ -60,8 +60,41 @@ class Terminated(KeyboardInterrupt):
         super().__init__("terminated")
 
 
+_signalled: list[type[KeyboardInterrupt]] = []  # the interrupt a signal raised, once one has
+
+
 def _terminate(signum: int, frame: Any) -> None:
+    """SIGTERM: raise :class:`Terminated`, and remember it (:func:`_raise_if_signalled`)."""
+    _signalled[:] = [Terminated]
     raise Terminated
+
+
+def _interrupt(signum: int, frame: Any) -> None:
+    """SIGINT: raise KeyboardInterrupt, as Python's own handler does, and remember it."""
+    _signalled[:] = [KeyboardInterrupt]
+    raise KeyboardInterrupt
+
+
+def _raise_if_signalled() -> None:
+    """Raise the interrupt of a signal whose exception was dropped: a signal handler runs
+    wherever the main thread is, and an exception raised inside a weakref or ctypes
+    callback is printed and ignored ("Exception ignored in: ..."), so a SIGTERM once
+    reached a run that then finished as if nothing had happened. The run checks at every
+    committed step (the progress callback)."""
+    if _signalled:
+        raise _signalled[0]()
+
+
+def _checked_progress(progress: Any) -> Any:
+    """``progress`` (or None) that first raises a dropped signal's interrupt
+    (:func:`_raise_if_signalled`)."""
+
+    def checked(info: dict) -> None:
+        _raise_if_signalled()
+        if progress is not None:
+            progress(info)
+
+    return checked
 
 DEFAULT_NODE_TIMEOUT = 120.0
 """Seconds ``run`` waits for the nodes' liveliness (an external node is started by hand)."""
@@ -264,7 +297,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         "fluids": _fluids,
     }
     in_main_thread = threading.current_thread() is threading.main_thread()
-    previous = signal.signal(signal.SIGTERM, _terminate) if in_main_thread else None
+    previous = ({s: signal.signal(s, handler) for s, handler in
+                 ((signal.SIGTERM, _terminate), (signal.SIGINT, _interrupt))}
+                if in_main_thread else {})
+    _signalled.clear()
     try:
         return handlers[args.command](args)
     except Terminated:
@@ -283,8 +319,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
         return EXIT_FAILED
     finally:
-        if previous is not None:
-            signal.signal(signal.SIGTERM, previous)
+        for s, handler in previous.items():
+            signal.signal(s, handler)
 
 
 COMPILED_MODULES = ("structure_node.kernels", "fluid_node.stokes_kernel",
@@ -525,6 +561,8 @@ def run_components(
 
     ``nodes``: the launcher's options from :func:`_node_options` (default: local nodes
     only, a fresh run id). ``resume``: the checkpoint to continue from (``run_coupled``).
+    At every committed step the interrupt of a signal whose exception was dropped is
+    raised (:func:`_raise_if_signalled`), then ``progress`` (if any) is called.
 
     The BLAS of this process runs on one thread during the run, as in the nodes
     (docs/design.md#linear-algebra-and-threads): the small dense solves are faster so, and
@@ -536,6 +574,7 @@ def run_components(
 
     from coordinator.timeloop import run_coupled
 
+    progress = _checked_progress(progress)
     uniform = scene["fluid"]["model"] == "uniform"
     if in_process:
         from fluid_node.component import FluidComponent

@@ -89,3 +89,23 @@ def test_info_on_a_truncated_file_says_damaged(capsys, tmp_path):
     code, _, err = run_cli(capsys, "info", str(path))
     assert code == cli.EXIT_BAD_INPUT
     assert "damaged (truncated or corrupt)" in err and "being written" not in err, err
+
+
+@pytest.mark.filterwarnings("ignore::pytest.PytestUnraisableExceptionWarning")  # the drop
+def test_a_sigterm_dropped_in_a_callback_still_stops_the_run_at_its_next_step():
+    """The CLI's SIGTERM handler raises wherever the main thread is; inside a weakref or
+    ctypes callback the exception is printed and dropped (a run once finished with exit
+    0 after its SIGTERM). The handler remembers it, and the run's progress callback
+    raises it at the next committed step."""
+    import ctypes
+
+    steps = []
+    progress = cli._checked_progress(steps.append)
+    progress({"t": 0.44})
+    ctypes.CFUNCTYPE(None)(lambda: cli._terminate(signal.SIGTERM, None))()  # dropped
+    try:
+        with pytest.raises(cli.Terminated):
+            progress({"t": 0.88})
+    finally:
+        cli._signalled.clear()
+    assert steps == [{"t": 0.44}]

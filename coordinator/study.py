@@ -96,6 +96,15 @@ def run_case(case: Case) -> tuple[str, bytes]:
         return case.name, path.read_bytes()
 
 
+def _share_the_cores(threads: int) -> None:
+    """Initializer of a local worker process: its fluid assembles on at most ``threads``
+    numba threads (fluid_node.operators.THREADED_PAIRS), so that workers running side by
+    side do not ask for more threads than there are cores."""
+    import numba
+
+    numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
+
+
 def _finished(path: Path, case: Case) -> bool:
     """Whether ``path`` holds a finished run of exactly ``case``'s scene."""
     if not path.exists():
@@ -161,7 +170,9 @@ def run_cases(cases: Sequence[Case], directory: str | Path, scheduler: str | Non
             store(*run_case(case))
         return files
     # spawn: the workers start clean (no threads or BLAS state inherited from this process)
-    with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+    threads = max(1, (os.cpu_count() or 1) // workers)
+    with ProcessPoolExecutor(workers, mp_context=get_context("spawn"),
+                             initializer=_share_the_cores, initargs=(threads,)) as pool:
         for future in as_completed([pool.submit(run_case, case) for case in todo]):
             store(*future.result())
     return files

@@ -209,6 +209,15 @@ def stokes_operators(panels: Panels, viscosity: float, nodes=None, panel=(), fra
 
 _STOKES_ROWS = []
 
+THREADED_PAIRS = 90_000
+"""(target, panel) pairs from which :func:`_stokes_rows` shares the rows among numba's
+threads (:func:`fluid_node.stokes_kernel.stokes_rows_threaded`, one block per thread;
+the same result bit for bit), about 300 panels. Below, waking the other threads costs
+more than they save: on the 2-core machine a team that went to sleep between two calls
+(as between the fluid calls of a run) takes 0.9 ms to start, against an assembly of
+0.25 ms at 70 panels and 1.2 ms at 200; at 320 panels it is 2.9 ms on one thread and
+1.6 ms on two, at 1280 panels 44 ms and 22 ms (docs/design.md#linear-algebra-and-threads)."""
+
 
 def _plain(array, dtype=np.float64) -> np.ndarray:
     """``array`` as a C-contiguous, writeable array of ``dtype`` (copied only if it is not):
@@ -222,12 +231,15 @@ def _plain(array, dtype=np.float64) -> np.ndarray:
 
 
 def _compiled_rows():
-    """:func:`fluid_node.stokes_kernel.stokes_rows`, imported on the first call."""
+    """:func:`fluid_node.stokes_kernel.stokes_rows`, ``stokes_rows_threaded`` and
+    ``numba.get_num_threads``, imported on the first call."""
     if not _STOKES_ROWS:
-        from .stokes_kernel import stokes_rows
+        from numba import get_num_threads
 
-        _STOKES_ROWS.append(stokes_rows)
-    return _STOKES_ROWS[0]
+        from .stokes_kernel import stokes_rows, stokes_rows_threaded
+
+        _STOKES_ROWS.extend((stokes_rows, stokes_rows_threaded, get_num_threads))
+    return _STOKES_ROWS
 
 
 def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity,
@@ -242,7 +254,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     imported on the first call (:func:`_compiled_rows`), so that importing the package
     compiles nothing.
     """
-    stokes_rows = _compiled_rows()
+    serial, threaded, get_num_threads = _compiled_rows()
     n = panels.n
     q = velocity.shape[2]
     nodes = _plain(nodes, np.int64).reshape(-1)
@@ -268,11 +280,16 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     else:
         single = out
     applied = np.empty((2 * count, q))
-    bad = stokes_rows(
+    arguments = (
         _plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
         _plain(panels.lengths), nodes, panel, fraction, split_node, split_panel,
         _plain(velocity), _plain(bubble), 1.0 / (4.0 * np.pi * viscosity), single, applied,
     )
+    threads = get_num_threads()
+    if threads > 1 and count * n >= THREADED_PAIRS:
+        bad = threaded(*arguments, threads)
+    else:
+        bad = serial(*arguments)
     if bad:
         name, index = (("nodes", nodes), ("panel", panel), ("split", split_node),
                        ("split", split_panel))[bad - 1]

@@ -1,7 +1,9 @@
 """Compiled Stokes collocation rows: V_s formed and (c + K_s) u applied in one pass.
 
 The numerical work of :func:`fluid_node.operators.stokes_collocation_system` as a numba
-kernel (``cache=True``, no fastmath, no parallel) over the (target, panel) pairs. The
+kernel (``cache=True``, no fastmath) over the (target, panel) pairs, on one thread
+(:func:`stokes_rows`) or with the rows shared among numba's threads
+(:func:`stokes_rows_threaded`, the same result bit for bit). The
 formulas are those of :mod:`fluid_node.kernels` (its module docstring: the local
 coordinates a, b, u0, u1, theta, log r^2, the moments A_m, B_m, the frame parts tt, tn,
 nn with their signs and factors), evaluated in the same order of operations, and they
@@ -49,7 +51,7 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["stokes_rows", "stokes_border", "CHUNK", "STRIDE"]
+__all__ = ["stokes_rows", "stokes_rows_threaded", "stokes_border", "CHUNK", "STRIDE"]
 
 CHUNK = 512
 """Panels per pass of :func:`stokes_rows` (the length of the work rows)."""
@@ -345,38 +347,91 @@ def stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel, point
     0, or (nothing set) the position 1, 2, 3, 4 of the first of row_nodes, point_panel,
     split_node, split_panel with an index outside [0, n).
     """
-    n = lengths.shape[0]
+    bad = _bad_index(lengths.shape[0], row_nodes, point_panel, split_node, split_panel)
+    if bad:
+        return bad
+    constants, velocity_parts = _prepare(nodes, tangents, normals, lengths, velocity, bubble)
+    _rows(0, row_nodes.shape[0] + point_panel.shape[0], nodes, tangents, normals, lengths,
+          row_nodes, point_panel, point_fraction, split_node, split_panel, velocity, bubble,
+          scale, single, applied, constants, velocity_parts)
+    return 0
+
+
+@numba.njit(cache=True, error_model="numpy", parallel=True)
+def stokes_rows_threaded(nodes, tangents, normals, lengths, row_nodes, point_panel,
+                         point_fraction, split_node, split_panel, velocity, bubble, scale,
+                         single, applied, blocks):
+    """:func:`stokes_rows` with its rows in ``blocks`` contiguous blocks shared among
+    numba's threads. Every row is computed by the same operations as in
+    :func:`stokes_rows`, so that the result is the same, bit for bit."""
+    bad = _bad_index(lengths.shape[0], row_nodes, point_panel, split_node, split_panel)
+    if bad:
+        return bad
+    constants, velocity_parts = _prepare(nodes, tangents, normals, lengths, velocity, bubble)
+    count = row_nodes.shape[0] + point_panel.shape[0]
+    for block in numba.prange(blocks):
+        _rows(block * count // blocks, (block + 1) * count // blocks, nodes, tangents,
+              normals, lengths, row_nodes, point_panel, point_fraction, split_node,
+              split_panel, velocity, bubble, scale, single, applied, constants,
+              velocity_parts)
+    return 0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _bad_index(n, row_nodes, point_panel, split_node, split_panel):
+    """0, or the position 1, 2, 3, 4 of the first of the index arrays with an index
+    outside [0, n)."""
     for position, index in enumerate((row_nodes, point_panel, split_node, split_panel)):
         for value in index:
             if not 0 <= value < n:
                 return position + 1
+    return 0
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _prepare(nodes, tangents, normals, lengths, velocity, bubble):
+    """The per-panel constants, and the velocity at the panel starts, its slope
+    (u_{j+1} - u_j) / h_j and the bubble amplitudes, each (q, n): x, y, slope x, slope y,
+    bubble."""
+    n = lengths.shape[0]
+    q = velocity.shape[2]
+    with_bubble = bubble.shape[1] > 0
+    constants = _panel_constants(nodes, tangents, normals, lengths)
+    parts = np.zeros((5, q, n))
+    for j in range(n):
+        following = j + 1 if j + 1 < n else 0
+        for v in range(q):
+            parts[0, v, j] = velocity[j, 0, v]
+            parts[1, v, j] = velocity[j, 1, v]
+            parts[2, v, j] = (velocity[following, 0, v] - velocity[j, 0, v]) / lengths[j]
+            parts[3, v, j] = (velocity[following, 1, v] - velocity[j, 1, v]) / lengths[j]
+            if with_bubble:
+                parts[4, v, j] = bubble[j, v]
+    return constants, parts
+
+
+@numba.njit(cache=True, error_model="numpy")
+def _rows(first_row, last_row, nodes, tangents, normals, lengths, row_nodes, point_panel,
+          point_fraction, split_node, split_panel, velocity, bubble, scale, single, applied,
+          constants, velocity_parts):
+    """Rows first_row .. last_row - 1 of :func:`stokes_rows`, with work buffers of their
+    own (``constants`` and ``velocity_parts`` from :func:`_prepare`)."""
+    n = lengths.shape[0]
     q = velocity.shape[2]
     with_bubble = bubble.shape[1] > 0
     m = row_nodes.shape[0]
     count = m + point_panel.shape[0]
     k = split_node.shape[0]
-    constants = _panel_constants(nodes, tangents, normals, lengths)
     chunks = constants.shape[0]
-    # the velocity at the panel starts, its slope (u_{j+1} - u_j) / h_j, the bubbles
-    start_x, start_y = np.empty((q, n)), np.empty((q, n))
-    slope_x, slope_y = np.empty((q, n)), np.empty((q, n))
-    beta = np.zeros((q, n))
-    for j in range(n):
-        following = j + 1 if j + 1 < n else 0
-        for v in range(q):
-            start_x[v, j] = velocity[j, 0, v]
-            start_y[v, j] = velocity[j, 1, v]
-            slope_x[v, j] = (velocity[following, 0, v] - velocity[j, 0, v]) / lengths[j]
-            slope_y[v, j] = (velocity[following, 1, v] - velocity[j, 1, v]) / lengths[j]
-            if with_bubble:
-                beta[v, j] = bubble[j, v]
+    start_x, start_y = velocity_parts[0], velocity_parts[1]
+    slope_x, slope_y, beta = velocity_parts[2], velocity_parts[3], velocity_parts[4]
     w = np.zeros(_WORK_ROWS * STRIDE)
     k_x, k_y = np.empty(q), np.empty(q)
     at_target = np.empty((2, q))
     first_start = np.empty(3)  # panel 0's start values (node 0 needs panel n - 1's end)
     split_start = np.empty((k, 3))  # at the split nodes: the start value of their panel
     split_end = np.empty((k, 3))  # and the end value of the previous panel
-    for row in range(count):
+    for row in range(first_row, last_row):
         if row < m:
             own_start = row_nodes[row]
             own_end = own_start - 1 if own_start > 0 else n - 1
@@ -475,7 +530,6 @@ def stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel, point
             applied[row, v] = k_x[v] - (sum_xx * at_target[0, v] + sum_xy * at_target[1, v])
             applied[count + row, v] = k_y[v] - (sum_xy * at_target[0, v]
                                                 + sum_yy * at_target[1, v])
-    return 0
 
 
 @numba.njit(cache=True, error_model="numpy")

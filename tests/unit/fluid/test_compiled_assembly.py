@@ -94,6 +94,66 @@ def test_compiled_rows_equal_the_numpy_assembly(kind, n, hinges, points, q, bubb
     assert _relative(applied, ref_applied) <= TOLERANCE
 
 
+@pytest.mark.parametrize("blocks", [1, 2, 3, 7])
+def test_threaded_rows_equal_the_serial_rows_bit_for_bit(blocks):
+    """Every row is computed by the same operations whichever thread takes its block: two
+    chunks, split nodes (one at the chunk boundary), panel points and bubbles."""
+    from fluid_node import operators
+    from fluid_node.stokes_kernel import stokes_rows, stokes_rows_threaded
+
+    panels = _polygon("star", CHUNK + 37, seed=3)
+    nodes, panel, fraction, split, velocity, amplitudes = _case(panels, 4, True, True, 2, True)
+    split_node, split_panel = operators._split_arrays(panels, split)
+    count, n = len(nodes) + len(panel), panels.n
+    columns = 2 * n + 2 * len(split_node)
+    arguments = (panels.nodes, panels.tangents, panels.normals, panels.lengths,
+                 nodes.astype(np.int64), panel.astype(np.int64), fraction, split_node,
+                 split_panel, velocity, amplitudes, 0.25)
+    serial = np.full((2 * count, columns), np.nan), np.full((2 * count, 2), np.nan)
+    threaded = np.full((2 * count, columns), np.nan), np.full((2 * count, 2), np.nan)
+    assert stokes_rows(*arguments, *serial) == 0
+    assert stokes_rows_threaded(*arguments, *threaded, blocks) == 0
+    for got, expected in zip(threaded, serial, strict=True):
+        assert np.isfinite(expected).all()
+        assert np.array_equal(got, expected)
+    bad_nodes = nodes.astype(np.int64).copy()
+    bad_nodes[3] = n
+    assert stokes_rows_threaded(*arguments[:4], bad_nodes, *arguments[5:], *threaded,
+                                blocks) == 1
+
+
+def test_the_system_is_the_same_on_threads_or_not(monkeypatch):
+    """stokes_collocation_system shares the rows among threads from THREADED_PAIRS on;
+    the result does not depend on it."""
+    from fluid_node import operators
+
+    panels = _polygon("convex", 96, seed=8)
+    nodes, panel, fraction, split, velocity, amplitudes = _case(panels, 9, True, True, 1, True)
+    monkeypatch.setattr(operators, "THREADED_PAIRS", 0)
+    threaded = _compiled(panels, nodes, panel, fraction, split, velocity, amplitudes)
+    monkeypatch.setattr(operators, "THREADED_PAIRS", 10**12)
+    serial = _compiled(panels, nodes, panel, fraction, split, velocity, amplitudes)
+    for got, expected in zip(threaded, serial, strict=True):
+        assert np.array_equal(got, expected)
+
+
+def test_study_workers_share_the_cores():
+    """A local study worker limits its numba threads so that the workers side by side ask
+    for no more threads than there are cores."""
+    import numba
+
+    from coordinator.study import _share_the_cores
+
+    before = numba.get_num_threads()
+    try:
+        _share_the_cores(1)
+        assert numba.get_num_threads() == 1
+        _share_the_cores(10**6)
+        assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
+    finally:
+        numba.set_num_threads(before)
+
+
 def test_single_field_and_bubble_vector_forms():
     """velocity (n, 2) and bubble (n,) give the (2r,) form of the (n, 2, 1) call."""
     panels = _polygon("star", 30, seed=5)

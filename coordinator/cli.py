@@ -46,6 +46,8 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
+from transport import DEFAULT_CALL_TIMEOUT
+
 EXIT_OK = 0
 EXIT_FAILED = 1
 EXIT_BAD_INPUT = 2
@@ -95,6 +97,8 @@ def _checked_progress(progress: Any) -> Any:
             progress(info)
 
     return checked
+
+_CALL_TIMEOUT_HINT = "; a call that needs longer (a fine mesh) wants a larger --call-timeout"
 
 DEFAULT_NODE_TIMEOUT = 120.0
 """Seconds ``run`` waits for the nodes' liveliness (an external node is started by hand)."""
@@ -168,6 +172,11 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--node-timeout", type=float, default=DEFAULT_NODE_TIMEOUT, metavar="SECONDS",
         help=f"seconds to wait for every node to come alive (default {DEFAULT_NODE_TIMEOUT:g})",
+    )
+    run.add_argument(
+        "--call-timeout", type=float, metavar="SECONDS",
+        help=f"seconds a node may take over one call before it counts as hung (default "
+        f"{DEFAULT_CALL_TIMEOUT:g}); a fine mesh's fluid calls can take longer",
     )
 
     info = commands.add_parser("info", help="summarise a results file")
@@ -398,12 +407,18 @@ def _run(args: argparse.Namespace) -> int:
         raise CommandError(
             f"run aborted: {type(error).__name__}: {first}"
             + (" [...; --traceback shows all]" if more else "")
+            + (_CALL_TIMEOUT_HINT if type(error).__name__ == "NodeTimeout" else "")
             + f" (partial results in {out})",
             EXIT_FAILED,
         ) from error
     writer.close(summary)
     _print_summary(summary, out)
     return EXIT_OK if summary.status == "ok" else EXIT_FAILED
+
+
+def _not_applying(options: Sequence[str]) -> str:
+    """``"--out does not apply"``, ``"--set, --out do not apply"``."""
+    return f"{', '.join(options)} {'does' if len(options) == 1 else 'do'} not apply"
 
 
 def _resumed(args: argparse.Namespace) -> tuple[Any, dict | None]:
@@ -421,7 +436,7 @@ def _resumed(args: argparse.Namespace) -> tuple[Any, dict | None]:
              if value]
     if given:
         raise CommandError(f"--resume continues the run stored in {args.resume}: "
-                           f"{', '.join(given)} do not apply", EXIT_BAD_INPUT)
+                           f"{_not_applying(given)}", EXIT_BAD_INPUT)
     try:
         results = read_results(args.resume)
         scene = load_scene(results.scene)
@@ -490,16 +505,17 @@ def _node_options(args: argparse.Namespace, scene: Any) -> dict[str, Any]:
     from coordinator import launcher
 
     given = [f"--{name}" for name, value in (
-        ("listen", args.listen), ("run-id", args.run_id), ("external", args.external)
+        ("listen", args.listen), ("run-id", args.run_id), ("external", args.external),
+        ("call-timeout", args.call_timeout is not None),
     ) if value]
     if args.in_process and given:
         raise CommandError(
-            f"--in-process runs no nodes: {', '.join(given)} do not apply", EXIT_BAD_INPUT
+            f"--in-process runs no nodes: {_not_applying(given)}", EXIT_BAD_INPUT
         )
-    if not args.node_timeout > 0:
-        raise CommandError(
-            f"--node-timeout must be > 0 seconds, got {args.node_timeout:g}", EXIT_BAD_INPUT
-        )
+    for option, value in (("--node-timeout", args.node_timeout),
+                          ("--call-timeout", args.call_timeout)):
+        if value is not None and not value > 0:
+            raise CommandError(f"{option} must be > 0 seconds, got {value:g}", EXIT_BAD_INPUT)
     needed = ["structure"] if scene["fluid"]["model"] == "uniform" else ["structure", "fluid"]
     for name in args.external:
         if name not in needed:
@@ -533,6 +549,8 @@ def _node_options(args: argparse.Namespace, scene: Any) -> dict[str, Any]:
         "listen": list(args.listen),
         "external": list(dict.fromkeys(args.external)),
         "timeout": args.node_timeout,
+        "call_timeout": (DEFAULT_CALL_TIMEOUT if args.call_timeout is None
+                         else args.call_timeout),
     }
     if args.in_process:
         return options

@@ -56,8 +56,9 @@ from typing import IO, Any
 
 import transport
 import transport.node
+from transport import DEFAULT_CALL_TIMEOUT
 from transport.keys import COORDINATOR, alive_key, call_key
-from transport.proxy import DEFAULT_CALL_TIMEOUT, RemoteComponent, messages_sent
+from transport.proxy import RemoteComponent, messages_sent
 from transport.session import open_session
 
 SOCKET_DIR = Path(tempfile.gettempdir())

@@ -21,3 +21,7 @@ Modules (this ``__init__`` imports none of them, so ``transport.codec`` and
 - :mod:`transport.node`: :func:`~transport.node.node_main`, a node's command line;
 - :mod:`transport.proxy`: the coordinator side, :class:`~transport.proxy.RemoteComponent`.
 """
+
+DEFAULT_CALL_TIMEOUT = 60.0
+"""Seconds a node may take over one call before the proxy counts it as hung
+(:class:`transport.proxy.RemoteComponent`; ``inflatables run --call-timeout``)."""

@@ -16,6 +16,7 @@ from typing import Any
 
 import zenoh
 
+from transport import DEFAULT_CALL_TIMEOUT
 from transport.codec import (
     NodeDied,
     NodeTimeout,
@@ -27,8 +28,6 @@ from transport.codec import (
     reply_result,
 )
 from transport.keys import alive_key, call_key, check_name
-
-DEFAULT_CALL_TIMEOUT = 60.0
 
 DIED_GRACE = 0.25
 """Seconds a call still waits for its reply after the node's token disappeared: a node

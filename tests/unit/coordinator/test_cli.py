@@ -525,6 +525,24 @@ def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
     assert processes_of(run_id) == []  # the local structure node was stopped
 
 
+@pytest.mark.integration
+def test_a_call_longer_than_the_call_timeout_is_a_clear_error(capsys, tmp_path):
+    """The node's first call waits for its warm-up (loading its kernels, a tenth of a
+    second and more), far longer than the 2 ms allowed here."""
+    import coordinator.launcher
+
+    run_id = "calltimeout" + coordinator.launcher.new_run_id()[:6]
+    out_file = tmp_path / "x.h5"
+    code, _, err = run_cli(capsys, "run", "--quiet", "--out", str(out_file), "--run-id",
+                           run_id, "--call-timeout", "0.002", *TINY_RUN)
+    assert code == cli.EXIT_FAILED
+    last = err.strip().splitlines()[-1]
+    assert f"NodeTimeout: structure.instantiate of run {run_id}: no answer within 0.002 s" in last
+    assert "wants a larger --call-timeout" in last
+    assert read_results(out_file).status == "failed"
+    assert processes_of(run_id) == []
+
+
 @pytest.mark.parametrize(
     ("argv", "message"),
     [
@@ -535,12 +553,16 @@ def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
             "accepted: structure",
         ),
         (["--in-process", "--listen", "tcp/127.0.0.1:1", *TINY_RUN],
-         "--in-process runs no nodes: --listen do not apply"),
+         "--in-process runs no nodes: --listen does not apply"),
         (["--run-id", "a/b", *TINY_RUN], "--run-id: run_id must be a non-empty string"),
         (["--node-timeout", "0", *TINY_RUN], "--node-timeout must be > 0 seconds, got 0"),
+        (["--call-timeout", "-1", *TINY_RUN], "--call-timeout must be > 0 seconds, got -1"),
+        (["--in-process", "--call-timeout", "5", "--run-id", "x", *TINY_RUN],
+         "--in-process runs no nodes: --run-id, --call-timeout do not apply"),
         (["--listen", "7447", *TINY_RUN], "--listen '7447': a zenoh endpoint is PROTOCOL/"),
     ],
-    ids=["no-listen", "no-such-node", "in-process", "bad-run-id", "timeout", "endpoint"],
+    ids=["no-listen", "no-such-node", "in-process", "bad-run-id", "timeout", "call-timeout",
+         "in-process-two", "endpoint"],
 )
 def test_bad_node_options_are_one_line_errors(capsys, tmp_path, argv, message):
     pytest.importorskip("fluid_node.models")

@@ -141,8 +141,8 @@ def test_resume_refuses_what_it_cannot_continue(capsys, tmp_path):
     capsys.readouterr()
     cases = [
         (["--resume", str(finished)], "the run finished (status ok); nothing to resume"),
-        (["--resume", str(finished), "--set", "run.dt=0.1"], "--set do not apply"),
-        (["--resume", str(finished), "--out", str(tmp_path / "x.h5")], "--out do not apply"),
+        (["--resume", str(finished), "--set", "run.dt=0.1"], "--set does not apply"),
+        (["--resume", str(finished), "--out", str(tmp_path / "x.h5")], "--out does not apply"),
         (["--resume", str(tmp_path / "missing.h5")], "no such file"),
     ]
     for argv, message in cases:

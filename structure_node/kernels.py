@@ -55,6 +55,13 @@ __all__ = [
 
 _JIT = {"cache": True, "error_model": "numpy"}
 
+ROUNDOFF_FACTOR = 4.0
+"""Safety factor of :func:`roundoff_floor` over the residual's response to x rounded
+(measured at converged steps of the paper's inflation, 64 to 2048 elements: the residual
+of x moved by one ulp per entry at random is 0.4-0.9 of eps | |K| |x| |_2; the evaluation's
+own rounding adds to it). The estimate before, eps |K|_1 max|x| sqrt(n), was 400 to 2700
+times that response (docs/design.md#structure)."""
+
 BANDWIDTH = 7
 """Half bandwidth of the free-dof matrices (8 dofs per element, `hermite.HermiteMesh`); a
 compile-time constant of the kernels, so that the LU's inner loops have fixed lengths."""
@@ -692,20 +699,22 @@ def step_tangent(dofs, previous, traction, slopes, pressure, constant, hessian, 
 
 
 @njit(**_JIT)
-def roundoff_floor(band, dofs):
-    """eps |K|_1 max|x| sqrt(n): the round-off level of the residual |R|
-    (`StructureSolver._roundoff_floor`; |K|_1 the largest absolute column sum of the band
-    matrix ``band``, n its number of columns, x = ``dofs``)."""
-    column = 0.0
-    for j in range(band.shape[1]):
-        total = 0.0
-        for i in range(band.shape[0]):
-            total += abs(band[i, j])
-        column = max(column, total)
-    largest = 0.0
-    for i in range(dofs.shape[0]):
-        largest = max(largest, abs(dofs[i]))
-    return np.finfo(np.float64).eps * column * largest * math.sqrt(band.shape[1])
+def roundoff_floor(band, dofs, free):
+    """ROUNDOFF_FACTOR eps | |K| |x| |_2: the round-off level of the residual |R|
+    (`StructureSolver._roundoff_floor`). x = ``dofs[free]`` is known to eps |x_j| per
+    entry, which moves R_i by up to sum_j |K_ij| eps |x_j|; |K| is taken from the band
+    matrix ``band`` (LAPACK gbsv storage, K_ij = band[2 BANDWIDTH + i - j, j])."""
+    n = band.shape[1]
+    kv = 2 * BANDWIDTH
+    moved = np.zeros(n)
+    for j in range(n):
+        size = abs(dofs[free[j]])
+        for i in range(max(0, j - BANDWIDTH), min(n, j + BANDWIDTH + 1)):
+            moved[i] += abs(band[kv + i - j, j]) * size
+    total = 0.0
+    for i in range(n):
+        total += moved[i] * moved[i]
+    return ROUNDOFF_FACTOR * np.finfo(np.float64).eps * math.sqrt(total)
 
 
 @njit(**_JIT)

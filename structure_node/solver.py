@@ -41,10 +41,10 @@ K z1 = R and K z2 = a, then dlambda = (a^T z1 - (A - V)) / (a^T z2), dx = -z1 + 
 Each iteration costs O(elements). A backtracking line search on the merit
 phi = (|R| / s)^2 + ((A - V)/V)^2 (s the force scale of the current iterate) keeps Newton
 robust. Convergence: |R| <= newton_tolerance * s + F, where s = sum of the norms of the
-force terms (membrane + bending, inertia, traction, pressure) and F = eps |K|_1 max|x|
-sqrt(n) is the round-off floor of |R| estimated from the last tangent (when all forces
-are tiny, e.g. the floppy start of an inflation or fine meshes, eps |x| |K| exceeds
-newton_tolerance * s and the residual cannot go lower), AND |A - V| <= 1e-12 V.
+force terms (membrane + bending, inertia, traction, pressure) and F = 4 eps | |K| |x| |_2
+is the round-off floor of |R| estimated from the last tangent (when all forces are tiny,
+e.g. the floppy start of an inflation or fine meshes, it exceeds newton_tolerance * s and
+the residual cannot go lower), AND |A - V| <= 1e-12 V.
 A failed line search within STAGNATION_FACTOR of that test is accepted (round-off
 stagnation). When the force test holds before and after the full Newton step (|R| at its
 round-off floor, fine meshes), that step is taken if it reduces |A - V|: the noise of |R|
@@ -369,12 +369,11 @@ class StructureSolver:
         moved[free] += (target_volume - self.volume(dofs)) / rate * direction[:, 0]
         return moved
 
-    @staticmethod
-    def _roundoff_floor(band: np.ndarray, dofs: np.ndarray) -> float:
-        """Round-off level of |R|: representing x to eps |x| moves R by up to
-        |K|_1 eps max|x| per entry (|K|_1 the largest absolute column sum), times
-        sqrt(n) for the norm (`kernels.roundoff_floor`)."""
-        return kernels.roundoff_floor(band, dofs)
+    def _roundoff_floor(self, band: np.ndarray, dofs: np.ndarray) -> float:
+        """Round-off level of |R|: representing x to eps |x_j| per entry moves R_i by up
+        to sum_j |K_ij| eps |x_j|; the 2-norm of that vector, times
+        `kernels.ROUNDOFF_FACTOR` (`kernels.roundoff_floor`)."""
+        return kernels.roundoff_floor(band, dofs, self.mesh.free)
 
     def _newton_direction(self, band: np.ndarray,
                           evaluation: _Evaluation) -> tuple[np.ndarray, float] | None:

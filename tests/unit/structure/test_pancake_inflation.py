@@ -127,7 +127,7 @@ def test_a_slowed_down_inflation_converges_at_the_round_off_floor():
     with it): nearly static and taut after the inflow, Newton's residual stagnated at
     1.7e-10 against the tolerance 1e-10, and the run failed at t = 11509 of 16000 before
     the solver accepted a line search without descent within STAGNATION_FACTOR of the
-    test. Measured now: 1144 steps, 3 rejected, to the end."""
+    test. Measured now: 1142 steps, 2 rejected, to the end."""
     from coordinator.results import MemoryRecorder
     from coordinator.scene import load_scene
     from coordinator.timeloop import run_coupled

@@ -164,6 +164,48 @@ def test_fine_mesh_inflation_converges_at_the_round_off_floor():
         state = result.state
 
 
+@pytest.mark.parametrize("elements", [64, 512])
+def test_round_off_floor_is_the_residuals_response_to_rounded_positions(elements,
+                                                                        monkeypatch):
+    """At the accepted iterate of inflation steps (the paper's pancake, uniform pressure),
+    the residual of x moved by one ulp per entry, at random, differs from R(x) by less than
+    the estimated floor F_r, and by more than a tenth of it: F_r is the round-off level of
+    |R| and not, as the estimate before (eps |K|_1 max|x| sqrt(n)), 400 to 2700 times it."""
+    from structure_node import kernels
+    from structure_node import solver as solver_module
+
+    solver = StructureSolver(reference_curve(validate_geometry({"elements": elements})),
+                             validate_structure({}))
+    problems = []
+    evaluate = solver_module.StructureSolver._evaluate
+
+    def recording(self, dofs, pressure, problem):
+        problems.append(problem)
+        return evaluate(self, dofs, pressure, problem)
+
+    monkeypatch.setattr(solver_module.StructureSolver, "_evaluate", recording)
+    state = solver.initial_state(0.0)
+    target = solver.volume(state.dofs)
+    rng = np.random.default_rng(7)
+    for _ in range(6):
+        target *= 1.015
+        result = solver.step(state, 0.44, None, target)
+        assert result.status == "ok", result.message
+        state = result.state
+        problem = problems[-1]
+        at = evaluate(solver, state.dofs, state.pressure, problem)
+        band = solver._tangent(state.dofs, at.slopes, state.pressure, problem)
+        floor = solver._roundoff_floor(band, state.dofs)
+        responses = []
+        for _ in range(5):
+            nudged = np.nextafter(state.dofs, state.dofs + rng.choice([-1.0, 1.0],
+                                                                      state.dofs.shape))
+            moved = evaluate(solver, nudged, state.pressure, problem).residual
+            responses.append(np.linalg.norm(moved - at.residual))
+        response = float(np.median(responses))
+        assert response < floor < 10.0 * kernels.ROUNDOFF_FACTOR * response
+
+
 def test_quasi_static_from_slack_state_is_discarded_with_reason():
     solver = _pancake_solver(inertia=False, max_newton_iterations=10)
     state = solver.initial_state(0.0)

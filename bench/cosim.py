@@ -4,8 +4,9 @@ Runs the pancake (w = 9, 64 elements, dt = 0.44, t = 0..500) with each fluid mod
 coupling scheme, once as three processes over zenoh and once in one process with direct
 calls, and prints per case and mode the median wall time over the repeats, the steps,
 rejected steps and mean coupling iterations per step, the peak memory of the largest
-process, and the ratios against the in-process serial run of the same fluid (measured in
-the same process, run after run, so all see the same machine load).
+process (of one more run, its coordinator in a process of its own), and the ratios against
+the in-process serial run of the same fluid (measured in the same process, run after run,
+so all see the same machine load).
 
     python bench/cosim.py                    # full paper case, 3 repeats
     python bench/cosim.py --t-end 50 --repeats 1 --fluids stokes --schemes serial
@@ -17,6 +18,8 @@ from __future__ import annotations
 import argparse
 import statistics
 import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing import get_context
 
 from threadpoolctl import threadpool_limits
 
@@ -48,6 +51,17 @@ def run_once(scene_name: str | None, fluid: str, scheme: str, mode: str, t_end: 
                 summary = run_coupled(scene, nodes["structure"],
                                       None if uniform else nodes["fluid"])
     return summary, time.perf_counter() - started
+
+
+def peak_memory(scene_name: str | None, fluid: str, scheme: str, mode: str, t_end: float,
+                more: list[str]) -> int:
+    """Peak resident memory (bytes) of the largest process of one more run (not timed),
+    its coordinator in a process of its own: the peak of this process is that of every
+    run it made before."""
+    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+        summary, _ = pool.submit(run_once, scene_name, fluid, scheme, mode, t_end,
+                                 more).result()
+    return max(summary.peak_memory.values())
 
 
 def main(argv: list[str] | None = None) -> None:
@@ -82,7 +96,7 @@ def main(argv: list[str] | None = None) -> None:
                 wall = statistics.median(seconds for _, seconds in runs)
                 loop = statistics.median(s.wall_time for s, _ in runs)
                 baseline = baseline or {"wall": wall, "loop": loop}
-                peak = max(summary.peak_memory.values()) / 1e6
+                peak = peak_memory(args.scene, fluid, scheme, mode, args.t_end, args.set) / 1e6
                 print(f"{fluid:<10} {scheme:<9} {mode:<14} {wall:8.2f} {loop:8.2f} "
                       f"{summary.steps:6d} {summary.rejected_steps:8d} "
                       f"{summary.mean_coupling_iterations:11.2f} {peak:8.0f} "

@@ -19,7 +19,7 @@ import argparse
 import statistics
 import time
 from concurrent.futures import ProcessPoolExecutor
-from multiprocessing import get_context
+from multiprocessing import forkserver, get_context
 
 from threadpoolctl import threadpool_limits
 
@@ -56,9 +56,11 @@ def run_once(scene_name: str | None, fluid: str, scheme: str, mode: str, t_end: 
 def peak_memory(scene_name: str | None, fluid: str, scheme: str, mode: str, t_end: float,
                 more: list[str]) -> int:
     """Peak resident memory (bytes) of the largest process of one more run (not timed),
-    its coordinator in a process of its own: the peak of this process is that of every
-    run it made before."""
-    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+    its coordinator in a process of its own. Not this process: its peak is that of every
+    run it made before. Nor a process started from it: Linux's ru_maxrss counts the
+    parent's resident set at the fork, and keeps it through exec. The forkserver, started
+    at the beginning (``main``), is small."""
+    with ProcessPoolExecutor(1, mp_context=get_context("forkserver")) as pool:
         summary, _ = pool.submit(run_once, scene_name, fluid, scheme, mode, t_end,
                                  more).result()
     return max(summary.peak_memory.values())
@@ -76,6 +78,8 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="further scene overrides, e.g. --set geometry.w=20")
     args = parser.parse_args(argv)
+    forkserver.set_forkserver_preload([])
+    forkserver.ensure_running()  # now, while this process is small (peak_memory)
 
     header = (f"{'fluid':<10} {'scheme':<9} {'mode':<14} {'wall s':>8} {'loop s':>8} "
               f"{'steps':>6} {'rejected':>8} {'coupling it':>11} {'peak MB':>8} {'status':>7} "

@@ -73,8 +73,8 @@ from inflatables_settings import Setting, check_all, permissive
 
 from .operators import (
     _split_arrays,
+    laplace_collocation_system,
     laplace_interior_field,
-    laplace_operators,
     stokes_collocation_system,
     stokes_interior_field,
 )
@@ -675,7 +675,7 @@ class PotentialFlow(FluidModel):
 
     name = "potential"
     settings: ClassVar[dict[str, Setting]] = {"density": DENSITY, **INLET_SETTINGS}
-    dense_matrices = 6  # single (2), double, bubble single layer, system, solver copy
+    dense_matrices = 3  # bordered system (c + K assembled into it), old and new LU factors
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None,
@@ -683,19 +683,17 @@ class PotentialFlow(FluidModel):
                         anchor: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
-        single0, single1, double, single_bubble = laplace_operators(panels)
-        assembled = time.perf_counter()
         q_start = np.einsum("ij,ij->i", V, panels.normals)
         q_end = np.einsum("ij,ij->i", _following(V), panels.normals)
         system = np.empty((n + 1, n + 1))
-        system[:n, :n] = double
+        # c + K into the system's leading block, V (dphi/dn) applied (compiled)
+        _, applied = laplace_collocation_system(panels, q_start, q_end, bubble, out=system)
+        assembled = time.perf_counter()
         system[:n, n] = 1.0
         system[n, :n] = panels.node_weights / panels.perimeter
         system[n, n] = 0.0
         rhs = np.zeros(n + 1)
-        rhs[:n] = single0 @ q_start + single1 @ q_end
-        if bubble is not None:
-            rhs[:n] += single_bubble @ bubble
+        rhs[:n] = applied
         solution = _solve_checked(system, rhs, self.name, factors, anchor)
         solved = time.perf_counter()
         phi = solution[:n]

@@ -49,6 +49,7 @@ from .panels import Panels
 
 __all__ = [
     "laplace_operators",
+    "laplace_collocation_system",
     "stokes_operators",
     "stokes_collocation_system",
     "stokes_interior_field",
@@ -120,6 +121,65 @@ def laplace_operators(panels: Panels):
         bubble[rows] = laplace_bubble_single(moments)
     double[np.diag_indices(n)] -= double.sum(axis=1)
     return single0, single1, double, bubble
+
+
+def laplace_collocation_system(panels: Panels, q_start: np.ndarray, q_end: np.ndarray,
+                               bubble: np.ndarray | None = None, out: np.ndarray | None = None):
+    """c + K and V (dphi/dn) of :func:`laplace_operators`, at the nodes, in one pass of the
+    compiled kernel (:mod:`fluid_node.laplace_kernel`), without forming the single layer.
+
+    Parameters
+    ----------
+    q_start, q_end : (n,) dphi/dn at the start and the end of every panel.
+    bubble : (n,), optional, the panels' normal-bubble amplitudes.
+    out : optional, a writeable C-contiguous float64 array of at least (n, n) whose
+        leading (n, n) block receives c + K (the rest is left as it is).
+
+    Returns
+    -------
+    double : (n, n) c + K acting on the nodal potential (with ``out``: its leading block).
+    applied : (n,) single0 @ q_start + single1 @ q_end (+ bubble_single @ bubble).
+    """
+    serial, threaded, get_num_threads = _compiled_laplace_rows()
+    n = panels.n
+    bubble = np.empty(0) if bubble is None else _plain(bubble)
+    q_start, q_end = _plain(q_start), _plain(q_end)
+    for name, values in (("q_start", q_start), ("q_end", q_end), ("bubble", bubble)):
+        if values.shape != (n,) and not (name == "bubble" and values.size == 0):
+            raise ValueError(f"{name} must have shape ({n},), got {values.shape}")
+    if out is None:
+        double = np.empty((n, n))
+    elif not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.ndim == 2
+              and out.flags.c_contiguous and out.flags.writeable
+              and out.shape[0] >= n and out.shape[1] >= n):
+        raise ValueError(f"out must be a writeable C-contiguous float64 array of at least "
+                         f"({n}, {n}), got {getattr(out, 'shape', type(out).__name__)}")
+    else:
+        double = out
+    applied = np.empty(n)
+    arguments = (_plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
+                 _plain(panels.lengths), q_start, q_end, bubble, double, applied)
+    threads = get_num_threads()
+    if threads > 1 and n * n >= THREADED_PAIRS:
+        threaded(*arguments, threads)
+    else:
+        serial(*arguments)
+    return double[:n, :n], applied
+
+
+_LAPLACE_ROWS = []
+
+
+def _compiled_laplace_rows():
+    """:func:`fluid_node.laplace_kernel.laplace_rows`, ``laplace_rows_threaded`` and
+    ``numba.get_num_threads``, imported on the first call."""
+    if not _LAPLACE_ROWS:
+        from numba import get_num_threads
+
+        from .laplace_kernel import laplace_rows, laplace_rows_threaded
+
+        _LAPLACE_ROWS.extend((laplace_rows, laplace_rows_threaded, get_num_threads))
+    return _LAPLACE_ROWS
 
 
 def _split_arrays(panels: Panels, split):

@@ -159,8 +159,8 @@ def laplace_collocation_system(panels: Panels, q_start: np.ndarray, q_end: np.nd
     applied = np.empty(n)
     arguments = (_plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
                  _plain(panels.lengths), q_start, q_end, bubble, double, applied)
-    threads = get_num_threads()
-    if threads > 1 and n * n >= THREADED_PAIRS:
+    threads = get_num_threads() if n * n >= THREADED_PAIRS else 1
+    if threads > 1:
         threaded(*arguments, threads)
     else:
         serial(*arguments)
@@ -345,11 +345,9 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
         _plain(panels.lengths), nodes, panel, fraction, split_node, split_panel,
         _plain(velocity), _plain(bubble), 1.0 / (4.0 * np.pi * viscosity), single, applied,
     )
-    threads = get_num_threads()
-    if threads > 1 and count * n >= THREADED_PAIRS:
-        bad = threaded(*arguments, threads)
-    else:
-        bad = serial(*arguments)
+    # (asked only for a large system: the first call starts numba's thread pool)
+    threads = get_num_threads() if count * n >= THREADED_PAIRS else 1
+    bad = threaded(*arguments, threads) if threads > 1 else serial(*arguments)
     if bad:
         name, index = (("nodes", nodes), ("panel", panel), ("split", split_node),
                        ("split", split_panel))[bad - 1]

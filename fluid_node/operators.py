@@ -29,6 +29,7 @@ discretisation at smooth points and corners alike.
 from __future__ import annotations
 
 import functools
+import importlib
 
 import numpy as np
 
@@ -140,22 +141,14 @@ def laplace_collocation_system(panels: Panels, q_start: np.ndarray, q_end: np.nd
     double : (n, n) c + K acting on the nodal potential (with ``out``: its leading block).
     applied : (n,) single0 @ q_start + single1 @ q_end (+ bubble_single @ bubble).
     """
-    serial, threaded, get_num_threads = _compiled_laplace_rows()
+    serial, threaded, get_num_threads = _compiled_rows("laplace")
     n = panels.n
     bubble = np.empty(0) if bubble is None else _plain(bubble)
     q_start, q_end = _plain(q_start), _plain(q_end)
     for name, values in (("q_start", q_start), ("q_end", q_end), ("bubble", bubble)):
         if values.shape != (n,) and not (name == "bubble" and values.size == 0):
             raise ValueError(f"{name} must have shape ({n},), got {values.shape}")
-    if out is None:
-        double = np.empty((n, n))
-    elif not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.ndim == 2
-              and out.flags.c_contiguous and out.flags.writeable
-              and out.shape[0] >= n and out.shape[1] >= n):
-        raise ValueError(f"out must be a writeable C-contiguous float64 array of at least "
-                         f"({n}, {n}), got {getattr(out, 'shape', type(out).__name__)}")
-    else:
-        double = out
+    double = _output_array(out, (n, n))
     applied = np.empty(n)
     arguments = (_plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
                  _plain(panels.lengths), q_start, q_end, bubble, double, applied)
@@ -165,21 +158,6 @@ def laplace_collocation_system(panels: Panels, q_start: np.ndarray, q_end: np.nd
     else:
         serial(*arguments)
     return double[:n, :n], applied
-
-
-_LAPLACE_ROWS = []
-
-
-def _compiled_laplace_rows():
-    """:func:`fluid_node.laplace_kernel.laplace_rows`, ``laplace_rows_threaded`` and
-    ``numba.get_num_threads``, imported on the first call."""
-    if not _LAPLACE_ROWS:
-        from numba import get_num_threads
-
-        from .laplace_kernel import laplace_rows, laplace_rows_threaded
-
-        _LAPLACE_ROWS.extend((laplace_rows, laplace_rows_threaded, get_num_threads))
-    return _LAPLACE_ROWS
 
 
 def _split_arrays(panels: Panels, split):
@@ -267,16 +245,28 @@ def stokes_operators(panels: Panels, viscosity: float, nodes=None, panel=(), fra
     return stokes_collocation_system(panels, viscosity, unit, nodes, panel, fraction, split)
 
 
-_STOKES_ROWS = []
-
 THREADED_PAIRS = 90_000
-"""(target, panel) pairs from which :func:`_stokes_rows` shares the rows among numba's
-threads (:func:`fluid_node.stokes_kernel.stokes_rows_threaded`, one block per thread;
-the same result bit for bit), about 300 panels. Below, waking the other threads costs
+"""(target, panel) pairs from which :func:`_stokes_rows` and
+:func:`laplace_collocation_system` share the rows among numba's threads
+(``stokes_rows_threaded``, ``laplace_rows_threaded``: one block per thread, the same
+result bit for bit), about 300 panels. Below, waking the other threads costs
 more than they save: on the 2-core machine a team that went to sleep between two calls
 (as between the fluid calls of a run) takes 0.9 ms to start, against an assembly of
 0.25 ms at 70 panels and 1.2 ms at 200; at 320 panels it is 2.9 ms on one thread and
 1.6 ms on two, at 1280 panels 44 ms and 22 ms (docs/design.md#linear-algebra-and-threads)."""
+
+
+def _output_array(out, shape: tuple[int, int]) -> np.ndarray:
+    """The array a kernel sets the leading ``shape`` block of: ``out`` checked, or a new
+    one (the kernels set every entry of that block)."""
+    if out is None:
+        return np.empty(shape)
+    if not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.ndim == 2
+            and out.flags.c_contiguous and out.flags.writeable
+            and out.shape[0] >= shape[0] and out.shape[1] >= shape[1]):
+        raise ValueError(f"out must be a writeable C-contiguous float64 array of at least "
+                         f"{shape}, got {getattr(out, 'shape', type(out).__name__)}")
+    return out
 
 
 def _plain(array, dtype=np.float64) -> np.ndarray:
@@ -290,16 +280,16 @@ def _plain(array, dtype=np.float64) -> np.ndarray:
     return np.require(array, dtype, ("C", "W"))
 
 
-def _compiled_rows():
-    """:func:`fluid_node.stokes_kernel.stokes_rows`, ``stokes_rows_threaded`` and
-    ``numba.get_num_threads``, imported on the first call."""
-    if not _STOKES_ROWS:
-        from numba import get_num_threads
+@functools.cache
+def _compiled_rows(kernel: str) -> tuple:
+    """The row kernels of ``fluid_node.<kernel>_kernel`` (``<kernel>_rows``, on one
+    thread, and ``<kernel>_rows_threaded``) and ``numba.get_num_threads``, imported on the
+    first call, so that importing the package compiles nothing."""
+    from numba import get_num_threads
 
-        from .stokes_kernel import stokes_rows, stokes_rows_threaded
-
-        _STOKES_ROWS.extend((stokes_rows, stokes_rows_threaded, get_num_threads))
-    return _STOKES_ROWS
+    module = importlib.import_module(f"fluid_node.{kernel}_kernel")
+    return (getattr(module, f"{kernel}_rows"), getattr(module, f"{kernel}_rows_threaded"),
+            get_num_threads)
 
 
 def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity,
@@ -314,7 +304,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     imported on the first call (:func:`_compiled_rows`), so that importing the package
     compiles nothing.
     """
-    serial, threaded, get_num_threads = _compiled_rows()
+    serial, threaded, get_num_threads = _compiled_rows("stokes")
     n = panels.n
     q = velocity.shape[2]
     nodes = _plain(nodes, np.int64).reshape(-1)
@@ -330,15 +320,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     elif bubble.shape != (n, q):
         bubble = np.broadcast_to(bubble, (n, q))
     shape = (2 * count, 2 * n + 2 * k)
-    if out is None:
-        single = np.empty(shape)  # the kernel sets every entry
-    elif not (isinstance(out, np.ndarray) and out.dtype == np.float64 and out.ndim == 2
-              and out.flags.c_contiguous and out.flags.writeable
-              and out.shape[0] >= shape[0] and out.shape[1] >= shape[1]):
-        raise ValueError(f"out must be a writeable C-contiguous float64 array of at least "
-                         f"{shape}, got {getattr(out, 'shape', type(out).__name__)}")
-    else:
-        single = out
+    single = _output_array(out, shape)
     applied = np.empty((2 * count, q))
     arguments = (
         _plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),

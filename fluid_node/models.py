@@ -803,7 +803,7 @@ class StokesFlow(FluidModel):
 
     name = "stokes"
     settings: ClassVar[dict[str, Setting]] = {"viscosity": VISCOSITY, **INLET_SETTINGS}
-    dense_matrices = 3  # single layer, bordered system, solver copy
+    dense_matrices = 3  # bordered system (V_s assembled into it), old and new LU factors
     unknowns_per_node = 2
     _workspace: np.ndarray | None = None
 

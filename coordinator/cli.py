@@ -205,7 +205,8 @@ def _parser() -> argparse.ArgumentParser:
     plot.add_argument("--times", nargs="+", type=float, metavar="T",
                       help="snapshot times (default: 6 from t = 0 to the end)")
     plot.add_argument("--out", metavar="DIR", default=".",
-                      help="directory for the figures (default: the current one)")
+                      help="directory for the figures, made if missing (default: the "
+                      "current one)")
     plot.add_argument("--animate", action="store_true",
                       help="also write FILE_membrane.gif: the membranes from t = 0 to the end")
     plot.add_argument("--frames", type=int, default=100, metavar="N",
@@ -739,8 +740,13 @@ def _plot(args: argparse.Namespace) -> int:
     if args.frames < 2:
         raise CommandError(f"--frames {args.frames}: expected at least 2", EXIT_BAD_INPUT)
     out = Path(args.out)
-    if not out.is_dir():
-        raise CommandError(f"--out {args.out!r} is not a directory", EXIT_BAD_INPUT)
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {args.out!r} exists and is not a directory", EXIT_BAD_INPUT)
+    try:
+        out.mkdir(parents=True, exist_ok=True)  # as `study --out`
+    except OSError as error:
+        raise CommandError(f"--out {args.out!r}: cannot make the directory ({error.strerror})",
+                           EXIT_BAD_INPUT) from error
     labels = [Path(path).stem for path in args.files]
     times = args.times or plots.default_times(runs)
     stem = out / labels[0]

@@ -128,8 +128,11 @@ def test_inflatables_plot_writes_snapshots_and_histories(capsys, tmp_path):
         assert movie.format == "GIF" and movie.n_frames == 5
     code, _, err = run_cli(capsys, "plot", str(a), "--times", "3", "--out", str(tmp_path))
     assert code == 2 and "t = 3.0 is outside the run's time span [0, 2]" in err
-    code, _, err = run_cli(capsys, "plot", str(a), "--out", str(tmp_path / "nowhere"))
-    assert code == 2 and "is not a directory" in err
+    code, _, err = run_cli(capsys, "plot", str(a), "--out", str(tmp_path / "new" / "dir"))
+    assert code == 0, err  # made, as `study --out` makes its directory
+    assert (tmp_path / "new" / "dir" / "a_snapshots.png").read_bytes()[:4] == b"\x89PNG"
+    code, _, err = run_cli(capsys, "plot", str(a), "--out", str(tmp_path / "a_snapshots.png"))
+    assert code == 2 and "exists and is not a directory" in err
 
 
 def test_the_smallest_gap_of_a_pancake_and_of_a_circle():

@@ -8,12 +8,14 @@ numerical packages itself (docs/design.md#wire-protocol).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import ctypes
+import logging
 import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import Any, NoReturn
 
 import zenoh
 
@@ -56,6 +58,24 @@ def leave_with_the_coordinator() -> bool:
     except (PermissionError, ValueError):
         pass
     return True
+
+
+def exit_node(code: int) -> NoReturn:
+    """End a node's process with exit status ``code`` without the interpreter's teardown.
+
+    :func:`node_main` has released all the node holds (its queryable, token and session)
+    by the time it returns; what the teardown would add is the finalisation of the
+    modules (numba, llvmlite, scipy, zenoh): 0.16 s from the closed session to the process
+    gone, against 0.013 s this way, and the coordinator waits for that at the end of
+    every run. The output streams and logging are flushed first. An exception that
+    escapes ``node_main`` never gets here and ends the process as usual, traceback and
+    all.
+    """
+    logging.shutdown()
+    for stream in (sys.stdout, sys.stderr):
+        with contextlib.suppress(OSError, ValueError):
+            stream.flush()
+    os._exit(code)
 
 
 def node_main(

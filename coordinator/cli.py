@@ -98,6 +98,7 @@ def _checked_progress(progress: Any) -> Any:
 
     return checked
 
+
 _CALL_TIMEOUT_HINT = "; a call that needs longer (a fine mesh) wants a larger --call-timeout"
 
 DEFAULT_NODE_TIMEOUT = 120.0
@@ -358,6 +359,7 @@ def _run(args: argparse.Namespace) -> int:
     from coordinator.progress import ProgressBar
     from coordinator.results import ResultWriter
     from coordinator.scene import load_scene
+    from transport.codec import NodeTimeout
 
     checkpoint = None
     if args.resume is not None:
@@ -409,7 +411,7 @@ def _run(args: argparse.Namespace) -> int:
         raise CommandError(
             f"run aborted: {type(error).__name__}: {first}"
             + (" [...; --traceback shows all]" if more else "")
-            + (_CALL_TIMEOUT_HINT if type(error).__name__ == "NodeTimeout" else "")
+            + (_CALL_TIMEOUT_HINT if isinstance(error, NodeTimeout) else "")
             + f" (partial results in {out})",
             EXIT_FAILED,
         ) from error

@@ -302,8 +302,7 @@ class StructureSolver:
                         break
                 alpha *= 0.5
             else:
-                if (relative_force <= STAGNATION_FACTOR * (self.tolerance
-                                                           + floor / evaluation.scale)
+                if (relative_force <= STAGNATION_FACTOR * force_test
                         and relative_volume <= VOLUME_TOLERANCE):
                     # no descent is left within STAGNATION_FACTOR of the tolerance: the
                     # residual is at its round-off floor, which the estimate undershot

@@ -20,11 +20,16 @@ def open_session(
         Zenoh endpoints, e.g. ``"unixsock-stream//tmp/inflatables-<run_id>.sock"`` or
         ``"tcp/127.0.0.1:7447"``. Default: none, i.e. no listener at all (zenoh's own
         default would listen on every interface) and no outgoing connection. Multicast
-        scouting is off, so a session only ever talks to the endpoints it is given.
+        and gossip scouting are off, so a session only ever talks to the endpoints it is
+        given: a run is a star, every node connected to the coordinator only. (With
+        gossip, zenoh's default, a node whose session opened after another node was known
+        to the coordinator waited up to the scouting delay, 0.5 s, for a connection to that
+        node: half of a run's node start-up in about half the runs.)
     """
     config = zenoh.Config()
     config.insert_json5("mode", '"peer"')
     config.insert_json5("scouting/multicast/enabled", "false")
+    config.insert_json5("scouting/gossip/enabled", "false")
     config.insert_json5("listen/endpoints", json.dumps(list(listen or ())))
     config.insert_json5("connect/endpoints", json.dumps(list(connect or ())))
     return zenoh.open(config)

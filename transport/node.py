@@ -177,8 +177,11 @@ def node_main(
         # Leaving: a stop signal now (the launcher signals every node still running once
         # the run is over) would raise Stop out of the session's close, and the node would
         # end with a traceback and the interpreter's teardown.
-        for s in previous:
-            signal.signal(s, signal.SIG_IGN)
+        try:
+            for s in previous:
+                signal.signal(s, signal.SIG_IGN)
+        except Stop:  # it came just now; raise_stop has ignored further signals itself
+            pass
         if session is not None:
             session.close()
         for s, handler in previous.items():

@@ -84,13 +84,15 @@ def test_a_node_stopped_while_it_leaves_leaves_cleanly(run_ids) -> None:
     """After ``terminate`` the node closes its session and exits; the launcher's SIGTERM
     arrives meanwhile (it signals every process still running). It must not interrupt
     the close: it did, and the node then ended with the Stop's traceback, status 1 and
-    the interpreter's teardown (0.2 s the coordinator waited), in about half the runs."""
+    the interpreter's teardown (0.2 s the coordinator waited), in about half the runs.
+    A signal after ``node_main`` has put the handlers back ends the process at once
+    (status -SIGTERM), which is fine: it had nothing left to do."""
     for _ in range(6):
         with launch_nodes(run_ids(), ["fake"], commands=FAKE) as nodes:
             node = nodes.processes[0]
             nodes["fake"].terminate()
             node.popen.send_signal(signal.SIGTERM)
-            assert node.popen.wait(5.0) == 0
+            assert node.popen.wait(5.0) in (0, -signal.SIGTERM), node.output_tail()
             assert "Traceback" not in node.output_tail()
 
 

@@ -33,9 +33,9 @@ from coordinator.coupling import RelativeTractionResidual
 from coordinator.inflow import InflowSchedule
 from fluid_node import DEFAULT_MODEL, settings_of
 from fluid_node.component import FluidComponent
-from structure_node.config import validate_geometry, validate_structure
+from structure_node.config import time_derivative_weights, validate_geometry, validate_structure
 from structure_node.geometry import reference_curve
-from structure_node.solver import StructureSolver, time_derivative_weights
+from structure_node.solver import StructureSolver
 
 __all__ = ["FlowRun", "StepData", "REQUIRED_FIELDS"]
 

@@ -53,7 +53,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from structure_node.solver import time_derivative_weights
+from structure_node.config import time_derivative_weights
 from transport import codec
 from transport.codec import NodeDied, NodeTimeout, NodeUnavailable
 

@@ -32,9 +32,9 @@ from numbers import Real
 
 import numpy as np
 
-from structure_node.config import validate_geometry, validate_structure
+from structure_node.config import time_derivative_weights, validate_geometry, validate_structure
 from structure_node.geometry import reference_curve
-from structure_node.solver import StructureSolver, StructureState, time_derivative_weights
+from structure_node.solver import StructureSolver, StructureState
 
 __all__ = ["StructureComponent"]
 

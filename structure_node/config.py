@@ -21,6 +21,7 @@ __all__ = [
     "STRUCTURE_SETTINGS",
     "TIME_SCHEMES",
     "check_geometry_relations",
+    "time_derivative_weights",
     "validate_geometry",
     "validate_structure",
 ]
@@ -41,6 +42,27 @@ MAX_ELEMENTS = 100_000
 STRUCTURE_MODELS = ("string", "kirchhoff-love")
 TIME_SCHEMES = ("backward-euler", "bdf2")
 GEOMETRY_KINDS = ("pancake", "arc")
+
+
+def time_derivative_weights(scheme: str, dt: float,
+                            previous_dt: float = 0.0) -> tuple[float, float, float]:
+    """Weights (c0, c1, c2) of y'(t_{n+1}) ~ c0 y_{n+1} + c1 y_n + c2 y_{n-1}.
+
+    Backward Euler: (1, -1, 0) / dt. BDF2 with the step ratio w = dt / previous_dt,
+
+        c0 = (1 + 2 w) / ((1 + w) dt),  c1 = -(1 + w) / dt,  c2 = w^2 / ((1 + w) dt)
+
+    ((3/2, -2, 1/2) / dt for equal steps; zero-stable for w < 1 + sqrt 2, and a doubled
+    step after halvings has w = 2). Without a previous step (previous_dt = 0, the first
+    step) BDF2 starts with backward Euler. The weights of every scheme sum to zero.
+    """
+    if scheme == "backward-euler" or previous_dt <= 0.0:
+        return 1.0 / dt, -1.0 / dt, 0.0
+    ratio = dt / previous_dt
+    return ((1.0 + 2.0 * ratio) / ((1.0 + ratio) * dt), -(1.0 + ratio) / dt,
+            ratio**2 / ((1.0 + ratio) * dt))
+
+
 
 GEOMETRY_SETTINGS: dict[str, Setting] = {
     "kind": Setting(str, "pancake", choices=GEOMETRY_KINDS,

@@ -10,7 +10,8 @@ with a(x) the membrane plus bending form, F the fluid traction load (traction he
 fixed within the solve), A the enclosed area and M the consistent mass. This is backward
 Euler in first-order form: v_{n+1} = (x_{n+1} - x_n)/dt, a_{n+1} = (v_{n+1} - v_n)/dt
 (``structure.time_scheme = "backward-euler"``, the paper's). With ``"bdf2"`` both
-derivatives take the variable-step BDF2 weights of :func:`time_derivative_weights`,
+derivatives take the variable-step BDF2 weights of
+:func:`structure_node.config.time_derivative_weights`,
 v_{n+1} = c0 x_{n+1} + c1 x_n + c2 x_{n-1} and a_{n+1} = c0 v_{n+1} + c1 v_n + c2 v_{n-1},
 so the mass term is M (c0^2 x - known) with the tangent c0^2 M (second order, with far
 less numerical damping).
@@ -60,12 +61,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from structure_node import forms, kernels
+from structure_node.config import time_derivative_weights
 from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import HermiteMesh
 from structure_node.transfer import InterfaceTransfer
 
-__all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE",
-           "time_derivative_weights"]
+__all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"]
 
 VOLUME_TOLERANCE = 1e-12
 """Relative volume error |A - V| / V required at acceptance of a step."""
@@ -80,25 +81,6 @@ _MAX_BACKTRACKS = 30
 _NO_TRACTION = np.empty((0, 2))
 _TINY = float(np.finfo(float).tiny)
 _NO_PREDICTOR = np.empty(0)
-
-
-def time_derivative_weights(scheme: str, dt: float,
-                            previous_dt: float = 0.0) -> tuple[float, float, float]:
-    """Weights (c0, c1, c2) of y'(t_{n+1}) ~ c0 y_{n+1} + c1 y_n + c2 y_{n-1}.
-
-    Backward Euler: (1, -1, 0) / dt. BDF2 with the step ratio w = dt / previous_dt,
-
-        c0 = (1 + 2 w) / ((1 + w) dt),  c1 = -(1 + w) / dt,  c2 = w^2 / ((1 + w) dt)
-
-    ((3/2, -2, 1/2) / dt for equal steps; zero-stable for w < 1 + sqrt 2, and a doubled
-    step after halvings has w = 2). Without a previous step (previous_dt = 0, the first
-    step) BDF2 starts with backward Euler. The weights of every scheme sum to zero.
-    """
-    if scheme == "backward-euler" or previous_dt <= 0.0:
-        return 1.0 / dt, -1.0 / dt, 0.0
-    ratio = dt / previous_dt
-    return ((1.0 + 2.0 * ratio) / ((1.0 + ratio) * dt), -(1.0 + ratio) / dt,
-            ratio**2 / ((1.0 + ratio) * dt))
 
 
 @dataclass

@@ -1,4 +1,5 @@
-"""The codec, the message checks and the keys load without zenoh (docs/design.md#wire-protocol).
+"""What a module or a run loads: the codec, the message checks and the keys load without
+zenoh (docs/design.md#wire-protocol); the coordinator of a three-process run loads no numba.
 
 Each import runs in a fresh interpreter, so modules that the test session has loaded
 already do not hide what the imported module pulls in.
@@ -60,3 +61,15 @@ def test_the_codec_round_trips_without_zenoh() -> None:
 def test_the_proxy_does_import_zenoh() -> None:
     """The check above can fail: the modules with a session do load zenoh."""
     assert "zenoh" in loaded_after("import transport.proxy")
+
+
+def test_the_coordinator_of_a_three_process_run_loads_no_numba(tmp_path) -> None:
+    """The kernels are the nodes' business: importing numba (and through it llvmlite)
+    cost the coordinator 0.16-0.2 s of its start, before it launched the nodes."""
+    out = tmp_path / "run.h5"
+    loaded = loaded_after(
+        "from coordinator.cli import main\n"
+        f"assert main(['run', '--out', {str(out)!r}, '--quiet', '--set', 'run.t_end=2']) == 0"
+    )
+    assert "zenoh" in loaded and "h5py" in loaded  # it did run, three-process
+    assert "numba" not in loaded and "llvmlite" not in loaded

@@ -55,6 +55,7 @@ from typing import Any
 
 import h5py
 import numpy as np
+from h5py import h5s
 
 from coordinator import __version__
 
@@ -321,6 +322,7 @@ class ResultWriter:
         self._last_write = monotonic()
         self._n_nodes = n_nodes
         self._file: h5py.File | None = h5
+        self._datasets: dict[str, h5py.Dataset] = {}  # /steps/<field>, found at the first write
 
     def rewind(self, step_index: int) -> None:
         """Cut the file back to committed step ``step_index``: the steps after it and the
@@ -429,12 +431,17 @@ class ResultWriter:
         """Write the buffered steps to ``/steps`` and flush the file."""
         h5 = self._open_file()
         if self._pending:
-            steps = h5["steps"]
+            if not self._datasets:  # h5py's lookup of a dataset costs about 70 us
+                self._datasets = {name: h5["steps"][name] for name in self.fields}
             start, count = self.steps_written, len(self._pending)
-            for name in self.fields:
-                dataset = steps[name]
+            for name, dataset in self._datasets.items():
+                block = np.stack([row[name] for row in self._pending])
                 dataset.resize(start + count, axis=0)
-                dataset[start:] = np.stack([row[name] for row in self._pending])
+                # h5py's low-level write of the rows' hyperslab: a third of the time of
+                # dataset[start:] = block, which goes through h5py's general selections
+                rows = dataset.id.get_space()
+                rows.select_hyperslab((start,) + (0,) * (block.ndim - 1), block.shape)
+                dataset.id.write(h5s.create_simple(block.shape), rows, block)
             self.steps_written = start + count
             self._pending.clear()
         h5.flush()

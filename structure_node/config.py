@@ -63,7 +63,6 @@ def time_derivative_weights(scheme: str, dt: float,
             ratio**2 / ((1.0 + ratio) * dt))
 
 
-
 GEOMETRY_SETTINGS: dict[str, Setting] = {
     "kind": Setting(str, "pancake", choices=GEOMETRY_KINDS,
                     doc="reference shape (docs/design.md#pancake)"),

@@ -141,7 +141,6 @@ def laplace_collocation_system(panels: Panels, q_start: np.ndarray, q_end: np.nd
     double : (n, n) c + K acting on the nodal potential (with ``out``: its leading block).
     applied : (n,) single0 @ q_start + single1 @ q_end (+ bubble_single @ bubble).
     """
-    serial, threaded, get_num_threads = _compiled_rows("laplace")
     n = panels.n
     bubble = np.empty(0) if bubble is None else _plain(bubble)
     q_start, q_end = _plain(q_start), _plain(q_end)
@@ -152,11 +151,7 @@ def laplace_collocation_system(panels: Panels, q_start: np.ndarray, q_end: np.nd
     applied = np.empty(n)
     arguments = (_plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
                  _plain(panels.lengths), q_start, q_end, bubble, double, applied)
-    threads = get_num_threads() if n * n >= THREADED_PAIRS else 1
-    if threads > 1:
-        threaded(*arguments, threads)
-    else:
-        serial(*arguments)
+    _row_kernel("laplace", n * n)(*arguments)
     return double[:n, :n], applied
 
 
@@ -280,6 +275,18 @@ def _plain(array, dtype=np.float64) -> np.ndarray:
     return np.require(array, dtype, ("C", "W"))
 
 
+def _row_kernel(kernel: str, pairs: int):
+    """The compiled rows of ``fluid_node.<kernel>_kernel`` for a system of ``pairs``
+    (target, panel) pairs: on one thread below :data:`THREADED_PAIRS`, else in one block
+    per numba thread (numba's thread count is asked only then: the first call starts its
+    thread pool)."""
+    serial, threaded, get_num_threads = _compiled_rows(kernel)
+    threads = get_num_threads() if pairs >= THREADED_PAIRS else 1
+    if threads == 1:
+        return serial
+    return lambda *arguments: threaded(*arguments, threads)
+
+
 @functools.cache
 def _compiled_rows(kernel: str) -> tuple:
     """The row kernels of ``fluid_node.<kernel>_kernel`` (``<kernel>_rows``, on one
@@ -304,7 +311,6 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     imported on the first call (:func:`_compiled_rows`), so that importing the package
     compiles nothing.
     """
-    serial, threaded, get_num_threads = _compiled_rows("stokes")
     n = panels.n
     q = velocity.shape[2]
     nodes = _plain(nodes, np.int64).reshape(-1)
@@ -327,9 +333,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
         _plain(panels.lengths), nodes, panel, fraction, split_node, split_panel,
         _plain(velocity), _plain(bubble), 1.0 / (4.0 * np.pi * viscosity), single, applied,
     )
-    # (asked only for a large system: the first call starts numba's thread pool)
-    threads = get_num_threads() if count * n >= THREADED_PAIRS else 1
-    bad = threaded(*arguments, threads) if threads > 1 else serial(*arguments)
+    bad = _row_kernel("stokes", count * n)(*arguments)
     if bad:
         name, index = (("nodes", nodes), ("panel", panel), ("split", split_node),
                        ("split", split_panel))[bad - 1]

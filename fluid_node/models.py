@@ -249,21 +249,31 @@ def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str,
 
 
 class _LU:
-    """LAPACK LU factors (getrf) of a square matrix; :meth:`solve` applies the inverse."""
+    """LAPACK LU factors (getrf) of the transpose of a square matrix A, P A^T = L U;
+    :meth:`solve` applies A^-1 (getrs with ``trans``: A x = b is (A^T)^T x = b)."""
 
     def __init__(self, lu: np.ndarray, pivots: np.ndarray) -> None:
         self.lu, self.pivots = lu, pivots
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        x, info = _getrs(self.lu, self.pivots, rhs)
+        x, info = _getrs(self.lu, self.pivots, rhs, trans=1)
         if info != 0:  # pragma: no cover - getrs fails only on bad arguments
             raise np.linalg.LinAlgError(f"getrs info {info}")
         return x
 
 
 def _factorized(system: np.ndarray) -> _LU:
-    """LU factors of ``system`` (overwritten); LinAlgError when a pivot is exactly zero."""
-    lu, pivots, info = _getrf(system, overwrite_a=True)
+    """LU factors of ``system`` (its storage overwritten when it is a C-ordered float64
+    array, as the models' systems are); LinAlgError when a pivot is exactly zero.
+
+    LAPACK works on Fortran-ordered (column-major) arrays, and the transpose of a
+    C-ordered array is one: factorizing A^T in the array's own storage saves the
+    Fortran-ordered copy of A that getrf would make (and, from some 130 unknowns on, the
+    page faults of a fresh array of that size). Partial pivoting on A^T is a stable LU
+    like that of A; the solution differs from it by round-off times the condition number.
+    """
+    transposed = np.ascontiguousarray(system, dtype=np.float64).T
+    lu, pivots, info = _getrf(transposed, overwrite_a=True)
     if info > 0:
         raise np.linalg.LinAlgError(f"exactly zero pivot {info} of {len(system)}")
     if info < 0:  # pragma: no cover - getrf fails only on bad arguments
@@ -812,8 +822,8 @@ class StokesFlow(FluidModel):
         while the size stays (a workspace: a fresh one of 2566^2 values, 1280 panels, costs
         some 4 ms of page faults; every call sets all its entries, V_s by the kernel and
         the border by :func:`fluid_node.stokes_kernel.stokes_border`, so that no value
-        of an earlier call is left in it). The solvers do not keep it: a direct solve
-        factorizes LAPACK's Fortran-ordered copy, :class:`ReusedFactorization` a copy."""
+        of an earlier call is left in it). A direct solve factorizes it in place
+        (:func:`_factorized`), :class:`ReusedFactorization` a copy that it keeps."""
         if self._workspace is None or self._workspace.shape[0] != size:
             self._workspace = None  # the old one is freed before the new one is taken
             self._workspace = np.empty((size, size))

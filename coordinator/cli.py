@@ -594,11 +594,10 @@ def run_components(
     """
     from threadpoolctl import threadpool_limits
 
-    from coordinator.timeloop import run_coupled
-
     progress = _checked_progress(progress)
     uniform = scene["fluid"]["model"] == "uniform"
     if in_process:
+        from coordinator.timeloop import run_coupled
         from fluid_node.component import FluidComponent
         from structure_node.component import StructureComponent
 
@@ -611,10 +610,20 @@ def run_components(
     options = dict(nodes or {})
     components = options.pop("components", ["structure"] if uniform else ["structure", "fluid"])
     run_id = options.pop("run_id", None) or new_run_id()
-    with launch_nodes(run_id, components, **options) as started, threadpool_limits(1):
+    # The time loop (and through its coupling scipy, 0.3 s) is imported while the nodes
+    # start, not before the coordinator has started them.
+    with launch_nodes(run_id, components, meanwhile=_import_time_loop,
+                      **options) as started, threadpool_limits(1):
+        from coordinator.timeloop import run_coupled
+
         return run_coupled(scene, started["structure"], None if uniform else started["fluid"],
                            recorder=writer, progress=progress, resume=resume,
                            restart=started.restart)
+
+
+def _import_time_loop() -> None:
+    """Import :mod:`coordinator.timeloop` (the launcher's ``meanwhile`` of a run)."""
+    import coordinator.timeloop  # noqa: F401
 
 
 def _print_summary(summary: Any, out: Path) -> None:

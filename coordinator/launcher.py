@@ -49,7 +49,7 @@ import sys
 import tempfile
 import time
 import uuid
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
@@ -413,6 +413,7 @@ def launch_nodes(
     listen: Sequence[str] = (),
     external: Sequence[str] = (),
     claim: RunClaim | None = None,
+    meanwhile: Callable[[], object] | None = None,
 ) -> Iterator[Nodes]:
     """Start one node process per component and yield their proxies; stop them on exit.
 
@@ -447,6 +448,10 @@ def launch_nodes(
         The run id, already claimed by the caller (:func:`claim_run`); the launcher takes
         it over and releases it on return. Default: the launcher claims the run id itself
         (unless ``endpoint`` is given).
+    meanwhile : callable, optional
+        Called once the node processes are started, before the launcher waits for their
+        tokens: work of the caller's that can overlap the nodes' start (the CLI imports its
+        time loop there). An exception from it stops the nodes and propagates.
 
     Raises
     ------
@@ -570,5 +575,7 @@ def launch_nodes(
 
         for name in names:
             start(name)
+        if meanwhile is not None:
+            meanwhile()
         wait(names)
         yield Nodes(run_id, endpoint, session, proxies, processes, listen, external, restart)

@@ -67,7 +67,6 @@ from dataclasses import replace
 from typing import Any, ClassVar
 
 import numpy as np
-from scipy.linalg import blas, lapack
 
 from inflatables_settings import Setting, check_all, permissive
 
@@ -206,8 +205,19 @@ def _flux(inflow: dict[str, Any]) -> float:
     return float(flux)
 
 
-_getrf, _getrs = lapack.dgetrf, lapack.dgetrs
-_idamax = blas.idamax
+@functools.cache
+def _linear_algebra():
+    """LAPACK's dgetrf and dgetrs and BLAS's idamax (scipy's wrappers), imported on the
+    first solve: a coordinator that loads a scene (the models' settings) need not load
+    scipy (0.3 s) before it launches its nodes."""
+    from scipy.linalg import blas, lapack
+
+    return lapack.dgetrf, lapack.dgetrs, blas.idamax
+
+
+def _idamax(values: np.ndarray) -> int:
+    """Index of the entry of largest magnitude (BLAS idamax: a NaN counts as the largest)."""
+    return _linear_algebra()[2](values)
 
 
 def _stokes_border():
@@ -256,7 +266,7 @@ class _LU:
         self.lu, self.pivots = lu, pivots
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        x, info = _getrs(self.lu, self.pivots, rhs, trans=1)
+        x, info = _linear_algebra()[1](self.lu, self.pivots, rhs, trans=1)
         if info != 0:  # pragma: no cover - getrs fails only on bad arguments
             raise np.linalg.LinAlgError(f"getrs info {info}")
         return x
@@ -273,7 +283,7 @@ def _factorized(system: np.ndarray) -> _LU:
     like that of A; the solution differs from it by round-off times the condition number.
     """
     transposed = np.ascontiguousarray(system, dtype=np.float64).T
-    lu, pivots, info = _getrf(transposed, overwrite_a=True)
+    lu, pivots, info = _linear_algebra()[0](transposed, overwrite_a=True)
     if info > 0:
         raise np.linalg.LinAlgError(f"exactly zero pivot {info} of {len(system)}")
     if info < 0:  # pragma: no cover - getrf fails only on bad arguments

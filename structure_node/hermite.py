@@ -36,12 +36,15 @@ shape functions at the k + 1 panel end points xi = l/k, l = 0..k, of an element.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy import sparse
 
 from structure_node import kernels
 from structure_node.kernels import BAND_ROWS, BANDWIDTH  # declared with the band kernels
+
+if TYPE_CHECKING:
+    from scipy import sparse
 
 __all__ = ["BANDWIDTH", "BAND_ROWS", "HermiteMesh"]
 
@@ -277,7 +280,11 @@ class HermiteMesh:
         return np.asfortranarray(band[:-1].reshape(BAND_ROWS, n))
 
     def assemble_sparse(self, element_matrices: np.ndarray) -> sparse.csr_matrix:
-        """Sparse (CSR) matrix over all dofs, hinge dofs included."""
+        """Sparse (CSR) matrix over all dofs, hinge dofs included (for tests and studies:
+        the solver works on band storage, so scipy.sparse, 0.1 s to import, is imported
+        here and not by a structure node)."""
+        from scipy import sparse
+
         return sparse.coo_matrix((element_matrices.ravel(),
                                   (self._matrix_rows, self._matrix_cols)),
                                  shape=(self.n_dofs, self.n_dofs)).tocsr()

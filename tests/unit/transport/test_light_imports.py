@@ -73,3 +73,24 @@ def test_the_coordinator_of_a_three_process_run_loads_no_numba(tmp_path) -> None
     )
     assert "zenoh" in loaded and "h5py" in loaded  # it did run, three-process
     assert "numba" not in loaded and "llvmlite" not in loaded
+
+
+def test_the_coordinator_launches_its_nodes_before_it_loads_scipy(tmp_path) -> None:
+    """Loading the scene and opening the results file need no scipy (0.3 s to import,
+    most of it scipy's own imports): the coordinator imports it with its time loop, once
+    the nodes run and load their kernels, not before it has started them."""
+    out = tmp_path / "run.h5"
+    loaded = loaded_after(
+        "import subprocess\n"
+        "scipy_at_launch = []\n"
+        "class Spy(subprocess.Popen):\n"
+        "    def __init__(self, args, *rest, **options):\n"
+        "        if any(str(a).endswith('_node.node') for a in args):\n"
+        "            scipy_at_launch.append('scipy' in sys.modules)\n"
+        "        super().__init__(args, *rest, **options)\n"
+        "subprocess.Popen = Spy\n"
+        "from coordinator.cli import main\n"
+        f"assert main(['run', '--out', {str(out)!r}, '--quiet', '--set', 'run.t_end=2']) == 0\n"
+        "assert scipy_at_launch == [False, False], scipy_at_launch"
+    )
+    assert "scipy" in loaded  # the time loop's coupling did load it, after the launch

@@ -120,7 +120,7 @@ def _stokes_assembly(n: int, reference) -> tuple[float, float, float]:
     return compiled, into_kept, numpy_time
 
 
-def _paper_interface(overrides):
+def paper_interface(overrides):
     """X, U, Q, panel_flux and the fluid section of the pancake after ten steps of the
     structure under a uniform pressure (zero traction) from the scene's inflow."""
     from coordinator.inflow import InflowSchedule
@@ -151,7 +151,7 @@ def _paper_solves(reference) -> None:
     print(header)
     print("-" * len(header))
     for name, overrides in PAPER_CASES.items():
-        X, U, flux, panel_flux, fluid = _paper_interface(overrides)
+        X, U, flux, panel_flux, fluid = paper_interface(overrides)
         model = load_model("stokes", dict(fluid))
 
         def solve(model=model, X=X, U=U, flux=flux, panel_flux=panel_flux):

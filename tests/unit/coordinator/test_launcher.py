@@ -106,6 +106,24 @@ def test_processes_are_stopped_after_an_exception(run_ids) -> None:
         os.kill(pid, 0)
 
 
+def test_meanwhile_runs_after_the_start_and_its_error_stops_the_nodes(run_ids) -> None:
+    """``meanwhile`` is called once the node processes exist, before their tokens are
+    awaited; an exception from it propagates and leaves no node running."""
+    run_id = run_ids()
+    started: list[int] = []
+
+    def meanwhile() -> None:
+        started.extend(processes_of(run_id))
+        raise RuntimeError("import failed")
+
+    with pytest.raises(RuntimeError, match="import failed"):
+        with launch_nodes(run_id, ["fake"], commands=FAKE, meanwhile=meanwhile):
+            pytest.fail("the launch must not yield after meanwhile raised")
+    assert len(started) == 1, started  # the node was running when meanwhile was called
+    with pytest.raises(ProcessLookupError):
+        os.kill(started[0], 0)
+
+
 def test_cleanup_goes_on_when_stopping_the_nodes_raises(run_ids, monkeypatch) -> None:
     """A second Ctrl-C during the grace wait still closes everything and the socket."""
     from coordinator import launcher

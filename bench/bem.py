@@ -120,9 +120,9 @@ def _stokes_assembly(n: int, reference) -> tuple[float, float, float]:
     return compiled, into_kept, numpy_time
 
 
-def paper_interface(overrides):
-    """X, U, Q, panel_flux and the fluid section of the pancake after ten steps of the
-    structure under a uniform pressure (zero traction) from the scene's inflow."""
+def paper_interface(overrides, steps: int = 10):
+    """X, U, Q, panel_flux and the fluid section of the pancake after ``steps`` steps of
+    the structure under a uniform pressure (zero traction) from the scene's inflow."""
     from coordinator.inflow import InflowSchedule
     from coordinator.scene import load_scene
     from structure_node.component import StructureComponent
@@ -134,7 +134,7 @@ def paper_interface(overrides):
     initial = structure.initialize(0.0)
     schedule = InflowSchedule(scene["inflow"], scene["geometry"], initial["volume"])
     dt, t = scene["run"]["dt"], 0.0
-    for _ in range(10):
+    for _ in range(steps):
         out = structure.do_step(t, dt, {"traction": np.zeros_like(initial["X"]),
                                         "target_volume": schedule.volume(t + dt)})
         if out["status"] != "ok":
@@ -143,11 +143,31 @@ def paper_interface(overrides):
     return out["X"], out["U"], schedule.flux(t - dt, dt), out["panel_flux"], scene["fluid"]
 
 
+def _reused_solve(overrides, X, U, flux, panel_flux, fluid) -> tuple[float, float]:
+    """Median seconds of the solve as a run makes it, and its refinement passes: the
+    model reuses factors (``reuse_factors``), here those of the wall one time step
+    earlier (a coupling iteration's wall is closer still), and refines to round-off."""
+    earlier = paper_interface(overrides, steps=9)
+    model = load_model("stokes", dict(fluid))
+    model.reuse_factors()
+    model.solve(earlier[0], earlier[1], {"flux": earlier[2]}, earlier[3])
+
+    def solve():
+        model.solve(X, U, {"flux": flux}, panel_flux)
+
+    median = _median_time(solve, PAPER_REPEATS)
+    if model._reused.factorizations != 1:
+        raise RuntimeError("the earlier wall's factors did not serve: the system was factorized")
+    return median, model.last_diagnostics["refinements"]
+
+
 def _paper_solves(reference) -> None:
     header = (f"{'case':<15}{'panels':>8}{'solve ms':>10}{'assembly ms':>13}{'dense ms':>10}"
-              f"{'numpy solve ms':>16}{'ratio':>7}")
+              f"{'reused ms':>11}{'passes':>8}{'numpy solve ms':>16}{'ratio':>7}")
     print()
-    print("StokesFlow.solve on the pancake (median of", PAPER_REPEATS, "calls)")
+    print("StokesFlow.solve on the pancake (median of", PAPER_REPEATS, "calls; solve: a direct "
+          "LU solve; reused: as in a run, refined from the factors of the wall one step "
+          "earlier)")
     print(header)
     print("-" * len(header))
     for name, overrides in PAPER_CASES.items():
@@ -166,6 +186,7 @@ def _paper_solves(reference) -> None:
             assembly.append(model.last_diagnostics["assembly_time"])
             dense.append(model.last_diagnostics["solve_time"])
         panels = len(X) - 1 + int(model.last_diagnostics["inlet_panels"])
+        reused, passes = _reused_solve(overrides, X, U, flux, panel_flux, fluid)
         numpy_total = float("nan")
         if reference is not None:
             compiled_rows = fluid_operators._stokes_rows
@@ -186,6 +207,7 @@ def _paper_solves(reference) -> None:
         median = statistics.median(total)
         print(f"{name:<15}{panels:>8}{median * 1e3:>10.3f}"
               f"{statistics.median(assembly) * 1e3:>13.3f}{statistics.median(dense) * 1e3:>10.3f}"
+              f"{reused * 1e3:>11.3f}{passes:>8.0f}"
               f"{numpy_total * 1e3:>16.3f}{numpy_total / median:>7.1f}", flush=True)
 
 

@@ -6,11 +6,11 @@ calls, and prints per case and mode the median wall time over the repeats, the s
 rejected steps and mean coupling iterations per step, the peak memory of the largest
 process (of one more run, its coordinator in a process of its own), and the ratios against
 the in-process serial run of the same fluid (measured in the same process, run after run,
-so all see the same machine load).
+the modes alternating within every repeat, so all see the same machine load).
 
     python bench/cosim.py                    # full paper case, 3 repeats
     python bench/cosim.py --t-end 50 --repeats 1 --fluids stokes --schemes serial
-    python bench/cosim.py --scene pancake-w20 --fluids stokes --repeats 1
+    python bench/cosim.py --scene pancake-w20 --fluids stokes --repeats 1 --no-peak
 """
 
 from __future__ import annotations
@@ -77,6 +77,8 @@ def main(argv: list[str] | None = None) -> None:
                         help="a shipped scene or a scene file (default: the paper's case)")
     parser.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                         help="further scene overrides, e.g. --set geometry.w=20")
+    parser.add_argument("--no-peak", action="store_true",
+                        help="skip the extra run per case that measures the peak memory")
     args = parser.parse_args(argv)
     forkserver.set_forkserver_preload([])
     forkserver.ensure_running()  # now, while this process is small (peak_memory)
@@ -93,14 +95,20 @@ def main(argv: list[str] | None = None) -> None:
     for fluid in args.fluids:
         baseline: dict[str, float] = {}
         for scheme in (["serial"] if fluid == "uniform" else args.schemes):
-            for mode in MODES:
-                runs = [run_once(args.scene, fluid, scheme, mode, args.t_end, args.set)
-                        for _ in range(args.repeats)]
+            # the modes alternate within every repeat, so that a change of the machine's
+            # load during the case reaches both
+            all_runs: dict[str, list] = {mode: [] for mode in MODES}
+            for _ in range(args.repeats):
+                for mode in MODES:
+                    all_runs[mode].append(run_once(args.scene, fluid, scheme, mode, args.t_end,
+                                                   args.set))
+            for mode, runs in all_runs.items():
                 summary = runs[-1][0]
                 wall = statistics.median(seconds for _, seconds in runs)
                 loop = statistics.median(s.wall_time for s, _ in runs)
                 baseline = baseline or {"wall": wall, "loop": loop}
-                peak = peak_memory(args.scene, fluid, scheme, mode, args.t_end, args.set) / 1e6
+                peak = (float("nan") if args.no_peak else
+                        peak_memory(args.scene, fluid, scheme, mode, args.t_end, args.set) / 1e6)
                 print(f"{fluid:<10} {scheme:<9} {mode:<14} {wall:8.2f} {loop:8.2f} "
                       f"{summary.steps:6d} {summary.rejected_steps:8d} "
                       f"{summary.mean_coupling_iterations:11.2f} {peak:8.0f} "

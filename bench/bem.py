@@ -120,9 +120,10 @@ def _stokes_assembly(n: int, reference) -> tuple[float, float, float]:
     return compiled, into_kept, numpy_time
 
 
-def paper_interface(overrides, steps: int = 10):
-    """X, U, Q, panel_flux and the fluid section of the pancake after ``steps`` steps of
-    the structure under a uniform pressure (zero traction) from the scene's inflow."""
+def inflated_structure(overrides=(), steps: int = 10):
+    """The pancake's structure component after ``steps`` steps under a uniform pressure
+    (zero traction) from the scene's inflow: the component, the scene, the inflow
+    schedule, the time reached and the last step's outputs."""
     from coordinator.inflow import InflowSchedule
     from coordinator.scene import load_scene
     from structure_node.component import StructureComponent
@@ -133,13 +134,21 @@ def paper_interface(overrides, steps: int = 10):
                            "structure": dict(scene["structure"])})
     initial = structure.initialize(0.0)
     schedule = InflowSchedule(scene["inflow"], scene["geometry"], initial["volume"])
-    dt, t = scene["run"]["dt"], 0.0
+    dt, t, out = scene["run"]["dt"], 0.0, initial
     for _ in range(steps):
         out = structure.do_step(t, dt, {"traction": np.zeros_like(initial["X"]),
                                         "target_volume": schedule.volume(t + dt)})
         if out["status"] != "ok":
             raise RuntimeError(f"structure step failed: {out['message']}")
         t += dt
+    return structure, scene, schedule, t, out
+
+
+def paper_interface(overrides, steps: int = 10):
+    """X, U, Q, panel_flux and the fluid section of the pancake after ``steps`` steps of
+    the structure (:func:`inflated_structure`)."""
+    _, scene, schedule, t, out = inflated_structure(overrides, steps)
+    dt = scene["run"]["dt"]
     return out["X"], out["U"], schedule.flux(t - dt, dt), out["panel_flux"], scene["fluid"]
 
 

@@ -23,13 +23,10 @@ import statistics
 import time
 
 import numpy as np
-from bem import paper_interface
+from bem import inflated_structure, paper_interface
 from threadpoolctl import threadpool_limits
 
-from coordinator.inflow import InflowSchedule
-from coordinator.scene import load_scene
 from fluid_node.component import FluidComponent
-from structure_node.component import StructureComponent
 
 PAUSES = (0.0, 0.0002, 0.0005, 0.002)
 """Seconds slept before each call (0: back to back)."""
@@ -38,17 +35,9 @@ PAUSES = (0.0, 0.0002, 0.0005, 0.002)
 def _structure_call():
     """The structure's step at t = 4.4 (after ten steps) under a uniform pressure, replayed
     from its saved state: a callable that makes the call and returns its seconds."""
-    scene = load_scene(None, [])
-    structure = StructureComponent()
-    structure.instantiate({"geometry": dict(scene["geometry"]),
-                           "structure": dict(scene["structure"])})
-    initial = structure.initialize(0.0)
-    schedule = InflowSchedule(scene["inflow"], scene["geometry"], initial["volume"])
-    dt, t = scene["run"]["dt"], 0.0
-    zero = np.zeros_like(initial["X"])
-    for _ in range(10):
-        structure.do_step(t, dt, {"traction": zero, "target_volume": schedule.volume(t + dt)})
-        t += dt
+    structure, scene, schedule, t, out = inflated_structure((), 10)
+    dt = scene["run"]["dt"]
+    zero = np.zeros_like(out["X"])
     saved = structure.get_state()
     inputs = {"traction": zero, "target_volume": schedule.volume(t + dt)}
 

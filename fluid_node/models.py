@@ -259,36 +259,40 @@ def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str,
 
 
 class _LU:
-    """LAPACK LU factors (getrf) of the transpose of a square matrix A, P A^T = L U;
-    :meth:`solve` applies A^-1 (getrs with ``trans``: A x = b is (A^T)^T x = b)."""
+    """LAPACK LU factors (getrf) of a square matrix A held in a Fortran-ordered array:
+    of A itself (``transposed`` False, P A = L U) or of A^T (True, P A^T = L U, when A
+    was C-ordered); :meth:`solve` applies A^-1 either way (getrs with ``trans``)."""
 
-    def __init__(self, lu: np.ndarray, pivots: np.ndarray) -> None:
-        self.lu, self.pivots = lu, pivots
+    def __init__(self, lu: np.ndarray, pivots: np.ndarray, transposed: bool) -> None:
+        self.lu, self.pivots, self.transposed = lu, pivots, transposed
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        x, info = _linear_algebra()[1](self.lu, self.pivots, rhs, trans=1)
+        x, info = _linear_algebra()[1](self.lu, self.pivots, rhs, trans=int(self.transposed))
         if info != 0:  # pragma: no cover - getrs fails only on bad arguments
             raise np.linalg.LinAlgError(f"getrs info {info}")
         return x
 
 
 def _factorized(system: np.ndarray) -> _LU:
-    """LU factors of ``system`` (its storage overwritten when it is a C-ordered float64
-    array, as the models' systems are); LinAlgError when a pivot is exactly zero.
+    """LU factors of the float64 array ``system`` in its own storage (overwritten);
+    LinAlgError when a pivot is exactly zero.
 
-    LAPACK works on Fortran-ordered (column-major) arrays, and the transpose of a
-    C-ordered array is one: factorizing A^T in the array's own storage saves the
-    Fortran-ordered copy of A that getrf would make (and, from some 130 unknowns on, the
-    page faults of a fresh array of that size). Partial pivoting on A^T is a stable LU
-    like that of A; the solution differs from it by round-off times the condition number.
+    LAPACK works on Fortran-ordered (column-major) arrays. A Fortran-ordered system is
+    factorized as it is; a C-ordered one (as the models assemble theirs) is the
+    Fortran-ordered array of its transpose, so A^T is factorized: no Fortran-ordered copy
+    of A is made. A fresh array of a factorization's size costs its page faults, which
+    on the development machine more than doubled a factorization at 215 unknowns (0.80
+    against 0.33 ms). Partial pivoting on A^T is a stable LU like that of A; the two
+    solutions differ by round-off times the condition number.
     """
-    transposed = np.ascontiguousarray(system, dtype=np.float64).T
-    lu, pivots, info = _linear_algebra()[0](transposed, overwrite_a=True)
+    transposed = not system.flags.f_contiguous
+    lapack_order = system.T if transposed else system  # Fortran-ordered either way
+    lu, pivots, info = _linear_algebra()[0](lapack_order, overwrite_a=True)
     if info > 0:
         raise np.linalg.LinAlgError(f"exactly zero pivot {info} of {len(system)}")
     if info < 0:  # pragma: no cover - getrf fails only on bad arguments
         raise np.linalg.LinAlgError(f"getrf info {info}")
-    return _LU(lu, pivots)
+    return _LU(lu, pivots, transposed)
 
 
 class ReusedFactorization:
@@ -335,7 +339,18 @@ class ReusedFactorization:
             x = self._refined(system, rhs)
             if x is not None:
                 return x
-        self.factors = _factorized(system.copy())
+        # The new factors go into the array of the old ones when it has the size (no
+        # fresh array, no page faults), a copy of the system in its own (C) order, so
+        # that they are the factors a direct solve of the same system makes, bit for bit
+        # (a model's flow_field and its solve give the same traction). The old factors
+        # are dropped first: a singular system leaves none.
+        old, self.factors, self.anchor = self.factors, None, None
+        if old is not None and old.lu.shape == system.shape:
+            storage = old.lu.T  # the C-ordered array whose transpose was factorized
+        else:
+            storage = np.empty(system.shape)
+        np.copyto(storage, system)
+        self.factors = _factorized(storage)
         self.anchor = np.array(anchor, dtype=np.float64)
         self.factorizations += 1
         return self.factors.solve(rhs)
@@ -695,7 +710,9 @@ class PotentialFlow(FluidModel):
 
     name = "potential"
     settings: ClassVar[dict[str, Setting]] = {"density": DENSITY, **INLET_SETTINGS}
-    dense_matrices = 3  # bordered system (c + K assembled into it), old and new LU factors
+    # bordered system (c + K assembled into it), the LU factors, and a third while the size
+    # changes (the old factors are referenced until the new array is taken)
+    dense_matrices = 3
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None,
@@ -823,7 +840,9 @@ class StokesFlow(FluidModel):
 
     name = "stokes"
     settings: ClassVar[dict[str, Setting]] = {"viscosity": VISCOSITY, **INLET_SETTINGS}
-    dense_matrices = 3  # bordered system (V_s assembled into it), old and new LU factors
+    # bordered system (V_s assembled into it), the LU factors, and a third while the size
+    # changes (the old factors are referenced until the new array is taken)
+    dense_matrices = 3
     unknowns_per_node = 2
     _workspace: np.ndarray | None = None
 

@@ -5,7 +5,8 @@ and the transport); in one process the same calls run back to back. This benchma
 times, in one process, the paper case's structure ``do_step`` (64 elements, uniform
 pressure, the same step replayed from a saved state) and fluid ``do_step`` (Stokes, 104
 panels, the wall after ten structure steps), each called right after the previous call
-and after a sleep of 0.2, 0.5 and 2 ms, and prints the median per call and the ratio to
+and after a sleep of 0.2, 0.5 and 2 ms (the fluid on the same wall every time: its
+factors reused, no refinement pass), and prints the median per call and the ratio to
 back to back. The pauses are interleaved, blocks of ``--calls`` calls each, ``--repeats``
 times. It also prints the cost of a system call (``os.getppid``) and of a zero sleep: on
 a machine where they are dear (a virtual machine whose guest switches to the host for
@@ -54,7 +55,9 @@ def _structure_call():
 
 
 def _fluid_call():
-    """The Stokes fluid's call on the wall after ten structure steps (its factors reused)."""
+    """The Stokes fluid's call on the wall after ten structure steps, again and again: its
+    factors are reused and the refinement needs no pass (a run's wall moves between
+    calls, and its solves refine, see bench/bem.py)."""
     X, U, flux, panel_flux, fluid = paper_interface(())
     component = FluidComponent()
     component.instantiate({"fluid": dict(fluid)})

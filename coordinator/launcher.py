@@ -451,7 +451,8 @@ def launch_nodes(
     meanwhile : callable, optional
         Called once the node processes are started, before the launcher waits for their
         tokens: work of the caller's that can overlap the nodes' start (the CLI imports its
-        time loop there). An exception from it stops the nodes and propagates.
+        time loop there). ``timeout`` counts from its return. An exception from it stops
+        the nodes and propagates.
 
     Raises
     ------

@@ -63,8 +63,9 @@ from __future__ import annotations
 import functools
 import math
 import time
+from collections.abc import Callable
 from dataclasses import replace
-from typing import Any, ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
@@ -205,19 +206,25 @@ def _flux(inflow: dict[str, Any]) -> float:
     return float(flux)
 
 
+class _LinearAlgebra(NamedTuple):
+    getrf: Callable
+    getrs: Callable
+    idamax: Callable
+
+
 @functools.cache
-def _linear_algebra():
+def _linear_algebra() -> _LinearAlgebra:
     """LAPACK's dgetrf and dgetrs and BLAS's idamax (scipy's wrappers), imported on the
     first solve: a coordinator that loads a scene (the models' settings) need not load
     scipy (0.3 s) before it launches its nodes."""
     from scipy.linalg import blas, lapack
 
-    return lapack.dgetrf, lapack.dgetrs, blas.idamax
+    return _LinearAlgebra(lapack.dgetrf, lapack.dgetrs, blas.idamax)
 
 
 def _idamax(values: np.ndarray) -> int:
     """Index of the entry of largest magnitude (BLAS idamax: a NaN counts as the largest)."""
-    return _linear_algebra()[2](values)
+    return _linear_algebra().idamax(values)
 
 
 def _stokes_border():
@@ -243,7 +250,8 @@ def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str,
     or the constraint multipliers) raised as :class:`StepRejected` instead of returned.
 
     ``reused``: earlier factors (:class:`ReusedFactorization`), refined to this system,
-    which belongs to the wall ``anchor``; None: a direct LU solve (LAPACK getrf/getrs)."""
+    which belongs to the wall ``anchor`` (``system`` is left as it is); None: a direct LU
+    solve (LAPACK getrf/getrs), whose factors overwrite ``system`` (:func:`_factorized`)."""
     try:
         solution = (reused.solve(system, rhs, anchor) if reused is not None
                     else _factorized(system).solve(rhs))
@@ -259,40 +267,40 @@ def _solve_checked(system: np.ndarray, rhs: np.ndarray, model: str,
 
 
 class _LU:
-    """LAPACK LU factors (getrf) of a square matrix A held in a Fortran-ordered array:
-    of A itself (``transposed`` False, P A = L U) or of A^T (True, P A^T = L U, when A
-    was C-ordered); :meth:`solve` applies A^-1 either way (getrs with ``trans``)."""
+    """LAPACK LU factors (getrf) of the transpose of a square matrix A, P A^T = L U, in a
+    Fortran-ordered array; :meth:`solve` applies A^-1 (getrs with ``trans``: A x = b is
+    (A^T)^T x = b)."""
 
-    def __init__(self, lu: np.ndarray, pivots: np.ndarray, transposed: bool) -> None:
-        self.lu, self.pivots, self.transposed = lu, pivots, transposed
+    def __init__(self, lu: np.ndarray, pivots: np.ndarray) -> None:
+        self.lu, self.pivots = lu, pivots
 
     def solve(self, rhs: np.ndarray) -> np.ndarray:
-        x, info = _linear_algebra()[1](self.lu, self.pivots, rhs, trans=int(self.transposed))
+        x, info = _linear_algebra().getrs(self.lu, self.pivots, rhs, trans=1)
         if info != 0:  # pragma: no cover - getrs fails only on bad arguments
             raise np.linalg.LinAlgError(f"getrs info {info}")
         return x
 
 
 def _factorized(system: np.ndarray) -> _LU:
-    """LU factors of the float64 array ``system`` in its own storage (overwritten);
+    """LU factors of ``system``, in its own storage (overwritten) when it is a C-ordered
+    float64 array, as the models' systems are (any other array is copied first);
     LinAlgError when a pivot is exactly zero.
 
-    LAPACK works on Fortran-ordered (column-major) arrays. A Fortran-ordered system is
-    factorized as it is; a C-ordered one (as the models assemble theirs) is the
-    Fortran-ordered array of its transpose, so A^T is factorized: no Fortran-ordered copy
-    of A is made. A fresh array of a factorization's size costs its page faults, which
-    on the development machine more than doubled a factorization at 215 unknowns (0.80
-    against 0.33 ms). Partial pivoting on A^T is a stable LU like that of A; the two
-    solutions differ by round-off times the condition number.
+    LAPACK works on Fortran-ordered (column-major) arrays, and the transpose of a
+    C-ordered array is one: A^T is factorized where A is, so no Fortran-ordered copy of A
+    is made. Partial pivoting on A^T is a stable LU like that of A; the two solutions
+    differ by round-off times the condition number. The factors depend on the values
+    only, not on where the array lies (OpenBLAS's getrf on one thread), which the
+    bit-for-bit claims of the models rest on (a direct solve and a reused factorization
+    of the same system, a restart).
     """
-    transposed = not system.flags.f_contiguous
-    lapack_order = system.T if transposed else system  # Fortran-ordered either way
-    lu, pivots, info = _linear_algebra()[0](lapack_order, overwrite_a=True)
+    transposed = np.ascontiguousarray(system, dtype=np.float64).T
+    lu, pivots, info = _linear_algebra().getrf(transposed, overwrite_a=True)
     if info > 0:
         raise np.linalg.LinAlgError(f"exactly zero pivot {info} of {len(system)}")
     if info < 0:  # pragma: no cover - getrf fails only on bad arguments
         raise np.linalg.LinAlgError(f"getrf info {info}")
-    return _LU(lu, pivots, transposed)
+    return _LU(lu, pivots)
 
 
 class ReusedFactorization:
@@ -339,15 +347,18 @@ class ReusedFactorization:
             x = self._refined(system, rhs)
             if x is not None:
                 return x
-        # The new factors go into the array of the old ones when it has the size (no
-        # fresh array, no page faults), a copy of the system in its own (C) order, so
-        # that they are the factors a direct solve of the same system makes, bit for bit
-        # (a model's flow_field and its solve give the same traction). The old factors
-        # are dropped first: a singular system leaves none.
+        # The new factors go into the array of the old ones when it has the size, a copy
+        # of the system in its own (C) order, so that they are the factors a direct
+        # solve of the same system makes, bit for bit (a model's flow_field and its
+        # solve give the same traction). No fresh array: one of the size of the
+        # factorization costs its page faults (0.80 against 0.33 ms for a factorization
+        # of 215 unknowns on the development machine, fresh against reused). The old
+        # factors are dropped first (a singular system leaves none, and a system of
+        # another size is allocated after the old factors are freed).
         old, self.factors, self.anchor = self.factors, None, None
-        if old is not None and old.lu.shape == system.shape:
-            storage = old.lu.T  # the C-ordered array whose transpose was factorized
-        else:
+        storage = old.lu.T if old is not None and old.lu.shape == system.shape else None
+        old = None
+        if storage is None:
             storage = np.empty(system.shape)
         np.copyto(storage, system)
         self.factors = _factorized(storage)
@@ -529,8 +540,8 @@ class FluidModel:
             X = _nodal_array(anchor, "anchor")
             self.solve(X, np.zeros_like(X), {"flux": 0.0})
 
-    #: Dense float64 matrices of the size of the model's system held at once (assembled
-    #: operators, the bordered system and the solver's copy); 0: no dense system.
+    #: Dense float64 matrices of the size of the model's system held at once (the
+    #: bordered system and the LU factors); 0: no dense system.
     dense_matrices: ClassVar[int] = 0
     #: Unknowns per boundary node of the dense system.
     unknowns_per_node: ClassVar[int] = 1
@@ -710,9 +721,7 @@ class PotentialFlow(FluidModel):
 
     name = "potential"
     settings: ClassVar[dict[str, Setting]] = {"density": DENSITY, **INLET_SETTINGS}
-    # bordered system (c + K assembled into it), the LU factors, and a third while the size
-    # changes (the old factors are referenced until the new array is taken)
-    dense_matrices = 3
+    dense_matrices = 2  # bordered system (c + K assembled into it), the LU factors
 
     def _closed_contour(self, panels: Panels, V: np.ndarray, hinges=(),
                         bubble: np.ndarray | None = None,
@@ -840,9 +849,7 @@ class StokesFlow(FluidModel):
 
     name = "stokes"
     settings: ClassVar[dict[str, Setting]] = {"viscosity": VISCOSITY, **INLET_SETTINGS}
-    # bordered system (V_s assembled into it), the LU factors, and a third while the size
-    # changes (the old factors are referenced until the new array is taken)
-    dense_matrices = 3
+    dense_matrices = 2  # bordered system (V_s assembled into it), the LU factors
     unknowns_per_node = 2
     _workspace: np.ndarray | None = None
 

@@ -36,13 +36,14 @@ def test_hopeless_inputs_are_refused_with_the_reason(overrides, message):
 
 
 def test_a_fluid_too_large_for_the_memory_is_refused_with_the_estimate(monkeypatch):
-    """The estimate: Stokes holds 3 dense (2 N + 5)^2 matrices of float64 (N the wall and
-    inlet nodes); refused when above 80 % of the memory available."""
+    """The estimate: Stokes holds 2 dense (2 N + 5)^2 matrices of float64, the bordered
+    system and its LU factors (N the wall and inlet nodes); refused when above 80 % of
+    the memory available."""
     scene = load_scene(None)
     wall = scene["geometry"]["elements"] + 2 * scene["geometry"]["hinge_refinement"] + 1
     model = load_model("stokes", {})
     inlet = len(model.inlet_fractions) - 2
-    assert model.dense_bytes(wall) == 3 * 8 * (2 * (wall + inlet + 2) + 3) ** 2
+    assert model.dense_bytes(wall) == 2 * 8 * (2 * (wall + inlet + 2) + 3) ** 2
     monkeypatch.setattr(scene_module, "_memory_available", lambda: model.dense_bytes(wall))
     with pytest.raises(SceneError, match=r"the stokes fluid's dense matrices for 81 wall "
                        r"nodes need about .* GiB, more than 80% of the .* GiB available"):

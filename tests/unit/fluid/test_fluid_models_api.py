@@ -209,6 +209,42 @@ def test_reused_factors_refine_to_the_direct_solution():
     np.testing.assert_allclose(smaller @ solution, rhs[:50], rtol=0, atol=1e-12)
 
 
+def test_a_refactorization_reuses_the_old_factors_array_and_leaves_the_system():
+    """A refactorization of a system of the same size writes its factors into the array
+    of the old ones (no fresh N^2 array) and leaves the caller's system as it was; its
+    solution is that of a direct solve of the same system, bit for bit."""
+    rng = np.random.default_rng(5)
+    first = rng.standard_normal((40, 40)) + 40.0 * np.eye(40)
+    rhs = rng.standard_normal(40)
+    reused = fluid_node.models.ReusedFactorization()
+    reused.solve(first, rhs, np.zeros(1))
+    storage = reused.factors.lu
+    far = rng.standard_normal((40, 40))  # refinement diverges: factorized afresh
+    kept = far.copy()
+    solution = reused.solve(far, rhs, np.ones(1))
+    assert reused.factorizations == 2
+    assert np.shares_memory(reused.factors.lu, storage)  # the same array, far's factors now
+    np.testing.assert_array_equal(far, kept)
+    direct = fluid_node.models._factorized(far.copy()).solve(rhs)
+    np.testing.assert_array_equal(solution, direct)
+
+
+def test_a_singular_refactorization_leaves_no_factors_and_the_next_solve_starts_afresh():
+    rng = np.random.default_rng(6)
+    regular = rng.standard_normal((20, 20)) + 20.0 * np.eye(20)
+    rhs = rng.standard_normal(20)
+    reused = fluid_node.models.ReusedFactorization()
+    reused.solve(regular, rhs, np.zeros(1))
+    singular = np.zeros((20, 20))
+    with pytest.raises(np.linalg.LinAlgError, match="exactly zero pivot"):
+        reused.solve(singular, rhs, np.ones(1))
+    assert reused.factors is None and reused.anchor is None
+    solution = reused.solve(regular, rhs, np.full(1, 2.0))
+    assert reused.factorizations == 2 and reused.anchor.tolist() == [2.0]
+    np.testing.assert_array_equal(solution, fluid_node.models._factorized(regular.copy())
+                                  .solve(rhs))
+
+
 def test_max_row_sum_is_the_max_norm_of_numpy():
     """The compiled |A|_inf of the refinement's round-off test equals numpy's to
     round-off, for row counts that are and are not multiples of the four rows summed at

@@ -94,3 +94,19 @@ def test_the_coordinator_launches_its_nodes_before_it_loads_scipy(tmp_path) -> N
         "assert scipy_at_launch == [False, False], scipy_at_launch"
     )
     assert "scipy" in loaded  # the time loop's coupling did load it, after the launch
+
+
+def test_the_structure_node_loads_no_scipy_sparse() -> None:
+    """Only HermiteMesh.assemble_sparse (tests, studies) needs scipy.sparse (0.1 s to
+    import): the structure node's component does not load it. (numba itself loads the
+    scipy package, so the full module names are checked.)"""
+    code = (
+        "import sys\n"
+        "import structure_node.component, structure_node.node\n"
+        "assert 'scipy.sparse' not in sys.modules, 'scipy.sparse loaded'\n"
+        "from structure_node.hermite import HermiteMesh\n"
+        "import numpy as np\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
+                          text=True, timeout=60)
+    assert done.returncode == 0, done.stderr

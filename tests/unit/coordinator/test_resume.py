@@ -23,6 +23,7 @@ from test_cli import TINY_RUN, run_cli
 from threadpoolctl import threadpool_limits
 
 from coordinator import cli
+from coordinator.launcher import claim_path, socket_path
 from coordinator.results import MemoryRecorder, read_results
 from coordinator.scene import load_scene
 from coordinator.timeloop import run_coupled
@@ -114,6 +115,12 @@ def test_a_killed_or_terminated_run_resumes_to_the_uninterrupted_results(tmp_pat
     while processes_of(run_id) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert processes_of(run_id) == []  # the nodes left with their coordinator
+    leftovers = (socket_path(run_id), Path(f"{socket_path(run_id)}.lock"), claim_path(run_id))
+    if how == signal.SIGTERM:  # a terminated coordinator removes its socket and claim
+        assert not any(path.exists() for path in leftovers), leftovers
+    else:  # a killed one cannot (a later claim of the id takes them over): tidy up
+        for path in leftovers:
+            path.unlink(missing_ok=True)
     interrupted = read_results(out)
     assert interrupted.status == ("running" if how == signal.SIGKILL else "failed")
     if how == signal.SIGKILL:  # the dead writer's file: older than a live run's flushes

@@ -362,62 +362,72 @@ def _run(args: argparse.Namespace) -> int:
     from transport.codec import NodeTimeout
 
     checkpoint = None
-    if args.resume is not None:
-        scene, checkpoint = _resumed(args)
-        out = Path(args.resume)
-        nodes = _node_options(args, scene)  # before the file is touched
-        writer = _resume_writer(out, scene, checkpoint)
-    else:
-        try:
-            scene = load_scene(args.scene, args.overrides)
-        except ValueError as error:
-            raise CommandError(str(error), EXIT_BAD_INPUT) from error
-        nodes = _node_options(args, scene)
-        out = _results_path(args, scene)
-        if out.exists() and not args.overwrite:
-            raise CommandError(
-                f"results file {str(out)!r} exists; pass --overwrite to replace it or "
-                "--out to write another file",
-                EXIT_BAD_INPUT,
-            )
-        try:
-            writer = ResultWriter(out, scene)
-        except (OSError, ValueError) as error:
-            raise CommandError(f"cannot write results file {str(out)!r}: {error}",
-                               EXIT_BAD_INPUT) from error
-    show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
-    if not args.quiet and not kernels_cached():
-        print("inflatables: first run after an installation: the components compile their "
-              "numba kernels (about 20 s, once)", file=sys.stderr)
+    nodes = None
     try:
-        with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
-            summary = run_components(scene, args.in_process, writer, progress, nodes,
-                                     checkpoint)
-    except KeyboardInterrupt as interrupt:
-        writer.fail(str(interrupt) or "interrupted")  # "terminated" for SIGTERM
-        print(f"inflatables: the results so far are in {out} (status failed); continue "
-              f"with: inflatables run --resume {shlex.quote(str(out))}", file=sys.stderr)
-        raise
-    except Exception as error:
-        writer.fail(f"{type(error).__name__}: {error}")
-        if args.traceback:
+        if args.resume is not None:
+            scene, checkpoint = _resumed(args)
+            out = Path(args.resume)
+            nodes = _node_options(args, scene)  # before the file is touched
+            writer = _resume_writer(out, scene, checkpoint)
+        else:
+            try:
+                scene = load_scene(args.scene, args.overrides)
+            except ValueError as error:
+                raise CommandError(str(error), EXIT_BAD_INPUT) from error
+            nodes = _node_options(args, scene)
+            out = _results_path(args, scene)
+            if out.exists() and not args.overwrite:
+                raise CommandError(
+                    f"results file {str(out)!r} exists; pass --overwrite to replace it or "
+                    "--out to write another file",
+                    EXIT_BAD_INPUT,
+                )
+            try:
+                writer = ResultWriter(out, scene)
+            except (OSError, ValueError) as error:
+                raise CommandError(f"cannot write results file {str(out)!r}: {error}",
+                                   EXIT_BAD_INPUT) from error
+        show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
+        if not args.quiet and not kernels_cached():
+            print("inflatables: first run after an installation: the components compile their "
+                  "numba kernels (about 20 s, once)", file=sys.stderr)
+        try:
+            with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
+                summary = run_components(scene, args.in_process, writer, progress, nodes,
+                                         checkpoint)
+        except KeyboardInterrupt as interrupt:
+            writer.fail(str(interrupt) or "interrupted")  # "terminated" for SIGTERM
+            print(f"inflatables: the results so far are in {out} (status failed); continue "
+                  f"with: inflatables run --resume {shlex.quote(str(out))}", file=sys.stderr)
             raise
-        if _interrupted(error):
-            # Ctrl-C, then a clean-up error (e.g. a node that went away meanwhile)
-            raise KeyboardInterrupt from error
-        # a node's failure carries its output tail on further lines: one line here,
-        # the whole text with --traceback
-        first, *more = str(error).splitlines() or [""]
-        raise CommandError(
-            f"run aborted: {type(error).__name__}: {first}"
-            + (" [...; --traceback shows all]" if more else "")
-            + (_CALL_TIMEOUT_HINT if isinstance(error, NodeTimeout) else "")
-            + f" (partial results in {out})",
-            EXIT_FAILED,
-        ) from error
-    writer.close(summary)
-    _print_summary(summary, out)
-    return EXIT_OK if summary.status == "ok" else EXIT_FAILED
+        except Exception as error:
+            writer.fail(f"{type(error).__name__}: {error}")
+            if args.traceback:
+                raise
+            if _interrupted(error):
+                # Ctrl-C, then a clean-up error (e.g. a node that went away meanwhile)
+                raise KeyboardInterrupt from error
+            # a node's failure carries its output tail on further lines: one line here,
+            # the whole text with --traceback
+            first, *more = str(error).splitlines() or [""]
+            raise CommandError(
+                f"run aborted: {type(error).__name__}: {first}"
+                + (" [...; --traceback shows all]" if more else "")
+                + (_CALL_TIMEOUT_HINT if isinstance(error, NodeTimeout) else "")
+                + f" (partial results in {out})",
+                EXIT_FAILED,
+            ) from error
+        writer.close(summary)
+        _print_summary(summary, out)
+        return EXIT_OK if summary.status == "ok" else EXIT_FAILED
+    finally:
+        # The run id's claim (three-process runs) is the launcher's once the run starts,
+        # and it releases it; this releases it when the run never got there (a results
+        # file that exists or cannot be written, an error before the launch), instead of
+        # leaving it to the garbage collector.
+        claim = (nodes or {}).get("claim")
+        if claim is not None:
+            claim.release()
 
 
 def _not_applying(options: Sequence[str]) -> str:

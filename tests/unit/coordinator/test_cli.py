@@ -266,14 +266,22 @@ def test_a_failed_run_exits_non_zero_and_keeps_its_file(
 ):
     pytest.importorskip("fluid_node.models")
     pytest.importorskip("coordinator.timeloop")
+    from coordinator.launcher import claim_path, new_run_id
+
     monkeypatch.setattr(cli, "run_components", fake)
     out_file = tmp_path / "failed.h5"
-    code, out, err = run_cli(capsys, "run", "pancake-uniform", "--quiet", "--out", str(out_file))
+    run_id = new_run_id()
+    code, out, err = run_cli(capsys, "run", "pancake-uniform", "--quiet", "--out", str(out_file),
+                             "--run-id", run_id)
     assert code == cli.EXIT_FAILED
     assert len(err.strip().splitlines()) == 1 and message in err
     results = read_results(out_file)
     assert results.status == "failed"
     assert results.n_steps == 1
+    # the claim of the run id is released, not left to the garbage collector (the
+    # stand-in never hands it to a launcher, and the raised error, kept by the test's
+    # parameters, keeps the run's frames alive)
+    assert not claim_path(run_id).exists()
 
 
 def test_ctrl_c_then_a_clean_up_error_is_an_interruption(capsys, tmp_path, monkeypatch):

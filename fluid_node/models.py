@@ -355,9 +355,9 @@ class ReusedFactorization:
         # of 215 unknowns on the development machine, fresh against reused). The old
         # factors are dropped first (a singular system leaves none, and a system of
         # another size is allocated after the old factors are freed).
-        old, self.factors, self.anchor = self.factors, None, None
+        old = self.factors
         storage = old.lu.T if old is not None and old.lu.shape == system.shape else None
-        old = None
+        self.factors = self.anchor = old = None
         if storage is None:
             storage = np.empty(system.shape)
         np.copyto(storage, system)

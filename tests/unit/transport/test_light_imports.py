@@ -63,22 +63,13 @@ def test_the_proxy_does_import_zenoh() -> None:
     assert "zenoh" in loaded_after("import transport.proxy")
 
 
-def test_the_coordinator_of_a_three_process_run_loads_no_numba(tmp_path) -> None:
+def test_the_coordinator_of_a_three_process_run_loads_no_numba_and_starts_before_scipy(
+        tmp_path) -> None:
     """The kernels are the nodes' business: importing numba (and through it llvmlite)
-    cost the coordinator 0.16-0.2 s of its start, before it launched the nodes."""
-    out = tmp_path / "run.h5"
-    loaded = loaded_after(
-        "from coordinator.cli import main\n"
-        f"assert main(['run', '--out', {str(out)!r}, '--quiet', '--set', 'run.t_end=2']) == 0"
-    )
-    assert "zenoh" in loaded and "h5py" in loaded  # it did run, three-process
-    assert "numba" not in loaded and "llvmlite" not in loaded
-
-
-def test_the_coordinator_launches_its_nodes_before_it_loads_scipy(tmp_path) -> None:
-    """Loading the scene and opening the results file need no scipy (0.3 s to import,
-    most of it scipy's own imports): the coordinator imports it with its time loop, once
-    the nodes run and load their kernels, not before it has started them."""
+    cost the coordinator 0.16-0.2 s of its start, before it launched the nodes. Loading
+    the scene and opening the results file need no scipy either (0.3 s to import, most of
+    it scipy's own imports): the coordinator imports it with its time loop, once the
+    nodes run and load their kernels, not before it has started them."""
     out = tmp_path / "run.h5"
     loaded = loaded_after(
         "import subprocess\n"
@@ -93,20 +84,14 @@ def test_the_coordinator_launches_its_nodes_before_it_loads_scipy(tmp_path) -> N
         f"assert main(['run', '--out', {str(out)!r}, '--quiet', '--set', 'run.t_end=2']) == 0\n"
         "assert scipy_at_launch == [False, False], scipy_at_launch"
     )
+    assert "zenoh" in loaded and "h5py" in loaded  # it did run, three-process
+    assert "numba" not in loaded and "llvmlite" not in loaded
     assert "scipy" in loaded  # the time loop's coupling did load it, after the launch
 
 
 def test_the_structure_node_loads_no_scipy_sparse() -> None:
     """Only HermiteMesh.assemble_sparse (tests, studies) needs scipy.sparse (0.1 s to
     import): the structure node's component does not load it. (numba itself loads the
-    scipy package, so the full module names are checked.)"""
-    code = (
-        "import sys\n"
-        "import structure_node.component, structure_node.node\n"
-        "assert 'scipy.sparse' not in sys.modules, 'scipy.sparse loaded'\n"
-        "from structure_node.hermite import HermiteMesh\n"
-        "import numpy as np\n"
-    )
-    done = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True,
-                          text=True, timeout=60)
-    assert done.returncode == 0, done.stderr
+    scipy package, so the full module name is checked.)"""
+    loaded_after("import structure_node.component, structure_node.node\n"
+                 "assert 'scipy.sparse' not in sys.modules, 'scipy.sparse loaded'")

@@ -335,8 +335,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 
 COMPILED_MODULES = ("structure_node.kernels", "fluid_node.stokes_kernel",
-                    "fluid_node.polygon_kernel", "fluid_node.inlet_kernel",
-                    "fluid_node.dense_kernel")
+                    "fluid_node.polygon_kernel", "fluid_node.dense_kernel")
 """The modules of numba kernels a run of the paper's case uses (docs/design.md#performance);
 the potential model's ``fluid_node.laplace_kernel`` compiles in its first run (about 1 s)."""
 

@@ -72,13 +72,13 @@ import numpy as np
 from inflatables_settings import Setting, check_all, permissive
 
 from .operators import (
-    _split_arrays,
+    _split_topology,
     laplace_collocation_system,
     laplace_interior_field,
     stokes_collocation_system,
     stokes_interior_field,
 )
-from .panels import Panels, _following, _previous
+from .panels import _COLLINEAR, _REPEATED, Panels, _following, _previous, raise_defect
 
 __all__ = [
     "FluidModel",
@@ -225,6 +225,15 @@ def _linear_algebra() -> _LinearAlgebra:
 def _idamax(values: np.ndarray) -> int:
     """Index of the entry of largest magnitude (BLAS idamax: a NaN counts as the largest)."""
     return _linear_algebra().idamax(values)
+
+
+@functools.cache
+def _closed_wall():
+    """:func:`fluid_node.polygon_kernel.closed_wall` (compiled; the module, and numba,
+    imported on the first call)."""
+    from .polygon_kernel import closed_wall
+
+    return closed_wall
 
 
 def _stokes_border():
@@ -409,8 +418,9 @@ def inlet_contour(
 ) -> tuple[Panels, np.ndarray, np.ndarray, dict[str, float]]:
     """Close the wall with the inlet and build compatible boundary velocities.
 
-    The arithmetic is compiled (:mod:`fluid_node.inlet_kernel`, imported, with numba, on
-    the first call); the checks and their messages are here.
+    The arithmetic and the closed polygon's checks are compiled
+    (:func:`fluid_node.polygon_kernel.closed_wall`, imported, with numba, on the first
+    call); the messages are here (those of :class:`Panels` for the polygon).
 
     Parameters
     ----------
@@ -438,20 +448,11 @@ def inlet_contour(
         Coinciding hinges, an invalid or self-intersecting closed polygon, or a closed
         polygon without any wall node that could carry the correction.
     """
-    from .inlet_kernel import inlet_nodes, inlet_velocity
-
     if fractions is None:
         fractions = inlet_fractions(INLET_SETTINGS["inlet_panels"].default,
                                     INLET_SETTINGS["inlet_refinement"].default)
     m = len(fractions) - 1
     X, U, fractions = (np.ascontiguousarray(a, dtype=np.float64) for a in (X, U, fractions))
-    r, t_x, t_y, P, profile = inlet_nodes(X, fractions)
-    if r == 0.0:
-        raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
-    try:
-        panels = Panels.from_polygon(P, "X (wall closed by the inlet)")
-    except ValueError as error:
-        raise StepRejected(str(error)) from error
     if panel_flux is None:
         panel_flux = np.empty(0)
     else:
@@ -459,9 +460,19 @@ def inlet_contour(
         if panel_flux.shape != (len(X) - 1,):
             raise ValueError(f"panel_flux must have one value per wall panel, shape "
                              f"({len(X) - 1},), got {panel_flux.shape}")
-    V, bubble, finite, wall_flux, size, amplitude, unit_flux, correction = inlet_velocity(
-        U, panels.lengths, panels.normals, panels.node_normals, panels.normal_weights,
-        panel_flux, fractions, r, t_x, t_y, profile, float(flux))
+    (r, defect, first, second, area, P, lengths, tangents, normals, node_weights,
+     normal_weights, node_tangents, node_normals, V, bubble, finite, wall_flux, size,
+     amplitude, unit_flux, correction) = _closed_wall()(
+        X, U, fractions, panel_flux, float(flux), _REPEATED, _COLLINEAR)
+    if r == 0.0:
+        raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
+    if defect:
+        try:
+            raise_defect(defect, first, second, area, P, "X (wall closed by the inlet)")
+        except ValueError as error:
+            raise StepRejected(str(error)) from error
+    panels = Panels.from_frame(P, lengths, tangents, normals, node_weights, normal_weights,
+                               node_tangents, node_normals)
     if not finite:
         raise StepRejected("panel_flux must be finite (found NaN or inf)")
     if not unit_flux > 0.0:
@@ -871,33 +882,25 @@ class StokesFlow(FluidModel):
                         anchor: np.ndarray | None = None) -> tuple[np.ndarray, dict]:
         n = panels.n
         started = time.perf_counter()
-        split = np.asarray(hinges, dtype=int).reshape(-1, 2)
-        split_node, split_panel = _split_arrays(panels, split)
-        k = len(split)
+        layout = _collocation_layout(n, tuple(hinges))
+        k = len(layout.split)
         unknowns = 2 * (n + k)
         # Unknowns: f_x at all nodes, f_y, then the split values g_x, g_y (see operators);
         # V_s is assembled into the system's leading block, the border is set below.
         system = self._system(unknowns + 3)
-        # Equation rows: x components, then y components (see operators).
-        if k:
-            point_panel, point_fraction, kept = _hinge_points(panels, split)
-            # rows: x at the kept nodes, x at the points, y at the kept nodes, y at the points
-            _, applied = stokes_collocation_system(
-                panels, self.viscosity, V, kept, point_panel, point_fraction, split, bubble,
-                out=system,
-            )
-            assert len(kept) + len(point_panel) == n + k
-        else:
-            kept, point_panel = np.arange(n), np.empty(0, dtype=np.int64)
-            _, applied = stokes_collocation_system(
-                panels, self.viscosity, V, kept, split=split, bubble=bubble, out=system
-            )
+        # Equation rows: x components, then y components (see operators): x at the kept
+        # nodes, x at the hinges' points, y at the kept nodes, y at the points.
+        _, applied = stokes_collocation_system(
+            panels, self.viscosity, V, layout.kept, layout.point_panel, layout.point_fraction,
+            layout.split, bubble, out=system,
+        )
         assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
-        _stokes_border()(system, kept, point_panel, panels.node_normals, panels.normals,
-                         panels.lengths, panels.node_weights, panels.normal_weights,
-                         split_node, split_panel, scale, length)
+        _stokes_border()(system, layout.kept, layout.point_panel, panels.node_normals,
+                         panels.normals, panels.lengths, panels.node_weights,
+                         panels.normal_weights, layout.split_node, layout.split_panel, scale,
+                         length)
         rhs = np.zeros(unknowns + 3)
         rhs[:unknowns] = applied
         solution = _solve_checked(system, rhs, self.name, factors, anchor)
@@ -916,12 +919,8 @@ class StokesFlow(FluidModel):
         }
         split_f = solution[2 * n : unknowns].reshape(2, k).T
         self.last_split_traction = -split_f
-        # f at the start and the end of every panel, the inlet-side values at the hinges
-        start, end = f.copy(), _following(f)
-        for node, panel, value in zip(split_node.tolist(), split_panel.tolist(), split_f,
-                                      strict=True):
-            (start if panel == node else end)[panel] = value
-        return traction, diagnostics, {"traction": (start, end)}
+        return traction, diagnostics, {"traction": f, "split_traction": split_f,
+                                       "layout": layout}
 
     def _field(self, panels: Panels, V: np.ndarray, bubble: np.ndarray, density: dict,
                points: np.ndarray) -> dict[str, np.ndarray]:
@@ -931,8 +930,20 @@ class StokesFlow(FluidModel):
         (P1 plus the bubbles). The pressure is the one whose wall limit gives the wall
         traction -f: its gauge is that of the wall traction, zero mean normal traction
         over the closed boundary, int (p - 2 mu du_n/dn) ds = 0."""
-        return stokes_interior_field(panels, self.viscosity, density["traction"],
+        return stokes_interior_field(panels, self.viscosity, _panel_ends(density),
                                      (V, _following(V)), bubble, points)
+
+
+def _panel_ends(density: dict) -> tuple[np.ndarray, np.ndarray]:
+    """f (on the fluid) at the start and at the end of every panel, (n, 2) each, from the
+    densities of :meth:`StokesFlow._closed_contour`: the nodal values, and at a double
+    node the value of its split panel on that panel (the inlet side at the hinges)."""
+    f, layout = density["traction"], density["layout"]
+    start, end = f.copy(), _following(f)
+    for node, panel, value in zip(layout.split_node.tolist(), layout.split_panel.tolist(),
+                                  density["split_traction"], strict=True):
+        (start if panel == node else end)[panel] = value
+    return start, end
 
 
 # Collocation points of the double nodes, at this fraction of the panel length from the corner.
@@ -946,6 +957,34 @@ def _hinge_points(panels: Panels, split: np.ndarray):
     the panels and the nodes whose equations are kept. They depend on the topology alone,
     so they are built once per node count and split and shared: callers only read them."""
     return _hinge_topology(panels.n, tuple(map(tuple, split.tolist())))
+
+
+class _Layout(NamedTuple):
+    """Where StokesFlow's equations and extra unknowns go, for n nodes and the double
+    nodes ``split`` ((node, panel) pairs, (k, 2)): the split nodes and their panels
+    (:func:`fluid_node.operators._split_arrays`) and the rows of :func:`_hinge_points`."""
+
+    split: np.ndarray
+    split_node: np.ndarray
+    split_panel: np.ndarray
+    point_panel: np.ndarray
+    point_fraction: np.ndarray
+    kept: np.ndarray
+
+
+@functools.lru_cache(maxsize=16)
+def _collocation_layout(n: int, hinges: tuple[tuple[int, int], ...]) -> _Layout:
+    """The :class:`_Layout` of n nodes with the (node, inlet-side panel) pairs ``hinges``
+    as double nodes, built once per node count (it depends on the topology alone: callers
+    only read it)."""
+    split = np.array(hinges, dtype=np.int64).reshape(-1, 2)
+    split_node, split_panel = _split_topology(n, split.tobytes())
+    if len(split):
+        point_panel, point_fraction, kept = _hinge_topology(n, hinges)
+    else:
+        point_panel, point_fraction = np.empty(0, dtype=np.int64), np.empty(0)
+        kept = np.arange(n)
+    return _Layout(split, split_node, split_panel, point_panel, point_fraction, kept)
 
 
 @functools.lru_cache(maxsize=16)

@@ -25,6 +25,8 @@ __all__ = ["Panels", "validate_polygon"]
 
 # Orientation tests below treat |cross| < _COLLINEAR * diameter^2 as collinear.
 _COLLINEAR = 1e-13
+# A panel shorter than _REPEATED * diameter joins two repeated points.
+_REPEATED = 1e-14
 
 
 def _previous(values: np.ndarray) -> np.ndarray:
@@ -67,8 +69,16 @@ class Panels:
         (:func:`fluid_node.polygon_kernel.panel_frame`, the same bits as their numpy
         formulas, which serve panels built from their arrays directly)."""
         frame = _frame(polygon, name)
-        panels = cls(frame[0], frame[2], frame[3], frame[4])
-        node_weights, normal_weights, node_tangents, node_normals = frame[5:]
+        return cls.from_frame(frame[0], *frame[2:])
+
+    @classmethod
+    def from_frame(cls, nodes: np.ndarray, lengths: np.ndarray, tangents: np.ndarray,
+                   normals: np.ndarray, node_weights: np.ndarray, normal_weights: np.ndarray,
+                   node_tangents: np.ndarray, node_normals: np.ndarray) -> Panels:
+        """The panels of a polygon already validated, with the derived arrays given
+        (those of :func:`fluid_node.polygon_kernel.checked_frame`, which must be the
+        values of their formulas below: they are taken as they are)."""
+        panels = cls(nodes, lengths, tangents, normals)
         panels.__dict__.update(  # the cached_property values (the class is frozen)
             node_weights=_read_only(node_weights), normal_weights=_read_only(normal_weights),
             node_tangents=_read_only(node_tangents), node_normals=_read_only(node_normals))
@@ -170,47 +180,47 @@ def _validated(polygon: np.ndarray, name: str):
 def _frame(polygon: np.ndarray, name: str):
     """:func:`validate_polygon` and the panels of the polygon: nodes, edges, lengths,
     tangents, normals, node_weights, normal_weights, node_tangents, node_normals
-    (:func:`fluid_node.polygon_kernel.panel_frame`; numba is imported on the first call)."""
-    from .polygon_kernel import panel_frame
+    (:func:`fluid_node.polygon_kernel.checked_frame`; numba is imported on the first call)."""
+    from .polygon_kernel import TOO_FEW, checked_frame
 
     nodes = np.asarray(polygon, dtype=np.float64)
-    if nodes.ndim != 2 or nodes.shape[1] != 2 or nodes.shape[0] < 3:
-        raise ValueError(f"{name} must have shape (n, 2) with n >= 3, got {nodes.shape}")
+    if nodes.ndim != 2 or nodes.shape[1] != 2:
+        raise_defect(TOO_FEW, -1, -1, 0.0, nodes, name)
     nodes = np.ascontiguousarray(nodes)
-    bad, diameter, shortest, area, edges, lengths, tangents, *derived = panel_frame(nodes)
-    if bad >= 0:
-        raise ValueError(f"{name} must be finite (NaN or inf at node {bad})")
-    if diameter == 0.0 or lengths[shortest] <= 1e-14 * diameter:
-        raise ValueError(
-            f"{name} has repeated points (nodes {shortest} and {(shortest + 1) % len(nodes)} "
-            "coincide)"
-        )
-    _check_simple(nodes, edges, tangents, diameter, name)
-    if area <= 0.0:
-        raise ValueError(f"{name} must be counter-clockwise (signed area > 0), got area "
-                         f"{area:.3e}")
-    return (nodes, edges, lengths, tangents, *derived)
+    defect, first, second, area, *arrays = checked_frame(nodes, _REPEATED, _COLLINEAR)
+    if defect:
+        raise_defect(defect, first, second, area, nodes, name)
+    return (nodes, *arrays)
 
 
-def _check_simple(
-    nodes: np.ndarray, edges: np.ndarray, tangents: np.ndarray, diameter: float, name: str
-) -> None:
-    """Raise if two panels intersect or touch, or the contour doubles back at a node.
+def raise_defect(defect: int, first: int, second: int, area: float, nodes: np.ndarray,
+                 name: str):
+    """Raise the ValueError of the ``defect`` that
+    :func:`fluid_node.polygon_kernel.checked_frame` found in the polygon ``nodes``
+    (its code, nodes or panels and signed area), naming the polygon ``name``.
 
-    The tests (:func:`fluid_node.polygon_kernel.first_defect`, compiled; numba is
-    imported on the first check): a node where the panel directions reverse (|cross| <
-    1e-12, dot < 0); and, for every pair of non-adjacent panels whose bounding boxes
-    (widened by sqrt(tol)) overlap, the segment intersection by orientations that count
-    as zero within tol = ``_COLLINEAR`` diameter^2, collinear end points touching the
-    other segment included. The first defect (by node, by panel pair) is reported.
+    The tests, in the order of the codes: shape (n, 2) with n >= 3; finite coordinates;
+    no repeated points (a panel shorter than ``_REPEATED`` times the diameter of the
+    bounding box); no node where the panel directions reverse (|cross| < 1e-12, dot <
+    0); no two non-adjacent panels whose bounding boxes (widened by sqrt(tol)) overlap
+    and whose segments intersect by orientations that count as zero within tol =
+    ``_COLLINEAR`` diameter^2, collinear end points touching the other segment included
+    (:func:`fluid_node.polygon_kernel.first_defect`: the first such node, then the first
+    pair); counter-clockwise orientation (signed area > 0).
     """
-    from .polygon_kernel import first_defect
+    from . import polygon_kernel as codes
 
-    kind, first, second = first_defect(nodes, edges, tangents, _COLLINEAR * diameter**2)
-    if kind == 1:
-        raise ValueError(f"{name} is self-intersecting (it doubles back at node {first})")
-    if kind == 2:
-        raise ValueError(
-            f"{name} is self-intersecting (panels {first} and {second} meet); "
-            "a simple closed polygon is required"
-        )
+    if defect == codes.TOO_FEW:
+        problem = f"must have shape (n, 2) with n >= 3, got {nodes.shape}"
+    elif defect == codes.NOT_FINITE:
+        problem = f"must be finite (NaN or inf at node {first})"
+    elif defect == codes.REPEATED:
+        problem = f"has repeated points (nodes {first} and {(first + 1) % len(nodes)} coincide)"
+    elif defect == codes.DOUBLES_BACK:
+        problem = f"is self-intersecting (it doubles back at node {first})"
+    elif defect == codes.PANELS_MEET:
+        problem = (f"is self-intersecting (panels {first} and {second} meet); a simple closed "
+                   "polygon is required")
+    else:
+        problem = f"must be counter-clockwise (signed area > 0), got area {area:.3e}"
+    raise ValueError(f"{name} {problem}")

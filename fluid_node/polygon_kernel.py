@@ -1,6 +1,7 @@
-"""Compiled geometry and simplicity check of a closed polygon (:mod:`fluid_node.panels`).
+"""Compiled geometry of a closed polygon and of the wall closed by the inlet
+(:mod:`fluid_node.panels`, :func:`fluid_node.models.inlet_contour`).
 
-Two numba functions (``cache=True``, no fastmath). :func:`panel_frame` computes, in one
+Numba functions (``cache=True``, no fastmath). :func:`panel_frame` computes, in one
 pass over the nodes, every per-node array of :class:`fluid_node.panels.Panels` and the
 scalars its validation tests, with the arithmetic of the numpy formulas of that class
 (element by element, in the same order: the same bits). :func:`first_defect` finds the
@@ -9,7 +10,22 @@ where the contour doubles back, or a pair of non-adjacent panels that cross or t
 The tests are those the numpy check applied to all panel pairs whose bounding boxes
 overlap (tests/unit/fluid/test_polygon_check.py keeps it as the reference), in the same
 arithmetic and the same order, so that the first defect found, and hence the message,
-is the same. :mod:`fluid_node.panels` imports this module (and numba) on the first check.
+is the same. :func:`checked_frame` is the two with the other tests of a valid polygon,
+returning the first failed test as a code (:data:`TOO_FEW` ...) whose message
+:mod:`fluid_node.panels` writes.
+
+:func:`inlet_nodes` and :func:`inlet_velocity` are the arithmetic of
+:func:`fluid_node.models.inlet_contour` (the formulas of the models' module docstring,
+element by element in the order of the numpy expressions they replace,
+tests/unit/fluid/test_inlet_kernel.py keeps those as the reference; the sums over nodes
+and panels run in node order, so that they equal numpy's pairwise and vectorised sums
+to round-off): the inlet nodes on the chord, and the velocities on the validated panels.
+:func:`closed_wall` is the whole closing in one call, as a run makes it (one call
+instead of four, with the arrays boxed once: 15 against 50 us at the 70 panels of a
+coarse pancake). The functions live in one module because numba's cache notices a
+change of the calling function's own file only, not of the files of the functions it
+calls. The checks that raise stay with the callers. :mod:`fluid_node.panels` and
+:mod:`fluid_node.models` import this module (and numba) on the first call.
 """
 
 from __future__ import annotations
@@ -19,7 +35,12 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["first_defect", "panel_frame"]
+__all__ = ["checked_frame", "closed_wall", "first_defect", "inlet_nodes", "inlet_velocity",
+           "panel_frame"]
+
+TOO_FEW, NOT_FINITE, REPEATED, DOUBLES_BACK, PANELS_MEET, CLOCKWISE = range(1, 7)
+"""The defect codes of :func:`checked_frame`, in the order of its tests (0: a valid
+polygon)."""
 
 
 @numba.njit(cache=True)
@@ -150,3 +171,182 @@ def panel_frame(nodes):
     diameter = max(high_x - low_x, high_y - low_y)
     return (-1, diameter, shortest, 0.5 * (cross_sum - cross_back), edges, lengths, tangents,
             normals, node_weights, normal_weights, node_tangents, node_normals)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def checked_frame(nodes, repeated, collinear):
+    """:func:`panel_frame` of ``nodes`` (n, 2) and the tests of a simple closed
+    counter-clockwise polygon, in this order (the codes :data:`TOO_FEW` ...
+    :data:`CLOCKWISE`): at least 3 nodes, finite
+    coordinates, no panel shorter than ``repeated`` times the diameter (nor a diameter of
+    zero), no node where the contour doubles back and no two panels that meet
+    (:func:`first_defect` with tolerance ``collinear`` diameter^2), a positive area.
+
+    Returns
+    -------
+    (defect, first, second, area, edges, lengths, tangents, normals, node_weights,
+    normal_weights, node_tangents, node_normals): defect the code of the first failed
+    test (0: none), first and second its nodes or panels (the non-finite node, the
+    shortest panel, the node that doubles back, the two panels that meet; -1 where
+    there is none), area the signed area. The arrays are set when the coordinates are
+    finite and there are at least 3 nodes.
+    """
+    n = nodes.shape[0]
+    if n < 3:
+        empty, pairs = np.empty(0), np.empty((0, 2))
+        return (TOO_FEW, -1, -1, 0.0, pairs, empty, pairs, pairs, empty, pairs, pairs,
+                pairs)
+    (bad, diameter, shortest, area, edges, lengths, tangents, normals, node_weights,
+     normal_weights, node_tangents, node_normals) = panel_frame(nodes)
+    if bad >= 0:
+        defect, first, second = NOT_FINITE, bad, -1
+    elif diameter == 0.0 or lengths[shortest] <= repeated * diameter:
+        defect, first, second = REPEATED, shortest, -1
+    else:
+        kind, first, second = first_defect(nodes, edges, tangents, collinear * diameter**2)
+        if kind == 1:
+            defect = DOUBLES_BACK
+        elif kind == 2:
+            defect = PANELS_MEET
+        else:
+            defect = CLOCKWISE if area <= 0.0 else 0
+    return (defect, first, second, area, edges, lengths, tangents, normals, node_weights,
+            normal_weights, node_tangents, node_normals)
+
+
+@numba.njit(cache=True, error_model="numpy")
+def inlet_nodes(X, fractions):
+    """The nodes of the closed polygon and the inlet's parabola at its nodes.
+
+    Parameters
+    ----------
+    X : (n, 2) wall nodes, lower hinge X[0] to upper hinge X[n - 1].
+    fractions : (m + 1,) inlet node positions along the chord from X[n - 1] to X[0],
+        0 and 1 at the ends.
+
+    Returns
+    -------
+    r : |X[0] - X[n - 1]|, the chord length (the rest is not finite when r = 0).
+    t_x, t_y : the chord's direction t = (X[0] - X[n - 1]) / r.
+    P : (n + m - 1, 2) the wall nodes followed by X[n - 1] + s_k t, s_k = r f_k,
+        t = (X[0] - X[n - 1]) / r, k = 1 .. m - 1.
+    profile : (m - 1,) sigma(s_k) = 4 s_k (r - s_k) / r^2.
+    """
+    n = X.shape[0]
+    m = fractions.shape[0] - 1
+    chord_x, chord_y = X[0, 0] - X[n - 1, 0], X[0, 1] - X[n - 1, 1]
+    r = np.hypot(chord_x, chord_y)
+    t_x, t_y = chord_x / r, chord_y / r
+    P = np.empty((n + m - 1, 2))
+    P[:n] = X
+    profile = np.empty(m - 1)
+    for k in range(m - 1):
+        s = r * fractions[k + 1]
+        P[n + k, 0] = X[n - 1, 0] + s * t_x
+        P[n + k, 1] = X[n - 1, 1] + s * t_y
+        profile[k] = 4.0 * s * (r - s) / r**2
+    return r, t_x, t_y, P, profile
+
+
+@numba.njit(cache=True, error_model="numpy")
+def inlet_velocity(U, lengths, normals, node_normals, normal_weights, panel_flux, fractions,
+                   r, t_x, t_y, profile, flux):
+    """The nodal velocities and bubbles of the closed polygon and the sums of the flux
+    balance (models' module docstring).
+
+    Parameters
+    ----------
+    U : (n, 2) wall velocities.
+    lengths, normals, node_normals, normal_weights : of the closed polygon's N = n + m - 1
+        panels (:class:`fluid_node.panels.Panels`).
+    panel_flux : (n - 1,) F_j, or (0,) for none (then beta = 0).
+    fractions, r, t_x, t_y, profile : of :func:`inlet_nodes`.
+    flux : Q.
+
+    Returns
+    -------
+    V : (N, 2) U at the wall nodes plus u_c n_i at the interior ones, -alpha sigma_k n_in
+        at the inlet nodes (n_in = (t_y, -t_x)).
+    bubble : (N,) beta_j = (F_j - Phi_j) / h_j on the wall panels, Phi_j =
+        h_j n_j . (U_j + U_{j+1}) / 2; 0 on the inlet.
+    finite : whether every F_j is finite.
+    wall_flux : F_wall = sum_i m_i . V_i + sum_j h_j beta_j with the wall velocities
+        before the correction (the inlet nodes at rest).
+    size : int |V . n| ds of those velocities when Q = 0 (the mismatch's scale), else 0.
+    amplitude : alpha = Q / sum_k sigma_k (w_k), w_k = (h_{k-1} + h_k) / 2 of the inlet
+        panels, h = r diff(fractions).
+    unit_flux : sum_i m_i . n_i over the interior wall nodes 1 .. n - 2.
+    correction : u_c = (Q - F_wall) / unit_flux (not finite when unit_flux = 0).
+    """
+    n = U.shape[0]
+    count = lengths.shape[0]
+    V = np.zeros((count, 2))
+    V[:n] = U
+    bubble = np.zeros(count)
+    finite = True
+    if panel_flux.shape[0] > 0:
+        for j in range(n - 1):
+            finite = finite and np.isfinite(panel_flux[j])
+            nodal = lengths[j] * (normals[j, 0] * (0.5 * (U[j, 0] + U[j + 1, 0]))
+                                  + normals[j, 1] * (0.5 * (U[j, 1] + U[j + 1, 1])))
+            bubble[j] = (panel_flux[j] - nodal) / lengths[j]
+    wall_flux = 0.0
+    for i in range(n):
+        wall_flux += normal_weights[i, 0] * V[i, 0] + normal_weights[i, 1] * V[i, 1]
+    bubble_flux = 0.0
+    for j in range(count):
+        bubble_flux += lengths[j] * bubble[j]
+    wall_flux += bubble_flux
+    size = 0.0
+    if flux == 0.0:  # panels.absolute_normal_flux(V)
+        for j in range(count):
+            following = j + 1 if j + 1 < count else 0
+            start = V[j, 0] * normals[j, 0] + V[j, 1] * normals[j, 1]
+            end = V[following, 0] * normals[j, 0] + V[following, 1] * normals[j, 1]
+            size += lengths[j] * (abs(start) + abs(end))
+        size *= 0.5
+    weighted = 0.0
+    for k in range(profile.shape[0]):
+        before = 0.5 * r * (fractions[k + 1] - fractions[k])
+        after = 0.5 * r * (fractions[k + 2] - fractions[k + 1])
+        weighted += profile[k] * (before + after)
+    amplitude = flux / weighted
+    for k in range(profile.shape[0]):
+        V[n + k, 0] = -amplitude * profile[k] * t_y
+        V[n + k, 1] = -amplitude * profile[k] * -t_x
+    unit_flux = 0.0
+    for i in range(1, n - 1):
+        unit_flux += (normal_weights[i, 0] * node_normals[i, 0]
+                      + normal_weights[i, 1] * node_normals[i, 1])
+    correction = (flux - wall_flux) / unit_flux
+    for i in range(1, n - 1):
+        V[i, 0] += correction * node_normals[i, 0]
+        V[i, 1] += correction * node_normals[i, 1]
+    return V, bubble, finite, wall_flux, size, amplitude, unit_flux, correction
+
+
+@numba.njit(cache=True, error_model="numpy")
+def closed_wall(X, U, fractions, panel_flux, flux, repeated, collinear):
+    """The wall closed by the inlet in one call: :func:`inlet_nodes`, the closed
+    polygon's :func:`checked_frame` and, on a valid polygon, :func:`inlet_velocity`.
+
+    Returns
+    -------
+    (r, defect, first, second, area, P, lengths, tangents, normals, node_weights,
+    normal_weights, node_tangents, node_normals, V, bubble, finite, wall_flux, size,
+    amplitude, unit_flux, correction): those of the three functions; nothing past r is
+    meaningful when r = 0, and V and bubble are empty when defect is not 0.
+    """
+    r, t_x, t_y, P, profile = inlet_nodes(X, fractions)
+    (defect, first, second, area, _, lengths, tangents, normals, node_weights,
+     normal_weights, node_tangents, node_normals) = checked_frame(P, repeated, collinear)
+    if r == 0.0 or defect:
+        return (r, defect, first, second, area, P, lengths, tangents, normals, node_weights,
+                normal_weights, node_tangents, node_normals, np.empty((0, 2)), np.empty(0),
+                True, 0.0, 0.0, 0.0, 0.0, 0.0)
+    V, bubble, finite, wall_flux, size, amplitude, unit_flux, correction = inlet_velocity(
+        U, lengths, normals, node_normals, normal_weights, panel_flux, fractions, r, t_x,
+        t_y, profile, flux)
+    return (r, defect, first, second, area, P, lengths, tangents, normals, node_weights,
+            normal_weights, node_tangents, node_normals, V, bubble, finite, wall_flux, size,
+            amplitude, unit_flux, correction)

@@ -20,7 +20,7 @@ from fluid_shapes import (
 )
 
 from fluid_node import load_model
-from fluid_node.models import StepRejected, inlet_contour, inlet_fractions
+from fluid_node.models import StepRejected, _panel_ends, inlet_contour, inlet_fractions
 from fluid_node.panels import Panels
 
 MU = 0.2
@@ -429,7 +429,7 @@ def test_stokes_traction_has_zero_mean_normal_part_with_hinges():
     model.solve(wall, _poiseuille(wall), {"flux": FLUX},
                 panel_flux=exact_panel_flux(wall, _poiseuille))
     panels, (_, _, density) = captured["panels"], captured["out"]
-    start, end = density["traction"]
+    start, end = _panel_ends(density)
     normal = 0.5 * panels.lengths * np.einsum("ij,ij->i", start + end, panels.normals)
     assert len(model.last_split_traction) == 2  # the hinges are double nodes
     assert abs(normal.sum()) <= 1e-13 * np.abs(normal).sum(), (normal.sum(),

@@ -1,6 +1,6 @@
-"""The compiled arithmetic of inlet_contour (fluid_node.inlet_kernel) against the numpy
-expressions it replaced (kept here as the reference): the polygon bit for bit, the
-velocities, bubbles and diagnostics to round-off (the sums run in node order, numpy's
+"""The compiled arithmetic of inlet_contour (fluid_node.polygon_kernel.closed_wall) against
+the numpy expressions it replaced (kept here as the reference): the polygon bit for bit,
+the velocities, bubbles and diagnostics to round-off (the sums run in node order, numpy's
 in its own), and the same errors."""
 
 import numpy as np
@@ -58,6 +58,11 @@ def test_inlet_contour_equals_the_numpy_arithmetic(flux, with_panel_flux, refine
     panels, V, bubble, diagnostics = inlet_contour(X, U, flux, fractions, panel_flux)
     P, V_ref, bubble_ref, expected = _reference(X, U, flux, fractions, panel_flux)
     np.testing.assert_array_equal(panels.nodes, P)
+    checked = Panels.from_polygon(P)  # the panels of the one call are those of the polygon
+    for name in ("lengths", "tangents", "normals", "node_weights", "normal_weights",
+                 "node_tangents", "node_normals"):
+        np.testing.assert_array_equal(getattr(panels, name), getattr(checked, name), name)
+    assert not panels.node_normals.flags.writeable
     speed = np.abs(V_ref).max()
     assert np.abs(V - V_ref).max() <= 1e-14 * speed
     assert np.abs(bubble - bubble_ref).max() <= 1e-14 * max(np.abs(bubble_ref).max(), speed)
@@ -83,3 +88,26 @@ def test_inlet_contour_errors_are_kept():
     bad[3] = np.nan
     with pytest.raises(StepRejected, match="panel_flux must be finite"):
         inlet_contour(X, U, 0.1, fractions, bad)
+
+
+def test_inlet_contour_rejects_an_invalid_closed_polygon_with_its_message():
+    """The closed polygon's checks run inside the one compiled call and keep the messages
+    of Panels.from_polygon, as a StepRejected naming the closed wall."""
+    X = pancake_wall(4)
+    U = np.zeros_like(X)
+    fractions = inlet_fractions(12, 6)
+    crossing = X.copy()
+    crossing[len(X) // 2, 0] = -1.0  # a wall node pulled through the inlet
+    with pytest.raises(ValueError) as expected:
+        Panels.from_polygon(np.concatenate((crossing, inlet_contour(X, U, 0.1, fractions)[0]
+                                            .nodes[len(X):])), "X (wall closed by the inlet)")
+    with pytest.raises(StepRejected) as got:
+        inlet_contour(crossing, U, 0.1, fractions)
+    assert "self-intersecting" in str(got.value) and str(got.value) == str(expected.value)
+    repeated = X.copy()
+    repeated[2] = repeated[1]
+    with pytest.raises(StepRejected, match=r"X \(wall closed by the inlet\) has repeated points "
+                                           r"\(nodes 1 and 2 coincide\)"):
+        inlet_contour(repeated, U, 0.1, fractions)
+    with pytest.raises(StepRejected, match=r"must be counter-clockwise"):
+        inlet_contour(X[::-1].copy(), U, 0.1, fractions)

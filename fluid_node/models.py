@@ -166,14 +166,22 @@ class StepRejected(ValueError):
     """
 
 
-def _nodal_array(value: Any, name: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+NOT_FINITE = "{name} must be finite (found NaN or inf)"
+"""The message of a StepRejected (ValueError for points) for an array with a NaN or inf."""
+
+
+def _nodal_array(value: Any, name: str, shape: tuple[int, ...] | None = None,
+                 finite: bool = True) -> np.ndarray:
+    """``value`` as a float (n, 2) array (of ``shape`` if given; ValueError otherwise),
+    checked to be finite (StepRejected, :data:`NOT_FINITE`) unless ``finite`` is False
+    (the caller checks)."""
     array = np.asarray(value, dtype=np.float64)
     if array.ndim != 2 or array.shape[1] != 2:
         raise ValueError(f"{name} must have shape (n, 2), got {array.shape}")
     if shape is not None and array.shape != shape:
         raise ValueError(f"{name} must have the shape of the nodes {shape}, got {array.shape}")
-    if not np.all(np.isfinite(array)):
-        raise StepRejected(f"{name} must be finite (found NaN or inf)")
+    if finite and not np.isfinite(array).all():
+        raise StepRejected(NOT_FINITE.format(name=name))
     return array
 
 
@@ -183,7 +191,7 @@ def _points(points: Any) -> np.ndarray:
     if array.ndim != 2 or array.shape[1] != 2:
         raise ValueError(f"points must have shape (m, 2), got {array.shape}")
     if not np.all(np.isfinite(array)):
-        raise ValueError("points must be finite (found NaN or inf)")
+        raise ValueError(NOT_FINITE.format(name="points"))
     return array
 
 
@@ -445,14 +453,19 @@ def inlet_contour(
     Raises
     ------
     StepRejected
-        Coinciding hinges, an invalid or self-intersecting closed polygon, or a closed
-        polygon without any wall node that could carry the correction.
+        A NaN or inf in X, U or panel_flux, coinciding hinges, an invalid or
+        self-intersecting closed polygon, or a closed polygon without any wall node that
+        could carry the correction.
+    ValueError
+        X and U of different shapes or not (n, 2), panel_flux not (n - 1,).
     """
     if fractions is None:
         fractions = inlet_fractions(INLET_SETTINGS["inlet_panels"].default,
                                     INLET_SETTINGS["inlet_refinement"].default)
     m = len(fractions) - 1
     X, U, fractions = (np.ascontiguousarray(a, dtype=np.float64) for a in (X, U, fractions))
+    if X.ndim != 2 or X.shape[1] != 2 or U.shape != X.shape:
+        raise ValueError(f"X and U must have one shape (n, 2), got {X.shape} and {U.shape}")
     if panel_flux is None:
         panel_flux = np.empty(0)
     else:
@@ -460,10 +473,12 @@ def inlet_contour(
         if panel_flux.shape != (len(X) - 1,):
             raise ValueError(f"panel_flux must have one value per wall panel, shape "
                              f"({len(X) - 1},), got {panel_flux.shape}")
-    (r, defect, first, second, area, P, lengths, tangents, normals, node_weights,
+    (not_finite, r, defect, first, second, area, P, lengths, tangents, normals, node_weights,
      normal_weights, node_tangents, node_normals, V, bubble, finite, wall_flux, size,
      amplitude, unit_flux, correction) = _closed_wall()(
         X, U, fractions, panel_flux, float(flux), _REPEATED, _COLLINEAR)
+    if not_finite:
+        raise StepRejected(NOT_FINITE.format(name="X" if not_finite == 1 else "U"))
     if r == 0.0:
         raise StepRejected("X: the hinges X[0] and X[-1] coincide; the inlet needs length > 0")
     if defect:
@@ -474,7 +489,7 @@ def inlet_contour(
     panels = Panels.from_frame(P, lengths, tangents, normals, node_weights, normal_weights,
                                node_tangents, node_normals)
     if not finite:
-        raise StepRejected("panel_flux must be finite (found NaN or inf)")
+        raise StepRejected(NOT_FINITE.format(name="panel_flux"))
     if not unit_flux > 0.0:
         raise StepRejected(
             f"X: the wall's interior nodes carry no outward normal flux (P1 flux of a unit "
@@ -622,8 +637,8 @@ class FluidModel:
         """Checked inputs of :meth:`solve` -> the closed polygon's panels, nodal velocities,
         bubbles, the (node, inlet-side panel) pairs of the hinges, and the diagnostics of
         :func:`inlet_contour`."""
-        X = _nodal_array(X, "X")
-        U = _nodal_array(U, "U", X.shape)
+        X = _nodal_array(X, "X", finite=False)  # inlet_contour checks that X and U are finite
+        U = _nodal_array(U, "U", X.shape, finite=False)
         panels, V, bubble, diagnostics = inlet_contour(
             X, U, _flux(inflow), self.inlet_fractions, panel_flux)
         self._check_compatibility(diagnostics["flux_mismatch"], "wall flux vs inflow")

@@ -401,7 +401,8 @@ CROSSED[5] = CROSSED[len(WALL) // 2 + 5]  # a wall node thrown across the pancak
     [
         (WALL[::-1], 0 * WALL, 0.0, "counter-clockwise"),
         (CROSSED, 0 * WALL, 0.0, "self-intersecting"),
-        (np.where(np.arange(len(WALL))[:, None] == 3, np.nan, WALL), 0 * WALL, 0.0, "finite"),
+        (np.where(np.arange(len(WALL))[:, None] == 3, np.nan, WALL), 0 * WALL, 0.0,
+         "X must be finite"),
         (WALL, np.full_like(WALL, np.inf), 0.0, "U must be finite"),
         (WALL, 0 * WALL, 1.0, "incompatible boundary flux"),
     ],

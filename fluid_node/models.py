@@ -72,6 +72,8 @@ import numpy as np
 from inflatables_settings import Setting, check_all, permissive
 
 from .operators import (
+    THREADED_PAIRS,
+    _plain,
     _split_topology,
     laplace_collocation_system,
     laplace_interior_field,
@@ -244,12 +246,14 @@ def _closed_wall():
     return closed_wall
 
 
-def _stokes_border():
-    """:func:`fluid_node.stokes_kernel.stokes_border` (compiled; the module, and numba,
+@functools.cache
+def _stokes_kernels():
+    """:func:`fluid_node.stokes_kernel.stokes_system` and
+    :func:`fluid_node.stokes_kernel.stokes_border` (compiled; the module, and numba,
     imported on the first call)."""
-    from .stokes_kernel import stokes_border
+    from .stokes_kernel import stokes_border, stokes_system
 
-    return stokes_border
+    return stokes_system, stokes_border
 
 
 def _max_row_sum(matrix: np.ndarray) -> float:
@@ -905,19 +909,33 @@ class StokesFlow(FluidModel):
         system = self._system(unknowns + 3)
         # Equation rows: x components, then y components (see operators): x at the kept
         # nodes, x at the hinges' points, y at the kept nodes, y at the points.
-        _, applied = stokes_collocation_system(
-            panels, self.viscosity, V, layout.kept, layout.point_panel, layout.point_fraction,
-            layout.split, bubble, out=system,
-        )
-        assembled = time.perf_counter()
         length = panels.perimeter
         scale = length / (4.0 * np.pi * self.viscosity)
-        _stokes_border()(system, layout.kept, layout.point_panel, panels.node_normals,
-                         panels.normals, panels.lengths, panels.node_weights,
-                         panels.normal_weights, layout.split_node, layout.split_panel, scale,
-                         length)
-        rhs = np.zeros(unknowns + 3)
-        rhs[:unknowns] = applied
+        rhs = np.empty(unknowns + 3)
+        system_kernel, border_kernel = _stokes_kernels()
+        if (n + k) * n < THREADED_PAIRS:
+            # V_s, (c + K_s) u and the border in one compiled call on one thread, the
+            # values of stokes_collocation_system and the border below, bit for bit
+            fields = _plain(V)[:, :, None]
+            amplitudes = np.empty((n, 0)) if bubble is None else _plain(bubble)[:, None]
+            bad = system_kernel(
+                _plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
+                _plain(panels.lengths), panels.node_normals, panels.node_weights,
+                panels.normal_weights, layout.kept, layout.point_panel, layout.point_fraction,
+                layout.split_node, layout.split_panel, fields, amplitudes,
+                1.0 / (4.0 * np.pi * self.viscosity), scale, length, system, rhs)
+            assert bad == 0, bad  # the layout's indices lie in [0, n) by construction
+        else:
+            _, applied = stokes_collocation_system(
+                panels, self.viscosity, V, layout.kept, layout.point_panel,
+                layout.point_fraction, layout.split, bubble, out=system)
+            border_kernel(system, layout.kept, layout.point_panel, panels.node_normals,
+                          panels.normals, panels.lengths, panels.node_weights,
+                          panels.normal_weights, layout.split_node, layout.split_panel, scale,
+                          length)
+            rhs[:unknowns] = applied
+            rhs[unknowns:] = 0.0
+        assembled = time.perf_counter()
         solution = _solve_checked(system, rhs, self.name, factors, anchor)
         solved = time.perf_counter()
         f = solution[: 2 * n].reshape(2, n).T

@@ -37,7 +37,10 @@ that the rows do not alias in the caches), the calls to ``math.log`` and
    additions run at once).
 
 :func:`stokes_border` sets the border of the bordered system of
-:class:`fluid_node.models.StokesFlow` around V_s.
+:class:`fluid_node.models.StokesFlow` around V_s; :func:`stokes_system` makes the whole
+system and its right-hand side in one call on one thread, as a solve of a pancake's size
+needs it (one call instead of the rows' and the border's with their argument handling: 14
+us less at 70 panels).
 
 Importing this module imports numba; the kernel is compiled on its first call, or
 loaded from numba's cache (``__pycache__`` next to this file). :mod:`fluid_node.operators`
@@ -51,7 +54,8 @@ import math
 import numba
 import numpy as np
 
-__all__ = ["stokes_rows", "stokes_rows_threaded", "stokes_border", "CHUNK", "STRIDE"]
+__all__ = ["stokes_rows", "stokes_rows_threaded", "stokes_border", "stokes_system", "CHUNK",
+           "STRIDE"]
 
 CHUNK = 512
 """Panels per pass of :func:`stokes_rows` (the length of the work rows)."""
@@ -583,3 +587,28 @@ def stokes_border(system, row_nodes, point_panel, node_normals, normals, lengths
         system[u + 1, 2 * n + e] = extra / length
         system[u + 2, n + node] = (node_weights[node] - extra) / length
         system[u + 2, 2 * n + k + e] = extra / length
+
+
+@numba.njit(cache=True, error_model="numpy")
+def stokes_system(nodes, tangents, normals, lengths, node_normals, node_weights,
+                  normal_weights, row_nodes, point_panel, point_fraction, split_node,
+                  split_panel, velocity, bubble, scale, border_scale, length, system, rhs):
+    """The bordered system of :class:`fluid_node.models.StokesFlow` and its right-hand
+    side, on one thread: :func:`stokes_rows` (V_s times ``scale`` into the leading block
+    of ``system``, (c + K_s) u of the one velocity field ``velocity`` (n, 2, 1) into the
+    first 2 r entries of ``rhs``), :func:`stokes_border` (with ``border_scale`` and
+    ``length``) and zeros in the last 3 entries of ``rhs``. The same values as those
+    calls, bit for bit. Returns 0, or (nothing set) the code of :func:`stokes_rows`."""
+    count = row_nodes.shape[0] + point_panel.shape[0]
+    applied = np.empty((2 * count, 1))
+    bad = stokes_rows(nodes, tangents, normals, lengths, row_nodes, point_panel,
+                      point_fraction, split_node, split_panel, velocity, bubble, scale, system,
+                      applied)
+    if bad:
+        return bad
+    stokes_border(system, row_nodes, point_panel, node_normals, normals, lengths, node_weights,
+                  normal_weights, split_node, split_panel, border_scale, length)
+    for i in range(2 * count):
+        rhs[i] = applied[i, 0]
+    rhs[2 * count:] = 0.0
+    return 0

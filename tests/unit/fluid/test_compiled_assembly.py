@@ -137,6 +137,46 @@ def test_the_system_is_the_same_on_threads_or_not(monkeypatch):
         assert np.array_equal(got, expected)
 
 
+def test_stokes_flow_makes_the_same_system_in_one_call_as_in_its_parts(monkeypatch):
+    """StokesFlow makes its bordered system and right-hand side in one compiled call
+    (stokes_kernel.stokes_system) below THREADED_PAIRS, and from the rows of
+    stokes_collocation_system (on threads or not) and the border from there on: the
+    systems, right-hand sides and tractions are the same bit for bit, for a wall closed
+    by the inlet (bubbles, double nodes) and for a closed polygon (neither)."""
+    from fluid_shapes import pancake_wall
+
+    from fluid_node import load_model, models, operators
+
+    X = pancake_wall(12)
+    rng = np.random.default_rng(5)
+    U = 0.02 * rng.normal(size=X.shape)
+    U[[0, -1]] = 0.0
+    panel_flux = 0.01 * rng.normal(size=len(X) - 1)
+    solve_checked = models._solve_checked
+    runs = []
+    for fused_below, threads_from in ((10**12, 10**12), (0, 10**12), (0, 0)):
+        monkeypatch.setattr(models, "THREADED_PAIRS", fused_below)
+        monkeypatch.setattr(operators, "THREADED_PAIRS", threads_from)
+        systems = []
+
+        def capture(system, rhs, *args, systems=systems):
+            systems.append((system.copy(), rhs.copy()))
+            return solve_checked(system, rhs, *args)
+
+        monkeypatch.setattr(models, "_solve_checked", capture)
+        model = load_model("stokes", {"viscosity": VISCOSITY})
+        panels, V, _, _ = models.inlet_contour(X, U, 0.0, model.inlet_fractions)
+        tractions = (model.solve(X, U, {"flux": 0.0}, panel_flux),
+                     model.traction_on_closed_contour(panels.nodes, V))
+        runs.append((systems, tractions))
+    (fused, fused_tractions), *others = runs
+    for systems, tractions in others:
+        for (system, rhs), (expected_system, expected_rhs) in zip(systems, fused, strict=True):
+            assert np.array_equal(system, expected_system) and np.array_equal(rhs, expected_rhs)
+        for traction, expected in zip(tractions, fused_tractions, strict=True):
+            assert np.array_equal(traction, expected)
+
+
 def test_study_workers_share_the_cores():
     """A local study worker limits its numba threads so that the workers side by side ask
     for no more threads than there are cores."""

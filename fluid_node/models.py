@@ -983,19 +983,10 @@ def _panel_ends(density: dict) -> tuple[np.ndarray, np.ndarray]:
 HINGE_FRACTION = 0.5
 
 
-def _hinge_points(panels: Panels, split: np.ndarray):
-    """Collocation of the double nodes (StokesFlow): the corner node's own equation is
-    replaced by one at a smooth point inside each of its two panels, HINGE_FRACTION of
-    the panel length from the corner. Returns the points' panels, their fractions along
-    the panels and the nodes whose equations are kept. They depend on the topology alone,
-    so they are built once per node count and split and shared: callers only read them."""
-    return _hinge_topology(panels.n, tuple(map(tuple, split.tolist())))
-
-
 class _Layout(NamedTuple):
     """Where StokesFlow's equations and extra unknowns go, for n nodes and the double
     nodes ``split`` ((node, panel) pairs, (k, 2)): the split nodes and their panels
-    (:func:`fluid_node.operators._split_arrays`) and the rows of :func:`_hinge_points`."""
+    (:func:`fluid_node.operators._split_arrays`) and the rows of :func:`_hinge_topology`."""
 
     split: np.ndarray
     split_node: np.ndarray
@@ -1020,9 +1011,12 @@ def _collocation_layout(n: int, hinges: tuple[tuple[int, int], ...]) -> _Layout:
     return _Layout(split, split_node, split_panel, point_panel, point_fraction, kept)
 
 
-@functools.lru_cache(maxsize=16)
 def _hinge_topology(n: int, split: tuple[tuple[int, int], ...]):
-    """:func:`_hinge_points` for n nodes and the (node, panel) pairs ``split``."""
+    """Collocation of the double nodes (StokesFlow) for n nodes and the (node, panel)
+    pairs ``split``: the corner node's own equation is replaced by one at a smooth point
+    inside each of its two panels, HINGE_FRACTION of the panel length from the corner.
+    Returns the points' panels, their fractions along the panels and the nodes whose
+    equations are kept."""
     split = np.array(split, dtype=int).reshape(-1, 2)
     node, extra = split[:, 0], split[:, 1]
     other = np.where(extra == node, (node - 1) % n, node)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from functools import cached_property
+from typing import NoReturn
 
 import numpy as np
 
@@ -66,7 +67,7 @@ class Panels:
         """Validate ``polygon`` (see :func:`validate_polygon`) and build its panels.
 
         The derived arrays below come with them, from the same compiled pass
-        (:func:`fluid_node.polygon_kernel.panel_frame`, the same bits as their numpy
+        (:func:`fluid_node.polygon_kernel.checked_frame`, the same bits as their numpy
         formulas, which serve panels built from their arrays directly)."""
         frame = _frame(polygon, name)
         return cls.from_frame(frame[0], *frame[2:])
@@ -194,7 +195,7 @@ def _frame(polygon: np.ndarray, name: str):
 
 
 def raise_defect(defect: int, first: int, second: int, area: float, nodes: np.ndarray,
-                 name: str):
+                 name: str) -> NoReturn:
     """Raise the ValueError of the ``defect`` that
     :func:`fluid_node.polygon_kernel.checked_frame` found in the polygon ``nodes``
     (its code, nodes or panels and signed area), naming the polygon ``name``.

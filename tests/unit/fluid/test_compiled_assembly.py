@@ -405,14 +405,15 @@ def test_border_equals_the_numpy_border(hinges):
     """stokes_kernel.stokes_border sets the border of StokesFlow's system bit for bit as
     the numpy expressions it replaced, over whatever the array held, and leaves V_s's
     block alone."""
-    from fluid_node.models import _hinge_points
+    from fluid_node.models import _collocation_layout
     from fluid_node.stokes_kernel import stokes_border
 
     panels = _polygon("star", 45, seed=7)
     n = panels.n
     split = np.array([[0, n - 1], [20, 20]]) if hinges else np.empty((0, 2), dtype=np.int64)
     if hinges:
-        point_panel, _, kept = _hinge_points(panels, split)
+        layout = _collocation_layout(n, tuple(map(tuple, split.tolist())))
+        point_panel, kept = layout.point_panel, layout.kept
     else:
         point_panel, kept = np.empty(0, dtype=np.int64), np.arange(n)
     scale, length = 3.7, panels.perimeter

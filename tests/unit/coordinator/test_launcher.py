@@ -113,7 +113,12 @@ def test_meanwhile_runs_after_the_start_and_its_error_stops_the_nodes(run_ids) -
     started: list[int] = []
 
     def meanwhile() -> None:
-        started.extend(processes_of(run_id))
+        # The node's command line can read empty for a moment after Popen returns: the
+        # kernel wakes the parent of a vfork once the child's new memory is in place, before
+        # the loader has set the child's argument area (seen once in a CI run under load).
+        deadline = time.monotonic() + 5.0
+        while not started and time.monotonic() < deadline:
+            started.extend(processes_of(run_id))
         raise RuntimeError("import failed")
 
     with pytest.raises(RuntimeError, match="import failed"):

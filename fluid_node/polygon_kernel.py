@@ -328,29 +328,32 @@ def inlet_velocity(U, lengths, normals, node_normals, normal_weights, panel_flux
 @numba.njit(cache=True, error_model="numpy")
 def closed_wall(X, U, fractions, panel_flux, flux, repeated, collinear):
     """The wall closed by the inlet in one call: the finiteness of X and U,
-    :func:`inlet_nodes`, the closed polygon's :func:`checked_frame` and, on a valid
-    polygon, :func:`inlet_velocity`.
+    :func:`inlet_nodes`, the closed polygon's :func:`checked_frame` and, on finite data
+    and a valid polygon, :func:`inlet_velocity`.
 
     Returns
     -------
     (not_finite, r, defect, first, second, area, P, lengths, tangents, normals,
     node_weights, normal_weights, node_tangents, node_normals, V, bubble, finite,
     wall_flux, size, amplitude, unit_flux, correction): not_finite is 1 when X has a
-    NaN or inf, 2 when U has one (nothing else is then set), else 0; the rest are those
-    of the three functions: nothing past r is meaningful when r = 0, and V and bubble are
-    empty when defect is not 0.
+    NaN or inf, 2 when U has one, else 0 (nothing after it is then meaningful); the rest
+    are those of the three functions: nothing past r is meaningful when r = 0, and V and
+    bubble are empty unless not_finite, r = 0 and defect all say the data are good.
     """
+    not_finite = 0
     for i in range(X.shape[0]):
         if not (math.isfinite(X[i, 0]) and math.isfinite(X[i, 1])):
-            return _not_finite(1)
-    for i in range(U.shape[0]):
+            not_finite = 1
+            break
+    for i in range(U.shape[0] if not_finite == 0 else 0):
         if not (math.isfinite(U[i, 0]) and math.isfinite(U[i, 1])):
-            return _not_finite(2)
+            not_finite = 2
+            break
     r, t_x, t_y, P, profile = inlet_nodes(X, fractions)
     (defect, first, second, area, _, lengths, tangents, normals, node_weights,
      normal_weights, node_tangents, node_normals) = checked_frame(P, repeated, collinear)
-    if r == 0.0 or defect:
-        return (0, r, defect, first, second, area, P, lengths, tangents, normals,
+    if not_finite or r == 0.0 or defect:
+        return (not_finite, r, defect, first, second, area, P, lengths, tangents, normals,
                 node_weights, normal_weights, node_tangents, node_normals, np.empty((0, 2)),
                 np.empty(0), True, 0.0, 0.0, 0.0, 0.0, 0.0)
     V, bubble, finite, wall_flux, size, amplitude, unit_flux, correction = inlet_velocity(
@@ -359,11 +362,3 @@ def closed_wall(X, U, fractions, panel_flux, flux, repeated, collinear):
     return (0, r, defect, first, second, area, P, lengths, tangents, normals, node_weights,
             normal_weights, node_tangents, node_normals, V, bubble, finite, wall_flux, size,
             amplitude, unit_flux, correction)
-
-
-@numba.njit(cache=True, error_model="numpy")
-def _not_finite(which):
-    """:func:`closed_wall`'s answer when X (``which`` 1) or U (2) is not finite."""
-    empty, pairs = np.empty(0), np.empty((0, 2))
-    return (which, 0.0, 0, -1, -1, 0.0, pairs, empty, pairs, pairs, empty, pairs, pairs,
-            pairs, pairs, empty, True, 0.0, 0.0, 0.0, 0.0, 0.0)

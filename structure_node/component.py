@@ -48,6 +48,7 @@ class StructureComponent:
     def __init__(self) -> None:
         self._solver: StructureSolver | None = None
         self._state: StructureState | None = None
+        self._last_step: tuple[StructureState, float, StructureState] | None = None
 
     # -- life cycle ------------------------------------------------------------------
 
@@ -110,10 +111,14 @@ class StructureComponent:
                              "(restore a state with set_state to step from another time)")
         traction, target_volume = self._check_inputs(inputs)
         before = self._state
-        result = solver.step(before, dt, traction, target_volume)
+        start = self._warm_start(before, dt)
+        result = solver.step(before, dt, traction, target_volume, start)
+        if result.status != "ok" and start is not None:  # as robust as the solver's start
+            result = solver.step(before, dt, traction, target_volume)
         if result.status == "ok":
             result.state.time = t + dt
             self._state = result.state
+            self._last_step = (before, dt, result.state)
         state = self._state
         if result.status == "ok":
             c2 = time_derivative_weights(solver.time_scheme, dt, before.previous_dt)[2]
@@ -130,6 +135,18 @@ class StructureComponent:
                 "newton_iterations": int(result.newton_iterations),
                 "max_strain": solver.max_strain(state.dofs),
                 "dofs": self._nodal(state.dofs).copy()}
+
+    def _warm_start(self, before: StructureState, dt: float) -> tuple[np.ndarray, float] | None:
+        """Newton's start for a step of ``dt`` from ``before``: the answer (dofs, pressure)
+        of the last ok step if it was the same step (the same dt from an equal state,
+        e.g. the coordinator's previous coupling iteration, rolled back with set_state),
+        else None (the solver's own start)."""
+        if self._last_step is None:
+            return None
+        last_before, last_dt, last_after = self._last_step
+        if dt != last_dt or not _same_state(before, last_before):
+            return None
+        return last_after.dofs, last_after.pressure
 
     def get_state(self) -> StructureState:
         """Checkpoint: a deep copy of the state (dofs, velocity, time, pressure and the
@@ -238,6 +255,15 @@ class StructureComponent:
         if not np.isfinite(traction).all():
             raise ValueError("traction: contains non-finite values (NaN or inf)")
         return traction, target_volume
+
+
+def _same_state(a: StructureState, b: StructureState) -> bool:
+    """Whether two states are equal, bit for bit."""
+    return (a is b) or (
+        a.time == b.time and a.pressure == b.pressure and a.previous_dt == b.previous_dt
+        and np.array_equal(a.dofs, b.dofs) and np.array_equal(a.velocity, b.velocity)
+        and np.array_equal(a.previous_dofs, b.previous_dofs)
+        and np.array_equal(a.previous_velocity, b.previous_velocity))
 
 
 def _finite_real(name: str, value) -> float:

@@ -218,11 +218,13 @@ class StructureSolver:
                           self.hinges)
 
     def step(self, state: StructureState, dt: float, traction: np.ndarray | None,
-             target_volume: float) -> StepResult:
+             target_volume: float, start: tuple[np.ndarray, float] | None = None) -> StepResult:
         """Advance ``state`` by dt to the target volume (``state`` is not modified).
 
         ``traction`` (k E + 1, 2) per current length at the interface points
-        (``mesh.interface_parameters``), or None for none.
+        (``mesh.interface_parameters``), or None for none. ``start``: Newton's start
+        (dofs, pressure) at t + dt, e.g. the answer of the same step to another traction;
+        default: the state extrapolated (and, quasi-static, expanded to the target volume).
         """
         if traction is not None:
             traction = np.ascontiguousarray(traction, dtype=float)
@@ -238,10 +240,13 @@ class StructureSolver:
                      + c1 * state.velocity + c2 * state.previous_velocity)
             mass_predictor = -(self._mass @ known)
         problem = (weights, traction, target_volume, mass_predictor, state.dofs)
-        dofs = state.dofs + dt * state.velocity  # Newton's start: the state extrapolated
-        if not self.inertia:
-            dofs = self._expanded(dofs, target_volume)
-        pressure = state.pressure
+        if start is not None:
+            dofs, pressure = start[0].copy(), float(start[1])
+        else:
+            dofs = state.dofs + dt * state.velocity  # Newton's start: the state extrapolated
+            if not self.inertia:
+                dofs = self._expanded(dofs, target_volume)
+            pressure = state.pressure
         evaluation = self._evaluate(dofs, pressure, problem)
         history: list[tuple[float, float]] = []
         floor = 0.0

@@ -59,11 +59,59 @@ def test_rollback_redo_is_bit_identical(component):
     for key in ("X", "U", "dofs"):
         np.testing.assert_array_equal(first[key], second[key])
     assert first["pressure"] == second["pressure"]
-    assert first["newton_iterations"] == second["newton_iterations"]
+    # the redo starts from the first answer (the warm start), which already passes
+    assert first["newton_iterations"] >= 1 and second["newton_iterations"] == 0
     np.testing.assert_array_equal(component.get_state().velocity, after_first.velocity)
     # the token is a copy: stepping did not change it
     component.set_state(token)
     assert component.get_state().time == 0.5
+
+
+def _two_tractions(structure):
+    """A step, then the next step to one traction and, rolled back, to another: the
+    second coupling iteration of a coupled step. Returns the two answers to the second
+    traction: from the first answer (warm) and from a fresh component (cold)."""
+    init = structure.initialize(0.0)
+    structure.do_step(0.0, 0.5, _inputs(17, init["volume"] * 1.02, 1e-3))
+    token = structure.get_state()
+    volume = init["volume"] * 1.04
+    structure.do_step(0.5, 0.5, _inputs(17, volume, 1e-3))
+    structure.set_state(token)
+    changed = _inputs(17, volume, 1.1e-3)
+    warm = structure.do_step(0.5, 0.5, changed)
+    fresh = StructureComponent()
+    fresh.instantiate(CONFIG)
+    fresh.initialize(0.0)
+    fresh.set_state(token)
+    return warm, fresh.do_step(0.5, 0.5, changed)
+
+
+def test_a_step_redone_to_another_traction_starts_from_the_last_answer(component):
+    warm, cold = _two_tractions(component)
+    assert warm["status"] == cold["status"] == "ok"
+    assert 1 <= warm["newton_iterations"] < cold["newton_iterations"]
+    # both pass Newton's test (relative residual 1e-10): they agree to its level
+    scale = np.abs(cold["dofs"]).max()
+    np.testing.assert_allclose(warm["dofs"], cold["dofs"], rtol=0, atol=1e-9 * scale)
+    assert warm["pressure"] == pytest.approx(cold["pressure"], rel=1e-8)
+
+
+def test_a_warm_start_that_fails_falls_back_to_the_solvers_start(component, monkeypatch):
+    solver = type(component._require_solver())
+    step, starts = solver.step, []
+
+    def failing_from_a_warm_start(self, state, dt, traction, volume, start=None):
+        starts.append(start is not None)
+        if start is not None:
+            result = step(self, state, dt, traction, volume, start)
+            return type(result)("discard", "forced", None, result.volume, 1, [])
+        return step(self, state, dt, traction, volume)
+
+    monkeypatch.setattr(solver, "step", failing_from_a_warm_start)
+    warm, cold = _two_tractions(component)
+    # the two steps, the warm start and its fallback, the fresh component's step
+    assert starts == [False, False, True, False, False] and warm["status"] == "ok"
+    np.testing.assert_array_equal(warm["dofs"], cold["dofs"])
 
 
 def test_serialize_round_trip(component):

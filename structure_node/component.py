@@ -100,6 +100,13 @@ class StructureComponent:
         max_strain (the largest |nu - 1| of the membrane) and dofs (elements + 1, 4). On
         "discard" the outputs describe the unchanged current
         state (its panel fluxes on its own curve, as the step that led there is not kept).
+
+        Newton's start: when the last ok step was the same step (the same dt from an
+        equal state, as in the coordinator's next coupling iteration after set_state),
+        its answer; else the solver's own (the state extrapolated). Both converge to
+        Newton's tolerance, so the answer depends on the start only below it; a redo with
+        the same inputs returns the same outputs bit for bit, after 0 iterations. A step
+        that fails from the last answer is solved again from the solver's start.
         """
         solver = self._require_state()
         t = _finite_real("t", t)

@@ -68,7 +68,7 @@ class StructureComponent:
         geometry = validate_geometry(config.get("geometry"))
         structure = validate_structure(config.get("structure"))
         self._solver = StructureSolver(reference_curve(geometry), structure)
-        self._state = None
+        self._state = self._last_step = None
         return {"can_get_set_state": True, "n_nodes": self._solver.mesh.n_interface,
                 "model": structure["model"]}
 

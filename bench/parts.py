@@ -8,7 +8,7 @@ IQN-ILS update of the coordinator. Prints per part the median seconds over the r
 the calls and the time per call; "whole run" is ``run_coupled``'s wall time. The timers
 cost about 1 us a call. The table in docs/design.md#performance comes from it.
 
-    python bench/parts.py [--repeats 3] [--t-end 500]
+    python bench/parts.py [--repeats 3] [--t-end 500] [--set section.key=value ...]
 """
 
 from __future__ import annotations
@@ -55,8 +55,9 @@ def _timed(owner, name: str, part: str, seconds: dict, calls: dict, read=None):
         setattr(owner, name, original)
 
 
-def measure(t_end: float) -> tuple[dict, dict]:
-    """One run of the paper's case to ``t_end``: seconds and calls per part."""
+def measure(t_end: float, overrides: list[str]) -> tuple[dict, dict]:
+    """One run of the paper's case to ``t_end`` (with the scene ``overrides``): seconds
+    and calls per part."""
     seconds: dict[str, float] = defaultdict(float)
     calls: dict[str, int] = defaultdict(int)
 
@@ -68,7 +69,7 @@ def measure(t_end: float) -> tuple[dict, dict]:
                 seconds[part] += diagnostics[key]
                 calls[part] += 1
 
-    scene = load_scene(None, [f"run.t_end={t_end}", "output.checkpoint_every=0"])
+    scene = load_scene(None, [f"run.t_end={t_end}", "output.checkpoint_every=0", *overrides])
     with contextlib.ExitStack() as timers, threadpool_limits(1):
         for owner, name, part, read in (
                 (FluidComponent, "do_step", "fluid do_step", fluid_parts),
@@ -85,11 +86,13 @@ def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--t-end", type=float, default=500.0)
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="section.key=value", help="scene override (repeatable)")
     args = parser.parse_args(argv)
-    measure(min(args.t_end, 5.0))  # the kernels loaded, the caches warm
-    runs = [measure(args.t_end) for _ in range(args.repeats)]
-    print(f"the paper's case in process to t = {args.t_end:g}, median of {args.repeats} "
-          "run(s), one BLAS thread")
+    measure(min(args.t_end, 5.0), args.overrides)  # the kernels loaded, the caches warm
+    runs = [measure(args.t_end, args.overrides) for _ in range(args.repeats)]
+    print(f"the paper's case in process to t = {args.t_end:g} "
+          f"{' '.join(args.overrides)}, median of {args.repeats} run(s), one BLAS thread")
     print(f"{'part':<22}{'seconds':>9}{'calls':>8}{'per call':>11}")
     for part in PARTS:
         median = statistics.median(seconds[part] for seconds, _ in runs)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import io
 import math
 from numbers import Real
+from typing import NamedTuple
 
 import numpy as np
 
@@ -48,7 +49,7 @@ class StructureComponent:
     def __init__(self) -> None:
         self._solver: StructureSolver | None = None
         self._state: StructureState | None = None
-        self._last_step: tuple[StructureState, float, StructureState] | None = None
+        self._last_step: _Step | None = None
 
     # -- life cycle ------------------------------------------------------------------
 
@@ -103,10 +104,12 @@ class StructureComponent:
 
         Newton's start: when the last ok step was the same step (the same dt from an
         equal state, as in the coordinator's next coupling iteration after set_state),
-        its answer; else the solver's own (the state extrapolated). Both converge to
-        Newton's tolerance, so the answer depends on the start only below it; a redo with
-        the same inputs returns the same outputs bit for bit, after 0 iterations. A step
-        that fails from the last answer is solved again from the solver's start.
+        its answer, from which the first Newton step is taken whole (so that the answer
+        moves by the linear response to a traction change too small for Newton's test);
+        else the solver's own (the state extrapolated). Both converge to Newton's
+        tolerance, so the answer depends on the start only below it; a redo with the same
+        inputs returns the same outputs bit for bit, after 0 iterations. A step that fails
+        from the last answer is solved again from the solver's start.
         """
         solver = self._require_state()
         t = _finite_real("t", t)
@@ -118,14 +121,16 @@ class StructureComponent:
                              "(restore a state with set_state to step from another time)")
         traction, target_volume = self._check_inputs(inputs)
         before = self._state
-        start = self._warm_start(before, dt)
-        result = solver.step(before, dt, traction, target_volume, start)
+        start, same_inputs = self._warm_start(before, dt, traction, target_volume)
+        result = solver.step(before, dt, traction, target_volume, start,
+                             full_first_step=not same_inputs)
         if result.status != "ok" and start is not None:  # as robust as the solver's start
             result = solver.step(before, dt, traction, target_volume)
         if result.status == "ok":
             result.state.time = t + dt
             self._state = result.state
-            self._last_step = (before, dt, result.state)
+            self._last_step = _Step(before, dt, None if traction is None else traction.copy(),
+                                    target_volume, result.state)
         state = self._state
         if result.status == "ok":
             c2 = time_derivative_weights(solver.time_scheme, dt, before.previous_dt)[2]
@@ -143,17 +148,19 @@ class StructureComponent:
                 "max_strain": solver.max_strain(state.dofs),
                 "dofs": self._nodal(state.dofs).copy()}
 
-    def _warm_start(self, before: StructureState, dt: float) -> tuple[np.ndarray, float] | None:
+    def _warm_start(self, before: StructureState, dt: float, traction: np.ndarray | None,
+                    target_volume: float) -> tuple[tuple[np.ndarray, float] | None, bool]:
         """Newton's start for a step of ``dt`` from ``before``: the answer (dofs, pressure)
         of the last ok step if it was the same step (the same dt from an equal state,
         e.g. the coordinator's previous coupling iteration, rolled back with set_state),
-        else None (the solver's own start)."""
-        if self._last_step is None:
-            return None
-        last_before, last_dt, last_after = self._last_step
-        if dt != last_dt or not _same_state(before, last_before):
-            return None
-        return last_after.dofs, last_after.pressure
+        else None (the solver's own start); and whether the inputs are the same too."""
+        last = self._last_step
+        if last is None or dt != last.dt or not _same_state(before, last.before):
+            return None, False
+        same_inputs = target_volume == last.target_volume and (
+            traction is last.traction if traction is None or last.traction is None
+            else np.array_equal(traction, last.traction))
+        return (last.after.dofs, last.after.pressure), same_inputs
 
     def get_state(self) -> StructureState:
         """Checkpoint: a deep copy of the state (dofs, velocity, time, pressure and the
@@ -262,6 +269,16 @@ class StructureComponent:
         if not np.isfinite(traction).all():
             raise ValueError("traction: contains non-finite values (NaN or inf)")
         return traction, target_volume
+
+
+class _Step(NamedTuple):
+    """An ok step: from ``before`` by ``dt`` with the inputs, to ``after``."""
+
+    before: StructureState
+    dt: float
+    traction: np.ndarray | None
+    target_volume: float
+    after: StructureState
 
 
 def _same_state(a: StructureState, b: StructureState) -> bool:

@@ -67,27 +67,28 @@ def test_rollback_redo_is_bit_identical(component):
     assert component.get_state().time == 0.5
 
 
-def _two_tractions(structure):
-    """A step, then the next step to one traction and, rolled back, to another: the
-    second coupling iteration of a coupled step. Returns the two answers to the second
-    traction: from the first answer (warm) and from a fresh component (cold)."""
+def _two_tractions(structure, change=0.1):
+    """A step, then the next step to one traction and, rolled back, to the traction
+    scaled by 1 + ``change``: the second coupling iteration of a coupled step. Returns
+    the first answer and the two answers to the second traction: from the first answer
+    (warm) and from a fresh component (cold)."""
     init = structure.initialize(0.0)
     structure.do_step(0.0, 0.5, _inputs(17, init["volume"] * 1.02, 1e-3))
     token = structure.get_state()
     volume = init["volume"] * 1.04
-    structure.do_step(0.5, 0.5, _inputs(17, volume, 1e-3))
+    first = structure.do_step(0.5, 0.5, _inputs(17, volume, 1e-3))
     structure.set_state(token)
-    changed = _inputs(17, volume, 1.1e-3)
+    changed = _inputs(17, volume, 1e-3 * (1.0 + change))
     warm = structure.do_step(0.5, 0.5, changed)
     fresh = StructureComponent()
     fresh.instantiate(CONFIG)
     fresh.initialize(0.0)
     fresh.set_state(token)
-    return warm, fresh.do_step(0.5, 0.5, changed)
+    return first, warm, fresh.do_step(0.5, 0.5, changed)
 
 
 def test_a_step_redone_to_another_traction_starts_from_the_last_answer(component):
-    warm, cold = _two_tractions(component)
+    _, warm, cold = _two_tractions(component)
     assert warm["status"] == cold["status"] == "ok"
     assert 1 <= warm["newton_iterations"] < cold["newton_iterations"]
     # both pass Newton's test (relative residual 1e-10): they agree to its level
@@ -96,19 +97,34 @@ def test_a_step_redone_to_another_traction_starts_from_the_last_answer(component
     assert warm["pressure"] == pytest.approx(cold["pressure"], rel=1e-8)
 
 
+def test_a_warm_start_moves_by_a_change_below_newtons_tolerance(component):
+    # A traction change of 1e-9 moves the residual by about 1e-12 of its scale, below
+    # Newton's tolerance 1e-10: the last answer passes the test as it stands (the answer
+    # did not move at all before the first step was taken whole). The first
+    # Newton step is taken all the same, so the answer moves by the linear response, as
+    # the cold solve's does; the coupling's quasi-Newton learns the structure's response
+    # from such differences (without it the 512-element pancake needed 2.78 coupling
+    # iterations per step instead of 2.20, with a rejected step).
+    first, warm, cold = _two_tractions(component, change=1e-9)
+    cold_move = cold["dofs"] - first["dofs"]
+    assert np.abs(cold_move).max() > 1e-13
+    np.testing.assert_allclose(warm["dofs"] - first["dofs"], cold_move, rtol=0,
+                               atol=1e-2 * np.abs(cold_move).max())
+
+
 def test_a_warm_start_that_fails_falls_back_to_the_solvers_start(component, monkeypatch):
     solver = type(component._require_solver())
     step, starts = solver.step, []
 
-    def failing_from_a_warm_start(self, state, dt, traction, volume, start=None):
+    def failing_from_a_warm_start(self, state, dt, traction, volume, start=None, **options):
         starts.append(start is not None)
         if start is not None:
-            result = step(self, state, dt, traction, volume, start)
+            result = step(self, state, dt, traction, volume, start, **options)
             return type(result)("discard", "forced", None, result.volume, 1, [])
         return step(self, state, dt, traction, volume)
 
     monkeypatch.setattr(solver, "step", failing_from_a_warm_start)
-    warm, cold = _two_tractions(component)
+    _, warm, cold = _two_tractions(component)
     # the two steps, the warm start and its fallback, the fresh component's step
     assert starts == [False, False, True, False, False] and warm["status"] == "ok"
     np.testing.assert_array_equal(warm["dofs"], cold["dofs"])

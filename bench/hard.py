@@ -28,9 +28,9 @@ smallest dt 0.02 is the clipped last step (500 = 7692 x 0.065 + 0.02):
 (coupling: mean / max iterations.) Potential flow stopped at t = 29.39: "fluid discard in
 coupling iteration 1: fluid model 'potential': X (wall closed by the inlet) is
 self-intersecting (panels 10 and 158 meet)" at the smallest step dt = 6.35e-05. The same
-bench on 2026-12-16, before the compiled kernels, the quadratic predictor and the structure's
-warm start of issue 11: Stokes 2.02 / 7 coupling iterations in 272.7 s, potential stopped at
-the same time after 462 steps (12 rejected), uniform 19.8 s.
+bench earlier on 2026-12-16, before the passes of issue 11 (compiled kernels, quadratic
+predictor, structure warm start): Stokes 2.02 / 7 coupling iterations in 272.7 s,
+potential stopped at the same time after 462 steps (12 rejected), uniform 19.8 s.
 """
 
 from __future__ import annotations

@@ -155,7 +155,7 @@ class StructureComponent:
         e.g. the coordinator's previous coupling iteration, rolled back with set_state),
         else None (the solver's own start); and whether the inputs are the same too."""
         last = self._last_step
-        if last is None or dt != last.dt or not _same_state(before, last.before):
+        if last is None or dt != last.dt or not before.same_as(last.before):
             return None, False
         same_inputs = target_volume == last.target_volume and (
             traction is last.traction if traction is None or last.traction is None
@@ -279,15 +279,6 @@ class _Step(NamedTuple):
     traction: np.ndarray | None
     target_volume: float
     after: StructureState
-
-
-def _same_state(a: StructureState, b: StructureState) -> bool:
-    """Whether two states are equal, bit for bit."""
-    return (a is b) or (
-        a.time == b.time and a.pressure == b.pressure and a.previous_dt == b.previous_dt
-        and np.array_equal(a.dofs, b.dofs) and np.array_equal(a.velocity, b.velocity)
-        and np.array_equal(a.previous_dofs, b.previous_dofs)
-        and np.array_equal(a.previous_velocity, b.previous_velocity))
 
 
 def _finite_real(name: str, value) -> float:

@@ -56,7 +56,7 @@ tolerance. Failure (iteration cap, failed line search, singular or non-finite sy
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 
 import numpy as np
 
@@ -83,7 +83,7 @@ _TINY = float(np.finfo(float).tiny)
 _NO_PREDICTOR = np.empty(0)
 
 
-@dataclass
+@dataclass(eq=False)
 class StructureState:
     """Time-stepping state: dofs x_n, dof velocities v_n (both (4 (E+1),)), time, pressure,
     and the state one step back (x_{n-1}, v_{n-1} and the step dt_{n-1} from there to
@@ -112,6 +112,21 @@ class StructureState:
         return StructureState(self.dofs.copy(), self.velocity.copy(), float(self.time),
                               float(self.pressure), self.previous_dofs.copy(),
                               self.previous_velocity.copy(), float(self.previous_dt))
+
+    def same_as(self, other: StructureState) -> bool:
+        """Whether ``other`` is this state bit for bit, field by field (``==`` is identity:
+        a dataclass's generated ``==`` would take the arrays' comparison as a truth value)."""
+        if self is other:
+            return True
+        for name in _FIELDS:
+            mine, theirs = getattr(self, name), getattr(other, name)
+            if not (np.array_equal(mine, theirs) if isinstance(mine, np.ndarray)
+                    else mine == theirs):
+                return False
+        return True
+
+
+_FIELDS = tuple(f.name for f in fields(StructureState))
 
 
 @dataclass

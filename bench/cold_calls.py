@@ -3,8 +3,9 @@
 A node computes its calls one at a time with a wait in between (the other node's turn
 and the transport); in one process the same calls run back to back. This benchmark
 times, in one process, the paper case's structure ``do_step`` (64 elements, uniform
-pressure, the same step replayed from a saved state) and fluid ``do_step`` (Stokes, 104
-panels, the wall after ten structure steps), each called right after the previous call
+pressure, the same step redone from a saved state to target volumes 1e-9 apart in turn,
+as a coupling iteration redoes it) and fluid ``do_step`` (Stokes, 104 panels, the wall
+after ten structure steps), each called right after the previous call
 and after a sleep of 0.2, 0.5 and 2 ms (the fluid on the same wall every time: its
 factors reused, no refinement pass), and prints the median per call and the ratio to
 back to back. The pauses are interleaved, blocks of ``--calls`` calls each, ``--repeats``
@@ -19,6 +20,7 @@ slower in a node than in one process (docs/design.md#performance).
 from __future__ import annotations
 
 import argparse
+import itertools
 import os
 import statistics
 import time
@@ -34,18 +36,25 @@ PAUSES = (0.0, 0.0002, 0.0005, 0.002)
 
 
 def _structure_call():
-    """The structure's step at t = 4.4 (after ten steps) under a uniform pressure, replayed
+    """The structure's step at t = 4.4 (after ten steps) under a uniform pressure, redone
     from its saved state: a callable that makes the call and returns its seconds."""
     structure, scene, schedule, t, out = inflated_structure((), 10)
     dt = scene["run"]["dt"]
     zero = np.zeros_like(out["X"])
     saved = structure.get_state()
-    inputs = {"traction": zero, "target_volume": schedule.volume(t + dt)}
+    volume = schedule.volume(t + dt)
+    # two target volumes 1e-9 apart, taken in turn: each call is the step redone to other
+    # inputs from the last answer, as in a coupling iteration (the same inputs again would
+    # return the last answer unsolved)
+    inputs = [{"traction": zero, "target_volume": volume * (1.0 + change)}
+              for change in (0.0, 1e-9)]
+    calls = itertools.count()
 
     def call() -> float:
         structure.set_state(saved)
+        step_inputs = inputs[next(calls) % 2]
         started = time.perf_counter()
-        out = structure.do_step(t, dt, inputs)
+        out = structure.do_step(t, dt, step_inputs)
         elapsed = time.perf_counter() - started
         if out["status"] != "ok":
             raise RuntimeError(f"structure step failed: {out['message']}")

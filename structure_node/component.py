@@ -35,7 +35,7 @@ import numpy as np
 
 from structure_node.config import time_derivative_weights, validate_geometry, validate_structure
 from structure_node.geometry import reference_curve
-from structure_node.solver import StructureSolver, StructureState
+from structure_node.solver import StepResult, StructureSolver, StructureState
 
 __all__ = ["StructureComponent"]
 
@@ -107,9 +107,10 @@ class StructureComponent:
         its answer, from which the first Newton step is taken whole (so that the answer
         moves by the linear response to a traction change too small for Newton's test);
         else the solver's own (the state extrapolated). Both converge to Newton's
-        tolerance, so the answer depends on the start only below it; a redo with the same
-        inputs returns the same outputs bit for bit, after 0 iterations. A step that fails
-        from the last answer is solved again from the solver's start.
+        tolerance, so the answer depends on the start only below it. A redo with the same
+        inputs is not solved again: it returns the same outputs bit for bit, with 0
+        iterations. A step that fails from the last answer is solved again from the
+        solver's start.
         """
         solver = self._require_state()
         t = _finite_real("t", t)
@@ -121,16 +122,21 @@ class StructureComponent:
                              "(restore a state with set_state to step from another time)")
         traction, target_volume = self._check_inputs(inputs)
         before = self._state
-        start, same_inputs = self._warm_start(before, dt, traction, target_volume)
-        result = solver.step(before, dt, traction, target_volume, start,
-                             full_first_step=not same_inputs)
-        if result.status != "ok" and start is not None:  # as robust as the solver's start
-            result = solver.step(before, dt, traction, target_volume)
+        last = self._same_step(before, dt)
+        if last is not None and last.has_inputs(traction, target_volume):
+            # the same step with the same inputs: its answer, not solved again
+            result = StepResult("ok", "", last.after.copy(), last.volume, 0, [])
+        else:
+            start = None if last is None else (last.after.dofs, last.after.pressure)
+            result = solver.step(before, dt, traction, target_volume, start,
+                                 full_first_step=start is not None)
+            if result.status != "ok" and start is not None:  # as robust as the solver's start
+                result = solver.step(before, dt, traction, target_volume)
         if result.status == "ok":
             result.state.time = t + dt
             self._state = result.state
             self._last_step = _Step(before, dt, None if traction is None else traction.copy(),
-                                    target_volume, result.state)
+                                    target_volume, result.state, result.volume)
         state = self._state
         if result.status == "ok":
             c2 = time_derivative_weights(solver.time_scheme, dt, before.previous_dt)[2]
@@ -148,19 +154,14 @@ class StructureComponent:
                 "max_strain": solver.max_strain(state.dofs),
                 "dofs": self._nodal(state.dofs).copy()}
 
-    def _warm_start(self, before: StructureState, dt: float, traction: np.ndarray | None,
-                    target_volume: float) -> tuple[tuple[np.ndarray, float] | None, bool]:
-        """Newton's start for a step of ``dt`` from ``before``: the answer (dofs, pressure)
-        of the last ok step if it was the same step (the same dt from an equal state,
-        e.g. the coordinator's previous coupling iteration, rolled back with set_state),
-        else None (the solver's own start); and whether the inputs are the same too."""
+    def _same_step(self, before: StructureState, dt: float) -> _Step | None:
+        """The last ok step if it was the same step as this one: the same dt from a state
+        equal to ``before`` bit for bit (e.g. the coordinator's previous coupling
+        iteration, rolled back with set_state); else None."""
         last = self._last_step
         if last is None or dt != last.dt or not before.same_as(last.before):
-            return None, False
-        same_inputs = target_volume == last.target_volume and (
-            traction is last.traction if traction is None or last.traction is None
-            else np.array_equal(traction, last.traction))
-        return (last.after.dofs, last.after.pressure), same_inputs
+            return None
+        return last
 
     def get_state(self) -> StructureState:
         """Checkpoint: a deep copy of the state (dofs, velocity, time, pressure and the
@@ -272,13 +273,25 @@ class StructureComponent:
 
 
 class _Step(NamedTuple):
-    """An ok step: from ``before`` by ``dt`` with the inputs, to ``after``."""
+    """An ok step: from ``before`` by ``dt`` with the inputs, to ``after`` (enclosing
+    ``volume``)."""
 
     before: StructureState
     dt: float
     traction: np.ndarray | None
     target_volume: float
     after: StructureState
+    volume: float
+
+    def has_inputs(self, traction: np.ndarray | None, target_volume: float) -> bool:
+        """Whether the step had these inputs, bit for bit. The solver treats an all-zero
+        traction as None; the step keeps the traction as given, so None matches only
+        None."""
+        if target_volume != self.target_volume:
+            return False
+        if traction is None or self.traction is None:
+            return traction is self.traction
+        return np.array_equal(traction, self.traction)
 
 
 def _finite_real(name: str, value) -> float:

@@ -47,7 +47,7 @@ def test_step_outputs_and_velocity(component):
     assert out["newton_iterations"] >= 1 and np.isfinite(out["pressure"])
 
 
-def test_rollback_redo_is_bit_identical(component):
+def test_rollback_redo_is_bit_identical(component, monkeypatch):
     init = component.initialize(0.0)
     inputs = _inputs(17, init["volume"] * 1.02, 1e-3)
     component.do_step(0.0, 0.5, inputs)
@@ -55,13 +55,30 @@ def test_rollback_redo_is_bit_identical(component):
     first = component.do_step(0.5, 0.5, inputs)
     after_first = component.get_state()
     component.set_state(token)
+    solver, evaluations = type(component._require_solver()), []
+    evaluate = solver._evaluate
+    monkeypatch.setattr(solver, "_evaluate",
+                        lambda self, *a: evaluations.append(1) or evaluate(self, *a))
     second = component.do_step(0.5, 0.5, inputs)
-    for key in ("X", "U", "dofs"):
+    for key in ("X", "U", "dofs", "panel_flux"):
         np.testing.assert_array_equal(first[key], second[key])
-    assert first["pressure"] == second["pressure"]
-    # the redo starts from the first answer (the warm start), which already passes
+    assert first["pressure"] == second["pressure"] and first["volume"] == second["volume"]
+    # the redo with the same inputs returns the first answer without solving again (it
+    # used to start Newton there, and when that answer had passed Newton's test by the
+    # round-off floor of its last iterate, the redo's line search backtracked 30 times
+    # before it gave up and kept it: 31 residuals)
     assert first["newton_iterations"] >= 1 and second["newton_iterations"] == 0
+    assert evaluations == []
     np.testing.assert_array_equal(component.get_state().velocity, after_first.velocity)
+    # the same inputs as arrays equal to the first (not the same objects) are the same
+    component.set_state(token)
+    again = component.do_step(0.5, 0.5, {**inputs, "traction": inputs["traction"].copy()})
+    np.testing.assert_array_equal(again["dofs"], first["dofs"])
+    assert evaluations == []
+    # a traction that differs is solved
+    component.set_state(token)
+    component.do_step(0.5, 0.5, {**inputs, "traction": inputs["traction"] * (1 + 1e-12)})
+    assert evaluations
     # the token is a copy: stepping did not change it
     component.set_state(token)
     assert component.get_state().time == 0.5
@@ -114,10 +131,11 @@ def test_a_warm_start_moves_by_a_change_below_newtons_tolerance(component):
 
 def test_a_warm_start_that_fails_falls_back_to_the_solvers_start(component, monkeypatch):
     solver = type(component._require_solver())
-    step, starts = solver.step, []
+    step, starts, wholes = solver.step, [], []
 
     def failing_from_a_warm_start(self, state, dt, traction, volume, start=None, **options):
         starts.append(start is not None)
+        wholes.append(options.get("full_first_step", False))
         if start is not None:
             result = step(self, state, dt, traction, volume, start, **options)
             return type(result)("discard", "forced", None, result.volume, 1, [])
@@ -127,6 +145,9 @@ def test_a_warm_start_that_fails_falls_back_to_the_solvers_start(component, monk
     _, warm, cold = _two_tractions(component)
     # the two steps, the warm start and its fallback, the fresh component's step
     assert starts == [False, False, True, False, False] and warm["status"] == "ok"
+    # the first Newton step is taken whole from the last answer only; from the solver's
+    # own start (the state extrapolated) it has its line search
+    assert wholes == starts
     np.testing.assert_array_equal(warm["dofs"], cold["dofs"])
 
 

@@ -128,8 +128,7 @@ class StructureComponent:
             result = StepResult("ok", "", last.after.copy(), last.volume, 0, [])
         else:
             start = None if last is None else (last.after.dofs, last.after.pressure)
-            result = solver.step(before, dt, traction, target_volume, start,
-                                 full_first_step=start is not None)
+            result = solver.step(before, dt, traction, target_volume, start)
             if result.status != "ok" and start is not None:  # as robust as the solver's start
                 result = solver.step(before, dt, traction, target_volume)
         if result.status == "ok":

@@ -233,19 +233,20 @@ class StructureSolver:
                           self.hinges)
 
     def step(self, state: StructureState, dt: float, traction: np.ndarray | None,
-             target_volume: float, start: tuple[np.ndarray, float] | None = None,
-             full_first_step: bool = False) -> StepResult:
+             target_volume: float, start: tuple[np.ndarray, float] | None = None
+             ) -> StepResult:
         """Advance ``state`` by dt to the target volume (``state`` is not modified).
 
         ``traction`` (k E + 1, 2) per current length at the interface points
         (``mesh.interface_parameters``), or None for none. ``start``: Newton's start
-        (dofs, pressure) at t + dt, e.g. the answer of the same step to another traction;
-        default: the state extrapolated (and, quasi-static, expanded to the target volume).
-        ``full_first_step``: from ``start``, take the first Newton step whole, without the
-        convergence test before it or the line search (unless the full step is not
-        finite): the answer to a nearby traction then moves by the linear response to the
-        change even where the change is below Newton's tolerance or the residual's
-        round-off floor (fine meshes), which the coupling's quasi-Newton needs.
+        (dofs, pressure) at t + dt, the answer of the same step to nearby inputs (another
+        traction); from it the first Newton step is taken whole, without the convergence
+        test before it or the line search (unless the full step is not finite): the answer
+        then moves by the linear response to the change even where the change is below
+        Newton's tolerance or the residual's round-off floor (fine meshes), which the
+        coupling's quasi-Newton needs. Default: the state extrapolated (and, quasi-static,
+        expanded to the target volume), with the test and the line search from the first
+        step on.
         """
         if traction is not None:
             traction = np.ascontiguousarray(traction, dtype=float)
@@ -277,7 +278,7 @@ class StructureSolver:
                                      history)
             relative_force, relative_volume = evaluation.relative(target_volume)
             history.append((relative_force, relative_volume))
-            whole = full_first_step and iteration == 0
+            whole = start is not None and iteration == 0
             if (not whole and relative_force <= self.tolerance + floor / evaluation.scale
                     and relative_volume <= VOLUME_TOLERANCE):
                 return self._accept(state, dofs, pressure, dt, weights, evaluation, iteration,

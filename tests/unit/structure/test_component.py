@@ -4,6 +4,7 @@ import numpy as np
 import pytest
 
 from structure_node.component import StructureComponent
+from structure_node.solver import StructureState
 
 CONFIG = {"geometry": {"kind": "pancake", "elements": 16, "w": 3.0, "grading": 0.0,
                        "hinge_refinement": 0}, "structure": {}}
@@ -129,15 +130,38 @@ def test_a_warm_start_moves_by_a_change_below_newtons_tolerance(component):
                                atol=1e-2 * np.abs(cold_move).max())
 
 
+def test_the_first_newton_step_is_whole_from_a_given_start_only(component):
+    # A state at rest in its static equilibrium, under no traction and at its own volume:
+    # the extrapolated start is the answer, and the solver's own start passes Newton's
+    # test before any step (0 iterations). From the same dofs given as the start, the
+    # first step is taken whole all the same (1 iteration), as a warm start needs.
+    init = component.initialize(0.0)
+    solver, state, long = component._require_solver(), component.get_state(), 1e6
+    for k in range(1, 5):  # inflate (taut), then a step so long that inertia is negligible
+        state = solver.step(state, 0.5, None, init["volume"] * (1 + 0.01 * k)).state
+    state = solver.step(state, long, None, init["volume"] * 1.04).state
+    for _ in range(2):  # at rest there, twice: the second start is the answer
+        rest = np.zeros_like(state.dofs)
+        at_rest = StructureState(state.dofs, rest, state.time, state.pressure,
+                                 state.dofs.copy(), rest.copy(), long)
+        cold = solver.step(at_rest, long, None, solver.volume(state.dofs))
+        state = cold.state
+    assert cold.status == "ok" and cold.newton_iterations == 0
+    warm = solver.step(at_rest, long, None, solver.volume(at_rest.dofs),
+                       (at_rest.dofs, at_rest.pressure))
+    assert warm.status == "ok" and warm.newton_iterations == 1
+    np.testing.assert_allclose(warm.state.dofs, cold.state.dofs, rtol=0,
+                               atol=1e-12 * np.abs(cold.state.dofs).max())
+
+
 def test_a_warm_start_that_fails_falls_back_to_the_solvers_start(component, monkeypatch):
     solver = type(component._require_solver())
-    step, starts, wholes = solver.step, [], []
+    step, starts = solver.step, []
 
-    def failing_from_a_warm_start(self, state, dt, traction, volume, start=None, **options):
+    def failing_from_a_warm_start(self, state, dt, traction, volume, start=None):
         starts.append(start is not None)
-        wholes.append(options.get("full_first_step", False))
         if start is not None:
-            result = step(self, state, dt, traction, volume, start, **options)
+            result = step(self, state, dt, traction, volume, start)
             return type(result)("discard", "forced", None, result.volume, 1, [])
         return step(self, state, dt, traction, volume)
 
@@ -145,9 +169,6 @@ def test_a_warm_start_that_fails_falls_back_to_the_solvers_start(component, monk
     _, warm, cold = _two_tractions(component)
     # the two steps, the warm start and its fallback, the fresh component's step
     assert starts == [False, False, True, False, False] and warm["status"] == "ok"
-    # the first Newton step is taken whole from the last answer only; from the solver's
-    # own start (the state extrapolated) it has its line search
-    assert wholes == starts
     np.testing.assert_array_equal(warm["dofs"], cold["dofs"])
 
 

@@ -542,11 +542,25 @@ def _write_table(h5: h5py.File, name: str, rows: list[Mapping[str, Any]]) -> Non
             group.create_dataset(key, data=text, dtype=h5py.string_dtype())
 
 
+def _members(group: Any) -> list[tuple[str, Any]]:
+    """The (name, member) pairs of an h5py group or attribute set (or of a dict), all
+    taken before the caller reads any of them.
+
+    Not h5py's ``items()``: its iterator holds h5py's global lock from one item to the
+    next, so one left suspended by an error in the caller's loop (a read that catches the
+    writer mid-flush) keeps the lock for as long as the error's traceback lives. When
+    the garbage collector then runs on another thread (the fluid's call of the parallel
+    scheme in one process) and frees an h5py object, that thread waits for the lock
+    forever: a test session hung so. Iterating the names takes the lock per call only.
+    """
+    return [(name, group[name]) for name in group]
+
+
 def _read_table(group: h5py.Group) -> list[dict[str, Any]]:
     columns = {
         key: (data.asstr()[()].tolist() if h5py.check_string_dtype(data.dtype)
               else data[()].tolist())
-        for key, data in group.items()
+        for key, data in _members(group)
     }
     return [
         {key: values[row] for key, values in columns.items()}
@@ -737,23 +751,23 @@ def _read_once(path: Path) -> Results:
             raise _NotResults(
                 f"results file {path}: not an inflatables results file", retry=fresh
             )
-        attrs = {key: _attribute_to_python(value) for key, value in h5.attrs.items()}
+        attrs = {key: _attribute_to_python(value) for key, value in _members(h5.attrs)}
         scene_text = str(attrs.get("scene", ""))
-        initial = {name: data[()] for name, data in h5.get("initial", {}).items()}
+        initial = {name: data[()] for name, data in _members(h5.get("initial", {}))}
         steps_group = h5.get("steps", {})
-        steps = {name: data[()] for name, data in steps_group.items()}
+        steps = {name: data[()] for name, data in _members(steps_group)}
         # A step is committed once its last recorded field is written: a run cut off
         # between two field writes leaves rows of unequal length; keep the full rows.
         if steps:
             complete = min(array.shape[0] for array in steps.values())
             steps = {name: array[:complete] for name, array in steps.items()}
         checkpoints = {}
-        for name, group in h5.get("checkpoints", {}).items():
+        for name, group in _members(h5.get("checkpoints", {})):
             if name.startswith(PARTIAL_CHECKPOINT):  # cut off while it was written
                 continue
             checkpoints[int(group.attrs["step"])] = {
                 "time": float(group.attrs["time"]),
-                "states": {name: data[()].tobytes() for name, data in group.items()},
+                "states": {name: data[()].tobytes() for name, data in _members(group)},
             }
         rejections = _read_table(h5["rejections"]) if "rejections" in h5 else []
         restarts = _read_table(h5["restarts"]) if "restarts" in h5 else []

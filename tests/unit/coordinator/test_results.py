@@ -7,6 +7,7 @@ no other part of the coordinator.
 import subprocess
 import sys
 import textwrap
+import threading
 import time
 from types import SimpleNamespace
 
@@ -307,6 +308,47 @@ def test_reads_while_another_process_writes_are_retried(tmp_path):
             writer.wait()
     assert running_reads > 0 and inconsistent <= running_reads // 10
     assert read_results(path).status == "failed"
+
+
+@pytest.mark.parametrize("group", ["initial", "steps", "checkpoints"])
+def test_a_read_that_fails_midway_leaves_h5pys_lock_free(tmp_path, monkeypatch, group):
+    """A read caught by an error halfway through a group (as when it catches the writer
+    mid-flush) must not leave h5py's global lock held while the error lives: h5py's
+    items() iterator holds it from one member to the next, and a garbage collection on
+    another thread that frees an h5py object then waits for it forever (a test session
+    hung so, in the parallel scheme's fluid thread)."""
+    import h5py._objects
+
+    import coordinator.results
+
+    path = tmp_path / "run.h5"
+    write_run(path)
+    monkeypatch.setattr(coordinator.results, "READ_ATTEMPTS", 1)
+    read = h5py.Dataset.__getitem__
+    seen = []
+
+    def failing_in_the_group(self, key):
+        if self.parent.name.startswith(f"/{group}"):
+            seen.append(self.name)
+            if len(seen) == 2:  # the second member: the iteration is halfway
+                raise OSError("caught mid-flush (simulated)")
+        return read(self, key)
+
+    monkeypatch.setattr(h5py.Dataset, "__getitem__", failing_in_the_group)
+    with pytest.raises(ValueError, match="simulated") as failure:
+        read_results(path)
+    assert len(seen) == 2 and failure.value.__cause__ is not None  # the error lives on
+    free = []
+
+    def try_the_lock() -> None:
+        free.append(h5py._objects.phil.acquire(False))
+        if free[0]:
+            h5py._objects.phil.release()
+
+    other = threading.Thread(target=try_the_lock)
+    other.start()
+    other.join(10.0)
+    assert free == [True]
 
 
 def test_a_killed_writer_leaves_a_readable_file_with_every_step(tmp_path):

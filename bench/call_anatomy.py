@@ -2,8 +2,8 @@
 
 A node process serves a stand-in component whose ``do_step`` returns at once an answer of
 the structure's size (the paper's 129 interface points: X, U, panel_flux, dofs); the
-coordinator side calls it through the real proxy (``transport.proxy.RemoteComponent``)
-and server (``transport.server.serve_component``). Both clocks are CLOCK_MONOTONIC, so
+coordinator side calls it through the real proxy (``inflatables.wire.proxy.RemoteComponent``)
+and server (``inflatables.wire.server.serve_component``). Both clocks are CLOCK_MONOTONIC, so
 the stamps taken in the two processes are comparable; the component stamps its entry and
 exit and sends them back. Printed: median microseconds per part over the calls, and for
 comparison the bare zenoh round trip (a queryable that echoes the payload, no protocol).
@@ -27,9 +27,9 @@ import time
 import numpy as np
 import zenoh
 
-from transport.proxy import RemoteComponent
-from transport.server import serve_component
-from transport.session import open_session
+from inflatables.wire.proxy import RemoteComponent
+from inflatables.wire.server import serve_component
+from inflatables.wire.session import open_session
 
 POINTS = 129  # the paper's interface points (64 elements, k = 2, plus the hinge refinements)
 

@@ -23,8 +23,8 @@ from coordinator.launcher import launch_nodes, new_run_id
 from coordinator.scene import load_scene
 from coordinator.timeloop import run_coupled
 from fluid_node.component import FluidComponent
+from inflatables.wire.proxy import messages_sent
 from structure_node.component import StructureComponent
-from transport.proxy import messages_sent
 
 
 class _Volumes:

@@ -46,7 +46,7 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
-from transport import DEFAULT_CALL_TIMEOUT
+from inflatables.wire import DEFAULT_CALL_TIMEOUT
 
 EXIT_OK = 0
 EXIT_FAILED = 1
@@ -358,7 +358,7 @@ def _run(args: argparse.Namespace) -> int:
     from coordinator.progress import ProgressBar
     from coordinator.results import ResultWriter
     from coordinator.scene import load_scene
-    from transport.codec import NodeTimeout
+    from inflatables.wire.codec import NodeTimeout
 
     checkpoint = None
     nodes = None
@@ -573,7 +573,7 @@ def _node_options(args: argparse.Namespace, scene: Any) -> dict[str, Any]:
         claim = launcher.claim_run(run_id or launcher.new_run_id())
     except launcher.RunIdInUse as error:
         raise CommandError(f"--run-id {run_id}: {error}", EXIT_BAD_INPUT) from error
-    from transport.session import check_listen
+    from inflatables.wire.session import check_listen
 
     for endpoint in args.listen:
         try:

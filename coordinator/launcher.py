@@ -54,12 +54,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import IO, Any
 
-import transport
-import transport.node
-from transport import DEFAULT_CALL_TIMEOUT
-from transport.keys import COORDINATOR, alive_key, call_key
-from transport.proxy import RemoteComponent, messages_sent
-from transport.session import open_session
+import inflatables
+import inflatables.wire.node
+from inflatables.wire import DEFAULT_CALL_TIMEOUT
+from inflatables.wire.keys import COORDINATOR, alive_key, call_key
+from inflatables.wire.proxy import RemoteComponent, messages_sent
+from inflatables.wire.session import open_session
 
 SOCKET_DIR = Path(tempfile.gettempdir())
 STDERR_TAIL_CHARS = 4000
@@ -331,9 +331,9 @@ def _child_environment() -> dict[str, str]:
     env = dict(os.environ)
     env.update({name: "1" for name in _THREAD_VARIABLES})
     # a started node leaves with this process, even before it could see its token
-    env[transport.node.COORDINATOR_PID_VARIABLE] = str(os.getpid())
+    env[inflatables.wire.node.COORDINATOR_PID_VARIABLE] = str(os.getpid())
     # The nodes import the same code as the coordinator, also from a source tree.
-    source_root = str(Path(transport.__file__).resolve().parents[1])
+    source_root = str(Path(inflatables.__file__).resolve().parents[1])
     paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     if source_root not in paths:
         paths.insert(0, source_root)

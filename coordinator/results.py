@@ -57,7 +57,7 @@ import h5py
 import numpy as np
 from h5py import h5s
 
-from coordinator import __version__
+from inflatables import __version__
 
 try:
     import tomllib
@@ -119,7 +119,7 @@ _STEPS_PER_CHUNK = 64
 
 
 def software_version() -> str:
-    """Version of the installed ``inflatables`` package (``coordinator.__version__``)."""
+    """Version of the installed ``inflatables`` package (``inflatables.__version__``)."""
     return __version__
 
 

@@ -2,7 +2,7 @@
 
 A scene has the sections ``run``, ``geometry``, ``structure``, ``fluid``, ``inflow``,
 ``coupling`` and ``output`` (docs/design.md#scene-files). Every key is declared once, as an
-``inflatables_settings.Setting`` (type, default, range, meaning), by the component that owns
+``inflatables.settings.Setting`` (type, default, range, meaning), by the component that owns
 it: ``[geometry]`` and ``[structure]`` in ``structure_node/config.py``, ``[fluid]`` by the
 chosen fluid model (``fluid_node/models.py`` or a plugin), and the coordinator's own
 sections below. The scene schema (:func:`scene_schema`) is derived from those declarations.
@@ -31,7 +31,7 @@ import tomli_w
 
 from coordinator.results import SELECTABLE_FIELDS
 from fluid_node import DEFAULT_MODEL
-from inflatables_settings import Setting, SettingError
+from inflatables.settings import Setting, SettingError
 from structure_node.config import (
     GEOMETRY_SETTINGS,
     STRUCTURE_SETTINGS,

@@ -53,9 +53,9 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from inflatables.wire import codec
+from inflatables.wire.codec import NodeDied, NodeTimeout, NodeUnavailable
 from structure_node.config import time_derivative_weights
-from transport import codec
-from transport.codec import NodeDied, NodeTimeout, NodeUnavailable
 
 from .coupling import (
     CoupledComponents,
@@ -295,7 +295,7 @@ def run_coupled(
         A checkpoint {"step", "time", "states"} of an earlier run of the same scene (as
         ``read_results`` returns them): the components and the loop's own state
         ("coordinator": the clock, counters, predictor and coupling scheme, encoded with
-        ``transport.codec``) are restored and the run goes on from there, with the
+        ``inflatables.wire.codec``) are restored and the run goes on from there, with the
         results of an uninterrupted run. The recorder is not given ``record_initial``
         again: it holds the run up to that step (``ResultWriter.reopen``).
     restart : callable, optional
@@ -636,7 +636,7 @@ class _CoupledRun:
 
     def _checkpoint(self) -> dict[str, bytes]:
         """The serialized states after a committed step: the components' and the loop's
-        own ("coordinator": everything the next step depends on, ``transport.codec``)."""
+        own ("coordinator": everything the next step depends on, ``inflatables.wire.codec``)."""
         states = {"structure": self.structure.serialize_state()}
         if self.fluid is not None:
             states["fluid"] = self.fluid.serialize_state()

@@ -3,7 +3,7 @@
 A model is looked up by name among the built-ins (``uniform``, ``potential``,
 ``stokes``) and the classes registered under the entry point group
 ``inflatables.fluid``. A plugin class declares its keys in a ``settings`` dict of
-``inflatables_settings.Setting`` (or, older, a ``defaults`` dict), has
+``inflatables.settings.Setting`` (or, older, a ``defaults`` dict), has
 ``__init__(self, config)`` and ``solve(X, U, inflow)``; ``load_model`` fills the
 defaults, rejects unknown keys and checks the values before calling it.
 
@@ -16,7 +16,7 @@ from __future__ import annotations
 from importlib.metadata import entry_points
 from typing import Any
 
-from inflatables_settings import Setting, check_all
+from inflatables.settings import Setting, check_all
 
 from .models import PotentialFlow, StokesFlow, UniformPressure, model_settings, resolve_config
 

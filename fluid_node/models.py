@@ -69,7 +69,7 @@ from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
 
-from inflatables_settings import Setting, check_all, permissive
+from inflatables.settings import Setting, check_all, permissive
 
 from .operators import (
     THREADED_PAIRS,

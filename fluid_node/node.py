@@ -5,14 +5,14 @@ Usage::
     python -m fluid_node.node --run-id ID --connect unixsock-stream//tmp/inflatables-ID.sock
 
 The transport (queryables, liveliness, signals, BLAS on one thread) is
-:func:`transport.node.node_main`; this module only names the component.
+:func:`inflatables.wire.node.node_main`; this module only names the component.
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 
-from transport.node import exit_node, node_main
+from inflatables.wire.node import exit_node, node_main
 
 
 def warm_up() -> None:

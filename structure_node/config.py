@@ -7,7 +7,7 @@ whose message names the section, the key and the accepted range. The scene schem
 
 from __future__ import annotations
 
-from inflatables_settings import Setting, check_all
+from inflatables.settings import Setting, check_all
 
 __all__ = [
     "GEOMETRY_DEFAULTS",

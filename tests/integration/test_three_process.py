@@ -22,8 +22,8 @@ from coordinator.results import MemoryRecorder
 from coordinator.scene import OUTPUT_FIELDS, load_scene
 from coordinator.timeloop import run_coupled
 from fluid_node.component import FluidComponent
+from inflatables.wire.proxy import messages_sent
 from structure_node.component import StructureComponent
-from transport.proxy import messages_sent
 
 pytestmark = pytest.mark.integration
 

@@ -1,8 +1,8 @@
 """No import runs upwards (docs/design.md#wire-protocol, the layering).
 
-A call runs structure_node, fluid_node <- transport <- coordinator. The numerical packages
+A call runs structure_node, fluid_node <- inflatables <- coordinator. The numerical packages
 import nothing of the coordinator (their node entry points pass their component class to
-``transport.node.node_main``), and the transport imports none of the three.
+``inflatables.wire.node.node_main``), and the transport imports none of the three.
 
 Every ``.py`` file of a package is parsed (not imported), so an import inside a function
 counts as much as one at the top.
@@ -20,7 +20,7 @@ ROOT = Path(__file__).resolve().parents[2]
 FORBIDDEN = {
     "structure_node": {"coordinator"},
     "fluid_node": {"coordinator"},
-    "transport": {"coordinator", "structure_node", "fluid_node"},
+    "inflatables": {"coordinator", "structure_node", "fluid_node"},
 }
 """Per package, the top-level packages none of its modules may import."""
 
@@ -72,9 +72,9 @@ def test_no_import_runs_upwards(package: str) -> None:
 
 
 def test_the_nodes_name_their_component_for_the_generic_node_main() -> None:
-    """Each numerical package's node entry point uses transport.node.node_main."""
+    """Each numerical package's node entry point uses inflatables.wire.node.node_main."""
     for package in ("structure_node", "fluid_node"):
-        assert "transport" in imported_packages(ROOT / package / "node.py", package)
+        assert "inflatables" in imported_packages(ROOT / package / "node.py", package)
 
 
 def test_the_check_sees_an_upward_import(tmp_path: Path) -> None:

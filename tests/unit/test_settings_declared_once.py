@@ -16,12 +16,12 @@ from coordinator.results import SELECTABLE_FIELDS
 from coordinator.scene import SCHEMA, load_scene, scene_schema
 from fluid_node import load_model, model_defaults, settings_of
 from fluid_node.models import PotentialFlow, StokesFlow, UniformPressure
-from inflatables_settings import Setting
+from inflatables.settings import Setting
 from structure_node import config as structure_config
 from structure_node.config import validate_geometry, validate_structure
 
 ROOT = Path(__file__).resolve().parents[2]
-PACKAGES = ("inflatables_settings", "coordinator", "structure_node", "fluid_node")
+PACKAGES = ("inflatables", "coordinator", "structure_node", "fluid_node")
 BUILT_IN = {cls.name: cls for cls in (UniformPressure, PotentialFlow, StokesFlow)}
 OWNERS = {
     "geometry": structure_config.GEOMETRY_SETTINGS,
@@ -152,11 +152,12 @@ def test_setting_is_constructed_only_where_a_key_is_declared():
         and node.func.id == "Setting"
     ]
     distinct = {id(s) for _, s in _declared()}
-    # inflatables_settings.permissive builds plugins' declarations: one call, not a key
+    # inflatables/settings.py builds the declarations of plugins' defaults (permissive)
+    # and of settings dataclasses' fields (declarations): two calls, not keys
     owners = {"structure_node/config.py", "fluid_node/models.py", "coordinator/scene.py",
-              "inflatables_settings/__init__.py"}
+              "inflatables/settings.py"}
     assert {path for path, _ in calls} <= owners, calls
-    assert len(calls) == len(distinct) + 1, calls
+    assert len(calls) == len(distinct) + 2, calls
 
 
 def test_no_module_writes_a_declared_default_again():

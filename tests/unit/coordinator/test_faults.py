@@ -24,7 +24,7 @@ from test_cli import TINY_RUN
 
 from coordinator import cli
 from coordinator.launcher import claim_path, claim_run, launch_nodes, socket_path
-from transport.codec import PROTOCOL_VERSION, RemoteError, RemoteValueError, encode
+from inflatables.wire.codec import PROTOCOL_VERSION, RemoteError, RemoteValueError, encode
 
 ROOT = Path(__file__).resolve().parents[3]
 CLI = [sys.executable, "-m", "coordinator.cli"]
@@ -143,7 +143,7 @@ def test_a_live_claim_is_in_use_and_a_released_one_is_free():
 
 def test_a_socket_listened_on_without_a_claim_is_in_use():
     """A live listener on the run's socket (e.g. an older coordinator) is not removed."""
-    from transport.session import open_session
+    from inflatables.wire.session import open_session
 
     run_id = fresh("listened")
     session = open_session(listen=[f"unixsock-stream/{socket_path(run_id)}"])

@@ -1,7 +1,7 @@
 """Launcher and node processes: start, liveliness, dead and hung nodes, clean-up.
 
 Every test starts real node processes serving the fake component of
-``transport_fake_node.py`` under its own fresh run id, so two test sessions can run at
+``fake_node.py`` under its own fresh run id, so two test sessions can run at
 once; after each test no process of its runs may be left (checked in /proc).
 """
 
@@ -16,9 +16,9 @@ import threading
 import time
 from pathlib import Path
 
+import fake_node
 import numpy as np
 import pytest
-import transport_fake_node
 from process_table import processes_of
 
 from coordinator.launcher import (
@@ -31,12 +31,12 @@ from coordinator.launcher import (
     new_run_id,
     socket_path,
 )
-from transport.codec import NodeDied, NodeTimeout
-from transport.keys import COORDINATOR, alive_key, call_key
-from transport.proxy import RemoteComponent, messages_sent
-from transport.session import open_session
+from inflatables.wire.codec import NodeDied, NodeTimeout
+from inflatables.wire.keys import COORDINATOR, alive_key, call_key
+from inflatables.wire.proxy import RemoteComponent, messages_sent
+from inflatables.wire.session import open_session
 
-FAKE = {"fake": transport_fake_node.command()}
+FAKE = {"fake": fake_node.command()}
 
 
 @pytest.fixture
@@ -165,7 +165,7 @@ def test_processes_are_stopped_after_keyboard_interrupt_in_a_hung_call(run_ids) 
         with launch_nodes(
             run_id,
             ["fake", "other"],
-            commands={**FAKE, "other": transport_fake_node.command("other")},
+            commands={**FAKE, "other": fake_node.command("other")},
             grace=1.0,
         ) as nodes:
             assert len(nodes.processes) == 2
@@ -336,12 +336,12 @@ def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
     run_id = run_ids()
     script = (
         "import sys, time; sys.path.insert(0, sys.argv[2]);"
-        "import transport_fake_node as f;"
+        "import fake_node as f;"
         "from coordinator.launcher import launch_nodes\n"
         "with launch_nodes(sys.argv[1], ['fake'], commands={'fake': f.command()}) as n:\n"
         "    print(n.processes[0].pid, flush=True); time.sleep(60)\n"
     )
-    here = str(Path(transport_fake_node.__file__).parent)
+    here = str(Path(fake_node.__file__).parent)
     coordinator = subprocess.Popen(
         [sys.executable, "-c", script, run_id, here], stdout=subprocess.PIPE, text=True
     )
@@ -364,12 +364,12 @@ def test_a_node_leaves_a_coordinator_killed_before_the_node_saw_it(run_ids) -> N
     run_id = run_ids()
     script = (
         "import sys; sys.path.insert(0, sys.argv[2]);"
-        "import transport_fake_node as f;"
+        "import fake_node as f;"
         "from coordinator.launcher import launch_nodes\n"
         "with launch_nodes(sys.argv[1], ['fake'], commands={'fake': f.command()}):\n"
         "    pass\n"
     )
-    here = str(Path(transport_fake_node.__file__).parent)
+    here = str(Path(fake_node.__file__).parent)
     coordinator = subprocess.Popen([sys.executable, "-c", script, run_id, here],
                                    env={**os.environ, "FAKE_NODE_START_DELAY": "2"})
     try:
@@ -395,7 +395,7 @@ def test_an_external_node_is_waited_for_and_not_started(run_ids, capsys) -> None
     extra = Path(f"{socket_path(run_id)}.external")
     listen = f"unixsock-stream/{extra}"
     by_hand = subprocess.Popen(
-        [*transport_fake_node.command("other"), "--run-id", run_id, "--connect", listen]
+        [*fake_node.command("other"), "--run-id", run_id, "--connect", listen]
     )
     try:
         with launch_nodes(

@@ -34,8 +34,8 @@ tuples arrive as lists.
 State tokens never leave the node: the proxy numbers the states itself (0, 1, 2, ...),
 ``get_state`` stores the component's token in the node under that integer handle and
 ``set_state`` restores it. The node keeps the last
-:data:`transport.server.STATE_HANDLES_KEPT` handles. Because the proxy chooses the
-handle, neither command needs an answer: :class:`transport.proxy.RemoteComponent` sends
+:data:`inflatables.wire.server.STATE_HANDLES_KEPT` handles. Because the proxy chooses the
+handle, neither command needs an answer: :class:`inflatables.wire.proxy.RemoteComponent` sends
 them deferred, with its next call (no round trip of their own).
 """
 

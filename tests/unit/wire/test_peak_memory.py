@@ -1,8 +1,8 @@
-"""The peak resident memory a node reports with its answers (transport.codec.peak_memory)."""
+"""The peak resident memory a node reports with its answers (inflatables.wire.codec.peak_memory)."""
 
 import numpy as np
 
-from transport.codec import peak_memory
+from inflatables.wire.codec import peak_memory
 
 
 def test_peak_memory_follows_what_the_process_touched():

@@ -19,9 +19,9 @@ from typing import Any, NoReturn
 
 import zenoh
 
-from transport.keys import COORDINATOR, alive_key, check_name
-from transport.server import Stop, raise_stop, serve_component
-from transport.session import error_text, open_session
+from inflatables.wire.keys import COORDINATOR, alive_key, check_name
+from inflatables.wire.server import Stop, raise_stop, serve_component
+from inflatables.wire.session import error_text, open_session
 
 COORDINATOR_PID_VARIABLE = "INFLATABLES_COORDINATOR_PID"
 """Environment variable by which the launcher gives the nodes it starts its own pid."""
@@ -36,7 +36,7 @@ def leave_with_the_coordinator() -> bool:
     pid is neither the parent's nor alive), True otherwise (also where prctl is not
     available: then the coordinator's liveliness token is the only watch).
 
-    The liveliness watch of :func:`transport.server.serve_component` misses a coordinator
+    The liveliness watch of :func:`inflatables.wire.server.serve_component` misses a coordinator
     that died before the node saw its token at all (a kill -9 during the node's start);
     this does not.
     """
@@ -87,7 +87,7 @@ def node_main(
     """Run one node: parse ``--run-id/--connect/--listen``, serve, close cleanly.
 
     ``warm_up`` (optional) runs once when the node is alive, before it takes its first
-    call (:func:`transport.server.serve_component`), e.g. a tiny computation that loads
+    call (:func:`inflatables.wire.server.serve_component`), e.g. a tiny computation that loads
     (after an installation: compiles) the component's compiled kernels: the nodes of a
     run then load theirs at the same time, and not one after the other inside their
     first calls.

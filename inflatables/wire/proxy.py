@@ -16,8 +16,8 @@ from typing import Any
 
 import zenoh
 
-from transport import DEFAULT_CALL_TIMEOUT
-from transport.codec import (
+from inflatables.wire import DEFAULT_CALL_TIMEOUT
+from inflatables.wire.codec import (
     NodeDied,
     NodeTimeout,
     NodeUnavailable,
@@ -27,7 +27,7 @@ from transport.codec import (
     make_request,
     reply_result,
 )
-from transport.keys import alive_key, call_key, check_name
+from inflatables.wire.keys import alive_key, call_key, check_name
 
 DIED_GRACE = 0.25
 """Seconds a call still waits for its reply after the node's token disappeared: a node
@@ -77,7 +77,7 @@ class RemoteComponent:
     ``call`` set to the command (``"set_state"``/``"get_state"``), ``sent_with`` set to
     the carrying call and a message saying it was deferred; neither that call nor the
     commands queued after the failed one were executed. The node keeps the last
-    :data:`transport.server.STATE_HANDLES_KEPT` handles.
+    :data:`inflatables.wire.server.STATE_HANDLES_KEPT` handles.
 
     Parameters
     ----------
@@ -264,7 +264,7 @@ class RemoteComponent:
         return reply_result(self.name, call, message)
 
     def call(self, call: str, *args: Any, timeout: float | None = None) -> Any:
-        """Call ``call`` on the node with positional ``args`` (names: ``transport.codec.CALLS``).
+        """Call ``call`` on the node with positional ``args`` (``inflatables.wire.codec.CALLS``).
 
         The message also carries the queued state commands (see the class docstring).
         ``timeout`` (s) replaces the proxy's call timeout for this call.

@@ -36,14 +36,14 @@ def loaded_after(statement: str) -> set[str]:
 @pytest.mark.parametrize(
     "statement",
     [
-        "import transport",
-        "import transport.codec",
-        "import transport.keys",
-        "from transport.codec import encode, decode, parse_request, reply_result, RemoteError",
+        "import inflatables.wire",
+        "import inflatables.wire.codec",
+        "import inflatables.wire.keys",
+        "from inflatables.wire.codec import encode, decode, parse_request, reply_result",
     ],
 )
-def test_the_transport_free_parts_import_no_zenoh(statement: str) -> None:
-    loaded = loaded_after(statement + "\nimport transport.codec as c; assert c.__file__")
+def test_the_zenoh_free_parts_import_no_zenoh(statement: str) -> None:
+    loaded = loaded_after(statement + "\nimport inflatables.wire.codec as c; assert c.__file__")
     assert "zenoh" not in loaded
     assert not loaded & {*HEAVY, *OURS}, sorted(loaded & {*HEAVY, *OURS})
 
@@ -51,16 +51,16 @@ def test_the_transport_free_parts_import_no_zenoh(statement: str) -> None:
 def test_the_codec_round_trips_without_zenoh() -> None:
     loaded = loaded_after(
         "import numpy as np\n"
-        "from transport.codec import decode, encode\n"
+        "from inflatables.wire.codec import decode, encode\n"
         "x = np.arange(6.0).reshape(3, 2)\n"
         "assert decode(encode({'x': x}))['x'].tobytes() == x.tobytes()"
     )
-    assert "zenoh" not in loaded and "transport" in loaded
+    assert "zenoh" not in loaded and "inflatables" in loaded
 
 
 def test_the_proxy_does_import_zenoh() -> None:
     """The check above can fail: the modules with a session do load zenoh."""
-    assert "zenoh" in loaded_after("import transport.proxy")
+    assert "zenoh" in loaded_after("import inflatables.wire.proxy")
 
 
 def test_the_coordinator_of_a_three_process_run_loads_no_numba_and_starts_before_scipy(

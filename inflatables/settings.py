@@ -1,21 +1,27 @@
 """Declared settings: the type, default and accepted range of one scene key.
 
-Each component declares its own keys once, next to the code that uses them
-(``structure_node/config.py``: ``[geometry]`` and ``[structure]``; ``fluid_node/models.py``:
-each fluid model's ``settings``; ``coordinator/scene.py``: the coordinator's own sections).
-The components check their configs with these declarations, and the scene schema is derived
-from them (docs/design.md#scene-files). This module is the only code both numerical packages
-and the coordinator share; it imports nothing of them.
+Each component declares its own keys once, next to the code that uses them, as the fields
+of a frozen dataclass (:func:`setting`): the field's name is the key, its annotation the
+type, and the declaration its default, range and meaning. The scene schema and the
+documentation's table of keys are derived from those declarations (:func:`declarations`,
+docs/design.md#scene-files), and a section given as a mapping is turned into the typed
+dataclass once, at the boundary where it arrives (:func:`build`: the scene file, a node's
+``instantiate``); code below that boundary reads typed attributes and checks nothing again.
+This module imports nothing of the project.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
+import types
+import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, TypeVar
 
-__all__ = ["Setting", "SettingError", "permissive", "check_all"]
+__all__ = ["Setting", "SettingError", "build", "check_all", "declarations", "permissive",
+           "setting"]
 
 
 class SettingError(ValueError):
@@ -145,3 +151,79 @@ def check_all(section: str, settings: Mapping[str, Setting],
     """
     return {key: setting.validate(f"{section}.{key}", given.get(key, setting.default))
             for key, setting in settings.items()}
+
+
+_KINDS: dict[Any, type] = {float: float, int: int, bool: bool, str: str, list[str]: list}
+"""Field annotations of a settings dataclass and the ``Setting.kind`` each declares;
+``str | float`` (a string or a number) declares ``object``."""
+
+_DECLARATION = "setting"
+"""The metadata key of a settings dataclass field that holds its ``Setting``."""
+
+
+def setting(default: Any, *, low: float | None = None, high: float | None = None,
+            low_open: bool = False, high_open: bool = False, choices: tuple[str, ...] = (),
+            predicate: Callable[[Any], bool] | None = None, accepted: str = "",
+            doc: str = "") -> Any:
+    """A field of a settings dataclass: one scene key declared (type from the annotation).
+
+    The arguments are those of :class:`Setting` but ``kind``, which :func:`declarations`
+    takes from the field's annotation. A list default is copied per instance.
+    """
+    declaration = {"default": default, "low": low, "high": high, "low_open": low_open,
+                   "high_open": high_open, "choices": tuple(choices), "predicate": predicate,
+                   "accepted": accepted, "doc": doc}
+    metadata = {_DECLARATION: declaration}
+    if isinstance(default, list):
+        return dataclasses.field(default_factory=lambda: list(default), metadata=metadata)
+    return dataclasses.field(default=default, metadata=metadata)
+
+
+def _kind(annotation: Any, where: str) -> type:
+    if annotation in _KINDS:
+        return _KINDS[annotation]
+    if isinstance(annotation, types.UnionType) and set(typing.get_args(annotation)) == {
+        str, float
+    }:
+        return object
+    raise TypeError(f"{where}: a setting's annotation must be one of float, int, bool, str, "
+                    f"list[str] or str | float, got {annotation!r}")
+
+
+_declared: dict[type, dict[str, Setting]] = {}
+
+
+def declarations(cls: type) -> dict[str, Setting]:
+    """The keys a settings dataclass declares, in field order: ``{name: Setting}``."""
+    if cls not in _declared:
+        if not dataclasses.is_dataclass(cls):
+            raise TypeError(f"{cls.__name__} is not a settings dataclass")
+        hints = typing.get_type_hints(cls)
+        _declared[cls] = {
+            field.name: Setting(_kind(hints[field.name], f"{cls.__name__}.{field.name}"),
+                                **field.metadata[_DECLARATION])
+            for field in dataclasses.fields(cls) if _DECLARATION in field.metadata
+        }
+    return dict(_declared[cls])
+
+
+Section = TypeVar("Section")
+
+
+def build(cls: type[Section], section: str, given: Mapping[str, Any] | None) -> Section:
+    """The settings dataclass ``cls`` from a mapping: every key checked once.
+
+    Missing keys take their defaults. Raises SettingError naming ``section.key`` for an
+    unknown key or a value the declaration does not accept.
+    """
+    given = {} if given is None else given
+    if not isinstance(given, Mapping):
+        raise SettingError(f"[{section}] must be a table of keys, got {given!r}")
+    settings = declarations(cls)
+    unknown = sorted(set(given) - set(settings))
+    if unknown:
+        raise SettingError(
+            f"unknown key {section}.{unknown[0]}; keys of [{section}] are: "
+            + ", ".join(settings)
+        )
+    return cls(**check_all(section, settings, given))

@@ -1,6 +1,6 @@
 """A small fake component and its node, to test the transport without the numerics.
 
-Run as a node: ``python transport_fake_node.py NAME --run-id ID --connect ENDPOINT``.
+Run as a node: ``python fake_node.py NAME --run-id ID --connect ENDPOINT``.
 """
 
 from __future__ import annotations
@@ -70,7 +70,7 @@ if __name__ == "__main__":
     # Run as a script (also without the launcher's PYTHONPATH): import this source tree's
     # transport, not an installed copy.
     sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
-    from transport.node import node_main
+    from inflatables.wire.node import node_main
 
     time.sleep(float(os.environ.get("FAKE_NODE_START_DELAY", "0")))  # a slow start
     raise SystemExit(node_main(sys.argv[1], FakeComponent, sys.argv[2:]))

@@ -8,7 +8,7 @@ import tempfile
 import time
 import uuid
 
-from transport.session import open_session
+from inflatables.wire.session import open_session
 
 
 def test_a_node_does_not_connect_to_the_peers_the_coordinator_knows() -> None:

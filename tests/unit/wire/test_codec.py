@@ -8,12 +8,12 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from fake_node import FakeComponent
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra import numpy as hnp
-from transport_fake_node import FakeComponent
 
-from transport.codec import (
+from inflatables.wire.codec import (
     CALLS,
     PROTOCOL_VERSION,
     ProtocolError,

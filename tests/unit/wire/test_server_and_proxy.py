@@ -14,9 +14,9 @@ import uuid
 
 import numpy as np
 import pytest
-from transport_fake_node import FakeComponent
+from fake_node import FakeComponent
 
-from transport.codec import (
+from inflatables.wire.codec import (
     PROTOCOL_VERSION,
     NodeDied,
     NodeTimeout,
@@ -25,9 +25,9 @@ from transport.codec import (
     RemoteValueError,
     encode,
 )
-from transport.proxy import RemoteComponent, messages_sent
-from transport.server import STATE_HANDLES_KEPT, serve_component
-from transport.session import open_session
+from inflatables.wire.proxy import RemoteComponent, messages_sent
+from inflatables.wire.server import STATE_HANDLES_KEPT, serve_component
+from inflatables.wire.session import open_session
 
 
 def new_run_id() -> str:
@@ -394,7 +394,7 @@ def test_a_stop_dropped_in_a_ctypes_callback_still_stops_the_node():
     import ctypes
     import signal
 
-    import transport.server as server
+    import inflatables.wire.server as server
 
     previous = {s: signal.getsignal(s) for s in (signal.SIGTERM, signal.SIGINT)}
     callback = ctypes.CFUNCTYPE(None)(lambda: server.raise_stop(signal.SIGTERM, None))

@@ -2,8 +2,8 @@
 
 :func:`serve_component` answers the component calls of one component, one at a time,
 on the calling thread; :class:`Stop` and :func:`raise_stop` are the signal handling
-that ends it in a node process (:func:`transport.node.node_main`). The checks of a
-request and the reply maps are :mod:`transport.codec`.
+that ends it in a node process (:func:`inflatables.wire.node.node_main`). The checks of a
+request and the reply maps are :mod:`inflatables.wire.codec`.
 """
 
 from __future__ import annotations
@@ -17,7 +17,7 @@ from typing import Any
 
 import zenoh
 
-from transport.codec import (
+from inflatables.wire.codec import (
     STATE_CALLS,
     RequestRefused,
     encode,
@@ -26,7 +26,7 @@ from transport.codec import (
     parse_request,
     peak_memory,
 )
-from transport.keys import COORDINATOR, alive_key, calls_key
+from inflatables.wire.keys import COORDINATOR, alive_key, calls_key
 
 QUEUED_CALLS = 16
 """Calls a node's channel holds while it executes one (a coordinator sends one at a time)."""
@@ -140,7 +140,7 @@ def serve_component(
     Parameters
     ----------
     session : zenoh.Session
-        An open session (see :func:`transport.session.open_session`); left open on return.
+        An open session (see :func:`inflatables.wire.session.open_session`); left open on return.
     run_id, name : str
         The run and the component name in the key expressions.
     component : object

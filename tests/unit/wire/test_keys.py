@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from transport import keys
+from inflatables.wire import keys
 
 
 def test_key_expressions_and_name_checks() -> None:

@@ -27,7 +27,7 @@ from scipy import sparse  # noqa: E402
 from scipy.sparse import linalg as sparse_linalg  # noqa: E402
 from threadpoolctl import threadpool_limits  # noqa: E402
 
-from structure_node.config import validate_geometry, validate_structure  # noqa: E402
+from structure_node.config import GeometrySettings, StructureSettings  # noqa: E402
 from structure_node.geometry import reference_curve  # noqa: E402
 from structure_node.solver import StructureSolver  # noqa: E402
 
@@ -58,8 +58,8 @@ def _inflated_state(solver: StructureSolver, warmup_steps: int):
 
 
 def measure(elements: int, repeats: int, steps: int) -> dict:
-    geometry = validate_geometry({"elements": elements})
-    solver = StructureSolver(reference_curve(geometry), validate_structure({}))
+    geometry = GeometrySettings(elements=elements)
+    solver = StructureSolver(reference_curve(geometry), StructureSettings())
     start, volume = _inflated_state(solver, 40)
 
     def march() -> int:

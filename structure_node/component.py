@@ -21,21 +21,27 @@ Hermite dofs [x, y, Dx_x, Dx_y] of the element end points, shape (elements + 1, 
 whatever k (equal to n_nodes only for k = 1); ``s`` is the reference parameter of the
 interface points, (n_nodes,).
 On "discard" the state is unchanged, so a caller can retry with a smaller dt. Invalid
-configuration or inputs raise ValueError naming the key or argument.
+configuration or inputs raise ValueError naming the key or argument. The configuration is
+checked once, in ``instantiate`` (the sections arrive as plain dicts over the wire): the
+solver below it gets the typed sections.
 """
 
 from __future__ import annotations
 
 import io
 import math
+from collections.abc import Mapping
 from numbers import Real
-from typing import NamedTuple
+from typing import Any, NamedTuple, TypeVar
 
 import numpy as np
 
-from structure_node.config import time_derivative_weights, validate_geometry, validate_structure
+from inflatables.contract import Status
+from inflatables.settings import SettingError, build, declarations
+from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import reference_curve
-from structure_node.solver import StepResult, StructureSolver, StructureState
+from structure_node.solver import NewtonResult, StructureSolver, StructureState
+from structure_node.time_integrators import time_derivative_weights
 
 __all__ = ["StructureComponent"]
 
@@ -66,12 +72,12 @@ class StructureComponent:
         if unknown:
             raise ValueError(f"config: unknown section(s) {', '.join(map(repr, unknown))}; "
                              "accepted: geometry, structure")
-        geometry = validate_geometry(config.get("geometry"))
-        structure = validate_structure(config.get("structure"))
+        geometry = _section(GeometrySettings, "geometry", config.get("geometry"))
+        structure = _section(StructureSettings, "structure", config.get("structure"))
         self._solver = StructureSolver(reference_curve(geometry), structure)
         self._state = self._last_step = None
         return {"can_get_set_state": True, "n_nodes": self._solver.mesh.n_interface,
-                "model": structure["model"]}
+                "model": structure.model}
 
     def initialize(self, t0: float) -> dict:
         """Start at rest on the reference curve at time t0.
@@ -94,13 +100,14 @@ class StructureComponent:
     def do_step(self, t: float, dt: float, inputs: dict) -> dict:
         """Advance from t to t + dt with inputs {"traction": (n_nodes, 2), "target_volume": v}.
 
-        ``t`` must be the current time of the component. Returns status ("ok" or
-        "discard"), message, X, U (n_nodes, 2) at the interface points, panel_flux
-        (n_nodes - 1,) the swept-area rate of the membrane between consecutive interface
-        points (``structure_node.transfer``), pressure, volume, newton_iterations,
-        max_strain (the largest |nu - 1| of the membrane) and dofs (elements + 1, 4). On
-        "discard" the outputs describe the unchanged current
-        state (its panel fluxes on its own curve, as the step that led there is not kept).
+        ``t`` must be the current time of the component. Returns status (``Status.OK`` or
+        ``Status.DISCARD``, equal to the strings "ok" and "discard"), message, X, U
+        (n_nodes, 2) at the interface points, panel_flux (n_nodes - 1,) the swept-area rate
+        of the membrane between consecutive interface points (``structure_node.transfer``),
+        pressure, volume, newton_iterations, max_strain (the largest |nu - 1| of the
+        membrane) and dofs (elements + 1, 4). On "discard" the outputs describe the
+        unchanged current state (its panel fluxes on its own curve, as the step that led
+        there is not kept).
 
         Newton's start: when the last ok step was the same step (the same dt from an
         equal state, as in the coordinator's next coupling iteration after set_state),
@@ -125,19 +132,19 @@ class StructureComponent:
         last = self._same_step(before, dt)
         if last is not None and last.has_inputs(traction, target_volume):
             # the same step with the same inputs: its answer, not solved again
-            result = StepResult("ok", "", last.after.copy(), last.volume, 0, [])
+            result = NewtonResult(Status.OK, "", last.after.copy(), last.volume, 0, [])
         else:
             start = None if last is None else (last.after.dofs, last.after.pressure)
             result = solver.step(before, dt, traction, target_volume, start)
-            if result.status != "ok" and start is not None:  # as robust as the solver's start
+            if result.status != Status.OK and start is not None:  # as robust as the solver's start
                 result = solver.step(before, dt, traction, target_volume)
-        if result.status == "ok":
+        if result.status == Status.OK:
             result.state.time = t + dt
             self._state = result.state
             self._last_step = _Step(before, dt, None if traction is None else traction.copy(),
                                     target_volume, result.state, result.volume)
         state = self._state
-        if result.status == "ok":
+        if result.status == Status.OK:
             c2 = time_derivative_weights(solver.time_scheme, dt, before.previous_dt)[2]
             panel_flux = solver.transfer.panel_flux(state.dofs, before.dofs, state.velocity,
                                                     before.previous_dofs, c2)
@@ -148,7 +155,8 @@ class StructureComponent:
                 "U": solver.mesh.interface_values(state.velocity),
                 "panel_flux": panel_flux,
                 "pressure": float(state.pressure),
-                "volume": result.volume if result.status == "ok" else solver.volume(state.dofs),
+                "volume": (result.volume if result.status == Status.OK
+                           else solver.volume(state.dofs)),
                 "newton_iterations": int(result.newton_iterations),
                 "max_strain": solver.max_strain(state.dofs),
                 "dofs": self._nodal(state.dofs).copy()}
@@ -291,6 +299,20 @@ class _Step(NamedTuple):
         if traction is None or self.traction is None:
             return traction is self.traction
         return np.array_equal(traction, self.traction)
+
+
+Section = TypeVar("Section", GeometrySettings, StructureSettings)
+
+
+def _section(cls: type[Section], name: str, given: Mapping[str, Any] | None) -> Section:
+    """The section ``name`` of the configuration, typed and checked once (``build``); an
+    unknown key is refused with the keys the component accepts (SettingError)."""
+    if isinstance(given, Mapping):
+        unknown = sorted(set(given) - set(declarations(cls)))
+        if unknown:
+            raise SettingError(f"{name}: unknown key(s) {', '.join(map(repr, unknown))}; "
+                               f"accepted keys: {', '.join(sorted(declarations(cls)))}")
+    return build(cls, name, given)
 
 
 def _finite_real(name: str, value) -> float:

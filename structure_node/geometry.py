@@ -42,12 +42,14 @@ edges. g = 0 gives uniform elements.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
-from structure_node.config import validate_geometry
+from inflatables.settings import build
+from structure_node.config import GeometrySettings
 
 __all__ = [
     "ReferenceCurve",
@@ -284,14 +286,17 @@ def arc_curve(radius: float, chord: float, elements: int,
     return ReferenceCurve("arc", length, area, nodes, hinges, position, tangent)
 
 
-def reference_curve(geometry: dict | None = None) -> ReferenceCurve:
-    """Build the reference curve of a geometry scene section (validated, defaults filled;
-    raises ValueError naming a bad key)."""
-    geometry = validate_geometry(geometry)
-    if geometry["kind"] == "pancake":
-        return pancake_curve(
-            geometry["r"], geometry["w"], geometry["elements"], geometry["grading"],
-            geometry["nodes_at_joins"], geometry["hinge_refinement"],
-        )
-    return arc_curve(geometry["radius"], geometry["chord"], geometry["elements"],
-                     geometry["hinge_refinement"])
+def reference_curve(geometry: GeometrySettings | Mapping[str, Any] | None = None
+                    ) -> ReferenceCurve:
+    """The reference curve of a geometry section (default: the default geometry).
+
+    ``geometry``: the typed section, or (for the coordinator's callers that still pass the
+    scene's dict) a mapping, checked once here (SettingError naming a bad key).
+    """
+    if not isinstance(geometry, GeometrySettings):
+        geometry = build(GeometrySettings, "geometry", geometry)
+    if geometry.kind == "pancake":
+        return pancake_curve(geometry.r, geometry.w, geometry.elements, geometry.grading,
+                             geometry.nodes_at_joins, geometry.hinge_refinement)
+    return arc_curve(geometry.radius, geometry.chord, geometry.elements,
+                     geometry.hinge_refinement)

@@ -27,6 +27,7 @@ def warm_up() -> None:
     """
     import numpy as np
 
+    from inflatables.contract import Status
     from structure_node.component import StructureComponent
 
     component = StructureComponent()
@@ -34,7 +35,7 @@ def warm_up() -> None:
     initial = component.initialize(0.0)
     out = component.do_step(0.0, 0.1, {"traction": np.zeros_like(initial["X"]),
                                        "target_volume": 1.001 * initial["volume"]})
-    if out["status"] != "ok":
+    if out["status"] != Status.OK:
         raise RuntimeError(f"structure warm-up step failed: {out['message']}")
 
 

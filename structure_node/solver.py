@@ -11,7 +11,7 @@ fixed within the solve), A the enclosed area and M the consistent mass. This is 
 Euler in first-order form: v_{n+1} = (x_{n+1} - x_n)/dt, a_{n+1} = (v_{n+1} - v_n)/dt
 (``structure.time_scheme = "backward-euler"``, the paper's). With ``"bdf2"`` both
 derivatives take the variable-step BDF2 weights of
-:func:`structure_node.config.time_derivative_weights`,
+:func:`structure_node.time_integrators.time_derivative_weights`,
 v_{n+1} = c0 x_{n+1} + c1 x_n + c2 x_{n-1} and a_{n+1} = c0 v_{n+1} + c1 v_n + c2 v_{n-1},
 so the mass term is M (c0^2 x - known) with the tangent c0^2 M (second order, with far
 less numerical damping).
@@ -51,22 +51,27 @@ stagnation). When the force test holds before and after the full Newton step (|R
 round-off floor, fine meshes), that step is taken if it reduces |A - V|: the noise of |R|
 would otherwise defeat the descent test of phi and leave the volume error above its
 tolerance. Failure (iteration cap, failed line search, singular or non-finite system) returns a
-"discard" result and the caller's state is untouched.
+``Status.DISCARD`` result and the caller's state is untouched.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
+from typing import Any
 
 import numpy as np
 
+from inflatables.contract import Status
+from inflatables.settings import build
 from structure_node import forms, kernels
-from structure_node.config import time_derivative_weights
+from structure_node.config import StructureSettings
 from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import HermiteMesh
+from structure_node.time_integrators import time_derivative_weights
 from structure_node.transfer import InterfaceTransfer
 
-__all__ = ["StepResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"]
+__all__ = ["NewtonResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"]
 
 VOLUME_TOLERANCE = 1e-12
 """Relative volume error |A - V| / V required at acceptance of a step."""
@@ -130,12 +135,13 @@ _FIELDS = tuple(f.name for f in fields(StructureState))
 
 
 @dataclass
-class StepResult:
-    """Outcome of one step.
+class NewtonResult:
+    """Outcome of one step's Newton solve.
 
     Attributes
     ----------
-    status : {"ok", "discard"}
+    status : Status
+        ``Status.OK`` or ``Status.DISCARD``.
     message : str
         Empty when ok, else why the step was discarded.
     state : StructureState or None
@@ -148,7 +154,7 @@ class StepResult:
         Relative force residual and relative volume error at each iterate.
     """
 
-    status: str
+    status: Status
     message: str
     state: StructureState | None
     volume: float
@@ -181,30 +187,34 @@ class StructureSolver:
     ----------
     curve : ReferenceCurve
         Reference curve (nodes, hinges, exact initial dofs).
-    structure : dict
-        Validated structure section (see `config.validate_structure`).
+    structure : StructureSettings
+        The structure section; a mapping (the coordinator's callers that still pass the
+        scene's dict) is checked once here (SettingError naming a bad key).
     """
 
-    def __init__(self, curve: ReferenceCurve, structure: dict) -> None:
+    def __init__(self, curve: ReferenceCurve,
+                 structure: StructureSettings | Mapping[str, Any]) -> None:
+        if not isinstance(structure, StructureSettings):
+            structure = build(StructureSettings, "structure", structure)
         self.curve = curve
         self.structure = structure
-        self.mesh = mesh = HermiteMesh(curve.node_parameters, structure["quadrature_points"],
-                                       structure["interface_points"])
-        self.membrane = forms.MembraneForm(mesh, structure["model"], structure["stiffness"])
+        self.mesh = mesh = HermiteMesh(curve.node_parameters, structure.quadrature_points,
+                                       structure.interface_points)
+        self.membrane = forms.MembraneForm(mesh, structure.model, structure.stiffness)
         self.transfer = InterfaceTransfer(mesh)
-        self.inertia = structure["inertia"]
-        self.time_scheme = structure["time_scheme"]
-        self.tolerance = structure["newton_tolerance"]
-        self.max_iterations = structure["max_newton_iterations"]
+        self.inertia = structure.inertia
+        self.time_scheme = structure.time_scheme
+        self.tolerance = structure.newton_tolerance
+        self.max_iterations = structure.max_newton_iterations
         self.hinges = curve.hinges
-        bending = forms.bending_matrix(mesh, structure["bending"])
+        bending = forms.bending_matrix(mesh, structure.bending)
         hessian = forms.area_hessian(mesh)
         self._bending = forms.BendingForce(mesh, bending)
         self._bending_band = mesh.assemble_banded(bending)
         self._area_hessian = forms.ElementOperator(mesh, hessian)
         self._area_hessian_band = mesh.assemble_banded(hessian)
         if self.inertia:
-            mass = forms.mass_matrix(mesh, structure["density"])
+            mass = forms.mass_matrix(mesh, structure.density)
             self._mass = forms.ElementOperator(mesh, mass)
             self._mass_band = mesh.assemble_banded(mass)
             mass_stack = self._mass.stacked
@@ -216,7 +226,7 @@ class StructureSolver:
         self._rule = (mesh.lengths, mesh.weights, mesh.tables, mesh.load_weights,
                       mesh.load_tables, mesh.load_segment, mesh.corner_values, mesh.free_index)
         self._operators = (self._bending.stacked, self._area_hessian.stacked, mass_stack)
-        self._material = (float(structure["stiffness"]), self.membrane.kirchhoff)
+        self._material = (float(structure.stiffness), self.membrane.kirchhoff)
         self._chord = forms.inlet_chord(self.hinges)
         self._sizes = (mesh.n_free, (mesh.quadrature_points, mesh.elements, 2))
 
@@ -234,7 +244,7 @@ class StructureSolver:
 
     def step(self, state: StructureState, dt: float, traction: np.ndarray | None,
              target_volume: float, start: tuple[np.ndarray, float] | None = None
-             ) -> StepResult:
+             ) -> NewtonResult:
         """Advance ``state`` by dt to the target volume (``state`` is not modified).
 
         ``traction`` (k E + 1, 2) per current length at the interface points
@@ -399,15 +409,15 @@ class StructureSolver:
     @staticmethod
     def _accept(state: StructureState, dofs: np.ndarray, pressure: float, dt: float,
                 weights: tuple, evaluation: _Evaluation, iterations: int,
-                history: list) -> StepResult:
+                history: list) -> NewtonResult:
         c0, c1, c2 = weights
         velocity = c0 * dofs + c1 * state.dofs + c2 * state.previous_dofs
         new_state = StructureState(dofs, velocity, state.time + dt, pressure, state.dofs.copy(),
                                    state.velocity.copy(), dt)
-        return StepResult("ok", "", new_state, evaluation.volume, iterations, history)
+        return NewtonResult(Status.OK, "", new_state, evaluation.volume, iterations, history)
 
     def _discard(self, state: StructureState, reason: str, evaluation: _Evaluation,
-                 iterations: int, history: list) -> StepResult:
+                 iterations: int, history: list) -> NewtonResult:
         force, volume = history[-1] if history else (float("nan"), float("nan"))
         message = (f"structure Newton failed: {reason} after {iterations} iteration(s) "
                    f"(relative residual {force:.3e}, relative volume error {volume:.3e})")
@@ -418,7 +428,7 @@ class StructureSolver:
                             "the bending regularisation resists): a quasi-static step needs "
                             "a taut state, use structure.inertia = true")
         volume_value = evaluation.volume if np.isfinite(evaluation.volume) else float("nan")
-        return StepResult("discard", message, None, volume_value, iterations, history)
+        return NewtonResult(Status.DISCARD, message, None, volume_value, iterations, history)
 
     def max_strain(self, dofs: np.ndarray) -> float:
         """The largest |nu - 1| over the quadrature points (nu = |Dx|, the stretch)."""

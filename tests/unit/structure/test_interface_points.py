@@ -15,7 +15,7 @@ import pytest
 from finite_differences import fd_jacobian, relative_error, step_residual
 
 from structure_node.component import StructureComponent
-from structure_node.config import validate_geometry, validate_structure
+from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import pancake_curve, reference_curve
 from structure_node.hermite import HermiteMesh
 from structure_node.solver import StructureSolver
@@ -77,9 +77,8 @@ def test_load_rule_integrates_each_sub_interval():
 def test_solver_tangent_with_traction_and_k3():
     """The step tangent (membrane, bending, mass, pressure, load on the sub-intervals)
     against central differences of the step residual."""
-    geometry = validate_geometry({"elements": 8, "w": 2.0, "hinge_refinement": 0})
-    solver = StructureSolver(reference_curve(geometry),
-                             validate_structure({"interface_points": 3}))
+    geometry = GeometrySettings(elements=8, w=2.0, hinge_refinement=0)
+    solver = StructureSolver(reference_curve(geometry), StructureSettings(interface_points=3))
     mesh = solver.mesh
     rng = np.random.default_rng(5)
     dofs = solver.initial_state(0.0).dofs.copy()

@@ -11,7 +11,7 @@ from scipy.linalg import lapack
 from step_problems import random_dynamic_step
 
 from structure_node import forms, kernels
-from structure_node.config import validate_geometry, validate_structure
+from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import reference_curve
 from structure_node.hermite import BAND_ROWS, BANDWIDTH
 from structure_node.solver import StructureSolver
@@ -30,8 +30,7 @@ def _random_band(n: int, rng: np.random.Generator) -> np.ndarray:
 def pancake():
     """A dynamic step's solver, state and problem on a pancake with hinge refinement
     (hinge elements whose scatter drops rows and columns, interior ones that do not)."""
-    solver = StructureSolver(reference_curve(validate_geometry({"elements": 24})),
-                             validate_structure({}))
+    solver = StructureSolver(reference_curve(GeometrySettings(elements=24)), StructureSettings())
     return solver, *random_dynamic_step(solver, 11, solver.mesh.n_interface)
 
 
@@ -78,8 +77,8 @@ def test_step_tangent_is_the_assembled_element_matrices(pancake):
     band = solver._tangent(dofs, evaluation.slopes, pressure, problem)
     elements = (solver.membrane.tangent(evaluation.slopes)
                 - solver.transfer.load_tangent(dofs, previous, traction)
-                + forms.bending_matrix(mesh, solver.structure["bending"])
-                + c0**2 * forms.mass_matrix(mesh, solver.structure["density"])
+                + forms.bending_matrix(mesh, solver.structure.bending)
+                + c0**2 * forms.mass_matrix(mesh, solver.structure.density)
                 - pressure * forms.area_hessian(mesh))
     expected = mesh.assemble_banded(elements)
     scale = np.abs(expected).max()

@@ -27,7 +27,7 @@ from finite_differences import fd_jacobian, relative_error, step_residual
 from scipy.optimize import brentq
 from step_problems import random_dynamic_step
 
-from structure_node.config import validate_geometry, validate_structure
+from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import arc_curve, reference_curve
 from structure_node.solver import VOLUME_TOLERANCE, StructureSolver, StructureState
 
@@ -55,8 +55,7 @@ def solve_arc(model, elements, R):
     phi = np.pi + beta + stretch * curve.node_parameters / R
     positions = np.stack([centre + R * np.cos(phi), R * np.sin(phi)], axis=1)
     slopes = stretch * np.stack([-np.sin(phi), np.cos(phi)], axis=1)
-    solver = StructureSolver(curve, validate_structure(
-        {"model": model, "inertia": False, "bending": 0.0}))
+    solver = StructureSolver(curve, StructureSettings(model=model, inertia=False, bending=0.0))
     dofs = np.hstack([positions, slopes]).ravel()
     result = solver.step(StructureState(dofs, np.zeros_like(dofs), 0.0, 0.0), 1.0, None, area)
     assert result.status == "ok", result.message
@@ -102,9 +101,8 @@ def test_small_strain_limit_of_the_two_models():
 
 
 def _pancake_solver(**structure):
-    geometry = validate_geometry({"elements": 32, "w": 3.0, "grading": 0.0,
-                                  "hinge_refinement": 0})
-    return StructureSolver(reference_curve(geometry), validate_structure(structure))
+    geometry = GeometrySettings(elements=32, w=3.0, grading=0.0, hinge_refinement=0)
+    return StructureSolver(reference_curve(geometry), StructureSettings(**structure))
 
 
 @pytest.mark.parametrize("model", ["string", "kirchhoff-love"])
@@ -152,8 +150,8 @@ def test_fine_mesh_inflation_converges_at_the_round_off_floor():
     from the fifth step on the force residual is at its round-off floor, whose noise
     defeats the line search's descent test while the volume error is still above
     VOLUME_TOLERANCE; the full Newton step, which meets the volume, is taken."""
-    solver = StructureSolver(reference_curve(validate_geometry({"elements": 2048})),
-                             validate_structure({}))
+    solver = StructureSolver(reference_curve(GeometrySettings(elements=2048)),
+                             StructureSettings())
     state = solver.initial_state(0.0)
     target = solver.volume(state.dofs)
     for _ in range(6):
@@ -174,8 +172,8 @@ def test_round_off_floor_is_the_residuals_response_to_rounded_positions(elements
     from structure_node import kernels
     from structure_node import solver as solver_module
 
-    solver = StructureSolver(reference_curve(validate_geometry({"elements": elements})),
-                             validate_structure({}))
+    solver = StructureSolver(reference_curve(GeometrySettings(elements=elements)),
+                             StructureSettings())
     problems = []
     evaluate = solver_module.StructureSolver._evaluate
 

@@ -18,7 +18,7 @@ from coordinator.results import MemoryRecorder
 from coordinator.scene import load_scene
 from coordinator.timeloop import run_coupled
 from structure_node.component import StructureComponent
-from structure_node.config import time_derivative_weights
+from structure_node.time_integrators import time_derivative_weights
 
 
 @pytest.mark.parametrize("previous_dt", [0.3, 0.15, 0.6])

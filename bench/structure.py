@@ -151,7 +151,7 @@ def main() -> None:
               f"{1e3 * row['residual']:>8.3f} {1e3 * row['tangent']:>8.3f} "
               f"{1e3 * row['solve']:>8.3f} {1e3 * row['splu']:>8.3f}")
     print("ratio = time / time at 64 elements (elements ratio: 1, 2.4, 8, 32); "
-          "banded = bordered banded LU (kernels.bordered_direction, dgbsv's algorithm), "
+          "banded = bordered banded LU (kernels.banded.bordered_direction, dgbsv's algorithm), "
           "splu = sparse LU of the same saddle matrix")
     with threadpool_limits(limits=1):
         seconds, steps, iterations = full_inflation_seconds()

@@ -3,7 +3,7 @@
 Conventions: integrals run over the reference arc length s (docs/design.md#units); D = d/ds;
 fields at the quadrature points are (Q, E, 2), element vectors (4, E, 2) and element
 matrices (4, 4, E, 2, 2), as `HermiteMesh` integrates and assembles them (the membrane
-form's element loops are compiled, `structure_node.kernels`; the solver assembles the
+form's element loops are compiled, `structure_node.kernels.element_loops`; the solver assembles the
 same element terms there, in one pass per residual or tangent). The rotation
 J(a_x, a_y) = (a_y, -a_x) turns the counter-clockwise tangent into the outward normal,
 n |Dx| = J Dx.
@@ -27,8 +27,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from structure_node import kernels
 from structure_node.hermite import HermiteMesh
+from structure_node.kernels import element_loops
 
 __all__ = [
     "MembraneForm",
@@ -74,8 +74,8 @@ class MembraneForm:
 
     def coefficients(self, stretch: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """f(nu) and g(nu) = f'(nu)/nu of the tension law at stretches nu
-        (`kernels.tension`)."""
-        return kernels.tension(np.asarray(stretch, dtype=float), float(self.stiffness),
+        (`element_loops.tension`)."""
+        return element_loops.tension(np.asarray(stretch, dtype=float), float(self.stiffness),
                                self.kirchhoff)
 
     def energy(self, Dx: np.ndarray) -> float:
@@ -89,17 +89,17 @@ class MembraneForm:
         return float(np.sum(self.mesh.weights * density))
 
     def residual(self, Dx: np.ndarray) -> np.ndarray:
-        """Element vectors of (f Dx, Dw), (4, E, 2) (`kernels.membrane_vectors`)."""
+        """Element vectors of (f Dx, Dw), (4, E, 2) (`element_loops.membrane_vectors`)."""
         mesh = self.mesh
-        return kernels.membrane_vectors(np.ascontiguousarray(Dx, dtype=float), mesh.weights,
+        return element_loops.membrane_vectors(np.ascontiguousarray(Dx, dtype=float), mesh.weights,
                                         mesh.tables[1], mesh.lengths, float(self.stiffness),
                                         self.kirchhoff)
 
     def tangent(self, Dx: np.ndarray) -> np.ndarray:
         """Element matrices of (C Du, Dw), C = f I + g Dx Dx^T, (4, 4, E, 2, 2)
-        (`kernels.membrane_matrices`)."""
+        (`element_loops.membrane_matrices`)."""
         mesh = self.mesh
-        return kernels.membrane_matrices(np.ascontiguousarray(Dx, dtype=float), mesh.weights,
+        return element_loops.membrane_matrices(np.ascontiguousarray(Dx, dtype=float), mesh.weights,
                                          mesh.tables[1], mesh.lengths, float(self.stiffness),
                                          self.kirchhoff)
 
@@ -111,7 +111,7 @@ def bending_matrix(mesh: HermiteMesh, bending: float) -> np.ndarray:
 
 class ElementOperator:
     """The assembled matrix of element matrices, applied element by element:
-    ``operator @ dofs`` = sum_e K_e u_e over all dofs (`kernels.element_products`).
+    ``operator @ dofs`` = sum_e K_e u_e over all dofs (`element_loops.element_products`).
 
     Parameters
     ----------
@@ -134,7 +134,7 @@ class ElementOperator:
             matrices.transpose(2, 0, 3, 1, 4).reshape(mesh.elements, 8, 8))
 
     def __matmul__(self, dofs: np.ndarray) -> np.ndarray:
-        return kernels.element_products(self.stacked, np.ascontiguousarray(dofs, dtype=float),
+        return element_loops.element_products(self.stacked, np.ascontiguousarray(dofs, dtype=float),
                                         self.relative)
 
 

@@ -40,8 +40,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from structure_node import kernels
-from structure_node.kernels import BAND_ROWS, BANDWIDTH  # declared with the band kernels
+from structure_node.kernels import element_loops
+from structure_node.kernels.banded import BAND_ROWS, BANDWIDTH  # declared with the band solver
 
 if TYPE_CHECKING:
     from scipy import sparse
@@ -204,7 +204,7 @@ class HermiteMesh:
         return self._field(self.tables[order], order, dofs)
 
     def _field(self, table: np.ndarray, order: int, dofs: np.ndarray) -> np.ndarray:
-        return kernels.fields(table, order, self.lengths,
+        return element_loops.fields(table, order, self.lengths,
                               np.ascontiguousarray(dofs, dtype=float))
 
     def interface_values(self, dofs: np.ndarray) -> np.ndarray:
@@ -269,7 +269,7 @@ class HermiteMesh:
 
     def assemble_banded(self, element_matrices: np.ndarray) -> np.ndarray:
         """Free-dof matrix in LAPACK ``gbsv`` band storage, shape (BAND_ROWS, n_free),
-        column-major (as the kernels' bands, `kernels`).
+        column-major (as the kernels' bands, `kernels.banded`).
 
         ``element_matrices`` (4, 4, E, 2, 2); entry A[i, j] goes to
         ``ab[2 BANDWIDTH + i - j, j]``.

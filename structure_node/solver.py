@@ -37,7 +37,7 @@ Newton on the saddle-point system (K = dR/dx, a = A'(x) on free dofs)::
     [ -a^T  0 ] [dlambda] = [ A - V ]
 
 by bordering: one banded LU of K (half bandwidth 7, LAPACK dgbsv's algorithm compiled in
-`kernels.banded_solve`) with two right-hand sides,
+`kernels.banded.banded_solve`) with two right-hand sides,
 K z1 = R and K z2 = a, then dlambda = (a^T z1 - (A - V)) / (a^T z2), dx = -z1 + z2 dlambda.
 Each iteration costs O(elements). A backtracking line search on the merit
 phi = (|R| / s)^2 + ((A - V)/V)^2 (s the force scale of the current iterate) keeps Newton
@@ -64,10 +64,11 @@ import numpy as np
 
 from inflatables.contract import Status
 from inflatables.settings import build
-from structure_node import forms, kernels
+from structure_node import forms
 from structure_node.config import StructureSettings
 from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import HermiteMesh
+from structure_node.kernels import banded, element_loops, newton_system
 from structure_node.time_integrators import time_derivative_weights
 from structure_node.transfer import InterfaceTransfer
 
@@ -340,11 +341,11 @@ class StructureSolver:
 
     def _evaluate(self, dofs: np.ndarray, pressure: float, problem: tuple) -> _Evaluation:
         """Residual, volume, area gradient and force scale at (dofs, pressure)
-        (`kernels.step_residual`, one pass over the elements)."""
+        (`newton_system.step_residual`, one pass over the elements)."""
         weights, traction, target_volume, mass_predictor, previous = problem
         n_free, points = self._sizes
         residual, gradient, slopes = np.empty(n_free), np.empty(n_free), np.empty(points)
-        scale, volume, norm, finite = kernels.step_residual(
+        scale, volume, norm, finite = newton_system.step_residual(
             dofs, previous, _NO_TRACTION if traction is None else traction, float(pressure),
             weights[0] ** 2, _NO_PREDICTOR if mass_predictor is None else mass_predictor,
             *self._rule, *self._operators, *self._material, self._chord, residual, gradient,
@@ -364,10 +365,10 @@ class StructureSolver:
 
     def _tangent(self, dofs: np.ndarray, slopes: np.ndarray, pressure: float,
                  problem: tuple) -> np.ndarray:
-        """Tangent in band storage (exact; `kernels.step_tangent`), the membrane's at
+        """Tangent in band storage (exact; `newton_system.step_tangent`), the membrane's at
         ``slopes`` (Dx of ``dofs`` at the quadrature points, as `_evaluate` returns them)."""
         weights, traction, previous = problem[0], problem[1], problem[4]
-        return kernels.step_tangent(
+        return newton_system.step_tangent(
             dofs, previous, _NO_TRACTION if traction is None else traction, slopes,
             float(pressure), self._constant_tangent(weights[0]), self._area_hessian_band,
             *self._rule, *self._material)
@@ -381,7 +382,7 @@ class StructureSolver:
         free = self.mesh.free
         gradient = (self._area_hessian @ dofs)[free]
         direction = gradient[:, None].copy()
-        if kernels.banded_solve(self._metric_band.copy(order="F"), direction) != 0:
+        if banded.banded_solve(self._metric_band.copy(order="F"), direction) != 0:
             return dofs
         rate = float(gradient @ direction[:, 0])
         if not rate > 0.0:
@@ -393,15 +394,15 @@ class StructureSolver:
     def _roundoff_floor(self, band: np.ndarray, dofs: np.ndarray) -> float:
         """Round-off level of |R|: representing x to eps |x_j| per entry moves R_i by up
         to sum_j |K_ij| eps |x_j|; the 2-norm of that vector, times
-        `kernels.ROUNDOFF_FACTOR` (`kernels.roundoff_floor`)."""
-        return kernels.roundoff_floor(band, dofs, self.mesh.free)
+        `banded.ROUNDOFF_FACTOR` (`banded.roundoff_floor`)."""
+        return banded.roundoff_floor(band, dofs, self.mesh.free)
 
     def _newton_direction(self, band: np.ndarray,
                           evaluation: _Evaluation) -> tuple[np.ndarray, float] | None:
         """Bordered solve of the saddle-point system (overwrites ``band``;
-        `kernels.bordered_direction`): the increment of all dofs (zero at the hinges) and
+        `banded.bordered_direction`): the increment of all dofs (zero at the hinges) and
         of the pressure, None if the system is singular or the solution not finite."""
-        increment, pressure_increment, ok = kernels.bordered_direction(
+        increment, pressure_increment, ok = banded.bordered_direction(
             band, evaluation.residual, evaluation.area_gradient, evaluation.volume_error,
             self.mesh.free_index)
         return (increment, pressure_increment) if ok else None
@@ -432,7 +433,7 @@ class StructureSolver:
 
     def max_strain(self, dofs: np.ndarray) -> float:
         """The largest |nu - 1| over the quadrature points (nu = |Dx|, the stretch)."""
-        return kernels.max_strain(self.mesh.field(1, dofs))
+        return element_loops.max_strain(self.mesh.field(1, dofs))
 
     def _min_tension(self, dofs: np.ndarray) -> float:
         """Smallest membrane tension f(nu) nu over the quadrature points (< 0: compressed)."""

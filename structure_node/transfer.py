@@ -44,7 +44,7 @@ fixed) is exact: h_j, nu_j and tau_j depend on the panel's end points X_j, X_{j+
 
 Layouts follow ``structure_node.hermite``: panel j = k e + l is sub-interval l of
 element e; element vectors (4, E, 2), element matrices (4, 4, E, 2, 2). The loops over the
-elements are compiled (``structure_node.kernels``: `load_vectors`, `load_matrices`,
+elements are compiled (``structure_node.kernels.element_loops``: `load_vectors`, `load_matrices`,
 `panel_fluxes`; the solver's `step_residual` and `step_tangent` assemble the same element
 terms directly).
 """
@@ -53,8 +53,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from structure_node import kernels
 from structure_node.hermite import HermiteMesh
+from structure_node.kernels import element_loops
 
 __all__ = ["InterfaceTransfer"]
 
@@ -95,7 +95,7 @@ class InterfaceTransfer:
         mesh = self.mesh
         dofs, previous, velocity = _vectors(dofs, previous, velocity)
         older = previous if older is None else _vectors(older)[0]
-        return kernels.panel_fluxes(dofs, previous, velocity, older, float(c2), mesh.lengths,
+        return element_loops.panel_fluxes(dofs, previous, velocity, older, float(c2), mesh.lengths,
                                     mesh.load_tables, mesh.load_weights, mesh.load_segment,
                                     mesh.interface_points)
 
@@ -109,7 +109,7 @@ class InterfaceTransfer:
         at the interface points.
         """
         lengths, corners, tables, weights, segment = self.load_rule
-        return kernels.load_vectors(*_vectors(dofs, previous, traction), lengths, corners,
+        return element_loops.load_vectors(*_vectors(dofs, previous, traction), lengths, corners,
                                     tables, weights, segment)
 
     def load_tangent(self, dofs: np.ndarray, previous: np.ndarray,
@@ -117,7 +117,7 @@ class InterfaceTransfer:
         """Element matrices (4, 4, E, 2, 2) of df/dx (traction fixed), same arguments as
         :meth:`load`."""
         lengths, corners, tables, weights, segment = self.load_rule
-        return kernels.load_matrices(*_vectors(dofs, previous, traction), lengths, corners,
+        return element_loops.load_matrices(*_vectors(dofs, previous, traction), lengths, corners,
                                      tables, weights, segment)
 
 

@@ -1,19 +1,23 @@
 """The compiled kernels against independent references: LAPACK's banded solver, the
-forms' element matrices assembled by `HermiteMesh`, numpy interpolation.
+forms' element matrices assembled by `HermiteMesh`, numpy interpolation; and their caches
+against the sources they were compiled from.
 
 The band kernels keep their band in column-major order (`structure_node.kernels`); any
 layout must give the same numbers, so both are checked where a band is an input.
 """
+
+from pathlib import Path
 
 import numpy as np
 import pytest
 from scipy.linalg import lapack
 from step_problems import random_dynamic_step
 
-from structure_node import forms, kernels
+from structure_node import forms
 from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import reference_curve
 from structure_node.hermite import BAND_ROWS, BANDWIDTH
+from structure_node.kernels import banded, element_loops, newton_system
 from structure_node.solver import StructureSolver
 
 
@@ -43,7 +47,7 @@ def test_banded_solve_is_lapack_dgbsv_bit_for_bit(order, n):
     factors, _, expected, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, rhs)
     assert info == 0
     ours, solution = np.array(band, order=order), rhs.copy()
-    assert kernels.banded_solve(ours, solution) == 0
+    assert banded.banded_solve(ours, solution) == 0
     np.testing.assert_array_equal(solution, expected)
     np.testing.assert_array_equal(ours, factors)
 
@@ -57,18 +61,18 @@ def test_banded_solve_of_a_tangent_is_lapack_dgbsv_bit_for_bit(pancake):
     _, _, expected, info = lapack.dgbsv(BANDWIDTH, BANDWIDTH, band, rhs)
     assert info == 0
     solution = rhs.copy()
-    assert kernels.banded_solve(band.copy(order="F"), solution) == 0
+    assert banded.banded_solve(band.copy(order="F"), solution) == 0
     np.testing.assert_array_equal(solution, expected)
 
 
 def test_banded_solve_reports_an_exact_zero_pivot():
     band = _random_band(12, np.random.default_rng(3))
     band[BANDWIDTH:, 4] = 0.0                      # column 4 of A is zero
-    assert kernels.banded_solve(np.asfortranarray(band), np.ones((12, 1))) == 5
+    assert banded.banded_solve(np.asfortranarray(band), np.ones((12, 1))) == 5
 
 
 def test_step_tangent_is_the_assembled_element_matrices(pancake):
-    """K = a'(x) + bending + c0^2 M - lambda A'' - F'(x) of `kernels.step_tangent` (its
+    """K = a'(x) + bending + c0^2 M - lambda A'' - F'(x) of `newton_system.step_tangent` (its
     own scatter, with and without hinge dofs) equals the forms' element matrices assembled
     by `HermiteMesh.assemble_banded` (summed in another order: equal to round-off)."""
     solver, dofs, pressure, problem = pancake
@@ -92,6 +96,20 @@ def test_fields_are_the_shape_functions_times_the_dofs(pancake, order):
     mesh = solver.mesh
     local = np.stack([dofs[4 * e: 4 * e + 8].reshape(4, 2) for e in range(mesh.elements)])
     expected = np.einsum("qea,eak->qek", mesh.shape_values(order), local)
-    field = kernels.fields(mesh.tables[order], order, mesh.lengths, dofs)
+    field = element_loops.fields(mesh.tables[order], order, mesh.lengths, dofs)
     np.testing.assert_allclose(field, expected, rtol=0.0,
                                atol=1e-14 * np.abs(expected).max())
+
+
+def test_no_kernel_cache_is_older_than_the_kernels_compiled_into_it():
+    """numba's cache of a kernel notices changes of the kernel's own file only, and
+    `newton_system`'s kernels compile `element_loops`' element terms and `banded`'s
+    BANDWIDTH into their own cache (`structure_node.kernels`): a cache of `newton_system`
+    written before the last change of those files may hold their old code."""
+    source = Path(newton_system.__file__)
+    compiled_in = max(Path(module.__file__).stat().st_mtime
+                      for module in (element_loops, banded))
+    caches = (source.parent / "__pycache__").glob(f"{source.stem}.*.nbi")
+    stale = sorted(cache.name for cache in caches if cache.stat().st_mtime < compiled_in)
+    assert not stale, (f"stale numba caches, delete {source.parent}/__pycache__/"
+                       f"{source.stem}.*: {stale}")

@@ -169,8 +169,8 @@ def test_round_off_floor_is_the_residuals_response_to_rounded_positions(elements
     the residual of x moved by one ulp per entry, at random, differs from R(x) by less than
     the estimated floor F_r, and by more than a tenth of it: F_r is the round-off level of
     |R| and not, as the estimate before (eps |K|_1 max|x| sqrt(n)), 400 to 2700 times it."""
-    from structure_node import kernels
     from structure_node import solver as solver_module
+    from structure_node.kernels import banded
 
     solver = StructureSolver(reference_curve(GeometrySettings(elements=elements)),
                              StructureSettings())
@@ -201,7 +201,7 @@ def test_round_off_floor_is_the_residuals_response_to_rounded_positions(elements
             moved = evaluate(solver, nudged, state.pressure, problem).residual
             responses.append(np.linalg.norm(moved - at.residual))
         response = float(np.median(responses))
-        assert response < floor < 10.0 * kernels.ROUNDOFF_FACTOR * response
+        assert response < floor < 10.0 * banded.ROUNDOFF_FACTOR * response
 
 
 def test_quasi_static_from_slack_state_is_discarded_with_reason():

@@ -4,7 +4,11 @@ The free-dof matrices of the structure have half bandwidth BANDWIDTH (8 dofs per
 kept in LAPACK's ``gbsv`` band storage (:mod:`structure_node.kernels`). ``banded_solve`` is
 LAPACK ``dgbsv``'s algorithm (``dgbtf2``, ``dgbtrs``), the same operations in the same order,
 so its results are ``dgbsv``'s bit for bit, compiled with the bandwidth a compile-time
-constant. ``bordered_direction`` solves the saddle-point system of a Newton step with it,
+constant (fixed-length inner loops). LAPACK's own ``dgbsv`` (through scipy, or called from
+compiled code) gives the same bits on the structure's Newton systems but takes 1.3 to 1.6
+times as long there (``bench/banded.py``; for this bandwidth LAPACK's ``dgbtrf`` is its
+unblocked ``dgbtf2``, which calls idamax, dswap, dscal and dger for every column).
+``bordered_direction`` solves the saddle-point system of a Newton step with it,
 ``roundoff_floor`` estimates the residual's round-off from the band.
 """
 

@@ -2,9 +2,9 @@
 
 The weights are checked on polynomials; the schemes' orders on a dynamic inflation of the
 circular arc by a uniform pressure (16 elements, t = 0..2 with the inflow ramped over the
-whole interval), from the differences between runs with halved steps. Measured
-(2026-12-16) at dt = 0.04, 0.02, 0.01, 0.005: backward Euler 3.6e-5, 1.9e-5, 9.5e-6
-(orders 0.95, 0.97), BDF2 4.1e-6, 1.1e-6, 2.7e-7 (orders 1.97, 1.99).
+whole interval), from the differences between runs with halved steps: at dt = 0.04, 0.02,
+0.01, 0.005 backward Euler 3.6e-5, 1.9e-5, 9.5e-6 (orders 0.95, 0.97), BDF2 4.1e-6,
+1.1e-6, 2.7e-7 (orders 1.97, 1.99).
 """
 
 import math

@@ -239,27 +239,27 @@ def _idamax(values: np.ndarray) -> int:
 
 @functools.cache
 def _closed_wall():
-    """:func:`fluid_node.polygon_kernel.closed_wall` (compiled; the module, and numba,
+    """:func:`fluid_node.kernels.polygon.closed_wall` (compiled; the module, and numba,
     imported on the first call)."""
-    from .polygon_kernel import closed_wall
+    from .kernels.polygon import closed_wall
 
     return closed_wall
 
 
 @functools.cache
 def _stokes_kernels():
-    """:func:`fluid_node.stokes_kernel.stokes_system` and
-    :func:`fluid_node.stokes_kernel.stokes_border` (compiled; the module, and numba,
+    """:func:`fluid_node.kernels.stokes.stokes_system` and
+    :func:`fluid_node.kernels.stokes.stokes_border` (compiled; the module, and numba,
     imported on the first call)."""
-    from .stokes_kernel import stokes_border, stokes_system
+    from .kernels.stokes import stokes_border, stokes_system
 
     return stokes_system, stokes_border
 
 
 def _max_row_sum(matrix: np.ndarray) -> float:
-    """|A|_inf = max_i sum_j |a_ij| (:func:`fluid_node.dense_kernel.max_row_sum`, compiled;
+    """|A|_inf = max_i sum_j |a_ij| (:func:`fluid_node.kernels.dense.max_row_sum`, compiled;
     the module, and numba, imported on the first call)."""
-    from .dense_kernel import max_row_sum
+    from .kernels.dense import max_row_sum
 
     return max_row_sum(matrix)
 
@@ -390,7 +390,7 @@ class ReusedFactorization:
     def _refined(self, system: np.ndarray, rhs: np.ndarray) -> np.ndarray | None:
         """x refined from the old factors to round-off, None when they do not get there
         (the sizes are max norms: BLAS idamax picks the entry, a NaN counting as the
-        largest; |A_k|_inf from :func:`fluid_node.dense_kernel.max_row_sum`)."""
+        largest; |A_k|_inf from :func:`fluid_node.kernels.dense.max_row_sum`)."""
         scale = _max_row_sum(system)
         b_norm = abs(float(rhs[_idamax(rhs)]))
         most = max(self.REFRESH_AFTER, len(rhs) // self.PASSES_PER_UNKNOWN)
@@ -431,7 +431,7 @@ def inlet_contour(
     """Close the wall with the inlet and build compatible boundary velocities.
 
     The arithmetic and the closed polygon's checks are compiled
-    (:func:`fluid_node.polygon_kernel.closed_wall`, imported, with numba, on the first
+    (:func:`fluid_node.kernels.polygon.closed_wall`, imported, with numba, on the first
     call); the messages are here (those of :class:`Panels` for the polygon).
 
     Parameters
@@ -856,7 +856,7 @@ class StokesFlow(FluidModel):
     """Stokes flow, direct BEM: boundary velocity in, traction by the fluid on the wall out.
 
     With f the traction ON the fluid, the boundary integral equation (c + K_s) u = V_s f
-    (conventions: :mod:`fluid_node.kernels`; assembly: :mod:`fluid_node.operators`) is
+    (conventions: :mod:`fluid_node.panel_integrals`; assembly: :mod:`fluid_node.operators`) is
     solved for the nodal f in the bordered system
 
         [V_s        s nu  s e_x  s e_y] [f       ]   [(c + K_s) u]
@@ -887,7 +887,7 @@ class StokesFlow(FluidModel):
         """The (size, size) array of the bordered system, kept from one call to the next
         while the size stays (a workspace: a fresh one of 2566^2 values, 1280 panels, costs
         some 4 ms of page faults; every call sets all its entries, V_s by the kernel and
-        the border by :func:`fluid_node.stokes_kernel.stokes_border`, so that no value
+        the border by :func:`fluid_node.kernels.stokes.stokes_border`, so that no value
         of an earlier call is left in it). A direct solve factorizes it in place
         (:func:`_factorized`), :class:`ReusedFactorization` a copy that it keeps."""
         if self._workspace is None or self._workspace.shape[0] != size:

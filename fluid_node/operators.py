@@ -1,7 +1,7 @@
 """Dense boundary-element operators on a closed polygon, P1 densities, nodal collocation.
 
 The kernels, ``r = x - y``, the outward normal ``n`` and the Stokes sign conventions
-are those of :mod:`fluid_node.kernels` (its module docstring). Densities are continuous
+are those of :mod:`fluid_node.panel_integrals` (its module docstring). Densities are continuous
 and piecewise linear (P1) in the node values; the equations are collocated at the nodes.
 The boundary velocity may carry, on top of its P1 interpolant, a normal bubble
 beta_j n_j 6 xi (1 - xi) on each panel j (the flux of the membrane between the nodes,
@@ -13,10 +13,10 @@ Laplace (G = -log r / (2 pi)); interior Green identity at a boundary node x,
     c(x) phi(x) + int dG/dn_y phi dy = int G dphi/dn dy,          (K, V)
 
 Stokes: c(x) u(x) + (K_s u)(x) = (V_s f)(x) with the Stokeslet (V_s) and the stresslet
-(K_s) of :mod:`fluid_node.kernels`. The single layer V_s is formed (it is the matrix
+(K_s) of :mod:`fluid_node.panel_integrals`. The single layer V_s is formed (it is the matrix
 of the solve); the double layer is applied to the boundary velocity in the same pass,
 never formed (:func:`stokes_collocation_system`, a compiled kernel:
-:mod:`fluid_node.stokes_kernel`; :func:`stokes_operators` forms it from the same
+:mod:`fluid_node.kernels.stokes`; :func:`stokes_operators` forms it from the same
 assembly, for tests).
 
 The free terms c are not computed from corner angles: they follow from the rigid
@@ -29,11 +29,10 @@ discretisation at smooth points and corners alike.
 from __future__ import annotations
 
 import functools
-import importlib
 
 import numpy as np
 
-from .kernels import (
+from .panel_integrals import (
     DOUBLE_FACTORS,
     bubble_combination,
     dipole_moments,
@@ -127,7 +126,7 @@ def laplace_operators(panels: Panels):
 def laplace_collocation_system(panels: Panels, q_start: np.ndarray, q_end: np.ndarray,
                                bubble: np.ndarray | None = None, out: np.ndarray | None = None):
     """c + K and V (dphi/dn) of :func:`laplace_operators`, at the nodes, in one pass of the
-    compiled kernel (:mod:`fluid_node.laplace_kernel`), without forming the single layer.
+    compiled kernel (:mod:`fluid_node.kernels.laplace`), without forming the single layer.
 
     Parameters
     ----------
@@ -181,7 +180,7 @@ def stokes_collocation_system(
     by the points inside panels (``panel``, ``fraction``), assembled in one pass.
 
     The boundary integral equation (c + K_s) u = V_s f and its kernels are those of
-    :mod:`fluid_node.kernels`; the free term c follows from the translation identity
+    :mod:`fluid_node.panel_integrals`; the free term c follows from the translation identity
     (module docstring). Point p lies on panel ``panel[p]`` at ``fraction[p]`` (in
     (0, 1)) of its length: there c_p = -sum_k (K_s)_pk (1/2 I up to round-off: the own
     panel's stresslet vanishes on its line) acts on the velocity at the point, the P1
@@ -276,10 +275,10 @@ def _plain(array, dtype=np.float64) -> np.ndarray:
 
 
 def _row_kernel(kernel: str, pairs: int):
-    """The compiled rows of ``fluid_node.<kernel>_kernel`` for a system of ``pairs``
-    (target, panel) pairs: on one thread below :data:`THREADED_PAIRS`, else in one block
-    per numba thread (numba's thread count is asked only then: the first call starts its
-    thread pool)."""
+    """The compiled rows of ``kernel`` ("laplace" or "stokes", :func:`_compiled_rows`)
+    for a system of ``pairs`` (target, panel) pairs: on one thread below
+    :data:`THREADED_PAIRS`, else in one block per numba thread (numba's thread count is
+    asked only then: the first call starts its thread pool)."""
     serial, threaded, get_num_threads = _compiled_rows(kernel)
     threads = get_num_threads() if pairs >= THREADED_PAIRS else 1
     if threads == 1:
@@ -289,14 +288,17 @@ def _row_kernel(kernel: str, pairs: int):
 
 @functools.cache
 def _compiled_rows(kernel: str) -> tuple:
-    """The row kernels of ``fluid_node.<kernel>_kernel`` (``<kernel>_rows``, on one
-    thread, and ``<kernel>_rows_threaded``) and ``numba.get_num_threads``, imported on the
-    first call, so that importing the package compiles nothing."""
+    """The row kernels of ``kernel``, on one thread and threaded
+    (:func:`fluid_node.kernels.laplace.laplace_rows` and ``laplace_rows_threaded``, or
+    those of :mod:`fluid_node.kernels.stokes`), and ``numba.get_num_threads``, imported
+    on the first call, so that importing the package compiles nothing."""
     from numba import get_num_threads
 
-    module = importlib.import_module(f"fluid_node.{kernel}_kernel")
-    return (getattr(module, f"{kernel}_rows"), getattr(module, f"{kernel}_rows_threaded"),
-            get_num_threads)
+    from .kernels import laplace, stokes
+
+    rows = {"laplace": (laplace.laplace_rows, laplace.laplace_rows_threaded),
+            "stokes": (stokes.stokes_rows, stokes.stokes_rows_threaded)}
+    return (*rows[kernel], get_num_threads)
 
 
 def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split, velocity,
@@ -306,7 +308,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     (c + K_s) u (2r, q).
 
     The numerical work is one pass of the compiled kernel
-    :func:`fluid_node.stokes_kernel.stokes_rows` over the (target, panel) pairs; here
+    :func:`fluid_node.kernels.stokes.stokes_rows` over the (target, panel) pairs; here
     only the arguments are checked and laid out. The kernel module (and numba) is
     imported on the first call (:func:`_compiled_rows`), so that importing the package
     compiles nothing.
@@ -345,7 +347,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
 # ----------------------------------------------------------------- interior evaluation
 #
 # Representation formulas at points x inside the contour (free term 1), every panel
-# integral in closed form (fluid_node/kernels.py, targets off the panels), so that points
+# integral in closed form (fluid_node/panel_integrals.py, targets off the panels), so that points
 # a small fraction of a panel length from the wall are as exact as distant ones
 # (docs/design.md#interior-flow). Panel densities are given per panel as (start, end)
 # values, so double-valued densities at corners need no special case.
@@ -379,7 +381,7 @@ def _interior_pass(panels: Panels, points: np.ndarray, evaluate, fields: dict) -
 
     Inside means winding number -1: with the outward normals, sum_j theta_j = 2 pi
     int dG/dn_y = -2 pi inside and 0 outside (theta_j the signed angle panel j subtends,
-    :mod:`fluid_node.kernels`); points within ``ON_BOUNDARY`` times the perimeter of the
+    :mod:`fluid_node.panel_integrals`); points within ``ON_BOUNDARY`` times the perimeter of the
     contour count as on it and are NaN as well.
     """
     count = len(points)
@@ -405,7 +407,7 @@ def stokes_interior_field(panels: Panels, viscosity: float, traction: tuple, vel
     """Velocity and pressure of the Stokes representation formula at interior points.
 
     With f the traction on the fluid, u the boundary velocity, the Stokeslet S and the
-    stresslet K of :mod:`fluid_node.kernels` (its conventions) and x inside the contour
+    stresslet K of :mod:`fluid_node.panel_integrals` (its conventions) and x inside the contour
     (free term I),
 
         u(x) = V_s f (x) - K_s u (x),
@@ -476,7 +478,7 @@ def laplace_interior_field(panels: Panels, potential: tuple, flux: tuple, bubble
         phi(x) = int G q dy - int dG/dn_y phi dy,         G = -log r / (2 pi),
         grad phi(x) = -1/(2 pi) int q r / r^2 dy - 1/(2 pi) int phi D dy,
 
-    D = grad_x ((r . n) / r^2) = n / r^2 - 2 (r . n) r / r^4 (:func:`fluid_node.kernels.
+    D = grad_x ((r . n) / r^2) = n / r^2 - 2 (r . n) r / r^4 (:func:`fluid_node.panel_integrals.
     dipole_moments`).
 
     Parameters

@@ -67,7 +67,7 @@ class Panels:
         """Validate ``polygon`` (see :func:`validate_polygon`) and build its panels.
 
         The derived arrays below come with them, from the same compiled pass
-        (:func:`fluid_node.polygon_kernel.checked_frame`, the same bits as their numpy
+        (:func:`fluid_node.kernels.polygon.checked_frame`, the same bits as their numpy
         formulas, which serve panels built from their arrays directly)."""
         frame = _frame(polygon, name)
         return cls.from_frame(frame[0], *frame[2:])
@@ -77,7 +77,7 @@ class Panels:
                    normals: np.ndarray, node_weights: np.ndarray, normal_weights: np.ndarray,
                    node_tangents: np.ndarray, node_normals: np.ndarray) -> Panels:
         """The panels of a polygon already validated, with the derived arrays given
-        (those of :func:`fluid_node.polygon_kernel.checked_frame`, which must be the
+        (those of :func:`fluid_node.kernels.polygon.checked_frame`, which must be the
         values of their formulas below: they are taken as they are)."""
         panels = cls(nodes, lengths, tangents, normals)
         panels.__dict__.update(  # the cached_property values (the class is frozen)
@@ -181,8 +181,8 @@ def _validated(polygon: np.ndarray, name: str):
 def _frame(polygon: np.ndarray, name: str):
     """:func:`validate_polygon` and the panels of the polygon: nodes, edges, lengths,
     tangents, normals, node_weights, normal_weights, node_tangents, node_normals
-    (:func:`fluid_node.polygon_kernel.checked_frame`; numba is imported on the first call)."""
-    from .polygon_kernel import TOO_FEW, checked_frame
+    (:func:`fluid_node.kernels.polygon.checked_frame`; numba is imported on the first call)."""
+    from .kernels.polygon import TOO_FEW, checked_frame
 
     nodes = np.asarray(polygon, dtype=np.float64)
     if nodes.ndim != 2 or nodes.shape[1] != 2:
@@ -197,7 +197,7 @@ def _frame(polygon: np.ndarray, name: str):
 def raise_defect(defect: int, first: int, second: int, area: float, nodes: np.ndarray,
                  name: str) -> NoReturn:
     """Raise the ValueError of the ``defect`` that
-    :func:`fluid_node.polygon_kernel.checked_frame` found in the polygon ``nodes``
+    :func:`fluid_node.kernels.polygon.checked_frame` found in the polygon ``nodes``
     (its code, nodes or panels and signed area), naming the polygon ``name``.
 
     The tests, in the order of the codes: shape (n, 2) with n >= 3; finite coordinates;
@@ -206,10 +206,10 @@ def raise_defect(defect: int, first: int, second: int, area: float, nodes: np.nd
     0); no two non-adjacent panels whose bounding boxes (widened by sqrt(tol)) overlap
     and whose segments intersect by orientations that count as zero within tol =
     ``_COLLINEAR`` diameter^2, collinear end points touching the other segment included
-    (:func:`fluid_node.polygon_kernel.first_defect`: the first such node, then the first
+    (:func:`fluid_node.kernels.polygon.first_defect`: the first such node, then the first
     pair); counter-clockwise orientation (signed area > 0).
     """
-    from . import polygon_kernel as codes
+    from .kernels import polygon as codes
 
     if defect == codes.TOO_FEW:
         problem = f"must have shape (n, 2) with n >= 3, got {nodes.shape}"

@@ -1,8 +1,8 @@
 """The numpy Stokes collocation assembly, kept as the reference of the compiled kernel.
 
 This is the assembly :func:`fluid_node.operators.stokes_collocation_system` used before
-the numba kernel (``fluid_node.stokes_kernel``), unchanged: blocks of target rows, the
-numpy kernels of :mod:`fluid_node.kernels` (``panel_moments``, ``stokes_moments``,
+the numba kernel (``fluid_node.kernels.stokes``), unchanged: blocks of target rows, the
+numpy panel integrals of :mod:`fluid_node.panel_integrals` (``panel_moments``, ``stokes_moments``,
 ``stokes_single_integrals``, ``stokes_double_second_moments``, ``DOUBLE_FACTORS``) on
 (rows, panels) arrays, the Stokeslet scattered to the nodal and split columns, the
 stresslet contracted with the velocity through per-panel weights (never formed), the
@@ -14,14 +14,14 @@ from __future__ import annotations
 
 import numpy as np
 
-from fluid_node.kernels import (
+from fluid_node.operators import _nodal, _node_blocks, _split_arrays
+from fluid_node.panel_integrals import (
     DOUBLE_FACTORS,
     panel_moments,
     stokes_double_second_moments,
     stokes_moments,
     stokes_single_integrals,
 )
-from fluid_node.operators import _nodal, _node_blocks, _split_arrays
 from fluid_node.panels import Panels
 
 __all__ = ["stokes_rows_reference"]

@@ -1,7 +1,8 @@
-"""The compiled Stokes assembly (fluid_node.stokes_kernel) against the numpy assembly it
-replaced (stokes_reference.py, built from the numpy kernels of fluid_node.kernels), against
-the same formulas in extended precision, and against facts of its own: quadrature, the
-symmetry of the Stokeslet, the translation identity and the split columns."""
+"""The compiled Stokes assembly (fluid_node.kernels.stokes) against the numpy assembly it
+replaced (stokes_reference.py, built from the numpy panel integrals of
+fluid_node.panel_integrals), against the same formulas in extended precision, and against
+facts of its own: quadrature, the symmetry of the Stokeslet, the translation identity and
+the split columns."""
 
 import subprocess
 import sys
@@ -11,9 +12,9 @@ import pytest
 from scipy.integrate import quad
 from stokes_reference import stokes_rows_reference
 
+from fluid_node.kernels.stokes import CHUNK
 from fluid_node.operators import stokes_collocation_system, stokes_operators
 from fluid_node.panels import Panels
-from fluid_node.stokes_kernel import CHUNK
 
 VISCOSITY = 0.3
 TOLERANCE = 1e-12
@@ -99,7 +100,7 @@ def test_threaded_rows_equal_the_serial_rows_bit_for_bit(blocks):
     """Every row is computed by the same operations whichever thread takes its block: two
     chunks, split nodes (one at the chunk boundary), panel points and bubbles."""
     from fluid_node import operators
-    from fluid_node.stokes_kernel import stokes_rows, stokes_rows_threaded
+    from fluid_node.kernels.stokes import stokes_rows, stokes_rows_threaded
 
     panels = _polygon("star", CHUNK + 37, seed=3)
     nodes, panel, fraction, split, velocity, amplitudes = _case(panels, 4, True, True, 2, True)
@@ -139,7 +140,7 @@ def test_the_system_is_the_same_on_threads_or_not(monkeypatch):
 
 def test_stokes_flow_makes_the_same_system_in_one_call_as_in_its_parts(monkeypatch):
     """StokesFlow makes its bordered system and right-hand side in one compiled call
-    (stokes_kernel.stokes_system) below THREADED_PAIRS, and from the rows of
+    (kernels.stokes.stokes_system) below THREADED_PAIRS, and from the rows of
     stokes_collocation_system (on threads or not) and the border from there on: the
     systems, right-hand sides and tractions are the same bit for bit, for a wall closed
     by the inlet (bubbles, double nodes) and for a closed polygon (neither)."""
@@ -341,11 +342,11 @@ def test_rows_written_into_a_larger_matrix():
 
 
 def test_partial_sums_equal_the_sum():
-    """The partial sums of the free term (stokes_kernel._row_sum) are the sum: exact
+    """The partial sums of the free term (kernels.stokes._row_sum) are the sum: exact
     where every partial sum is (integers), to round-off otherwise, at every length mod 4."""
     import math
 
-    from fluid_node.stokes_kernel import _row_sum
+    from fluid_node.kernels.stokes import _row_sum
 
     rng = np.random.default_rng(3)
     for length in range(10):
@@ -369,7 +370,7 @@ def test_indices_out_of_range_are_rejected(argument, value):
 def test_importing_the_package_compiles_nothing():
     """numba (and the kernel) are imported on the first assembly, not with fluid_node."""
     code = ("import sys, fluid_node, fluid_node.models, fluid_node.component; "
-            "print('numba' in sys.modules, 'fluid_node.stokes_kernel' in sys.modules)")
+            "print('numba' in sys.modules, 'fluid_node.kernels.stokes' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.split()
     assert out == ["False", "False"]
@@ -377,7 +378,7 @@ def test_importing_the_package_compiles_nothing():
 
 def _numpy_border(panels, kept, point_panel, split, scale, length):
     """The border of StokesFlow's bordered system by the numpy expressions that
-    stokes_kernel.stokes_border replaced (the rest of the system zero)."""
+    kernels.stokes.stokes_border replaced (the rest of the system zero)."""
     n, k = panels.n, len(split)
     unknowns, half = 2 * (n + k), n + k
     system = np.zeros((unknowns + 3, unknowns + 3))
@@ -402,11 +403,11 @@ def _numpy_border(panels, kept, point_panel, split, scale, length):
 
 @pytest.mark.parametrize("hinges", [False, True])
 def test_border_equals_the_numpy_border(hinges):
-    """stokes_kernel.stokes_border sets the border of StokesFlow's system bit for bit as
+    """kernels.stokes.stokes_border sets the border of StokesFlow's system bit for bit as
     the numpy expressions it replaced, over whatever the array held, and leaves V_s's
     block alone."""
+    from fluid_node.kernels.stokes import stokes_border
     from fluid_node.models import _collocation_layout
-    from fluid_node.stokes_kernel import stokes_border
 
     panels = _polygon("star", 45, seed=7)
     n = panels.n

@@ -4,8 +4,8 @@ layer applied to the velocity without forming it) against the separate operators
 import numpy as np
 import pytest
 
-from fluid_node.kernels import panel_moments
 from fluid_node.operators import stokes_collocation_system, stokes_operators
+from fluid_node.panel_integrals import panel_moments
 from fluid_node.panels import Panels
 
 

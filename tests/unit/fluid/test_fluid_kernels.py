@@ -21,7 +21,8 @@ import pytest
 from fluid_shapes import ellipse, stadium
 from scipy.integrate import quad
 
-from fluid_node.kernels import (
+from fluid_node.operators import laplace_operators, stokes_operators
+from fluid_node.panel_integrals import (
     DOUBLE_FACTORS,
     laplace_integrals,
     panel_moments,
@@ -29,7 +30,6 @@ from fluid_node.kernels import (
     stokes_moments,
     stokes_single_integrals,
 )
-from fluid_node.operators import laplace_operators, stokes_operators
 from fluid_node.panels import Panels
 
 START = np.array([0.3, -0.2])
@@ -40,7 +40,7 @@ LENGTH = 0.8
 
 def _stokes_integrals(m) -> SimpleNamespace:
     """Stokeslet (without 1/(4 pi mu)) and stresslet (with its factors) integrals of P1
-    densities, each a pair (N0, N1), in the panel frame parts of fluid_node.kernels."""
+    densities, each a pair (N0, N1), in the panel frame parts of fluid_node.panel_integrals."""
     single, double = stokes_moments(m)
     parts = dict(zip(("log", "tt", "tn", "nn"), stokes_single_integrals(m, single), strict=True))
     ints = {f"single_{kind}": value for kind, value in parts.items()}

@@ -249,7 +249,7 @@ def test_max_row_sum_is_the_max_norm_of_numpy():
     """The compiled |A|_inf of the refinement's round-off test equals numpy's to
     round-off, for row counts that are and are not multiples of the four rows summed at
     once, and is NaN when an entry is."""
-    from fluid_node.dense_kernel import max_row_sum
+    from fluid_node.kernels.dense import max_row_sum
 
     rng = np.random.default_rng(7)
     for rows, columns in ((1, 1), (3, 5), (4, 4), (9, 7), (215, 215)):

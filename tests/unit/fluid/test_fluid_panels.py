@@ -64,7 +64,7 @@ def test_rigid_mode_free_terms_match_the_corner_angles(polygon):
 @pytest.mark.parametrize("seed", range(4))
 def test_compiled_frame_equals_the_numpy_formulas(seed):
     """Panels.from_polygon takes every array from the compiled pass
-    (fluid_node.polygon_kernel.panel_frame): bit for bit the numpy formulas, which a Panels
+    (fluid_node.kernels.polygon.panel_frame): bit for bit the numpy formulas, which a Panels
     built from its four arrays uses, on graded polygons with tiny panels."""
     rng = np.random.default_rng(seed)
     n = int(rng.integers(3, 200))

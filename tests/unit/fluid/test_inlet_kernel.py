@@ -1,4 +1,4 @@
-"""The compiled arithmetic of inlet_contour (fluid_node.polygon_kernel.closed_wall) against
+"""The compiled arithmetic of inlet_contour (fluid_node.kernels.polygon.closed_wall) against
 the numpy expressions it replaced (kept here as the reference): the polygon bit for bit,
 the velocities, bubbles and diagnostics to round-off (the sums run in node order, numpy's
 in its own), and the same errors."""

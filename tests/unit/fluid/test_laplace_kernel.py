@@ -1,4 +1,4 @@
-"""The compiled Laplace collocation rows (fluid_node.laplace_kernel, through
+"""The compiled Laplace collocation rows (fluid_node.kernels.laplace, through
 operators.laplace_collocation_system) against the numpy operators of
 operators.laplace_operators, against the same formulas in extended precision where the
 closed forms lose digits, on threads or not, and their argument checks."""
@@ -8,7 +8,7 @@ import pytest
 from test_compiled_assembly import _polygon
 
 from fluid_node import operators
-from fluid_node.laplace_kernel import laplace_rows, laplace_rows_threaded
+from fluid_node.kernels.laplace import laplace_rows, laplace_rows_threaded
 from fluid_node.operators import laplace_collocation_system, laplace_operators
 from fluid_node.panels import Panels
 

@@ -1,12 +1,12 @@
-"""The compiled polygon check (fluid_node.polygon_kernel) against the numpy check it
+"""The compiled polygon check (fluid_node.kernels.polygon) against the numpy check it
 replaced, kept here as the reference: the same first defect on random valid,
 self-intersecting, touching and folded polygons."""
 
 import numpy as np
 import pytest
 
+from fluid_node.kernels.polygon import first_defect
 from fluid_node.panels import _COLLINEAR, _previous, _validated, validate_polygon
-from fluid_node.polygon_kernel import first_defect
 
 
 def _reference_defect(nodes, edges, tangents, diameter):

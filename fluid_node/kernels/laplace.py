@@ -4,10 +4,10 @@ The numerical work of :func:`fluid_node.operators.laplace_collocation_system` as
 kernel (``cache=True``, no fastmath) over the (node, panel) pairs, on one thread
 (:func:`laplace_rows`) or with the rows shared among numba's threads
 (:func:`laplace_rows_threaded`, the same result bit for bit). The formulas are those of
-:mod:`fluid_node.kernels` (its module docstring: the local coordinates a, b, u0, u1,
+:mod:`fluid_node.panel_integrals` (its module docstring: the local coordinates a, b, u0, u1,
 theta, log r^2 and the moments), in the same order of operations:
-:func:`~fluid_node.kernels.laplace_integrals` for the single layer of the P1 flux and the
-double layer of the P1 potential, :func:`~fluid_node.kernels.laplace_bubble_single` for
+:func:`~fluid_node.panel_integrals.laplace_integrals` for the single layer of the P1 flux and the
+double layer of the P1 potential, :func:`~fluid_node.panel_integrals.laplace_bubble_single` for
 the single layer of the panels' normal bubbles. The collocation points are the polygon's
 nodes; a node's own two panels get exact local coordinates (a = 0 or h, b = 0, theta =
 0), as ``panel_moments(..., target_index=...)`` gives them.
@@ -21,7 +21,7 @@ Per target node i the kernel sets
   every panel, plus the bubbles' single layer against their amplitudes,
 
 so that the (n, n) single-layer matrices are never formed. The numpy assembly built from
-the kernels (:func:`fluid_node.operators.laplace_operators`, which the tests keep) gives
+the panel integrals (:func:`fluid_node.operators.laplace_operators`, which the tests keep) gives
 the same to round-off.
 
 Importing this module imports numba; the kernels are compiled on their first call, or

@@ -4,7 +4,7 @@ The numerical work of :func:`fluid_node.operators.stokes_collocation_system` as 
 kernel (``cache=True``, no fastmath) over the (target, panel) pairs, on one thread
 (:func:`stokes_rows`) or with the rows shared among numba's threads
 (:func:`stokes_rows_threaded`, the same result bit for bit). The
-formulas are those of :mod:`fluid_node.kernels` (its module docstring: the local
+formulas are those of :mod:`fluid_node.panel_integrals` (its module docstring: the local
 coordinates a, b, u0, u1, theta, log r^2, the moments A_m, B_m, the frame parts tt, tn,
 nn with their signs and factors), evaluated in the same order of operations, and they
 are combined as the numpy assembly built from those kernels does (kept as the reference
@@ -27,7 +27,7 @@ that the rows do not alias in the caches), the calls to ``math.log`` and
    relative; with the quotient's rounding error carried, it rounds as atan2 does but
    vectorises) and theta = 0 where b = 0;
 2. math.atan2 for the other panels, and the exact rules of
-   :func:`fluid_node.kernels.panel_moments` (a node target's own two panels: a = 0 or
+   :func:`fluid_node.panel_integrals.panel_moments` (a node target's own two panels: a = 0 or
    h, b = 0; a point target's own panel: b = 0; theta = 0 there);
 3. log r0^2 and log r1^2 (0 where r^2 = 0);
 4. the moments and their combinations (Stokeslet at N0 and N1, stresslet frames
@@ -195,7 +195,7 @@ def _logs(w, length):
 
 @numba.njit(cache=True, error_model="numpy")
 def _moments(g, w, length):
-    """Pass 4: the moments (kernels.stokes_moments) and their combinations."""
+    """Pass 4: the moments (panel_integrals.stokes_moments) and their combinations."""
     for j in range(length):
         a = w[_A + j]
         b = w[_B + j]
@@ -222,7 +222,7 @@ def _moments(g, w, length):
         b2_b1 = -0.5 * b * b * dinv
         b_b2 = theta - b3_b0
         b_b3 = b_a1 - b * b2_b1
-        # the Stokeslet against N0, N1 (kernels.stokes_single_integrals: the parts log,
+        # the Stokeslet against N0, N1 (panel_integrals.stokes_single_integrals: the parts log,
         # tt, tn, nn with the signs -, +, -, +; N1 = (first + a zeroth) / h, N0 = zeroth - N1)
         log_1 = (log_first + a * log_zeroth) * ih
         log_0 = log_zeroth - log_1
@@ -241,7 +241,7 @@ def _moments(g, w, length):
         w[_S1 + j + 1] = tt_1 * xx - tn_1 * xy2 + nn_1 * yy - log_1
         w[_S1 + STRIDE + j + 1] = tt_1 * xy - tn_1 * yx + nn_1 * -xy
         w[_S1 + 2 * STRIDE + j + 1] = tt_1 * yy - tn_1 * -xy2 + nn_1 * xx - log_1
-        # the stresslet (kernels.stokes_moments, double parts; DOUBLE_FACTORS in the
+        # the stresslet (panel_integrals.stokes_moments, double parts; DOUBLE_FACTORS in the
         # frames): sum_k int K N_k u_k = m u_j + l (u_{j+1} - u_j) / h, m and l the
         # frames against the zeroth moments and against S_1 = first + a zeroth
         z_tt, z_tn, z_nn = b_b2, b2_b1, b3_b0
@@ -260,7 +260,7 @@ def _moments(g, w, length):
         w[_L + STRIDE + j] = s_tt * d_xy + s_tn * c_xy + s_nn * q_xy
         w[_L + 2 * STRIDE + j] = s_tt * d_yy + s_tn * c_yy + s_nn * q_yy
         # the bubble 6 s (h - s) / h^2 = 6 (S_1 / h - S_2 / h^2), S_2 = second
-        # + a (first + S_1) (second: kernels.stokes_double_second_moments)
+        # + a (first + S_1) (second: panel_integrals.stokes_double_second_moments)
         # (its tt part vanishes: tt n = t (t . n) = 0; tn n = t, nn n = n)
         w_tn = 6.0 * ih * (s_tn - (b * b_b3 + a * (first_tn + s_tn)) * ih)
         w_nn = 6.0 * ih * (s_nn - (b_sq * b_b2 + a * (first_nn + s_nn)) * ih)

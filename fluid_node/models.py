@@ -73,14 +73,21 @@ from inflatables.settings import Setting, check_all, permissive
 
 from .operators import (
     THREADED_PAIRS,
-    _plain,
-    _split_topology,
     laplace_collocation_system,
     laplace_interior_field,
+    plain_array,
+    split_topology,
     stokes_collocation_system,
     stokes_interior_field,
 )
-from .panels import _COLLINEAR, _REPEATED, Panels, _following, _previous, raise_defect
+from .panels import (
+    COLLINEAR_TOLERANCE,
+    REPEATED_TOLERANCE,
+    Panels,
+    following,
+    previous,
+    raise_defect,
+)
 
 __all__ = [
     "FluidModel",
@@ -480,7 +487,7 @@ def inlet_contour(
     (not_finite, r, defect, first, second, area, P, lengths, tangents, normals, node_weights,
      normal_weights, node_tangents, node_normals, V, bubble, finite, wall_flux, size,
      amplitude, unit_flux, correction) = _closed_wall()(
-        X, U, fractions, panel_flux, float(flux), _REPEATED, _COLLINEAR)
+        X, U, fractions, panel_flux, float(flux), REPEATED_TOLERANCE, COLLINEAR_TOLERANCE)
     if not_finite:
         raise StepRejected(NOT_FINITE.format(name="X" if not_finite == 1 else "U"))
     if r == 0.0:
@@ -760,7 +767,7 @@ class PotentialFlow(FluidModel):
         n = panels.n
         started = time.perf_counter()
         q_start = np.einsum("ij,ij->i", V, panels.normals)
-        q_end = np.einsum("ij,ij->i", _following(V), panels.normals)
+        q_end = np.einsum("ij,ij->i", following(V), panels.normals)
         system = np.empty((n + 1, n + 1))
         # c + K into the system's leading block, V (dphi/dn) applied (compiled)
         _, applied = laplace_collocation_system(panels, q_start, q_end, bubble, out=system)
@@ -773,10 +780,10 @@ class PotentialFlow(FluidModel):
         solution = _solve_checked(system, rhs, self.name, factors, anchor)
         solved = time.perf_counter()
         phi = solution[:n]
-        h_prev = _previous(panels.lengths)
+        h_prev = previous(panels.lengths)
         h_next = panels.lengths
-        forward = _following(phi) - phi
-        backward = phi - _previous(phi)
+        forward = following(phi) - phi
+        backward = phi - previous(phi)
         dphi_ds = (h_prev**2 * forward + h_next**2 * backward) / (
             h_prev * h_next * (h_prev + h_next)
         )
@@ -806,7 +813,7 @@ class PotentialFlow(FluidModel):
             "solve_time": solved - assembled,
             "refinements": float(factors.refinements if factors is not None else 0),
         }
-        density = {"potential": (phi, _following(phi)), "flux": (q_start, q_end),
+        density = {"potential": (phi, following(phi)), "flux": (q_start, q_end),
                    "mean_speed_sq": gauge}
         return traction, diagnostics, density
 
@@ -916,13 +923,13 @@ class StokesFlow(FluidModel):
         if (n + k) * n < THREADED_PAIRS:
             # V_s, (c + K_s) u and the border in one compiled call on one thread, the
             # values of stokes_collocation_system and the border below, bit for bit
-            fields = _plain(V)[:, :, None]
-            amplitudes = np.empty((n, 0)) if bubble is None else _plain(bubble)[:, None]
+            fields = plain_array(V)[:, :, None]
+            amplitudes = np.empty((n, 0)) if bubble is None else plain_array(bubble)[:, None]
             bad = system_kernel(
-                _plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
-                _plain(panels.lengths), panels.node_normals, panels.node_weights,
-                panels.normal_weights, layout.kept, layout.point_panel, layout.point_fraction,
-                layout.split_node, layout.split_panel, fields, amplitudes,
+                plain_array(panels.nodes), plain_array(panels.tangents),
+                plain_array(panels.normals), plain_array(panels.lengths), panels.node_normals,
+                panels.node_weights, panels.normal_weights, layout.kept, layout.point_panel,
+                layout.point_fraction, layout.split_node, layout.split_panel, fields, amplitudes,
                 1.0 / (4.0 * np.pi * self.viscosity), scale, length, system, rhs)
             assert bad == 0, bad  # the layout's indices lie in [0, n) by construction
         else:
@@ -964,7 +971,7 @@ class StokesFlow(FluidModel):
         traction -f: its gauge is that of the wall traction, zero mean normal traction
         over the closed boundary, int (p - 2 mu du_n/dn) ds = 0."""
         return stokes_interior_field(panels, self.viscosity, _panel_ends(density),
-                                     (V, _following(V)), bubble, points)
+                                     (V, following(V)), bubble, points)
 
 
 def _panel_ends(density: dict) -> tuple[np.ndarray, np.ndarray]:
@@ -972,7 +979,7 @@ def _panel_ends(density: dict) -> tuple[np.ndarray, np.ndarray]:
     densities of :meth:`StokesFlow._closed_contour`: the nodal values, and at a double
     node the value of its split panel on that panel (the inlet side at the hinges)."""
     f, layout = density["traction"], density["layout"]
-    start, end = f.copy(), _following(f)
+    start, end = f.copy(), following(f)
     for node, panel, value in zip(layout.split_node.tolist(), layout.split_panel.tolist(),
                                   density["split_traction"], strict=True):
         (start if panel == node else end)[panel] = value
@@ -986,7 +993,7 @@ HINGE_FRACTION = 0.5
 class _Layout(NamedTuple):
     """Where StokesFlow's equations and extra unknowns go, for n nodes and the double
     nodes ``split`` ((node, panel) pairs, (k, 2)): the split nodes and their panels
-    (:func:`fluid_node.operators._split_arrays`) and the rows of :func:`_hinge_topology`."""
+    (:func:`fluid_node.operators.split_topology`) and the rows of :func:`_hinge_topology`."""
 
     split: np.ndarray
     split_node: np.ndarray
@@ -1002,7 +1009,7 @@ def _collocation_layout(n: int, hinges: tuple[tuple[int, int], ...]) -> _Layout:
     as double nodes, built once per node count (it depends on the topology alone: callers
     only read it)."""
     split = np.array(hinges, dtype=np.int64).reshape(-1, 2)
-    split_node, split_panel = _split_topology(n, split.tobytes())
+    split_node, split_panel = split_topology(n, split)
     if len(split):
         point_panel, point_fraction, kept = _hinge_topology(n, hinges)
     else:

@@ -57,6 +57,9 @@ __all__ = [
     "ASSEMBLY_PAIRS",
     "INTERIOR_PAIRS",
     "ON_BOUNDARY",
+    "THREADED_PAIRS",
+    "plain_array",
+    "split_topology",
 ]
 
 # Target-panel pairs per block of the Laplace assembly: keeps the kernel temporaries
@@ -141,30 +144,32 @@ def laplace_collocation_system(panels: Panels, q_start: np.ndarray, q_end: np.nd
     applied : (n,) single0 @ q_start + single1 @ q_end (+ bubble_single @ bubble).
     """
     n = panels.n
-    bubble = np.empty(0) if bubble is None else _plain(bubble)
-    q_start, q_end = _plain(q_start), _plain(q_end)
+    bubble = np.empty(0) if bubble is None else plain_array(bubble)
+    q_start, q_end = plain_array(q_start), plain_array(q_end)
     for name, values in (("q_start", q_start), ("q_end", q_end), ("bubble", bubble)):
         if values.shape != (n,) and not (name == "bubble" and values.size == 0):
             raise ValueError(f"{name} must have shape ({n},), got {values.shape}")
     double = _output_array(out, (n, n))
     applied = np.empty(n)
-    arguments = (_plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
-                 _plain(panels.lengths), q_start, q_end, bubble, double, applied)
+    arguments = (plain_array(panels.nodes), plain_array(panels.tangents),
+                 plain_array(panels.normals), plain_array(panels.lengths), q_start, q_end,
+                 bubble, double, applied)
     _row_kernel("laplace", n * n)(*arguments)
     return double[:n, :n], applied
 
 
-def _split_arrays(panels: Panels, split):
-    """The split nodes and their panels, (k,) int64 each, checked: each panel is one of
-    its node's two. They depend on the topology alone, so they are built once per node
-    count and split (:func:`_split_topology`) and shared: callers only read them."""
+def split_topology(n: int, split) -> tuple[np.ndarray, np.ndarray]:
+    """The nodes and panels of the double nodes ``split`` ((node, panel) pairs) of a polygon
+    of n nodes, (k,) int64 each, checked: each panel is one of its node's two (ValueError).
+    They depend on the topology alone, so they are built once per node count and pairs
+    and shared: callers only read them."""
     split = np.asarray(split, dtype=np.int64).reshape(-1, 2)
-    return _split_topology(panels.n, split.tobytes())
+    return _split_topology(n, split.tobytes())
 
 
 @functools.lru_cache(maxsize=16)
 def _split_topology(n: int, pairs: bytes):
-    """:func:`_split_arrays` for n nodes and the (node, panel) pairs as int64 bytes."""
+    """:func:`split_topology` for n nodes and the (node, panel) pairs as int64 bytes."""
     split = np.frombuffer(pairs, dtype=np.int64).reshape(-1, 2)
     node, panel = split[:, 0].copy(), split[:, 1].copy()
     if np.any((panel != node) & (panel != (node - 1) % n)):
@@ -263,7 +268,7 @@ def _output_array(out, shape: tuple[int, int]) -> np.ndarray:
     return out
 
 
-def _plain(array, dtype=np.float64) -> np.ndarray:
+def plain_array(array, dtype=np.float64) -> np.ndarray:
     """``array`` as a C-contiguous, writeable array of ``dtype`` (copied only if it is not):
     the one layout the kernels are compiled for (numba compiles, and caches, one version
     per layout and per read-only flag). An array that already is one is returned as it is
@@ -315,12 +320,12 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     """
     n = panels.n
     q = velocity.shape[2]
-    nodes = _plain(nodes, np.int64).reshape(-1)
-    panel = _plain(panel, np.int64).reshape(-1)
-    fraction = _plain(fraction, np.float64).reshape(-1)
+    nodes = plain_array(nodes, np.int64).reshape(-1)
+    panel = plain_array(panel, np.int64).reshape(-1)
+    fraction = plain_array(fraction, np.float64).reshape(-1)
     if len(panel) != len(fraction):
         raise ValueError(f"panel and fraction differ in length ({len(panel)}, {len(fraction)})")
-    split_node, split_panel = _split_arrays(panels, split)
+    split_node, split_panel = split_topology(panels.n, split)
     count = len(nodes) + len(panel)
     k = len(split_node)
     if bubble is None:
@@ -331,9 +336,10 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     single = _output_array(out, shape)
     applied = np.empty((2 * count, q))
     arguments = (
-        _plain(panels.nodes), _plain(panels.tangents), _plain(panels.normals),
-        _plain(panels.lengths), nodes, panel, fraction, split_node, split_panel,
-        _plain(velocity), _plain(bubble), 1.0 / (4.0 * np.pi * viscosity), single, applied,
+        plain_array(panels.nodes), plain_array(panels.tangents), plain_array(panels.normals),
+        plain_array(panels.lengths), nodes, panel, fraction, split_node, split_panel,
+        plain_array(velocity), plain_array(bubble), 1.0 / (4.0 * np.pi * viscosity), single,
+        applied,
     )
     bad = _row_kernel("stokes", count * n)(*arguments)
     if bad:

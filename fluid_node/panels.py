@@ -22,20 +22,23 @@ from typing import NoReturn
 
 import numpy as np
 
-__all__ = ["Panels", "validate_polygon"]
+__all__ = ["Panels", "validate_polygon", "raise_defect", "previous", "following",
+           "COLLINEAR_TOLERANCE", "REPEATED_TOLERANCE"]
 
-# Orientation tests below treat |cross| < _COLLINEAR * diameter^2 as collinear.
-_COLLINEAR = 1e-13
-# A panel shorter than _REPEATED * diameter joins two repeated points.
-_REPEATED = 1e-14
+COLLINEAR_TOLERANCE = 1e-13
+"""The polygon check treats orientations |cross| < COLLINEAR_TOLERANCE * diameter^2 as
+collinear (the diameter of the polygon's bounding box)."""
+
+REPEATED_TOLERANCE = 1e-14
+"""A panel shorter than REPEATED_TOLERANCE * diameter joins two repeated points."""
 
 
-def _previous(values: np.ndarray) -> np.ndarray:
+def previous(values: np.ndarray) -> np.ndarray:
     """``values`` shifted by one along axis 0, cyclic: row i holds row i - 1 (np.roll by 1)."""
     return np.concatenate((values[-1:], values[:-1]))
 
 
-def _following(values: np.ndarray) -> np.ndarray:
+def following(values: np.ndarray) -> np.ndarray:
     """``values`` shifted by one along axis 0, cyclic: row i holds row i + 1 (np.roll by -1)."""
     return np.concatenate((values[1:], values[:1]))
 
@@ -100,7 +103,7 @@ class Panels:
     @cached_property
     def node_weights(self) -> np.ndarray:
         """(n,) P1 integration weights: integral of f = sum_i w_i f_i, w_i = (h_{i-1} + h_i)/2."""
-        return _read_only(0.5 * (self.lengths + _previous(self.lengths)))
+        return _read_only(0.5 * (self.lengths + previous(self.lengths)))
 
     @cached_property
     def normal_weights(self) -> np.ndarray:
@@ -110,14 +113,14 @@ class Panels:
         m_i = (h_{i-1} n_{i-1} + h_i n_i) / 2.
         """
         weighted = self.lengths[:, None] * self.normals
-        return _read_only(0.5 * (weighted + _previous(weighted)))
+        return _read_only(0.5 * (weighted + previous(weighted)))
 
     @cached_property
     def node_tangents(self) -> np.ndarray:
         """(n, 2) unit nodal tangents (second-order parabola tangents, module docstring)."""
-        h_prev = _previous(self.lengths)[:, None]
+        h_prev = previous(self.lengths)[:, None]
         h_next = self.lengths[:, None]
-        t = h_prev * self.tangents + h_next * _previous(self.tangents)
+        t = h_prev * self.tangents + h_next * previous(self.tangents)
         return _read_only(t / np.hypot(t[:, 0], t[:, 1])[:, None])
 
     @cached_property
@@ -128,7 +131,7 @@ class Panels:
     @property
     def corner_angles(self) -> np.ndarray:
         """(n,) interior angle at each node in (0, 2 pi): pi on a straight part."""
-        t_in = _previous(self.tangents)
+        t_in = previous(self.tangents)
         t_out = self.tangents
         cross = t_in[:, 0] * t_out[:, 1] - t_in[:, 1] * t_out[:, 0]
         dot = np.einsum("ij,ij->i", t_in, t_out)
@@ -141,7 +144,7 @@ class Panels:
     def absolute_normal_flux(self, velocity: np.ndarray) -> float:
         """Integral of |V . n| with the trapezoid rule per panel (a size of the normal motion)."""
         start = np.einsum("ij,ij->i", velocity, self.normals)
-        end = np.einsum("ij,ij->i", _following(velocity), self.normals)
+        end = np.einsum("ij,ij->i", following(velocity), self.normals)
         return float(0.5 * np.sum(self.lengths * (np.abs(start) + np.abs(end))))
 
 
@@ -188,7 +191,8 @@ def _frame(polygon: np.ndarray, name: str):
     if nodes.ndim != 2 or nodes.shape[1] != 2:
         raise_defect(TOO_FEW, -1, -1, 0.0, nodes, name)
     nodes = np.ascontiguousarray(nodes)
-    defect, first, second, area, *arrays = checked_frame(nodes, _REPEATED, _COLLINEAR)
+    defect, first, second, area, *arrays = checked_frame(nodes, REPEATED_TOLERANCE,
+                                                         COLLINEAR_TOLERANCE)
     if defect:
         raise_defect(defect, first, second, area, nodes, name)
     return (nodes, *arrays)
@@ -201,11 +205,11 @@ def raise_defect(defect: int, first: int, second: int, area: float, nodes: np.nd
     (its code, nodes or panels and signed area), naming the polygon ``name``.
 
     The tests, in the order of the codes: shape (n, 2) with n >= 3; finite coordinates;
-    no repeated points (a panel shorter than ``_REPEATED`` times the diameter of the
+    no repeated points (a panel shorter than ``REPEATED_TOLERANCE`` times the diameter of the
     bounding box); no node where the panel directions reverse (|cross| < 1e-12, dot <
     0); no two non-adjacent panels whose bounding boxes (widened by sqrt(tol)) overlap
     and whose segments intersect by orientations that count as zero within tol =
-    ``_COLLINEAR`` diameter^2, collinear end points touching the other segment included
+    ``COLLINEAR_TOLERANCE`` diameter^2, collinear end points touching the other segment included
     (:func:`fluid_node.kernels.polygon.first_defect`: the first such node, then the first
     pair); counter-clockwise orientation (signed area > 0).
     """

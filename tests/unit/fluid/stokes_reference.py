@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from fluid_node.operators import _nodal, _node_blocks, _split_arrays
+from fluid_node.operators import _nodal, _node_blocks, split_topology
 from fluid_node.panel_integrals import (
     DOUBLE_FACTORS,
     panel_moments,
@@ -118,7 +118,7 @@ def stokes_rows_reference(panels: Panels, viscosity: float, nodes, panel=(), fra
     fraction = np.asarray(fraction, dtype=np.float64).reshape(-1)
     m, p = len(nodes), len(panel)
     count = m + p
-    split_node, split_panel = _split_arrays(panels, split)
+    split_node, split_panel = split_topology(panels.n, split)
     k = len(split_node)
     if p:
         points = (

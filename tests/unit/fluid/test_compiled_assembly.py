@@ -104,7 +104,7 @@ def test_threaded_rows_equal_the_serial_rows_bit_for_bit(blocks):
 
     panels = _polygon("star", CHUNK + 37, seed=3)
     nodes, panel, fraction, split, velocity, amplitudes = _case(panels, 4, True, True, 2, True)
-    split_node, split_panel = operators._split_arrays(panels, split)
+    split_node, split_panel = operators.split_topology(panels.n, split)
     count, n = len(nodes) + len(panel), panels.n
     columns = 2 * n + 2 * len(split_node)
     arguments = (panels.nodes, panels.tangents, panels.normals, panels.lengths,

@@ -6,19 +6,19 @@ import numpy as np
 import pytest
 
 from fluid_node.kernels.polygon import first_defect
-from fluid_node.panels import _COLLINEAR, _previous, _validated, validate_polygon
+from fluid_node.panels import COLLINEAR_TOLERANCE, _validated, previous, validate_polygon
 
 
 def _reference_defect(nodes, edges, tangents, diameter):
     """The numpy check of fluid_node.panels._check_simple before it was compiled, returning
     (kind, i, j) as first_defect does instead of raising."""
-    t_in = _previous(tangents)
+    t_in = previous(tangents)
     cross = t_in[:, 0] * tangents[:, 1] - t_in[:, 1] * tangents[:, 0]
     dot = np.einsum("ij,ij->i", t_in, tangents)
     folded = (np.abs(cross) < 1e-12) & (dot < 0.0)
     if np.any(folded):
         return 1, int(np.argmax(folded)), -1
-    tol = _COLLINEAR * diameter**2
+    tol = COLLINEAR_TOLERANCE * diameter**2
     n = len(nodes)
     slack = np.sqrt(tol)
     lo = np.minimum(nodes, nodes + edges) - slack
@@ -77,7 +77,7 @@ def test_the_compiled_check_finds_the_defect_the_numpy_check_found():
         tangents = edges / lengths[:, None]
         diameter = float(np.max(np.ptp(polygon, axis=0)))
         expected = _reference_defect(polygon, edges, tangents, diameter)
-        got = first_defect(polygon, edges, tangents, _COLLINEAR * diameter**2)
+        got = first_defect(polygon, edges, tangents, COLLINEAR_TOLERANCE * diameter**2)
         assert tuple(got) == expected, polygon
         found.add(expected[0])
     assert found == {0, 1, 2}

@@ -44,6 +44,7 @@ from .panel_integrals import (
     stokes_double_second_moments,
     stokes_moments,
     stokes_single_integrals,
+    stokeslet_factor,
 )
 from .panels import Panels
 
@@ -338,7 +339,7 @@ def _stokes_rows(panels: Panels, viscosity: float, nodes, panel, fraction, split
     arguments = (
         plain_array(panels.nodes), plain_array(panels.tangents), plain_array(panels.normals),
         plain_array(panels.lengths), nodes, panel, fraction, split_node, split_panel,
-        plain_array(velocity), plain_array(bubble), 1.0 / (4.0 * np.pi * viscosity), single,
+        plain_array(velocity), plain_array(bubble), stokeslet_factor(viscosity), single,
         applied,
     )
     bad = _row_kernel("stokes", count * n)(*arguments)
@@ -446,7 +447,7 @@ def stokes_interior_field(panels: Panels, viscosity: float, traction: tuple, vel
     u_along = [np.einsum("pi,pi->p", panels.tangents, u) for u in velocity]
     u_across = [np.einsum("pi,pi->p", panels.normals, u) for u in velocity]
     b_framed = _framed(panels, bubble[:, None] * panels.normals)
-    single_scale = 1.0 / (4.0 * np.pi * viscosity)
+    single_scale = stokeslet_factor(viscosity)
 
     def evaluate(m):
         single_moments, double_moments = stokes_moments(m)

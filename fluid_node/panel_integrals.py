@@ -26,7 +26,8 @@ u b/r^2, b^2/r^2) with the signs (-1, 1, -1, 1) (applied by
 :func:`stokes_single_integrals`) and the stresslet's parts tt, tn, nn those of
 (b u^2/r^4, u b^2/r^4, b^3/r^4) with the factors ``DOUBLE_FACTORS`` =
 (1/pi, -1/pi, 1/pi) (applied by the callers, with the velocity). The factor
-1/(4 pi mu) is applied by the callers too (:mod:`fluid_node.operators`).
+1/(4 pi mu) (:func:`stokeslet_factor`) is applied by the callers too
+(:mod:`fluid_node.operators`, :class:`fluid_node.models.stokes.StokesFlow`).
 
 Local coordinates
 -----------------
@@ -86,6 +87,7 @@ __all__ = [
     "stokes_moments",
     "stokes_single_integrals",
     "DOUBLE_FACTORS",
+    "stokeslet_factor",
     "bubble_combination",
     "laplace_bubble_single",
     "stokes_double_second_moments",
@@ -285,6 +287,11 @@ def stokes_moments(m: PanelMoments):
 
 DOUBLE_FACTORS = {"tt": 1.0 / np.pi, "tn": -1.0 / np.pi, "nn": 1.0 / np.pi}
 """Factors of the stresslet's frame parts in :func:`stokes_moments` (module docstring)."""
+
+
+def stokeslet_factor(viscosity: float) -> float:
+    """1 / (4 pi mu), the factor of the Stokeslet S of the viscosity mu (module docstring)."""
+    return 1.0 / (4.0 * np.pi * viscosity)
 
 
 def stokes_single_integrals(m: PanelMoments, single=None):

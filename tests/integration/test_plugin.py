@@ -1,11 +1,12 @@
 """A fluid plugin defined here, installed as an entry point, selected by name in a scene.
 
-The plugin ``wall-shear`` returns a purely tangential traction of magnitude ``shear``
-along the wall's nodal tangents: it has no normal part, so it satisfies the gauge of
-docs/design.md#plugins as it is, and the recorded traction of every step must be exactly
-``shear * tangent(X)`` of that step's interface. The plugin reaches the fluid node
-process the way a user's package would: through a ``*.dist-info/entry_points.txt`` on
-the Python path.
+The plugin ``wall-shear`` declares its key in a settings dataclass and is built with it as
+a keyword (the plugin contract, docs/design.md#plugins). It returns a purely tangential
+traction of magnitude ``shear`` along the wall's nodal tangents: it has no normal part, so
+it satisfies the gauge of docs/design.md#plugins as it is, and the recorded traction of
+every step must be exactly ``shear * tangent(X)`` of that step's interface. The plugin
+reaches the fluid node process the way a user's package would: through a
+``*.dist-info/entry_points.txt`` on the Python path.
 """
 
 import os
@@ -19,21 +20,33 @@ from coordinator.launcher import launch_nodes, new_run_id
 from coordinator.results import MemoryRecorder
 from coordinator.scene import load_scene
 from coordinator.timeloop import run_coupled
-from fluid_node import available_models
+from fluid_node import available_models, checked_settings, dense_bytes, load_model
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
 
 PLUGIN_SOURCE = '''
+from dataclasses import dataclass
+
 import numpy as np
+
+from inflatables.settings import setting
+
+
+@dataclass(frozen=True)
+class WallShearSettings:
+    """The plugin's keys, declared once: the scene, ``inflatables fluids`` and the fluid
+    node validate them from here."""
+
+    shear: float = setting(1e-3, low=0, doc="tangential traction along the wall")
 
 
 class WallShear:
     """Tangential traction shear * t at the wall nodes (t: central-difference tangent)."""
 
-    defaults = {"shear": 1e-3}
+    Settings = WallShearSettings
 
-    def __init__(self, config):
-        self.shear = float(config["shear"])
+    def __init__(self, *, shear):
+        self.shear = shear
         self.last_diagnostics = {"flux_mismatch": 0.0}
 
     def solve(self, X, U, inflow):
@@ -87,6 +100,12 @@ def test_plugin_is_listed_and_its_keys_validated(wall_shear_plugin):
         "model": "wall-shear", "shear": 1e-3}
     with pytest.raises(ValueError, match="fluid.viscosity = -1.0 is out of range"):
         load_scene(None, ["fluid.model=wall-shear", "fluid.viscosity=-1"])
+    # the plugin's own declaration: its range, and its values as typed keywords
+    with pytest.raises(ValueError, match=r"fluid.shear = -1.0 is out of range: accepted >= 0"):
+        load_scene(None, ["fluid.model=wall-shear", "fluid.shear=-1"])
+    assert checked_settings("wall-shear", {"model": "wall-shear", "shear": 2}) == {"shear": 2.0}
+    assert load_model("wall-shear", {"shear": 2}).shear == 2.0
+    assert dense_bytes("wall-shear", {"shear": 2.0}, 81) is None
     # a key no model declares is an error naming the model
     with pytest.raises(ValueError, match="unknown key fluid.sheer for fluid model 'wall-shear'"):
         load_scene(None, ["fluid.model=wall-shear", "fluid.sheer=1"])

@@ -146,17 +146,18 @@ def test_stokes_flow_makes_the_same_system_in_one_call_as_in_its_parts(monkeypat
     by the inlet (bubbles, double nodes) and for a closed polygon (neither)."""
     from fluid_shapes import pancake_wall
 
-    from fluid_node import load_model, models, operators
+    from fluid_node import load_model, operators
+    from fluid_node.models import inlet, stokes
 
     X = pancake_wall(12)
     rng = np.random.default_rng(5)
     U = 0.02 * rng.normal(size=X.shape)
     U[[0, -1]] = 0.0
     panel_flux = 0.01 * rng.normal(size=len(X) - 1)
-    solve_checked = models._solve_checked
+    solve_checked = stokes.solve_checked
     runs = []
     for fused_below, threads_from in ((10**12, 10**12), (0, 10**12), (0, 0)):
-        monkeypatch.setattr(models, "THREADED_PAIRS", fused_below)
+        monkeypatch.setattr(stokes, "THREADED_PAIRS", fused_below)
         monkeypatch.setattr(operators, "THREADED_PAIRS", threads_from)
         systems = []
 
@@ -164,9 +165,9 @@ def test_stokes_flow_makes_the_same_system_in_one_call_as_in_its_parts(monkeypat
             systems.append((system.copy(), rhs.copy()))
             return solve_checked(system, rhs, *args)
 
-        monkeypatch.setattr(models, "_solve_checked", capture)
+        monkeypatch.setattr(stokes, "solve_checked", capture)
         model = load_model("stokes", {"viscosity": VISCOSITY})
-        panels, V, _, _ = models.inlet_contour(X, U, 0.0, model.inlet_fractions)
+        panels, V, _, _ = inlet.inlet_contour(X, U, 0.0, model.inlet_fractions)
         tractions = (model.solve(X, U, {"flux": 0.0}, panel_flux),
                      model.traction_on_closed_contour(panels.nodes, V))
         runs.append((systems, tractions))
@@ -407,13 +408,13 @@ def test_border_equals_the_numpy_border(hinges):
     the numpy expressions it replaced, over whatever the array held, and leaves V_s's
     block alone."""
     from fluid_node.kernels.stokes import stokes_border
-    from fluid_node.models import _collocation_layout
+    from fluid_node.models.stokes import collocation_layout
 
     panels = _polygon("star", 45, seed=7)
     n = panels.n
     split = np.array([[0, n - 1], [20, 20]]) if hinges else np.empty((0, 2), dtype=np.int64)
     if hinges:
-        layout = _collocation_layout(n, tuple(map(tuple, split.tolist())))
+        layout = collocation_layout(n, tuple(map(tuple, split.tolist())))
         point_panel, kept = layout.point_panel, layout.kept
     else:
         point_panel, kept = np.empty(0, dtype=np.int64), np.arange(n)

@@ -20,7 +20,8 @@ from fluid_shapes import (
 )
 
 from fluid_node import load_model
-from fluid_node.models import StepRejected, _panel_ends, inlet_contour, inlet_fractions
+from fluid_node.models import StepRejected, inlet_contour, inlet_fractions
+from fluid_node.models.stokes import panel_ends
 from fluid_node.panels import Panels
 
 MU = 0.2
@@ -228,7 +229,7 @@ def test_pancake_with_inlet_exact_flow(model_name):
         # 1.7, not 1.8: with the exact panel fluxes every error is lower than with the
         # P1 nodal flux alone (0.034, 0.0054, 0.0016 against 0.043, 0.0074, 0.0021 at
         # 8, 16, 32 per unit) but the finest pair gains least: rates 2.67, 1.79 against
-        # 2.55, 1.84 (measured 2026-12-16).
+        # 2.55, 1.84 (measured).
         assert np.all(rates(smooth_errors)[1:] >= 1.7), smooth_errors
         assert np.all(rates(errors)[1:] >= 0.9), errors
     assert smooth_errors[-1] < 3e-3
@@ -429,7 +430,7 @@ def test_stokes_traction_has_zero_mean_normal_part_with_hinges():
     model.solve(wall, _poiseuille(wall), {"flux": FLUX},
                 panel_flux=exact_panel_flux(wall, _poiseuille))
     panels, (_, _, density) = captured["panels"], captured["out"]
-    start, end = _panel_ends(density)
+    start, end = panel_ends(density)
     normal = 0.5 * panels.lengths * np.einsum("ij,ij->i", start + end, panels.normals)
     assert len(model.last_split_traction) == 2  # the hinges are double nodes
     assert abs(normal.sum()) <= 1e-13 * np.abs(normal).sum(), (normal.sum(),

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import re
+from dataclasses import dataclass
 from importlib.metadata import EntryPoint
 
 import numpy as np
@@ -11,9 +12,23 @@ import pytest
 from fluid_shapes import ellipse, pancake_wall
 
 import fluid_node
-from fluid_node import available_models, load_model, model_defaults
+from fluid_node import (
+    available_models,
+    checked_settings,
+    dense_bytes,
+    load_model,
+    model_defaults,
+    settings_of,
+)
 from fluid_node.component import FluidComponent
-from fluid_node.models import StepRejected, StokesFlow
+from fluid_node.models import (
+    PotentialFlow,
+    StepRejected,
+    StokesFlow,
+    StokesSettings,
+    linear_algebra,
+)
+from inflatables.settings import Setting, SettingError, setting
 
 
 class ConstantPressurePlugin:
@@ -63,7 +78,8 @@ def test_plugin_is_found_by_name(plugin):
     assert model_defaults("constant-pressure") == {"level": 1.0}
     model = load_model("constant-pressure", {"level": 2.5})
     assert np.all(model.solve(np.zeros((3, 2)), np.zeros((3, 2)), {"flux": 0.0}) == 2.5)
-    with pytest.raises(ValueError, match="'viscosity'"):
+    with pytest.raises(ValueError, match="unknown key fluid.viscosity for fluid model "
+                       "'constant-pressure'"):
         load_model("constant-pressure", {"viscosity": 1.0})
 
 
@@ -81,18 +97,103 @@ def test_unknown_model_lists_the_available_names(plugin):
         ({"viscosity": 0.0}, "fluid.viscosity = 0.0 is out of range: accepted > 0"),
         ({"viscosity": "thick"}, "fluid.viscosity must be a number"),
         ({"viscosity": float("nan")}, "fluid.viscosity = nan is out of range: accepted > 0"),
-        ({"density": 1.0}, r"unknown fluid config key\(s\) \['density'\] for model 'stokes'"),
+        ({"density": 1.0}, "unknown key fluid.density for fluid model 'stokes'; its keys are: "
+                            "viscosity, inlet_panels"),
         ({"inlet_panels": 1}, r"fluid.inlet_panels = 1 is out of range: accepted 2\.\.4096"),
         ({"inlet_panels": 2.5}, r"fluid.inlet_panels must be an integer \(2\.\.4096\)"),
         ({"inlet_refinement": 11}, r"fluid.inlet_refinement = 11 is out of range: .* 0\.\.10"),
         ({"compatibility_tolerance": 0.0}, "fluid.compatibility_tolerance"),
-        ({"viscosty": 1.0}, r"unknown fluid config key\(s\) \['viscosty'\]"),
-        ({"model": "potential"}, "'model' does not match"),
+        ({"viscosty": 1.0}, "unknown key fluid.viscosty"),
+        ({"model": "potential"}, "fluid.model = 'potential' does not match the model 'stokes'"),
     ],
 )
 def test_bad_config(config, match):
     with pytest.raises(ValueError, match=match):
         load_model("stokes", config)
+
+
+def test_checked_settings_are_validated_once_with_the_defaults():
+    """What the scene keeps of [fluid]: every key of the model, checked, defaults filled,
+    without ``model``; a wrong value or key is a SettingError naming fluid.key."""
+    assert checked_settings("stokes", {"model": "stokes", "viscosity": 1}) == {
+        "viscosity": 1.0, "inlet_panels": 12, "inlet_refinement": 6,
+        "compatibility_tolerance": 0.5}
+    assert checked_settings("uniform", None) == {}
+    with pytest.raises(SettingError, match="fluid.inlet_panels = 1 is out of range"):
+        checked_settings("potential", {"inlet_panels": 1})
+    with pytest.raises(SettingError, match="unknown key fluid.viscosity for fluid model "
+                       "'potential'; its keys are: density, inlet_panels"):
+        checked_settings("potential", {"viscosity": 1.0})
+
+
+def test_dense_bytes_is_the_estimate_of_the_models_matrices():
+    """Two dense float64 matrices (the bordered system, its LU factors) of the unknowns of
+    the wall nodes, the inlet's inner nodes, the two double nodes and the border; None
+    for the uniform pressure, which has none."""
+    wall = 81
+    inlet = 12 + 2 * 6 - 1
+    assert dense_bytes("stokes", {}, wall) == 2 * 8 * (2 * (wall + inlet + 2) + 3) ** 2
+    assert dense_bytes("potential", {"model": "potential", "inlet_panels": 20}, wall) == (
+        2 * 8 * (wall + 20 + 2 * 6 - 1 + 2 + 3) ** 2)
+    assert dense_bytes("uniform", {}, wall) is None
+
+
+def test_a_model_is_built_from_typed_keywords_or_its_settings():
+    """The constructor takes the values as they are (validated where a mapping enters):
+    keywords or the settings dataclass, not both; the same model as load_model's."""
+    wall = pancake_wall(4)
+    by_name = load_model("stokes", {"viscosity": 1e-2, "inlet_panels": 8})
+    by_keywords = StokesFlow(viscosity=1e-2, inlet_panels=8)
+    by_settings = StokesFlow(StokesSettings(viscosity=1e-2, inlet_panels=8))
+    for model in (by_keywords, by_settings):
+        assert model.settings == by_name.settings and model.viscosity == 1e-2
+        np.testing.assert_array_equal(model.inlet_fractions, by_name.inlet_fractions)
+        np.testing.assert_array_equal(model.solve(wall, 0 * wall, {"flux": 0.0}),
+                                      by_name.solve(wall, 0 * wall, {"flux": 0.0}))
+    with pytest.raises(TypeError, match="not both"):
+        StokesFlow(StokesSettings(), viscosity=1e-2)
+    with pytest.raises(TypeError, match="viscosty"):
+        StokesFlow(viscosty=1e-2)
+    assert PotentialFlow(density=2.0).density == 2.0
+
+
+class DeclaredPlugin:
+    """The plugin contract: a settings dataclass, built with every key as a keyword; the
+    relation between its keys checked in the dataclass's __post_init__."""
+
+    @dataclass(frozen=True)
+    class Settings:
+        low: float = setting(0.0, doc="lower level")
+        high: float = setting(1.0, doc="upper level")
+
+        def __post_init__(self):
+            if not self.low <= self.high:
+                raise SettingError(f"fluid.high = {self.high!r} is below fluid.low")
+
+    def __init__(self, *, low, high):
+        self.levels = (low, high)
+
+
+class DictPlugin:
+    """An older form: a ``settings`` dict of Setting, built with the checked dict."""
+
+    settings = {"level": Setting(float, 1.0, low=0.0, doc="the level")}
+
+    def __init__(self, config):
+        self.config = config
+
+
+def test_the_plugin_forms_are_validated_and_built(monkeypatch):
+    classes = {"declared": DeclaredPlugin, "dict": DictPlugin}
+    monkeypatch.setattr(fluid_node, "_model_class", classes.__getitem__)
+    assert list(settings_of("declared")) == ["low", "high"]
+    assert load_model("declared", {"high": 3}).levels == (0.0, 3.0)
+    with pytest.raises(SettingError, match="fluid.high = -1.0 is below fluid.low"):
+        checked_settings("declared", {"high": -1})
+    assert dense_bytes("declared", {}, 10) is None
+    assert load_model("dict", {"level": 2}).config == {"level": 2.0}
+    with pytest.raises(SettingError, match="fluid.level = -1.0 is out of range"):
+        load_model("dict", {"level": -1})
 
 
 CIRCLE = ellipse(24, 1.0, 1.0)
@@ -150,7 +251,7 @@ def test_bad_velocity_and_inflow():
 def test_non_finite_or_singular_solve_is_rejected(monkeypatch, model_name, where):
     """A near-singular system can give non-finite values without any LAPACK error:
     the models check the traction and the constraint multipliers."""
-    real = fluid_node.models._factorized
+    real = linear_algebra.factorized
 
     class Broken:
         def __init__(self, system):
@@ -163,7 +264,7 @@ def test_non_finite_or_singular_solve_is_rejected(monkeypatch, model_name, where
             solution[2 if where == "traction" else -1] = np.inf if where == "traction" else np.nan
             return solution
 
-    monkeypatch.setattr(fluid_node.models, "_factorized", Broken)
+    monkeypatch.setattr(linear_algebra, "factorized", Broken)
     model = load_model(model_name, {})
     match = "singular" if where == "singular" else "non-finite value"
     with pytest.raises(StepRejected, match=match):
@@ -176,7 +277,7 @@ def test_non_finite_or_singular_solve_is_rejected(monkeypatch, model_name, where
 def test_an_exactly_singular_system_is_rejected():
     system = np.array([[1.0, 2.0], [2.0, 4.0]])
     with pytest.raises(StepRejected, match="stokes boundary-element system is singular"):
-        fluid_node.models._solve_checked(system, np.ones(2), "stokes")
+        linear_algebra.solve_checked(system, np.ones(2), "stokes")
 
 
 def test_reused_factors_refine_to_the_direct_solution():
@@ -186,7 +287,7 @@ def test_reused_factors_refine_to_the_direct_solution():
     rng = np.random.default_rng(3)
     first = rng.standard_normal((60, 60)) + 60.0 * np.eye(60)
     rhs = rng.standard_normal(60)
-    reused = fluid_node.models.ReusedFactorization()
+    reused = linear_algebra.ReusedFactorization()
     assert np.allclose(first @ reused.solve(first, rhs, np.zeros(1)), rhs, rtol=0, atol=1e-12)
     assert (reused.factorizations, reused.refinements) == (1, 0)
     near = first * (1.0 + 1e-6 * rng.standard_normal(first.shape))
@@ -216,7 +317,7 @@ def test_a_refactorization_reuses_the_old_factors_array_and_leaves_the_system():
     rng = np.random.default_rng(5)
     first = rng.standard_normal((40, 40)) + 40.0 * np.eye(40)
     rhs = rng.standard_normal(40)
-    reused = fluid_node.models.ReusedFactorization()
+    reused = linear_algebra.ReusedFactorization()
     reused.solve(first, rhs, np.zeros(1))
     storage = reused.factors.lu
     far = rng.standard_normal((40, 40))  # refinement diverges: factorized afresh
@@ -225,7 +326,7 @@ def test_a_refactorization_reuses_the_old_factors_array_and_leaves_the_system():
     assert reused.factorizations == 2
     assert np.shares_memory(reused.factors.lu, storage)  # the same array, far's factors now
     np.testing.assert_array_equal(far, kept)
-    direct = fluid_node.models._factorized(far.copy()).solve(rhs)
+    direct = linear_algebra.factorized(far.copy()).solve(rhs)
     np.testing.assert_array_equal(solution, direct)
 
 
@@ -233,7 +334,7 @@ def test_a_singular_refactorization_leaves_no_factors_and_the_next_solve_starts_
     rng = np.random.default_rng(6)
     regular = rng.standard_normal((20, 20)) + 20.0 * np.eye(20)
     rhs = rng.standard_normal(20)
-    reused = fluid_node.models.ReusedFactorization()
+    reused = linear_algebra.ReusedFactorization()
     reused.solve(regular, rhs, np.zeros(1))
     singular = np.zeros((20, 20))
     with pytest.raises(np.linalg.LinAlgError, match="exactly zero pivot"):
@@ -241,7 +342,7 @@ def test_a_singular_refactorization_leaves_no_factors_and_the_next_solve_starts_
     assert reused.factors is None and reused.anchor is None
     solution = reused.solve(regular, rhs, np.full(1, 2.0))
     assert reused.factorizations == 2 and reused.anchor.tolist() == [2.0]
-    np.testing.assert_array_equal(solution, fluid_node.models._factorized(regular.copy())
+    np.testing.assert_array_equal(solution, linear_algebra.factorized(regular.copy())
                                   .solve(rhs))
 
 
@@ -324,12 +425,12 @@ def test_kept_system_array_leaves_no_trace_of_earlier_calls():
         lambda model: model.solve(wall, velocity, {"flux": 0.0}),
     ]
     for reuse in (False, True):
-        model = StokesFlow({})
+        model = StokesFlow()
         if reuse:
             model.reuse_factors()
         kept = []
         for call in calls[:3] + calls[4:] if reuse else calls:
-            fresh = StokesFlow({})
+            fresh = StokesFlow()
             if reuse:
                 fresh.reuse_factors()
                 fresh.restore_factors(model.factors_anchor())
@@ -356,7 +457,8 @@ def test_incompatible_flux_is_an_error_not_a_silent_solve():
 def test_uniform_model_does_nothing():
     model = load_model("uniform", {})
     assert model_defaults("uniform") == {}  # it uses no setting
-    with pytest.raises(ValueError, match=r"unknown fluid config key\(s\) \['viscosity'\]"):
+    with pytest.raises(ValueError, match="unknown key fluid.viscosity for fluid model 'uniform'; "
+                       "its keys are: none"):
         load_model("uniform", {"viscosity": 5e-3})
     wall = pancake_wall(4)
     assert np.all(model.solve(wall, 0 * wall, {"flux": 3.0}) == 0.0)
@@ -422,7 +524,7 @@ def test_component_discards_a_non_finite_solve(monkeypatch):
         def solve(self, rhs):
             return np.full(len(rhs), np.nan)
 
-    monkeypatch.setattr(fluid_node.models, "_factorized", NotFinite)
+    monkeypatch.setattr(linear_algebra, "factorized", NotFinite)
     out = _component().do_step(0.0, 0.44, {"X": WALL, "U": 0 * WALL, "flux": 0.0})
     assert out["status"] == "discard" and "non-finite" in out["message"]
 

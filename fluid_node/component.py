@@ -3,21 +3,22 @@
 The fluid is quasi-steady: its traction depends only on the current interface and
 inflow, so the component has no time-dependent state.
 
-Statuses of ``do_step`` (FMI 3.0, docs/design.md#components); ``do_step`` never raises:
+Statuses of ``do_step`` (:class:`inflatables.contract.Status`, after FMI 3.0,
+docs/design.md#components); ``do_step`` never raises:
 
-- ``"ok"``: the traction is finite and belongs to the inputs;
-- ``"discard"``: the inputs of this step cannot be solved, but a smaller time step
+- ``Status.OK``: the traction is finite and belongs to the inputs;
+- ``Status.DISCARD``: the inputs of this step cannot be solved, but a smaller time step
   can cure it: the model raised ValueError (an invalid, clockwise or
   self-intersecting interface polygon, non-finite X or U, an incompatible boundary
   flux, a singular or non-finite boundary-element solve; the built-in models raise
   :class:`fluid_node.models.StepRejected`), or the traction is not finite. The
   coordinator rejects the step and retries it;
-- ``"error"``: anything else, which no step size cures: inputs that break the
+- ``Status.ERROR``: anything else, which no step size cures: inputs that break the
   contract (missing keys, arrays that are not (n, 2) or differ in shape, a
   non-numeric or non-finite flux, a traction of the wrong shape) or an unexpected exception in
   the model (a bug). The coordinator stops.
 
-The reason is in ``"message"``; on ``discard`` and ``error`` the traction is zero. ``get_state`` and
+The reason is in ``"message"``; on a discard and an error the traction is zero. ``get_state`` and
 ``serialize_state`` still exist (the master checkpoints every component) and
 return the model name, which ``set_state`` checks.
 """
@@ -29,6 +30,8 @@ import json
 from typing import Any
 
 import numpy as np
+
+from inflatables.contract import Status
 
 from . import DEFAULT_MODEL, load_model
 
@@ -69,36 +72,37 @@ class FluidComponent:
         """Traction for ``inputs`` = {"X", "U", "flux"} (and optionally "panel_flux", the
         membrane's flux between consecutive nodes) at the end of the step.
 
-        Returns ``{"status", "message", "traction", "diagnostics"}``: status ``"ok"``
-        with an empty message, or ``"discard"`` / ``"error"`` with the reason and a
-        zero traction (module docstring). Never raises.
+        Returns ``{"status", "message", "traction", "diagnostics"}``: status ``Status.OK``
+        with an empty message, or ``Status.DISCARD`` / ``Status.ERROR`` with the reason
+        and a zero traction (module docstring). Never raises.
         """
         model = self._require()
         try:
             X, U, flux, panel_flux = self._inputs(inputs)
         except (TypeError, ValueError) as error:
-            return self._failed("error", f"bad do_step inputs: {error}", inputs)
+            return self._failed(Status.ERROR, f"bad do_step inputs: {error}", inputs)
         wanted = self._takes_panel_flux and panel_flux is not None
         extra = {"panel_flux": panel_flux} if wanted else {}
         try:
             traction = model.solve(X, U, {"flux": flux}, **extra)
         except (ValueError, np.linalg.LinAlgError) as error:
-            return self._failed("discard", str(error), inputs)
+            return self._failed(Status.DISCARD, str(error), inputs)
         except Exception as error:  # a bug in the model: fatal, but reported, not raised
-            return self._failed("error", f"unexpected {type(error).__name__}: {error}", inputs)
+            return self._failed(Status.ERROR, f"unexpected {type(error).__name__}: {error}", inputs)
         try:
             traction = np.asarray(traction, dtype=np.float64)
             diagnostics = {key: float(value)
                            for key, value in getattr(model, "last_diagnostics", {}).items()}
         except (TypeError, ValueError) as error:
-            return self._failed("error", f"model output is not numeric: {error}", inputs)
+            return self._failed(Status.ERROR, f"model output is not numeric: {error}", inputs)
         if traction.shape != X.shape:
             return self._failed(
-                "error", f"traction has shape {traction.shape}, expected {X.shape}", inputs
+                Status.ERROR, f"traction has shape {traction.shape}, expected {X.shape}", inputs
             )
         if not np.isfinite(traction).all():
-            return self._failed("discard", "non-finite traction", inputs)
-        return {"status": "ok", "message": "", "traction": traction, "diagnostics": diagnostics}
+            return self._failed(Status.DISCARD, "non-finite traction", inputs)
+        return {"status": Status.OK, "message": "", "traction": traction,
+                "diagnostics": diagnostics}
 
     def flow_field(self, inputs: dict[str, Any]) -> dict[str, Any]:
         """Velocity and pressure inside the enclosure (docs/design.md#interior-flow).
@@ -157,7 +161,7 @@ class FluidComponent:
                                  f"per wall panel), got {panel_flux.shape}")
         return X, U, float(flux), panel_flux
 
-    def _failed(self, status: str, reason: str, inputs: Any) -> dict[str, Any]:
+    def _failed(self, status: Status, reason: str, inputs: Any) -> dict[str, Any]:
         try:
             shape = np.shape(inputs.get("X", ())) if isinstance(inputs, dict) else ()
         except ValueError:  # ragged

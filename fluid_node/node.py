@@ -30,6 +30,7 @@ def warm_up() -> None:
 
     from fluid_node.component import FluidComponent
     from fluid_node.models import StokesFlow
+    from inflatables.contract import Status
 
     angle = np.linspace(0.3, 2.0 * np.pi - 0.3, 17)
     X = np.column_stack([np.cos(angle), np.sin(angle)])
@@ -38,7 +39,7 @@ def warm_up() -> None:
     for _ in range(2):  # the second solve refines with the first one's factors
         out = component.do_step(0.0, 0.1, {"X": X, "U": np.zeros_like(X), "flux": 0.0,
                                            "panel_flux": np.zeros(len(X) - 1)})
-        if out["status"] != "ok":
+        if out["status"] != Status.OK:
             raise RuntimeError(f"fluid warm-up solve failed: {out['message']}")
 
 

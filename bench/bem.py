@@ -20,7 +20,14 @@ pancake's interface after ten uniform-pressure steps of the structure (the defau
 104 fluid panels, and ``geometry.elements=32, geometry.hinge_refinement=7``, 70 panels),
 median of repeats, with its assembly and dense-solve parts, and the same solve with the
 numpy assembly. BLAS runs on one thread (docs/design.md#linear-algebra-and-threads).
-Usage: ``python bench/bem.py [--max N] [--no-reference]``.
+
+Last, the one compiled part of the dense solve: |A|_inf of the reused factorization's
+round-off test (``fluid_node.kernels.dense.max_row_sum``) against LAPACK's ``dlange``
+(scipy.linalg.lapack: the 1-norm of A^T, the Fortran-ordered view of the C-ordered system,
+so no copy), median of repeats on random systems of the Stokes model's sizes and on the
+pancake's bordered system, with the ratio of LAPACK's time to the compiled one's and
+whether the two norms are equal bit for bit.
+Usage: ``python bench/bem.py [--max N] [--no-reference] [--row-norm-only]``.
 """
 
 from __future__ import annotations
@@ -220,12 +227,52 @@ def _paper_solves(reference) -> None:
               f"{numpy_total * 1e3:>16.3f}{numpy_total / median:>7.1f}", flush=True)
 
 
+ROW_NORM_REPEATS = 31
+
+
+def _row_norms(max_panels: int) -> None:
+    """The table of |A|_inf: the compiled max_row_sum against LAPACK's dlange."""
+    from scipy.linalg import lapack
+
+    from fluid_node.kernels.dense import max_row_sum
+
+    rng = np.random.default_rng(1)
+    systems = {}
+    for n in (p for p in PANELS if p <= max_panels):
+        size = 2 * (n + 2) + 3  # a Stokes wall of n panels: two double nodes, the border
+        systems[f"random {size}"] = (rng.standard_normal((size, size))
+                                     * rng.uniform(0.1, 10.0, (size, 1)))
+    X, U, flux, panel_flux, fluid = paper_interface(())
+    model = load_model("stokes", dict(fluid))
+    model.reuse_factors()  # the kept workspace then holds the system, not its LU factors
+    model.solve(X, U, {"flux": flux}, panel_flux)
+    systems[f"pancake {len(model._workspace)}"] = model._workspace.copy()
+    header = f"{'system':<16}{'compiled us':>13}{'dlange us':>11}{'ratio':>7}{'identical':>11}"
+    print()
+    print(f"|A|_inf of the refinement's round-off test (median of {ROW_NORM_REPEATS} calls)")
+    print(header)
+    print("-" * len(header))
+    for name, system in systems.items():
+        compiled = _median_time(lambda system=system: max_row_sum(system), ROW_NORM_REPEATS)
+        lapack_time = _median_time(lambda system=system: lapack.dlange("1", system.T),
+                                   ROW_NORM_REPEATS)
+        identical = max_row_sum(system) == lapack.dlange("1", system.T)
+        print(f"{name:<16}{compiled * 1e6:>13.1f}{lapack_time * 1e6:>11.1f}"
+              f"{lapack_time / compiled:>7.2f}{str(identical):>11}", flush=True)
+
+
 def main(argv=None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--max", type=int, default=PANELS[-1], help="largest panel count")
     parser.add_argument("--no-reference", action="store_true",
                         help="skip the numpy assembly (the slow part at large N)")
+    parser.add_argument("--row-norm-only", action="store_true",
+                        help="only the table of |A|_inf (compiled against LAPACK's dlange)")
     args = parser.parse_args(argv)
+    if args.row_norm_only:
+        with threadpool_limits(limits=1):
+            _row_norms(args.max)
+        return
     reference = None if args.no_reference else _reference()
     models = {
         "potential": load_model("potential", {}),
@@ -263,6 +310,7 @@ def main(argv=None) -> None:
             print(f"{n:>6}{compiled * 1e3:>13.2f}{into_kept * 1e3:>14.2f}"
                   f"{numpy_time * 1e3:>10.2f}{numpy_time / compiled:>7.1f}", flush=True)
         _paper_solves(reference)
+        _row_norms(args.max)
 
 
 if __name__ == "__main__":

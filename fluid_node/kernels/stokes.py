@@ -1,37 +1,36 @@
 """Compiled Stokes collocation rows: V_s formed and (c + K_s) u applied in one pass.
 
-The numerical work of :func:`fluid_node.operators.stokes_collocation_system` as a numba
-kernel (``cache=True``, no fastmath) over the (target, panel) pairs, on one thread
-(:func:`stokes_rows`) or with the rows shared among numba's threads
-(:func:`stokes_rows_threaded`, the same result bit for bit). The
-formulas are those of :mod:`fluid_node.panel_integrals` (its module docstring: the local
-coordinates a, b, u0, u1, theta, log r^2, the moments A_m, B_m, the frame parts tt, tn,
-nn with their signs and factors), evaluated in the same order of operations, and they
-are combined as the numpy assembly built from those kernels does (kept as the reference
-of the tests, tests/unit/fluid/stokes_reference.py): the Stokeslet against the shape
-functions N0, N1 into the nodal (or split) columns, the stresslet contracted with the
-velocity (q fields, plus the normal bubbles) without forming K_s, and the free term
-c = -sum_k (K_s)_ik acting on the velocity at the target.
+The numerical work of :func:`fluid_node.operators.stokes_collocation_system` over the
+(target, panel) pairs, on one thread (:func:`stokes_rows`) or with the rows shared among
+numba's threads (:func:`stokes_rows_threaded`, the same result bit for bit). The formulas
+are those of :mod:`fluid_node.panel_integrals` (its module docstring: the local coordinates
+a, b, u0, u1, theta, log r^2, the moments A_m, B_m, the frame parts tt, tn, nn with their
+signs and factors), evaluated in the same order of operations, and they are combined as
+the numpy assembly built from those integrals does (kept as the reference of the tests,
+tests/unit/fluid/stokes_reference.py): the Stokeslet against the shape functions N0, N1
+into the nodal (or split) columns, the stresslet contracted with the velocity (q fields,
+plus the normal bubbles) without forming K_s, and the free term c = -sum_k (K_s)_ik
+acting on the velocity at the target.
 
 Layout
 ------
 For every target row the panels are taken in chunks of ``CHUNK``, each in a few passes
 over flat work rows ``STRIDE`` apart (a compile-time distance, so that the compiler sees
-that the rows do not overlap and vectorises the arithmetic; not a multiple of 512, so
-that the rows do not alias in the caches), the calls to ``math.log`` and
-``math.atan2`` in loops of their own:
+that the rows do not overlap and vectorises the arithmetic; not a multiple of 512, so that
+the rows do not alias in the caches), the calls to ``math.log`` and ``math.atan2`` in
+loops of their own:
 
 1. the local coordinates a, b, r0^2, r1^2 and theta = atan2(b h, b^2 + u0 u1) of the
    chunk's panels, theta by the series of atan to z^13 where the panel is seen under a
-   small angle (b^2 + u0 u1 > 0 and |tan theta| <= 1/16: truncation below 1e-18
-   relative; with the quotient's rounding error carried, it rounds as atan2 does but
-   vectorises) and theta = 0 where b = 0;
+   small angle (b^2 + u0 u1 > 0 and |tan theta| <= 1/16: truncation below 1e-18 relative;
+   with the quotient's rounding error carried, it rounds as atan2 does but vectorises)
+   and theta = 0 where b = 0;
 2. math.atan2 for the other panels, and the exact rules of
-   :func:`fluid_node.panel_integrals.panel_moments` (a node target's own two panels: a = 0 or
-   h, b = 0; a point target's own panel: b = 0; theta = 0 there);
+   :func:`fluid_node.panel_integrals.panel_moments` (a node target's own two panels:
+   a = 0 or h, b = 0; a point target's own panel: b = 0; theta = 0 there);
 3. log r0^2 and log r1^2 (0 where r^2 = 0);
-4. the moments and their combinations (Stokeslet at N0 and N1, stresslet frames
-   against the zeroth moment and against the N1 combination, the bubble's stresslet);
+4. the moments and their combinations (Stokeslet at N0 and N1, stresslet frames against
+   the zeroth moment and against the N1 combination, the bubble's stresslet);
 5. V_s at the chunk's nodal columns, and the sums of the stresslet over the chunk (those
    of the free term in four partial sums, panels j mod 4, so that four chains of
    additions run at once).
@@ -40,11 +39,9 @@ that the rows do not alias in the caches), the calls to ``math.log`` and
 :class:`fluid_node.models.StokesFlow` around V_s; :func:`stokes_system` makes the whole
 system and its right-hand side in one call on one thread, as a solve of a pancake's size
 needs it (one call instead of the rows' and the border's with their argument handling: 14
-us less at 70 panels).
-
-Importing this module imports numba; the kernel is compiled on its first call, or
-loaded from numba's cache (``__pycache__`` next to this file). :mod:`fluid_node.operators`
-imports the module only then, so importing :mod:`fluid_node` compiles nothing.
+us less at 70 panels). The functions share one module because numba's cache notices a
+change of the calling function's own file only, not of the files of the functions it
+calls (a split would let a stale compiled caller outlive a change).
 """
 
 from __future__ import annotations
@@ -75,26 +72,21 @@ _SPLIT = 134217729.0
 
 _INV_PI = 1.0 / math.pi
 
-# Rows of the per-panel constants (one row of ``STRIDE`` per quantity, a chunk per row
-# of the array): start node, tangent, normal, h, 1 / h and the products t_x t_x, t_x t_y,
-# t_y t_y, of which the frames are made: with n = (t_y, -t_x) the frame parts
-# (tt, tn, nn) are (t_x t_x, 2 t_x t_y, t_y t_y) at the component pair xx,
-# (t_x t_y, t_y t_y - t_x t_x, -t_x t_y) at xy and (t_y t_y, -2 t_x t_y, t_x t_x) at yy,
-# exactly the numpy products of the tangents and normals.
+# Rows of the per-panel constants (one row of ``STRIDE`` per quantity, a chunk per row of
+# the array): start node, tangent, normal, h, 1 / h and the products t_x t_x, t_x t_y,
+# t_y t_y, of which the frames are made: with n = (t_y, -t_x) the frame parts (tt, tn, nn)
+# are (t_x t_x, 2 t_x t_y, t_y t_y) at the component pair xx, (t_x t_y, t_y t_y - t_x t_x,
+# -t_x t_y) at xy and (t_y t_y, -2 t_x t_y, t_x t_x) at yy, the numpy products exactly.
 _PX, _PY, _TX, _TY, _NX, _NY, _H, _INV_H, _XX, _XY, _YY = (r * STRIDE for r in range(11))
 _PANEL_ROWS = 11
 
-# Rows of the work buffer of one chunk: a, b, theta, r0^2, r1^2, log r0^2, log r1^2;
-# the Stokeslet's start values (xx, xy, yy) and its end values, the latter one place
-# to the right (position j + 1 holds panel j's, position 0 the previous panel's); the
-# stresslet frames against the zeroth moments (m) and against S_1 (l), pairs xx, xy,
-# yy; the bubble's stresslet (x, y).
+# Rows of the work buffer of one chunk: a, b, theta, r0^2, r1^2, log r0^2, log r1^2; the
+# Stokeslet's start values (xx, xy, yy) and its end values, the latter one place to the
+# right (position j + 1 holds panel j's, position 0 the previous panel's); the stresslet
+# frames against the zeroth moments (m) and against S_1 (l), pairs xx, xy, yy; the
+# bubble's stresslet (x, y).
 _A, _B, _THETA, _R0, _R1, _L0, _L1 = (r * STRIDE for r in range(7))
-_S0 = 7 * STRIDE
-_S1 = 10 * STRIDE
-_M = 13 * STRIDE
-_L = 16 * STRIDE
-_W = 19 * STRIDE
+_S0, _S1, _M, _L, _W = (r * STRIDE for r in (7, 10, 13, 16, 19))
 _WORK_ROWS = 21
 
 
@@ -173,8 +165,7 @@ def _angles(g, w, length):
 @numba.njit(cache=True, error_model="numpy")
 def _on_the_line(g, w, j, a):
     """Exact local coordinates of a target on panel j's line: a, b = 0, theta = 0."""
-    u0 = -a
-    u1 = g[_H + j] - a
+    u0, u1 = -a, g[_H + j] - a
     w[_A + j] = a
     w[_B + j] = 0.0
     w[_THETA + j] = 0.0
@@ -197,18 +188,12 @@ def _logs(w, length):
 def _moments(g, w, length):
     """Pass 4: the moments (panel_integrals.stokes_moments) and their combinations."""
     for j in range(length):
-        a = w[_A + j]
-        b = w[_B + j]
-        theta = w[_THETA + j]
-        h = g[_H + j]
-        ih = g[_INV_H + j]
-        u0 = -a
-        u1 = h - a
+        a, b, theta = w[_A + j], w[_B + j], w[_THETA + j]
+        h, ih = g[_H + j], g[_INV_H + j]
+        u0, u1 = -a, h - a
         b_sq = b * b
-        r0_sq = w[_R0 + j]
-        r1_sq = w[_R1 + j]
-        log0 = w[_L0 + j]
-        log1 = w[_L1 + j]
+        r0_sq, r1_sq = w[_R0 + j], w[_R1 + j]
+        log0, log1 = w[_L0 + j], w[_L1 + j]
         inv0 = 0.0 if r0_sq == 0.0 else 1.0 / r0_sq
         inv1 = 0.0 if r1_sq == 0.0 else 1.0 / r1_sq
         dlog = log1 - log0
@@ -222,8 +207,9 @@ def _moments(g, w, length):
         b2_b1 = -0.5 * b * b * dinv
         b_b2 = theta - b3_b0
         b_b3 = b_a1 - b * b2_b1
-        # the Stokeslet against N0, N1 (panel_integrals.stokes_single_integrals: the parts log,
-        # tt, tn, nn with the signs -, +, -, +; N1 = (first + a zeroth) / h, N0 = zeroth - N1)
+        # the Stokeslet against N0, N1 (panel_integrals.stokes_single_integrals: the parts
+        # log, tt, tn, nn with the signs -, +, -, +; N1 = (first + a zeroth) / h,
+        # N0 = zeroth - N1)
         log_1 = (log_first + a * log_zeroth) * ih
         log_0 = log_zeroth - log_1
         tt_1 = (a3 + a * a2) * ih
@@ -241,8 +227,8 @@ def _moments(g, w, length):
         w[_S1 + j + 1] = tt_1 * xx - tn_1 * xy2 + nn_1 * yy - log_1
         w[_S1 + STRIDE + j + 1] = tt_1 * xy - tn_1 * yx + nn_1 * -xy
         w[_S1 + 2 * STRIDE + j + 1] = tt_1 * yy - tn_1 * -xy2 + nn_1 * xx - log_1
-        # the stresslet (panel_integrals.stokes_moments, double parts; DOUBLE_FACTORS in the
-        # frames): sum_k int K N_k u_k = m u_j + l (u_{j+1} - u_j) / h, m and l the
+        # the stresslet (panel_integrals.stokes_moments, double parts; DOUBLE_FACTORS in
+        # the frames): sum_k int K N_k u_k = m u_j + l (u_{j+1} - u_j) / h, m and l the
         # frames against the zeroth moments and against S_1 = first + a zeroth
         z_tt, z_tn, z_nn = b_b2, b2_b1, b3_b0
         first_tt, first_tn, first_nn = b_b3, b * b_b2, b * b2_b1

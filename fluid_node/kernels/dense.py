@@ -1,8 +1,11 @@
-"""Compiled helper of the dense solve (:class:`fluid_node.models.ReusedFactorization`).
+"""The compiled helper of the dense solve: |A|_inf of the refinement's round-off test.
 
 One numba function (``cache=True``, no fastmath): the max norm of a matrix's rows, the
-scale of the round-off test of iterative refinement. :mod:`fluid_node.models` imports
-this module (and numba) on its first refinement.
+scale of the round-off test of iterative refinement
+(:class:`fluid_node.models.linear_algebra.ReusedFactorization`, which imports this module,
+and numba, on its first refinement). LAPACK's ``dlange`` gives the same norm bit for bit
+but 2.2 to 3.4 times slower (one chain of additions per row against four rows at once
+here; ``bench/bem.py --row-norm-only``).
 """
 
 from __future__ import annotations

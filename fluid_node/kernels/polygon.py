@@ -15,7 +15,7 @@ returning the first failed test as a code (:data:`TOO_FEW` ...) whose message
 :mod:`fluid_node.panels` writes.
 
 :func:`inlet_nodes` and :func:`inlet_velocity` are the arithmetic of
-:func:`fluid_node.models.inlet_contour` (the formulas of the models' module docstring,
+:func:`fluid_node.models.inlet.inlet_contour` (the formulas of that module's docstring,
 element by element in the order of the numpy expressions they replace,
 tests/unit/fluid/test_inlet_kernel.py keeps those as the reference; the sums over nodes
 and panels run in node order, so that they equal numpy's pairwise and vectorised sums
@@ -25,7 +25,7 @@ instead of four, with the arrays boxed once: 15 against 50 us at the 70 panels o
 coarse pancake). The functions live in one module because numba's cache notices a
 change of the calling function's own file only, not of the files of the functions it
 calls. The checks that raise stay with the callers. :mod:`fluid_node.panels` and
-:mod:`fluid_node.models` import this module (and numba) on the first call.
+:mod:`fluid_node.models.inlet` import this module (and numba) on the first call.
 """
 
 from __future__ import annotations
@@ -252,7 +252,7 @@ def inlet_nodes(X, fractions):
 def inlet_velocity(U, lengths, normals, node_normals, normal_weights, panel_flux, fractions,
                    r, t_x, t_y, profile, flux):
     """The nodal velocities and bubbles of the closed polygon and the sums of the flux
-    balance (models' module docstring).
+    balance (:mod:`fluid_node.models.inlet`).
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
-"""The checks of what a fluid model is given in a step, and what a failed check means.
+"""The checks of what a fluid model is given in a step, and :class:`StepRejected`.
 
-:class:`StepRejected` is what a smaller time step may cure (the component's ``discard``,
-docs/design.md#components); a ValueError of another kind is data that breaks the contract.
+StepRejected (a ValueError) is the error of per-step data that a smaller time step may
+cure: the fluid component answers it with a ``discard`` (docs/design.md#components).
 """
 
 from __future__ import annotations

@@ -19,9 +19,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from coordinator.cli import run_components
-from coordinator.results import ResultWriter, read_results
-from coordinator.scene import load_scene
+from coordinator.run.compose import run_components
+from coordinator.run.results import ResultWriter, read_results
+from coordinator.run.scene import load_scene
 
 EVERY = (0, 50, 10, 1)
 

@@ -61,8 +61,8 @@ import numpy as np
 
 from coordinator import compare
 from coordinator.compare import Trajectory, curve_distance, l2_difference, trajectory
-from coordinator.results import read_results, software_version
-from coordinator.scene import load_scene
+from coordinator.run.results import read_results, software_version
+from coordinator.run.scene import load_scene
 from coordinator.study import Case, Reference, reference_from_file, run_cases
 from coordinator.study import errors as study_errors
 

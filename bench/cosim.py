@@ -23,9 +23,11 @@ from multiprocessing import forkserver, get_context
 
 from threadpoolctl import threadpool_limits
 
-from coordinator.launcher import launch_nodes, new_run_id
-from coordinator.scene import load_scene
-from coordinator.timeloop import RunSummary, run_coupled
+from coordinator.run.claims import new_run_id
+from coordinator.run.launcher import launch_nodes
+from coordinator.run.scene import load_scene
+from coordinator.run.summary import RunSummary
+from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
 

@@ -43,7 +43,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from coordinator.paper import run_health  # noqa: E402
-from coordinator.results import read_results  # noqa: E402
+from coordinator.run.results import read_results  # noqa: E402
 from coordinator.study import Case, run_cases  # noqa: E402
 
 CASES = (Case("w20-stokes", "pancake-w20", (), "Stokes"),

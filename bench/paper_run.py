@@ -18,8 +18,8 @@ import time
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
 

@@ -23,8 +23,8 @@ from paper_run import _LastStep
 from threadpoolctl import threadpool_limits
 
 from coordinator import coupling
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node import models
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent

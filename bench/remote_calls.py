@@ -19,9 +19,10 @@ import statistics
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from coordinator.launcher import launch_nodes, new_run_id
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.claims import new_run_id
+from coordinator.run.launcher import launch_nodes
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from inflatables.wire.proxy import messages_sent
 from structure_node.component import StructureComponent

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from coordinator.results import ResultWriter
-from coordinator.scene import load_scene
+from coordinator.run.results import ResultWriter
+from coordinator.run.scene import load_scene
 
 POINTS, END_POINTS = 129, 81  # the paper's case (64 elements, k = 2, hinge splits)
 STATE_BYTES = {"structure": 11_000, "fluid": 130_000, "coordinator": 2_000}

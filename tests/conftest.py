@@ -17,8 +17,8 @@ def compiled_kernels():
     """One Stokes step and one potential-flow step of a coarse pancake, in process."""
     from threadpoolctl import threadpool_limits
 
-    from coordinator.scene import load_scene
-    from coordinator.timeloop import run_coupled
+    from coordinator.run.scene import load_scene
+    from coordinator.run.timeloop import run_coupled
     from fluid_node.component import FluidComponent
     from structure_node.component import StructureComponent
 

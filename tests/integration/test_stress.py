@@ -14,10 +14,11 @@ import pytest
 from process_table import processes_of
 from threadpoolctl import threadpool_limits
 
-from coordinator.launcher import launch_nodes, new_run_id, socket_path
-from coordinator.results import MemoryRecorder
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.claims import new_run_id, socket_path
+from coordinator.run.launcher import launch_nodes
+from coordinator.run.results import MemoryRecorder
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
 

@@ -9,9 +9,10 @@ import pytest
 from process_table import processes_of
 
 from coordinator import cli
-from coordinator.progress import ProgressBar
-from coordinator.results import ResultWriter, read_results
-from coordinator.scene import shipped_scenes, to_toml
+from coordinator.run import command, compose
+from coordinator.run.progress import ProgressBar
+from coordinator.run.results import ResultWriter, read_results
+from coordinator.run.scene import shipped_scenes, to_toml
 
 TINY_RUN = [
     "--set",
@@ -138,7 +139,7 @@ def test_info_on_a_file_that_is_not_a_results_file(capsys, tmp_path):
 
 
 def test_run_in_process_writes_a_results_file(capsys, tmp_path):
-    pytest.importorskip("coordinator.timeloop")
+    pytest.importorskip("coordinator.run.timeloop")
     pytest.importorskip("structure_node.component")
     out_file = tmp_path / "tiny.h5"
     code, out, err = run_cli(
@@ -184,7 +185,7 @@ def test_runs_use_one_blas_thread_and_restore_the_limit(capsys, tmp_path, monkey
     """One BLAS thread during the run, whatever the process had before
     (docs/design.md#linear-algebra-and-threads)."""
     threadpoolctl = pytest.importorskip("threadpoolctl")
-    import coordinator.timeloop
+    import coordinator.run.timeloop
 
     seen = []
 
@@ -199,7 +200,7 @@ def test_runs_use_one_blas_thread_and_restore_the_limit(capsys, tmp_path, monkey
         structure.terminate()
         raise RuntimeError("stopped after the check")
 
-    monkeypatch.setattr(coordinator.timeloop, "run_coupled", run_coupled)
+    monkeypatch.setattr(coordinator.run.timeloop, "run_coupled", run_coupled)
     argv = ["--in-process"] if in_process else []
     with threadpoolctl.threadpool_limits(2, user_api="blas"):
         before = blas_threads()
@@ -228,7 +229,7 @@ def _fake_run_components(summary_status=None, error=None):
         )
         if error is not None:
             raise error
-        from coordinator.timeloop import RunSummary
+        from coordinator.run.summary import RunSummary
 
         summary = RunSummary(
             status=summary_status,
@@ -265,10 +266,10 @@ def test_a_failed_run_exits_non_zero_and_keeps_its_file(
     capsys, tmp_path, monkeypatch, fake, message
 ):
     pytest.importorskip("fluid_node.models")
-    pytest.importorskip("coordinator.timeloop")
-    from coordinator.launcher import claim_path, new_run_id
+    pytest.importorskip("coordinator.run.timeloop")
+    from coordinator.run.claims import claim_path, new_run_id
 
-    monkeypatch.setattr(cli, "run_components", fake)
+    monkeypatch.setattr(compose, "run_components", fake)
     out_file = tmp_path / "failed.h5"
     run_id = new_run_id()
     code, out, err = run_cli(capsys, "run", "pancake-uniform", "--quiet", "--out", str(out_file),
@@ -293,7 +294,7 @@ def test_ctrl_c_then_a_clean_up_error_is_an_interruption(capsys, tmp_path, monke
         finally:
             raise RuntimeError("structure node is gone")  # noqa: B012 - what a finally does
 
-    monkeypatch.setattr(cli, "run_components", interrupted_run)
+    monkeypatch.setattr(compose, "run_components", interrupted_run)
     out_file = tmp_path / "int.h5"
     code, _, err = run_cli(capsys, "run", "pancake-uniform", "--quiet", "--out", str(out_file))
     assert code == cli.EXIT_INTERRUPTED
@@ -359,7 +360,7 @@ def test_the_bar_follows_whether_standard_error_is_a_terminal(
     capsys, tmp_path, monkeypatch, stdout_tty, stderr_tty
 ):
     pytest.importorskip("fluid_node.models")
-    pytest.importorskip("coordinator.timeloop")
+    pytest.importorskip("coordinator.run.timeloop")
     enabled = []
     fake = _fake_run_components("ok")
 
@@ -367,7 +368,7 @@ def test_the_bar_follows_whether_standard_error_is_a_terminal(
         enabled.append(not progress._bar.disable)
         return fake(scene, in_process, writer, progress, nodes)
 
-    monkeypatch.setattr(cli, "run_components", run_components)
+    monkeypatch.setattr(compose, "run_components", run_components)
     monkeypatch.setattr(sys.stdout, "isatty", lambda: stdout_tty, raising=False)
     monkeypatch.setattr(sys.stderr, "isatty", lambda: stderr_tty, raising=False)
     code, _, err = run_cli(capsys, "run", "pancake-uniform", "--out", str(tmp_path / "a.h5"))
@@ -393,11 +394,11 @@ def test_disabled_bar_prints_nothing():
 
 @pytest.mark.integration
 def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypatch):
-    pytest.importorskip("coordinator.launcher")
-    import coordinator.launcher
+    pytest.importorskip("coordinator.run.launcher")
+    import coordinator.run.claims
 
-    run_id = "clitest" + coordinator.launcher.new_run_id()[:5]
-    monkeypatch.setattr(coordinator.launcher, "new_run_id", lambda: run_id)
+    run_id = "clitest" + coordinator.run.claims.new_run_id()[:5]
+    monkeypatch.setattr(coordinator.run.claims, "new_run_id", lambda: run_id)
     three = tmp_path / "three.h5"
     code, out, err = run_cli(capsys, "run", "--quiet", "--out", str(three), *TINY_RUN)
     assert code == 0, err
@@ -412,7 +413,7 @@ def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypat
 def test_run_a_scene_file_writes_its_run_output_in_the_current_directory(
     capsys, tmp_path, monkeypatch
 ):
-    pytest.importorskip("coordinator.timeloop")
+    pytest.importorskip("coordinator.run.timeloop")
     pytest.importorskip("structure_node.component")
     scene_file = tmp_path / "tiny.toml"
     scene_file.write_text(
@@ -486,9 +487,9 @@ def _assert_same_results(got, expected):
 @pytest.mark.integration
 def test_an_external_fluid_node_gives_the_fully_local_results(capsys, tmp_path):
     """--listen/--run-id/--external on tcp loopback: the user starts the fluid node."""
-    import coordinator.launcher
+    import coordinator.run.claims
 
-    run_id = "ext" + coordinator.launcher.new_run_id()
+    run_id = "ext" + coordinator.run.claims.new_run_id()
     endpoint = f"tcp/127.0.0.1:{_free_loopback_port()}"
     node = _start_fluid_node_by_hand(run_id, endpoint)  # before the coordinator: it retries
     try:
@@ -515,9 +516,9 @@ def test_an_external_fluid_node_gives_the_fully_local_results(capsys, tmp_path):
 
 @pytest.mark.integration
 def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
-    import coordinator.launcher
+    import coordinator.run.claims
 
-    run_id = "ext" + coordinator.launcher.new_run_id()
+    run_id = "ext" + coordinator.run.claims.new_run_id()
     endpoint = f"tcp/127.0.0.1:{_free_loopback_port()}"
     out_file = tmp_path / "x.h5"
     code, _, err = run_cli(
@@ -537,9 +538,9 @@ def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
 def test_a_call_longer_than_the_call_timeout_is_a_clear_error(capsys, tmp_path):
     """The node's first call waits for its warm-up (loading its kernels, a tenth of a
     second and more), far longer than the 2 ms allowed here."""
-    import coordinator.launcher
+    import coordinator.run.claims
 
-    run_id = "calltimeout" + coordinator.launcher.new_run_id()[:6]
+    run_id = "calltimeout" + coordinator.run.claims.new_run_id()[:6]
     out_file = tmp_path / "x.h5"
     code, _, err = run_cli(capsys, "run", "--quiet", "--out", str(out_file), "--run-id",
                            run_id, "--call-timeout", "0.002", *TINY_RUN)
@@ -586,9 +587,10 @@ def test_the_first_run_says_that_the_kernels_compile(capsys, tmp_path, monkeypat
     """After the session's warm-up every kernel module has numba index files; a module
     without them reads as not compiled, and a run then says so before it starts (the
     first run after an installation pauses while the kernels compile)."""
-    assert cli.kernels_cached()
-    monkeypatch.setattr(cli, "COMPILED_MODULES", (*cli.COMPILED_MODULES, "coordinator.scene"))
-    assert not cli.kernels_cached()
+    assert command.kernels_cached()
+    monkeypatch.setattr(command, "COMPILED_MODULES",
+                        (*command.COMPILED_MODULES, "coordinator.run.scene"))
+    assert not command.kernels_cached()
     code, _, err = run_cli(capsys, "run", "--in-process", "--out", str(tmp_path / "a.h5"),
                            *TINY_RUN)
     assert code == 0, err

@@ -23,7 +23,7 @@ from coordinator.coupling import (
     make_scheme,
     qr_filtered,
 )
-from coordinator.scene import SCHEMA
+from coordinator.run.scene import SCHEMA
 
 COUPLING = {"acceleration": "iqn-ils", "relaxation": 0.5, "reuse": 8, "filter": 1e-10}
 
@@ -335,20 +335,22 @@ def test_iqn_ils_forgets_reused_columns_when_dt_changes():
 
 
 def test_missing_keys_take_the_scene_schemas_defaults_and_ranges():
-    from coordinator.coupling import DEFAULT_PREDICTOR, checked_scene_key
-    from coordinator.scene import SCHEMA
+    from coordinator.coupling import ConvergenceSettings, PredictorSettings
+    from coordinator.run.scene import SCHEMA, RunSettings
+    from inflatables.settings import build
 
     accel = make_acceleration({"acceleration": "iqn-ils"})
     coupling = SCHEMA["coupling"]
     assert (accel.relaxation, accel.reuse, accel.filter) == (
         coupling["relaxation"].default, coupling["reuse"].default, coupling["filter"].default
     )  # fmt: skip
-    assert DEFAULT_PREDICTOR == coupling["predictor"].default
-    assert checked_scene_key("run", "grow_after", {}) == SCHEMA["run"]["grow_after"].default
-    with pytest.raises(ValueError, match=r"coupling.reuse = 2.5 is out of range: accepted >= 0"):
+    assert PredictorSettings().predictor == coupling["predictor"].default
+    assert build(RunSettings, "run", {}).grow_after == SCHEMA["run"]["grow_after"].default
+    # the keys are checked once, where a mapping enters (the parts receive typed values)
+    with pytest.raises(ValueError, match=r"coupling.reuse must be an integer \(>= 0\), got 2.5"):
         make_acceleration({**COUPLING, "reuse": 2.5})
-    with pytest.raises(ValueError, match=r"coupling.tolerance = True"):
-        RelativeTractionResidual(True)
+    with pytest.raises(ValueError, match=r"coupling.tolerance must be a number .*, got True"):
+        build(ConvergenceSettings, "coupling", {"tolerance": True})
 
 
 def test_the_coupling_scheme_is_chosen_by_name_with_serial_the_default():
@@ -454,9 +456,9 @@ def test_the_parallel_scheme_converges_to_the_serial_solution():
     and positions)."""
     from threadpoolctl import threadpool_limits
 
-    from coordinator.results import MemoryRecorder
-    from coordinator.scene import load_scene
-    from coordinator.timeloop import run_coupled
+    from coordinator.run.results import MemoryRecorder
+    from coordinator.run.scene import load_scene
+    from coordinator.run.timeloop import run_coupled
     from fluid_node.component import FluidComponent
     from structure_node.component import StructureComponent
 

@@ -23,7 +23,8 @@ from process_table import processes_of
 from test_cli import TINY_RUN
 
 from coordinator import cli
-from coordinator.launcher import claim_path, claim_run, launch_nodes, socket_path
+from coordinator.run.claims import claim_path, claim_run, socket_path
+from coordinator.run.launcher import launch_nodes
 from inflatables.wire.codec import PROTOCOL_VERSION, RemoteError, RemoteValueError, encode
 
 ROOT = Path(__file__).resolve().parents[3]

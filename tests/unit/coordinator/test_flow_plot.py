@@ -9,8 +9,8 @@ import pytest
 from test_cli import TINY_RUN, run_cli
 
 from coordinator import cli
-from coordinator.flow import FlowRun
-from coordinator.results import read_results
+from coordinator.analysis.flow import FlowRun
+from coordinator.run.results import read_results
 
 COARSE_PANCAKE = ["--set", "geometry.elements=24", "--set", "geometry.hinge_refinement=2",
                   "--set", "run.t_end=2.0", "--set", "run.dt=0.5"]

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.integrate import quad
 
-from coordinator.inflow import InflowSchedule, contour_measures
+from coordinator.run.inflow import InflowSchedule, contour_measures
 
 PAPER_INFLOW = {"t1": 100.0, "t2": 200.0, "final_volume": "circle+5%"}
 PANCAKE = {"kind": "pancake", "r": 1 / 3, "w": 9.0}

@@ -21,15 +21,12 @@ import numpy as np
 import pytest
 from process_table import processes_of
 
-from coordinator.launcher import (
+from coordinator.run.claims import claim_path, claim_run, new_run_id, socket_path
+from coordinator.run.launcher import (
     NodeStartError,
-    claim_path,
-    claim_run,
     connect_endpoint,
     external_command,
     launch_nodes,
-    new_run_id,
-    socket_path,
 )
 from inflatables.wire.codec import NodeDied, NodeTimeout
 from inflatables.wire.keys import COORDINATOR, alive_key, call_key
@@ -131,7 +128,7 @@ def test_meanwhile_runs_after_the_start_and_its_error_stops_the_nodes(run_ids) -
 
 def test_cleanup_goes_on_when_stopping_the_nodes_raises(run_ids, monkeypatch) -> None:
     """A second Ctrl-C during the grace wait still closes everything and the socket."""
-    from coordinator import launcher
+    from coordinator.run import launcher
 
     real_stop = launcher._stop
 
@@ -337,7 +334,7 @@ def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
     script = (
         "import sys, time; sys.path.insert(0, sys.argv[2]);"
         "import fake_node as f;"
-        "from coordinator.launcher import launch_nodes\n"
+        "from coordinator.run.launcher import launch_nodes\n"
         "with launch_nodes(sys.argv[1], ['fake'], commands={'fake': f.command()}) as n:\n"
         "    print(n.processes[0].pid, flush=True); time.sleep(60)\n"
     )
@@ -365,7 +362,7 @@ def test_a_node_leaves_a_coordinator_killed_before_the_node_saw_it(run_ids) -> N
     script = (
         "import sys; sys.path.insert(0, sys.argv[2]);"
         "import fake_node as f;"
-        "from coordinator.launcher import launch_nodes\n"
+        "from coordinator.run.launcher import launch_nodes\n"
         "with launch_nodes(sys.argv[1], ['fake'], commands={'fake': f.command()}):\n"
         "    pass\n"
     )
@@ -442,7 +439,7 @@ _WARM_UP_CHECK = """
 import numpy as np
 from numba.core.registry import CPUDispatcher
 import importlib
-from coordinator.cli import COMPILED_MODULES
+from coordinator.run.command import COMPILED_MODULES
 from {package}.node import warm_up
 
 def overloads():
@@ -452,8 +449,8 @@ def overloads():
 
 warm_up()
 after_warm_up = overloads()
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
 run_coupled(load_scene(None, ["run.t_end=0.88", "geometry.elements=16",

@@ -15,16 +15,16 @@ import h5py
 import numpy as np
 import pytest
 
-from coordinator.results import (
+from coordinator.analysis.report import describe
+from coordinator.run.results import (
     ALWAYS_RECORDED,
     SELECTABLE_FIELDS,
     ResultWriter,
-    describe,
     read_results,
     recorded_fields,
     software_version,
 )
-from coordinator.timeloop import RunSummary
+from coordinator.run.summary import RunSummary
 
 N_NODES = 9
 END_POINTS = 5  # two interface segments per element: dofs live on the end points
@@ -264,7 +264,7 @@ def test_reads_while_another_process_writes_are_retried(tmp_path):
         from pathlib import Path
         from types import SimpleNamespace
         import numpy as np
-        from coordinator.results import ResultWriter
+        from coordinator.run.results import ResultWriter
         n = 257
         X = np.arange(n * 2, dtype=float).reshape(n, 2)
         scene = SimpleNamespace(text="", sections={{"output": {{"checkpoint_every": 0}}}})
@@ -319,11 +319,11 @@ def test_a_read_that_fails_midway_leaves_h5pys_lock_free(tmp_path, monkeypatch, 
     hung so, in the parallel scheme's fluid thread)."""
     import h5py._objects
 
-    import coordinator.results
+    import coordinator.run.results.reader
 
     path = tmp_path / "run.h5"
     write_run(path)
-    monkeypatch.setattr(coordinator.results, "READ_ATTEMPTS", 1)
+    monkeypatch.setattr(coordinator.run.results.reader, "READ_ATTEMPTS", 1)
     read = h5py.Dataset.__getitem__
     seen = []
 
@@ -359,7 +359,7 @@ def test_a_killed_writer_leaves_a_readable_file_with_every_step(tmp_path):
         import os
         from types import SimpleNamespace
         import numpy as np
-        from coordinator.results import ResultWriter
+        from coordinator.run.results import ResultWriter
         X = np.arange({N_NODES} * 2, dtype=float).reshape({N_NODES}, 2)
         writer = ResultWriter({str(path)!r}, SimpleNamespace(text="", sections={{}}))
         writer.record_initial({{"X": X, "volume": 1.0}}, {{}})
@@ -483,7 +483,7 @@ def test_describe_counts_the_rejections_of_the_summary_and_says_one_iteration(tm
 
 
 def test_selectable_fields_are_the_scene_output_fields():
-    from coordinator.scene import OUTPUT_FIELDS
+    from coordinator.run.scene import OUTPUT_FIELDS
 
     assert tuple(SELECTABLE_FIELDS) == OUTPUT_FIELDS
 

@@ -23,10 +23,10 @@ from test_cli import TINY_RUN, run_cli
 from threadpoolctl import threadpool_limits
 
 from coordinator import cli
-from coordinator.launcher import claim_path, socket_path
-from coordinator.results import MemoryRecorder, read_results
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.claims import claim_path, socket_path
+from coordinator.run.results import MemoryRecorder, read_results
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
 
@@ -159,7 +159,7 @@ def test_resume_refuses_what_it_cannot_continue(capsys, tmp_path):
 
 
 def test_a_file_a_live_run_writes_is_not_resumed(capsys, tmp_path):
-    from coordinator.results import ResultWriter
+    from coordinator.run.results import ResultWriter
 
     path = tmp_path / "live.h5"
     writer = ResultWriter(path, load_scene(None))

@@ -7,7 +7,7 @@ import re
 import pytest
 import tomllib
 
-from coordinator.scene import SCHEMA, SceneError, load_scene, parse_override, shipped_scenes
+from coordinator.run.scene import SCHEMA, SceneError, load_scene, parse_override, shipped_scenes
 
 
 def test_default_scene_is_the_paper_case():
@@ -128,12 +128,12 @@ def test_control_characters_in_strings_survive_the_stored_text(name):
 
 
 def test_a_value_that_does_not_read_back_is_a_scene_error():
-    from coordinator import scene as scene_module
+    from coordinator.run import scene_files
 
     sections = load_scene().sections
     sections["fluid"]["viscosity"] = math.nan
     with pytest.raises(SceneError, match="fluid.viscosity = nan does not read back"):
-        scene_module._check_round_trip(sections, scene_module.to_toml(sections))
+        scene_files.check_round_trip(sections, scene_files.to_toml(sections))
 
 
 def test_numeric_final_volume_above_the_initial_area_and_quadrature_limits_pass():

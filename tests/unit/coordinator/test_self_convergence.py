@@ -14,9 +14,9 @@ import numpy as np
 from threadpoolctl import threadpool_limits
 
 from coordinator.compare import l2_difference
-from coordinator.results import MemoryRecorder
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.results import MemoryRecorder
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
 from structure_node.geometry import reference_curve

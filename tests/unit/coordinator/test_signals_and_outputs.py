@@ -16,7 +16,8 @@ from process_table import processes_of
 from test_cli import TINY_RUN, run_cli
 
 from coordinator import cli
-from coordinator.results import read_results
+from coordinator.run import signals
+from coordinator.run.results import read_results
 
 ROOT = Path(__file__).resolve().parents[3]
 
@@ -100,12 +101,12 @@ def test_a_sigterm_dropped_in_a_callback_still_stops_the_run_at_its_next_step():
     import ctypes
 
     steps = []
-    progress = cli._checked_progress(steps.append)
+    progress = signals.checked_progress(steps.append)
     progress({"t": 0.44})
-    ctypes.CFUNCTYPE(None)(lambda: cli._terminate(signal.SIGTERM, None))()  # dropped
+    ctypes.CFUNCTYPE(None)(lambda: signals.on_sigterm(signal.SIGTERM, None))()  # dropped
     try:
-        with pytest.raises(cli.Terminated):
+        with pytest.raises(signals.Terminated):
             progress({"t": 0.88})
     finally:
-        cli._signalled.clear()
+        signals.forget_signals()
     assert steps == [{"t": 0.44}]

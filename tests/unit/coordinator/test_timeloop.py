@@ -11,8 +11,12 @@ import pickle
 import numpy as np
 import pytest
 
-from coordinator import timeloop
-from coordinator.timeloop import RunSummary, StepClock, run_coupled
+from coordinator.run import timeloop
+from coordinator.run.clock import StepClock
+from coordinator.run.scene import RunSettings
+from coordinator.run.summary import RunSummary
+from coordinator.run.timeloop import run_coupled
+from inflatables.settings import build
 
 N_NODES = 5
 
@@ -227,10 +231,11 @@ def test_step_clock_limits():
     clock = StepClock(t_end=10.0, dt=1.0, max_halvings=2, grow_after=1)
     assert clock.halve() and clock.halve() and not clock.halve()
     assert clock.next_step() == (0.0, 0.25) and clock.next_time == 0.25
+    # the keys are checked once, where the [run] section enters (the clock takes them typed)
     with pytest.raises(ValueError, match="run.max_halvings = 31"):
-        StepClock(10.0, 1.0, 31, 4)
+        StepClock.of(build(RunSettings, "run", {"t_end": 10.0, "dt": 1.0, "max_halvings": 31}))
     with pytest.raises(ValueError, match="run.dt"):
-        StepClock(10.0, 0.0, 3, 4)
+        StepClock.of(build(RunSettings, "run", {"t_end": 10.0, "dt": 0.0, "max_halvings": 3}))
 
 
 def test_rejected_steps_are_halved_and_grow_back():
@@ -604,8 +609,8 @@ def test_run_summary_fields():
 
 def test_a_loaded_scene_and_the_hdf5_writer_work_with_the_time_loop(tmp_path):
     h5py = pytest.importorskip("h5py")
-    from coordinator.results import ResultWriter
-    from coordinator.scene import load_scene
+    from coordinator.run.results import ResultWriter
+    from coordinator.run.scene import load_scene
 
     scene = load_scene(
         None, ["run.t_end=2.2", "fluid.model=potential", "output.checkpoint_every=2"]
@@ -638,7 +643,7 @@ def test_bad_keys_are_named_and_the_recorder_is_closed(section, values, message)
 
 
 def test_iqn_ils_needs_fewer_iterations_than_constant_relaxation_on_a_stokes_pancake():
-    from coordinator.scene import load_scene
+    from coordinator.run.scene import load_scene
     from fluid_node.component import FluidComponent
     from structure_node.component import StructureComponent
 

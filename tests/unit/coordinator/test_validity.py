@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 from test_cli import run_cli
 
-from coordinator import scene as scene_module
-from coordinator.inflow import InflowSchedule, contour_measures
-from coordinator.results import MemoryRecorder, read_results
-from coordinator.scene import SceneError, load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run import scene as scene_module
+from coordinator.run.inflow import InflowSchedule, contour_measures
+from coordinator.run.results import MemoryRecorder, read_results
+from coordinator.run.scene import SceneError, load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node import load_model
 from structure_node.component import StructureComponent
 

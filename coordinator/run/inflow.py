@@ -16,16 +16,49 @@ wall velocities carry through the wall in that step.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Mapping
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
+from inflatables.settings import build, setting
 from structure_node.geometry import reference_curve
 
-from .scene import _FINAL_VOLUME
+__all__ = ["InflowSchedule", "InflowSettings", "circle_margin", "contour_measures"]
 
-__all__ = ["InflowSchedule", "contour_measures"]
+_CIRCLE_PLUS = re.compile(r"^circle\+(\d+(?:\.\d*)?)%$")
+
+
+def circle_margin(final_volume: str | float) -> float | None:
+    """P of a final volume given as ``"circle+P%"``; None for a number or other text."""
+    if not isinstance(final_volume, str):
+        return None
+    match = _CIRCLE_PLUS.match(final_volume)
+    return None if match is None else float(match.group(1))
+
+
+def _final_volume_ok(value: str | float) -> bool:
+    if isinstance(value, str):
+        return circle_margin(value) is not None
+    return value > 0 and value < float("inf")
+
+
+@dataclass(frozen=True)
+class InflowSettings:
+    """The ``[inflow]`` section: the schedule theta(t) and the final volume.
+
+    ``t2 >= t1``, and a numeric final volume above the initial enclosed area of the
+    geometry, are relations the scene checks (``coordinator.run.scene``).
+    """
+
+    t1: float = setting(100.0, low=0, low_open=True, doc="length of the ramps of theta(t)")
+    t2: float = setting(200.0, low=0, low_open=True, accepted=">= t1",
+                        doc="start of the ramp down of theta(t)")
+    final_volume: str | float = setting(
+        "circle+5%", predicate=_final_volume_ok, accepted="'circle+P%' or a positive number",
+        doc="enclosed area at the end of the inflow")
 
 
 def contour_measures(geometry: Mapping[str, Any]) -> tuple[float, float, float]:
@@ -44,8 +77,9 @@ class InflowSchedule:
 
     Parameters
     ----------
-    inflow : mapping
-        The scene's ``[inflow]`` section (t1, t2, final_volume).
+    inflow : InflowSettings or mapping
+        The scene's ``[inflow]`` section (t1, t2, final_volume); a mapping is checked here
+        (ValueError naming the key).
     geometry : mapping
         The scene's ``[geometry]`` section, for ``final_volume = "circle+P%"``: the area
         of a circle whose circumference is (1 + P/100) times that of the initial closed
@@ -57,14 +91,17 @@ class InflowSchedule:
     """
 
     def __init__(
-        self, inflow: Mapping[str, Any], geometry: Mapping[str, Any], initial_volume: float
+        self, inflow: InflowSettings | Mapping[str, Any], geometry: Mapping[str, Any],
+        initial_volume: float
     ) -> None:
-        self.t1 = float(inflow["t1"])
-        self.t2 = float(inflow["t2"])
+        if not isinstance(inflow, InflowSettings):
+            inflow = build(InflowSettings, "inflow", inflow)
+        self.t1 = inflow.t1
+        self.t2 = inflow.t2
         self.initial_volume = float(initial_volume)
-        final = inflow["final_volume"]
-        if isinstance(final, str):
-            percent = float(_FINAL_VOLUME.match(final).group(1))
+        final = inflow.final_volume
+        percent = circle_margin(final)
+        if percent is not None:
             length, inlet, _ = contour_measures(geometry)
             final = ((1 + percent / 100) * (length + inlet)) ** 2 / (4 * math.pi)
         self.final_volume = float(final)

@@ -4,7 +4,8 @@ See docs/design.md#wire-protocol.
 
 ::
 
-    from coordinator.launcher import launch_nodes, new_run_id
+    from coordinator.run.claims import new_run_id
+    from coordinator.run.launcher import launch_nodes
 
     with launch_nodes(new_run_id(), ["structure", "fluid"]) as nodes:
         run_coupled(scene, nodes["structure"], nodes["fluid"])
@@ -18,13 +19,8 @@ normally, with an exception or with Ctrl-C, it terminates every process it start
 (SIGTERM, then SIGKILL after a grace period), closes the session and removes the socket
 and its ``.lock`` file.
 
-The run id is claimed first (:func:`claim_run`): the claim file
-``/tmp/inflatables-<run_id>.claim`` holds the claimant's pid and an exclusive
-``flock`` that the claimant keeps until the run's end, so of two runs started with the
-same id exactly one gets it, the other gets :class:`RunIdInUse`. A claim file, socket or
-``.lock`` left by a run that died (kill -9) is stale, its lock being free, and is removed
-by the next claim. Only the claimant removes the run's socket and its ``.lock`` (zenoh's
-own lock file: empty, ``flock``-ed by the listening process).
+The run id is claimed first (``coordinator.run.claims.claim_run``: of two runs started
+with the same id exactly one gets it, the other gets ``RunIdInUse``).
 
 Nodes on another machine: ``launch_nodes(run_id, ["structure", "fluid"],
 listen=["tcp/0.0.0.0:7447"], external=["fluid"])`` also listens on the given endpoints,
@@ -38,8 +34,6 @@ it leaves after ``terminate`` or when the coordinator's liveliness token disappe
 from __future__ import annotations
 
 import contextlib
-import errno
-import fcntl
 import os
 import shlex
 import signal
@@ -48,7 +42,6 @@ import subprocess
 import sys
 import tempfile
 import time
-import uuid
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -61,20 +54,16 @@ from inflatables.wire.keys import COORDINATOR, alive_key, call_key
 from inflatables.wire.proxy import RemoteComponent, messages_sent
 from inflatables.wire.session import open_session
 
-SOCKET_DIR = Path(tempfile.gettempdir())
+from .claims import RunClaim, claim_run, socket_path
+
+__all__ = ["NodeProcess", "NodeStartError", "Nodes", "connect_endpoint", "external_command",
+           "launch_nodes"]
+
 STDERR_TAIL_CHARS = 4000
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 _UNSPECIFIED_HOSTS = ("0.0.0.0", "[::]")
-
-
-UNIX_PATH_MAX = 107
-"""Bytes of a unix socket path (``sun_path`` is 108 bytes with its NUL on Linux)."""
-
-
-class RunIdInUse(FileExistsError):
-    """The run id is claimed by a live process (or its socket is listened on)."""
 
 
 class NodeStartError(RuntimeError):
@@ -104,181 +93,6 @@ def external_command(name: str, run_id: str, listen: Sequence[str]) -> list[str]
     for endpoint in listen:
         argv += ["--connect", connect_endpoint(endpoint)]
     return argv
-
-
-def new_run_id() -> str:
-    """A fresh run id: 12 hex digits of a random UUID (safe in key expressions and paths)."""
-    return uuid.uuid4().hex[:12]
-
-
-def socket_path(run_id: str) -> Path:
-    """Path of the run's unix socket, ``/tmp/inflatables-<run_id>.sock``.
-
-    Raises ``ValueError`` for a run id that is not a valid name or makes the path longer
-    than a unix socket path can be (:data:`UNIX_PATH_MAX` bytes).
-    """
-    call_key(run_id, "launcher", "check")  # validates run_id for a path
-    path = SOCKET_DIR / f"inflatables-{run_id}.sock"
-    size = len(os.fsencode(path))
-    if size > UNIX_PATH_MAX:
-        raise ValueError(
-            f"run id {run_id!r} is too long: its socket path {path} has {size} bytes, a "
-            f"unix socket path at most {UNIX_PATH_MAX} (run ids up to "
-            f"{len(run_id) - (size - UNIX_PATH_MAX)} characters here)"
-        )
-    return path
-
-
-def claim_path(run_id: str) -> Path:
-    """Path of the run's claim file, ``/tmp/inflatables-<run_id>.claim`` (see :func:`claim_run`)."""
-    return socket_path(run_id).with_suffix(".claim")
-
-
-def _locked_by_other(path: Path) -> bool:
-    """Whether another open file holds a ``flock`` on ``path`` (False if there is no file)."""
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_CLOEXEC)
-    except FileNotFoundError:
-        return False
-    except PermissionError:
-        return True  # another user's file: not ours to judge or remove
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except BlockingIOError:
-        return True
-    finally:
-        os.close(fd)
-    return False
-
-
-def _listened_on(path: Path) -> bool:
-    """Whether a live process listens on the unix socket ``path``: zenoh's ``.lock`` next
-    to it is ``flock``-ed, or (no lock file) a connection is accepted."""
-    lock = Path(f"{path}.lock")
-    if lock.exists():
-        return _locked_by_other(lock)
-    if not path.exists():
-        return False
-    with socket.socket(socket.AF_UNIX, socket.SOCK_STREAM) as probe:
-        try:
-            probe.connect(os.fspath(path))
-        except OSError:
-            return False
-    return True
-
-
-class RunClaim:
-    """This process's claim of a run id (:func:`claim_run`); :meth:`release` ends it.
-
-    Releasing removes the run's socket and its ``.lock`` (this run's, or a dead one's),
-    then the claim file, and last drops the ``flock``. A claim dropped without
-    :meth:`release` is released when it is garbage collected, and its lock by the kernel
-    when the process ends (a claim file left so is stale, taken over by the next claim).
-    """
-
-    def __init__(self, run_id: str, path: Path, fd: int) -> None:
-        self.run_id = run_id
-        self.path = path
-        self._fd: int | None = fd
-
-    @property
-    def held(self) -> bool:
-        return self._fd is not None
-
-    def release(self) -> None:
-        """Remove the run's socket, ``.lock`` and claim file; drop the lock (idempotent)."""
-        fd, self._fd = self._fd, None
-        if fd is None:
-            return
-        try:
-            sock = socket_path(self.run_id)
-            for leftover in (sock, Path(f"{sock}.lock"), self.path):
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(leftover)
-        finally:
-            os.close(fd)  # after the unlink: a waiter that opened it sees a removed file
-
-    def __enter__(self) -> RunClaim:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.release()
-
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):
-            self.release()
-
-    def __repr__(self) -> str:
-        return f"RunClaim({self.run_id!r}, {str(self.path)!r}, held={self.held})"
-
-
-def _owner(fd: int) -> str:
-    with contextlib.suppress(OSError, ValueError):
-        return f"process {int(os.pread(fd, 32, 0).decode().strip())}"
-    return "a live process"
-
-
-def claim_run(run_id: str) -> RunClaim:
-    """Claim ``run_id`` for this process, atomically; release with :meth:`RunClaim.release`.
-
-    The claim is an exclusive, non-blocking ``flock`` on the claim file
-    :func:`claim_path` (created if missing, then holding this process's pid). If another
-    live process holds it, or a live process listens on the run's socket without a
-    claim, the id is in use. A claim file, socket or ``.lock`` whose lock is free belongs
-    to a run that died: the socket and ``.lock`` are removed, the claim file reused.
-
-    Raises
-    ------
-    ValueError
-        For an invalid or too long run id (:func:`socket_path`).
-    RunIdInUse
-        If the run id is in use.
-    """
-    sock = socket_path(run_id)
-    path = claim_path(run_id)
-    while True:
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        except PermissionError as error:
-            raise RunIdInUse(
-                f"run id {run_id!r} is in use: {path} belongs to another user"
-            ) from error
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as error:
-            owner = _owner(fd)
-            os.close(fd)
-            if error.errno not in (errno.EAGAIN, errno.EWOULDBLOCK):
-                raise
-            raise RunIdInUse(
-                f"run id {run_id!r} is in use by {owner} ({path} is locked)"
-            ) from None
-        try:
-            same = os.stat(path).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
-            break
-        os.close(fd)  # its owner removed it between our open and our lock: again
-    claim = RunClaim(run_id, path, fd)
-    try:
-        if _listened_on(sock):
-            claim._fd = None
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(path)
-            os.close(fd)
-            raise RunIdInUse(f"run id {run_id!r} is in use: a live process listens on {sock}")
-        for stale in (sock, Path(f"{sock}.lock")):
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(stale)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
-    except RunIdInUse:
-        raise
-    except BaseException:
-        claim.release()
-        raise
-    return claim
 
 
 @dataclass

@@ -30,7 +30,7 @@ from typing import Any
 import numpy as np
 
 from coordinator.coupling import RelativeTractionResidual
-from coordinator.inflow import InflowSchedule
+from coordinator.run.inflow import InflowSchedule
 from fluid_node import DEFAULT_MODEL, settings_of
 from fluid_node.component import FluidComponent
 from structure_node.config import time_derivative_weights, validate_geometry, validate_structure
@@ -71,7 +71,7 @@ class FlowRun:
 
     Parameters
     ----------
-    results : coordinator.results.Results
+    results : coordinator.run.results.Results
 
     Raises
     ------

@@ -1,14 +1,22 @@
-"""Scene files: the TOML description of one run, validated key by key.
+"""Scenes: the TOML description of one run, validated key by key into typed sections.
 
 A scene has the sections ``run``, ``geometry``, ``structure``, ``fluid``, ``inflow``,
-``coupling`` and ``output`` (docs/design.md#scene-files). Every key is declared once, as an
-``inflatables.settings.Setting`` (type, default, range, meaning), by the component that owns
-it: ``[geometry]`` and ``[structure]`` in ``structure_node/config.py``, ``[fluid]`` by the
-chosen fluid model (``fluid_node/models.py`` or a plugin), and the coordinator's own
-sections below. The scene schema (:func:`scene_schema`) is derived from those declarations.
-Unknown keys and sections are errors that name the key, and ``--set section.key=value``
-overrides pass through the same validation. The sections are plain dicts: the same dicts
-are the components' ``instantiate`` configs and the HDF5 attributes.
+``coupling`` and ``output`` (docs/design.md#scene-files). Every key is declared once (type,
+default, range, meaning) by the part that owns it: ``[geometry]`` and ``[structure]`` in
+``structure_node/config.py``, ``[fluid]`` by the chosen fluid model (``fluid_node`` or a
+plugin), ``[inflow]`` by the inflow schedule (``coordinator.run.inflow.InflowSettings``),
+``[coupling]`` by the coupling's parts (``coordinator.coupling.CouplingSettings``), and
+``[run]`` and ``[output]`` here. The scene schema (:func:`scene_schema`) and the table of
+keys (:func:`keys_table`) are derived from those declarations. Unknown keys and sections
+are errors that name the key, and ``--set section.key=value`` overrides pass through the
+same validation.
+
+A loaded :class:`Scene` is validated once, here: the coordinator's own sections are typed
+(frozen dataclasses: ``scene.run``, ``scene.inflow``, ``scene.coupling``,
+``scene.output``), which the time loop and its parts read without checking them again; the
+structure and fluid sections (and the geometry) stay plain dicts, which go over the wire
+as the components' ``instantiate`` configs. ``scene["run"]`` etc. are the plain sections
+(also the HDF5 attributes and the stored TOML text).
 
 The ``fluid`` section holds ``model`` plus the keys that model declares. A key that only
 another available model uses (``viscosity`` in a scene switched to ``potential``) is checked
@@ -19,120 +27,103 @@ scene.
 from __future__ import annotations
 
 import re
-import sys
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
-from importlib import resources
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import tomli_w
 
-from coordinator.results import SELECTABLE_FIELDS
+from coordinator.coupling import CouplingSettings
 from fluid_node import DEFAULT_MODEL
-from inflatables.settings import Setting, SettingError
+from inflatables.settings import Setting, SettingError, build, declarations, setting
 from structure_node.config import (
     GEOMETRY_SETTINGS,
     STRUCTURE_SETTINGS,
     check_geometry_relations,
 )
 
-if sys.version_info >= (3, 11):
-    import tomllib
-else:  # pragma: no cover - exercised on Python 3.10 only
-    import tomli as tomllib
+from .inflow import InflowSettings, contour_measures
+from .results.layout import SELECTABLE_FIELDS
+from .scene_files import (
+    SceneError,
+    apply_overrides,
+    check_round_trip,
+    parse_override,
+    read_scene_file,
+    shipped_scene_path,
+    shipped_scenes,
+    to_toml,
+)
 
 __all__ = [
-    "SCHEMA",
+    "COUPLING_SETTINGS",
+    "FLUID_MODEL",
+    "INFLOW_SETTINGS",
     "OUTPUT_FIELDS",
+    "OUTPUT_SETTINGS",
+    "RUN_SETTINGS",
+    "SCHEMA",
+    "OutputSettings",
+    "RunSettings",
     "Scene",
     "SceneError",
+    "keys_table",
     "load_scene",
     "parse_override",
     "scene_schema",
-    "shipped_scenes",
     "shipped_scene_path",
+    "shipped_scenes",
+    "to_toml",
 ]
 
-
-class SceneError(ValueError):
-    """A scene file or override that does not describe a valid run."""
-
-
 OUTPUT_FIELDS = tuple(SELECTABLE_FIELDS)
-"""Per-step fields a results file can record (``[output] fields``; declared by
-``coordinator/results.py: SELECTABLE_FIELDS``)."""
-
-_FINAL_VOLUME = re.compile(r"^circle\+(\d+(?:\.\d*)?)%$")
+"""Per-step fields a results file can record (``[output] fields``; declared by the results
+layout, ``coordinator.run.results.layout.SELECTABLE_FIELDS``)."""
 
 
-def _final_volume_ok(v: Any) -> bool:
-    if isinstance(v, str):
-        return _FINAL_VOLUME.match(v) is not None
-    return v > 0 and v < float("inf")
+@dataclass(frozen=True)
+class RunSettings:
+    """The ``[run]`` section: the time interval, the step control and the results file."""
+
+    t_end: float = setting(500.0, low=0, low_open=True,
+                           doc="end of the simulated time interval")
+    dt: float = setting(0.44, low=0, low_open=True, doc="nominal time step")
+    output: str = setting("pancake.h5", predicate=bool, accepted="a non-empty file name",
+                          doc="HDF5 results file")
+    max_halvings: int = setting(
+        10, low=0, high=30,
+        doc="how often a rejected step may be halved; dt_min = dt / 2**max_halvings")
+    grow_after: int = setting(4, low=1,
+                              doc="accepted steps at a reduced dt before dt doubles again")
+    max_restarts: int = setting(
+        3, low=0,
+        doc="node restarts (a node that died or stopped answering) before the run stops")
 
 
-# The coordinator's own sections.
-RUN_SETTINGS: dict[str, Setting] = {
-    "t_end": Setting(float, 500.0, low=0, low_open=True,
-                     doc="end of the simulated time interval"),
-    "dt": Setting(float, 0.44, low=0, low_open=True, doc="nominal time step"),
-    "output": Setting(str, "pancake.h5", predicate=bool, accepted="a non-empty file name",
-                      doc="HDF5 results file"),
-    "max_halvings": Setting(
-        int, 10, low=0, high=30,
-        doc="how often a rejected step may be halved; dt_min = dt / 2**max_halvings"),
-    "grow_after": Setting(int, 4, low=1,
-                          doc="accepted steps at a reduced dt before dt doubles again"),
-    "max_restarts": Setting(
-        int, 3, low=0,
-        doc="node restarts (a node that died or stopped answering) before the run stops"),
-}
+@dataclass(frozen=True)
+class OutputSettings:
+    """The ``[output]`` section: what the results file records."""
+
+    fields: list[str] = setting(list(OUTPUT_FIELDS),
+                                predicate=lambda v: set(v) <= set(OUTPUT_FIELDS),
+                                accepted="a list of names from " + ", ".join(OUTPUT_FIELDS),
+                                doc="per-step fields recorded")
+    checkpoint_every: int = setting(20, low=0,
+                                    doc="steps between checkpoints (0: none; "
+                                        "bench/checkpoints.py)")
+
 
 FLUID_MODEL = Setting(str, DEFAULT_MODEL, predicate=bool,
                       accepted="a name listed by `inflatables fluids`",
                       doc="fluid model: uniform, potential, stokes or a plugin")
 """``fluid.model``; the model's own keys are the model's (``fluid_node.settings_of``)."""
 
-INFLOW_SETTINGS: dict[str, Setting] = {
-    "t1": Setting(float, 100.0, low=0, low_open=True, doc="length of the ramps of theta(t)"),
-    "t2": Setting(float, 200.0, low=0, low_open=True, accepted=">= t1",
-                  doc="start of the ramp down of theta(t)"),
-    "final_volume": Setting(object, "circle+5%", predicate=_final_volume_ok,
-                            accepted="'circle+P%' or a positive number",
-                            doc="enclosed area at the end of the inflow"),
-}
-
-COUPLING_SETTINGS: dict[str, Setting] = {
-    "scheme": Setting(str, "serial", choices=("serial", "parallel"),
-                      doc="coupling scheme: serial (Gauss-Seidel: structure, then fluid) or "
-                      "parallel (Jacobi: both at once) (coordinator.coupling.COUPLING_SCHEMES)"),
-    "acceleration": Setting(str, "iqn-ils", choices=("constant", "aitken", "iqn-ils"),
-                            doc="coupling acceleration"),
-    "tolerance": Setting(float, 1e-6, low=0, high=1, low_open=True, high_open=True,
-                         doc="relative traction residual"),
-    "max_iterations": Setting(int, 50, low=1, doc="coupling iterations before a rejection"),
-    "relaxation": Setting(
-        float, 0.5, low=0, high=1, low_open=True,
-        doc="constant relaxation factor (also the first iteration of Aitken and IQN-ILS)"),
-    "reuse": Setting(int, 8, low=0, doc="IQN-ILS: time steps whose columns are kept"),
-    "predictor": Setting(
-        str, "quadratic", choices=("constant", "linear", "quadratic"),
-        doc="first traction guess of a step: the last one, or extrapolation (linear, "
-            "quadratic) through the last committed ones"),
-    "filter": Setting(float, 1e-10, low=0, high=1, high_open=True,
-                      doc="IQN-ILS: QR filter threshold for nearly dependent columns"),
-}
-
-OUTPUT_SETTINGS: dict[str, Setting] = {
-    "fields": Setting(list, list(OUTPUT_FIELDS),
-                      predicate=lambda v: set(v) <= set(OUTPUT_FIELDS),
-                      accepted="a list of names from " + ", ".join(OUTPUT_FIELDS),
-                      doc="per-step fields recorded"),
-    "checkpoint_every": Setting(int, 20, low=0,
-                                doc="steps between checkpoints (0: none; bench/checkpoints.py)"),
-}
+RUN_SETTINGS = declarations(RunSettings)
+INFLOW_SETTINGS = declarations(InflowSettings)
+COUPLING_SETTINGS = declarations(CouplingSettings)
+OUTPUT_SETTINGS = declarations(OutputSettings)
 
 SCHEMA: dict[str, dict[str, Setting]] = {
     "run": RUN_SETTINGS,
@@ -146,6 +137,10 @@ SCHEMA: dict[str, dict[str, Setting]] = {
 """Every section's declared keys, ``[fluid]`` with ``model`` alone: the rest of it is the
 chosen model's (:func:`scene_schema`)."""
 
+TYPED_SECTIONS: dict[str, type] = {"run": RunSettings, "inflow": InflowSettings,
+                                   "coupling": CouplingSettings, "output": OutputSettings}
+"""The coordinator's own sections and the frozen dataclass each is typed as."""
+
 
 def scene_schema(fluid_model: str = DEFAULT_MODEL) -> dict[str, dict[str, Setting]]:
     """The scene's keys for a fluid model: ``SCHEMA`` with ``[fluid]`` = ``model`` plus
@@ -153,70 +148,78 @@ def scene_schema(fluid_model: str = DEFAULT_MODEL) -> dict[str, dict[str, Settin
     return {**SCHEMA, "fluid": _fluid_keys(fluid_model)}
 
 
-@dataclass
+@dataclass(frozen=True)
 class Scene:
     """A validated scene: every section filled with its defaults.
 
     Attributes
     ----------
     sections : dict of dict
-        ``sections["run"]["dt"]`` etc.; also reachable as ``scene["run"]``.
+        The plain sections, ``sections["run"]["dt"]`` etc.; also reachable as
+        ``scene["run"]``.
+    run, inflow, coupling, output : RunSettings, InflowSettings, CouplingSettings,
+        OutputSettings
+        The coordinator's own sections, typed (the same values as ``sections``).
     text : str
         The effective scene as TOML (file plus overrides plus defaults), the text that
         results files store and that reproduces the run.
     path : Path or None
         Where the scene was read from (None for a scene built from a mapping).
+    overrides : tuple of str
+        The ``section.key=value`` overrides applied.
     """
 
     sections: dict[str, dict[str, Any]]
+    run: RunSettings
+    inflow: InflowSettings
+    coupling: CouplingSettings
+    output: OutputSettings
     text: str = ""
     path: Path | None = None
-    overrides: tuple[str, ...] = field(default_factory=tuple)
+    overrides: tuple[str, ...] = ()
 
     def __getitem__(self, section: str) -> dict[str, Any]:
         return self.sections[section]
 
+    @classmethod
+    def from_sections(cls, sections: Mapping[str, Mapping[str, Any]]) -> Scene:
+        """A scene of plain sections for components other than the shipped ones (the
+        stand-ins of scripts and tests), without the components' checks.
 
-def shipped_scene_path(name: str) -> Path:
-    """Path of a scene shipped in ``coordinator/scenes`` (name with or without .toml)."""
-    stem = name.removesuffix(".toml")
-    path = Path(str(resources.files("coordinator.scenes").joinpath(stem + ".toml")))
-    if not path.is_file():
-        raise SceneError(
-            f"no shipped scene named {name!r}; shipped scenes: "
-            + ", ".join(sorted(shipped_scenes()))
-        )
-    return path
+        The coordinator's own sections are checked and typed as by :func:`load_scene`
+        (missing keys take their defaults); ``[geometry]`` and ``[structure]`` are
+        completed with their declared defaults and ``[fluid]`` with its model, unchecked:
+        they are the components' (``instantiate`` checks them). The relations between
+        keys are not checked.
+
+        Raises
+        ------
+        ValueError
+            (``inflatables.settings.SettingError``) naming the key, or an unknown section.
+        """
+        unknown = set(sections) - set(SCHEMA)
+        if unknown:
+            raise SceneError(
+                f"unknown section [{sorted(unknown)[0]}]; sections are: " + ", ".join(SCHEMA))
+        typed = {name: build(kind, name, sections.get(name))
+                 for name, kind in TYPED_SECTIONS.items()}
+        completed = {
+            "geometry": {**_defaults(GEOMETRY_SETTINGS), **sections.get("geometry", {})},
+            "structure": {**_defaults(STRUCTURE_SETTINGS), **sections.get("structure", {})},
+            "fluid": {"model": FLUID_MODEL.default, **sections.get("fluid", {})},
+        }
+        plain = {name: asdict(typed[name]) if name in typed else completed[name]
+                 for name in SCHEMA}
+        return cls(plain, **typed)
 
 
-def shipped_scenes() -> dict[str, str]:
-    """Names of the shipped scenes with their one-line descriptions.
-
-    The description is the scene file's first comment line.
-    """
-    folder = Path(str(resources.files("coordinator.scenes")))
-    scenes = {}
-    for path in sorted(folder.glob("*.toml")):
-        first = path.read_text(encoding="utf-8").splitlines()[0]
-        scenes[path.stem] = first.lstrip("# ").strip()
-    return scenes
+def _defaults(settings: Mapping[str, Setting]) -> dict[str, Any]:
+    return {key: declared.default for key, declared in settings.items()}
 
 
-def parse_override(text: str) -> tuple[str, str, Any]:
-    """Split ``section.key=value`` into its parts, the value read as a TOML value.
-
-    A value that is not valid TOML (``fluid.model=uniform``) is taken as a string.
-    """
-    if "=" not in text or "." not in text.split("=", 1)[0]:
-        raise SceneError(f"override {text!r} is not of the form section.key=value")
-    name, raw = text.split("=", 1)
-    section, key = (part.strip() for part in name.split(".", 1))
-    raw = raw.strip()
-    try:
-        value = tomllib.loads(f"value = {raw}")["value"]
-    except tomllib.TOMLDecodeError:
-        value = raw
-    return section, key, value
+def _typed(sections: dict[str, dict[str, Any]]) -> dict[str, Any]:
+    """The typed coordinator's sections of validated plain ones (no check again)."""
+    return {name: kind(**sections[name]) for name, kind in TYPED_SECTIONS.items()}
 
 
 def load_scene(
@@ -245,70 +248,13 @@ def load_scene(
     if isinstance(source, Mapping):
         raw = {name: dict(values) for name, values in source.items()}
     else:
-        path = _scene_file(Path(source))
-        try:
-            text = path.read_text(encoding="utf-8")
-        except UnicodeDecodeError as exc:
-            raise SceneError(
-                f"scene file {str(path)!r} is not UTF-8 text ({exc.reason} at byte "
-                f"{exc.start}); a scene is a TOML file"
-            ) from None
-        except OSError as exc:
-            raise SceneError(
-                f"scene file {str(path)!r} cannot be read: {exc.strerror or exc}"
-            ) from None
-        try:
-            raw = tomllib.loads(text)
-        except tomllib.TOMLDecodeError as exc:
-            raise SceneError(f"scene file {str(path)!r} is not valid TOML: {exc}") from None
-    for item in overrides:
-        section, key, value = parse_override(item)
-        raw.setdefault(section, {})
-        if not isinstance(raw[section], dict):
-            raise SceneError(f"[{section}] is not a section")
-        raw[section][key] = value
+        path, raw = read_scene_file(source)
+    apply_overrides(raw, overrides)
     sections = _validate(raw)
     text = to_toml(sections)
-    _check_round_trip(sections, text)
-    return Scene(sections, text=text, path=path, overrides=tuple(overrides))
-
-
-def _check_round_trip(sections: dict[str, dict[str, Any]], text: str) -> None:
-    """Raise SceneError unless ``text`` (stored in the results file) reads back ``sections``."""
-    try:
-        back = tomllib.loads(text)
-    except tomllib.TOMLDecodeError as exc:
-        raise SceneError(f"the scene cannot be stored as TOML: {exc}") from None
-    for name, values in sections.items():
-        for key, value in values.items():
-            if back.get(name, {}).get(key, object()) != value:
-                raise SceneError(
-                    f"{name}.{key} = {value!r} does not read back from the stored scene "
-                    "text; use a finite number or plain text"
-                )
-    if back != sections:
-        raise SceneError("the stored scene text does not read back the same sections")
-
-
-def _scene_file(path: Path) -> Path:
-    """The file a scene argument names: a file, else a shipped scene's (bare name)."""
-    if path.is_file():
-        return path
-    bare = not path.suffix and path.parent == Path(".")
-    shipped = shipped_scenes()
-    if bare and str(path) in shipped:
-        return shipped_scene_path(str(path))
-    if path.is_dir():
-        raise SceneError(f"scene file {str(path)!r} is a directory, not a TOML file")
-    if bare:
-        return shipped_scene_path(str(path))  # raises, listing the shipped scenes
-    hint = ""
-    if path.suffix == ".toml" and path.stem in shipped:
-        hint = (
-            f"; there is a shipped scene {path.stem!r}: run it by name "
-            f"(`inflatables run {path.stem}`)"
-        )
-    raise SceneError(f"scene file {str(path)!r} does not exist{hint}")
+    check_round_trip(sections, text)
+    return Scene(sections, **_typed(sections), text=text, path=path,
+                 overrides=tuple(overrides))
 
 
 def _fluid_keys(model: str) -> dict[str, Setting]:
@@ -440,8 +386,6 @@ def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
         raise SceneError(str(error)) from None
     final = inflow["final_volume"]
     if not isinstance(final, str):
-        from coordinator.inflow import contour_measures
-
         initial = contour_measures(geometry)[2]
         if not final > initial:
             raise SceneError(
@@ -494,6 +438,42 @@ def _memory_available() -> int | None:
     return None
 
 
-def to_toml(sections: Mapping[str, Mapping[str, Any]]) -> str:
-    """Sections of scalars and lists as TOML text (tomli-w) that ``tomllib`` reads back."""
-    return tomli_w.dumps({name: dict(values) for name, values in sections.items()})
+SHIPPED_FLUID_MODELS = ("uniform", "potential", "stokes")
+"""The fluid models the package ships, each with its ``[fluid]`` table in :func:`keys_table`
+(an installed plugin's keys are its own documentation's)."""
+
+
+def keys_table(fluid_models: Sequence[str] = SHIPPED_FLUID_MODELS) -> str:
+    """Every scene key as markdown: one table per section, in scene order, ``[fluid]``
+    once per model of ``fluid_models`` (``inflatables scenes --keys``, docs/user-guide.md).
+
+    Each row is ``| `key` | `default` | accepted | meaning |``: the default as TOML writes
+    it, the accepted values (``Setting.accepted``) and the meaning (``Setting.doc``).
+    """
+    blocks = []
+    for name, keys in SCHEMA.items():
+        if name == "fluid":
+            blocks += [_table(f'[fluid] with model = "{model}"', _fluid_keys(model))
+                       for model in fluid_models]
+        else:
+            blocks.append(_table(f"[{name}]", keys))
+    return "\n".join(blocks)
+
+
+def _table(title: str, keys: Mapping[str, Setting]) -> str:
+    rows = [f"#### {title}", "", "| key | default | accepted | meaning |", "|---|---|---|---|"]
+    rows += [f"| `{key}` | `{_toml_value(declared.default)}` | {_cell(declared.accepted)} | "
+             f"{_cell(declared.doc)} |" for key, declared in keys.items()]
+    return "\n".join(rows) + "\n"
+
+
+def _toml_value(value: Any) -> str:
+    """A value as TOML writes it (an array on one line)."""
+    if isinstance(value, list):
+        return "[" + ", ".join(map(_toml_value, value)) + "]"
+    return tomli_w.dumps({"v": value}).removeprefix("v = ").rstrip("\n")
+
+
+def _cell(text: str) -> str:
+    """Text for a markdown table cell (a ``|`` of the text escaped)."""
+    return text.replace("|", "\\|")

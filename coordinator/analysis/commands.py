@@ -1,0 +1,168 @@
+"""The bodies of the commands that read results files: ``info``, ``compare``, ``plot``.
+
+Each takes the parsed options of its command (``coordinator.cli``), prints what it found
+and returns the exit code, or raises ``CommandError`` with a one-line message.
+"""
+
+from __future__ import annotations
+
+import textwrap
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from coordinator.exits import EXIT_BAD_INPUT, EXIT_OK, CommandError
+from coordinator.run.results import read_results
+
+from .flow import FlowRun
+from .report import describe
+
+__all__ = ["MESH_KEYS", "compare_command", "info_command", "plot_command"]
+
+
+def info_command(args: Any) -> int:
+    """``inflatables info FILE``: a few lines summarising a results file."""
+    try:
+        results = read_results(args.file)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    print(describe(results))
+    return EXIT_OK
+
+
+MESH_KEYS = ("elements", "grading", "hinge_refinement", "nodes_at_joins")
+"""Geometry keys that change the mesh, not the shape: runs differing only in them compare."""
+
+
+def compare_command(args: Any) -> int:
+    """``inflatables compare A.h5 B.h5 [--plot FILE.png]``: the difference of two runs'
+    membranes over time."""
+    from coordinator.compare import compare_runs, trajectory
+
+    runs = []
+    for path in (args.first, args.second):
+        try:
+            results = read_results(path)
+            runs.append((results, trajectory(results)))
+        except ValueError as error:
+            raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    shapes = [{key: value for key, value in results.scene.get("geometry", {}).items()
+               if key not in MESH_KEYS} for results, _ in runs]
+    if shapes[0] != shapes[1]:
+        raise CommandError(f"{args.first} and {args.second} are not the same geometry "
+                           f"({shapes[0]} and {shapes[1]})", EXIT_BAD_INPUT)
+    try:
+        comparison = compare_runs(runs[0][1], runs[1][1])
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    print(f"compare {args.first} (A) with {args.second} (B): {comparison.mapping}")
+    print(f"times: {len(comparison.times)} of A's steps, t = {comparison.times[0]:.6g} .. "
+          f"{comparison.times[-1]:.6g}")
+    for name, times, values in (
+        ("L2(S)/m(S)", comparison.times, comparison.l2),
+        ("distance", comparison.distance_times, comparison.distance),
+    ):
+        k = int(np.argmax(values))
+        print(f"{name + ':':<12}max {values[k]:.3e} at t = {times[k]:.6g}, "
+              f"final {values[-1]:.3e}")
+    pressure = comparison.pressure[np.isfinite(comparison.pressure)]
+    if len(pressure):
+        print(f"{'pressure:':<12}max |lambda_A - lambda_B| {pressure.max():.3e}, "
+              f"final {pressure[-1]:.3e}")
+    if args.plot:
+        _plot_comparison(comparison, args, Path(args.plot))
+        print(f"plot: {args.plot}")
+    return EXIT_OK
+
+
+def _plot_comparison(comparison: Any, args: Any, path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    figure, axis = plt.subplots(figsize=(8, 4.5))
+    floor = np.finfo(float).tiny  # a zero difference on a log scale
+    axis.semilogy(comparison.times, np.maximum(comparison.l2, floor), label="L2(S) / m(S)")
+    axis.semilogy(comparison.distance_times, np.maximum(comparison.distance, floor),
+                  label="largest distance between the curves")
+    axis.set_xlabel("t")
+    axis.set_ylabel("difference")
+    axis.set_title(f"{Path(args.first).name} (A) vs {Path(args.second).name} (B)\n"
+                   + "\n".join(textwrap.wrap(comparison.mapping, 90)), fontsize=9)
+    axis.grid(True, which="both", alpha=0.3)
+    axis.legend()
+    figure.tight_layout()
+    try:
+        figure.savefig(path, dpi=110)
+    except OSError as error:
+        raise CommandError(f"cannot write the plot {str(path)!r}: {error}",
+                           EXIT_BAD_INPUT) from error
+    finally:
+        plt.close(figure)
+
+
+def plot_command(args: Any) -> int:
+    """``inflatables plot FILE.h5 [MORE.h5 ...]``: snapshots, histories, an animation and
+    the flow inside the enclosure (``--flow``) of one or more runs."""
+    from coordinator import plots
+
+    try:
+        runs = [read_results(path) for path in args.files]
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    empty = [path for path, run in zip(args.files, runs, strict=True) if not run.n_steps]
+    if empty:
+        raise CommandError(f"{empty[0]} has no committed step to plot", EXIT_BAD_INPUT)
+    if args.frames < 2:
+        raise CommandError(f"--frames {args.frames}: expected at least 2", EXIT_BAD_INPUT)
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise CommandError(f"--out {args.out!r} exists and is not a directory", EXIT_BAD_INPUT)
+    try:
+        out.mkdir(parents=True, exist_ok=True)  # as `study --out`
+    except OSError as error:
+        raise CommandError(f"--out {args.out!r}: cannot make the directory ({error.strerror})",
+                           EXIT_BAD_INPUT) from error
+    labels = [Path(path).stem for path in args.files]
+    times = args.times or plots.default_times(runs)
+    stem = out / labels[0]
+    if args.flow:
+        _check_flow(args, runs, times)
+    try:
+        if args.flow:
+            rows = plots.flow(runs[0], times, Path(f"{stem}_flow.png"))
+        plots.snapshots(runs, labels, times, Path(f"{stem}_snapshots.png"))
+        plots.histories(runs, labels, Path(f"{stem}_history.png"))
+        if args.animate:
+            plots.animation(runs, labels, Path(f"{stem}_membrane.gif"), frames=args.frames)
+    except ValueError as error:  # a time outside a run, a run without dofs
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    except OSError as error:
+        raise CommandError(f"cannot write the figures in {str(out)!r}: {error}",
+                           EXIT_BAD_INPUT) from error
+    print(f"snapshots: {stem}_snapshots.png (t = {', '.join(f'{t:.4g}' for t in times)})")
+    print(f"history:   {stem}_history.png")
+    if args.animate:
+        print(f"animation: {stem}_membrane.gif")
+    if args.flow:
+        seconds = sum(row["seconds"] for row in rows)
+        steps = ", ".join(f"{row['step']} (t = {row['time']:.5g})" for row in rows)
+        print(f"flow:      {stem}_flow.png (steps {steps}; evaluated in {seconds:.1f} s)")
+    return EXIT_OK
+
+
+def _check_flow(args: Any, runs: list, times: Sequence[float]) -> None:
+    """One-line errors for --flow before any figure is written: one file only, a fluid
+    with a flow field, the fields it needs, times inside the run."""
+    if len(runs) != 1:
+        raise CommandError(f"--flow draws one run: got {len(runs)} results files "
+                           f"({', '.join(args.files)})", EXIT_BAD_INPUT)
+    try:
+        source = FlowRun(runs[0])
+        for t in times:
+            source.nearest_step(t)
+    except ValueError as error:
+        raise CommandError(f"--flow: {error}", EXIT_BAD_INPUT) from error

@@ -1,0 +1,243 @@
+"""``inflatables run``: a scene run into its results file, and what the command says.
+
+The command checks everything it can before any work (the scene, the node options, the
+results file: an existing one is never replaced silently, ``--overwrite``), claims the run
+id of a three-process run before the file exists, runs the components
+(``coordinator.run.compose.run_components``) under a progress bar, and closes the file
+whatever ends the run: with the summary, or with status failed and how to continue
+(``run --resume FILE``, ``coordinator.run.resume``) after Ctrl-C or SIGTERM.
+"""
+
+from __future__ import annotations
+
+import shlex
+import sys
+from pathlib import Path
+from typing import Any
+
+from coordinator.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, CommandError
+from inflatables.wire import DEFAULT_CALL_TIMEOUT
+from inflatables.wire.codec import NodeTimeout
+
+from . import claims, compose
+from .progress import ProgressBar
+from .results import ResultWriter
+from .resume import not_applying, resume_writer, resumed
+from .scene import load_scene
+from .summary import memory_listing
+
+__all__ = ["CALL_TIMEOUT_HINT", "COMPILED_MODULES", "interrupted", "kernels_cached",
+           "node_options", "print_summary", "results_path", "run_command"]
+
+CALL_TIMEOUT_HINT = "; a call that needs longer (a fine mesh) wants a larger --call-timeout"
+
+
+COMPILED_MODULES = ("structure_node.kernels", "fluid_node.stokes_kernel",
+                    "fluid_node.polygon_kernel", "fluid_node.dense_kernel")
+"""The modules of numba kernels a run of the paper's case uses (docs/design.md#performance);
+the potential model's ``fluid_node.laplace_kernel`` compiles in its first run (about 1 s)."""
+
+
+def kernels_cached() -> bool:
+    """Whether numba's cache holds kernels of every module of ``COMPILED_MODULES``: its
+    index files (``<module>.<kernel>-<line>.pyXY.nbi``) next to the module, in
+    ``__pycache__``. A heuristic for the first-run message only: a cache elsewhere
+    (``NUMBA_CACHE_DIR``) reads as missing, a stale one (changed sources) as present."""
+    import importlib.util
+
+    for module in COMPILED_MODULES:
+        source = Path(importlib.util.find_spec(module).origin)
+        if not any((source.parent / "__pycache__").glob(f"{source.stem}.*.nbi")):
+            return False
+    return True
+
+
+def run_command(args: Any) -> int:
+    """``inflatables run``: the scene (or ``--resume FILE``'s) run into its results file.
+
+    ``args``: the parsed options of ``run`` (``coordinator.cli``). Returns the exit code;
+    raises CommandError for bad input (nothing written: a scene, an option or an output
+    file that is not right) and for a run that aborted (its file written, status failed),
+    and the interrupt of Ctrl-C or SIGTERM after closing the file.
+    """
+    checkpoint = None
+    nodes = None
+    try:
+        if args.resume is not None:
+            scene, checkpoint = resumed(args)
+            out = Path(args.resume)
+            nodes = node_options(args, scene)  # before the file is touched
+            writer = resume_writer(out, scene, checkpoint)
+        else:
+            try:
+                scene = load_scene(args.scene, args.overrides)
+            except ValueError as error:
+                raise CommandError(str(error), EXIT_BAD_INPUT) from error
+            nodes = node_options(args, scene)
+            out = results_path(args, scene)
+            if out.exists() and not args.overwrite:
+                raise CommandError(
+                    f"results file {str(out)!r} exists; pass --overwrite to replace it or "
+                    "--out to write another file",
+                    EXIT_BAD_INPUT,
+                )
+            try:
+                writer = ResultWriter(out, scene)
+            except (OSError, ValueError) as error:
+                raise CommandError(f"cannot write results file {str(out)!r}: {error}",
+                                   EXIT_BAD_INPUT) from error
+        show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
+        if not args.quiet and not kernels_cached():
+            print("inflatables: first run after an installation: the components compile their "
+                  "numba kernels (about 20 s, once)", file=sys.stderr)
+        try:
+            with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
+                summary = compose.run_components(scene, args.in_process, writer, progress,
+                                                 nodes, checkpoint)
+        except KeyboardInterrupt as interrupt:
+            writer.fail(str(interrupt) or "interrupted")  # "terminated" for SIGTERM
+            print(f"inflatables: the results so far are in {out} (status failed); continue "
+                  f"with: inflatables run --resume {shlex.quote(str(out))}", file=sys.stderr)
+            raise
+        except Exception as error:
+            writer.fail(f"{type(error).__name__}: {error}")
+            if args.traceback:
+                raise
+            if interrupted(error):
+                # Ctrl-C, then a clean-up error (e.g. a node that went away meanwhile)
+                raise KeyboardInterrupt from error
+            # a node's failure carries its output tail on further lines: one line here,
+            # the whole text with --traceback
+            first, *more = str(error).splitlines() or [""]
+            raise CommandError(
+                f"run aborted: {type(error).__name__}: {first}"
+                + (" [...; --traceback shows all]" if more else "")
+                + (CALL_TIMEOUT_HINT if isinstance(error, NodeTimeout) else "")
+                + f" (partial results in {out})",
+                EXIT_FAILED,
+            ) from error
+        writer.close(summary)
+        print_summary(summary, out)
+        return EXIT_OK if summary.status == "ok" else EXIT_FAILED
+    finally:
+        # The run id's claim (three-process runs) is the launcher's once the run starts,
+        # and it releases it; this releases it when the run never got there (a results
+        # file that exists or cannot be written, an error before the launch), instead of
+        # leaving it to the garbage collector.
+        claim = (nodes or {}).get("claim")
+        if claim is not None:
+            claim.release()
+
+
+def results_path(args: Any, scene: Any) -> Path:
+    """The results file of ``run``: ``--out`` or the scene's run.output, checked before any
+    work (not empty, not a directory, not the scene file itself, even with --overwrite)."""
+    if args.out is not None and not args.out.strip():
+        raise CommandError("--out: empty file name", EXIT_BAD_INPUT)
+    out = Path(args.out if args.out else scene["run"]["output"])
+    if out.is_dir():
+        raise CommandError(f"--out {str(out)!r} is a directory; give a file name such as "
+                           f"{str(out / 'run.h5')!r}", EXIT_BAD_INPUT)
+    if scene.path is not None and out.exists() and out.resolve() == scene.path.resolve():
+        raise CommandError(f"--out {str(out)!r} is the scene file itself", EXIT_BAD_INPUT)
+    return out
+
+
+def interrupted(error: BaseException) -> bool:
+    """Whether ``error`` was raised while handling a KeyboardInterrupt."""
+    while error is not None:
+        if isinstance(error, KeyboardInterrupt):
+            return True
+        error = error.__context__
+    return False
+
+
+def node_options(args: Any, scene: Any) -> dict[str, Any]:
+    """The launcher's options from ``run``'s node options, checked against the scene."""
+    given = [f"--{name}" for name, value in (
+        ("listen", args.listen), ("run-id", args.run_id), ("external", args.external),
+        ("call-timeout", args.call_timeout is not None),
+    ) if value]
+    if args.in_process and given:
+        raise CommandError(
+            f"--in-process runs no nodes: {not_applying(given)}", EXIT_BAD_INPUT
+        )
+    for option, value in (("--node-timeout", args.node_timeout),
+                          ("--call-timeout", args.call_timeout)):
+        if value is not None and not value > 0:
+            raise CommandError(f"{option} must be > 0 seconds, got {value:g}", EXIT_BAD_INPUT)
+    needed = ["structure"] if scene["fluid"]["model"] == "uniform" else ["structure", "fluid"]
+    for name in args.external:
+        if name not in needed:
+            raise CommandError(
+                f"--external {name}: this scene runs no {name} node (fluid.model = "
+                f"{scene['fluid']['model']!r}); accepted: {', '.join(needed)}",
+                EXIT_BAD_INPUT,
+            )
+    if args.external and not args.listen:
+        raise CommandError(
+            "--external needs --listen ENDPOINT (e.g. --listen tcp/0.0.0.0:7447), an "
+            "endpoint the external nodes can connect to",
+            EXIT_BAD_INPUT,
+        )
+    run_id = args.run_id
+    if run_id is not None:
+        try:
+            claims.socket_path(run_id)
+        except ValueError as error:
+            raise CommandError(f"--run-id: {error}", EXIT_BAD_INPUT) from error
+    for endpoint in args.listen:
+        if "/" not in endpoint:
+            raise CommandError(
+                f"--listen {endpoint!r}: a zenoh endpoint is PROTOCOL/ADDRESS, e.g. "
+                "tcp/0.0.0.0:7447",
+                EXIT_BAD_INPUT,
+            )
+    options = {
+        "components": needed,
+        "run_id": run_id,
+        "listen": list(args.listen),
+        "external": list(dict.fromkeys(args.external)),
+        "timeout": args.node_timeout,
+        "call_timeout": (DEFAULT_CALL_TIMEOUT if args.call_timeout is None
+                         else args.call_timeout),
+    }
+    if args.in_process:
+        return options
+    # Claimed here, before the results file exists: a run id in use (or, below, an
+    # endpoint that cannot be listened on) leaves no file. The launcher releases it.
+    try:
+        claim = claims.claim_run(run_id or claims.new_run_id())
+    except claims.RunIdInUse as error:
+        raise CommandError(f"--run-id {run_id}: {error}", EXIT_BAD_INPUT) from error
+    from inflatables.wire.session import check_listen
+
+    for endpoint in args.listen:
+        try:
+            check_listen([endpoint])
+        except ValueError as error:
+            claim.release()
+            raise CommandError(f"--listen {endpoint}: {error}", EXIT_BAD_INPUT) from error
+    return {**options, "run_id": claim.run_id, "claim": claim}
+
+
+def print_summary(summary: Any, out: Path) -> None:
+    """The end-of-run lines: what ran, where the results are, how to look at them."""
+    line = (
+        f"{summary.status}: {summary.steps} steps ({summary.rejected_steps} rejected) "
+        f"to t = {summary.final_time:.6g}, {summary.mean_coupling_iterations:.2f} "
+        f"coupling iterations per step, wall time {summary.wall_time:.3g} s"
+    )
+    if summary.peak_memory:
+        line += "; peak memory " + memory_listing(summary.peak_memory)
+    if summary.restarts:
+        nodes = ", ".join(f"{entry['node']} at t = {entry['time']:.6g}"
+                          for entry in summary.restarts)
+        line += f"; {len(summary.restarts)} node restart(s): {nodes}"
+    if summary.status != "ok":
+        print(f"inflatables: error: run failed: {summary.message}", file=sys.stderr)
+    print(line)
+    quoted = shlex.quote(str(out))
+    print(f"results: {out}")
+    print(f"inspect: inflatables info {quoted}")
+    print(f"plot:    inflatables plot {quoted}")

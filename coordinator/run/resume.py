@@ -1,0 +1,76 @@
+"""``run --resume FILE``: an interrupted or failed run continued from the last checkpoint
+in its results file, with the scene stored in it.
+
+The time loop restores the components and its own state from the checkpoint
+(``coordinator.run.checkpoints``) and the file is cut back to it, so the results are those
+of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import sys
+from collections.abc import Sequence
+from pathlib import Path
+from time import time
+from typing import Any
+
+from coordinator.exits import EXIT_BAD_INPUT, CommandError
+
+from .results import DAMAGED_AFTER, ResultWriter, read_results
+from .scene import load_scene
+
+__all__ = ["not_applying", "resume_writer", "resumed"]
+
+
+def not_applying(options: Sequence[str]) -> str:
+    """``"--out does not apply"``, ``"--set, --out do not apply"``."""
+    return f"{', '.join(options)} {'does' if len(options) == 1 else 'do'} not apply"
+
+
+def resumed(args: Any) -> tuple[Any, dict | None]:
+    """For ``run --resume FILE``: the scene stored in FILE and its last checkpoint (None:
+    no checkpoint, the run starts again from t = 0 in the same file); the file is not
+    changed here. One-line errors for a finished run, a file that a live run still
+    writes, or options that do not apply."""
+    given = [option for option, value in (("SCENE", args.scene), ("--set", args.overrides),
+                                          ("--out", args.out), ("--overwrite", args.overwrite))
+             if value]
+    if given:
+        raise CommandError(f"--resume continues the run stored in {args.resume}: "
+                           f"{not_applying(given)}", EXIT_BAD_INPUT)
+    try:
+        results = read_results(args.resume)
+        scene = load_scene(results.scene)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    if results.status == "ok":
+        raise CommandError(f"{args.resume}: the run finished (status ok); nothing to resume",
+                           EXIT_BAD_INPUT)
+    quiet = time() - Path(args.resume).stat().st_mtime
+    if results.status == "running" and quiet < DAMAGED_AFTER:
+        raise CommandError(f"{args.resume}: a run is still writing it (changed {quiet:.1f} s "
+                           "ago); stop that run first", EXIT_BAD_INPUT)
+    resumable = [step for step, entry in results.checkpoints.items()
+                 if "coordinator" in entry["states"]]
+    if not resumable:
+        print(f"resume: {args.resume} has no checkpoint to continue from; the run starts "
+              "again from t = 0", file=sys.stderr)
+        return scene, None
+    step = max(resumable)
+    redone = results.n_steps - step
+    print(f"resume: {args.resume} from step {step} (t = {results.checkpoints[step]['time']:.6g}"
+          f"); {redone} step{'s' if redone != 1 else ''} after it redone", file=sys.stderr)
+    return scene, {"step": step, **results.checkpoints[step]}
+
+
+def resume_writer(path: Path, scene: Any, checkpoint: dict | None) -> ResultWriter:
+    """The writer of a resumed run: FILE reopened and cut back to ``checkpoint`` (a new
+    file in its place when there is none)."""
+    try:
+        if checkpoint is None:
+            return ResultWriter(path, scene)
+        writer = ResultWriter.reopen(path)
+    except (OSError, ValueError) as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    writer.rewind(checkpoint["step"])
+    return writer

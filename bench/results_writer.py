@@ -45,7 +45,8 @@ def write_run(path: Path, steps: int) -> float:
                             "target_volume": 1.0, "coupling_iterations": 2,
                             "newton_iterations": 3, "residual": 1e-7, "rejected": 0,
                             "wall_time": 0.003, "dofs": np.ones((END_POINTS, 4)),
-                            "flux_mismatch": 0.0})
+                            "flux_mismatch": 0.0, "flux": 0.01,
+                            "panel_flux": np.zeros(POINTS - 1)})
         if writer.checkpoint_every and step % writer.checkpoint_every == 0:
             writer.record_checkpoint(step, 0.44 * step, states)
     writer.close()

@@ -1,25 +1,16 @@
-"""The fluid's boundary data of a recorded step, rebuilt from a results file, and the flow
+"""The fluid's boundary data of a recorded step, read from a results file, and the flow
 inside the enclosure from it (docs/design.md#interior-flow).
 
-A results file keeps, per committed step, the interface X, U, the Hermite dofs, the step
-size and the traction the structure was loaded with; the fluid's other inputs are
-rebuilt exactly as the run made them:
+A results file keeps, per committed step, what the fluid was given: the interface X, U,
+the inflow flux and the panel fluxes (``flux``, ``panel_flux``; the layout,
+``coordinator.run.results.layout``), and the traction the structure was loaded with. The
+flow is the fluid component's (``FluidComponent.flow_field``), built from the stored
+scene's ``[fluid]`` section as the node builds it; nothing of the run is rebuilt.
 
-- the fluid model from the stored scene's ``[fluid]`` section, through the fluid
-  component (``FluidComponent.instantiate``, as the node does);
-- the structure's mesh and interface transfer from the ``[geometry]`` and
-  ``[structure]`` sections (``StructureSolver``, as ``StructureComponent.instantiate``);
-- the dof velocity v_{n+1} = c0 x_{n+1} + c1 x_n + c2 x_{n-1} with the time-scheme
-  weights of the step (``time_derivative_weights``; backward Euler, or BDF2 with the
-  previous committed step), and the panel fluxes from x_{n+1}, x_n, v_{n+1} (and x_{n-1}
-  for BDF2) (``InterfaceTransfer.panel_flux``, as ``StructureComponent.do_step``);
-- the inflow flux of the step, c0 v(t_{n+1}) + c1 v(t_n) + c2 v(t_{n-1}) of the
-  closed-form target volumes (``InflowSchedule.step_flux``, as the time loop).
-
-The check that this is the run's own data: the recorded traction is the converged
+The check that these are the run's own data: the recorded traction is the converged
 coupling iterate T_k, the re-solved one the fluid's answer to it, so their relative
 coupling residual must be the recorded ``residual`` of the step (to round-off), and
-below the coupling tolerance (:meth:`StepData.residual`).
+below the coupling tolerance (:meth:`FlowRun.residual`).
 """
 
 from __future__ import annotations
@@ -30,17 +21,14 @@ from typing import Any
 import numpy as np
 
 from coordinator.coupling import RelativeTractionResidual
-from coordinator.run.inflow import InflowSchedule
 from fluid_node import DEFAULT_MODEL, settings_of
 from fluid_node.component import FluidComponent
-from structure_node.config import time_derivative_weights, validate_geometry, validate_structure
-from structure_node.geometry import reference_curve
-from structure_node.solver import StructureSolver
 
 __all__ = ["FlowRun", "StepData", "REQUIRED_FIELDS"]
 
-REQUIRED_FIELDS = ("X", "U", "dofs", "traction")
-"""Step fields a results file needs for the flow inside the enclosure."""
+REQUIRED_FIELDS = ("X", "U", "dofs", "traction", "flux", "panel_flux")
+"""Step fields a results file needs for the flow inside the enclosure (the dofs draw the
+membrane)."""
 
 
 @dataclass(frozen=True)
@@ -67,7 +55,7 @@ class StepData:
 
 
 class FlowRun:
-    """The fluid component and the structure's interface of a results file.
+    """The fluid component and the recorded fluid inputs of a results file.
 
     Parameters
     ----------
@@ -99,15 +87,7 @@ class FlowRun:
         fluid = {key: value for key, value in fluid.items() if key == "model" or key in used}
         self.fluid = FluidComponent()
         self.fluid.instantiate({"fluid": fluid})
-        geometry = validate_geometry(scene.get("geometry"))
-        structure = validate_structure(scene.get("structure"))
-        self.solver = StructureSolver(reference_curve(geometry), structure)
-        self.schedule = InflowSchedule(scene["inflow"], geometry,
-                                       float(results.initial["volume"]))
         self.criterion = RelativeTractionResidual(scene["coupling"]["tolerance"])
-        steps = results.steps
-        self.times = np.concatenate(([0.0], steps["time"]))
-        self.dofs = np.concatenate((results.initial["dofs"][None], steps["dofs"]))
 
     def nearest_step(self, t: float) -> int:
         """Index of the recorded step nearest to time t (ValueError outside the run)."""
@@ -117,21 +97,11 @@ class FlowRun:
         return int(np.argmin(np.abs(times - t)))
 
     def step(self, index: int) -> StepData:
-        """The fluid's inputs of the step at ``index`` (module docstring)."""
+        """The fluid's inputs of the step at ``index``, as recorded."""
         steps = self.results.steps
-        solver = self.solver
-        dt = float(steps["dt"][index])
-        previous_dt = float(steps["dt"][index - 1]) if index else 0.0
-        c0, c1, c2 = time_derivative_weights(solver.time_scheme, dt, previous_dt)
-        dofs, before = self.dofs[index + 1].ravel(), self.dofs[index].ravel()
-        older = self.dofs[index - 1].ravel() if index else np.zeros_like(dofs)
-        velocity = c0 * dofs + c1 * before + c2 * older
-        panel_flux = solver.transfer.panel_flux(dofs, before, velocity, older, c2)
-        t = float(self.times[index])
-        flux = self.schedule.step_flux(t, float(self.times[index + 1]), (c0, c1, c2),
-                                       previous_dt)
-        inputs = {"X": steps["X"][index], "U": steps["U"][index], "flux": flux,
-                  "panel_flux": panel_flux}
+        inputs = {"X": steps["X"][index], "U": steps["U"][index],
+                  "flux": float(steps["flux"][index]),
+                  "panel_flux": steps["panel_flux"][index]}
         return StepData(index, int(steps["step"][index]), float(steps["time"][index]), inputs,
                         steps["traction"][index],
                         float(steps["pressure"][index]) if "pressure" in steps else np.nan,

@@ -2,13 +2,16 @@
 the warnings of a run that leaves the models' validity.
 
 The row (:func:`step_record`) holds the step fields of the results layout
-(``coordinator.run.results.layout``).
+(``coordinator.run.results.layout``), among them what the fluid was given for the step:
+X, U, the flux and the panel fluxes of the committed interface.
 """
 
 from __future__ import annotations
 
 import math
 from typing import Any
+
+import numpy as np
 
 from coordinator.coupling import StepResult
 
@@ -18,14 +21,16 @@ __all__ = ["STRETCH_LEFT", "progress_report", "step_record", "stretch_left_band"
 
 
 def step_record(step: int, time: float, inputs: StepInputs, attempt: StepResult,
-                rejected: int, wall_time: float) -> dict[str, Any]:
+                rejected: int, wall_time: float, n_nodes: int) -> dict[str, Any]:
     """The results row of committed step number ``step``, which reached ``time``.
 
     ``rejected``: attempts of the step rolled back before it; ``wall_time``: seconds it
-    took.
+    took; ``n_nodes``: interface nodes (a structure that gives no panel fluxes records
+    n_nodes - 1 NaN).
     """
     out = attempt.structure_out
     diagnostics = attempt.fluid_diagnostics or {}
+    panel_flux = out.get("panel_flux")
     return {
         "step": step,
         "time": time,
@@ -43,6 +48,8 @@ def step_record(step: int, time: float, inputs: StepInputs, attempt: StepResult,
         "wall_time": wall_time,
         "dofs": out["dofs"],
         "flux_mismatch": float(diagnostics.get("flux_mismatch", math.nan)),
+        "flux": inputs.flux,
+        "panel_flux": np.full(n_nodes - 1, math.nan) if panel_flux is None else panel_flux,
     }
 
 

@@ -303,7 +303,8 @@ class _CoupledRun:
         state.target_volume = inputs.target_volume
         time_next = state.clock.time(state.clock.ticks)
         record = step_record(state.steps, time_next, inputs, attempt, rejected,
-                             time.perf_counter() - step_started)
+                             time.perf_counter() - step_started,
+                             self.zero_traction.shape[0])
         if self.recorder is not None:
             self.recorder.record_step(record)
         if self.checkpoint_every and state.steps % self.checkpoint_every == 0:

@@ -23,6 +23,15 @@ Layout (``LAYOUT_VERSION`` 1)::
         dofs (N, m, 4)          Hermite dofs [x, y, Dx_x, Dx_y] per element end point
         pressure, volume, target_volume, residual, wall_time, flux_mismatch (N,)
         coupling_iterations, newton_iterations, rejected (N,) int64
+        flux (N,)               what the fluid was given for the step: the inflow flux,
+                                the time scheme's derivative of the target volumes
+                                (area per time into the enclosure)
+        panel_flux (N, n-1)     what the fluid was given for the step: the swept-area
+                                rate of the membrane between consecutive interface
+                                points, from the structure's committed answer (in the
+                                serial scheme the very input of the fluid's converged
+                                call; NaN where the structure gives none). With the
+                                uniform fluid, which is not called, the same quantities.
     /checkpoints/<step>     one uint8 dataset per component (its serialized state,
                             opaque bytes); attrs: step, time
     /restarts               on close, every node restarted: time, step (the checkpoint
@@ -34,7 +43,8 @@ Layout (``LAYOUT_VERSION`` 1)::
                             reason (R,) UTF-8 text; attrs: rows
 
 ``time``, ``dt`` and ``step`` are always recorded; the scene's ``[output] fields`` select
-the others (default: all).
+the others (default: all). X, U, flux and panel_flux of a step are the fluid's inputs: the
+flow inside the enclosure is evaluated from the file alone (``coordinator.analysis.flow``).
 
 The file is written in place at its final path with ``status = "running"``; a reader
 tells a finished run from an interrupted one by ``status``. Neither writer nor reader
@@ -72,7 +82,8 @@ PARTIAL_CHECKPOINT = "partial-"
 
 #: Step fields that ``[output] fields`` may select, with their dtype and the shape of one
 #: row: "n" is the interface node axis (k E + 1 with k structure interface_points per
-#: element and E = elements + 2 hinge_refinement), "m" the element end points (E + 1).
+#: element and E = elements + 2 hinge_refinement), "p" the panels between consecutive
+#: interface nodes (n - 1), "m" the element end points (E + 1).
 SELECTABLE_FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {
     "X": ("f8", ("n", 2)),
     "U": ("f8", ("n", 2)),
@@ -87,6 +98,8 @@ SELECTABLE_FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {
     "wall_time": ("f8", ()),
     "dofs": ("f8", ("m", 4)),
     "flux_mismatch": ("f8", ()),
+    "flux": ("f8", ()),
+    "panel_flux": ("f8", ("p",)),
 }
 
 #: The always recorded step fields, with their dtype and row shape.

@@ -248,7 +248,7 @@ class ResultWriter:
         n_nodes = int(np.asarray(init["X"]).shape[0])
         self._n_nodes = n_nodes
         end_points = int(np.asarray(init["dofs"]).shape[0]) if "dofs" in init else n_nodes
-        axes = {"n": n_nodes, "m": end_points}
+        axes = {"n": n_nodes, "p": n_nodes - 1, "m": end_points}
         initial = h5.create_group("initial")
         for name, shape in INITIAL_FIELDS.items():
             if name in init:

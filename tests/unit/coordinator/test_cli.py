@@ -224,6 +224,7 @@ def _fake_run_components(summary_status=None, error=None):
                 "U": np.zeros((3, 2)),
                 "traction": np.zeros((3, 2)),
                 "dofs": np.zeros((3, 4)),
+                "panel_flux": np.zeros(2),
                 "step": 1,
             }
         )

@@ -84,3 +84,26 @@ def test_plot_flow_errors_are_one_line(capsys, pancake_run, tmp_path):
     err = _one_line_error(capsys, "plot", str(partial), "--flow", "--out", str(tmp_path))
     assert "dofs" in err
     assert not list(tmp_path.glob("*.png"))
+
+
+def test_the_flow_reads_the_fluid_inputs_from_the_file(pancake_runs):
+    """A step's fluid inputs are the arrays the file records (X, U, flux, panel_flux):
+    nothing of the structure is rebuilt, its solver not even imported."""
+    import subprocess
+    import sys
+
+    run = read_results(pancake_runs["bdf2"])
+    source = FlowRun(run)
+    for index in range(run.n_steps):
+        inputs = source.step(index).inputs
+        assert inputs["flux"] == run.steps["flux"][index]
+        for name in ("X", "U", "panel_flux"):
+            np.testing.assert_array_equal(inputs[name], run.steps[name][index])
+    script = ("import sys\n"
+              "from coordinator.analysis.flow import FlowRun\n"
+              "from coordinator.run.results import read_results\n"
+              f"source = FlowRun(read_results({str(pancake_runs['bdf2'])!r}))\n"
+              "source.field(source.step(2), [[1.0, 0.0]])\n"
+              "assert 'structure_node.solver' not in sys.modules, 'a solver was loaded'\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr

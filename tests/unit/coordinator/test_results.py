@@ -93,6 +93,8 @@ def fake_step(index):
         "wall_time": 0.001 * index,
         "dofs": np.arange(END_POINTS * 4, dtype=float).reshape(END_POINTS, 4) + index,
         "flux_mismatch": float("nan"),
+        "flux": 0.01 * index,
+        "panel_flux": np.arange(N_NODES - 1, dtype=float) + index,
     }
 
 
@@ -120,7 +122,8 @@ def test_layout_shapes_and_values_of_a_finished_run(tmp_path):
                            "warnings", "adaptations"}
         assert set(h5["steps"]) == set(ALWAYS_RECORDED) | set(SELECTABLE_FIELDS)
         for name, (dtype, shape) in SELECTABLE_FIELDS.items():
-            row = tuple({"n": N_NODES, "m": END_POINTS}.get(axis, axis) for axis in shape)
+            row = tuple({"n": N_NODES, "p": N_NODES - 1, "m": END_POINTS}.get(axis, axis)
+                        for axis in shape)
             assert h5["steps"][name].shape == (4, *row), name
             assert h5["steps"][name].maxshape == (None, *row), name
             assert h5["steps"][name].dtype == np.dtype(dtype), name
@@ -279,7 +282,8 @@ def test_reads_while_another_process_writes_are_retried(tmp_path):
                 step=index, time=0.25 * index, dt=0.25, X=X + index, U=X, traction=X,
                 pressure=0.0, volume=1.0, target_volume=1.0, coupling_iterations=1,
                 newton_iterations=1, residual=0.0, rejected=0, wall_time=0.0,
-                dofs=np.zeros((n, 4)), flux_mismatch=0.0))
+                dofs=np.zeros((n, 4)), flux_mismatch=0.0, flux=0.0,
+                panel_flux=np.zeros(n - 1)))
             if index % 20 == 0:
                 writer.record_checkpoint(index, 0.25 * index, {{"structure": b"s" * 1000}})
         writer.close(None)
@@ -368,7 +372,7 @@ def test_a_killed_writer_leaves_a_readable_file_with_every_step(tmp_path):
                         traction=X, pressure=0.0, volume=1.0, target_volume=1.0,
                         coupling_iterations=1, newton_iterations=1, residual=0.0,
                         rejected=0, wall_time=0.0, dofs=np.zeros(({N_NODES}, 4)),
-                        flux_mismatch=0.0)
+                        flux_mismatch=0.0, flux=0.0, panel_flux=np.zeros({N_NODES} - 1))
             writer.record_step(step)
         writer.record_checkpoint(7, 1.75, {{"structure": b"state"}})
         os._exit(3)

@@ -15,8 +15,9 @@ Subcommands::
                     [--reference FILE] [--workers N | --scheduler tcp://HOST:PORT]
     inflatables study paper [--out DIR] [--workers N | --scheduler tcp://HOST:PORT]
     inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
-    inflatables scenes
+    inflatables scenes [--keys]
     inflatables fluids
+    inflatables --version
 
 Exit codes: 0 success; 1 the run failed (its results file is still written, with
 ``status = "failed"``) or a node failed; 2 bad input (scene, override, output file,
@@ -57,6 +58,7 @@ from coordinator.exits import (
     CommandError,
 )
 from coordinator.run import signals
+from inflatables import __version__
 from inflatables.wire import DEFAULT_CALL_TIMEOUT
 
 __all__ = ["DEFAULT_NODE_TIMEOUT", "EXIT_BAD_INPUT", "EXIT_FAILED", "EXIT_INTERRUPTED",
@@ -75,6 +77,7 @@ def _parser() -> argparse.ArgumentParser:
     parser.add_argument(
         "--traceback", action="store_true", help="show the Python traceback of an error"
     )
+    parser.add_argument("--version", action="version", version=f"inflatables {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     run = commands.add_parser(
@@ -187,7 +190,10 @@ def _parser() -> argparse.ArgumentParser:
         help="zenoh endpoint to listen on (repeatable)",
     )
 
-    commands.add_parser("scenes", help="list the shipped scenes")
+    scenes = commands.add_parser("scenes", help="list the shipped scenes")
+    scenes.add_argument("--keys", action="store_true",
+                        help="instead, every scene key with its default, accepted values and "
+                        "meaning (markdown tables)")
     commands.add_parser("fluids", help="list the fluid models, plugins included")
     return parser
 
@@ -355,9 +361,14 @@ def _node(args: argparse.Namespace) -> int:
 
 
 def _scenes(args: argparse.Namespace) -> int:
-    from coordinator.run.listings import scenes_listing
+    if args.keys:
+        from coordinator.run.scene import keys_table
 
-    print(scenes_listing(), end="")
+        print(keys_table(), end="")
+    else:
+        from coordinator.run.listings import scenes_listing
+
+        print(scenes_listing(), end="")
     return EXIT_OK
 
 

@@ -52,6 +52,41 @@ def test_scenes_lists_every_shipped_scene_with_its_description(capsys):
         assert line.endswith(description)
 
 
+def test_version_prints_the_package_version(capsys):
+    from inflatables import __version__
+
+    with pytest.raises(SystemExit) as stop:  # argparse's version action, as --help
+        cli.main(["--version"])
+    assert stop.value.code == 0
+    assert capsys.readouterr().out == f"inflatables {__version__}\n"
+
+
+def test_scenes_keys_prints_the_table_of_every_scene_key(capsys):
+    """One markdown table per section in scene order, [fluid] once per shipped model; a row
+    per key with its default as TOML writes it, the accepted values and the meaning."""
+    from coordinator.run.scene import SCHEMA, SHIPPED_FLUID_MODELS, keys_table, scene_schema
+
+    code, out, err = run_cli(capsys, "scenes", "--keys")
+    assert code == 0 and err == "" and out == keys_table()
+    headings = [line for line in out.splitlines() if line.startswith("#### ")]
+    assert headings == [f'#### [fluid] with model = "{model}"' if name == "fluid"
+                        else f"#### [{name}]"
+                        for name in SCHEMA for model in (
+                            SHIPPED_FLUID_MODELS if name == "fluid" else [None])]
+    assert out.startswith("#### [run]\n\n| key | default | accepted | meaning |\n"
+                          "|---|---|---|---|\n"
+                          "| `t_end` | `500.0` | > 0 | end of the simulated time interval |\n")
+    assert "| `output` | `\"pancake.h5\"` | a non-empty file name | HDF5 results file |" in out
+    assert "| `nodes_at_joins` | `true` | true or false |" in out
+    assert '| `fields` | `["X", "U", "traction", ' in out
+    assert "small-strain band \\|nu - 1\\| of the membrane models" in out  # | escaped
+    rows = [line.split(" | ")[0].removeprefix("| `").removesuffix("`")
+            for line in out.splitlines() if line.startswith("| `")]
+    expected = [key for name, keys in SCHEMA.items() if name != "fluid" for key in keys]
+    expected += [key for model in SHIPPED_FLUID_MODELS for key in scene_schema(model)["fluid"]]
+    assert sorted(rows) == sorted(expected)
+
+
 def test_fluids_lists_the_built_in_models_with_their_settings(capsys):
     pytest.importorskip("fluid_node.models")
     code, out, _ = run_cli(capsys, "fluids")

@@ -9,28 +9,8 @@ and the largest |lambda|, then the message of every run that stopped.
 
     python bench/hard.py [--out bench-hard] [--workers N]
 
-Measured 2026-12-17 on the 2-core machine, ``python bench/hard.py --workers 2`` and nothing
-else running (potential and uniform beside Stokes for its first 12 s; 48 s in all). The
-smallest dt 0.02 is the clipped last step (500 = 7692 x 0.065 + 0.02):
-
-| fluid | status | final t | steps | rejected | smallest dt | coupling | wall s |
-|---|---|---|---|---|---|---|---|
-| Stokes | ok | 500 | 7693 | 0 | 0.02 | 1.83 / 7 | 45.8 |
-| potential | failed | 29.39 | 459 | 11 | 6.35e-05 | 2.24 / 16 | 4.1 |
-| uniform | ok | 500 | 7693 | 0 | 0.02 | 1.00 / 1 | 5.8 |
-
-| fluid | smallest gap (t) | largest abs lambda |
-|---|---|---|
-| Stokes | 0.533 (165.4) | 0.0168 |
-| potential | 0.342 (29.39) | 0.0995 |
-| uniform | 0.665 (5.005) | 0.0121 |
-
-(coupling: mean / max iterations.) Potential flow stopped at t = 29.39: "fluid discard in
-coupling iteration 1: fluid model 'potential': X (wall closed by the inlet) is
-self-intersecting (panels 10 and 158 meet)" at the smallest step dt = 6.35e-05. The same
-bench earlier on 2026-12-16, before the passes of issue 11 (compiled kernels, quadratic
-predictor, structure warm start): Stokes 2.02 / 7 coupling iterations in 272.7 s,
-potential stopped at the same time after 462 steps (12 rejected), uniform 19.8 s.
+Its measured tables (the runs, the smallest gaps, where potential flow stops) are in the
+measurement logs (docs/measurements/).
 """
 
 from __future__ import annotations

@@ -4,7 +4,7 @@ A short pancake (w = 2, the paper's r, string membrane, Stokes) inflated for t =
 dt = 0.44 with the shipped accuracy settings (grading 4, hinge refinement 4 here), the
 inlet panels refined with the elements. The differences between successive meshes in
 the paper's measure ||x_N - x_2N||_{L2(S)} / m(S) at t = 20 must fall at least at
-second order on the finest pair; measured (2026-12-16): 5.8e-4, 2.3e-4, 2.4e-5 for
+second order on the finest pair; measured: 5.8e-4, 2.3e-4, 2.4e-5 for
 16/32, 32/64, 64/128 elements, observed orders 1.35 (pre-asymptotic) and 3.2.
 """
 

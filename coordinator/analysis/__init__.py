@@ -1,9 +1,9 @@
-"""The analysis wing: what is done with results files after a run.
+"""Analysis of results files, after a run and never a run itself.
 
-- :mod:`~coordinator.analysis.report`: a file summarised as text (``inflatables info``);
-- :mod:`~coordinator.analysis.flow`: the flow inside the enclosure of a recorded step,
-  from the fluid inputs the file records;
-- :mod:`~coordinator.analysis.compare`: the difference of two runs' membranes;
-- :mod:`~coordinator.analysis.plots`: snapshots, histories, animations, the flow figure;
-- :mod:`~coordinator.analysis.commands`: the bodies of ``info``, ``compare`` and ``plot``.
+Everything here reads what ``inflatables run`` wrote (the results file of one or more
+runs) and derives numbers, text or figures from it: ``compare`` (the differences of two
+runs' membranes, exact on their Hermite curves), ``plots`` (snapshots, histories,
+animations, the flow inside the enclosure, the comparison of two runs), ``flow`` (the
+flow inside the enclosure at a recorded step) and ``report`` (a results file described
+in text). Nothing here steps a run forward in time.
 """

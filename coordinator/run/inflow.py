@@ -11,6 +11,9 @@ integrates to one over time, so the injected area is ``injected * Theta(t)`` wit
 ``Theta(t) = int_0^t theta``, also in closed form. The flux sent to the fluid for a
 step is the step average ``(v(t + dt) - v(t)) / dt``, which is what the backward-Euler
 wall velocities carry through the wall in that step.
+
+The ``[inflow]`` keys are declared here (:class:`InflowSettings`), and a final volume given
+as ``"circle+P%"`` is read here only (:func:`circle_margin`).
 """
 
 from __future__ import annotations

@@ -7,7 +7,7 @@ stored reference
 (``bench/data/pancake_reference.npz``) in three measures:
 
 - ``shape``: the symmetric Hausdorff distance between the two membranes
-  (``coordinator.compare.curve_distance``);
+  (``coordinator.analysis.compare.curve_distance``);
 - ``L2``: the paper's ||x - x_ref||_{L2(S)} / m(S), exact on the Hermite curves;
 - ``pressure``: |lambda - lambda_ref| / |lambda_ref|, the uniform pressure level.
 
@@ -36,7 +36,7 @@ or store it from a results file of such a run (``inflatables run --in-process --
 
     python bench/convergence.py --make-reference ref.h5
 
-The runs and the error measures are those of ``coordinator.study`` (``inflatables study
+The runs and the error measures are those of ``coordinator.studies`` (``inflatables study
 accuracy`` is the general sweep; ``--reference bench/data/pancake_reference.npz`` measures
 it against this reference); this benchmark adds the fixed tables, repeated timings and
 the reference itself.
@@ -59,12 +59,13 @@ from pathlib import Path
 
 import numpy as np
 
-from coordinator import compare
-from coordinator.compare import Trajectory, curve_distance, l2_difference, trajectory
+from coordinator.analysis import compare
+from coordinator.analysis.compare import Trajectory, curve_distance, l2_difference, trajectory
 from coordinator.run.results import read_results, software_version
 from coordinator.run.scene import load_scene
-from coordinator.study import Case, Reference, reference_from_file, run_cases
-from coordinator.study import errors as study_errors
+from coordinator.studies.accuracy import Reference, reference_from_file
+from coordinator.studies.accuracy import errors as study_errors
+from coordinator.studies.cases import Case, run_cases
 
 REFERENCE = Path(__file__).with_name("data") / "pancake_reference.npz"
 REFERENCE_SETTINGS = ("geometry.elements=512", "fluid.inlet_panels=96")
@@ -100,7 +101,7 @@ TIME = {scheme: {f"{scheme}, dt = {dt:g}": (f"run.dt={dt}", f"structure.time_sch
 
 
 def run(overrides: tuple[str, ...], t_end: float = T_END) -> tuple[Trajectory, float, dict]:
-    """One in-process run of the pancake scene with ``overrides`` (``coordinator.study``,
+    """One in-process run of the pancake scene with ``overrides`` (``coordinator.studies``,
     in this process); its trajectory, wall time (the time loop's) and summary."""
     case = Case("run", None, (*overrides, f"run.t_end={t_end}", "output.checkpoint_every=0"))
     with tempfile.TemporaryDirectory() as directory:

@@ -1,11 +1,11 @@
 """How the hard w = 20 runs go: the shipped ``pancake-w20`` scene to t = 500 with each fluid.
 
 Runs ``pancake-w20`` with Stokes (the scene's), potential flow and uniform pressure
-through ``coordinator.study.run_cases`` (in-process, one BLAS thread, one worker process
-per core) into ``--out`` (finished runs there are reused) and prints, per run,
-``coordinator.paper.run_health``: status, steps, rejected steps, smallest dt, mean and max
-coupling iterations, wall time, the smallest gap between opposite walls (with its time)
-and the largest |lambda|, then the message of every run that stopped.
+through ``coordinator.studies.cases.run_cases`` (in-process, one BLAS thread, one worker
+process per core) into ``--out`` (finished runs there are reused) and prints, per run,
+``coordinator.studies.paper_measures.run_health``: status, steps, rejected steps, smallest
+dt, mean and max coupling iterations, wall time, the smallest gap between opposite walls
+(with its time) and the largest |lambda|, then the message of every run that stopped.
 
     python bench/hard.py [--out bench-hard] [--workers N]
 
@@ -22,9 +22,9 @@ from pathlib import Path
 # this checkout's code, not an installed copy (``python bench/hard.py`` puts bench/ first)
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from coordinator.paper import run_health  # noqa: E402
 from coordinator.run.results import read_results  # noqa: E402
-from coordinator.study import Case, run_cases  # noqa: E402
+from coordinator.studies.cases import Case, run_cases  # noqa: E402
+from coordinator.studies.paper_measures import run_health  # noqa: E402
 
 CASES = (Case("w20-stokes", "pancake-w20", (), "Stokes"),
          Case("w20-potential", "pancake-w20", ("fluid.model=potential",), "potential"),

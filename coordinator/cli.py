@@ -328,7 +328,7 @@ def _study(args: argparse.Namespace) -> int:
         raise CommandError(f"--out {args.out!r} exists and is not a directory", EXIT_BAD_INPUT)
     try:
         if args.study == "accuracy":
-            from coordinator.study import accuracy_study
+            from coordinator.studies.accuracy import accuracy_study
 
             sweeps = {"elements": args.elements, "interface_points": args.interface_points,
                       "dt": args.dt, "tolerance": args.tolerance}
@@ -336,7 +336,7 @@ def _study(args: argparse.Namespace) -> int:
                            args.reference, args.at, args.scheduler, args.workers)
             report = out / "accuracy.md"
         else:
-            from coordinator.paper import paper_study
+            from coordinator.studies.paper import paper_study
 
             report = paper_study(out, args.parts, args.overrides, args.scheduler, args.workers)
     except (ValueError, FileNotFoundError) as error:

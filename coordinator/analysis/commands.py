@@ -6,7 +6,6 @@ and returns the exit code, or raises ``CommandError`` with a one-line message.
 
 from __future__ import annotations
 
-import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -39,7 +38,8 @@ MESH_KEYS = ("elements", "grading", "hinge_refinement", "nodes_at_joins")
 def compare_command(args: Any) -> int:
     """``inflatables compare A.h5 B.h5 [--plot FILE.png]``: the difference of two runs'
     membranes over time."""
-    from coordinator.compare import compare_runs, trajectory
+    from . import plots
+    from .compare import compare_runs, trajectory
 
     runs = []
     for path in (args.first, args.second):
@@ -72,42 +72,20 @@ def compare_command(args: Any) -> int:
         print(f"{'pressure:':<12}max |lambda_A - lambda_B| {pressure.max():.3e}, "
               f"final {pressure[-1]:.3e}")
     if args.plot:
-        _plot_comparison(comparison, args, Path(args.plot))
+        try:
+            plots.comparison_figure(comparison, Path(args.plot),
+                                    (Path(args.first).name, Path(args.second).name))
+        except OSError as error:
+            raise CommandError(f"cannot write the plot {args.plot!r}: {error}",
+                               EXIT_BAD_INPUT) from error
         print(f"plot: {args.plot}")
     return EXIT_OK
-
-
-def _plot_comparison(comparison: Any, args: Any, path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    figure, axis = plt.subplots(figsize=(8, 4.5))
-    floor = np.finfo(float).tiny  # a zero difference on a log scale
-    axis.semilogy(comparison.times, np.maximum(comparison.l2, floor), label="L2(S) / m(S)")
-    axis.semilogy(comparison.distance_times, np.maximum(comparison.distance, floor),
-                  label="largest distance between the curves")
-    axis.set_xlabel("t")
-    axis.set_ylabel("difference")
-    axis.set_title(f"{Path(args.first).name} (A) vs {Path(args.second).name} (B)\n"
-                   + "\n".join(textwrap.wrap(comparison.mapping, 90)), fontsize=9)
-    axis.grid(True, which="both", alpha=0.3)
-    axis.legend()
-    figure.tight_layout()
-    try:
-        figure.savefig(path, dpi=110)
-    except OSError as error:
-        raise CommandError(f"cannot write the plot {str(path)!r}: {error}",
-                           EXIT_BAD_INPUT) from error
-    finally:
-        plt.close(figure)
 
 
 def plot_command(args: Any) -> int:
     """``inflatables plot FILE.h5 [MORE.h5 ...]``: snapshots, histories, an animation and
     the flow inside the enclosure (``--flow``) of one or more runs."""
-    from coordinator import plots
+    from . import plots
 
     try:
         runs = [read_results(path) for path in args.files]

@@ -13,7 +13,7 @@ import math
 import numpy as np
 from threadpoolctl import threadpool_limits
 
-from coordinator.compare import l2_difference
+from coordinator.analysis.compare import l2_difference
 from coordinator.run.results import MemoryRecorder
 from coordinator.run.scene import load_scene
 from coordinator.run.timeloop import run_coupled

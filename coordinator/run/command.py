@@ -32,10 +32,11 @@ __all__ = ["CALL_TIMEOUT_HINT", "COMPILED_MODULES", "interrupted", "kernels_cach
 CALL_TIMEOUT_HINT = "; a call that needs longer (a fine mesh) wants a larger --call-timeout"
 
 
-COMPILED_MODULES = ("structure_node.kernels", "fluid_node.stokes_kernel",
-                    "fluid_node.polygon_kernel", "fluid_node.dense_kernel")
+COMPILED_MODULES = ("structure_node.kernels.element_loops", "structure_node.kernels.newton_system",
+                    "structure_node.kernels.banded", "fluid_node.kernels.stokes",
+                    "fluid_node.kernels.polygon", "fluid_node.kernels.dense")
 """The modules of numba kernels a run of the paper's case uses (docs/design.md#performance);
-the potential model's ``fluid_node.laplace_kernel`` compiles in its first run (about 1 s)."""
+the potential model's ``fluid_node.kernels.laplace`` compiles in its first run (about 1 s)."""
 
 
 def kernels_cached() -> bool:

@@ -174,8 +174,8 @@ class InflowSchedule:
                   previous_dt: float) -> float:
         """The flux the fluid gets for the step t -> t_next: the time scheme's derivative
         c0 v(t_next) + c1 v(t) + c2 v(t - previous_dt) of the target volumes
-        (``structure_node.config.time_derivative_weights``), which is what the structure's
-        velocities carry through the wall. BDF2 (c2 != 0) in differences, using
+        (``structure_node.time_integrators.time_derivative_weights``), which is what the
+        structure's velocities carry through the wall. BDF2 (c2 != 0) in differences, using
         c0 + c1 + c2 = 0: c0 (v(t_next) - v(t)) + c2 (v(t - previous_dt) - v(t)), exactly
         zero once the volume is constant, where the three-term sum leaves a round-off flux
         (1e-14) that the fluid's flux check would measure against."""

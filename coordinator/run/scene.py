@@ -35,6 +35,7 @@ from typing import Any
 import numpy as np
 import tomli_w
 
+import fluid_node
 from coordinator.coupling import CouplingSettings
 from fluid_node import DEFAULT_MODEL
 from inflatables.settings import Setting, SettingError, build, declarations, setting
@@ -312,36 +313,35 @@ def _validate(raw: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
                     f"unknown key {name}.{key}{owner}; keys of [{name}] are: "
                     + ", ".join(keys)
                 )
+        if name == "fluid":
+            sections[name] = {"model": model, **_checked_fluid(model, given)}
+            continue
         sections[name] = {
             key: _checked(name, key, spec, given.get(key, spec.default))
             for key, spec in keys.items()
         }
     _check_relations(sections)
-    _check_mesh(sections, _check_fluid_model(sections["fluid"]))
+    _check_mesh(sections)
     return sections
 
 
-def _check_fluid_model(fluid: Mapping[str, Any]) -> Any:
-    """Build the fluid model once, so that its own range checks name the key now (and
-    return it).
-
-    A model checks its settings when it is built (``fluid_node.load_model``); without
-    this the run would fail on the first fluid call, after the results file exists.
-    """
-    from fluid_node import load_model
-
-    settings = {key: value for key, value in fluid.items() if key != "model"}
+def _checked_fluid(model: str, given: Mapping[str, Any]) -> dict[str, Any]:
+    """The model's keys of ``[fluid]`` checked once, by the model
+    (``fluid_node.checked_settings``: every key's range and the model's relations between
+    keys, defaults filled), so that a value the model refuses names its key now: without
+    this the run would fail on the first fluid call, after the results file exists."""
+    settings = {key: value for key, value in given.items() if key != "model"}
     try:
-        return load_model(fluid["model"], settings)
-    except ValueError as error:
+        return fluid_node.checked_settings(model, settings)
+    except SettingError as error:
+        raise SceneError(str(error)) from None
+    except ValueError as error:  # a plugin's own check, in its own words
         message = str(error)
         named = [key for key in settings if f"'{key}'" in message] or [
             key for key in settings if re.search(rf"\b{re.escape(key)}\b", message)
         ]
         where = f"fluid.{named[0]} = {settings[named[0]]!r}" if named else "[fluid]"
-        raise SceneError(
-            f"{where} is rejected by fluid model {fluid['model']!r}: {error}"
-        ) from None
+        raise SceneError(f"{where} is rejected by fluid model {model!r}: {error}") from None
 
 
 def _checked(section: str, key: str, spec: Setting, value: Any) -> Any:
@@ -394,10 +394,10 @@ def _check_relations(sections: dict[str, dict[str, Any]]) -> None:
             )
 
 
-def _check_mesh(sections: dict[str, dict[str, Any]], fluid_model: Any) -> None:
+def _check_mesh(sections: dict[str, dict[str, Any]]) -> None:
     """Element sizes of neighbours within MAX_NEIGHBOUR_RATIO, and the fluid's dense
-    matrices (``dense_bytes`` of the model, if it tells) within MEMORY_FRACTION of the
-    memory available here (SceneError)."""
+    matrices (``fluid_node.dense_bytes``, for a model that tells) within MEMORY_FRACTION of
+    the memory available here (SceneError)."""
     from structure_node.geometry import reference_curve
 
     geometry = sections["geometry"]
@@ -411,11 +411,11 @@ def _check_mesh(sections: dict[str, dict[str, Any]], fluid_model: Any) -> None:
             + (f"lower geometry.grading = {geometry['grading']:g} or use more elements"
                if geometry["grading"] > 0 else "use more elements")
         )
-    dense_bytes = getattr(fluid_model, "dense_bytes", None)
-    if dense_bytes is None or sections["fluid"]["model"] == "uniform":
-        return
+    fluid = sections["fluid"]
     wall_nodes = sections["structure"]["interface_points"] * len(sizes) + 1
-    needed = dense_bytes(wall_nodes)
+    needed = fluid_node.dense_bytes(fluid["model"], fluid, wall_nodes)
+    if needed is None:
+        return
     available = _memory_available()
     if available is not None and needed > MEMORY_FRACTION * available:
         raise SceneError(

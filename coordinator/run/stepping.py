@@ -26,7 +26,7 @@ import numpy as np
 
 from coordinator.coupling import CoupledComponents, Outcome, StepResult, status_outcome
 from inflatables.contract import Status
-from structure_node.config import time_derivative_weights
+from structure_node.time_integrators import time_derivative_weights
 
 from .clock import StepClock
 from .inflow import InflowSchedule

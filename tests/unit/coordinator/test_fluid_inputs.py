@@ -14,7 +14,7 @@ from coordinator.run.scene import load_scene
 from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
-from structure_node.config import time_derivative_weights
+from structure_node.time_integrators import time_derivative_weights
 
 COARSE_STOKES = ["geometry.elements=16", "run.t_end=2.2", "inflow.t1=1.0", "inflow.t2=2.0",
                  "output.checkpoint_every=0"]

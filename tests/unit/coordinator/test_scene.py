@@ -151,7 +151,7 @@ def test_fluid_model_errors_without_a_key_name_the_section(monkeypatch):
     def refuse(name, config=None):
         raise ValueError("this model needs a GPU")
 
-    monkeypatch.setattr(fluid_node, "load_model", refuse)
+    monkeypatch.setattr(fluid_node, "checked_settings", refuse)
     with pytest.raises(SceneError, match=r"\[fluid\] is rejected by fluid model 'stokes': "
                        "this model needs a GPU"):
         load_scene()

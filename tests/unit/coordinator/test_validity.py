@@ -18,7 +18,7 @@ from coordinator.run.inflow import InflowSchedule, contour_measures
 from coordinator.run.results import MemoryRecorder, read_results
 from coordinator.run.scene import SceneError, load_scene
 from coordinator.run.timeloop import run_coupled
-from fluid_node import load_model
+from fluid_node import dense_bytes, load_model
 from structure_node.component import StructureComponent
 
 ARC = "arc-uniform"
@@ -43,12 +43,13 @@ def test_a_fluid_too_large_for_the_memory_is_refused_with_the_estimate(monkeypat
     wall = scene["geometry"]["elements"] + 2 * scene["geometry"]["hinge_refinement"] + 1
     model = load_model("stokes", {})
     inlet = len(model.inlet_fractions) - 2
-    assert model.dense_bytes(wall) == 2 * 8 * (2 * (wall + inlet + 2) + 3) ** 2
-    monkeypatch.setattr(scene_module, "_memory_available", lambda: model.dense_bytes(wall))
+    needed = dense_bytes("stokes", {}, wall)
+    assert needed == 2 * 8 * (2 * (wall + inlet + 2) + 3) ** 2
+    monkeypatch.setattr(scene_module, "_memory_available", lambda: needed)
     with pytest.raises(SceneError, match=r"the stokes fluid's dense matrices for 81 wall "
                        r"nodes need about .* GiB, more than 80% of the .* GiB available"):
         load_scene(None)
-    monkeypatch.setattr(scene_module, "_memory_available", lambda: 2 * model.dense_bytes(wall))
+    monkeypatch.setattr(scene_module, "_memory_available", lambda: 2 * needed)
     load_scene(None)  # within the budget
 
 

@@ -22,8 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-from coordinator.results import ResultWriter
-from coordinator.scene import load_scene
+from coordinator.run.results import ResultWriter
+from coordinator.run.scene import load_scene
 
 POINTS, END_POINTS = 129, 81  # the paper's case (64 elements, k = 2, hinge splits)
 STATE_BYTES = {"structure": 11_000, "fluid": 130_000, "coordinator": 2_000}
@@ -45,7 +45,8 @@ def write_run(path: Path, steps: int) -> float:
                             "target_volume": 1.0, "coupling_iterations": 2,
                             "newton_iterations": 3, "residual": 1e-7, "rejected": 0,
                             "wall_time": 0.003, "dofs": np.ones((END_POINTS, 4)),
-                            "flux_mismatch": 0.0})
+                            "flux_mismatch": 0.0, "flux": 0.01,
+                            "panel_flux": np.zeros(POINTS - 1)})
         if writer.checkpoint_every and step % writer.checkpoint_every == 0:
             writer.record_checkpoint(step, 0.44 * step, states)
     writer.close()

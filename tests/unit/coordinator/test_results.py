@@ -15,16 +15,16 @@ import h5py
 import numpy as np
 import pytest
 
-from coordinator.results import (
+from coordinator.analysis.report import describe
+from coordinator.run.results import (
     ALWAYS_RECORDED,
     SELECTABLE_FIELDS,
     ResultWriter,
-    describe,
     read_results,
     recorded_fields,
     software_version,
 )
-from coordinator.timeloop import RunSummary
+from coordinator.run.summary import RunSummary
 
 N_NODES = 9
 END_POINTS = 5  # two interface segments per element: dofs live on the end points
@@ -93,6 +93,8 @@ def fake_step(index):
         "wall_time": 0.001 * index,
         "dofs": np.arange(END_POINTS * 4, dtype=float).reshape(END_POINTS, 4) + index,
         "flux_mismatch": float("nan"),
+        "flux": 0.01 * index,
+        "panel_flux": np.arange(N_NODES - 1, dtype=float) + index,
     }
 
 
@@ -120,7 +122,8 @@ def test_layout_shapes_and_values_of_a_finished_run(tmp_path):
                            "warnings", "adaptations"}
         assert set(h5["steps"]) == set(ALWAYS_RECORDED) | set(SELECTABLE_FIELDS)
         for name, (dtype, shape) in SELECTABLE_FIELDS.items():
-            row = tuple({"n": N_NODES, "m": END_POINTS}.get(axis, axis) for axis in shape)
+            row = tuple({"n": N_NODES, "p": N_NODES - 1, "m": END_POINTS}.get(axis, axis)
+                        for axis in shape)
             assert h5["steps"][name].shape == (4, *row), name
             assert h5["steps"][name].maxshape == (None, *row), name
             assert h5["steps"][name].dtype == np.dtype(dtype), name
@@ -264,7 +267,7 @@ def test_reads_while_another_process_writes_are_retried(tmp_path):
         from pathlib import Path
         from types import SimpleNamespace
         import numpy as np
-        from coordinator.results import ResultWriter
+        from coordinator.run.results import ResultWriter
         n = 257
         X = np.arange(n * 2, dtype=float).reshape(n, 2)
         scene = SimpleNamespace(text="", sections={{"output": {{"checkpoint_every": 0}}}})
@@ -279,7 +282,8 @@ def test_reads_while_another_process_writes_are_retried(tmp_path):
                 step=index, time=0.25 * index, dt=0.25, X=X + index, U=X, traction=X,
                 pressure=0.0, volume=1.0, target_volume=1.0, coupling_iterations=1,
                 newton_iterations=1, residual=0.0, rejected=0, wall_time=0.0,
-                dofs=np.zeros((n, 4)), flux_mismatch=0.0))
+                dofs=np.zeros((n, 4)), flux_mismatch=0.0, flux=0.0,
+                panel_flux=np.zeros(n - 1)))
             if index % 20 == 0:
                 writer.record_checkpoint(index, 0.25 * index, {{"structure": b"s" * 1000}})
         writer.close(None)
@@ -319,11 +323,11 @@ def test_a_read_that_fails_midway_leaves_h5pys_lock_free(tmp_path, monkeypatch, 
     hung so, in the parallel scheme's fluid thread)."""
     import h5py._objects
 
-    import coordinator.results
+    import coordinator.run.results.reader
 
     path = tmp_path / "run.h5"
     write_run(path)
-    monkeypatch.setattr(coordinator.results, "READ_ATTEMPTS", 1)
+    monkeypatch.setattr(coordinator.run.results.reader, "READ_ATTEMPTS", 1)
     read = h5py.Dataset.__getitem__
     seen = []
 
@@ -359,7 +363,7 @@ def test_a_killed_writer_leaves_a_readable_file_with_every_step(tmp_path):
         import os
         from types import SimpleNamespace
         import numpy as np
-        from coordinator.results import ResultWriter
+        from coordinator.run.results import ResultWriter
         X = np.arange({N_NODES} * 2, dtype=float).reshape({N_NODES}, 2)
         writer = ResultWriter({str(path)!r}, SimpleNamespace(text="", sections={{}}))
         writer.record_initial({{"X": X, "volume": 1.0}}, {{}})
@@ -368,7 +372,7 @@ def test_a_killed_writer_leaves_a_readable_file_with_every_step(tmp_path):
                         traction=X, pressure=0.0, volume=1.0, target_volume=1.0,
                         coupling_iterations=1, newton_iterations=1, residual=0.0,
                         rejected=0, wall_time=0.0, dofs=np.zeros(({N_NODES}, 4)),
-                        flux_mismatch=0.0)
+                        flux_mismatch=0.0, flux=0.0, panel_flux=np.zeros({N_NODES} - 1))
             writer.record_step(step)
         writer.record_checkpoint(7, 1.75, {{"structure": b"state"}})
         os._exit(3)
@@ -483,7 +487,7 @@ def test_describe_counts_the_rejections_of_the_summary_and_says_one_iteration(tm
 
 
 def test_selectable_fields_are_the_scene_output_fields():
-    from coordinator.scene import OUTPUT_FIELDS
+    from coordinator.run.scene import OUTPUT_FIELDS
 
     assert tuple(SELECTABLE_FIELDS) == OUTPUT_FIELDS
 

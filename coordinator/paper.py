@@ -20,7 +20,7 @@ runs them, in parallel or on a Dask cluster):
    run went with each of the three fluid models (``run_health``: rejections, smallest dt,
    coupling iterations, the smallest gap between opposite walls, the largest |lambda|).
 
-Measures: the paper's ||x_a - x_b||_{L2(S)} / m(S) over time (``coordinator.compare``);
+Measures: the paper's ||x_a - x_b||_{L2(S)} / m(S) over time (``coordinator.analysis.compare``);
 the Bernoulli suction is the largest inward pull of the recorded traction on the wall,
 max_i (-T_i . n_i) (n outward), against the membrane pressure lambda; the thickness at
 abscissa x is the largest minus the smallest height of the membrane there.
@@ -38,8 +38,8 @@ from typing import Any
 
 import numpy as np
 
-from coordinator import plots
-from coordinator.compare import (
+from coordinator.analysis import plots
+from coordinator.analysis.compare import (
     Trajectory,
     compare_runs,
     hermite_curve,

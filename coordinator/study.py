@@ -15,9 +15,9 @@ stopped.
 run against a reference (the finest run of the sweep, or a given file):
 
 - ``L2``: the paper's ||x - x_ref||_{L2(S)} / m(S), exact on the Hermite curves
-  (``coordinator.compare.l2_difference``);
+  (``coordinator.analysis.compare.l2_difference``);
 - ``distance``: the largest distance between the two curves (symmetric Hausdorff,
-  ``coordinator.compare.curve_distance``);
+  ``coordinator.analysis.compare.curve_distance``);
 - ``pressure``: |lambda - lambda_ref| / max |lambda_ref|, the uniform pressure level
   against the reference's largest over the comparison times,
 
@@ -47,7 +47,7 @@ from typing import Any
 
 import numpy as np
 
-from coordinator.compare import Trajectory, curve_distance, l2_difference, trajectory
+from coordinator.analysis.compare import Trajectory, curve_distance, l2_difference, trajectory
 from coordinator.results import read_results
 from coordinator.scene import load_scene
 
@@ -529,7 +529,7 @@ def write(study: AccuracyStudy, out: Path) -> None:
 def front(study: AccuracyStudy, path: Path) -> None:
     """Error (largest over the comparison times) against wall time, log-log: one curve
     per (fluid, swept setting), each point labelled with its value."""
-    from coordinator.plots import pyplot
+    from coordinator.analysis.plots import pyplot
 
     plt = pyplot()
     figure, axes = plt.subplots(1, 2, figsize=(11, 4.5), constrained_layout=True)

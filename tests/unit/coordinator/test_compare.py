@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from test_cli import TINY_RUN, run_cli
 
-from coordinator.compare import (
+from coordinator.analysis.compare import (
     Trajectory,
     compare_runs,
     curve_distance,
@@ -14,6 +14,7 @@ from coordinator.compare import (
     l2_difference,
     smallest_gap,
 )
+from coordinator.analysis.plots import comparison_figure
 from structure_node.geometry import arc_curve
 
 
@@ -77,6 +78,21 @@ def test_compare_runs_maps_time_grids_and_meshes():
     np.testing.assert_allclose(comparison.pressure[2:], 0.0, atol=1e-15)
     with pytest.raises(ValueError, match="share no time span"):
         compare_runs(a, Trajectory(b.node_parameters, halves + 5.0, b.dofs, b.pressure))
+
+
+def test_the_comparison_figure_draws_a_zero_difference_and_names_an_unwritable_path(tmp_path):
+    """A run against itself (every difference zero, drawn on the log scale) gives a PNG;
+    a path in a missing directory raises OSError."""
+    curve = arc_curve(1.0, 1.0, 8)
+    dofs = curve.initial_dofs()
+    run = Trajectory(curve.node_parameters, np.array([0.0, 1.0]), np.array([dofs, dofs + 0.1]),
+                     np.array([np.nan, 1.0]))
+    comparison = compare_runs(run, run)
+    path = tmp_path / "difference.png"
+    comparison_figure(comparison, path, ("a.h5", "b.h5"))
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    with pytest.raises(OSError):
+        comparison_figure(comparison, tmp_path / "missing" / "difference.png", ("a.h5", "b.h5"))
 
 
 def _tiny(capsys, path, *more):

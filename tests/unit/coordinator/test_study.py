@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from coordinator import cli
-from coordinator.compare import compare_runs, l2_difference, trajectory
+from coordinator.analysis.compare import compare_runs, l2_difference, trajectory
 from coordinator.paper import FLUID_DENSITIES, INFLOW_SLOWDOWNS, paper_study
 from coordinator.results import read_results
 from coordinator.study import Case, Reference, accuracy_study, errors, run_cases

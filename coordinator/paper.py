@@ -48,7 +48,7 @@ from coordinator.analysis.compare import (
     trajectory,
 )
 from coordinator.results import Results, read_results
-from coordinator.study import Case, run_cases
+from coordinator.studies.cases import Case, run_cases
 
 __all__ = ["INFLOW_SLOWDOWNS", "LONG_TIME", "paper_cases", "paper_study", "suction"]
 

@@ -12,7 +12,8 @@ from coordinator import cli
 from coordinator.analysis.compare import compare_runs, l2_difference, trajectory
 from coordinator.paper import FLUID_DENSITIES, INFLOW_SLOWDOWNS, paper_study
 from coordinator.results import read_results
-from coordinator.study import Case, Reference, accuracy_study, errors, run_cases
+from coordinator.studies.accuracy import Reference, accuracy_study, errors
+from coordinator.studies.cases import Case, run_cases
 
 # A short, fast inflation of the circular arc (uniform pressure: no fluid solve): smooth
 # in time once the inflow starts (t1 = 2), so the time schemes show their orders.

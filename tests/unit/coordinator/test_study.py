@@ -10,10 +10,11 @@ import pytest
 
 from coordinator import cli
 from coordinator.analysis.compare import compare_runs, l2_difference, trajectory
-from coordinator.paper import FLUID_DENSITIES, INFLOW_SLOWDOWNS, paper_study
 from coordinator.results import read_results
 from coordinator.studies.accuracy import Reference, accuracy_study, errors
 from coordinator.studies.cases import Case, run_cases
+from coordinator.studies.paper import paper_study
+from coordinator.studies.paper_cases import FLUID_DENSITIES, INFLOW_SLOWDOWNS
 
 # A short, fast inflation of the circular arc (uniform pressure: no fluid solve): smooth
 # in time once the inflow starts (t1 = 2), so the time schemes show their orders.

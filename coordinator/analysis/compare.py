@@ -186,7 +186,7 @@ class Trajectory:
 
 
 def trajectory(results) -> Trajectory:
-    """The :class:`Trajectory` of a :class:`coordinator.results.Results` (needs the
+    """The :class:`Trajectory` of a :class:`coordinator.run.results.Results` (needs the
     ``dofs`` field; the pressure is nan where the ``pressure`` field was not recorded)."""
     if "dofs" not in results.steps:
         raise ValueError(f"{results.path}: the run did not record the 'dofs' field "

@@ -5,11 +5,11 @@ with equal axis scaling (the inlet chord closing each curve), the runs overlaid 
 panel as in the paper's right-hand figures; ``animation`` writes them as a GIF (Pillow,
 matplotlib's own dependency). ``histories`` draws enclosed volume and
 pressure level against time, and the coupling iterations and the step size per step.
-Both read what ``coordinator.results.read_results`` returns; the membrane is the Hermite
+Both read what ``coordinator.run.results.read_results`` returns; the membrane is the Hermite
 curve of the recorded dofs (``coordinator.analysis.compare.hermite_curve``), interpolated
 linearly in time between steps (``Trajectory.at``). ``flow`` draws the velocity
 (streamlines) and the pressure (colour) inside the enclosure at recorded steps, from the
-fluid's representation formula on the run's own boundary data (``coordinator.flow``).
+fluid's representation formula on the run's own boundary data (``coordinator.analysis.flow``).
 ``comparison_figure`` draws the differences of two runs over time
 (``coordinator.analysis.compare.compare_runs``).
 """
@@ -196,7 +196,7 @@ def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> 
     steps nearest to ``times``, one row per time, equal axis scaling, saved to ``path``.
 
     The fluid's inputs of each step are rebuilt from the results file and the flow is
-    the fluid component's ``flow_field`` (``coordinator.flow``) on a uniform grid over
+    the fluid component's ``flow_field`` (``coordinator.analysis.flow``) on a uniform grid over
     the enclosure (``points`` grid points, default ``FLOW_POINTS``, at least
     ``FLOW_ACROSS`` across), NaN (blank)
     outside. Each row's colour scale is the 1-99 % range of its pressure on the grid (the
@@ -212,7 +212,7 @@ def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> 
     """
     import time as clock
 
-    from coordinator.flow import FlowRun
+    from coordinator.analysis.flow import FlowRun
 
     plt = pyplot()
     source = FlowRun(run)

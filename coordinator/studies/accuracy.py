@@ -33,8 +33,8 @@ from typing import Any
 import numpy as np
 
 from coordinator.analysis.compare import Trajectory, curve_distance, l2_difference, trajectory
-from coordinator.results import read_results
-from coordinator.scene import load_scene
+from coordinator.run.results import read_results
+from coordinator.run.scene import load_scene
 from coordinator.studies.cases import Case, run_cases
 
 METRICS = ("l2", "distance", "pressure")

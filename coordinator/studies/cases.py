@@ -24,8 +24,9 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
-from coordinator.results import read_results
-from coordinator.scene import load_scene
+from coordinator.run.compose import run_components
+from coordinator.run.results import ResultWriter, read_results
+from coordinator.run.scene import load_scene
 
 __all__ = ["Case", "run_case", "run_cases", "share_the_cores"]
 
@@ -52,9 +53,6 @@ def run_case(case: Case) -> tuple[str, bytes]:
     a local worker process and on a Dask worker of another machine. A run that fails
     (status "failed") still returns its file.
     """
-    from coordinator.cli import run_components
-    from coordinator.results import ResultWriter
-
     scene = case.load()
     with tempfile.TemporaryDirectory(prefix="inflatables-study-") as directory:
         path = Path(directory) / f"{case.name}.h5"

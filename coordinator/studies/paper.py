@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from coordinator.results import read_results
+from coordinator.run.results import read_results
 from coordinator.studies import paper_fluids, paper_structure, paper_w20
 from coordinator.studies.cases import run_cases
 from coordinator.studies.paper_cases import paper_cases

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from coordinator.scene import load_scene
+from coordinator.run.scene import load_scene
 from coordinator.studies.cases import Case
 
 __all__ = ["FLUID_DENSITIES", "INFLOW_SLOWDOWNS", "LONG_TIME", "paper_cases"]

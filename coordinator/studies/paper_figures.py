@@ -11,7 +11,7 @@ import numpy as np
 
 from coordinator.analysis import plots
 from coordinator.analysis.compare import hermite_curve
-from coordinator.results import Results
+from coordinator.run.results import Results
 from coordinator.studies.paper_measures import suction
 
 __all__ = ["difference_figure", "steady_figure", "suction_figure"]

@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 
 from coordinator.analysis import plots
-from coordinator.results import Results
+from coordinator.run.results import Results
 from coordinator.studies.paper_cases import FLUID_DENSITIES, INFLOW_SLOWDOWNS
 from coordinator.studies.paper_figures import difference_figure, suction_figure
 from coordinator.studies.paper_measures import membrane_difference, suction

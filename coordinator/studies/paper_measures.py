@@ -25,7 +25,7 @@ from coordinator.analysis.compare import (
     smallest_gap,
     trajectory,
 )
-from coordinator.results import Results
+from coordinator.run.results import Results
 
 __all__ = ["GAP_LAST", "GAP_STEPS", "decay_time", "membrane_difference", "run_facts",
            "run_health", "steady_state", "suction", "thickness"]

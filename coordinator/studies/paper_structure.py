@@ -16,7 +16,7 @@ import numpy as np
 
 from coordinator.analysis import plots
 from coordinator.analysis.compare import l2_difference, trajectory
-from coordinator.results import Results
+from coordinator.run.results import Results
 from coordinator.studies.paper_cases import LONG_TIME
 from coordinator.studies.paper_figures import difference_figure, steady_figure
 from coordinator.studies.paper_measures import decay_time, membrane_difference, steady_state

@@ -13,7 +13,7 @@ import numpy as np
 
 from coordinator.analysis import plots
 from coordinator.analysis.compare import trajectory
-from coordinator.results import Results
+from coordinator.run.results import Results
 from coordinator.studies.paper_figures import difference_figure
 from coordinator.studies.paper_measures import (
     GAP_LAST,

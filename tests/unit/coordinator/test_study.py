@@ -10,7 +10,7 @@ import pytest
 
 from coordinator import cli
 from coordinator.analysis.compare import compare_runs, l2_difference, trajectory
-from coordinator.results import read_results
+from coordinator.run.results import read_results
 from coordinator.studies.accuracy import Reference, accuracy_study, errors
 from coordinator.studies.cases import Case, run_cases
 from coordinator.studies.paper import paper_study

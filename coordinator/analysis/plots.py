@@ -1,28 +1,32 @@
-"""Figures of results files: membrane snapshots and the run's histories.
+"""Figures of results files: membrane snapshots, the run's histories, two runs compared.
 
 ``snapshots`` draws the membranes of one or more runs at chosen times, one panel per time
 with equal axis scaling (the inlet chord closing each curve), the runs overlaid in every
 panel as in the paper's right-hand figures; ``animation`` writes them as a GIF (Pillow,
 matplotlib's own dependency). ``histories`` draws enclosed volume and
 pressure level against time, and the coupling iterations and the step size per step.
-Both read what ``coordinator.results.read_results`` returns; the membrane is the Hermite
-curve of the recorded dofs (``coordinator.compare.hermite_curve``), interpolated
+Both read what ``coordinator.run.results.read_results`` returns; the membrane is the Hermite
+curve of the recorded dofs (``coordinator.analysis.compare.hermite_curve``), interpolated
 linearly in time between steps (``Trajectory.at``). ``flow`` draws the velocity
 (streamlines) and the pressure (colour) inside the enclosure at recorded steps, from the
-fluid's representation formula on the run's own boundary data (``coordinator.flow``).
+fluid's representation formula on the run's own boundary data (``coordinator.analysis.flow``).
+``comparison_figure`` draws the differences of two runs over time
+(``coordinator.analysis.compare.compare_runs``).
 """
 
 from __future__ import annotations
 
 import math
+import textwrap
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from coordinator.compare import hermite_curve, trajectory
+from coordinator.analysis.compare import hermite_curve, trajectory
 
-__all__ = ["animation", "default_times", "flow", "histories", "pyplot", "save", "snapshots"]
+__all__ = ["animation", "comparison_figure", "default_times", "flow", "histories", "pyplot",
+           "save", "snapshots"]
 
 SAMPLES_PER_ELEMENT = 12
 """Points per element where a membrane is drawn (a cubic looks smooth with 12)."""
@@ -150,6 +154,33 @@ def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:
     save(figure, path)
 
 
+def comparison_figure(comparison, path: Path, labels: Sequence[str]) -> None:
+    """The differences of two runs A and B over time (a
+    :class:`coordinator.analysis.compare.Comparison`), log scale, saved to ``path``.
+
+    Two curves: ||x_A - x_B||_{L2(S)} / m(S) at the comparison's times and the largest
+    distance between the curves at its distance times (a zero difference is drawn at the
+    smallest positive float). ``labels`` names A and B in the title, with how the runs
+    were put on common times and parameters (``comparison.mapping``). Raises OSError
+    when ``path`` cannot be written.
+    """
+    plt = pyplot()
+    figure, axis = plt.subplots(figsize=(8, 4.5))
+    floor = np.finfo(float).tiny  # a zero difference on a log scale
+    axis.semilogy(comparison.times, np.maximum(comparison.l2, floor), label="L2(S) / m(S)")
+    axis.semilogy(comparison.distance_times, np.maximum(comparison.distance, floor),
+                  label="largest distance between the curves")
+    axis.set_xlabel("t")
+    axis.set_ylabel("difference")
+    first, second = labels
+    axis.set_title(f"{first} (A) vs {second} (B)\n"
+                   + "\n".join(textwrap.wrap(comparison.mapping, 90)), fontsize=9)
+    axis.grid(True, which="both", alpha=0.3)
+    axis.legend()
+    figure.tight_layout()
+    save(figure, path)
+
+
 FLOW_POINTS = 40000
 """Grid points per flow panel (about 60 x 650 on the flat pancake, 200 x 200 when round)."""
 
@@ -165,7 +196,7 @@ def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> 
     steps nearest to ``times``, one row per time, equal axis scaling, saved to ``path``.
 
     The fluid's inputs of each step are rebuilt from the results file and the flow is
-    the fluid component's ``flow_field`` (``coordinator.flow``) on a uniform grid over
+    the fluid component's ``flow_field`` (``coordinator.analysis.flow``) on a uniform grid over
     the enclosure (``points`` grid points, default ``FLOW_POINTS``, at least
     ``FLOW_ACROSS`` across), NaN (blank)
     outside. Each row's colour scale is the 1-99 % range of its pressure on the grid (the
@@ -181,7 +212,7 @@ def flow(run, times: Sequence[float], path: Path, points: int | None = None) -> 
     """
     import time as clock
 
-    from coordinator.flow import FlowRun
+    from coordinator.analysis.flow import FlowRun
 
     plt = pyplot()
     source = FlowRun(run)

@@ -131,8 +131,8 @@ def inflated_structure(overrides=(), steps: int = 10):
     """The pancake's structure component after ``steps`` steps under a uniform pressure
     (zero traction) from the scene's inflow: the component, the scene, the inflow
     schedule, the time reached and the last step's outputs."""
-    from coordinator.inflow import InflowSchedule
-    from coordinator.scene import load_scene
+    from coordinator.run.inflow import InflowSchedule
+    from coordinator.run.scene import load_scene
     from structure_node.component import StructureComponent
 
     scene = load_scene(None, list(overrides))

@@ -3,7 +3,7 @@
 Runs the pancake (default scene, Stokes, t = 0..500) in-process with one BLAS thread
 ``--repeats`` times and times, around every call, the structure's ``do_step``, the fluid's
 ``do_step`` (with the Stokes assembly and the dense solve that its diagnostics report for
-every solve, and the closing of the wall, ``fluid_node.models.inlet_contour``) and the
+every solve, and the closing of the wall, ``fluid_node.models.base.inlet_contour``) and the
 IQN-ILS update of the coordinator. Prints per part the median seconds over the repeats,
 the calls and the time per call; "whole run" is ``run_coupled``'s wall time. The timers
 cost about 1 us a call. The table in docs/design.md#performance comes from it.
@@ -25,8 +25,8 @@ from threadpoolctl import threadpool_limits
 from coordinator import coupling
 from coordinator.run.scene import load_scene
 from coordinator.run.timeloop import run_coupled
-from fluid_node import models
 from fluid_node.component import FluidComponent
+from fluid_node.models import base
 from structure_node.component import StructureComponent
 
 PARTS = ("fluid do_step", "- Stokes assembly", "- dense solve", "- closing the wall",
@@ -73,7 +73,7 @@ def measure(t_end: float, overrides: list[str]) -> tuple[dict, dict]:
     with contextlib.ExitStack() as timers, threadpool_limits(1):
         for owner, name, part, read in (
                 (FluidComponent, "do_step", "fluid do_step", fluid_parts),
-                (models, "inlet_contour", "- closing the wall", None),
+                (base, "inlet_contour", "- closing the wall", None),
                 (StructureComponent, "do_step", "structure do_step", None),
                 (coupling.InterfaceQuasiNewtonILS, "update", "IQN-ILS update", None)):
             timers.enter_context(_timed(owner, name, part, seconds, calls, read))

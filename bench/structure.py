@@ -111,7 +111,7 @@ def measure(elements: int, repeats: int, steps: int) -> dict:
 
 def full_inflation_seconds() -> tuple[float, int, int]:
     """Wall time, steps and Newton iterations of the paper's inflation, uniform fluid."""
-    from coordinator.inflow import InflowSchedule
+    from coordinator.run.inflow import InflowSchedule
     from structure_node.component import StructureComponent
 
     t_end = 500.0

@@ -13,16 +13,12 @@ and the accepted range. Code below that boundary reads the typed attributes.
 
 from __future__ import annotations
 
-import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from inflatables.settings import Setting, SettingError, build, declarations, setting
-from structure_node.time_integrators import (
-    TIME_SCHEMES,
-    time_derivative_weights,  # noqa: F401 (the coordinator's, until it imports time_integrators)
-)
+from inflatables.settings import Setting, SettingError, declarations, setting
+from structure_node.time_integrators import TIME_SCHEMES
 
 __all__ = [
     "GEOMETRY_KINDS",
@@ -35,8 +31,6 @@ __all__ = [
     "STRUCTURE_SETTINGS",
     "StructureSettings",
     "check_geometry_relations",
-    "validate_geometry",
-    "validate_structure",
 ]
 
 HINGE_REFINEMENT_MAX = 12
@@ -138,16 +132,3 @@ GEOMETRY_SETTINGS: dict[str, Setting] = declarations(GeometrySettings)
 STRUCTURE_SETTINGS: dict[str, Setting] = declarations(StructureSettings)
 """The ``[structure]`` keys (docs/design.md#models)."""
 
-
-def validate_geometry(geometry: Mapping[str, Any] | None) -> dict:
-    """The geometry section as a dict, defaults filled, checked as ``build`` checks it
-    (:class:`GeometrySettings`, 0 < chord < 2 radius included). For the coordinator's
-    callers that still take a dict; new code takes the typed section."""
-    return dataclasses.asdict(build(GeometrySettings, "geometry", geometry))
-
-
-def validate_structure(structure: Mapping[str, Any] | None) -> dict:
-    """The structure section as a dict, defaults filled, checked as ``build`` checks it
-    (:class:`StructureSettings`). For the coordinator's callers that still take a dict; new
-    code takes the typed section."""
-    return dataclasses.asdict(build(StructureSettings, "structure", structure))

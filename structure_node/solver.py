@@ -56,14 +56,11 @@ tolerance. Failure (iteration cap, failed line search, singular or non-finite sy
 
 from __future__ import annotations
 
-from collections.abc import Mapping
 from dataclasses import dataclass, field, fields
-from typing import Any
 
 import numpy as np
 
 from inflatables.contract import Status
-from inflatables.settings import build
 from structure_node import forms
 from structure_node.config import StructureSettings
 from structure_node.geometry import ReferenceCurve
@@ -189,14 +186,10 @@ class StructureSolver:
     curve : ReferenceCurve
         Reference curve (nodes, hinges, exact initial dofs).
     structure : StructureSettings
-        The structure section; a mapping (the coordinator's callers that still pass the
-        scene's dict) is checked once here (SettingError naming a bad key).
+        The structure section, checked where it entered (the component's instantiate).
     """
 
-    def __init__(self, curve: ReferenceCurve,
-                 structure: StructureSettings | Mapping[str, Any]) -> None:
-        if not isinstance(structure, StructureSettings):
-            structure = build(StructureSettings, "structure", structure)
+    def __init__(self, curve: ReferenceCurve, structure: StructureSettings) -> None:
         self.curve = curve
         self.structure = structure
         self.mesh = mesh = HermiteMesh(curve.node_parameters, structure.quadrature_points,

@@ -11,7 +11,6 @@ leaves the solve on the closed polygon to its subclasses (``_closed_contour``, `
 
 from __future__ import annotations
 
-import functools
 from typing import Any, ClassVar
 
 import numpy as np
@@ -70,9 +69,6 @@ class FluidModel:
         self.inlet_fractions = inlet_fractions(settings.inlet_panels, settings.inlet_refinement)
         self.last_diagnostics = {}
         self._reused: ReusedFactorization | None = None
-        # SHIM(old coordinator): its scene._check_mesh asks the model of load_model for
-        # dense_bytes(wall_nodes); fluid_node.dense_bytes(name, settings, wall_nodes) now
-        self.dense_bytes = functools.partial(type(self).dense_bytes, settings)
 
     @classmethod
     def dense_bytes(cls, settings: InletSettings, wall_nodes: int) -> int:

@@ -16,10 +16,11 @@ import textwrap
 import numpy as np
 import pytest
 
-from coordinator.launcher import launch_nodes, new_run_id
-from coordinator.results import MemoryRecorder
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.claims import new_run_id
+from coordinator.run.launcher import launch_nodes
+from coordinator.run.results import MemoryRecorder
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from fluid_node import available_models, checked_settings, dense_bytes, load_model
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent

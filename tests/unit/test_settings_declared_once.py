@@ -6,21 +6,26 @@ declared key's default or two-sided range down a second time (an AST scan of the
 """
 
 import ast
+import dataclasses
 from pathlib import Path
 
 import pytest
 
 import fluid_node
-from coordinator import scene as scene_module
-from coordinator.results import SELECTABLE_FIELDS
-from coordinator.scene import SCHEMA, load_scene, scene_schema
-from fluid_node import load_model, model_defaults, settings_of
+from coordinator.run import scene as scene_module
+from coordinator.run import scene_files
+from coordinator.run.results import SELECTABLE_FIELDS
+from coordinator.run.scene import SCHEMA, load_scene, scene_schema
+from fluid_node import checked_settings, load_model, model_defaults, settings_of
 from fluid_node.models import PotentialFlow, StokesFlow, UniformPressure
-from inflatables.settings import Setting
+from inflatables.settings import Setting, build
 from structure_node import config as structure_config
-from structure_node.config import validate_geometry, validate_structure
+from structure_node.config import GeometrySettings, StructureSettings
 
 ROOT = Path(__file__).resolve().parents[2]
+COUPLING_DECLARATIONS = tuple(f"coordinator/coupling/{name}.py" for name in (
+    "accelerations", "convergence", "predictors", "schemes", "section"))
+"""The coupling's parts, each declaring its own keys of ``[coupling]``."""
 PACKAGES = ("inflatables", "coordinator", "structure_node", "fluid_node")
 BUILT_IN = {cls.name: cls for cls in (UniformPressure, PotentialFlow, StokesFlow)}
 OWNERS = {
@@ -45,7 +50,7 @@ def test_the_scene_schema_is_the_components_declarations(model):
                             "output"]
     for section, declared in OWNERS.items():
         assert schema[section] is declared  # derived: the very same objects
-    fluid = {"model": scene_module.FLUID_MODEL, **BUILT_IN[model].settings}
+    fluid = {"model": scene_module.FLUID_MODEL, **settings_of(model)}
     assert list(schema["fluid"]) == list(fluid)
     for key, setting in fluid.items():
         assert schema["fluid"][key] is setting
@@ -58,10 +63,10 @@ def test_scene_defaults_are_the_components_defaults(model):
     scene = load_scene({"fluid": {"model": model}})
     for section, declared in OWNERS.items():
         assert scene[section] == {key: s.default for key, s in declared.items()}
-    assert scene["geometry"] == validate_geometry({})
-    assert scene["structure"] == validate_structure({})
+    assert scene["geometry"] == dataclasses.asdict(build(GeometrySettings, "geometry", {}))
+    assert scene["structure"] == dataclasses.asdict(build(StructureSettings, "structure", {}))
     fluid = {key: value for key, value in scene["fluid"].items() if key != "model"}
-    assert fluid == model_defaults(model) == load_model(model).config
+    assert fluid == model_defaults(model) == checked_settings(model, {})
     assert scene["output"]["fields"] == list(SELECTABLE_FIELDS)
 
 
@@ -91,14 +96,14 @@ def test_another_models_key_is_checked_and_left_out():
     """`--set fluid.model=potential` on a scene that sets the Stokes viscosity."""
     scene = load_scene("pancake", ["fluid.model=potential"])
     assert "viscosity" not in scene["fluid"] and scene["fluid"]["density"] == 1.0
-    assert load_scene(scene_module.tomllib.loads(scene.text)).sections == scene.sections
+    assert load_scene(scene_files.tomllib.loads(scene.text)).sections == scene.sections
     uniform = load_scene("pancake", ["fluid.model=uniform"])
     assert uniform["fluid"] == {"model": "uniform"}
 
 
 def test_components_accept_what_the_scene_accepts():
     """The same declaration converts the same way in the scene and in the components."""
-    assert validate_structure({"interface_points": 2.0})["interface_points"] == 2
+    assert build(StructureSettings, "structure", {"interface_points": 2.0}).interface_points == 2
     assert load_scene(None, ["structure.interface_points=2.0"])["structure"][
         "interface_points"] == 2
     assert load_model("stokes", {"viscosity": 1}).viscosity == 1.0
@@ -134,7 +139,7 @@ def _declared():
     built-in fluid model's."""
     pairs = [(key, s) for section in OWNERS.values() for key, s in section.items()]
     pairs.append(("model", scene_module.FLUID_MODEL))
-    pairs += [(key, s) for cls in BUILT_IN.values() for key, s in cls.settings.items()]
+    pairs += [(key, s) for name in BUILT_IN for key, s in settings_of(name).items()]
     return pairs
 
 
@@ -143,19 +148,20 @@ def _same(a, b) -> bool:
 
 
 def test_setting_is_constructed_only_where_a_key_is_declared():
-    """One ``Setting(...)`` call per distinct declaration (a second one for the same key,
-    anywhere, fails this)."""
+    """One ``setting(...)`` (a settings dataclass's field) or ``Setting(...)`` call per
+    distinct declaration (a second one for the same key, anywhere, fails this)."""
     calls = [
         (path.relative_to(ROOT).as_posix(), node.lineno)
         for path, tree in _sources() for node in ast.walk(tree)
         if isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
-        and node.func.id == "Setting"
+        and node.func.id in ("Setting", "setting")
     ]
     distinct = {id(s) for _, s in _declared()}
     # inflatables/settings.py builds the declarations of plugins' defaults (permissive)
     # and of settings dataclasses' fields (declarations): two calls, not keys
-    owners = {"structure_node/config.py", "fluid_node/models.py", "coordinator/scene.py",
-              "inflatables/settings.py"}
+    owners = {"structure_node/config.py", "fluid_node/models/settings.py",
+              "coordinator/run/scene.py", "coordinator/run/inflow.py",
+              "inflatables/settings.py", *COUPLING_DECLARATIONS}
     assert {path for path, _ in calls} <= owners, calls
     assert len(calls) == len(distinct) + 2, calls
 

@@ -179,18 +179,18 @@ def test_stokes_flow_makes_the_same_system_in_one_call_as_in_its_parts(monkeypat
             assert np.array_equal(traction, expected)
 
 
-def test_study_workers_share_the_cores():
+def test_study_workersshare_the_cores():
     """A local study worker limits its numba threads so that the workers side by side ask
     for no more threads than there are cores."""
     import numba
 
-    from coordinator.study import _share_the_cores
+    from coordinator.studies.cases import share_the_cores
 
     before = numba.get_num_threads()
     try:
-        _share_the_cores(1)
+        share_the_cores(1)
         assert numba.get_num_threads() == 1
-        _share_the_cores(10**6)
+        share_the_cores(10**6)
         assert numba.get_num_threads() == numba.config.NUMBA_NUM_THREADS
     finally:
         numba.set_num_threads(before)

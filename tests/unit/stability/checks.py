@@ -12,13 +12,13 @@ it, for every accepted step:
   ``SAMPLES_PER_ELEMENT`` times per element (on ``SPREAD`` + ``LAST`` steps) both pass
   the fluid's own polygon check (``fluid_node.panels.validate_polygon``, whose failure
   is a ``StepRejected`` in the fluid), and the smallest
-  gap between opposite walls (``coordinator.compare.smallest_gap``, separation pi r) is
+  gap between opposite walls (``coordinator.analysis.compare.smallest_gap``, separation pi r) is
   positive;
 - the run finishing (status ok) or stopping with an expected message;
 - after the inflow stops (t > t1 + t2), the membrane's kinetic energy
   E = 1/2 int |v(s)|^2 ds (density 1 per reference length; v the Hermite curve of the dof
   velocity (x_{n+1} - x_n) / dt, integrated exactly with 4 Gauss points per element like
-  ``coordinator.compare.l2_difference``) bounded and decaying: its envelope (largest
+  ``coordinator.analysis.compare.l2_difference``) bounded and decaying: its envelope (largest
   value) over the last ``WINDOW`` of the post-inflow time below its envelope over the
   first ``WINDOW``.
 
@@ -35,10 +35,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from coordinator.cli import run_components
-from coordinator.compare import Trajectory, hermite_curve, l2_difference, smallest_gap
-from coordinator.results import MemoryRecorder
-from coordinator.scene import load_scene
+from coordinator.analysis.compare import Trajectory, hermite_curve, l2_difference, smallest_gap
+from coordinator.run.compose import run_components
+from coordinator.run.results import MemoryRecorder
+from coordinator.run.scene import load_scene
 from fluid_node.panels import validate_polygon
 from structure_node.geometry import reference_curve
 
@@ -181,7 +181,7 @@ def check_run(scene, summary, recorder, seconds: float = math.nan,
         except ValueError as error:
             raise AssertionError(f"step {k} (t = {times[k]:.6g}): {error}") from error
     # the Hermite curve between the interface points and the gap: on SPREAD steps spread
-    # over the run and the last LAST (as coordinator.paper.run_health)
+    # over the run and the last LAST (as coordinator.studies.paper_measures.run_health)
     count = len(dofs) - 1
     picks = np.unique(np.concatenate((np.linspace(1, count, min(SPREAD, count)),
                                       np.arange(max(1, count - LAST + 1), count + 1))).astype(int))

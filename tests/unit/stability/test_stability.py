@@ -246,7 +246,7 @@ def test_the_coarse_thin_pancake_is_refused_up_front():
     straight elements 0.77 long differ by a factor 51.6, beyond MAX_NEIGHBOUR_RATIO; that
     mesh ran into the walls folding between its interface points (0.77 apart against the
     gap 0.067) before the check existed."""
-    from coordinator.scene import SceneError, load_scene
+    from coordinator.run.scene import SceneError, load_scene
 
     with pytest.raises(SceneError, match=r"differ in size by a factor 51.6 \(more than 20\); "
                        "use more elements"):

@@ -16,7 +16,7 @@ import time
 import numpy as np
 import pytest
 
-from coordinator.inflow import InflowSchedule
+from coordinator.run.inflow import InflowSchedule
 from structure_node import forms
 from structure_node.component import StructureComponent
 from structure_node.hermite import HermiteMesh
@@ -128,9 +128,9 @@ def test_a_slowed_down_inflation_converges_at_the_round_off_floor():
     1.7e-10 against the tolerance 1e-10, and the run failed at t = 11509 of 16000 before
     the solver accepted a line search without descent within STAGNATION_FACTOR of the
     test. Measured now: 1142 steps, 2 rejected, to the end."""
-    from coordinator.results import MemoryRecorder
-    from coordinator.scene import load_scene
-    from coordinator.timeloop import run_coupled
+    from coordinator.run.results import MemoryRecorder
+    from coordinator.run.scene import load_scene
+    from coordinator.run.timeloop import run_coupled
     from structure_node.component import StructureComponent
 
     scene = load_scene("pancake-uniform", ["inflow.t1=3200", "inflow.t2=6400",

@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 from scipy.optimize import brentq
 
-from coordinator.results import MemoryRecorder
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.run.results import MemoryRecorder
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from structure_node.component import StructureComponent
 from structure_node.geometry import reference_curve
 

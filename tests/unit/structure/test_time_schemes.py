@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 from threadpoolctl import threadpool_limits
 
-from coordinator.compare import l2_difference
-from coordinator.results import MemoryRecorder
-from coordinator.scene import load_scene
-from coordinator.timeloop import run_coupled
+from coordinator.analysis.compare import l2_difference
+from coordinator.run.results import MemoryRecorder
+from coordinator.run.scene import load_scene
+from coordinator.run.timeloop import run_coupled
 from structure_node.component import StructureComponent
 from structure_node.time_integrators import time_derivative_weights
 

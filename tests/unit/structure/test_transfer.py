@@ -93,7 +93,7 @@ def test_panel_flux_is_the_area_swept_by_the_piece():
     densely sampled."""
     curve, mesh, transfer, x0, x1, v, dt, _ = _motion(1, elements=6)
     flux = transfer.panel_flux(x1, x0, v)
-    from coordinator.compare import hermite_curve
+    from coordinator.analysis.compare import hermite_curve
 
     nodes = curve.node_parameters
     for j in (0, 2, 5):

@@ -99,12 +99,6 @@ class Setting:
             return False
         return self.predicate is None or bool(self.predicate(value))
 
-    @property
-    def check(self) -> Callable[[Any], bool]:
-        """The whole range test (bounds, choices, predicate) of a value of the right type:
-        ``coordinator/coupling.py: checked_scene_key`` reads it."""
-        return self.in_range
-
     def validate(self, where: str, value: Any) -> Any:
         """``value`` converted to ``kind`` and checked; SettingError naming ``where`` else."""
         accepted = self.accepted

@@ -7,9 +7,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[2]
 THIS = Path(__file__).resolve().relative_to(ROOT).as_posix()  # its own examples are not hits
 
-# The team's starting design and style notes lived in a folder beside the repository; the
-# paper is cited by its title, never by a file of that folder.
-OUTSIDE = re.compile(r"(?<![\w/])(DESIGN\.md|STYLE\.md)|\.\./shared|shared folder|"
+# The team's starting design and style notes lived in a folder beside the repository, in
+# capitals (the repository's own docs/design.md is in lower case, and docs/ links to it as
+# design.md); the paper is cited by its title, never by a file of that folder.
+OUTSIDE = re.compile(r"(?<![\w/])(?-i:DESIGN\.md|STYLE\.md)|\.\./shared|shared folder|"
                      r"reference/0\d\d_", re.IGNORECASE)
 
 
@@ -35,3 +36,4 @@ def test_the_pattern_catches_an_outside_reference():
     assert OUTSIDE.search("see DESIGN.md 4.2")
     assert OUTSIDE.search("the ../shared/reference/000_x.txt paper")
     assert not OUTSIDE.search("see docs/design.md#coupling")
+    assert not OUTSIDE.search("[the design](design.md#coupling)")

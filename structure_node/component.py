@@ -41,7 +41,7 @@ from inflatables.settings import SettingError, build, declarations
 from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import reference_curve
 from structure_node.solver import NewtonResult, StructureSolver, StructureState
-from structure_node.time_integrators import time_derivative_weights
+from structure_node.time_integrators import GeneralizedAlpha, newmark_rate
 
 __all__ = ["StructureComponent"]
 
@@ -145,9 +145,7 @@ class StructureComponent:
                                     target_volume, result.state, result.volume)
         state = self._state
         if result.status == Status.OK:
-            c2 = time_derivative_weights(solver.time_scheme, dt, before.previous_dt)[2]
-            panel_flux = solver.transfer.panel_flux(state.dofs, before.dofs, state.velocity,
-                                                    before.previous_dofs, c2)
+            panel_flux = self._panel_flux(solver, before, state, dt)
         else:
             panel_flux = solver.transfer.panel_flux(state.dofs, state.dofs, state.velocity)
         return {"status": result.status, "message": result.message,
@@ -192,7 +190,10 @@ class StructureComponent:
                  velocity=state.velocity, time=np.array(state.time),
                  pressure=np.array(state.pressure), previous_dofs=state.previous_dofs,
                  previous_velocity=state.previous_velocity,
-                 previous_dt=np.array(state.previous_dt))
+                 previous_dt=np.array(state.previous_dt), acceleration=state.acceleration,
+                 true_acceleration=state.true_acceleration,
+                 panel_rate=_or_empty(state.panel_rate),
+                 panel_acceleration=_or_empty(state.panel_acceleration))
         return buffer.getvalue()
 
     def deserialize_state(self, data: bytes) -> None:
@@ -207,7 +208,8 @@ class StructureComponent:
                                        float(archive["time"]), float(archive["pressure"]),
                                        archive["previous_dofs"].astype(float),
                                        archive["previous_velocity"].astype(float),
-                                       float(archive["previous_dt"]))
+                                       float(archive["previous_dt"]),
+                                       *_generalized_alpha_fields(archive))
         except (OSError, KeyError, ValueError, TypeError) as error:
             raise ValueError(f"data: not a serialized structure state ({error})") from error
         self._state = self._checked_state(solver, state)
@@ -246,6 +248,26 @@ class StructureComponent:
                 and math.isfinite(state.previous_dt) and state.previous_dt >= 0.0):
             raise ValueError("state: non-finite values (or a negative previous step)")
         return state
+
+    def _panel_flux(self, solver: StructureSolver, before: StructureState,
+                    state: StructureState, dt: float) -> np.ndarray:
+        """The panel fluxes of an accepted step, as the time scheme's rate of each panel's
+        area (``structure_node.time_integrators``): generalized-alpha applies Newmark's
+        relations to the area each panel swept and keeps their rates in the state."""
+        integrator = solver.integrator
+        if isinstance(integrator, GeneralizedAlpha):
+            swept = dt * solver.transfer.panel_flux(state.dofs, before.dofs,
+                                                    (state.dofs - before.dofs) / dt)
+            zero = np.zeros_like(swept)
+            rate, acceleration = newmark_rate(
+                swept, dt, zero if before.panel_rate is None else before.panel_rate,
+                zero if before.panel_acceleration is None else before.panel_acceleration,
+                integrator.beta, integrator.gamma)
+            state.panel_rate, state.panel_acceleration = rate, acceleration
+            return rate
+        c2 = integrator.weights(dt, before.previous_dt)[2]
+        return solver.transfer.panel_flux(state.dofs, before.dofs, state.velocity,
+                                          before.previous_dofs, c2)
 
     def _check_inputs(self, inputs: dict) -> tuple[np.ndarray | None, float]:
         if not isinstance(inputs, dict):
@@ -319,3 +341,17 @@ def _finite_real(name: str, value) -> float:
     if isinstance(value, bool) or not isinstance(value, Real) or not math.isfinite(value):
         raise ValueError(f"{name} = {value!r}: expected a finite real number")
     return float(value)
+
+
+def _or_empty(array: np.ndarray | None) -> np.ndarray:
+    return np.empty(0) if array is None else array
+
+
+def _generalized_alpha_fields(archive) -> tuple:
+    """The generalized-alpha part of a serialized state (zeros and None in a state written
+    before the scheme existed, or before its first step)."""
+    if "acceleration" not in archive.files:
+        return ()
+    panels = [archive[name].astype(float) for name in ("panel_rate", "panel_acceleration")]
+    return (archive["acceleration"].astype(float), archive["true_acceleration"].astype(float),
+            *[None if array.size == 0 else array for array in panels])

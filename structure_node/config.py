@@ -106,7 +106,12 @@ class StructureSettings:
     inertia: bool = setting(True, doc="false: quasi-static steps")
     time_scheme: str = setting(
         "backward-euler", choices=TIME_SCHEMES,
-        doc="backward-euler (first order, the paper's damping) or bdf2 (second order)")
+        doc="backward-euler (first order, the paper's damping), bdf2 or generalized-alpha "
+            "(second order; structure_node/time_integrators.py)")
+    rho_infinity: float = setting(
+        0.8, low=0, high=1,
+        doc="generalized-alpha: spectral radius at infinite frequency (1: no numerical "
+            "damping, 0: the most)")
     quadrature_points: int = setting(
         6, low=4, high=20,
         doc="Gauss points per element (4 at least: the consistent mass matrix, of degree 6 "

@@ -66,7 +66,7 @@ from structure_node.config import StructureSettings
 from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import HermiteMesh
 from structure_node.kernels import banded, element_loops, newton_system
-from structure_node.time_integrators import time_derivative_weights
+from structure_node.time_integrators import GeneralizedAlpha, make_integrator
 from structure_node.transfer import InterfaceTransfer
 
 __all__ = ["NewtonResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"]
@@ -90,7 +90,10 @@ _NO_PREDICTOR = np.empty(0)
 class StructureState:
     """Time-stepping state: dofs x_n, dof velocities v_n (both (4 (E+1),)), time, pressure,
     and the state one step back (x_{n-1}, v_{n-1} and the step dt_{n-1} from there to
-    here; zeros and 0.0 before the first step), which BDF2 needs.
+    here; zeros and 0.0 before the first step), which BDF2 needs; generalized-alpha's
+    pseudo-acceleration a_n and acceleration x''_n (dof vectors) and Newmark's rate and
+    pseudo-acceleration of every interface panel's area (None before the first step: at
+    rest, zero), ``structure_node.time_integrators``.
 
     The pressure of the last step is the multiplier's Newton start value, so it is state:
     a step redone from a restored state is bit-identical.
@@ -103,18 +106,25 @@ class StructureState:
     previous_dofs: np.ndarray | None = None
     previous_velocity: np.ndarray | None = None
     previous_dt: float = 0.0
+    acceleration: np.ndarray | None = None
+    true_acceleration: np.ndarray | None = None
+    panel_rate: np.ndarray | None = None
+    panel_acceleration: np.ndarray | None = None
 
     def __post_init__(self) -> None:
-        if self.previous_dofs is None:
-            self.previous_dofs = np.zeros_like(self.dofs)
-        if self.previous_velocity is None:
-            self.previous_velocity = np.zeros_like(self.velocity)
+        for name in ("previous_dofs", "previous_velocity", "acceleration",
+                     "true_acceleration"):
+            if getattr(self, name) is None:
+                setattr(self, name, np.zeros_like(self.dofs))
 
     def copy(self) -> StructureState:
         """Deep copy."""
-        return StructureState(self.dofs.copy(), self.velocity.copy(), float(self.time),
-                              float(self.pressure), self.previous_dofs.copy(),
-                              self.previous_velocity.copy(), float(self.previous_dt))
+        return StructureState(
+            self.dofs.copy(), self.velocity.copy(), float(self.time), float(self.pressure),
+            self.previous_dofs.copy(), self.previous_velocity.copy(), float(self.previous_dt),
+            self.acceleration.copy(), self.true_acceleration.copy(),
+            None if self.panel_rate is None else self.panel_rate.copy(),
+            None if self.panel_acceleration is None else self.panel_acceleration.copy())
 
     def same_as(self, other: StructureState) -> bool:
         """Whether ``other`` is this state bit for bit, field by field (``==`` is identity:
@@ -123,8 +133,8 @@ class StructureState:
             return True
         for name in _FIELDS:
             mine, theirs = getattr(self, name), getattr(other, name)
-            if not (np.array_equal(mine, theirs) if isinstance(mine, np.ndarray)
-                    else mine == theirs):
+            arrays = isinstance(mine, np.ndarray) or isinstance(theirs, np.ndarray)
+            if not (np.array_equal(mine, theirs) if arrays else mine == theirs):
                 return False
         return True
 
@@ -198,6 +208,7 @@ class StructureSolver:
         self.transfer = InterfaceTransfer(mesh)
         self.inertia = structure.inertia
         self.time_scheme = structure.time_scheme
+        self.integrator = make_integrator(structure.time_scheme, structure.rho_infinity)
         self.tolerance = structure.newton_tolerance
         self.max_iterations = structure.max_newton_iterations
         self.hinges = curve.hinges
@@ -256,16 +267,12 @@ class StructureSolver:
             traction = np.ascontiguousarray(traction, dtype=float)
             if not traction.any():
                 traction = None
-        weights = time_derivative_weights(self.time_scheme, dt, state.previous_dt)
+        inertia = self.integrator.inertia(state, dt)
         mass_predictor = None
         if self.inertia:
-            # a_{n+1} = c0 v_{n+1} + c1 v_n + c2 v_{n-1}, v_{n+1} = c0 x + c1 x_n + c2 x_{n-1}:
-            # M a = c0^2 M x - M (the known part), the tangent c0^2 M
-            c0, c1, c2 = weights
-            known = (c0 * (c1 * state.dofs + c2 * state.previous_dofs)
-                     + c1 * state.velocity + c2 * state.previous_velocity)
-            mass_predictor = -(self._mass @ known)
-        problem = (weights, traction, target_volume, mass_predictor, state.dofs)
+            # M x''_{n+1} = w M x + M known: the mass term w M x - (-M known), tangent w M
+            mass_predictor = -(self._mass @ inertia.known)
+        problem = (inertia, traction, target_volume, mass_predictor, state.dofs)
         if start is not None:
             dofs, pressure = start[0].copy(), float(start[1])
         else:
@@ -285,7 +292,7 @@ class StructureSolver:
             whole = start is not None and iteration == 0
             if (not whole and relative_force <= self.tolerance + floor / evaluation.scale
                     and relative_volume <= VOLUME_TOLERANCE):
-                return self._accept(state, dofs, pressure, dt, weights, evaluation, iteration,
+                return self._accept(state, dofs, pressure, dt, inertia, evaluation, iteration,
                                     history)
             if iteration == self.max_iterations:
                 break
@@ -322,7 +329,7 @@ class StructureSolver:
                         and relative_volume <= VOLUME_TOLERANCE):
                     # no descent is left within STAGNATION_FACTOR of the tolerance: the
                     # residual is at its round-off floor, which the estimate undershot
-                    return self._accept(state, dofs, pressure, dt, weights, evaluation,
+                    return self._accept(state, dofs, pressure, dt, inertia, evaluation,
                                         iteration, history)
                 return self._discard(state, "line search failed", evaluation, iteration + 1,
                                      history)
@@ -335,35 +342,35 @@ class StructureSolver:
     def _evaluate(self, dofs: np.ndarray, pressure: float, problem: tuple) -> _Evaluation:
         """Residual, volume, area gradient and force scale at (dofs, pressure)
         (`newton_system.step_residual`, one pass over the elements)."""
-        weights, traction, target_volume, mass_predictor, previous = problem
+        inertia, traction, target_volume, mass_predictor, previous = problem
         n_free, points = self._sizes
         residual, gradient, slopes = np.empty(n_free), np.empty(n_free), np.empty(points)
         scale, volume, norm, finite = newton_system.step_residual(
             dofs, previous, _NO_TRACTION if traction is None else traction, float(pressure),
-            weights[0] ** 2, _NO_PREDICTOR if mass_predictor is None else mass_predictor,
+            inertia.mass_weight, _NO_PREDICTOR if mass_predictor is None else mass_predictor,
             *self._rule, *self._operators, *self._material, self._chord, residual, gradient,
             slopes)
         return _Evaluation(residual, volume - target_volume, volume, gradient,
                            max(scale, _TINY), slopes, norm, finite)
 
-    def _constant_tangent(self, c0: float) -> np.ndarray:
-        """Bending (+ c0^2 mass; c0 = 1 / dt for backward Euler) in band storage, cached
-        for the last c0."""
-        if self._constant_band is None or self._constant_band[0] != c0:
+    def _constant_tangent(self, mass_weight: float) -> np.ndarray:
+        """Bending (+ the step's mass weight w times the mass; w = 1 / dt^2 for backward
+        Euler) in band storage, cached for the last w."""
+        if self._constant_band is None or self._constant_band[0] != mass_weight:
             band = self._bending_band.copy(order="F")
             if self.inertia:
-                band += c0**2 * self._mass_band
-            self._constant_band = (c0, band)
+                band += mass_weight * self._mass_band
+            self._constant_band = (mass_weight, band)
         return self._constant_band[1]
 
     def _tangent(self, dofs: np.ndarray, slopes: np.ndarray, pressure: float,
                  problem: tuple) -> np.ndarray:
         """Tangent in band storage (exact; `newton_system.step_tangent`), the membrane's at
         ``slopes`` (Dx of ``dofs`` at the quadrature points, as `_evaluate` returns them)."""
-        weights, traction, previous = problem[0], problem[1], problem[4]
+        inertia, traction, previous = problem[0], problem[1], problem[4]
         return newton_system.step_tangent(
             dofs, previous, _NO_TRACTION if traction is None else traction, slopes,
-            float(pressure), self._constant_tangent(weights[0]), self._area_hessian_band,
+            float(pressure), self._constant_tangent(inertia.mass_weight), self._area_hessian_band,
             *self._rule, *self._material)
 
     def _expanded(self, dofs: np.ndarray, target_volume: float) -> np.ndarray:
@@ -400,14 +407,21 @@ class StructureSolver:
             self.mesh.free_index)
         return (increment, pressure_increment) if ok else None
 
-    @staticmethod
-    def _accept(state: StructureState, dofs: np.ndarray, pressure: float, dt: float,
-                weights: tuple, evaluation: _Evaluation, iterations: int,
+    def _accept(self, state: StructureState, dofs: np.ndarray, pressure: float, dt: float,
+                inertia, evaluation: _Evaluation, iterations: int,
                 history: list) -> NewtonResult:
-        c0, c1, c2 = weights
-        velocity = c0 * dofs + c1 * state.dofs + c2 * state.previous_dofs
-        new_state = StructureState(dofs, velocity, state.time + dt, pressure, state.dofs.copy(),
-                                   state.velocity.copy(), dt)
+        integrator = self.integrator
+        if isinstance(integrator, GeneralizedAlpha):
+            velocity, acceleration = integrator.advance(state, dofs, dt)
+            new_state = StructureState(
+                dofs, velocity, state.time + dt, pressure, state.dofs.copy(),
+                state.velocity.copy(), dt, acceleration,
+                inertia.mass_weight * dofs + inertia.known, state.panel_rate,
+                state.panel_acceleration)
+        else:
+            velocity = integrator.velocity(state, dofs, dt)
+            new_state = StructureState(dofs, velocity, state.time + dt, pressure,
+                                       state.dofs.copy(), state.velocity.copy(), dt)
         return NewtonResult(Status.OK, "", new_state, evaluation.volume, iterations, history)
 
     def _discard(self, state: StructureState, reason: str, evaluation: _Evaluation,

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from inflatables.wire import codec
+from structure_node.time_integrators import RateMemory
 
 from .clock import StepClock
 from .components import RunComponents
@@ -35,8 +36,9 @@ class LoopState:
     scheme : the coupling scheme, None for the uniform fluid
     steps, rejected_steps, total_coupling_iterations : int
         Accepted steps, rolled back attempts, coupling iterations of the accepted steps.
-    previous_dt : float
-        The last accepted step (0: none yet).
+    rate_memory : RateMemory
+        What the time scheme keeps of the target volume's rate: the last accepted step (0:
+        none yet), and generalized-alpha's Newmark rate and pseudo-acceleration.
     volume, target_volume : float
         Of the last accepted state.
     rejections, restarts, warnings, adaptations : list of dict
@@ -49,7 +51,7 @@ class LoopState:
     steps: int = 0
     rejected_steps: int = 0
     total_coupling_iterations: int = 0
-    previous_dt: float = 0.0
+    rate_memory: RateMemory = field(default_factory=RateMemory)
     volume: float = math.nan
     target_volume: float = math.nan
     rejections: list[dict] = field(default_factory=list)
@@ -66,7 +68,8 @@ def checkpoint_states(components: RunComponents, state: LoopState) -> dict[str, 
         states["fluid"] = components.fluid.serialize_state()
     own = {"steps": state.steps, "rejected_steps": state.rejected_steps,
            "total_coupling_iterations": state.total_coupling_iterations,
-           "rejections": state.rejections, "previous_dt": state.previous_dt,
+           "rejections": state.rejections, "previous_dt": state.rate_memory.previous_dt,
+           "volume_rate": [state.rate_memory.rate, state.rate_memory.acceleration],
            "volume": state.volume, "target_volume": state.target_volume,
            "clock": state.clock.state(), "predictor": state.predictor.state(),
            "scheme": state.scheme.state() if components.fluid is not None else {},
@@ -101,7 +104,8 @@ def restore_checkpoint(checkpoint: dict, components: RunComponents, state: LoopS
     state.steps, state.rejected_steps = int(own["steps"]), int(own["rejected_steps"])
     state.total_coupling_iterations = int(own["total_coupling_iterations"])
     state.rejections = [dict(entry) for entry in own["rejections"]]
-    state.previous_dt = float(own["previous_dt"])
+    rate, acceleration = own.get("volume_rate", (0.0, 0.0))  # none before generalized-alpha
+    state.rate_memory = RateMemory(float(own["previous_dt"]), float(rate), float(acceleration))
     state.volume, state.target_volume = float(own["volume"]), float(own["target_volume"])
     state.clock.restore(own["clock"])
     state.predictor.restore(own["predictor"])

@@ -169,18 +169,3 @@ class InflowSchedule:
     def flux(self, t: float, dt: float) -> float:
         """Step-average inflow rate (v(t + dt) - v(t)) / dt, area per time into the enclosure."""
         return (self.volume(t + dt) - self.volume(t)) / dt
-
-    def step_flux(self, t: float, t_next: float, weights: tuple[float, float, float],
-                  previous_dt: float) -> float:
-        """The flux the fluid gets for the step t -> t_next: the time scheme's derivative
-        c0 v(t_next) + c1 v(t) + c2 v(t - previous_dt) of the target volumes
-        (``structure_node.time_integrators.time_derivative_weights``), which is what the
-        structure's velocities carry through the wall. BDF2 (c2 != 0) in differences, using
-        c0 + c1 + c2 = 0: c0 (v(t_next) - v(t)) + c2 (v(t - previous_dt) - v(t)), exactly
-        zero once the volume is constant, where the three-term sum leaves a round-off flux
-        (1e-14) that the fluid's flux check would measure against."""
-        c0, c1, c2 = weights
-        target, now = float(self.volume(t_next)), float(self.volume(t))
-        if c2:
-            return c0 * (target - now) + c2 * (float(self.volume(t - previous_dt)) - now)
-        return c0 * target + c1 * now

@@ -2,9 +2,11 @@
 
 Per step t_n -> t_{n+1} (docs/design.md#coupling):
 
-1. the target volume v(t_{n+1}) and the flux Q = (v(t_{n+1}) - v(t_n)) / dt (backward
-   Euler; BDF2: its three-point form, ``structure.time_scheme``) from the closed-form
-   inflow schedule (:func:`step_inputs`), and the predictor's first traction guess;
+1. the target volume v(t_{n+1}) and the flux Q, the time scheme's rate of the target
+   volume (backward Euler: (v(t_{n+1}) - v(t_n)) / dt; BDF2: its three-point form;
+   generalized-alpha: Newmark's rate, ``structure.time_scheme``,
+   ``structure_node.time_integrators``) from the closed-form inflow schedule
+   (:func:`step_inputs`), and the predictor's first traction guess;
 2. the coupling scheme named by ``coupling.scheme`` solves the step from the components'
    checkpoint and returns a ``StepResult`` (:func:`attempt_step`): the committed outputs
    (the structure's state and the traction it is in equilibrium with), or a rejection (the
@@ -26,7 +28,7 @@ import numpy as np
 
 from coordinator.coupling import CoupledComponents, Outcome, StepResult, status_outcome
 from inflatables.contract import Status
-from structure_node.time_integrators import time_derivative_weights
+from structure_node.time_integrators import RateMemory, TimeIntegrator
 
 from .clock import StepClock
 from .inflow import InflowSchedule
@@ -48,21 +50,23 @@ class StepInputs:
     t_next: float
     target_volume: float
     flux: float
+    rate_memory: RateMemory
+    """What the loop keeps of the volume's rate once the step is accepted."""
 
 
-def step_inputs(clock: StepClock, schedule: InflowSchedule, time_scheme: str,
-                previous_dt: float) -> StepInputs:
+def step_inputs(clock: StepClock, schedule: InflowSchedule, integrator: TimeIntegrator,
+                memory: RateMemory) -> StepInputs:
     """The inputs of the clock's next step.
 
-    Both from the clock's times: the flux is the structure's time derivative of the
-    target volumes (backward Euler: the volume change over the step that the target
-    volume asks for, (v(t_{n+1}) - v(t_n)) / dt; BDF2: its three-point form).
+    Both from the clock's times: the flux is the structure's time scheme's rate of the
+    target volumes (``TimeIntegrator.volume_flux``; backward Euler: the volume change
+    over the step that the target volume asks for, (v(t_{n+1}) - v(t_n)) / dt), the rate
+    the wall's panel fluxes carry in that scheme.
     """
     t, dt = clock.next_step()
     target_volume = float(schedule.volume(clock.next_time))
-    weights = time_derivative_weights(time_scheme, dt, previous_dt)
-    flux = schedule.step_flux(t, clock.next_time, weights, previous_dt)
-    return StepInputs(t, dt, clock.next_time, target_volume, flux)
+    flux, memory = integrator.volume_flux(schedule.volume, t, clock.next_time, dt, memory)
+    return StepInputs(t, dt, clock.next_time, target_volume, flux, memory)
 
 
 def attempt_step(inputs: StepInputs, structure: Any, coupled: CoupledComponents | None,

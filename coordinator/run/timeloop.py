@@ -42,6 +42,7 @@ import numpy as np
 import scipy.linalg  # noqa: F401
 
 from coordinator.coupling import Outcome, make_predictor, make_scheme
+from structure_node.time_integrators import make_integrator
 
 from .checkpoints import LoopState, checkpoint_states, restore_checkpoint
 from .clock import StepClock
@@ -202,7 +203,7 @@ class _CoupledRun:
         self.scene = scene if isinstance(scene, Scene) else Scene.from_sections(scene)
         self.state.clock = StepClock.of(self.scene.run)
         structure = self.scene["structure"]
-        self.time_scheme = structure["time_scheme"]
+        self.integrator = make_integrator(structure["time_scheme"], structure["rho_infinity"])
         if self.components.fluid is not None:
             self.state.scheme = make_scheme(self.scene.coupling)
         self.checkpoint_every = self.scene.output.checkpoint_every
@@ -259,7 +260,7 @@ class _CoupledRun:
         attempts of the step so far (0: the step was committed)."""
         components, state = self.components, self.state
         clock = state.clock
-        inputs = step_inputs(clock, self.schedule, self.time_scheme, state.previous_dt)
+        inputs = step_inputs(clock, self.schedule, self.integrator, state.rate_memory)
         coupled = (None if components.fluid is None
                    else components.coupled(self.zero_traction.shape))
         attempt = attempt_step(inputs, components.structure, coupled, state.scheme,
@@ -295,7 +296,7 @@ class _CoupledRun:
                 step_started: float) -> None:
         """Take a converged step: the state, the predictor, the record, the checkpoint."""
         state = self.state
-        state.previous_dt = inputs.dt
+        state.rate_memory = inputs.rate_memory
         state.steps += 1
         state.total_coupling_iterations += attempt.coupling_iterations
         state.predictor.commit(attempt.traction.ravel(), inputs.dt)

@@ -272,7 +272,8 @@ def inlet_velocity(U, lengths, normals, node_normals, normal_weights, panel_flux
     finite : whether every F_j is finite.
     wall_flux : F_wall = sum_i m_i . V_i + sum_j h_j beta_j with the wall velocities
         before the correction (the inlet nodes at rest).
-    size : int |V . n| ds of those velocities when Q = 0 (the mismatch's scale), else 0.
+    size : int |V . n| ds of those velocities, the wall's gross motion (a scale of the
+        mismatch that stays meaningful when Q passes through 0).
     amplitude : alpha = Q / sum_k sigma_k (w_k), w_k = (h_{k-1} + h_k) / 2 of the inlet
         panels, h = r diff(fractions).
     unit_flux : sum_i m_i . n_i over the interior wall nodes 1 .. n - 2.
@@ -298,13 +299,12 @@ def inlet_velocity(U, lengths, normals, node_normals, normal_weights, panel_flux
         bubble_flux += lengths[j] * bubble[j]
     wall_flux += bubble_flux
     size = 0.0
-    if flux == 0.0:  # panels.absolute_normal_flux(V)
-        for j in range(count):
-            following = j + 1 if j + 1 < count else 0
-            start = V[j, 0] * normals[j, 0] + V[j, 1] * normals[j, 1]
-            end = V[following, 0] * normals[j, 0] + V[following, 1] * normals[j, 1]
-            size += lengths[j] * (abs(start) + abs(end))
-        size *= 0.5
+    for j in range(count):  # panels.absolute_normal_flux(V)
+        following = j + 1 if j + 1 < count else 0
+        start = V[j, 0] * normals[j, 0] + V[j, 1] * normals[j, 1]
+        end = V[following, 0] * normals[j, 0] + V[following, 1] * normals[j, 1]
+        size += lengths[j] * (abs(start) + abs(end))
+    size *= 0.5
     weighted = 0.0
     for k in range(profile.shape[0]):
         before = 0.5 * r * (fractions[k + 1] - fractions[k])

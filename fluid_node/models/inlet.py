@@ -35,12 +35,17 @@ u_c along the nodal normals n_i at the interior wall nodes (the hinges are fixed
     V_i = U_i + u_c n_i,   u_c = (Q - F_wall) / sum_{i interior} m_i . n_i,
 
 the denominator being the P1 flux of a unit normal velocity field, so that the closed
-boundary's flux vanishes to round-off. The reported mismatch is against the inflow,
+boundary's flux vanishes to round-off. The reported mismatch is against the inflow, or
+against the wall's gross motion G = int_wall |U . n| ds where the inflow is round-off of it
+(:func:`flux_scale`),
 
-    flux_mismatch = |F_wall - Q| / |Q|
+    flux_mismatch = |F_wall - Q| / |Q|    (|Q| > GROSS_MOTION_SHARE G),
+    flux_mismatch = |F_wall - Q| / G      (otherwise; 0 at rest):
 
-(against the gross wall motion int_wall |U . n| ds when Q = 0; 0 at rest), and a
-mismatch above ``compatibility_tolerance`` raises
+against |Q| alone it lost its meaning as Q passes through 0 at the ends of the inflow,
+where round-off of 1e-13 read as a mismatch of 0.4 and stopped a run; against G always it
+would let a wall that moves the wrong way (a P1 flux of -123 Q early in an inflation)
+pass. A mismatch above ``compatibility_tolerance`` raises
 :class:`~fluid_node.models.checks.StepRejected` instead of solving an incompatible problem
 (:class:`~fluid_node.models.base.FluidModel`). Its ``traction_on_closed_contour`` has no
 inlet: its mismatch is |F| / int |V . n| ds with the same tolerance, and the data are used
@@ -57,7 +62,19 @@ from ..panels import COLLINEAR_TOLERANCE, REPEATED_TOLERANCE, Panels, raise_defe
 from .checks import NOT_FINITE, StepRejected, relative_to
 from .settings import InletSettings
 
-__all__ = ["inlet_fractions", "inlet_contour"]
+__all__ = ["GROSS_MOTION_SHARE", "flux_scale", "inlet_fractions", "inlet_contour"]
+
+
+GROSS_MOTION_SHARE = 1e-6
+"""The share of the wall's gross motion int |U . n| ds below which an inflow is round-off
+of the wall's own motion (:func:`flux_scale`): the order of the coupling's relative
+tolerance, six orders above the structure's volume tolerance."""
+
+
+def flux_scale(flux: float, gross_motion: float) -> float:
+    """The scale of the flux mismatch (module docstring): |Q|, or the wall's gross motion
+    where |Q| is at most GROSS_MOTION_SHARE of it (an inflow through 0)."""
+    return abs(flux) if abs(flux) > GROSS_MOTION_SHARE * gross_motion else gross_motion
 
 
 def inlet_fractions(m: int, levels: int) -> np.ndarray:
@@ -147,7 +164,7 @@ def inlet_contour(
             f"normal velocity = {unit_flux:.3e}); the wall flux cannot be corrected"
         )
     diagnostics = {
-        "flux_mismatch": relative_to(wall_flux - flux, abs(flux) if flux else size),
+        "flux_mismatch": relative_to(wall_flux - flux, flux_scale(flux, size)),
         "wall_flux": wall_flux,
         "inflow": flux,
         "inlet_amplitude": amplitude,

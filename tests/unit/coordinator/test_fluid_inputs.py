@@ -14,7 +14,7 @@ from coordinator.run.scene import load_scene
 from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
 from structure_node.component import StructureComponent
-from structure_node.time_integrators import time_derivative_weights
+from structure_node.time_integrators import RateMemory, make_integrator
 
 COARSE_STOKES = ["geometry.elements=16", "run.t_end=2.2", "inflow.t1=1.0", "inflow.t2=2.0",
                  "output.checkpoint_every=0"]
@@ -41,7 +41,7 @@ class GivenInputs(MemoryRecorder):
         self.given.append(self.fluid.last_inputs)
 
 
-@pytest.mark.parametrize("scheme", ["backward-euler", "bdf2"])
+@pytest.mark.parametrize("scheme", ["backward-euler", "bdf2", "generalized-alpha"])
 def test_the_recorded_flux_and_panel_flux_are_the_fluid_calls_inputs(scheme):
     scene = load_scene(None, [*COARSE_STOKES, f"structure.time_scheme={scheme}"])
     fluid = SpiedFluid()
@@ -59,11 +59,11 @@ def test_the_recorded_flux_and_panel_flux_are_the_fluid_calls_inputs(scheme):
     # the flux is the time scheme's derivative of the inflow schedule's target volumes
     schedule = InflowSchedule(scene.inflow, scene["geometry"], recorder.init["volume"])
     times = [0.0] + [step["time"] for step in recorder.steps]
-    previous_dt = 0.0
+    integrator, memory = make_integrator(scheme, scene["structure"]["rho_infinity"]), RateMemory()
     for k, step in enumerate(recorder.steps):
-        weights = time_derivative_weights(scheme, step["dt"], previous_dt)
-        assert step["flux"] == schedule.step_flux(times[k], times[k + 1], weights, previous_dt)
-        previous_dt = step["dt"]
+        flux, memory = integrator.volume_flux(schedule.volume, times[k], times[k + 1],
+                                              step["dt"], memory)
+        assert step["flux"] == flux
 
 
 def test_the_results_file_stores_the_fluid_inputs_and_the_uniform_fluid_its_own(tmp_path):

@@ -46,11 +46,13 @@ def _equal_steps(a: list[dict], b: list[dict]) -> None:
 
 
 @pytest.mark.parametrize("more", [(), ("structure.time_scheme=bdf2",),
+                                  ("structure.time_scheme=generalized-alpha",),
                                   ("run.dt=3.0", "coupling.acceleration=aitken",
                                    "coupling.max_iterations=6"),
                                   ("coupling.scheme=parallel",)])
 def test_a_run_resumed_from_a_checkpoint_equals_the_uninterrupted_run(more):
     """Stokes with IQN-ILS (columns reused across steps), BDF2 (the state one step back),
+    generalized-alpha (the accelerations, the panels' and the target volume's rates),
     a large dt with Aitken (step halvings and regrowth: the clock's state) and the
     parallel scheme (its interface prediction and joint-vector weight)."""
     scene = load_scene(None, [*COARSE, *more])

@@ -594,3 +594,33 @@ def test_component_serves_a_model_without_diagnostics():
                                         "panel_flux": np.zeros(len(WALL) - 1)})
     assert out["status"] == "ok", out["message"]
     assert out["diagnostics"] == {} and np.all(out["traction"] == 1.0)
+
+
+@pytest.mark.parametrize("model_name", ["stokes", "potential"])
+def test_the_flux_mismatch_stays_meaningful_as_the_inflow_passes_through_zero(model_name):
+    """A wall that moves (gross motion int |U . n| ds of order 1e-2) with a net flux of
+    round-off, and an inflow Q of 1e-14, as at the end of an inflow: the mismatch is
+    measured against int |U . n| ds where |Q| is below 1e-6 of it, so round-off is not an
+    incompatibility. Against |Q| alone it was about 1 here, above the default tolerance
+    0.5, and the step was rejected (a run stopped so at t = 300.025 with 256 elements,
+    BDF2, dt = 0.0275)."""
+    wall = pancake_wall(4)
+    model = load_model(model_name, {})
+    probe = load_model(model_name, {"compatibility_tolerance": 1e30})  # reads any wall
+    rng = np.random.default_rng(3)
+    velocity = 0.01 * rng.standard_normal(wall.shape)
+    velocity[[0, -1]] = 0.0  # the hinges are fixed
+    tangents = np.gradient(wall, axis=0)
+    normals = np.stack([tangents[:, 1], -tangents[:, 0]], axis=1)
+    normals[[0, -1]] = 0.0
+
+    def wall_flux(U):
+        probe.solve(wall, U, {"flux": 0.0})
+        return probe.last_diagnostics["wall_flux"]
+
+    velocity -= wall_flux(velocity) / wall_flux(normals) * normals  # net flux: round-off
+    assert abs(wall_flux(velocity)) < 1e-15
+    flux = 1e-14
+    model.solve(wall, velocity, {"flux": flux})
+    assert model.last_diagnostics["flux_mismatch"] < 1e-3
+    assert abs(wall_flux(velocity) - flux) / flux > 0.5  # what |Q| alone made of it

@@ -8,6 +8,7 @@ import pytest
 from fluid_shapes import pancake_wall
 
 from fluid_node.models import StepRejected, inlet_contour, inlet_fractions
+from fluid_node.models.inlet import GROSS_MOTION_SHARE
 from fluid_node.panels import Panels
 
 
@@ -30,7 +31,7 @@ def _reference(X, U, flux, fractions, panel_flux=None):
             "ij,ij->i", panels.normals[wall], 0.5 * (U[:-1] + U[1:]))
         bubble[wall] = (panel_flux - nodal_flux) / panels.lengths[wall]
     wall_flux = panels.normal_flux(V) + float(np.dot(panels.lengths, bubble))
-    size = 0.0 if flux else panels.absolute_normal_flux(V)
+    size = panels.absolute_normal_flux(V)  # the wall's gross motion (the wall nodes' V)
     half_lengths = 0.5 * r * np.diff(fractions)
     amplitude = flux / float(np.dot(profile, half_lengths[:-1] + half_lengths[1:]))
     V[len(X):] = -amplitude * profile[:, None] * normal
@@ -39,7 +40,8 @@ def _reference(X, U, flux, fractions, panel_flux=None):
     unit_flux = float(np.einsum("ij,ij->", panels.normal_weights[interior], normals))
     correction = (flux - wall_flux) / unit_flux
     V[interior] += correction * normals
-    mismatch = abs(wall_flux - flux) / (abs(flux) if flux else size)
+    scale = abs(flux) if abs(flux) > GROSS_MOTION_SHARE * size else size
+    mismatch = abs(wall_flux - flux) / scale
     return P, V, bubble, {"flux_mismatch": mismatch, "wall_flux": wall_flux, "inflow": flux,
                           "inlet_amplitude": amplitude, "wall_correction": correction,
                           "inlet_panels": float(m)}

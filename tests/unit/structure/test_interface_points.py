@@ -19,6 +19,7 @@ from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import pancake_curve, reference_curve
 from structure_node.hermite import HermiteMesh
 from structure_node.solver import StructureSolver
+from structure_node.time_integrators import Inertia
 
 
 def _perturbed_pancake(elements=6, seed=7):
@@ -86,7 +87,9 @@ def test_solver_tangent_with_traction_and_k3():
     traction = 0.1 * rng.standard_normal((mesh.n_interface, 2))
     dt, pressure = 0.3, 0.7
     previous = dofs - 0.01
-    problem = ((1 / dt, -1 / dt, 0.0), traction, 1.0, solver._mass @ (dofs + 0.01) / dt**2,
+    # the mass term of backward Euler: weight 1 / dt^2, the known part given directly
+    problem = (Inertia(1 / dt**2, np.zeros(0)), traction, 1.0,
+               solver._mass @ (dofs + 0.01) / dt**2,
                previous)
     evaluation = solver._evaluate(dofs, pressure, problem)
     tangent = mesh.banded_to_dense(solver._tangent(dofs, evaluation.slopes, pressure, problem))

@@ -72,17 +72,17 @@ def test_banded_solve_reports_an_exact_zero_pivot():
 
 
 def test_step_tangent_is_the_assembled_element_matrices(pancake):
-    """K = a'(x) + bending + c0^2 M - lambda A'' - F'(x) of `newton_system.step_tangent` (its
+    """K = a'(x) + bending + w M - lambda A'' - F'(x) of `newton_system.step_tangent` (its
     own scatter, with and without hinge dofs) equals the forms' element matrices assembled
     by `HermiteMesh.assemble_banded` (summed in another order: equal to round-off)."""
     solver, dofs, pressure, problem = pancake
-    mesh, (c0, _, _), traction, previous = solver.mesh, problem[0], problem[1], problem[4]
+    mesh, inertia, traction, previous = solver.mesh, problem[0], problem[1], problem[4]
     evaluation = solver._evaluate(dofs, pressure, problem)
     band = solver._tangent(dofs, evaluation.slopes, pressure, problem)
     elements = (solver.membrane.tangent(evaluation.slopes)
                 - solver.transfer.load_tangent(dofs, previous, traction)
                 + forms.bending_matrix(mesh, solver.structure.bending)
-                + c0**2 * forms.mass_matrix(mesh, solver.structure.density)
+                + inertia.mass_weight * forms.mass_matrix(mesh, solver.structure.density)
                 - pressure * forms.area_hessian(mesh))
     expected = mesh.assemble_banded(elements)
     scale = np.abs(expected).max()

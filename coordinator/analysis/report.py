@@ -96,6 +96,12 @@ def describe(results: Results) -> str:
             )
         if "pressure" in steps:
             lines.append(f"pressure:  final {steps['pressure'][-1]:.6g}")
+        if "error_shape" in steps and np.isfinite(steps["error_shape"]).any():
+            shape, pressure = steps["error_shape"], steps["error_pressure"]
+            lines.append(
+                f"local error estimates (per step, in time): shape max {np.nanmax(shape):.2e}"
+                f", sum {np.nansum(shape):.2e}; pressure max {np.nanmax(pressure):.2e} "
+                "(coordinator/run/adaptive.py)")
     if results.rejections:
         last = results.rejections[-1]
         lines.append(

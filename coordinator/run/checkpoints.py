@@ -36,6 +36,9 @@ class LoopState:
     scheme : the coupling scheme, None for the uniform fluid
     steps, rejected_steps, total_coupling_iterations : int
         Accepted steps, rolled back attempts, coupling iterations of the accepted steps.
+    estimate : LocalErrorEstimate
+        The committed history the steps' local error estimates read
+        (``coordinator.run.adaptive``).
     rate_memory : RateMemory
         What the time scheme keeps of the target volume's rate: the last accepted step (0:
         none yet), and generalized-alpha's Newmark rate and pseudo-acceleration.
@@ -52,6 +55,7 @@ class LoopState:
     rejected_steps: int = 0
     total_coupling_iterations: int = 0
     rate_memory: RateMemory = field(default_factory=RateMemory)
+    estimate: Any = None
     volume: float = math.nan
     target_volume: float = math.nan
     rejections: list[dict] = field(default_factory=list)
@@ -70,6 +74,7 @@ def checkpoint_states(components: RunComponents, state: LoopState) -> dict[str, 
            "total_coupling_iterations": state.total_coupling_iterations,
            "rejections": state.rejections, "previous_dt": state.rate_memory.previous_dt,
            "volume_rate": [state.rate_memory.rate, state.rate_memory.acceleration],
+           "estimate": state.estimate.state(),
            "volume": state.volume, "target_volume": state.target_volume,
            "clock": state.clock.state(), "predictor": state.predictor.state(),
            "scheme": state.scheme.state() if components.fluid is not None else {},
@@ -108,6 +113,8 @@ def restore_checkpoint(checkpoint: dict, components: RunComponents, state: LoopS
     state.rate_memory = RateMemory(float(own["previous_dt"]), float(rate), float(acceleration))
     state.volume, state.target_volume = float(own["volume"]), float(own["target_volume"])
     state.clock.restore(own["clock"])
+    if "estimate" in own:  # none before the error estimate
+        state.estimate.restore(own["estimate"])
     state.predictor.restore(own["predictor"])
     state.restarts = [dict(entry) for entry in own["restarts"]]
     state.warnings = [dict(entry) for entry in own["warnings"]]

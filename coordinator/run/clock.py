@@ -74,6 +74,11 @@ class StepClock:
         return self.ticks >= self.end_ticks
 
     @property
+    def now(self) -> float:
+        """The time reached."""
+        return self.time(self.ticks)
+
+    @property
     def step_ticks(self) -> int:
         """Size of the next step in ticks (clipped at the end)."""
         return min(2 ** (self.max_halvings - self.level), self.end_ticks - self.ticks)
@@ -95,8 +100,10 @@ class StepClock:
             return t, self.t_end - t
         return t, size * self.unit
 
-    def accept(self) -> None:
-        """Advance past the step; double it after ``grow_after`` successes when aligned."""
+    def accept(self, ratio: float = math.nan) -> None:
+        """Advance past the step; double it after ``grow_after`` successes when aligned
+        (``ratio``, the step's error estimate over a tolerance, is the error-controlled
+        clock's: fixed steps do not read it)."""
         self.ticks += self.step_ticks
         self.successes += 1
         doubled = 2 ** (self.max_halvings - self.level + 1)

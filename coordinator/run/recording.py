@@ -21,12 +21,14 @@ __all__ = ["STRETCH_LEFT", "progress_report", "step_record", "stretch_left_band"
 
 
 def step_record(step: int, time: float, inputs: StepInputs, attempt: StepResult,
-                rejected: int, wall_time: float, n_nodes: int) -> dict[str, Any]:
+                rejected: int, wall_time: float, n_nodes: int,
+                errors: tuple[float, float]) -> dict[str, Any]:
     """The results row of committed step number ``step``, which reached ``time``.
 
     ``rejected``: attempts of the step rolled back before it; ``wall_time``: seconds it
     took; ``n_nodes``: interface nodes (a structure that gives no panel fluxes records
-    n_nodes - 1 NaN).
+    n_nodes - 1 NaN); ``errors``: the step's local error estimates of the shape and the
+    pressure (``coordinator.run.adaptive``).
     """
     out = attempt.structure_out
     diagnostics = attempt.fluid_diagnostics or {}
@@ -50,6 +52,8 @@ def step_record(step: int, time: float, inputs: StepInputs, attempt: StepResult,
         "flux_mismatch": float(diagnostics.get("flux_mismatch", math.nan)),
         "flux": inputs.flux,
         "panel_flux": np.full(n_nodes - 1, math.nan) if panel_flux is None else panel_flux,
+        "error_shape": errors[0],
+        "error_pressure": errors[1],
     }
 
 

@@ -98,6 +98,15 @@ class RunSettings:
         doc="how often a rejected step may be halved; dt_min = dt / 2**max_halvings")
     grow_after: int = setting(4, low=1,
                               doc="accepted steps at a reduced dt before dt doubles again")
+    time_tolerance: float = setting(
+        0.0, low=0,
+        doc="> 0: error-controlled steps (up to dt, down to dt / 2**max_halvings) holding "
+            "each step's local error estimate of the membrane's positions (a length) below "
+            "it; 0: steps of dt (coordinator/run/adaptive.py)")
+    pressure_tolerance: float = setting(
+        0.0, low=0,
+        doc="> 0, with time_tolerance: also each step's local error estimate of the "
+            "pressure, relative to its largest value so far (at least stiffness / length)")
     max_restarts: int = setting(
         3, low=0,
         doc="node restarts (a node that died or stopped answering) before the run stops")

@@ -44,10 +44,23 @@ import scipy.linalg  # noqa: F401
 from coordinator.coupling import Outcome, make_predictor, make_scheme
 from structure_node.time_integrators import make_integrator
 
+from .adaptive import (
+    AT_SMALLEST,
+    BDF2_GROWTH,
+    GROW,
+    AdaptiveClock,
+    LocalErrorEstimate,
+    at_smallest_step,
+    end_point_positions,
+    error_ratio,
+    error_rejection,
+    roll_back,
+    rollback_tokens,
+)
 from .checkpoints import LoopState, checkpoint_states, restore_checkpoint
 from .clock import StepClock
 from .components import NODE_FAILURES, Component, Recorder, RunComponents
-from .inflow import InflowSchedule
+from .inflow import InflowSchedule, contour_measures
 from .recording import (
     STRETCH_LEFT,
     progress_report,
@@ -186,7 +199,7 @@ class _CoupledRun:
                 state.total_coupling_iterations / state.steps if state.steps else 0.0
             ),
             wall_time=time.perf_counter() - started,
-            final_time=state.clock.time(state.clock.ticks) if state.clock else 0.0,
+            final_time=state.clock.now if state.clock else 0.0,
             final_volume=state.volume,
             target_volume=state.target_volume,
             rejections=list(state.rejections),
@@ -201,9 +214,22 @@ class _CoupledRun:
         plain sections)."""
         scene = self.given_scene
         self.scene = scene if isinstance(scene, Scene) else Scene.from_sections(scene)
-        self.state.clock = StepClock.of(self.scene.run)
-        structure = self.scene["structure"]
-        self.integrator = make_integrator(structure["time_scheme"], structure["rho_infinity"])
+        structure, run = self.scene["structure"], self.scene.run
+        scheme = structure["time_scheme"]
+        self.integrator = make_integrator(scheme, structure["rho_infinity"])
+        self.tolerance = run.time_tolerance
+        self.pressure_tolerance = run.pressure_tolerance
+        if self.tolerance > 0.0:
+            inflow = self.scene.inflow
+            self.state.clock = AdaptiveClock(
+                run.t_end, run.dt, run.dt / 2**run.max_halvings,
+                (inflow.t1, inflow.t2, inflow.t1 + inflow.t2), self.integrator.order,
+                BDF2_GROWTH if scheme == "bdf2" else GROW)
+        else:
+            self.state.clock = StepClock.of(run)
+        length = contour_measures(self.scene["geometry"])[0]
+        self.state.estimate = LocalErrorEstimate(scheme, self.integrator.order,
+                                                 structure["stiffness"] / length)
         if self.components.fluid is not None:
             self.state.scheme = make_scheme(self.scene.coupling)
         self.checkpoint_every = self.scene.output.checkpoint_every
@@ -263,6 +289,8 @@ class _CoupledRun:
         inputs = step_inputs(clock, self.schedule, self.integrator, state.rate_memory)
         coupled = (None if components.fluid is None
                    else components.coupled(self.zero_traction.shape))
+        # error-controlled steps roll a converged step back when its error is too large
+        tokens = rollback_tokens(components, coupled) if self.tolerance > 0.0 else None
         attempt = attempt_step(inputs, components.structure, coupled, state.scheme,
                                state.predictor, self.zero_traction)
         if attempt.outcome == Outcome.FATAL:
@@ -277,9 +305,24 @@ class _CoupledRun:
                 return self.summary(started, "failed",
                                     failure_message(state.rejections, rejected_here))
             return rejected_here
-        clock.accept()
-        self._commit(inputs, attempt, rejected_here, step_started)
-        now = clock.time(clock.ticks)
+        out = attempt.structure_out
+        errors = state.estimate.estimate(inputs.t_next, end_point_positions(out["dofs"]),
+                                         float(out["pressure"]))
+        ratio = error_ratio(errors, self.tolerance, self.pressure_tolerance)
+        if ratio > 1.0:
+            if clock.reject(ratio):
+                roll_back(tokens)
+                state.rejected_steps += 1
+                rejected_here += 1
+                state.rejections.append({"time": inputs.t, "dt": inputs.dt, "reason":
+                                         error_rejection(errors, self.tolerance,
+                                                         self.pressure_tolerance)})
+                return rejected_here
+            if not any(w["message"].startswith(AT_SMALLEST) for w in state.warnings):
+                self._warn(inputs.t_next, at_smallest_step(errors, inputs.dt))
+        clock.accept(ratio)
+        self._commit(inputs, attempt, rejected_here, step_started, errors)
+        now = clock.now
         state.adaptations += [{"time": now, "action": action}
                               for action in attempt.adaptations]
         strain = attempt.structure_out.get("max_strain")
@@ -293,19 +336,23 @@ class _CoupledRun:
         return 0
 
     def _commit(self, inputs: StepInputs, attempt: Any, rejected: int,
-                step_started: float) -> None:
-        """Take a converged step: the state, the predictor, the record, the checkpoint."""
+                step_started: float, errors: tuple[float, float]) -> None:
+        """Take a converged step: the state, the predictor, the error estimate's history,
+        the record (with the step's local error estimates), the checkpoint."""
         state = self.state
         state.rate_memory = inputs.rate_memory
+        out = attempt.structure_out
+        state.estimate.commit(inputs.t_next, end_point_positions(out["dofs"]),
+                              float(out["pressure"]))
         state.steps += 1
         state.total_coupling_iterations += attempt.coupling_iterations
         state.predictor.commit(attempt.traction.ravel(), inputs.dt)
         state.volume = float(attempt.structure_out["volume"])
         state.target_volume = inputs.target_volume
-        time_next = state.clock.time(state.clock.ticks)
+        time_next = state.clock.now
         record = step_record(state.steps, time_next, inputs, attempt, rejected,
                              time.perf_counter() - step_started,
-                             self.zero_traction.shape[0])
+                             self.zero_traction.shape[0], errors)
         if self.recorder is not None:
             self.recorder.record_step(record)
         if self.checkpoint_every and state.steps % self.checkpoint_every == 0:
@@ -340,7 +387,7 @@ class _CoupledRun:
                 f"the {' and '.join(failed)} node failed again after {len(state.restarts)} "
                 f"restart(s) (run.max_restarts = {max_restarts}): {failure}"
             ) from failure
-        failed_time = state.clock.time(state.clock.ticks)
+        failed_time = state.clock.now
         restarts = list(state.restarts)
         for name in failed:
             _log.warning("restarting the %s node at t = %g: %s", name, failed_time, failure)

@@ -70,7 +70,9 @@ def _assert_same(reference_steps, steps):
     for a, b in zip(reference_steps, steps, strict=True):
         for name in a:
             if name != "wall_time":
-                assert np.array_equal(np.asarray(a[name]), np.asarray(b[name])), (a["step"], name)
+                # equal_nan: the first steps' error estimates are NaN by design
+                assert np.array_equal(np.asarray(a[name]), np.asarray(b[name]),
+                                      equal_nan=True), (a["step"], name)
 
 
 @pytest.mark.parametrize("victim", ["fluid", "structure"])

@@ -100,6 +100,8 @@ SELECTABLE_FIELDS: dict[str, tuple[str, tuple[int | str, ...]]] = {
     "flux_mismatch": ("f8", ()),
     "flux": ("f8", ()),
     "panel_flux": ("f8", ("p",)),
+    "error_shape": ("f8", ()),
+    "error_pressure": ("f8", ()),
 }
 
 #: The always recorded step fields, with their dtype and row shape.

@@ -95,6 +95,8 @@ def fake_step(index):
         "flux_mismatch": float("nan"),
         "flux": 0.01 * index,
         "panel_flux": np.arange(N_NODES - 1, dtype=float) + index,
+        "error_shape": 1e-6 * index,
+        "error_pressure": 2e-6 * index,
     }
 
 
@@ -283,7 +285,7 @@ def test_reads_while_another_process_writes_are_retried(tmp_path):
                 pressure=0.0, volume=1.0, target_volume=1.0, coupling_iterations=1,
                 newton_iterations=1, residual=0.0, rejected=0, wall_time=0.0,
                 dofs=np.zeros((n, 4)), flux_mismatch=0.0, flux=0.0,
-                panel_flux=np.zeros(n - 1)))
+                panel_flux=np.zeros(n - 1), error_shape=0.0, error_pressure=0.0))
             if index % 20 == 0:
                 writer.record_checkpoint(index, 0.25 * index, {{"structure": b"s" * 1000}})
         writer.close(None)
@@ -372,7 +374,8 @@ def test_a_killed_writer_leaves_a_readable_file_with_every_step(tmp_path):
                         traction=X, pressure=0.0, volume=1.0, target_volume=1.0,
                         coupling_iterations=1, newton_iterations=1, residual=0.0,
                         rejected=0, wall_time=0.0, dofs=np.zeros(({N_NODES}, 4)),
-                        flux_mismatch=0.0, flux=0.0, panel_flux=np.zeros({N_NODES} - 1))
+                        flux_mismatch=0.0, flux=0.0, panel_flux=np.zeros({N_NODES} - 1),
+                        error_shape=0.0, error_pressure=0.0)
             writer.record_step(step)
         writer.record_checkpoint(7, 1.75, {{"structure": b"state"}})
         os._exit(3)

@@ -42,7 +42,9 @@ def _equal_steps(a: list[dict], b: list[dict]) -> None:
     for x, y in zip(a, b, strict=True):
         for name in x:
             if name != "wall_time":
-                assert np.array_equal(np.asarray(x[name]), np.asarray(y[name])), (x["step"], name)
+                # equal_nan: the first steps' error estimates are NaN by design
+                assert np.array_equal(np.asarray(x[name]), np.asarray(y[name]),
+                                      equal_nan=True), (x["step"], name)
 
 
 @pytest.mark.parametrize("more", [(), ("structure.time_scheme=bdf2",),

@@ -438,7 +438,7 @@ def test_recorder_calls_in_order_with_checkpoints_and_progress():
     assert set(step) == {
         "step", "time", "dt", "X", "U", "traction", "pressure", "volume", "target_volume",
         "coupling_iterations", "newton_iterations", "residual", "rejected", "wall_time",
-        "dofs", "flux_mismatch", "flux", "panel_flux",
+        "dofs", "flux_mismatch", "flux", "panel_flux", "error_shape", "error_pressure",
     }  # fmt: skip
     assert [s["step"] for s in recorder.steps] == [1, 2, 3, 4, 5]
     assert recorder.calls[-1][1] is summary

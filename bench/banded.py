@@ -35,7 +35,6 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import argparse  # noqa: E402
 import ctypes  # noqa: E402
-import math  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 
@@ -61,28 +60,6 @@ _DGBSV = ctypes.CFUNCTYPE(None, *(_VOID,) * 10)(
 
 
 @njit
-def border(z, gradient, volume_error, free_index):
-    """The end of ``bordered_direction`` after its LU: the same operations in the same
-    order, from z = K^-1 [R, a]."""
-    n = gradient.shape[0]
-    increment = np.zeros(free_index.shape[0])
-    schur = first = 0.0
-    for i in range(n):
-        if not (math.isfinite(z[i, 0]) and math.isfinite(z[i, 1])):
-            return increment, 0.0, False
-        first += gradient[i] * z[i, 0]
-        schur += gradient[i] * z[i, 1]
-    if schur == 0.0 or not math.isfinite(schur):
-        return increment, 0.0, False
-    pressure_increment = (first - volume_error) / schur
-    for g in range(free_index.shape[0]):
-        f = free_index[g]
-        if f >= 0:
-            increment[g] = -z[f, 0] + z[f, 1] * pressure_increment
-    return increment, pressure_increment, True
-
-
-@njit
 def numba_dgbsv_direction(band, residual, gradient, volume_error, free_index):
     """``bordered_direction`` with LAPACK's dgbsv (scipy.linalg.cython_lapack) as the LU."""
     n = residual.shape[0]
@@ -97,7 +74,7 @@ def numba_dgbsv_direction(band, residual, gradient, volume_error, free_index):
            sizes[6:].ctypes)
     if sizes[6] != 0:
         return np.zeros(free_index.shape[0]), 0.0, False
-    return border(z, gradient, volume_error, free_index)
+    return banded.bordered_increment(z, gradient, volume_error, free_index)
 
 
 def _right_hand_sides(residual, gradient):
@@ -113,7 +90,7 @@ def dgbsv_direction(band, residual, gradient, volume_error, free_index):
                                  overwrite_ab=1, overwrite_b=1)
     if info != 0:
         return np.zeros(free_index.shape[0]), 0.0, False
-    return border(z, gradient, volume_error, free_index)
+    return banded.bordered_increment(z, gradient, volume_error, free_index)
 
 
 def dgbtrf_direction(band, residual, gradient, volume_error, free_index):
@@ -123,14 +100,14 @@ def dgbtrf_direction(band, residual, gradient, volume_error, free_index):
         return np.zeros(free_index.shape[0]), 0.0, False
     z, info = lapack.dgbtrs(factors, KL, KU, _right_hand_sides(residual, gradient), pivots,
                             overwrite_b=1)
-    return border(z, gradient, volume_error, free_index)
+    return banded.bordered_increment(z, gradient, volume_error, free_index)
 
 
 def solve_banded_direction(band, residual, gradient, volume_error, free_index):
     """scipy.linalg.solve_banded (the diagonals only: it adds the workspace rows itself)."""
     z = solve_banded((KL, KU), band[KL:], _right_hand_sides(residual, gradient),
                      overwrite_ab=True, overwrite_b=True, check_finite=False)
-    return border(z, gradient, volume_error, free_index)
+    return banded.bordered_increment(z, gradient, volume_error, free_index)
 
 
 VARIANTS = {

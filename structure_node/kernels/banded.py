@@ -25,6 +25,7 @@ __all__ = [
     "BANDWIDTH",
     "BAND_ROWS",
     "ROUNDOFF_FACTOR",
+    "bordered_increment",
     "banded_solve",
     "bordered_direction",
     "roundoff_floor",
@@ -201,9 +202,18 @@ def bordered_direction(band, residual, gradient, volume_error, free_index):
     z = np.empty((n, 2))
     z[:, 0] = residual
     z[:, 1] = gradient
-    increment = np.zeros(free_index.shape[0])
     if banded_solve(band, z) != 0:
-        return increment, 0.0, False
+        return np.zeros(free_index.shape[0]), 0.0, False
+    return bordered_increment(z, gradient, volume_error, free_index)
+
+
+@njit(**JIT)
+def bordered_increment(z, gradient, volume_error, free_index):
+    """The end of :func:`bordered_direction` after its LU, from z = K^-1 [R, a] (n_free, 2):
+    dlambda = (a^T z1 - (A - V)) / (a^T z2), dx = -z1 + z2 dlambda on all dofs (zero at the
+    hinge positions), and whether z and a^T z2 are finite and a^T z2 is not zero."""
+    n = gradient.shape[0]
+    increment = np.zeros(free_index.shape[0])
     schur = first = 0.0
     for i in range(n):
         if not (math.isfinite(z[i, 0]) and math.isfinite(z[i, 1])):

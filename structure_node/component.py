@@ -41,7 +41,6 @@ from inflatables.settings import SettingError, build, declarations
 from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import reference_curve
 from structure_node.solver import NewtonResult, StructureSolver, StructureState
-from structure_node.time_integrators import GeneralizedAlpha, newmark_rate
 
 __all__ = ["StructureComponent"]
 
@@ -145,7 +144,7 @@ class StructureComponent:
                                     target_volume, result.state, result.volume)
         state = self._state
         if result.status == Status.OK:
-            panel_flux = self._panel_flux(solver, before, state, dt)
+            panel_flux = solver.integrator.panel_flux(solver.transfer, before, state, dt)
         else:
             panel_flux = solver.transfer.panel_flux(state.dofs, state.dofs, state.velocity)
         return {"status": result.status, "message": result.message,
@@ -248,26 +247,6 @@ class StructureComponent:
                 and math.isfinite(state.previous_dt) and state.previous_dt >= 0.0):
             raise ValueError("state: non-finite values (or a negative previous step)")
         return state
-
-    def _panel_flux(self, solver: StructureSolver, before: StructureState,
-                    state: StructureState, dt: float) -> np.ndarray:
-        """The panel fluxes of an accepted step, as the time scheme's rate of each panel's
-        area (``structure_node.time_integrators``): generalized-alpha applies Newmark's
-        relations to the area each panel swept and keeps their rates in the state."""
-        integrator = solver.integrator
-        if isinstance(integrator, GeneralizedAlpha):
-            swept = dt * solver.transfer.panel_flux(state.dofs, before.dofs,
-                                                    (state.dofs - before.dofs) / dt)
-            zero = np.zeros_like(swept)
-            rate, acceleration = newmark_rate(
-                swept, dt, zero if before.panel_rate is None else before.panel_rate,
-                zero if before.panel_acceleration is None else before.panel_acceleration,
-                integrator.beta, integrator.gamma)
-            state.panel_rate, state.panel_acceleration = rate, acceleration
-            return rate
-        c2 = integrator.weights(dt, before.previous_dt)[2]
-        return solver.transfer.panel_flux(state.dofs, before.dofs, state.velocity,
-                                          before.previous_dofs, c2)
 
     def _check_inputs(self, inputs: dict) -> tuple[np.ndarray | None, float]:
         if not isinstance(inputs, dict):

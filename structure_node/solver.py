@@ -66,7 +66,7 @@ from structure_node.config import StructureSettings
 from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import HermiteMesh
 from structure_node.kernels import banded, element_loops, newton_system
-from structure_node.time_integrators import GeneralizedAlpha, make_integrator
+from structure_node.time_integrators import make_integrator
 from structure_node.transfer import InterfaceTransfer
 
 __all__ = ["NewtonResult", "StructureSolver", "StructureState", "VOLUME_TOLERANCE"]
@@ -207,7 +207,6 @@ class StructureSolver:
         self.membrane = forms.MembraneForm(mesh, structure.model, structure.stiffness)
         self.transfer = InterfaceTransfer(mesh)
         self.inertia = structure.inertia
-        self.time_scheme = structure.time_scheme
         self.integrator = make_integrator(structure.time_scheme, structure.rho_infinity)
         self.tolerance = structure.newton_tolerance
         self.max_iterations = structure.max_newton_iterations
@@ -410,18 +409,7 @@ class StructureSolver:
     def _accept(self, state: StructureState, dofs: np.ndarray, pressure: float, dt: float,
                 inertia, evaluation: _Evaluation, iterations: int,
                 history: list) -> NewtonResult:
-        integrator = self.integrator
-        if isinstance(integrator, GeneralizedAlpha):
-            velocity, acceleration = integrator.advance(state, dofs, dt)
-            new_state = StructureState(
-                dofs, velocity, state.time + dt, pressure, state.dofs.copy(),
-                state.velocity.copy(), dt, acceleration,
-                inertia.mass_weight * dofs + inertia.known, state.panel_rate,
-                state.panel_acceleration)
-        else:
-            velocity = integrator.velocity(state, dofs, dt)
-            new_state = StructureState(dofs, velocity, state.time + dt, pressure,
-                                       state.dofs.copy(), state.velocity.copy(), dt)
+        new_state = self.integrator.advanced(state, dofs, pressure, dt, inertia)
         return NewtonResult(Status.OK, "", new_state, evaluation.volume, iterations, history)
 
     def _discard(self, state: StructureState, reason: str, evaluation: _Evaluation,

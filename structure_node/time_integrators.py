@@ -132,8 +132,15 @@ class TimeIntegrator:
         """x''_{n+1} as an affine map of x_{n+1}, from ``state`` (a StructureState)."""
         raise NotImplementedError
 
-    def velocity(self, state, dofs: np.ndarray, dt: float) -> np.ndarray:
-        """v_{n+1} of the new positions ``dofs``."""
+    def advanced(self, state, dofs: np.ndarray, pressure: float, dt: float,
+                 inertia: Inertia):
+        """The StructureState after an accepted step to the positions ``dofs`` and the
+        pressure level ``pressure`` (``inertia``: the step's map, :meth:`inertia`)."""
+        raise NotImplementedError
+
+    def panel_flux(self, transfer, before, after, dt: float) -> np.ndarray:
+        """The panel fluxes of an accepted step from ``before`` to ``after`` (States),
+        this scheme's rate of every panel's area (``transfer``: the InterfaceTransfer)."""
         raise NotImplementedError
 
     def volume_flux(self, volume: Callable[[float], float], t: float, t_next: float,
@@ -161,9 +168,20 @@ class Multistep(TimeIntegrator):
                  + c1 * state.velocity + c2 * state.previous_velocity)
         return Inertia(c0**2, known)
 
-    def velocity(self, state, dofs: np.ndarray, dt: float) -> np.ndarray:
+    def advanced(self, state, dofs, pressure, dt, inertia):
+        """v_{n+1} = c0 x_{n+1} + c1 x_n + c2 x_{n-1}; x_n, v_n, dt become the state one
+        step back."""
         c0, c1, c2 = self.weights(dt, state.previous_dt)
-        return c0 * dofs + c1 * state.dofs + c2 * state.previous_dofs
+        velocity = c0 * dofs + c1 * state.dofs + c2 * state.previous_dofs
+        return type(state)(dofs, velocity, state.time + dt, pressure, state.dofs.copy(),
+                           state.velocity.copy(), dt)
+
+    def panel_flux(self, transfer, before, after, dt):
+        """The exact swept-area rate between consecutive points, with BDF2's term that
+        makes their sum the three-point rate of the area (``structure_node.transfer``)."""
+        c2 = self.weights(dt, before.previous_dt)[2]
+        return transfer.panel_flux(after.dofs, before.dofs, after.velocity,
+                                   before.previous_dofs, c2)
 
     def volume_flux(self, volume, t, t_next, dt, memory):
         """c0 v(t_next) + c1 v(t) + c2 v(t - previous_dt); BDF2 in differences from v(t)
@@ -208,13 +226,28 @@ class GeneralizedAlpha(TimeIntegrator):
                  / (1.0 - self.alpha_f))
         return Inertia(weight, known)
 
-    def advance(self, state, dofs: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-        """(v_{n+1}, a_{n+1}) of the new positions by Newmark's relations."""
-        return newmark_rate(dofs - state.dofs, dt, state.velocity, state.acceleration,
-                            self.beta, self.gamma)
+    def advanced(self, state, dofs, pressure, dt, inertia):
+        """(v_{n+1}, a_{n+1}) by Newmark's relations and x''_{n+1} = w x_{n+1} + k kept
+        for the next step; the panels' rates stay those of ``state`` until
+        :meth:`panel_flux` sets them."""
+        velocity, acceleration = newmark_rate(dofs - state.dofs, dt, state.velocity,
+                                              state.acceleration, self.beta, self.gamma)
+        return type(state)(dofs, velocity, state.time + dt, pressure, state.dofs.copy(),
+                           state.velocity.copy(), dt, acceleration,
+                           inertia.mass_weight * dofs + inertia.known, state.panel_rate,
+                           state.panel_acceleration)
 
-    def velocity(self, state, dofs: np.ndarray, dt: float) -> np.ndarray:
-        return self.advance(state, dofs, dt)[0]
+    def panel_flux(self, transfer, before, after, dt):
+        """Newmark's rate of the area each panel swept (the exact swept areas of backward
+        Euler's panel fluxes times dt), kept in ``after`` with its pseudo-acceleration."""
+        swept = dt * transfer.panel_flux(after.dofs, before.dofs, (after.dofs - before.dofs) / dt)
+        zero = np.zeros_like(swept)
+        rate, acceleration = newmark_rate(
+            swept, dt, zero if before.panel_rate is None else before.panel_rate,
+            zero if before.panel_acceleration is None else before.panel_acceleration,
+            self.beta, self.gamma)
+        after.panel_rate, after.panel_acceleration = rate, acceleration
+        return rate
 
     def volume_flux(self, volume, t, t_next, dt, memory):
         """Newmark's rate of v(t) over the step (the same map as the panels' swept areas)."""

@@ -195,8 +195,8 @@ class AdaptiveClock:
 
     def accept(self, ratio: float = math.nan) -> None:
         """Advance past the step; the next step from the error ratio r = e / tol of this
-        one by the PI controller (NaN: no estimate yet, the step grows by the most)."""
-        t, dt = self.next_step()
+        one by the PI controller (NaN: no estimate yet, the step is kept)."""
+        dt = self.next_time - self.now
         self.now = float(self.next_time)
         self.retry = False
         ratio = float(ratio)

@@ -100,7 +100,7 @@ def test_a_stopped_node_is_found_by_the_call_timeout_and_replaced():
     _assert_same(reference_steps, steps)
     assert [entry["node"] for entry in summary.restarts] == ["fluid"]
     assert "no answer within 2 s" in summary.restarts[0]["cause"]
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60  # guards against a hang: the loop ends when they go
     while processes_of(run_id) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert processes_of(run_id) == []

@@ -88,7 +88,6 @@ def test_scenes_keys_prints_the_table_of_every_scene_key(capsys):
 
 
 def test_fluids_lists_the_built_in_models_with_their_settings(capsys):
-    pytest.importorskip("fluid_node.models")
     code, out, _ = run_cli(capsys, "fluids")
     assert code == 0
     names = [line.split()[0] for line in out.splitlines()]
@@ -124,7 +123,6 @@ def test_unknown_scene_is_a_one_line_error(capsys):
 
 
 def test_an_existing_results_file_is_not_replaced(capsys, tmp_path):
-    pytest.importorskip("fluid_node.models")
     out_file = tmp_path / "old.h5"
     out_file.write_bytes(b"an earlier run")
     code, _, err = run_cli(capsys, "run", "pancake-uniform", "--out", str(out_file))
@@ -174,8 +172,6 @@ def test_info_on_a_file_that_is_not_a_results_file(capsys, tmp_path):
 
 
 def test_run_in_process_writes_a_results_file(capsys, tmp_path):
-    pytest.importorskip("coordinator.run.timeloop")
-    pytest.importorskip("structure_node.component")
     out_file = tmp_path / "tiny.h5"
     code, out, err = run_cli(
         capsys, "run", "--in-process", "--quiet", "--out", str(out_file), *TINY_RUN
@@ -219,7 +215,8 @@ def test_runs_use_one_blas_thread_and_restore_the_limit(capsys, tmp_path, monkey
                                                         in_process):
     """One BLAS thread during the run, whatever the process had before
     (docs/design.md#linear-algebra-and-threads)."""
-    threadpoolctl = pytest.importorskip("threadpoolctl")
+    import threadpoolctl
+
     import coordinator.run.timeloop
 
     seen = []
@@ -301,8 +298,6 @@ def _fake_run_components(summary_status=None, error=None):
 def test_a_failed_run_exits_non_zero_and_keeps_its_file(
     capsys, tmp_path, monkeypatch, fake, message
 ):
-    pytest.importorskip("fluid_node.models")
-    pytest.importorskip("coordinator.run.timeloop")
     from coordinator.run.claims import claim_path, new_run_id
 
     monkeypatch.setattr(compose, "run_components", fake)
@@ -322,7 +317,6 @@ def test_a_failed_run_exits_non_zero_and_keeps_its_file(
 
 
 def test_ctrl_c_then_a_clean_up_error_is_an_interruption(capsys, tmp_path, monkeypatch):
-    pytest.importorskip("fluid_node.models")
 
     def interrupted_run(scene, in_process, writer, progress, nodes=None, resume=None):
         try:
@@ -395,8 +389,6 @@ def test_bar_shows_time_dt_iterations_and_volume_error():
 def test_the_bar_follows_whether_standard_error_is_a_terminal(
     capsys, tmp_path, monkeypatch, stdout_tty, stderr_tty
 ):
-    pytest.importorskip("fluid_node.models")
-    pytest.importorskip("coordinator.run.timeloop")
     enabled = []
     fake = _fake_run_components("ok")
 
@@ -430,7 +422,6 @@ def test_disabled_bar_prints_nothing():
 
 @pytest.mark.integration
 def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypatch):
-    pytest.importorskip("coordinator.run.launcher")
     import coordinator.run.claims
 
     run_id = "clitest" + coordinator.run.claims.new_run_id()[:5]
@@ -449,8 +440,6 @@ def test_three_process_run_equals_the_in_process_run(capsys, tmp_path, monkeypat
 def test_run_a_scene_file_writes_its_run_output_in_the_current_directory(
     capsys, tmp_path, monkeypatch
 ):
-    pytest.importorskip("coordinator.run.timeloop")
-    pytest.importorskip("structure_node.component")
     scene_file = tmp_path / "tiny.toml"
     scene_file.write_text(
         '[run]\nt_end = 1.0\ndt = 0.5\noutput = "tiny-run.h5"\n\n'
@@ -467,7 +456,6 @@ def test_run_a_scene_file_writes_its_run_output_in_the_current_directory(
 
 
 def test_an_unwritable_output_is_a_one_line_error(capsys, tmp_path):
-    pytest.importorskip("fluid_node.models")
     code, _, err = run_cli(capsys, "run", "pancake-uniform", "--out",
                            str(tmp_path / "missing" / "x.h5"))
     assert code == cli.EXIT_BAD_INPUT
@@ -610,7 +598,6 @@ def test_a_call_longer_than_the_call_timeout_is_a_clear_error(capsys, tmp_path):
          "in-process-two", "endpoint"],
 )
 def test_bad_node_options_are_one_line_errors(capsys, tmp_path, argv, message):
-    pytest.importorskip("fluid_node.models")
     out_file = tmp_path / "x.h5"
     code, out, err = run_cli(capsys, "run", "--quiet", "--out", str(out_file), *argv)
     assert code == cli.EXIT_BAD_INPUT

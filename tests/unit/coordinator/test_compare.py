@@ -103,7 +103,6 @@ def _tiny(capsys, path, *more):
 
 
 def test_inflatables_compare_prints_a_summary_and_plots(capsys, tmp_path):
-    pytest.importorskip("structure_node.component")
     a = _tiny(capsys, tmp_path / "a.h5")
     b = _tiny(capsys, tmp_path / "b.h5", "--set", "geometry.elements=16")
     plot = tmp_path / "difference.png"
@@ -119,7 +118,6 @@ def test_inflatables_compare_prints_a_summary_and_plots(capsys, tmp_path):
 
 
 def test_inflatables_compare_refuses_different_geometries(capsys, tmp_path):
-    pytest.importorskip("structure_node.component")
     a = _tiny(capsys, tmp_path / "a.h5")
     b = _tiny(capsys, tmp_path / "b.h5", "--set", "geometry.chord=0.8")
     code, _, err = run_cli(capsys, "compare", str(a), str(b))
@@ -129,7 +127,6 @@ def test_inflatables_compare_refuses_different_geometries(capsys, tmp_path):
 
 
 def test_inflatables_plot_writes_snapshots_and_histories(capsys, tmp_path):
-    pytest.importorskip("structure_node.component")
     a = _tiny(capsys, tmp_path / "a.h5")
     b = _tiny(capsys, tmp_path / "b.h5", "--set", "geometry.elements=16")
     code, out, err = run_cli(capsys, "plot", str(a), str(b), "--times", "0", "1", "2",

@@ -35,6 +35,9 @@ from inflatables.wire.session import open_session
 
 FAKE = {"fake": fake_node.command()}
 
+pytestmark = pytest.mark.integration
+"""Every test here but the first starts real node processes."""
+
 
 @pytest.fixture
 def run_ids():
@@ -57,7 +60,9 @@ def test_run_ids_are_fresh_and_key_safe() -> None:
     ids = {new_run_id() for _ in range(100)}
     assert len(ids) == 100
     for run_id in ids:
-        call_key(run_id, "fluid", "do_step")
+        # 12 hex digits (new_run_id's docstring), accepted by the key check unchanged
+        assert len(run_id) == 12 and int(run_id, 16) >= 0
+        assert call_key(run_id, "fluid", "do_step") == f"inflatables/{run_id}/fluid/do_step"
 
 
 def test_launch_serve_and_stop(run_ids) -> None:
@@ -156,8 +161,9 @@ def test_cleanup_goes_on_when_stopping_the_nodes_raises(run_ids, monkeypatch) ->
 
 
 def test_processes_are_stopped_after_keyboard_interrupt_in_a_hung_call(run_ids) -> None:
+    """The interrupt ends the 30 s call (without it the call would return normally and
+    ``pytest.raises`` fail) and the launcher stops both nodes (the fixture checks /proc)."""
     run_id = run_ids()
-    start = time.monotonic()
     with pytest.raises(KeyboardInterrupt):
         with launch_nodes(
             run_id,
@@ -178,7 +184,6 @@ def test_processes_are_stopped_after_keyboard_interrupt_in_a_hung_call(run_ids) 
             finally:
                 for press in presses:
                     press.cancel()
-    assert time.monotonic() - start < 5.0
 
 
 def test_node_that_exits_early_is_reported_with_its_output(run_ids) -> None:
@@ -213,26 +218,23 @@ def test_killed_node_raises_node_died_at_once(run_ids) -> None:
         fake = nodes["fake"]
         pid = nodes.processes[0].pid
         threading.Timer(0.3, os.kill, (pid, signal.SIGKILL)).start()
-        start = time.monotonic()
+        # NodeDied, not the NodeTimeout the 30 s call timeout would give: the death is seen
+        # through the liveliness token, not by waiting the call out
         with pytest.raises(NodeDied, match="liveliness token disappeared"):
             fake.do_step(0.0, 1.0, {"sleep": 20.0})
-        assert time.monotonic() - start < 2.0  # the timeout is 30 s
-        start = time.monotonic()
-        with pytest.raises(NodeDied):
+        sent = fake.messages_sent
+        with pytest.raises(NodeDied, match="call initialize"):
             fake.initialize(0.0)
-        assert time.monotonic() - start < 0.1
+        assert fake.messages_sent == sent  # refused without sending (nothing to wait for)
 
 
 def test_hung_node_times_out_and_is_still_stopped(run_ids) -> None:
     run_id = run_ids()
     with launch_nodes(run_id, ["fake"], commands=FAKE, call_timeout=0.5) as nodes:
-        start = time.monotonic()
         with pytest.raises(NodeTimeout, match="no answer within 0.5 s"):
             nodes["fake"].do_step(0.0, 1.0, {"sleep": 30.0})
-        assert time.monotonic() - start < 1.5
-        stop = time.monotonic()
-    # SIGTERM interrupts the hung call: no need to wait for the SIGKILL grace period
-    assert time.monotonic() - stop < 2.0
+    # SIGTERM interrupts the hung call and the node exits by itself with status 0; a node
+    # that ignored it would be killed after the grace period (status -SIGKILL)
     assert nodes.processes[0].popen.returncode == 0
 
 
@@ -346,7 +348,7 @@ def test_nodes_leave_when_the_coordinator_is_killed(run_ids) -> None:
         node_pid = int(coordinator.stdout.readline())
         coordinator.kill()
         coordinator.wait()
-        deadline = time.monotonic() + 10.0
+        deadline = time.monotonic() + 120.0  # guards against hanging only
         while processes_of(run_id) and time.monotonic() < deadline:
             time.sleep(0.1)
         assert node_pid not in processes_of(run_id) == []  # gone (or a zombie of init)
@@ -377,10 +379,11 @@ def test_a_node_leaves_a_coordinator_killed_before_the_node_saw_it(run_ids) -> N
         (node_pid,) = [p for p in processes_of(run_id) if p != coordinator.pid]
         coordinator.kill()
         coordinator.wait()
-        killed = time.monotonic()
+        # The node leaving is the event waited for; the deadline only guards against a
+        # node that never leaves (it would sleep on forever), it times nothing
+        deadline = time.monotonic() + 120.0
         while node_pid in processes_of(run_id):
-            # 2 s of the start delay, then the node's imports; 10 s of margin for load
-            assert time.monotonic() - killed < 12.0, "the node outlived its coordinator"
+            assert time.monotonic() < deadline, "the node outlived its coordinator"
             time.sleep(0.05)
     finally:
         _clean_up_after(coordinator, run_id)

@@ -115,7 +115,7 @@ def test_a_killed_or_terminated_run_resumes_to_the_uninterrupted_results(tmp_pat
         if run.poll() is None:
             run.kill()
             run.wait()
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60  # guards against a hang: the loop ends when they go
     while processes_of(run_id) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert processes_of(run_id) == []  # the nodes left with their coordinator

@@ -55,7 +55,7 @@ def test_sigterm_stops_the_nodes_and_closes_the_file_as_terminated(tmp_path):
     assert (results.status, results.attrs["message"]) == ("failed", "terminated")
     assert results.n_steps >= 3
     assert list(results.steps["step"]) == list(range(1, results.n_steps + 1))
-    deadline = time.monotonic() + 10
+    deadline = time.monotonic() + 60  # guards against a hang: the loop ends when they go
     while processes_of(run_id) and time.monotonic() < deadline:
         time.sleep(0.1)
     assert processes_of(run_id) == []

@@ -608,7 +608,8 @@ def test_run_summary_fields():
 
 
 def test_a_loaded_scene_and_the_hdf5_writer_work_with_the_time_loop(tmp_path):
-    h5py = pytest.importorskip("h5py")
+    import h5py
+
     from coordinator.run.results import ResultWriter
     from coordinator.run.scene import load_scene
 

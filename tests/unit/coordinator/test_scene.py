@@ -36,10 +36,30 @@ def test_text_reproduces_the_scene():
 
 
 @pytest.mark.parametrize("name", sorted(shipped_scenes()))
-def test_shipped_scenes_load(name):
+def test_shipped_scenes_load_with_every_value_of_their_file(name):
+    """Each key of the shipped file is in the loaded scene with the file's value (none
+    ignored or replaced by a default), and the run writes NAME.h5."""
     scene = load_scene(name)
     assert scene.path.name == name + ".toml"
     assert shipped_scenes()[name]
+    with scene.path.open("rb") as file:
+        written = tomllib.load(file)
+    loaded = {section: {key: scene[section][key] for key in keys}
+              for section, keys in written.items()}
+    assert loaded == written
+    assert scene["run"]["output"] == name + ".h5"
+
+
+@pytest.mark.parametrize(("name", "overrides"), [
+    ("pancake-kl", ["structure.model=kirchhoff-love"]),
+    ("pancake-potential", ["fluid.model=potential"]),
+    ("pancake-uniform", ["fluid.model=uniform"]),
+])
+def test_a_variant_of_the_paper_case_differs_from_it_only_as_its_name_says(name, overrides):
+    """The variants of the paper's case (their descriptions: 'the paper's case with ...
+    instead of ...') are the shipped paper's case with that one override."""
+    expected = load_scene("pancake", [*overrides, f'run.output="{name}.h5"'])
+    assert load_scene(name).sections == expected.sections
 
 
 def test_w20_scene_matches_the_paper():

@@ -7,6 +7,7 @@ entry by entry, and the fluid-side map T -> -B C T + Q p contracts by max |B C|.
 """
 
 import pickle
+import time
 
 import numpy as np
 import pytest
@@ -184,10 +185,8 @@ def test_time_is_counted_in_integers_over_thousands_of_steps():
     assert times[-1] == 300.0 == summary.final_time
     assert times == [k * 0.1 for k in range(1, 3001)]
     assert {step["dt"] for step in recorder.steps} == {0.1}
-    accumulated = 0.0
-    for _ in range(3000):
-        accumulated += 0.1
-    assert accumulated != 300.0  # what adding floats would have given
+    # a clock that added dt = 0.1 3000 times would end at 299.9999999999997 (and
+    # take a 3001st step of 3e-13 to reach t_end): both equalities above catch it
 
 
 def test_final_step_is_clipped_when_t_end_is_not_a_multiple_of_dt():
@@ -600,11 +599,18 @@ def test_results_are_bit_identical_through_a_serializing_proxy():
 
 
 def test_run_summary_fields():
-    summary = run_coupled(make_scene(), FakeStructure(), FakeFluid())
+    """t_end = 4 at dt = 1: 4 steps; the wall time, in seconds, spans every step's own
+    wall time and lies within the call's."""
+    recorder = ListRecorder()
+    outer = time.perf_counter()
+    summary = run_coupled(make_scene(), FakeStructure(), FakeFluid(), recorder)
+    outer = time.perf_counter() - outer
     assert isinstance(summary, RunSummary)
     assert summary.status == "ok" and summary.message == ""
+    assert (summary.steps, summary.rejected_steps, summary.final_time) == (4, 0, 4.0)
     assert summary.final_volume == pytest.approx(4.0) == summary.target_volume
-    assert summary.wall_time > 0
+    per_step = sum(step["wall_time"] for step in recorder.steps)
+    assert 0 < per_step <= summary.wall_time <= outer, (per_step, summary.wall_time, outer)
 
 
 def test_a_loaded_scene_and_the_hdf5_writer_work_with_the_time_loop(tmp_path):

@@ -9,6 +9,8 @@ one coupled step in this process, which compiles (or loads) every kernel a run u
 leaves the cache warm for the node processes the tests start.
 """
 
+from pathlib import Path
+
 import pytest
 
 
@@ -28,3 +30,21 @@ def compiled_kernels():
         with threadpool_limits(1):
             summary = run_coupled(scene, StructureComponent(), FluidComponent())
         assert summary.status == "ok", summary.message
+
+
+@pytest.fixture
+def saved_figures(monkeypatch):
+    """Every matplotlib figure the analysis saves during the test, by file name, so a test
+    can check what was drawn (``figure_data.lines_of``), not only that a file exists."""
+    from coordinator.analysis import plots
+
+    figures = {}
+    real_save = plots.save
+
+    def save(figure, path):
+        figures[Path(path).name] = figure
+        real_save(figure, path)
+
+    monkeypatch.setattr(plots, "save", save)
+    return figures
+

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+from figure_data import lines_of, panel_titled
 from test_cli import TINY_RUN, run_cli
 
 from coordinator.analysis.compare import (
@@ -13,8 +14,10 @@ from coordinator.analysis.compare import (
     hermite_curve,
     l2_difference,
     smallest_gap,
+    trajectory,
 )
-from coordinator.analysis.plots import comparison_figure
+from coordinator.analysis.plots import SAMPLES_PER_ELEMENT, comparison_figure
+from coordinator.run.results import read_results
 from structure_node.geometry import arc_curve
 
 
@@ -91,6 +94,7 @@ def test_the_comparison_figure_draws_a_zero_difference_and_names_an_unwritable_p
     path = tmp_path / "difference.png"
     comparison_figure(comparison, path, ("a.h5", "b.h5"))
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert np.array_equal(comparison.l2, [0.0, 0.0])  # a run against itself
     with pytest.raises(OSError):
         comparison_figure(comparison, tmp_path / "missing" / "difference.png", ("a.h5", "b.h5"))
 
@@ -102,7 +106,20 @@ def _tiny(capsys, path, *more):
     return path
 
 
-def test_inflatables_compare_prints_a_summary_and_plots(capsys, tmp_path):
+def _drawn_at(lines, times, values):
+    """True if one of ``lines`` passes through every (time, value) with value > 0."""
+    positive = values > 0
+    for x, y in lines:
+        at = {float(t): v for t, v in zip(x, y, strict=True)}
+        if all(float(t) in at and at[float(t)] == pytest.approx(v, rel=1e-12)
+               for t, v in zip(times[positive], values[positive], strict=True)):
+            return True
+    return False
+
+
+def test_inflatables_compare_prints_a_summary_and_plots(capsys, tmp_path, saved_figures):
+    """The figure draws the two runs' differences themselves: a curve through every
+    positive L2(S)/m(S) of compare_runs at its time, and the curve distances likewise."""
     a = _tiny(capsys, tmp_path / "a.h5")
     b = _tiny(capsys, tmp_path / "b.h5", "--set", "geometry.elements=16")
     plot = tmp_path / "difference.png"
@@ -112,6 +129,11 @@ def test_inflatables_compare_prints_a_summary_and_plots(capsys, tmp_path):
     assert "at common step times" in out
     assert "L2(S)/m(S): max " in out and "distance:   max " in out
     assert plot.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    comparison = compare_runs(*(trajectory(read_results(path)) for path in (a, b)))
+    assert np.count_nonzero(comparison.l2 > 0) >= 4  # the meshes differ after t = 0
+    drawn = [line for axis in saved_figures[plot.name].axes for line in lines_of(axis)]
+    assert _drawn_at(drawn, comparison.times, comparison.l2)
+    assert _drawn_at(drawn, comparison.distance_times, comparison.distance)
     code, out, _ = run_cli(capsys, "compare", str(a), str(a))
     assert code == 0 and "same mesh, at common step times" in out
     assert "L2(S)/m(S): max 0.000e+00" in out and "distance:   max 0.000e+00" in out
@@ -126,7 +148,10 @@ def test_inflatables_compare_refuses_different_geometries(capsys, tmp_path):
     assert code == 2 and "missing.h5" in err
 
 
-def test_inflatables_plot_writes_snapshots_and_histories(capsys, tmp_path):
+def test_inflatables_plot_writes_snapshots_and_histories(capsys, tmp_path, saved_figures):
+    """The snapshot panel of time t draws each run's membrane at t: the Hermite curve of
+    the dofs it recorded at t (the initial ones at t = 0); the volume panel draws each
+    run's recorded volume history."""
     a = _tiny(capsys, tmp_path / "a.h5")
     b = _tiny(capsys, tmp_path / "b.h5", "--set", "geometry.elements=16")
     code, out, err = run_cli(capsys, "plot", str(a), str(b), "--times", "0", "1", "2",
@@ -135,6 +160,22 @@ def test_inflatables_plot_writes_snapshots_and_histories(capsys, tmp_path):
     assert "(t = 0, 1, 2)" in out
     for name in ("a_snapshots.png", "a_history.png"):
         assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    runs = [read_results(path) for path in (a, b)]
+    for t in (0.0, 1.0, 2.0):
+        panel = panel_titled(saved_figures["a_snapshots.png"], f"t = {t:g}")
+        drawn = lines_of(panel)
+        assert len(drawn) == 2
+        for (x, y), run in zip(drawn, runs, strict=True):
+            dofs = (run.initial["dofs"] if t == 0.0
+                    else run.steps["dofs"][list(run.steps["time"]).index(t)])
+            nodes = trajectory(run).node_parameters
+            s = np.linspace(nodes[0], nodes[-1], SAMPLES_PER_ELEMENT * (len(nodes) - 1) + 1)
+            np.testing.assert_allclose(np.column_stack((x, y))[:-1], hermite_curve(nodes, dofs, s),
+                                       rtol=0, atol=1e-14)
+    volume = panel_titled(saved_figures["a_history.png"], "enclosed volume")
+    for run in runs:
+        assert any(np.array_equal(x, run.steps["time"]) and np.array_equal(y, run.steps["volume"])
+                   for x, y in lines_of(volume))
     from PIL import Image
 
     with Image.open(tmp_path / "a_membrane.gif") as movie:

@@ -6,10 +6,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from figure_data import lines_of, panel_titled
 from test_cli import TINY_RUN, run_cli
 
 from coordinator import cli
+from coordinator.analysis.compare import hermite_curve, trajectory
 from coordinator.analysis.flow import FlowRun
+from coordinator.analysis.plots import SAMPLES_PER_ELEMENT
 from coordinator.run.results import read_results
 
 COARSE_PANCAKE = ["--set", "geometry.elements=24", "--set", "geometry.hinge_refinement=2",
@@ -50,12 +53,29 @@ def test_rebuilt_boundary_data_are_the_runs_own(pancake_runs, scheme):
         assert np.isfinite(field["velocity"]).all()
 
 
-def test_plot_flow_writes_one_figure(capsys, pancake_run, tmp_path):
+def test_plot_flow_writes_one_figure(capsys, pancake_run, tmp_path, saved_figures):
+    """One panel per requested time, at the recorded step nearest to it (0.6 -> t = 0.5,
+    step 1; 2 -> t = 2, step 4): its membrane line is the Hermite curve of that step's
+    recorded dofs, and its colour scale lies within the pressure drawn."""
     code, out, err = run_cli(capsys, "plot", str(pancake_run), "--flow", "--times", "0.6", "2",
                              "--out", str(tmp_path))
     assert code == 0, err
-    assert (tmp_path / f"{pancake_run.stem}_flow.png").stat().st_size > 10_000
+    name = f"{pancake_run.stem}_flow.png"
+    assert (tmp_path / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "flow:" in out and "(t = 0.5)" in out and "(t = 2)" in out
+    run = read_results(pancake_run)
+    nodes = trajectory(run).node_parameters
+    s = np.linspace(nodes[0], nodes[-1], SAMPLES_PER_ELEMENT * (len(nodes) - 1) + 1)
+    figure = saved_figures[name]
+    for title, step in (("t = 0.5 (step 1, nearest to 0.6)", 1), ("t = 2 (step 4)", 4)):
+        panel = panel_titled(figure, title)
+        membrane = hermite_curve(nodes, run.steps["dofs"][step - 1], s)
+        x, y = lines_of(panel)[0]
+        np.testing.assert_allclose(np.column_stack((x, y)), membrane, rtol=0, atol=1e-14)
+        (mesh,) = panel.collections[:1]
+        pressure = mesh.get_array()
+        low, high = mesh.get_clim()
+        assert pressure.min() <= low < high <= pressure.max()
 
 
 def _one_line_error(capsys, *argv):

@@ -11,10 +11,12 @@ d/2 |D2x|^2 is only dissipated by backward Euler, so E decreases at every step w
 kinetic energy oscillates (the breathing motion).
 """
 
+import math
 import time
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from coordinator.run.inflow import InflowSchedule
 from structure_node import forms
@@ -77,24 +79,57 @@ def run_pancake(model: str = "string") -> dict:
             "final_volume": final_volume, "wall_time": wall}
 
 
+def circle_radius(area: float, chord: float) -> float:
+    """Radius R of the circle whose part cut off by a chord of length ``chord`` (the inlet,
+    r) encloses ``area``: pi R^2 - R^2 (theta - sin theta) / 2 = area, with the chord's
+    angle theta = 2 asin(chord / 2R)."""
+
+    def enclosed(radius: float) -> float:
+        theta = 2.0 * math.asin(chord / (2.0 * radius))
+        return math.pi * radius**2 - 0.5 * radius**2 * (theta - math.sin(theta))
+
+    return brentq(lambda radius: enclosed(radius) - area, chord, 100.0)
+
+
 @pytest.mark.parametrize("model", ["string", "kirchhoff-love"])
 def test_pancake_inflation_and_damped_breathing(model):
+    """After the inflow the membrane breathes about the uniform pressure's equilibrium, the
+    circle of the final area (the chord r cut off): averaged over one breathing period
+    (from a kinetic-energy maximum to the next but one: the speed peaks twice a period)
+    its height is that circle's diameter 2R. Measured: 6.68 and 6.70 over the whole
+    post-inflow time, 0.06 % and 0.21 % off 2R = 6.711 over the period; the breathing's
+    amplitude is 8 % of 2R, so second-order effects are about 0.7 %: the tolerance 0.5 %.
+
+    Backward Euler damps an oscillation of angular frequency omega by 1 / (1 + (omega
+    dt)^2) in energy per step, so from the first to the last kinetic-energy maximum (n
+    steps apart) the maxima fall by (1 + (omega dt)^2)^-n with omega = pi / (their mean
+    spacing). Measured: log of the ratio -0.268 (string) and -0.182 (Kirchhoff-Love)
+    against -0.241 and -0.165 predicted, 11 % and 10 % more (the other modes are damped
+    too, more strongly); the tolerance 25 % of the exponent. No damping (a conserving
+    scheme) or a doubled one fail it."""
     run = run_pancake(model)
     times, heights = run["times"], run["heights"]
     assert run["volumes"][-1] == pytest.approx(run["final_volume"], rel=1e-10)
-    # inflation: the thickness grows from 2r to the size of the inflated shape
+    # inflation: the thickness grows from 2r to the diameter of the inflated circle
     assert heights[0] == pytest.approx(2 / 3, rel=1e-12)
-    assert heights[-1] > 5.0
+    diameter = 2.0 * circle_radius(run["final_volume"], 1 / 3)
     assert np.all(run["pressures"][times > 250] > 0)
     # breathing: the kinetic energy oscillates (several maxima) ...
     late = times > T1 + T2
     kinetic = run["kinetic"][late]
-    maxima = np.count_nonzero((kinetic[1:-1] > kinetic[:-2]) & (kinetic[1:-1] > kinetic[2:]))
-    assert maxima >= 3
-    # ... and is damped: the total energy decreases at every step, by a few % overall
+    peaks = np.flatnonzero((kinetic[1:-1] > kinetic[:-2]) & (kinetic[1:-1] > kinetic[2:])) + 1
+    assert len(peaks) >= 3
+    peak_times = times[late][peaks]
+    period = (peak_times[0] <= times[late]) & (times[late] < peak_times[2])
+    assert heights[late][period].mean() == pytest.approx(diameter, rel=5e-3)
+    # ... and is damped at backward Euler's rate; the total energy decreases at every step
+    omega = math.pi / np.mean(np.diff(peak_times))
+    steps_apart = round((peak_times[-1] - peak_times[0]) / DT)
+    predicted = -steps_apart * math.log1p((omega * DT) ** 2)
+    measured = math.log(kinetic[peaks[-1]] / kinetic[peaks[0]])
+    assert measured == pytest.approx(predicted, rel=0.25), (measured, predicted)
     energy = kinetic + run["potential"][late]
     assert np.all(np.diff(energy) < 1e-12 * energy[0])
-    assert 0.5 * energy[0] < energy[-1] < 0.97 * energy[0]
 
 
 def _positions_after(quadrature_points: int, steps: int) -> np.ndarray:

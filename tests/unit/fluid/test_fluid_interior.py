@@ -157,26 +157,32 @@ def _pancake(elements_per_unit):
     return X, U, flux, node, points
 
 
-@pytest.mark.parametrize("elements_per_unit", [4, 8, 16])
-def test_stokes_interior_tends_to_the_wall_data_on_the_pancake(elements_per_unit):
+def test_stokes_interior_tends_to_the_wall_data_on_the_pancake():
     """Approaching a wall node along the normal, the velocity tends to U there up to the
     consistency multipliers of the bordered system (exactly: the collocation equation
     holds at the node), and the pressure to the wall traction's normal part T . n (the
-    same gauge; du_n/dn = 0 on the straight edge for this U)."""
-    X, U, flux, node, points = _pancake(elements_per_unit)
-    model = load_model("stokes", {})
-    out = model.interior(X, U, {"flux": flux}, points)
-    np.testing.assert_array_equal(out["traction"], model.solve(X, U, {"flux": flux}))
-    diagnostics = model.last_diagnostics
-    speed = np.abs(inlet_contour(X, U, flux)[1]).max()
-    bound = 2 * (diagnostics["normal_multiplier"] + diagnostics["translation_multiplier"]) * speed
-    error = np.abs(out["velocity"][-1] - U[node]).max()
-    # measured 7.6e-2, 2.1e-2, 1.6e-2 of |U| for 4, 8, 16 elements per unit length
-    assert error < bound and error < 0.1 * np.abs(U[node]).max()
-    wall_pressure = out["traction"][node] @ np.array([0.0, -1.0])
-    # measured 1.1e-3, 1.8e-4, 4.5e-5 relative for 4, 8, 16 elements per unit length
-    assert abs(out["pressure"][-1] - wall_pressure) < 2e-3 * abs(wall_pressure) * (
-        4 / elements_per_unit) ** 2
+    same gauge; du_n/dn = 0 on the straight edge for this U), at second order in h.
+
+    Measured for 4, 8, 16 elements per unit length: velocity 7.8e-2, 2.0e-2, 1.5e-2 of
+    |U| under the multipliers' bound 0.21, 6.9e-2, 4.0e-2 of |U|, which falls with h;
+    pressure 7.1e-4, 1.7e-4, 4.5e-5 relative, observed orders 2.04 and 1.96."""
+    velocity_errors, bounds, pressure_errors = [], [], []
+    for elements_per_unit in (4, 8, 16):
+        X, U, flux, node, points = _pancake(elements_per_unit)
+        model = load_model("stokes", {})
+        out = model.interior(X, U, {"flux": flux}, points)
+        np.testing.assert_array_equal(out["traction"], model.solve(X, U, {"flux": flux}))
+        diagnostics = model.last_diagnostics
+        speed = np.abs(inlet_contour(X, U, flux)[1]).max()
+        bounds.append(2 * (diagnostics["normal_multiplier"]
+                           + diagnostics["translation_multiplier"]) * speed)
+        velocity_errors.append(np.abs(out["velocity"][-1] - U[node]).max())
+        wall_pressure = out["traction"][node] @ np.array([0.0, -1.0])
+        pressure_errors.append(abs(out["pressure"][-1] - wall_pressure) / abs(wall_pressure))
+    assert np.all(np.array(velocity_errors) < bounds), (velocity_errors, bounds)
+    assert np.all(np.diff(bounds) < 0) and np.all(np.diff(velocity_errors) < 0), bounds
+    orders = np.log2(np.array(pressure_errors[:-1]) / np.array(pressure_errors[1:]))
+    assert np.all((orders > 1.7) & (orders < 2.5)), (pressure_errors, orders)
 
 
 def test_potential_interior_tends_to_the_wall_data_on_the_pancake():

@@ -8,6 +8,7 @@ structure.strain_limit_stops).
 """
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -20,19 +21,50 @@ from coordinator.run.scene import SceneError, load_scene
 from coordinator.run.timeloop import run_coupled
 from fluid_node import dense_bytes, load_model
 from structure_node.component import StructureComponent
+from structure_node.geometry import reference_curve
 
 ARC = "arc-uniform"
 
 
+# The paper's pancake (r = 1/3, w = 9) at 8 uniform elements: the nodes at the joins give
+# each end arc (pi r / 3) one element, the cap two and each straight edge (8 - 4) / 2 = 2
+# of w / 2; the hinge refinement halves the end arc's element, so its last part, pi r / 6,
+# meets a straight element w / 2: a factor (w / 2) / (pi r / 6) = 25.8 (at both ends: which
+# pair the message names is round-off).
+UNIFORM_8_FACTOR = (9.0 / 2.0) / (math.pi / 3.0 / 6.0)
+
+
 @pytest.mark.parametrize(("overrides", "message"), [
     (["run.dt=1e-9"], "run.dt = 1e-09 is too small to make progress: t_end / dt = 5e+11"),
-    (["geometry.grading=1000"], "differ in size by a factor 30.5 (more than 20)"),
-    (["geometry.elements=8"], "differ in size by a factor 26.3"),
+    (["geometry.elements=8", "geometry.grading=0"],
+     f"differ in size by a factor {UNIFORM_8_FACTOR:.3g} "
+     "(more than 20); use more elements"),
 ])
 def test_hopeless_inputs_are_refused_with_the_reason(overrides, message):
-    with pytest.raises(SceneError, match=message.replace("(", r"\(").replace(")", r"\)")
-                       .replace("+", r"\+")):
+    with pytest.raises(SceneError, match=re.escape(message)):
         load_scene(None, overrides)
+
+
+@pytest.mark.parametrize("overrides", [["geometry.grading=1000"], ["geometry.elements=8"]])
+def test_a_graded_mesh_refused_names_its_worst_neighbours(overrides):
+    """The message's pair of elements and factor are those of the mesh: their lengths'
+    ratio, above 20, and the largest over all neighbours; the hint is the grading."""
+    with pytest.raises(SceneError) as refused:
+        load_scene(None, overrides)
+    found = re.search(r"neighbouring elements (\d+) and (\d+) differ in size by a factor "
+                      r"(\S+) \(more than 20\); lower geometry.grading = (\S+) or use more "
+                      "elements", str(refused.value))
+    assert found, str(refused.value)
+    first, second, factor = int(found[1]), int(found[2]), float(found[3])
+    geometry = {**load_scene(None).sections["geometry"],
+                **{key.split(".")[1]: float(value) if key.endswith("grading") else int(value)
+                   for key, value in (item.split("=") for item in overrides)}}
+    sizes = np.diff(reference_curve(geometry).node_parameters)
+    assert second == first + 1
+    ratio = max(sizes[first] / sizes[second], sizes[second] / sizes[first])
+    assert factor == float(f"{ratio:.3g}") and ratio > 20
+    assert ratio == max(np.maximum(sizes[1:] / sizes[:-1], sizes[:-1] / sizes[1:]))
+    assert float(found[4]) == geometry["grading"]
 
 
 def test_a_fluid_too_large_for_the_memory_is_refused_with_the_estimate(monkeypatch):

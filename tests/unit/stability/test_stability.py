@@ -13,6 +13,8 @@ t2 = 20, run to t = 60, so the last half of the run is free vibration). The slow
 Case 8 of the issue, the quasi-static arc, is ``tests/unit/structure/test_quasi_static.py``.
 """
 
+import math
+
 import numpy as np
 import pytest
 from checks import check_run, difference, run_scene
@@ -242,14 +244,18 @@ THIN = ("geometry.r=0.03333333333333333", "geometry.grading=0", "geometry.elemen
 
 
 def test_the_coarse_thin_pancake_is_refused_up_front():
-    """24 uniform elements on the thin pancake: the end caps (pi r / 2 long) next to
-    straight elements 0.77 long differ by a factor 51.6, beyond MAX_NEIGHBOUR_RATIO; that
-    mesh ran into the walls folding between its interface points (0.77 apart against the
+    """24 uniform elements on the thin pancake (r = 1/30, w = 9): the nodes at the joins
+    give each end arc (pi r / 3) one element, the cap (pi r) two and each straight edge
+    (24 - 4) / 2 = 10 of w / 10 = 0.9; the hinge refinement halves the end arc's element,
+    so its last part, pi r / 6, meets a straight element: a factor (w / 10) / (pi r / 6) =
+    51.6, beyond MAX_NEIGHBOUR_RATIO (the cap's pi r / 2 next to 0.9 would be 17.2). That
+    mesh ran into the walls folding between its interface points (0.9 apart against the
     gap 0.067) before the check existed."""
     from coordinator.run.scene import SceneError, load_scene
 
-    with pytest.raises(SceneError, match=r"differ in size by a factor 51.6 \(more than 20\); "
-                       "use more elements"):
+    factor = (9.0 / 10.0) / (math.pi / 30.0 / 6.0)
+    with pytest.raises(SceneError, match=rf"differ in size by a factor {factor:.3g} "
+                       r"\(more than 20\); use more elements"):
         load_scene("pancake", ["geometry.r=0.03333333333333333", "geometry.grading=0",
                                *COARSE])
 

@@ -104,10 +104,22 @@ def test_zero_bending_is_accepted_and_runs():
 
 @pytest.mark.parametrize("model", MODELS)
 def test_stokes_at_dt_2(model):
+    """dt = 2 runs clean and its answer lies on the converging sequence: against dt = 0.44,
+    the differences of dt = 2 and dt = 1 at t = 10 (in the inflation) are in the ratio
+    (2 - 0.44) / (1 - 0.44) = 2.79 of an error C dt (no convergence, or a dt = 2 answer
+    off the sequence, gives about 1). Measured: 1.49e-2 and 6.0e-3, ratio 2.44 (string),
+    2.43 (Kirchhoff-Love); bounds 2.0 and 3.6. It does not resolve the order at such
+    steps (BDF2 planted as the default gave 2.79): the uniform ladder below does."""
     facts, _, _ = _run("pancake", *COARSE, *FAST, "run.dt=2.0", f"structure.model={model}")
     # measured: string 32 steps, 1 rejected (the first), coupling 8.09 / 32, KE 0.122 ->
     # 0.0094; Kirchhoff-Love 32 steps, 1 rejected, 9.03 / 24, KE 0.121 -> 0.021
     assert facts.rejected <= 3
+    short = ("run.t_end=10.0", f"structure.model={model}")
+    one, fine = (_run("pancake", *COARSE, *FAST, *short, f"run.dt={dt!r}", decaying=False)[0]
+                 for dt in (1.0, 0.44))
+    ratio = difference(facts, fine, 10.0) / difference(one, fine, 10.0)
+    print(model, f"dt = 2 and 1 against 0.44 at t = 10: ratio {ratio:.3g}")
+    assert 2.0 < ratio < 3.6, ratio
 
 
 LADDER = (2.0, 1.0, 0.5, 0.25, 0.125)
@@ -116,18 +128,22 @@ LADDER = (2.0, 1.0, 0.5, 0.25, 0.125)
 @pytest.mark.parametrize("model", MODELS)
 def test_results_converge_as_dt_shrinks(model):
     """Uniform pressure (the structure's time discretisation alone): the differences of
-    successive dt halvings fall by about 2 (backward Euler is first order).
+    successive dt halvings fall by about 2 (backward Euler is first order: observed order
+    log2 of the ratio 1; a second-order scheme gives 2, no convergence 0).
 
     Measured (string; Kirchhoff-Love within 20 %), dt 2 -> 1 -> ... -> 0.125: at t = 10
-    2.0e-3, 1.1e-3, 6.2e-4, 3.3e-4 (ratios 1.8-1.9); at t = 60 3.9e-2, 2.4e-2, 1.3e-2,
-    6.9e-3 (ratios 1.6-1.9)."""
+    2.0e-3, 1.1e-3, 6.2e-4, 3.3e-4 (ratios 1.78, 1.85, 1.89); at t = 30 ratios 1.43, 1.55,
+    1.67 (pre-asymptotic: the end of the inflation); at t = 60 3.9e-2, 2.4e-2, 1.3e-2,
+    6.9e-3 (ratios 1.64-1.90; Kirchhoff-Love 1.69-1.74). Observed orders 0.51-0.93,
+    rising towards 1 as dt shrinks: every pair within 0.45..1.35, the finest 0.65..1.3."""
     runs = [_run("pancake", *COARSE, *FAST, "fluid.model=uniform", f"run.dt={dt!r}",
                  f"structure.model={model}")[0] for dt in LADDER]
     for t in (10.0, 30.0, 60.0):
         steps = [difference(a, b, t) for a, b in zip(runs, runs[1:], strict=False)]
         print(model, t, [f"{d:.2e}" for d in steps])
-        ratios = np.array(steps[:-1]) / np.array(steps[1:])
-        assert np.all(ratios > 1.0), ratios
+        orders = np.log2(np.array(steps[:-1]) / np.array(steps[1:]))
+        assert np.all((orders > 0.45) & (orders < 1.35)), orders
+        assert 0.65 < orders[-1] < 1.3, orders
 
 
 

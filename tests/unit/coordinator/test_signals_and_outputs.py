@@ -23,11 +23,18 @@ ROOT = Path(__file__).resolve().parents[3]
 
 
 @pytest.mark.integration
-def test_sigterm_stops_the_nodes_and_closes_the_file_as_terminated(tmp_path):
-    """A three-process Stokes run gets SIGTERM once it has committed steps: exit 143, the
-    file says failed / terminated with every committed step, no node process is left."""
+@pytest.mark.parametrize(("how", "code", "said", "message"), [
+    (signal.SIGTERM, 143, "terminated (SIGTERM)", "terminated"),
+    (signal.SIGINT, 130, "interrupted", "interrupted"),
+])
+def test_a_signal_stops_the_nodes_and_closes_the_file(tmp_path, how, code, said, message):
+    """A three-process Stokes run gets SIGTERM (or SIGINT, what Ctrl-C sends) once it has
+    committed steps: exit 143 (130), the numbers of the user guide's table, which shells
+    and batch schedulers read (128 + the signal); the file says failed / terminated
+    (interrupted) with every committed step, no node process is left."""
+    assert code == 128 + how
     out = tmp_path / "run.h5"
-    run_id = f"sigterm{uuid.uuid4().hex[:8]}"
+    run_id = f"signal{uuid.uuid4().hex[:8]}"
     command = [sys.executable, "-m", "coordinator.cli", "run", "--quiet", "--out", str(out),
                "--run-id", run_id, "--set", "geometry.elements=16", "--set", "run.t_end=400"]
     run = subprocess.Popen(command, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
@@ -43,16 +50,16 @@ def test_sigterm_stops_the_nodes_and_closes_the_file_as_terminated(tmp_path):
                 except ValueError:
                     pass
             time.sleep(0.1)
-        run.send_signal(signal.SIGTERM)
-        _, err = run.communicate(timeout=60)
+        run.send_signal(how)
+        _, err = run.communicate(timeout=120)
     finally:
         if run.poll() is None:
             run.kill()
             run.wait()
-    assert run.returncode == cli.EXIT_TERMINATED, err
-    assert "terminated (SIGTERM)" in err and str(out) in err
+    assert run.returncode == code, err
+    assert said in err and str(out) in err
     results = read_results(out)
-    assert (results.status, results.attrs["message"]) == ("failed", "terminated")
+    assert (results.status, results.attrs["message"]) == ("failed", message)
     assert results.n_steps >= 3
     assert list(results.steps["step"]) == list(range(1, results.n_steps + 1))
     deadline = time.monotonic() + 60  # guards against a hang: the loop ends when they go

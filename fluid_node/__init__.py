@@ -68,7 +68,11 @@ def _model_class(name: str) -> type:
         raise ValueError(
             f"unknown fluid model {name!r}; available models: {', '.join(available_models())}"
         )
-    return plugins[name].load()
+    try:
+        return plugins[name].load()
+    except Exception as error:  # the plugin's own import error, whatever it is
+        raise ValueError(f"fluid plugin {name!r} ({plugins[name].value}) cannot be loaded: "
+                         f"{type(error).__name__}: {error}") from None
 
 
 def settings_of(name: str) -> dict[str, Setting]:
@@ -102,7 +106,8 @@ def checked_settings(name: str, settings: Mapping[str, Any] | None = None) -> di
     Raises
     ------
     ValueError
-        Unknown model (the message lists the available names).
+        Unknown model (the message lists the available names), or a plugin that
+        cannot be loaded (the message names it and its import error).
     SettingError
         A key the model does not declare, a value its declaration does not accept, or
         values that break a relation between keys; the message names ``fluid.key``.
@@ -131,7 +136,8 @@ def load_model(name: str, settings: Mapping[str, Any] | None = None):
     Raises
     ------
     ValueError
-        Unknown model, or the SettingError of :func:`checked_settings`.
+        Unknown model, a plugin that cannot be loaded, or the SettingError of
+        :func:`checked_settings`.
     """
     cls = _model_class(name)
     values = checked_values(cls, name, _own_keys(name, settings))

@@ -29,7 +29,7 @@ def fluids_listing() -> str:
         try:
             settings = settings_of(name)
         except Exception as error:  # a broken plugin is listed, not fatal to the listing
-            lines.append(f"{name:<{width}}  (cannot be loaded: {error})\n")
+            lines.append(f"{name:<{width}}  ({error})\n")
             continue
         keys = ", ".join(_setting_text(key, setting) for key, setting in settings.items())
         lines.append(f"{name:<{width}}  {keys or '(no settings)'}\n")

@@ -80,6 +80,50 @@ def wall_shear_plugin(tmp_path, monkeypatch):
     sys.modules.pop("wall_shear_plugin", None)
 
 
+@pytest.fixture
+def broken_plugins(tmp_path, monkeypatch):
+    """Two installed entry points that cannot be loaded: a module whose import raises, and
+    one that does not exist."""
+    (tmp_path / "broken_plugin.py").write_text(
+        'raise ImportError("numpy.fft is missing (a broken install)")\n')
+    info = tmp_path / "broken_plugin-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text("Metadata-Version: 2.1\nName: broken-plugin\nVersion: 0.1\n")
+    (info / "entry_points.txt").write_text(
+        "[inflatables.fluid]\nbroken = broken_plugin:Model\nmissing = no_such_module_xyz:Model\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    yield
+    sys.modules.pop("broken_plugin", None)
+
+
+def test_a_plugin_that_cannot_be_loaded(broken_plugins, capsys, tmp_path):
+    """Decided (issue 26): ``inflatables fluids`` lists what is installed, the working
+    models with their keys and each broken plugin with why, and exits 0 (the listing
+    itself succeeded); a scene that selects a broken plugin is bad input like an unknown
+    model: exit 2, one line naming the plugin, its entry point and its import error, and
+    no results file. (It was a traceback with exit 1.)"""
+    from coordinator import cli
+
+    assert cli.main(["fluids"]) == 0
+    listed = dict(line.split(None, 1) for line in capsys.readouterr().out.splitlines())
+    assert set(listed) == {"broken", "missing", "potential", "stokes", "uniform"}
+    assert listed["broken"] == ("(fluid plugin 'broken' (broken_plugin:Model) cannot be "
+                                "loaded: ImportError: numpy.fft is missing (a broken install))")
+    assert "ModuleNotFoundError: No module named 'no_such_module_xyz'" in listed["missing"]
+    assert listed["stokes"].startswith("viscosity=0.005")
+    for name, error in (("broken", "ImportError"), ("missing", "ModuleNotFoundError")):
+        out = tmp_path / f"{name}.h5"
+        code = cli.main(["run", "--in-process", "--quiet", "--out", str(out),
+                         "--set", f"fluid.model={name}"])
+        err = capsys.readouterr().err
+        assert code == 2, err
+        assert err.startswith(f"inflatables: error: fluid plugin {name!r} (") and error in err
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err
+        assert not out.exists()
+        with pytest.raises(ValueError, match=f"fluid plugin '{name}' .* cannot be loaded"):
+            load_model(name, {})
+
+
 def _scene():
     return load_scene(
         {

@@ -242,9 +242,9 @@ def accuracy_study(scene: str | None, sweeps: Mapping[str, Sequence[float]],
     cases = list(dict.fromkeys([case for *_, case in entries]))
     if reference is None:
         cases += [case for case in reference_cases.values() if case not in cases]
+    given = reference_from_file(reference) if reference is not None else None  # before any run
     log(f"accuracy study: {len(cases)} runs in {out / 'runs'}")
     files = run_cases(cases, out / "runs", scheduler, workers, log)
-    given = reference_from_file(reference) if reference is not None else None
     references: dict[str, Reference] = {}
     for fluid, case in reference_cases.items():
         if given is not None:

@@ -174,3 +174,37 @@ def test_study_out_must_be_a_directory(tmp_path, capsys):
     target.write_text("")
     assert cli.main(["study", "paper", "--out", str(target)]) == cli.EXIT_BAD_INPUT
     assert "not a directory" in capsys.readouterr().err
+
+
+TOLERANCE_STUDY = ["study", "accuracy", "arc-uniform", "--workers", "1", "--set",
+                   "fluid.model=stokes", "--set", "geometry.elements=8", "--set", "run.t_end=1",
+                   "--set", "run.dt=0.5"]
+
+
+def test_a_study_whose_reference_run_fails(capsys, tmp_path):
+    """The sweep's reference (every setting at its finest) is the coupling tolerance 1e-16,
+    below round-off: the coupling cannot converge and that run fails, the other (1e-6)
+    finishes. Nothing can be measured against a failed reference: exit 1, one line naming
+    the reference run and its reason, no report; both runs' files are kept with their
+    status. A given reference file that did not finish is bad input, refused before any
+    run (exit 2; it was checked only after every run had finished)."""
+    out = tmp_path / "study"
+    code = cli.main([*TOLERANCE_STUDY, "--tolerance", "1e-6", "1e-16", "--out", str(out),
+                     "--set", "run.max_halvings=1", "--set", "coupling.max_iterations=5"])
+    err = capsys.readouterr().err
+    assert code == 1, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith(
+        "inflatables: error: the reference run stokes-tolerance-1e-16 failed: "), err
+    assert "coupling not converged in 5 iterations" in lines[0]
+    assert not (out / "accuracy.md").exists() and not (out / "accuracy.csv").exists()
+    failed = read_results(out / "runs" / "stokes-tolerance-1e-16.h5")
+    assert (failed.status, failed.n_steps) == ("failed", 0)
+    assert read_results(out / "runs" / "stokes-tolerance-1e-06.h5").status == "ok"
+    again = tmp_path / "again"
+    code = cli.main([*TOLERANCE_STUDY, "--tolerance", "1e-6", "--out", str(again),
+                     "--reference", str(out / "runs" / "stokes-tolerance-1e-16.h5")])
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert err.strip().endswith("the reference run did not finish (status failed)")
+    assert not again.exists()

@@ -1,5 +1,5 @@
 """The coupled membrane and Stokes fluid (in process): the order in time of the structure's
-schemes with the fluid in the loop.
+schemes with the fluid in the loop, and the energy balance of the coupled run.
 
 The time schemes' orders are tested under a uniform pressure (``tests/unit/structure/
 test_time_schemes.py``); here the Stokes traction, the coordinator's flux and the
@@ -18,6 +18,7 @@ from coordinator.run.results import MemoryRecorder
 from coordinator.run.scene import load_scene
 from coordinator.run.timeloop import run_coupled
 from fluid_node.component import FluidComponent
+from structure_node import forms
 from structure_node.component import StructureComponent
 from structure_node.geometry import reference_curve
 
@@ -73,3 +74,68 @@ def test_the_coupled_stokes_run_has_its_schemes_order_in_time(time_errors, schem
     if scheme == "bdf2":
         assert orders[-1] > 1.6, orders
         assert np.all(errors < time_errors["backward-euler"]), time_errors
+
+
+def _energy_balance(dt: float) -> tuple[np.ndarray, float, float]:
+    """Backward Euler on the fast Stokes arc (inflow t1 = 1, t2 = 1.5): the defect of the
+    membrane's energy balance after every step, sum (E_{n+1} - E_n) - (W_T + W_lambda),
+    and the run's W_T and W_lambda.
+
+    E = 1/2 v^T M v + int psi(|Dx|) ds + 1/2 x^T B x (v = (x_{n+1} - x_n) / dt, the
+    scheme's velocity); W_T = f . (x_{n+1} - x_n) the work of the recorded fluid traction
+    through the structure's power-conjugate load f (``InterfaceTransfer.load``, f . v the
+    power the wall panels exchange with the fluid); W_lambda = lambda_{n+1} (V_{n+1} -
+    V_n) the work of the volume multiplier, the uniform pressure level.
+    """
+    scene, _, recorder = stokes_arc("inflow.t1=1", "inflow.t2=1.5", f"run.dt={dt!r}")
+    structure = StructureComponent()
+    structure.instantiate({"geometry": dict(scene["geometry"]),
+                           "structure": dict(scene["structure"])})
+    solver = structure._solver  # its mesh, membrane form and transfer: the run's own
+    mesh = solver.mesh
+    mass = mesh.assemble_sparse(forms.mass_matrix(mesh, scene["structure"]["density"]))
+    bending = mesh.assemble_sparse(forms.bending_matrix(mesh, scene["structure"]["bending"]))
+
+    def stored(q):
+        return solver.membrane.energy(mesh.interpolate(q)[1]) + 0.5 * q @ (bending @ q)
+
+    dofs = [recorder.init["dofs"].ravel(), *(step["dofs"].ravel() for step in recorder.steps)]
+    volumes = [recorder.init["volume"], *(step["volume"] for step in recorder.steps)]
+    defects, traction_work, pressure_work = [], 0.0, 0.0
+    for n, step in enumerate(recorder.steps):
+        before, after = dofs[n], dofs[n + 1]
+        velocity = (after - before) / step["dt"]
+        old_velocity = (before - dofs[n - 1]) / recorder.steps[n - 1]["dt"] if n else 0 * before
+        change = (0.5 * velocity @ (mass @ velocity) + stored(after)
+                  - 0.5 * old_velocity @ (mass @ old_velocity) - stored(before))
+        load = mesh.assemble_vector(solver.transfer.load(after, before, step["traction"]))
+        work_t = load @ (after - before)
+        work_p = step["pressure"] * (volumes[n + 1] - volumes[n])
+        defects.append(change - work_t - work_p)
+        traction_work += work_t
+        pressure_work += work_p
+    structure.terminate()
+    return np.array(defects), traction_work, pressure_work
+
+
+def test_the_coupled_energy_balance_closes_at_first_order():
+    """Membrane energy change against the work of the interface traction and of the
+    pressure level (``_energy_balance``): backward Euler dissipates at every step (the
+    defect is negative) and the run's defect falls at first order in dt; the Stokes
+    traction (its uniform part is in lambda) takes energy from the membrane over the run,
+    W_T < 0: the wall's share of the fluid's viscous dissipation.
+
+    Measured for dt = 0.1, 0.05, 0.025: total defects -1.72e-3, -9.1e-4, -4.7e-4 (ratios
+    1.89, 1.92; 11 %, 6.4 %, 3.5 % of W_lambda = 1.4e-2), the largest step defect -3.9e-7
+    (never positive), W_T = -1.7e-4 .. -1.8e-4. Bands: ratios 1.7..2.3 (a second-order
+    defect gives 4, a missing work term a defect that does not fall), below 5 % of
+    W_lambda at dt = 0.025."""
+    runs = [_energy_balance(dt) for dt in (0.1, 0.05, 0.025)]
+    totals = np.array([defects.sum() for defects, _, _ in runs])
+    print(totals, [(t, p) for _, t, p in runs])
+    for defects, traction_work, pressure_work in runs:
+        assert np.all(defects < 0), defects.max()
+        assert traction_work < 0 < pressure_work
+    ratios = totals[:-1] / totals[1:]
+    assert np.all((ratios > 1.7) & (ratios < 2.3)), ratios
+    assert abs(totals[-1]) < 0.05 * runs[-1][2]

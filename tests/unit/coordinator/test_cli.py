@@ -540,6 +540,9 @@ def test_an_external_fluid_node_gives_the_fully_local_results(capsys, tmp_path):
 
 @pytest.mark.integration
 def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
+    """Both nodes external and none started: the first awaited, the structure's, is named
+    with the command that starts it. (With a local structure node the 1.5 s node timeout
+    covered its start too, which a loaded machine exceeded: a timing, not the fact.)"""
     import coordinator.run.claims
 
     run_id = "ext" + coordinator.run.claims.new_run_id()
@@ -547,15 +550,17 @@ def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
     out_file = tmp_path / "x.h5"
     code, _, err = run_cli(
         capsys, "run", "--quiet", "--out", str(out_file), "--listen", endpoint,
-        "--run-id", run_id, "--external", "fluid", "--node-timeout", "1.5", *STOKES_RUN,
+        "--run-id", run_id, "--external", "structure", "--external", "fluid",
+        "--node-timeout", "1.5", *STOKES_RUN,
     )  # fmt: skip
-    assert code == cli.EXIT_FAILED
+    assert code == 1
     last = err.strip().splitlines()[-1]
-    assert f"external fluid node of run {run_id} did not come alive within 1.5 s" in last
-    assert f"start it with: inflatables node fluid --run-id {run_id} --connect {endpoint}" in last
+    assert f"external structure node of run {run_id} did not come alive within 1.5 s" in last
+    assert (f"start it with: inflatables node structure --run-id {run_id} --connect {endpoint}"
+            in last)
     assert "--node-timeout" in last
     assert read_results(out_file).status == "failed"
-    assert processes_of(run_id) == []  # the local structure node was stopped
+    assert processes_of(run_id) == []
 
 
 @pytest.mark.integration

@@ -94,12 +94,16 @@ def test_a_killed_node_is_restarted_and_the_run_is_bit_identical(victim):
 def test_a_stopped_node_is_found_by_the_call_timeout_and_replaced():
     scene = load_scene(None, COARSE)
     _, reference_steps = _reference(scene)
+    # the call timeout is what finds the stopped node, so it must end before zenoh's lease
+    # (10 s), after which the stopped node's token goes and the death path finds it (seen
+    # with 10 s); it also bounds every call of the fresh node (instantiate loads the
+    # compiled kernels), which took more than 2 s on a loaded machine: 5 s
     summary, steps, run_id = _faulty_run(scene, "fluid", signal.SIGSTOP, after_steps=8,
-                                         call_timeout=2.0)
+                                         call_timeout=5.0)
     assert summary.status == "ok", summary.message
     _assert_same(reference_steps, steps)
     assert [entry["node"] for entry in summary.restarts] == ["fluid"]
-    assert "no answer within 2 s" in summary.restarts[0]["cause"]
+    assert "no answer within 5 s" in summary.restarts[0]["cause"]
     deadline = time.monotonic() + 60  # guards against a hang: the loop ends when they go
     while processes_of(run_id) and time.monotonic() < deadline:
         time.sleep(0.1)

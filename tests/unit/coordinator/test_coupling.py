@@ -6,6 +6,7 @@ solution x* = (I - A)^{-1} b and whose convergence rates are known in closed for
 
 import numpy as np
 import pytest
+from test_timeloop import N_NODES, FakeFluid, FakeStructure, ListRecorder, make_scene
 
 from coordinator.coupling import (
     COUPLING_SCHEMES,
@@ -23,7 +24,9 @@ from coordinator.coupling import (
     make_scheme,
     qr_filtered,
 )
+from coordinator.run import timeloop
 from coordinator.run.scene import SCHEMA
+from coordinator.run.timeloop import run_coupled
 
 COUPLING = {"acceleration": "iqn-ils", "relaxation": 0.5, "reuse": 8, "filter": 1e-10}
 
@@ -520,3 +523,30 @@ def test_qr_filter_keeps_the_columns_of_its_sequential_definition():
             np.testing.assert_allclose(q @ r, columns[:, kept], atol=1e-12)
             np.testing.assert_allclose(q.T @ q, np.eye(len(kept)), atol=1e-12)
             assert np.all(np.diag(r) > 0.0)
+
+
+@pytest.mark.parametrize("acceleration", ["constant", "aitken", "iqn-ils"])
+def test_the_parallel_scheme_reaches_the_known_fixed_point(acceleration):
+    """The parallel (Jacobi) scheme iterates structure and fluid on the joint vector of
+    both inputs; its fixed point is the serial one, T* = Q p / (1 + B C) entry by entry,
+    and the committed interface is the structure's answer to the committed traction.
+    Measured: 33-54 iterations a step on average (Jacobi contracts more slowly than the
+    serial scheme's sweep; the step limit is 100), traction within 1.9e-10 of T*; Aitken
+    diverged once (relative residual 1.1e3 at dt = 1) and converged at dt = 0.5, so a
+    rejection (one step split in two, grown back after grow_after = 2) is allowed."""
+    compliance = np.linspace(0.2, 0.9, 2 * N_NODES).reshape(N_NODES, 2)
+    structure, fluid, recorder = FakeStructure(compliance), FakeFluid(), ListRecorder()
+    scene = make_scene(coupling={"acceleration": acceleration, "scheme": "parallel"},
+                       run={"t_end": 3.0})
+    summary = run_coupled(scene, structure, fluid, recorder)
+    assert summary.status == "ok", summary.message
+    assert summary.final_time == 3.0 and summary.rejected_steps <= 1
+    assert summary.steps == 3 + summary.rejected_steps
+    schedule = timeloop.InflowSchedule(scene["inflow"], scene["geometry"], 1.0)
+    for step in recorder.steps:
+        flux = schedule.flux(step["time"] - step["dt"], step["dt"])
+        exact = flux * fluid.pattern / (1 + compliance)
+        assert np.allclose(step["traction"], exact, rtol=1e-9, atol=1e-12)
+        assert np.array_equal(step["X"], structure.reference + compliance * step["traction"])
+        assert step["residual"] <= 1e-10
+        assert step["newton_iterations"] == 2 * step["coupling_iterations"]

@@ -77,9 +77,9 @@ def l2_difference(nodes_a: np.ndarray, dofs_a: np.ndarray, nodes_b: np.ndarray,
     return float(np.sqrt(np.dot(w, np.einsum("ij,ij->i", gap, gap))) / length)
 
 
-def _samples(nodes: np.ndarray, dofs: np.ndarray) -> np.ndarray:
+def _samples(nodes: np.ndarray, dofs: np.ndarray, per_length: float) -> np.ndarray:
     length = float(nodes[-1] - nodes[0])
-    count = max(int(np.ceil(SAMPLES_PER_LENGTH * length)), 2 * len(nodes))
+    count = max(int(np.ceil(per_length * length)), 2 * len(nodes))
     return hermite_curve(nodes, dofs, np.linspace(nodes[0], nodes[-1], count + 1))
 
 
@@ -99,9 +99,12 @@ def _one_sided(points: np.ndarray, polyline: np.ndarray, tree: cKDTree) -> float
 
 
 def curve_distance(nodes_a: np.ndarray, dofs_a: np.ndarray, nodes_b: np.ndarray,
-                   dofs_b: np.ndarray) -> float:
-    """Symmetric Hausdorff distance between the two Hermite curves (module docstring)."""
-    a, b = _samples(nodes_a, dofs_a), _samples(nodes_b, dofs_b)
+                   dofs_b: np.ndarray, samples_per_length: float = SAMPLES_PER_LENGTH) -> float:
+    """Symmetric Hausdorff distance between the two Hermite curves (module docstring),
+    sampled with ``samples_per_length`` points per unit length (and at least two per
+    element)."""
+    a = _samples(nodes_a, dofs_a, samples_per_length)
+    b = _samples(nodes_b, dofs_b, samples_per_length)
     return max(_one_sided(a, b, cKDTree(b)), _one_sided(b, a, cKDTree(a)))
 
 

@@ -11,6 +11,8 @@ import numpy as np
 from coordinator.run.results import Results
 from coordinator.run.summary import memory_listing
 
+from .error_estimate import estimate_from, estimate_line
+
 __all__ = ["describe"]
 
 
@@ -102,6 +104,9 @@ def describe(results: Results) -> str:
                 f"local error estimates (per step, in time): shape max {np.nanmax(shape):.2e}"
                 f", sum {np.nansum(shape):.2e}; pressure max {np.nanmax(pressure):.2e} "
                 "(coordinator/run/adaptive.py)")
+    if results.error_estimate:
+        lines.append(estimate_line(estimate_from(results.error_estimate)).replace(
+            "error estimate", "estimate:  global error", 1))
     if results.rejections:
         last = results.rejections[-1]
         lines.append(

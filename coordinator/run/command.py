@@ -15,11 +15,13 @@ import sys
 from pathlib import Path
 from typing import Any
 
+from coordinator.analysis.error_estimate import estimate_line
 from coordinator.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, CommandError
 from inflatables.wire import DEFAULT_CALL_TIMEOUT
 from inflatables.wire.codec import NodeTimeout
 
 from . import claims, compose
+from .companions import CompanionRuns
 from .progress import ProgressBar
 from .results import ResultWriter
 from .resume import not_applying, resume_writer, resumed
@@ -63,11 +65,13 @@ def run_command(args: Any) -> int:
     """
     checkpoint = None
     nodes = None
+    companions = None
     try:
         if args.resume is not None:
             scene, checkpoint = resumed(args)
             out = Path(args.resume)
             nodes = node_options(args, scene)  # before the file is touched
+            companions = companions_of(scene, out)
             writer = resume_writer(out, scene, checkpoint)
         else:
             try:
@@ -82,6 +86,7 @@ def run_command(args: Any) -> int:
                     "--out to write another file",
                     EXIT_BAD_INPUT,
                 )
+            companions = companions_of(scene, out)
             try:
                 writer = ResultWriter(out, scene)
             except (OSError, ValueError) as error:
@@ -91,16 +96,22 @@ def run_command(args: Any) -> int:
         if not args.quiet and not kernels_cached():
             print("inflatables: first run after an installation: the components compile their "
                   "numba kernels (about 20 s, once)", file=sys.stderr)
+        if companions is not None:
+            companions.start()
         try:
             with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
                 summary = compose.run_components(scene, args.in_process, writer, progress,
                                                  nodes, checkpoint)
         except KeyboardInterrupt as interrupt:
+            if companions is not None:
+                companions.stop()
             writer.fail(str(interrupt) or "interrupted")  # "terminated" for SIGTERM
             print(f"inflatables: the results so far are in {out} (status failed); continue "
                   f"with: inflatables run --resume {shlex.quote(str(out))}", file=sys.stderr)
             raise
         except Exception as error:
+            if companions is not None:
+                companions.stop()
             writer.fail(f"{type(error).__name__}: {error}")
             if args.traceback:
                 raise
@@ -119,6 +130,11 @@ def run_command(args: Any) -> int:
             ) from error
         writer.close(summary)
         print_summary(summary, out)
+        if companions is not None:
+            if summary.status == "ok":
+                print(estimate_line(companions.finish(out, scene)))
+            else:
+                companions.stop()
         return EXIT_OK if summary.status == "ok" else EXIT_FAILED
     finally:
         # The run id's claim (three-process runs) is the launcher's once the run starts,
@@ -128,6 +144,17 @@ def run_command(args: Any) -> int:
         claim = (nodes or {}).get("claim")
         if claim is not None:
             claim.release()
+
+
+def companions_of(scene: Any, out: Path) -> CompanionRuns | None:
+    """The companion runs of ``run.error_estimate`` (None when it is off), checked before
+    any file is written."""
+    if not scene["run"]["error_estimate"]:
+        return None
+    try:
+        return CompanionRuns(scene, out)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
 
 
 def results_path(args: Any, scene: Any) -> Path:

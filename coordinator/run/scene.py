@@ -110,6 +110,11 @@ class RunSettings:
     max_restarts: int = setting(
         3, low=0,
         doc="node restarts (a node that died or stopped answering) before the run stops")
+    error_estimate: bool = setting(
+        False,
+        doc="estimate the run's global error in time and space from four companion runs "
+            "beside it, coarser in time and in space (coordinator/run/companions.py); "
+            "written to /error_estimate")
 
 
 @dataclass(frozen=True)

@@ -41,6 +41,13 @@ Layout (``LAYOUT_VERSION`` 1)::
     /adaptations            on close, what the coupling changed by itself: time, action
     /rejections             on close, every rejected step attempt: time (R,), dt (R,),
                             reason (R,) UTF-8 text; attrs: rows
+    /error_estimate         after close, with run.error_estimate: the run's estimated
+                            global error from its companion runs
+                            (coordinator.analysis.error_estimate): shape_times (M,),
+                            shape, shape_time, shape_space (M,) (lengths);
+                            pressure_times (K,), pressure, pressure_time,
+                            pressure_space (K,) (lambda's units); attrs: max_pressure,
+                            orders, factors, notes, companions (JSON text)
 
 ``time``, ``dt`` and ``step`` are always recorded; the scene's ``[output] fields`` select
 the others (default: all). X, U, flux and panel_flux of a step are the fluid's inputs: the

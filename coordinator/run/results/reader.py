@@ -51,6 +51,9 @@ class Results:
         Inputs or states outside a model's validity, ``{"time", "message"}``.
     adaptations
         What the coupling scheme changed by itself to converge, ``{"time", "action"}``.
+    error_estimate
+        ``/error_estimate`` (``run.error_estimate``): its arrays and attributes, empty
+        when the run has none (``coordinator.analysis.error_estimate.estimate_from``).
     """
 
     path: Path
@@ -64,6 +67,7 @@ class Results:
     restarts: list[dict[str, Any]] = field(default_factory=list)
     warnings: list[dict[str, Any]] = field(default_factory=list)
     adaptations: list[dict[str, Any]] = field(default_factory=list)
+    error_estimate: dict[str, Any] = field(default_factory=dict)
 
     @property
     def status(self) -> str:
@@ -207,6 +211,12 @@ def _read_once(path: Path) -> Results:
         restarts = _read_table(h5["restarts"]) if "restarts" in h5 else []
         warnings = _read_table(h5["warnings"]) if "warnings" in h5 else []
         adaptations = _read_table(h5["adaptations"]) if "adaptations" in h5 else []
+        error_estimate = {}
+        if "error_estimate" in h5:
+            group = h5["error_estimate"]
+            error_estimate = {**{name: data[()] for name, data in _members(group)},
+                              **{key: _attribute_to_python(value)
+                                 for key, value in _members(group.attrs)}}
     try:
         scene = tomllib.loads(scene_text)
     except tomllib.TOMLDecodeError as error:
@@ -225,6 +235,7 @@ def _read_once(path: Path) -> Results:
         restarts=restarts,
         warnings=warnings,
         adaptations=adaptations,
+        error_estimate=error_estimate,
     )
 
 

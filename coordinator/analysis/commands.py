@@ -15,6 +15,7 @@ import numpy as np
 from coordinator.exits import EXIT_BAD_INPUT, EXIT_OK, CommandError
 from coordinator.run.results import read_results
 
+from .error_estimate import estimate_from, resolved
 from .flow import FlowRun
 from .report import describe
 
@@ -71,6 +72,16 @@ def compare_command(args: Any) -> int:
     if len(pressure):
         print(f"{'pressure:':<12}max |lambda_A - lambda_B| {pressure.max():.3e}, "
               f"final {pressure[-1]:.3e}")
+    estimates = [results.error_estimate for results, _ in runs]
+    if all(estimates):
+        first, second = (estimate_from(found) for found in estimates)
+        for measure, times, values in (("shape", comparison.distance_times,
+                                        comparison.distance),
+                                       ("pressure", comparison.times, comparison.pressure)):
+            print(resolved(times, values, first, second, measure).line(measure))
+    elif any(estimates):
+        print("numerical error: only one of the runs has an error estimate "
+              "(run.error_estimate)")
     if args.plot:
         try:
             plots.comparison_figure(comparison, Path(args.plot),

@@ -54,8 +54,8 @@ from structure_node.time_integrators import make_integrator
 from .compare import Trajectory, curve_distance
 
 __all__ = ["ESTIMATE_SAMPLES_PER_LENGTH", "RATIO_FLOOR", "SHAPE_TIMES", "SPACE_ORDER",
-           "ErrorEstimate", "Part", "estimate", "estimate_from", "estimate_line",
-           "write_estimate"]
+           "ErrorEstimate", "Part", "Resolved", "estimate", "estimate_from",
+           "estimate_line", "resolved", "write_estimate"]
 
 RATIO_FLOOR = 1.2
 """The smallest ratio of successive differences taken as converging (module docstring)."""
@@ -254,3 +254,56 @@ def estimate_line(result: ErrorEstimate | str) -> str:
             f"{result.shape.max():.1e}, pressure <= {result.pressure.max() * relative:.2g} % "
             f"of max lambda" + (f"; {at}" if at else "")
             + ("; " + "; ".join(result.notes) if result.notes else ""))
+
+
+@dataclass(frozen=True)
+class Resolved:
+    """A difference of two runs beside their numerical errors (``resolved``).
+
+    Attributes
+    ----------
+    times : (K,) the times compared.
+    difference : (K,) the difference of the runs there.
+    error : (K,) the sum of the two runs' estimated errors there.
+    """
+
+    times: np.ndarray
+    difference: np.ndarray
+    error: np.ndarray
+
+    @property
+    def above(self) -> np.ndarray:
+        """Where the difference exceeds the numerical error (a difference of the models)."""
+        return self.difference > self.error
+
+    def line(self, measure: str) -> str:
+        """The difference in words: where it is above the numerical error and where not."""
+        above = self.above
+        text = (f"{measure}: difference <= {self.difference.max():.2e}, numerical error "
+                f"(A + B, estimated) <= {self.error.max():.2e}; ")
+        if above.all():
+            return text + "the difference is above the numerical error at every time"
+        if not above.any():
+            return text + ("the difference is below the numerical error at every time: "
+                           "not resolved by these runs")
+        below = self.times[~above]
+        return text + (f"above it at {above.sum()} of {len(above)} times, below it at "
+                       f"{len(below)} (t = {below[0]:.4g} .. {below[-1]:.4g})")
+
+
+def resolved(times: np.ndarray, difference: np.ndarray, first: ErrorEstimate,
+             second: ErrorEstimate, measure: str) -> Resolved:
+    """A difference of two runs at ``times`` beside their estimated errors there (each
+    interpolated linearly in time from its own estimate's times); ``measure``: "shape"
+    or "pressure". Times outside both estimates' spans are left out."""
+    attribute = {"shape": ("shape_times", "shape"),
+                 "pressure": ("pressure_times", "pressure")}[measure]
+    times, difference = np.asarray(times, dtype=float), np.asarray(difference, dtype=float)
+    inside = np.ones(len(times), dtype=bool)
+    error = np.zeros(len(times))
+    for found in (first, second):
+        known, values = (getattr(found, name) for name in attribute)
+        inside &= (times >= known[0]) & (times <= known[-1])
+        error += np.interp(times, known, values)
+    inside &= np.isfinite(difference)
+    return Resolved(times[inside], difference[inside], error[inside])

@@ -3,8 +3,9 @@
 
 With the error estimate on, ``inflatables run`` starts four runs of the same scene beside
 the run itself, coarsened in time and in space (``companion_overrides``; the estimate from
-them is ``coordinator.analysis.error_estimate``). They run one after the other, each in one
-process with one BLAS thread, on the core the run leaves: a three-process run keeps about
+them is ``coordinator.analysis.error_estimate``). They run one after the other in one
+process of their own (``coordinator.run.companion_runner``: the interpreter and the
+kernels load once) with one BLAS thread, on the core the run leaves: a three-process run keeps about
 one core busy, as its coordinator, structure and fluid take turns. Their cost together is
 about that of the run itself (half, a quarter, and the two coarse meshes at half the
 steps), so the run's wall time grows little when a second core is free.
@@ -17,12 +18,12 @@ interrupted.
 
 from __future__ import annotations
 
+import json
 import os
 import shutil
 import subprocess
 import sys
 import threading
-import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -111,7 +112,8 @@ class Companion:
 
 
 class CompanionRuns:
-    """The companions of one run, run one after the other on a thread of their own.
+    """The companions of one run, run one after the other in one process, watched by a
+    thread of their own.
 
     Parameters
     ----------
@@ -142,33 +144,40 @@ class CompanionRuns:
         self._thread.start()
 
     def _command(self, companion: Companion) -> list[str]:
+        """The ``inflatables run`` command line of ``companion`` (without the program)."""
         fields = "[" + ", ".join(f'"{name}"' for name in COMPANION_FIELDS) + "]"
-        command = [sys.executable, "-m", "coordinator.cli", "run", str(self.scene_file),
-                   "--in-process", "--quiet", "--overwrite", "--out", str(companion.path),
-                   "--set", "run.error_estimate=false", "--set", f"output.fields={fields}",
-                   "--set", "output.checkpoint_every=0"]
+        command = ["run", str(self.scene_file), "--in-process", "--quiet", "--overwrite",
+                   "--out", str(companion.path), "--set", "run.error_estimate=false",
+                   "--set", f"output.fields={fields}", "--set", "output.checkpoint_every=0"]
         for override in companion.overrides:
             command += ["--set", override]
         return command
 
     def _run_all(self) -> None:
-        for companion in self.companions:
-            with self._lock:  # stop() sees either no process or the one started here
-                if self._stopped.is_set():
-                    return
-                companion.status = "running"
-                started = time.perf_counter()
-                self._process = self._launch(
-                    self._command(companion), stdout=subprocess.DEVNULL,
-                    stderr=subprocess.PIPE, env={**os.environ, **SINGLE_THREAD}, text=True)
-            _, error = self._process.communicate()
-            companion.wall_time = time.perf_counter() - started
+        plan = self.directory / "plan.json"
+        status = self.directory / "status.json"
+        plan.write_text(json.dumps({"status": str(status), "commands": {
+            c.name: self._command(c) for c in self.companions}}))
+        with self._lock:  # stop() sees either no process or the one started here
             if self._stopped.is_set():
-                companion.status = "stopped"
                 return
-            if self._process.returncode == 0:
-                companion.status = "ok"
-            else:
+            for companion in self.companions:
+                companion.status = "running"
+            self._process = self._launch(
+                [sys.executable, "-m", "coordinator.run.companion_runner", str(plan)],
+                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
+                env={**os.environ, **SINGLE_THREAD}, text=True)
+        _, error = self._process.communicate()
+        outcomes = json.loads(status.read_text()) if status.exists() else {}
+        for companion in self.companions:
+            outcome = outcomes.get(companion.name)
+            if outcome is not None:
+                companion.status = outcome["status"]
+                companion.wall_time = outcome["wall_time"]
+                companion.message = outcome["message"]
+            elif self._stopped.is_set():
+                companion.status = "stopped"
+            else:  # the process died before this companion ended
                 lines = [line for line in (error or "").splitlines() if line.strip()]
                 companion.status = "failed"
                 companion.message = (lines[-1] if lines else

@@ -70,7 +70,7 @@ def test_the_estimate_bounds_the_measured_error_within_a_factor_3(tmp_path):
 
 
 def test_stopping_ends_the_companion_and_removes_its_files(tmp_path):
-    """A run that fails or is interrupted stops its companions: the running one is
+    """A run that fails or is interrupted stops its companions: their process is
     terminated (here a stand-in that would sleep a minute) and the directory removed."""
     started = []
     launched = threading.Event()
@@ -87,6 +87,6 @@ def test_stopping_ends_the_companion_and_removes_its_files(tmp_path):
     assert (tmp_path / "run.h5.companions" / "scene.toml").exists()
     runs.stop()
     assert not (tmp_path / "run.h5.companions").exists()
-    assert len(started) == 1  # the later companions never start
-    assert runs.companions[0].status == "stopped"
-    assert [c.status for c in runs.companions[1:]] == ["waiting"] * 3
+    assert len(started) == 1  # one process for the four
+    assert started[0][1:3] == ["-m", "coordinator.run.companion_runner"]
+    assert [c.status for c in runs.companions] == ["stopped"] * 4

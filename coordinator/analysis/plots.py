@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from coordinator.analysis.compare import hermite_curve, trajectory
+from coordinator.analysis.error_estimate import estimate_from
 
 __all__ = ["animation", "comparison_figure", "default_times", "flow", "histories", "pyplot",
            "save", "snapshots"]
@@ -143,6 +144,14 @@ def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:
         if "target_volume" in steps:
             axes[0, 0].plot(steps["time"], steps["target_volume"], ":", color=f"C{k}", lw=1,
                             label=f"{label}: target")
+        if run.error_estimate and "pressure" in steps:
+            # the estimated error of the run (run.error_estimate) as a band about lambda
+            found = estimate_from(run.error_estimate)
+            level = np.interp(found.pressure_times, steps["time"], steps["pressure"])
+            axes[0, 1].fill_between(found.pressure_times, level - found.pressure,
+                                    level + found.pressure, color=f"C{k}", alpha=0.25,
+                                    lw=0, label=f"{label}: estimated error")
+            axes[0, 1].legend(fontsize=8)
     for axis, _, title in panels:
         axis.set_title(title, fontsize=10)
         axis.grid(True, alpha=0.3)

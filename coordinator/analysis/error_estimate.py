@@ -128,14 +128,20 @@ class ErrorEstimate:
         return shape, pressure
 
 
-def _part(d1: np.ndarray, d2: np.ndarray, factor: float, order: int, what: str) -> Part:
-    """Richardson's estimate from the differences d1 (fine) and d2 (coarse)."""
-    fine, coarse = float(np.nanmax(d1, initial=0.0)), float(np.nanmax(d2, initial=0.0))
+def _part(d1: np.ndarray, d2: np.ndarray | None, factor: float, order: int,
+          what: str) -> Part:
+    """Richardson's estimate from the differences d1 (fine) and d2 (coarse; None when the
+    coarsest companion failed: the ratio is then RATIO_FLOOR's)."""
+    fine = float(np.nanmax(d1, initial=0.0))
     ceiling = factor ** (order + 1)
     if fine == 0.0:
         return Part(ceiling, math.nan, np.zeros_like(d1),
                     f"{what}: the run and its first companion agree exactly")
-    ratio = coarse / fine
+    if d2 is None:
+        return Part(RATIO_FLOOR, math.nan, np.nan_to_num(d1) / (RATIO_FLOOR - 1.0),
+                    f"{what}: no coarsest companion, the estimate is "
+                    f"{1 / (RATIO_FLOOR - 1):g} times the difference")
+    ratio = float(np.nanmax(d2, initial=0.0)) / fine
     observed = math.log(ratio) / math.log(factor) if ratio > 0 else math.nan
     note = ""
     if ratio < RATIO_FLOOR:
@@ -167,13 +173,18 @@ def estimate(run: Trajectory, companions: Mapping[str, Trajectory], time_scheme:
     Parameters
     ----------
     run : the run's trajectory.
-    companions : the trajectories of "time-1", "time-2", "space-1", "space-2".
+    companions : the trajectories of "time-1", "time-2", "space-1", "space-2" (the
+        coarsest of each, "time-2" and "space-2", may be missing: a companion that
+        failed; that part is then RATIO_FLOOR's).
     time_scheme : the run's ``structure.time_scheme`` (its order caps the time ratio).
     time_factor : c, the coarsening in time (2 for dt, 4 for a tolerance).
     """
-    t1, t2, s1, s2 = (companions[name] for name in ("time-1", "time-2", "space-1", "space-2"))
-    end = min(trajectory.times[-1] for trajectory in (run, t1, t2, s1, s2))
-    grid = t2.times[(t2.times > 0.0) & (t2.times <= end)]
+    t1, s1 = companions["time-1"], companions["space-1"]
+    t2, s2 = companions.get("time-2"), companions.get("space-2")
+    present = [trajectory for trajectory in (run, t1, t2, s1, s2) if trajectory is not None]
+    end = min(trajectory.times[-1] for trajectory in present)
+    coarsest = (t2 or t1).times
+    grid = coarsest[(coarsest > 0.0) & (coarsest <= end)]
     if not len(grid):
         raise ValueError("the companion runs share no step with the run")
     picks = np.unique(np.linspace(0, len(grid) - 1, min(SHAPE_TIMES, len(grid))).astype(int))
@@ -182,10 +193,12 @@ def estimate(run: Trajectory, companions: Mapping[str, Trajectory], time_scheme:
     parts = {}
     for measure, times, difference in (("shape", shape_times, _distances),
                                        ("pressure", grid, _pressures)):
-        parts[measure, "time"] = _part(difference(run, t1, times), difference(t1, t2, times),
-                                       time_factor, time_order, f"{measure} in time")
-        parts[measure, "space"] = _part(difference(t1, s1, times), difference(s1, s2, times),
-                                        2.0, SPACE_ORDER, f"{measure} in space")
+        parts[measure, "time"] = _part(
+            difference(run, t1, times), None if t2 is None else difference(t1, t2, times),
+            time_factor, time_order, f"{measure} in time")
+        parts[measure, "space"] = _part(
+            difference(t1, s1, times), None if s2 is None else difference(s1, s2, times),
+            2.0, SPACE_ORDER, f"{measure} in space")
     max_pressure = float(np.nanmax(np.abs(run.pressure), initial=0.0))
     return ErrorEstimate(
         shape_times=shape_times,

@@ -216,17 +216,21 @@ class CompanionRuns:
 
     def finish(self, out: Path, scene: Any) -> ErrorEstimate | str:
         """Wait for the companions, estimate the run's error from them and write it into
-        the run's file ``out`` (``/error_estimate``); the estimate, or why there is none."""
+        the run's file ``out`` (``/error_estimate``); the estimate, or why there is none
+        (time-1 or space-1 failed; a failed time-2 or space-2 is said in the notes)."""
         try:
             companions = self.wait()
             failed = [c for c in companions if c.status != "ok"]
-            if failed:
-                return "; ".join(f"companion {c.name} ({' '.join(c.overrides)}) failed: "
-                                 f"{c.message}" for c in failed)
+            reasons = [f"companion {c.name} ({' '.join(c.overrides)}) failed: {c.message}"
+                       for c in failed]
+            if any(c.name in ("time-1", "space-1") for c in failed):
+                return "; ".join(reasons)
             result = estimate(trajectory(read_results(out)),
-                              {c.name: trajectory(read_results(c.path)) for c in companions},
+                              {c.name: trajectory(read_results(c.path)) for c in companions
+                               if c.status == "ok"},
                               scene["structure"]["time_scheme"], time_factor(scene))
             result.companions = self.outcomes()
+            result.notes += reasons
             write_estimate(out, result)
             return result
         finally:

@@ -24,6 +24,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from pathlib import Path
 
+from coordinator.run.companions import CompanionRuns
 from coordinator.run.compose import run_components
 from coordinator.run.results import ResultWriter, read_results
 from coordinator.run.scene import load_scene
@@ -57,12 +58,23 @@ def run_case(case: Case) -> tuple[str, bytes]:
     with tempfile.TemporaryDirectory(prefix="inflatables-study-") as directory:
         path = Path(directory) / f"{case.name}.h5"
         writer = ResultWriter(path, scene)
+        companions = CompanionRuns(scene, path) if scene["run"]["error_estimate"] else None
+        if companions is not None:
+            companions.start()
         try:
             summary = run_components(scene, True, writer, None)
         except Exception as error:
             writer.fail(f"{type(error).__name__}: {error}")
+            if companions is not None:
+                companions.stop()
         else:
             writer.close(summary)
+            if companions is not None:
+                if summary.status == "ok":
+                    # the estimate into the file (none if a companion failed)
+                    companions.finish(path, scene)
+                else:
+                    companions.stop()
         return case.name, path.read_bytes()
 
 

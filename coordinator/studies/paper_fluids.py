@@ -87,6 +87,9 @@ def section(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
              f"{pu['final']:.3e} at t = {pu['final_time']:.4g};",
              f"- Stokes vs uniform (the whole run): largest {su['max']:.3e} "
              f"(t = {su['when']:.4g}), {su['final']:.3e} at t = {su['final_time']:.4g}.", "",
+             "Beside the runs' numerical error:", "",
+             *(f"- {name.replace('_', ' ')}: {part[name]['numerical']['line']};"
+               for name in pairs), "",
              "![difference](fluid_difference.png)", "", "![snapshots](fluid_snapshots.png)", "",
              "![snapshots](fluid_snapshots_late.png)", "",
              "### The potential-flow question", "",

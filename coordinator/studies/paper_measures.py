@@ -21,14 +21,20 @@ import numpy as np
 from coordinator.analysis.compare import (
     Trajectory,
     compare_runs,
+    curve_distance,
     hermite_curve,
     smallest_gap,
     trajectory,
 )
+from coordinator.analysis.error_estimate import (
+    ESTIMATE_SAMPLES_PER_LENGTH,
+    estimate_from,
+    resolved,
+)
 from coordinator.run.results import Results
 
-__all__ = ["GAP_LAST", "GAP_STEPS", "decay_time", "membrane_difference", "run_facts",
-           "run_health", "steady_state", "suction", "thickness"]
+__all__ = ["GAP_LAST", "GAP_STEPS", "decay_time", "membrane_difference", "numerical_error",
+           "run_facts", "run_health", "steady_state", "suction", "thickness"]
 
 GAP_STEPS = 400
 """``run_health`` looks for the smallest gap on this many steps spread over the run."""
@@ -80,7 +86,29 @@ def membrane_difference(a: Results, b: Results) -> dict[str, Any]:
     worst = int(np.argmax(comparison.l2))
     return {"times": comparison.times, "l2": comparison.l2, "max": float(comparison.l2[worst]),
             "when": float(comparison.times[worst]), "final": float(comparison.l2[-1]),
-            "final_time": float(comparison.times[-1]), "mapping": comparison.mapping}
+            "final_time": float(comparison.times[-1]), "mapping": comparison.mapping,
+            "numerical": numerical_error(a, b)}
+
+
+def numerical_error(a: Results, b: Results) -> dict[str, Any]:
+    """The difference of two runs beside their numerical error, when both estimated it
+    (``run.error_estimate``): the curve distance at ``a``'s estimate's times against the
+    sum of the two estimates (``coordinator.analysis.error_estimate.resolved``), in
+    ``line`` and as numbers; without both estimates, only a ``line`` saying so."""
+    if not (a.error_estimate and b.error_estimate):
+        return {"line": "numerical error not estimated (the study with --set "
+                        "run.error_estimate=true puts each difference beside it)"}
+    first, second = estimate_from(a.error_estimate), estimate_from(b.error_estimate)
+    ta, tb = trajectory(a), trajectory(b)
+    end = min(ta.times[-1], tb.times[-1])
+    times = first.shape_times[first.shape_times <= end]
+    distance = [curve_distance(ta.node_parameters, ta.at(t)[0], tb.node_parameters,
+                               tb.at(t)[0], ESTIMATE_SAMPLES_PER_LENGTH) for t in times]
+    found = resolved(times, np.array(distance), first, second, "shape")
+    return {"line": found.line("shape (curve distance)"),
+            "difference_max": float(found.difference.max()),
+            "error_max": float(found.error.max()),
+            "above": int(found.above.sum()), "times": len(found.times)}
 
 
 def run_facts(results: Results) -> dict[str, Any]:

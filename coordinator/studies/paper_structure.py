@@ -47,7 +47,9 @@ def section(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
              f"The L2(S)/m(S) difference of the two membranes peaks at {part['max']:.3e} at "
              f"t = {part['when']:.4g}; it is {part['at_paper_end']:.3e} at the paper's "
              f"T = {paper_end:g} and {part['final']:.3e} at t = {part['final_time']:.4g} "
-             f"({part['mapping']}).", ""]
+             f"({part['mapping']}).", "", f"Beside the runs' numerical error: "
+             f"{difference['numerical']['line']}.", ""]
+    part["numerical"] = difference["numerical"]
     try:
         lines += _steady_states(string, kl, difference, inflow_end, part, out)
     except RuntimeError as error:  # e.g. a run too short to be taut

@@ -47,13 +47,14 @@ def section(runs: dict[str, Results], facts: dict, out: Path) -> list[str]:
         bulge.append(row)
     facts["w20"] = {"max": difference["max"], "when": difference["when"],
                     "final": difference["final"], "final_time": difference["final_time"],
-                    "thickness": bulge}
+                    "thickness": bulge, "numerical": difference["numerical"]}
     difference_figure([("Stokes vs uniform (w = 20)", difference)], out / "w20_difference.png",
                       "w = 20: difference of the membranes over time")
     plots.snapshots([stokes, uniform], ["Stokes", "uniform"], times, out / "w20_snapshots.png")
     lines = ["## 3. w = 20 (aspect ratio 30): Stokes against uniform pressure", "",
              f"Largest difference {difference['max']:.3e} (t = {difference['when']:.4g}), "
-             f"{difference['final']:.3e} at t = {difference['final_time']:.4g}. Thickness of "
+             f"{difference['final']:.3e} at t = {difference['final_time']:.4g}; beside the runs' "
+             f"numerical error: {difference['numerical']['line']}. Thickness of "
              f"the enclosure at {NEAR:.0%} and {1 - NEAR:.0%} of its current length from the "
              "inlet (the local bulging near the inlet: Stokes inflates the inlet end "
              "first):", "",

@@ -150,3 +150,17 @@ def test_companions_refuse_what_they_cannot_compare():
         companion_overrides(load_scene("arc-uniform", ["geometry.elements=6"]))
     with pytest.raises(ValueError, match="dofs and pressure: add them to output.fields"):
         companion_overrides(load_scene("arc-uniform", ['output.fields=["X"]']))
+
+
+def test_a_failed_coarsest_companion_leaves_a_bounded_estimate_and_a_note():
+    """The quarter mesh may be too coarse to run (grading limits): the space part is then
+    1 / (floor - 1) times the difference to the half mesh, and the note says so."""
+    step, elements = 0.1, 32
+    run = arc_run(elements, step, *errors_of(step, elements))
+    companions = companions_of(step, elements)
+    del companions["space-2"]
+    found = estimate(run, companions, "generalized-alpha", 2.0)
+    difference = 40.0 * (16.0**-3.0 - 32.0**-3.0) * (1.0 + 0.5 * found.shape_times)
+    np.testing.assert_allclose(found.shape_space, difference / (RATIO_FLOOR - 1.0), rtol=2e-3)
+    assert found.orders["shape_time"] == pytest.approx(2.0, abs=5e-3)  # time unaffected
+    assert "shape in space: no coarsest companion" in " ".join(found.notes)

@@ -12,10 +12,10 @@ Facts at t = 500, each derived rather than copied from a run:
   chord cut off, and its pressure level is Laplace's N / R with the string's tension
   N = nu - 1 at the circle's stretch nu (0.015155; the studies log's converged run gives
   0.01515);
-- the pressure at t = 500 is within the default discretisation's documented error of the
-  512-element reference (docs/measurements/accuracy.md: at most 18.9 % of the reference's
-  largest lambda, 0.0235, over t > 20) of that equilibrium, about which the membrane still
-  breathes.
+- the pressure at the last full step, t = 499.84, is within the default discretisation's
+  documented error of the 512-element reference's value there (docs/measurements/
+  accuracy.md: at most 18.9 % of the reference's largest lambda over t > 20), the stored
+  reference being ``bench/data/pancake_converged.npz`` (its last sample is t = 499.84).
 """
 
 from __future__ import annotations
@@ -41,7 +41,7 @@ ROOT = Path(__file__).resolve().parents[2]
 R_PAPER, W_PAPER, T1, T2, DT, T_END = 1.0 / 3.0, 9.0, 100.0, 200.0, 0.44, 500.0
 LENGTH = 2.0 * W_PAPER + 5.0 * math.pi * R_PAPER / 3.0
 FINAL_AREA = (1.05 * (LENGTH + R_PAPER)) ** 2 / (4.0 * math.pi)
-LARGEST_REFERENCE_PRESSURE = 0.0235
+REFERENCE = ROOT / "bench" / "data" / "pancake_converged.npz"
 DEFAULT_PRESSURE_ERROR = 0.189
 """accuracy.md, 2026-12-22: backward Euler at dt = 0.44, 64 elements, p max 18.9 % of max
 lambda of the 512-element reference."""
@@ -92,12 +92,18 @@ def test_the_paper_case_to_t_500(tmp_path):
     schedule = initial + (FINAL_AREA - initial) * theta_primitive(run.steps["time"])
     np.testing.assert_allclose(run.steps["volume"], schedule, rtol=1e-10, atol=0)
     assert run.steps["volume"][-1] == pytest.approx(FINAL_AREA, rel=1e-12)
+    reference = np.load(REFERENCE)
+    last = float(reference["times"][-1])
+    assert last == pytest.approx(1136 * DT, abs=1e-9)
+    step = int(np.flatnonzero(np.isclose(run.steps["time"], last, rtol=0, atol=1e-9))[0])
     steady = steady_state(run)[2]
     laplace = laplace_pressure(FINAL_AREA, R_PAPER, LENGTH)
-    # measured 2026-12-22: final pressure 0.015848; steady state 0.0151548 = Laplace to six
-    # digits (the 64-element Hermite circle is exact to O(h^4)); tolerance 1e-4
-    print(f"final pressure {run.steps['pressure'][-1]:.6g}, steady {steady:.6g}, "
-          f"Laplace {laplace:.6g}")
+    pressure, reference_pressure = run.steps["pressure"][step], reference["pressure"][-1]
+    # measured 2026-12-22: at t = 499.84 0.0158196 against 0.0170533, 5.5 % of the
+    # reference's largest lambda 0.0225; steady state 0.0151548 = Laplace to six digits
+    # (the 64-element Hermite circle is exact to O(h^4)); tolerance 1e-4
+    print(f"pressure at t = {last:g}: {pressure:.6g}, reference {reference_pressure:.6g}; "
+          f"steady {steady:.6g}, Laplace {laplace:.6g}")
     assert steady == pytest.approx(laplace, rel=1e-4)
-    bound = DEFAULT_PRESSURE_ERROR * LARGEST_REFERENCE_PRESSURE
-    assert abs(run.steps["pressure"][-1] - steady) < bound
+    bound = DEFAULT_PRESSURE_ERROR * float(reference["pressure"].max())
+    assert abs(pressure - reference_pressure) < bound

@@ -66,18 +66,33 @@ def paper_study(out: str | Path, parts: Sequence[int] = (1, 2, 3),
         lines += paper_fluids.section(runs, facts, out)
     if 3 in parts:
         lines += paper_w20.section(runs, facts, out)
-    lines += ["## Runs", "", "| run | status | steps | rejected | t reached | coupling / step "
-              "| wall s |", "|---|---|---|---|---|---|---|"]
+    lines += ["## Runs", "", "Each run's discretisation is its shipped scene's (chosen by the "
+              "accuracy-against-cost front, docs/design.md#time-integration) with the "
+              "study's --set applied.", "",
+              "| run | discretisation | status | steps | rejected | t reached "
+              "| coupling / step | wall s |", "|---|---|---|---|---|---|---|---|"]
     for name, run in facts["runs"].items():
-        lines.append(f"| {name} | {run['status']} | {run['steps']} | {run['rejected_steps']} | "
-                     f"{run['final_time']:.6g} | {run['mean_coupling_iterations']:.2f} | "
-                     f"{run['wall_time']:.1f} |")
+        lines.append(f"| {name} | {discretisation(runs[name])} | {run['status']} | "
+                     f"{run['steps']} | {run['rejected_steps']} | {run['final_time']:.6g} | "
+                     f"{run['mean_coupling_iterations']:.2f} | {run['wall_time']:.1f} |")
     failed = [(n, r["message"]) for n, r in facts["runs"].items() if r["status"] != "ok"]
     lines += [""] + [f"- {name} stopped: {message}" for name, message in failed]
     (out / "paper.json").write_text(json.dumps(_plain(facts), indent=1) + "\n")
     report = out / "report.md"
     report.write_text("\n".join(lines) + "\n")
     return report
+
+
+def discretisation(results) -> str:
+    """A run's discretisation in words: elements, inlet panels, time scheme and step."""
+    scene = results.scene
+    fluid = scene.get("fluid", {})
+    panels = f", {fluid['inlet_panels']} inlet panels" if "inlet_panels" in fluid else ""
+    run = scene.get("run", {})
+    steps = (f"error-controlled steps (tolerance {run['time_tolerance']:g})"
+             if run.get("time_tolerance", 0) > 0 else f"dt = {run.get('dt', float('nan')):g}")
+    return (f"{scene.get('geometry', {}).get('elements', '?')} elements{panels}, "
+            f"{scene.get('structure', {}).get('time_scheme', 'backward-euler')}, {steps}")
 
 
 def _plain(value: Any) -> Any:

@@ -13,7 +13,7 @@ from coordinator.analysis.compare import compare_runs, l2_difference, trajectory
 from coordinator.run.results import read_results
 from coordinator.studies.accuracy import Reference, accuracy_study, errors
 from coordinator.studies.cases import Case, run_cases
-from coordinator.studies.paper import paper_study
+from coordinator.studies.paper import discretisation, paper_study
 from coordinator.studies.paper_cases import FLUID_DENSITIES, INFLOW_SLOWDOWNS
 
 # A short, fast inflation of the circular arc (uniform pressure: no fluid solve): smooth
@@ -125,7 +125,8 @@ def test_paper_study_writes_every_promised_file_with_the_numbers_of_the_runs(tmp
     for name, run in runs.items():
         assert facts["runs"][name]["steps"] == run.attrs["steps"]
         assert facts["runs"][name]["wall_time"] == run.attrs["wall_time"]
-        assert f"| {name} | {run.status} | {run.attrs['steps']} |" in text
+        assert (f"| {name} | {discretisation(run)} | {run.status} | {run.attrs['steps']} |"
+                in text)
     string, kl = trajectory(runs["string-stokes"]), trajectory(runs["kl-stokes"])
     difference = compare_runs(string, kl)
     assert facts["structure_models"]["max"] == float(difference.l2.max())

@@ -15,7 +15,6 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from coordinator.analysis.error_estimate import estimate_line
 from coordinator.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, CommandError
 from inflatables.wire import DEFAULT_CALL_TIMEOUT
 from inflatables.wire.codec import NodeTimeout
@@ -132,6 +131,8 @@ def run_command(args: Any) -> int:
         print_summary(summary, out)
         if companions is not None:
             if summary.status == "ok":
+                from coordinator.analysis.error_estimate import estimate_line  # scipy: late
+
                 print(estimate_line(companions.finish(out, scene)))
             else:
                 companions.stop()

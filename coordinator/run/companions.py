@@ -27,12 +27,12 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
-
-from coordinator.analysis.compare import trajectory
-from coordinator.analysis.error_estimate import ErrorEstimate, estimate, write_estimate
+from typing import TYPE_CHECKING, Any
 
 from .results import read_results
+
+if TYPE_CHECKING:
+    from coordinator.analysis.error_estimate import ErrorEstimate
 
 __all__ = ["COMPANIONS", "COMPANION_FIELDS", "CompanionRuns", "companion_overrides",
            "time_factor"]
@@ -218,6 +218,11 @@ class CompanionRuns:
         """Wait for the companions, estimate the run's error from them and write it into
         the run's file ``out`` (``/error_estimate``); the estimate, or why there is none
         (time-1 or space-1 failed; a failed time-2 or space-2 is said in the notes)."""
+        # the analysis (scipy) loads here, after the run: a three-process run's
+        # coordinator starts its nodes before scipy (tests/unit/wire/test_light_imports.py)
+        from coordinator.analysis.compare import trajectory
+        from coordinator.analysis.error_estimate import estimate, write_estimate
+
         try:
             companions = self.wait()
             failed = [c for c in companions if c.status != "ok"]

@@ -84,15 +84,16 @@ def paper_study(out: str | Path, parts: Sequence[int] = (1, 2, 3),
 
 
 def discretisation(results) -> str:
-    """A run's discretisation in words: elements, inlet panels, time scheme and step."""
+    """A run's discretisation in words, from its stored (complete) scene: elements, inlet
+    panels, time scheme and step."""
     scene = results.scene
-    fluid = scene.get("fluid", {})
-    panels = f", {fluid['inlet_panels']} inlet panels" if "inlet_panels" in fluid else ""
-    run = scene.get("run", {})
+    panels = (f", {scene['fluid']['inlet_panels']} inlet panels"
+              if "inlet_panels" in scene["fluid"] else "")
+    run = scene["run"]
     steps = (f"error-controlled steps (tolerance {run['time_tolerance']:g})"
-             if run.get("time_tolerance", 0) > 0 else f"dt = {run.get('dt', float('nan')):g}")
-    return (f"{scene.get('geometry', {}).get('elements', '?')} elements{panels}, "
-            f"{scene.get('structure', {}).get('time_scheme', 'backward-euler')}, {steps}")
+             if run["time_tolerance"] > 0 else f"dt = {run['dt']:g}")
+    return (f"{scene['geometry']['elements']} elements{panels}, "
+            f"{scene['structure']['time_scheme']}, {steps}")
 
 
 def _plain(value: Any) -> Any:

@@ -83,7 +83,7 @@ def _steady_states(string: Results, kl: Results, difference: dict, inflow_end: f
                  "breathing": breathing, "reaches_1e-6_at": reach})
     steady_figure(steady, out / "structure_steady.png")
     verdict = "below" if steady_difference < 1e-6 else "above"
-    scheme = string.scene.get("structure", {}).get("time_scheme", "backward-euler")
+    scheme = string.scene["structure"]["time_scheme"]
     return ["It is the breathing motion of the two models out of phase: the motion is "
             f"damped slowly (fluid viscosity and the {scheme} scheme's numerical damping), the "
             "distance of each run to its own steady state decays with an e-folding time of "

@@ -15,7 +15,8 @@ Subcommands::
                     [--reference FILE] [--workers N | --scheduler tcp://HOST:PORT]
     inflatables study paper [--out DIR] [--workers N | --scheduler tcp://HOST:PORT]
     inflatables node structure|fluid --run-id ID [--connect EP] [--listen EP]
-    inflatables scenes [--keys]
+    inflatables export FILE.h5 --format vtk|csv [--out DIR] [--overwrite]
+    inflatables scenes [--keys | --show NAME]
     inflatables fluids
     inflatables --version
 
@@ -23,7 +24,8 @@ Exit codes: 0 success; 1 the run failed (its results file is still written, with
 ``status = "failed"``) or a node failed; 2 bad input (scene, override, output file,
 command line); 130 interrupted (Ctrl-C); 143 terminated (SIGTERM). Both close the results
 file with status failed and say how to continue (``run --resume FILE``). Errors are one
-line on standard error, without a traceback (``inflatables --traceback ...`` shows it).
+line on standard error, without a traceback (``--traceback``, anywhere on the line, shows
+it).
 
 An existing results file is never replaced silently: ``run`` refuses to start when the
 output exists unless ``--overwrite`` is given.
@@ -75,7 +77,8 @@ def _parser() -> argparse.ArgumentParser:
         "boundary-element fluid, coupled over Eclipse Zenoh.",
     )
     parser.add_argument(
-        "--traceback", action="store_true", help="show the Python traceback of an error"
+        "--traceback", action="store_true",
+        help="show the Python traceback of an error (accepted anywhere on the line)"
     )
     parser.add_argument("--version", action="version", version=f"inflatables {__version__}")
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -173,27 +176,56 @@ def _parser() -> argparse.ArgumentParser:
                       "(colour) inside the enclosure at the recorded steps nearest to the "
                       "times (one results file only; not for the uniform fluid)")
 
+    export = commands.add_parser(
+        "export", help="a results file as a ParaView time series or a CSV table",
+        description="Write the run's recorded steps for other tools: --format vtk a "
+        "ParaView time series (FILE.pvd over one .vtu polyline per step: the Hermite curve "
+        "sampled at the interface points and 8 points per element, with velocity, traction "
+        "and the pressure level lambda and time as field data); --format csv FILE_steps.csv "
+        "(every per-step history, the header naming units).",
+    )
+    export.add_argument("file", metavar="FILE.h5", help="a results file")
+    export.add_argument("--format", required=True, choices=("vtk", "csv"),
+                        help="vtk (ParaView .pvd + .vtu) or csv")
+    export.add_argument("--out", metavar="DIR",
+                        help="directory for the files (default: FILE-FORMAT in the current "
+                        "directory); an existing one needs --overwrite")
+    export.add_argument("--overwrite", action="store_true",
+                        help="write into an existing --out directory")
+
     _study_parser(commands)
 
     node = commands.add_parser(
         "node", help="run one node by hand (e.g. on another machine)",
         description="Serve one component over zenoh for the coordinator of run ID.",
     )
-    node.add_argument("component", choices=("structure", "fluid"))
-    node.add_argument("--run-id", required=True, metavar="ID", help="the coordinator's run id")
-    node.add_argument(
-        "--connect", action="append", default=[], metavar="ENDPOINT",
-        help="zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)",
-    )
-    node.add_argument(
-        "--listen", action="append", default=[], metavar="ENDPOINT",
-        help="zenoh endpoint to listen on (repeatable)",
-    )
+    components = node.add_subparsers(dest="component", required=True, metavar="COMPONENT")
+    for component in ("structure", "fluid"):
+        served = components.add_parser(
+            component, help=f"serve the {component} component",
+            description=f"Serve the {component} component over zenoh for the coordinator "
+            "of run ID (its --run-id, printed by `inflatables run --external`).")
+        served.add_argument("--run-id", required=True, metavar="ID",
+                            help="the coordinator's run id")
+        served.add_argument(
+            "--connect", action="append", default=[], metavar="ENDPOINT",
+            help="zenoh endpoint to connect to, e.g. tcp/10.0.0.2:7447 (repeatable)",
+        )
+        served.add_argument(
+            "--listen", action="append", default=[], metavar="ENDPOINT",
+            help="zenoh endpoint to listen on (repeatable)",
+        )
+        served.set_defaults(node_parser=served)
 
     scenes = commands.add_parser("scenes", help="list the shipped scenes")
-    scenes.add_argument("--keys", action="store_true",
-                        help="instead, every scene key with its default, accepted values and "
-                        "meaning (markdown tables)")
+    listing = scenes.add_mutually_exclusive_group()
+    listing.add_argument("--keys", action="store_true",
+                         help="instead, every scene key with its default, accepted values and "
+                         "meaning (markdown tables)")
+    listing.add_argument("--show", metavar="NAME",
+                         help="instead, the complete effective scene NAME (a shipped scene or "
+                         "a scene file): every key with its value, defaults included, as TOML "
+                         "to start a scene file of one's own")
     commands.add_parser("fluids", help="list the fluid models, plugins included")
     return parser
 
@@ -255,12 +287,20 @@ def _study_parser(commands) -> None:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``inflatables`` console script; returns the exit code."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    # --traceback is global, accepted anywhere on the line (before or after the command),
+    # up to a "--" that ends the options
+    options = argv[:argv.index("--")] if "--" in argv else argv
+    traceback = "--traceback" in options
+    argv = [item for item in options if item != "--traceback"] + argv[len(options):]
     args = _parser().parse_args(argv)
+    args.traceback = traceback
     handlers = {
         "run": _run,
         "info": _info,
         "compare": _compare,
         "plot": _plot,
+        "export": _export,
         "study": _study,
         "node": _node,
         "scenes": _scenes,
@@ -314,6 +354,12 @@ def _plot(args: argparse.Namespace) -> int:
     return plot_command(args)
 
 
+def _export(args: argparse.Namespace) -> int:
+    from coordinator.analysis.commands import export_command
+
+    return export_command(args)
+
+
 def _study(args: argparse.Namespace) -> int:
     if args.workers is not None and args.workers < 1:
         raise CommandError(f"--workers {args.workers}: expected at least 1", EXIT_BAD_INPUT)
@@ -348,6 +394,16 @@ def _study(args: argparse.Namespace) -> int:
 
 
 def _node(args: argparse.Namespace) -> int:
+    from inflatables.wire.keys import check_name
+
+    try:
+        check_name("--run-id", args.run_id)
+    except ValueError as error:
+        args.node_parser.error(str(error))
+    if not args.connect and not args.listen:
+        args.node_parser.error(
+            "give --connect ENDPOINT (the coordinator's, e.g. tcp/HOST:7447) or --listen "
+            "ENDPOINT: with neither, nothing can reach this node")
     if args.component == "structure":
         from structure_node.node import main as node_main
     else:
@@ -361,7 +417,17 @@ def _node(args: argparse.Namespace) -> int:
 
 
 def _scenes(args: argparse.Namespace) -> int:
-    if args.keys:
+    if args.show:
+        from coordinator.run.scene import load_scene
+
+        try:
+            scene = load_scene(args.show)
+        except ValueError as error:
+            raise CommandError(str(error), EXIT_BAD_INPUT) from error
+        print(f"# the scene {args.show}, every key with its value (defaults included); "
+              "`inflatables run FILE` runs a copy\n")
+        print(scene.text, end="")
+    elif args.keys:
         from coordinator.run.scene import keys_table
 
         print(keys_table(), end="")

@@ -1,4 +1,5 @@
-"""The bodies of the commands that read results files: ``info``, ``compare``, ``plot``.
+"""The bodies of the commands that read results files: ``info``, ``compare``, ``plot``,
+``export``.
 
 Each takes the parsed options of its command (``coordinator.cli``), prints what it found
 and returns the exit code, or raises ``CommandError`` with a one-line message.
@@ -18,7 +19,7 @@ from coordinator.run.results import read_results
 from .flow import FlowRun
 from .report import describe
 
-__all__ = ["MESH_KEYS", "compare_command", "info_command", "plot_command"]
+__all__ = ["MESH_KEYS", "compare_command", "export_command", "info_command", "plot_command"]
 
 
 def info_command(args: Any) -> int:
@@ -129,6 +130,28 @@ def plot_command(args: Any) -> int:
         seconds = sum(row["seconds"] for row in rows)
         steps = ", ".join(f"{row['step']} (t = {row['time']:.5g})" for row in rows)
         print(f"flow:      {stem}_flow.png (steps {steps}; evaluated in {seconds:.1f} s)")
+    return EXIT_OK
+
+
+def export_command(args: Any) -> int:
+    """``inflatables export FILE.h5 --format vtk|csv [--out DIR] [--overwrite]``: the
+    run's steps as a ParaView time series or as a CSV table (``coordinator.analysis.export``)."""
+    from .export import export_results
+
+    try:
+        results = read_results(args.file)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    out = Path(args.out if args.out else f"{Path(args.file).stem}-{args.format}")
+    try:
+        files = export_results(results, args.format, out, args.overwrite)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    except OSError as error:
+        raise CommandError(f"cannot write the export into {str(out)!r}: "
+                           f"{error.strerror or error}", EXIT_BAD_INPUT) from error
+    more = f" and {len(files) - 1} step files" if len(files) > 1 else ""
+    print(f"export: {files[0]}{more} ({results.n_steps} steps)")
     return EXIT_OK
 
 

@@ -28,7 +28,7 @@ def test_scenes_show_of_an_unknown_scene_is_one_line(capsys):
     code, _, err = run_cli(capsys, "scenes", "--show", "no-such-scene")
     assert code == 2
     assert err == ("inflatables: error: no shipped scene named 'no-such-scene'; shipped scenes: "
-                   + ", ".join(shipped_scenes()) + "\n")
+                   + ", ".join(sorted(shipped_scenes())) + "\n")
 
 
 @pytest.mark.parametrize("where", ["before", "after"])

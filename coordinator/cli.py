@@ -6,7 +6,8 @@ Subcommands::
                     [--overwrite] [--quiet]
                     [--listen EP ...] [--run-id ID] [--external COMPONENT ...]
                     [--node-timeout SECONDS]
-    inflatables run --resume FILE.h5 [--in-process] [--quiet] [node options]
+    inflatables run --resume FILE.h5 [--set run.t_end=T] [--in-process] [--quiet]
+                    [node options]
     inflatables info FILE
     inflatables compare A.h5 B.h5 [--plot FILE.png]
     inflatables plot FILE.h5 [MORE.h5 ...] [--times T ...] [--out DIR] [--animate] [--flow]
@@ -111,7 +112,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--resume", metavar="FILE.h5",
         help="continue an interrupted or failed run from the last checkpoint in its results "
-        "file, with the scene stored in it (no SCENE, --set, --out or --overwrite)",
+        "file, with the scene stored in it (no SCENE, --out or --overwrite); with "
+        "--set run.t_end=T (the only key it takes) extend a run, finished or not, to T",
     )
     run.add_argument(
         "--listen", action="append", default=[], metavar="ENDPOINT",

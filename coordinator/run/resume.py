@@ -4,6 +4,13 @@ in its results file, with the scene stored in it.
 The time loop restores the components and its own state from the checkpoint
 (``coordinator.run.checkpoints``) and the file is cut back to it, so the results are those
 of an uninterrupted run.
+
+``run --resume FILE --set run.t_end=T`` extends a run, finished or not, to a later end
+(``extended``): the only key that may be set on resume. No step before the last one
+depends on t_end (the fixed clock clips only the last step to end on it, the
+error-controlled clock shortens or stretches only the step that reaches it), so the run
+goes on from its last checkpoint before its last step with the results of a run made that
+long at once.
 """
 
 from __future__ import annotations
@@ -14,12 +21,15 @@ from pathlib import Path
 from time import time
 from typing import Any
 
+import h5py
+
 from coordinator.exits import EXIT_BAD_INPUT, CommandError
 
 from .results import DAMAGED_AFTER, ResultWriter, read_results
 from .scene import load_scene
+from .scene_files import parse_override
 
-__all__ = ["not_applying", "resume_writer", "resumed"]
+__all__ = ["extended", "not_applying", "resume_writer", "resumed"]
 
 
 def not_applying(options: Sequence[str]) -> str:
@@ -32,9 +42,8 @@ def resumed(args: Any) -> tuple[Any, dict | None]:
     no checkpoint, the run starts again from t = 0 in the same file); the file is not
     changed here. One-line errors for a finished run, a file that a live run still
     writes, or options that do not apply."""
-    given = [option for option, value in (("SCENE", args.scene), ("--set", args.overrides),
-                                          ("--out", args.out), ("--overwrite", args.overwrite))
-             if value]
+    given = [option for option, value in (("SCENE", args.scene), ("--out", args.out),
+                                          ("--overwrite", args.overwrite)) if value]
     if given:
         raise CommandError(f"--resume continues the run stored in {args.resume}: "
                            f"{not_applying(given)}", EXIT_BAD_INPUT)
@@ -43,7 +52,14 @@ def resumed(args: Any) -> tuple[Any, dict | None]:
         scene = load_scene(results.scene)
     except ValueError as error:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
-    if results.status == "ok":
+    longer = extended(args, results)
+    if longer is not None:
+        print(f"resume: {args.resume} extended from t_end = {scene.run.t_end:g} to "
+              f"{longer.run.t_end:g}", file=sys.stderr)
+        scene, results.checkpoints = longer, {
+            step: entry for step, entry in results.checkpoints.items()
+            if step < results.n_steps}  # the last step may have ended on the old t_end
+    elif results.status == "ok":
         raise CommandError(f"{args.resume}: the run finished (status ok); nothing to resume",
                            EXIT_BAD_INPUT)
     quiet = time() - Path(args.resume).stat().st_mtime
@@ -63,12 +79,42 @@ def resumed(args: Any) -> tuple[Any, dict | None]:
     return scene, {"step": step, **results.checkpoints[step]}
 
 
+def extended(args: Any, results: Any) -> Any:
+    """For ``run --resume FILE --set run.t_end=T``: the scene stored in ``results`` with the
+    later end T (None without ``--set``). One-line errors for any other key set, and for a T that
+    does not go past the end of the run's last step."""
+    if not args.overrides:
+        return None
+    try:
+        keys = [".".join(parse_override(item)[:2]) for item in args.overrides]
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    others = [key for key in keys if key != "run.t_end"]
+    if others:
+        raise CommandError(f"--resume continues the run stored in {args.resume}: only "
+                           f"run.t_end may be set (to extend the run), not {', '.join(others)}",
+                           EXIT_BAD_INPUT)
+    try:
+        longer = load_scene(results.scene, args.overrides)
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    reached = float(results.steps["time"][-1]) if results.n_steps else 0.0
+    if longer.run.t_end <= reached:
+        raise CommandError(f"--set run.t_end={longer.run.t_end:g}: the run in {args.resume} "
+                           f"already reached t = {reached:.6g}; extend it to a later time",
+                           EXIT_BAD_INPUT)
+    return longer
+
+
 def resume_writer(path: Path, scene: Any, checkpoint: dict | None) -> ResultWriter:
     """The writer of a resumed run: FILE reopened and cut back to ``checkpoint`` (a new
     file in its place when there is none)."""
     try:
         if checkpoint is None:
             return ResultWriter(path, scene)
+        with h5py.File(path, "r+", locking=False) as h5:
+            if h5.attrs["scene"] != scene.text:  # extended (``extended``): its later t_end
+                h5.attrs["scene"] = scene.text
         writer = ResultWriter.reopen(path)
     except (OSError, ValueError) as error:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error

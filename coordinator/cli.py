@@ -108,7 +108,8 @@ def _parser() -> argparse.ArgumentParser:
     run.add_argument(
         "--overwrite", action="store_true", help="replace the results file if it exists"
     )
-    run.add_argument("--quiet", action="store_true", help="no progress bar")
+    run.add_argument("--quiet", action="store_true",
+                     help="no progress bar (nor, into a non-terminal, the line every 10 s)")
     run.add_argument(
         "--resume", metavar="FILE.h5",
         help="continue an interrupted or failed run from the last checkpoint in its results "

@@ -20,7 +20,7 @@ from inflatables.wire import DEFAULT_CALL_TIMEOUT
 from inflatables.wire.codec import NodeTimeout
 
 from . import claims, compose
-from .progress import ProgressBar
+from .progress import LOG_EVERY, ProgressBar
 from .results import ResultWriter
 from .resume import not_applying, resume_writer, resumed
 from .scene import load_scene
@@ -92,7 +92,10 @@ def run_command(args: Any) -> int:
             print("inflatables: first run after an installation: the components compile their "
                   "numba kernels (about 20 s, once)", file=sys.stderr)
         try:
-            with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
+            # on a terminal the bar, into a batch log a line every LOG_EVERY seconds
+            log_every = None if args.quiet or show_bar else LOG_EVERY
+            with ProgressBar(scene["run"]["t_end"], enabled=show_bar,
+                             log_every=log_every) as progress:
                 summary = compose.run_components(scene, args.in_process, writer, progress,
                                                  nodes, checkpoint)
         except KeyboardInterrupt as interrupt:

@@ -59,7 +59,8 @@ def step_record(step: int, time: float, inputs: StepInputs, attempt: StepResult,
 
 def progress_report(record: dict[str, Any], t_end: float) -> dict[str, Any]:
     """The time loop's ``progress`` call of a committed step (its results row ``record``):
-    {time, dt, t_end, coupling_iterations, volume_error, step}."""
+    {time, dt, t_end, coupling_iterations, volume_error, step, rejected} (rejected: the
+    attempts of the step rolled back before it)."""
     target_volume = record["target_volume"]
     return {
         "time": record["time"],
@@ -68,6 +69,7 @@ def progress_report(record: dict[str, Any], t_end: float) -> dict[str, Any]:
         "coupling_iterations": record["coupling_iterations"],
         "volume_error": abs(record["volume"] - target_volume) / abs(target_volume),
         "step": record["step"],
+        "rejected": record["rejected"],
     }
 
 

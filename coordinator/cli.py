@@ -375,6 +375,8 @@ def _study(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise CommandError(f"--out {args.out!r} exists and is not a directory", EXIT_BAD_INPUT)
+    if args.scheduler:
+        _check_scheduler(args.scheduler)
     try:
         if args.study == "accuracy":
             from coordinator.studies.accuracy import accuracy_study
@@ -394,6 +396,35 @@ def _study(args: argparse.Namespace) -> int:
         raise CommandError(str(error), EXIT_FAILED) from error
     print(f"report: {report}")
     return EXIT_OK
+
+
+SCHEDULER_TIMEOUT = 5.0
+"""Seconds ``study --scheduler`` waits for the scheduler's port to answer before any run."""
+
+
+def _check_scheduler(address: str) -> None:
+    """Fail fast, in one line, when the TCP port of a ``tcp://`` or ``tls://`` scheduler
+    address does not answer (Dask's own client would wait 30 s and raise a traceback)."""
+    import socket
+    from urllib.parse import urlsplit
+
+    if address.startswith("inproc://"):
+        return
+    try:
+        parts = urlsplit(address)
+        host, port = parts.hostname, parts.port
+    except ValueError as error:
+        raise CommandError(f"--scheduler {address!r}: {error}", EXIT_BAD_INPUT) from error
+    if not host or port is None:
+        raise CommandError(f"--scheduler {address!r}: expected tcp://HOST:PORT",
+                           EXIT_BAD_INPUT)
+    try:
+        socket.create_connection((host, port), timeout=SCHEDULER_TIMEOUT).close()
+    except OSError as error:
+        reason = error.strerror or type(error).__name__
+        raise CommandError(f"--scheduler {address}: no Dask scheduler answers there "
+                           f"({reason}); start one with `dask scheduler` or check the "
+                           "address", EXIT_BAD_INPUT) from error
 
 
 def _node(args: argparse.Namespace) -> int:

@@ -239,6 +239,12 @@ def accuracy_study(scene: str | None, sweeps: Mapping[str, Sequence[float]],
     accuracy-cost plot and the report into ``out``; return what was measured."""
     out = Path(out)
     base, entries, reference_cases = accuracy_cases(scene, sweeps, fluids, overrides)
+    t_end = float(base["run"]["t_end"])
+    outside = [float(t) for t in (() if times is None else times)
+               if not 0.0 <= t <= t_end * (1 + 1e-12)]
+    if outside:  # before any run starts
+        raise ValueError(f"--at {' '.join(f'{t:g}' for t in outside)}: outside the runs' "
+                         f"time span [0, {t_end:g}] (run.t_end)")
     cases = list(dict.fromkeys([case for *_, case in entries]))
     if reference is None:
         cases += [case for case in reference_cases.values() if case not in cases]

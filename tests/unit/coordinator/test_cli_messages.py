@@ -61,3 +61,37 @@ def test_node_usage_names_the_inflatables_command(capsys, component):
         cli.main(["node", component, "--help"])
     assert exit_info.value.code == 0
     assert capsys.readouterr().out.startswith(f"usage: inflatables node {component} ")
+
+
+def _free_port() -> int:
+    """A TCP port of this machine nothing listens on (bound, then released)."""
+    import socket
+
+    with socket.socket() as probe:
+        probe.bind(("127.0.0.1", 0))
+        return probe.getsockname()[1]
+
+
+def test_an_unreachable_scheduler_fails_before_any_run_in_one_line(capsys, tmp_path):
+    """A port nothing listens on: exit 2, one line naming the address, no run directory."""
+    address = f"tcp://127.0.0.1:{_free_port()}"
+    out = tmp_path / "study"
+    code, _, err = run_cli(capsys, "study", "accuracy", "--elements", "8", "16",
+                           "--scheduler", address, "--out", str(out))
+    assert code == 2
+    assert err == (f"inflatables: error: --scheduler {address}: no Dask scheduler answers "
+                   "there (Connection refused); start one with `dask scheduler` or check "
+                   "the address\n")
+    assert not (out / "runs").exists()
+
+
+def test_study_at_outside_the_runs_is_refused_before_any_run(capsys, tmp_path):
+    """--at 1000 of runs to t = 2: exit 2, the time written as 1000 (not np.float64), and
+    no run made."""
+    out = tmp_path / "study"
+    code, _, err = run_cli(capsys, "study", "accuracy", "--elements", "32", "64", "--workers",
+                           "1", "--at", "1", "1000", "--set", "run.t_end=2", "--out", str(out))
+    assert code == 2
+    assert err == ("inflatables: error: --at 1000: outside the runs' time span [0, 2] "
+                   "(run.t_end)\n")
+    assert not (out / "runs").exists()

@@ -19,7 +19,7 @@ from typing import Any, NoReturn
 
 import zenoh
 
-from inflatables.wire.keys import COORDINATOR, alive_key, check_name
+from inflatables.wire.keys import COORDINATOR, KEY_PREFIX, alive_key, check_name
 from inflatables.wire.server import Stop, raise_stop, serve_component
 from inflatables.wire.session import error_text, open_session
 
@@ -148,7 +148,14 @@ def node_main(
         print(f"{name} node, run {args.run_id}: {text}", file=sys.stderr, flush=True)
 
     def on_coordinator(sample: zenoh.Sample) -> None:
-        if sample.kind == zenoh.SampleKind.PUT:
+        # every run's coordinator token (inflatables/<run id>/coordinator/alive): a node
+        # started with a wrong --run-id says so instead of waiting in silence
+        other = str(sample.key_expr).split("/")[1]
+        if other != args.run_id:
+            if sample.kind == zenoh.SampleKind.PUT:
+                say(f"the coordinator here is of run {other}, not of run {args.run_id}: "
+                    f"restart this node with --run-id {other} if it is meant for that run")
+        elif sample.kind == zenoh.SampleKind.PUT:
             say("the coordinator is here; serving")
         else:
             say("the coordinator is gone; stopping")
@@ -163,8 +170,8 @@ def node_main(
             say(f"cannot open the endpoints ({where}): {error_text(error)}")
             return 2
         component = component_factory()
-        watcher = session.liveliness().declare_subscriber(coordinator, on_coordinator,
-                                                          history=True)
+        watcher = session.liveliness().declare_subscriber(
+            f"{KEY_PREFIX}/*/{COORDINATOR}/alive", on_coordinator, history=True)
         say(f"waiting for the coordinator (its liveliness token {coordinator}; {where})")
         try:
             serve_component(session, args.run_id, name, component, watch_coordinator=True,

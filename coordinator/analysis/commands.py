@@ -75,7 +75,7 @@ def compare_command(args: Any) -> int:
     if args.plot:
         try:
             plots.comparison_figure(comparison, Path(args.plot),
-                                    (Path(args.first).name, Path(args.second).name))
+                                    plots.run_labels([args.first, args.second]))
         except OSError as error:
             raise CommandError(f"cannot write the plot {args.plot!r}: {error}",
                                EXIT_BAD_INPUT) from error
@@ -105,9 +105,9 @@ def plot_command(args: Any) -> int:
     except OSError as error:
         raise CommandError(f"--out {args.out!r}: cannot make the directory ({error.strerror})",
                            EXIT_BAD_INPUT) from error
-    labels = [Path(path).stem for path in args.files]
+    labels = plots.run_labels(args.files)
     times = args.times or plots.default_times(runs)
-    stem = out / labels[0]
+    stem = out / Path(args.files[0]).stem
     if args.flow:
         _check_flow(args, runs, times)
     try:

@@ -26,7 +26,7 @@ import numpy as np
 from coordinator.analysis.compare import hermite_curve, trajectory
 
 __all__ = ["animation", "comparison_figure", "default_times", "flow", "histories", "pyplot",
-           "save", "snapshots"]
+           "run_labels", "save", "snapshots"]
 
 SAMPLES_PER_ELEMENT = 12
 """Points per element where a membrane is drawn (a cubic looks smooth with 12)."""
@@ -40,6 +40,23 @@ def pyplot():
     import matplotlib.pyplot as plt
 
     return plt
+
+
+def run_labels(paths: Sequence[str | Path]) -> list[str]:
+    """Legend labels of results files: each file's stem, and where two stems are the same
+    (``A/pancake.h5``, ``B/pancake.h5``) as many of the parent directories as tell them
+    apart (``A/pancake``, ``B/pancake``); the same file twice keeps the same label."""
+    resolved = [Path(path).resolve() for path in paths]
+    parts = [path.with_suffix("").parts for path in resolved]
+    labels = []
+    for index, own in enumerate(parts):
+        depth = 1
+        while depth < len(own) and any(
+                other[-depth:] == own[-depth:] and resolved[j] != resolved[index]
+                for j, other in enumerate(parts)):
+            depth += 1
+        labels.append("/".join(own[-depth:]))
+    return labels
 
 
 def default_times(runs: Sequence, count: int = 6) -> list[float]:
@@ -56,7 +73,7 @@ def snapshots(runs: Sequence, labels: Sequence[str], times: Sequence[float],
     """
     plt = pyplot()
     trajectories = [trajectory(r) for r in runs]
-    columns = min(3, len(times))
+    columns = 2 if len(times) in (2, 4) else min(3, len(times))  # no empty panel for 4
     rows = math.ceil(len(times) / columns)
     figure, axes = plt.subplots(rows, columns, figsize=(4.6 * columns, 3.4 * rows),
                                 squeeze=False)
@@ -69,6 +86,8 @@ def snapshots(runs: Sequence, labels: Sequence[str], times: Sequence[float],
                       color=f"C{k}", lw=1.3, label=label)
         axis.set_aspect("equal", adjustable="datalim")
         axis.set_title(f"t = {t:.4g}", fontsize=10)
+        axis.set_xlabel("x [L]", fontsize=8)
+        axis.set_ylabel("y [L]", fontsize=8)
         axis.grid(True, alpha=0.3)
     for axis in list(axes.flat)[len(times):]:
         axis.set_visible(False)
@@ -128,10 +147,10 @@ def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:
     plt = pyplot()
     figure, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
     panels = (
-        (axes[0, 0], "volume", "enclosed volume"),
-        (axes[0, 1], "pressure", "pressure level lambda"),
+        (axes[0, 0], "volume", "enclosed volume [L^2]"),
+        (axes[0, 1], "pressure", "pressure level lambda [F/L]"),
         (axes[1, 0], "coupling_iterations", "coupling iterations per step"),
-        (axes[1, 1], "dt", "step size dt"),
+        (axes[1, 1], "dt", "step size dt [T]"),
     )
     for k, (run, label) in enumerate(zip(runs, labels, strict=True)):
         steps = run.steps
@@ -145,9 +164,11 @@ def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:
                             label=f"{label}: target")
     for axis, _, title in panels:
         axis.set_title(title, fontsize=10)
+        axis.set_ylabel(title.split(" per step")[0].replace("pressure level ", ""),
+                        fontsize=9)
         axis.grid(True, alpha=0.3)
     for axis in axes[1]:
-        axis.set_xlabel("t")
+        axis.set_xlabel("t [T]")
     axes[1, 1].set_yscale("log")
     axes[0, 0].legend(fontsize=8)
     figure.tight_layout()
@@ -156,29 +177,66 @@ def histories(runs: Sequence, labels: Sequence[str], path: Path) -> None:
 
 def comparison_figure(comparison, path: Path, labels: Sequence[str]) -> None:
     """The differences of two runs A and B over time (a
-    :class:`coordinator.analysis.compare.Comparison`), log scale, saved to ``path``.
+    :class:`coordinator.analysis.compare.Comparison`), saved to ``path``.
 
-    Two curves: ||x_A - x_B||_{L2(S)} / m(S) at the comparison's times and the largest
-    distance between the curves at its distance times (a zero difference is drawn at the
-    smallest positive float). ``labels`` names A and B in the title, with how the runs
-    were put on common times and parameters (``comparison.mapping``). Raises OSError
-    when ``path`` cannot be written.
+    Two panels on log scales, each with its y range from its positive values: the
+    membranes' ||x_A - x_B||_{L2(S)} / m(S) at the comparison's times with the largest
+    distance between the curves at its distance times, and the pressure difference
+    |lambda_A - lambda_B|. Zero differences cannot be drawn on a log scale: they are left
+    out and counted in the panel; a panel whose differences are all zero says that the
+    runs are identical there. ``labels`` names A and B in the title, with how the runs were
+    put on common times and parameters (``comparison.mapping``). Raises OSError when
+    ``path`` cannot be written.
     """
     plt = pyplot()
-    figure, axis = plt.subplots(figsize=(8, 4.5))
-    floor = np.finfo(float).tiny  # a zero difference on a log scale
-    axis.semilogy(comparison.times, np.maximum(comparison.l2, floor), label="L2(S) / m(S)")
-    axis.semilogy(comparison.distance_times, np.maximum(comparison.distance, floor),
-                  label="largest distance between the curves")
-    axis.set_xlabel("t")
-    axis.set_ylabel("difference")
+    figure, (shape, pressure) = plt.subplots(2, 1, figsize=(8, 6.4), sharex=True)
+    _difference_panel(shape, [
+        (comparison.times, comparison.l2, "L2(S) / m(S)  [L^1/2]"),
+        (comparison.distance_times, comparison.distance,
+         "largest distance between the curves  [L]")], "membrane difference")
+    _difference_panel(pressure, [(comparison.times, comparison.pressure,
+                                  "|lambda_A - lambda_B|  [F/L]")], "pressure difference [F/L]")
+    pressure.set_xlabel("t [T]")
     first, second = labels
-    axis.set_title(f"{first} (A) vs {second} (B)\n"
-                   + "\n".join(textwrap.wrap(comparison.mapping, 90)), fontsize=9)
-    axis.grid(True, which="both", alpha=0.3)
-    axis.legend()
+    shape.set_title(f"{first} (A) vs {second} (B)\n"
+                    + "\n".join(textwrap.wrap(comparison.mapping, 90)), fontsize=9)
     figure.tight_layout()
     save(figure, path)
+
+
+def _difference_panel(axis, curves: Sequence[tuple[np.ndarray, np.ndarray, str]],
+                      ylabel: str) -> None:
+    """Differences (times, values, label) on a log scale over their positive values; the
+    zeros (and NaN: not recorded) left out and said."""
+    positive = np.concatenate([values[np.isfinite(values) & (values > 0)]
+                               for _, values, _ in curves])
+    axis.set_ylabel(ylabel)
+    axis.grid(True, which="both", alpha=0.3)
+    if not len(positive):
+        recorded = any(np.isfinite(values).any() for _, values, _ in curves)
+        times = np.concatenate([times for times, _, _ in curves])
+        span = f" over t = {times.min():.4g} .. {times.max():.4g}"
+        axis.text(0.5, 0.5, f"identical: every difference is 0{span}" if recorded
+                  else "not recorded in both runs", transform=axis.transAxes,
+                  ha="center", va="center", fontsize=11)
+        if times.max() > times.min():
+            axis.set_xlim(times.min(), times.max())
+        axis.set_yticks([])
+        return
+    zeros = []
+    for times, values, label in curves:
+        shown = np.isfinite(values) & (values > 0)
+        axis.semilogy(times[shown], values[shown], ".-" if shown.sum() < 30 else "-", ms=3,
+                      label=label)
+        zero = int(np.sum(values == 0))
+        if zero:
+            zeros.append(f"{label.split('  [')[0]}: 0 at {zero} of {len(values)} times")
+    low, high = float(positive.min()), float(positive.max())
+    axis.set_ylim(low / 2.0, high * 2.0)
+    if zeros:
+        axis.text(0.01, 0.02, "not drawn (0 on a log scale): " + "; ".join(zeros),
+                  transform=axis.transAxes, fontsize=7, color="0.35", va="bottom")
+    axis.legend(fontsize=8, loc="best")
 
 
 FLOW_POINTS = 40000

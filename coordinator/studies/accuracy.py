@@ -409,8 +409,9 @@ def front(study: AccuracyStudy, path: Path) -> None:
     for run in study.runs:
         if run.status == "ok":
             groups.setdefault((run.fluid, run.setting), []).append(run)
-    for axis, metric, title in ((axes[0], "l2", "membrane, L2(S) / m(S)"),
-                                (axes[1], "pressure", "pressure level, relative")):
+    for axis, metric, title in ((axes[0], "l2", "membrane, L2(S) / m(S) [L^1/2]"),
+                                (axes[1], "pressure", "pressure level, relative to its "
+                                 "largest")):
         for index, ((fluid, setting), members) in enumerate(groups.items()):
             members.sort(key=lambda r: r.wall_time)
             points = [(r.wall_time, r.worst(metric), r.value) for r in members
@@ -423,6 +424,8 @@ def front(study: AccuracyStudy, path: Path) -> None:
                 axis.annotate(_value_text(value), (xi, yi), textcoords="offset points",
                               xytext=(4, 4 if index % 2 == 0 else -11), fontsize=8,
                               color=f"C{index}")
+        # room for the point labels at the ends (offset 11 points below the lowest)
+        axis.margins(x=0.08, y=0.12)
         axis.set_xlabel("wall time [s]")
         axis.set_ylabel(f"largest error over t = {study.times[0]:g} .. {study.times[-1]:g}")
         axis.set_title(title)

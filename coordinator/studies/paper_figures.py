@@ -27,11 +27,12 @@ def difference_figure(curves: Sequence[tuple[str, dict]], path: Path, title: str
         positive = difference["l2"] > 0
         axis.semilogy(difference["times"][positive], difference["l2"][positive], lw=1.3,
                       label=label)
-    for t, text in marks:
+    for t, text in marks:  # the note inside the axes, just below its top, whatever the range
         axis.axvline(t, color="0.6", lw=0.8, ls=":")
-        axis.text(t, axis.get_ylim()[1], f" {text}", fontsize=8, va="top", color="0.4")
-    axis.set_xlabel("t")
-    axis.set_ylabel("||x_a - x_b||_{L2(S)} / m(S)")
+        axis.text(t, 0.97, f" {text}", transform=axis.get_xaxis_transform(), fontsize=8,
+                  va="top", color="0.4")
+    axis.set_xlabel("t [T]")
+    axis.set_ylabel(r"$\|x_a - x_b\|_{L^2(S)}\,/\,m(S)$  [$L^{1/2}$]")
     axis.set_title(title, fontsize=10)
     axis.grid(True, which="both", alpha=0.3)
     axis.legend(fontsize=8)
@@ -53,7 +54,9 @@ def suction_figure(panels: Sequence[tuple[str, str, Sequence[tuple[str, float, R
                           color=f"C{index}", label=label)
         axis.axhline(1.0, color="0.5", lw=0.8, ls=":")
         axis.set_title(f"suction / peak lambda: {title}", fontsize=9)
-        axis.set_xlabel(time_label)
+        axis.set_xlabel(f"{time_label} [T]")
+        axis.set_ylabel("largest inward pull of the wall traction / peak |lambda|",
+                        fontsize=8)
         axis.grid(True, which="both", alpha=0.3)
         axis.legend(fontsize=7)
     figure.tight_layout()
@@ -72,8 +75,10 @@ def steady_figure(steady: dict, path: Path) -> None:
         axis.plot(curve[:, 0], curve[:, 1], style, lw=1.4, label=f"{label}, lambda = "
                   f"{pressure:.5f}")
     axis.set_aspect("equal")
+    axis.set_xlabel("x [L]")
+    axis.set_ylabel("y [L]")
     axis.grid(True, alpha=0.3)
     axis.legend(fontsize=8)
-    axis.set_title("steady states at the final volume", fontsize=10)
+    axis.set_title("steady states at the final volume (lambda in F/L)", fontsize=10)
     figure.tight_layout()
     plots.save(figure, path)

@@ -176,7 +176,7 @@ class Trajectory:
     def at(self, t: float) -> tuple[np.ndarray, float]:
         """Dofs (N + 1, 4) and pressure at time t, linear in time between steps."""
         if not self.times[0] <= t <= self.times[-1]:
-            raise ValueError(f"t = {t:g} is outside the run's time span "
+            raise ValueError(f"t = {float(t)!r} is outside the run's time span "
                              f"[{self.times[0]:g}, {self.times[-1]:g}]")
         after = int(np.clip(np.searchsorted(self.times, t), 1, len(self.times) - 1))
         t0, t1 = self.times[after - 1], self.times[after]

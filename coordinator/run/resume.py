@@ -91,9 +91,9 @@ def extended(args: Any, results: Any) -> Any:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
     others = [key for key in keys if key != "run.t_end"]
     if others:
-        raise CommandError(f"--resume continues the run stored in {args.resume}: only "
-                           f"run.t_end may be set (to extend the run), not {', '.join(others)}",
-                           EXIT_BAD_INPUT)
+        raise CommandError(f"--resume continues the run stored in {args.resume}: --set does "
+                           f"not apply to {', '.join(others)} (only run.t_end, to extend the "
+                           "run)", EXIT_BAD_INPUT)
     try:
         longer = load_scene(results.scene, args.overrides)
     except ValueError as error:

@@ -65,8 +65,8 @@ def test_resume_takes_no_other_key_and_only_a_later_end(capsys, tmp_path):
     code, _, err = run_cli(capsys, "run", "--resume", str(out), "--set", "fluid.model=stokes",
                            "--set", "run.t_end=30", "--set", "run.dt=0.2", "--in-process")
     assert code == 2
-    assert err == (f"inflatables: error: --resume continues the run stored in {out}: only "
-                   "run.t_end may be set (to extend the run), not fluid.model, run.dt\n")
+    assert err == (f"inflatables: error: --resume continues the run stored in {out}: --set "
+                   "does not apply to fluid.model, run.dt (only run.t_end, to extend the run)\n")
     code, _, err = run_cli(capsys, "run", "--resume", str(out), "--set", "run.t_end=20",
                            "--in-process")
     assert code == 2

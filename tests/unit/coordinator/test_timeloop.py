@@ -443,7 +443,8 @@ def test_recorder_calls_in_order_with_checkpoints_and_progress():
     assert [s["step"] for s in recorder.steps] == [1, 2, 3, 4, 5]
     assert recorder.calls[-1][1] is summary
     assert [r["step"] for r in reports] == [1, 2, 3, 4, 5]
-    assert set(reports[0]) == {"time", "dt", "t_end", "coupling_iterations", "volume_error", "step"}
+    assert set(reports[0]) == {"time", "dt", "t_end", "coupling_iterations", "volume_error", "step",
+                               "rejected"}
     assert reports[-1]["time"] == 5.0 and reports[-1]["t_end"] == 5.0
     assert reports[-1]["volume_error"] == 0.0
 

@@ -123,3 +123,18 @@ def test_a_failed_export_leaves_no_directory(stokes_run, tmp_path, monkeypatch):
     with pytest.raises(OSError):
         export.export_results(read_results(stokes_run), "csv", tmp_path / "out")
     assert list(tmp_path.iterdir()) == []
+
+
+def test_overwrite_replaces_the_frames_of_an_earlier_export_and_keeps_other_files(
+        capsys, stokes_run, tmp_path):
+    """A frame of a longer earlier export would otherwise sit in the series' directory."""
+    out = tmp_path / "vtk"
+    out.mkdir()
+    (out / "small_999999.vtu").write_text("a frame of an earlier export")
+    (out / "notes.txt").write_text("the user's own")
+    code, _, err = run_cli(capsys, "export", str(stokes_run), "--format", "vtk", "--out",
+                           str(out), "--overwrite")
+    assert code == 0, err
+    assert not (out / "small_999999.vtu").exists()
+    assert (out / "notes.txt").read_text() == "the user's own"
+    assert len(list(out.glob("small_*.vtu"))) == read_results(stokes_run).n_steps

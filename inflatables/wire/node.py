@@ -145,7 +145,9 @@ def node_main(
     coordinator = alive_key(args.run_id, COORDINATOR)
 
     def say(text: str) -> None:
-        print(f"{name} node, run {args.run_id}: {text}", file=sys.stderr, flush=True)
+        # one write of the whole line: zenoh's thread says things too (on_coordinator)
+        print(f"{name} node, run {args.run_id}: {text}\n", end="", file=sys.stderr,
+              flush=True)
 
     def on_coordinator(sample: zenoh.Sample) -> None:
         # every run's coordinator token (inflatables/<run id>/coordinator/alive): a node

@@ -13,11 +13,13 @@ and the accepted range. Code below that boundary reads the typed attributes.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 from inflatables.settings import Setting, SettingError, declarations, setting
+from structure_node.points_file import read_points
 from structure_node.time_integrators import TIME_SCHEMES
 
 __all__ = [
@@ -27,6 +29,7 @@ __all__ = [
     "HINGE_REFINEMENT_MAX",
     "INTERFACE_POINTS_MAX",
     "MAX_ELEMENTS",
+    "MAX_FOLDS",
     "STRUCTURE_MODELS",
     "STRUCTURE_SETTINGS",
     "StructureSettings",
@@ -47,23 +50,40 @@ MAX_ELEMENTS = 100_000
 """Upper bound of ``geometry.elements`` (a typo guard: the paper's cases use <= 153)."""
 
 STRUCTURE_MODELS = ("string", "kirchhoff-love")
-GEOMETRY_KINDS = ("pancake", "arc")
+GEOMETRY_KINDS = ("pancake", "arc", "folded", "curve")
+MAX_FOLDS = 64
+"""Upper bound of ``geometry.folds`` (a typo guard)."""
 
 
 def check_geometry_relations(geometry: GeometrySettings | Mapping[str, Any]) -> None:
-    """The range that depends on another key: 0 < chord < 2 radius (SettingError).
+    """The ranges that depend on another key (SettingError): 0 < chord < 2 radius; for
+    the folded pancake straight layers of positive length, w > folds pi (r + layer_gap / 2);
+    for the curve kind a readable points file
+    (``structure_node.points_file.read_points``, whose ValueError names the defect).
 
     ``geometry``: the section, typed or as a mapping with every key (the scene's).
     """
-    if isinstance(geometry, Mapping):
-        chord, radius = geometry["chord"], geometry["radius"]
-    else:
-        chord, radius = geometry.chord, geometry.radius
+    if not isinstance(geometry, Mapping):
+        geometry = {key: getattr(geometry, key) for key in GEOMETRY_SETTINGS}
+    chord, radius = geometry["chord"], geometry["radius"]
     if not chord < 2.0 * radius:
         raise SettingError(
             f"geometry.chord = {chord} is out of range: accepted "
             f"< 2 * geometry.radius = {2.0 * radius}"
         )
+    if geometry["kind"] == "folded":
+        folds, r, gap = geometry["folds"], geometry["r"], geometry["layer_gap"]
+        shortest = folds * math.pi * (r + 0.5 * gap)
+        if not geometry["w"] > shortest:
+            raise SettingError(
+                f"geometry.w = {geometry['w']} is out of range for {folds} folds: accepted > "
+                f"folds * pi * (r + layer_gap / 2) = {shortest:.6g} (the folds' centre line; "
+                "the layers between them need a positive length)")
+    if geometry["kind"] == "curve":
+        if not geometry["points_file"]:
+            raise SettingError("geometry.points_file is required for geometry.kind = 'curve' "
+                               "(a CSV file of x, y or a .npy array of shape (n, 2))")
+        read_points(geometry["points_file"])
 
 
 @dataclass(frozen=True)
@@ -73,20 +93,32 @@ class GeometrySettings:
     on construction."""
 
     kind: str = setting("pancake", choices=GEOMETRY_KINDS,
-                        doc="reference shape (docs/design.md#pancake)")
-    r: float = setting(1.0 / 3.0, low=0, low_open=True, doc="pancake half-thickness")
-    w: float = setting(9.0, low=0, doc="pancake straight length")
+                        doc="reference shape (docs/design.md#pancake, #geometry-kinds)")
+    r: float = setting(1.0 / 3.0, low=0, low_open=True,
+                       doc="pancake and folded: half-thickness")
+    w: float = setting(9.0, low=0,
+                       doc="pancake straight length; folded: the tube's centre-line length")
     elements: int = setting(64, low=2, high=MAX_ELEMENTS, doc="number of Hermite elements")
-    grading: float = setting(4.0, low=0,
-                             doc="0 = uniform elements; > 0 refines towards the curved ends")
+    grading: float = setting(
+        4.0, low=0, doc="0 = uniform elements; > 0 refines towards the curved ends (folded: "
+                        "the folds too; arc and curve: uniform)")
     nodes_at_joins: bool = setting(
-        True, doc="pancake: element nodes on the four joins of arcs and straight edges")
+        True, doc="pancake: element nodes on the four joins of arcs and straight edges "
+                  "(folded: on every join, and at least 4 elements on each semicircle)")
     hinge_refinement: int = setting(
         8, low=0, high=HINGE_REFINEMENT_MAX,
         doc="the element at each hinge split geometrically into 1 + this many elements")
     radius: float = setting(1.0, low=0, low_open=True, doc="arc: circle radius")
     chord: float = setting(1.0, low=0, low_open=True, accepted="> 0 and < 2 radius",
                            doc="arc: inlet chord length")
+    folds: int = setting(2, low=1, high=MAX_FOLDS,
+                         doc="folded: folds of the tube (2: a Z of three layers)")
+    layer_gap: float = setting(0.05, low=0, low_open=True,
+                               doc="folded: gap between the walls of consecutive layers")
+    points_file: str = setting(
+        "", accepted="a file name (relative to the working directory)",
+        doc="curve: CSV (x, y) or .npy (n, 2) file of the membrane's points, lower hinge "
+            "first, upper hinge last, counter-clockwise")
 
     def __post_init__(self) -> None:
         check_geometry_relations(self)

@@ -16,7 +16,14 @@ from typing import Any, ClassVar
 import numpy as np
 
 from ..panels import Panels
-from .checks import StepRejected, evaluation_points, inflow_flux, nodal_array, relative_to
+from .checks import (
+    StepRejected,
+    check_minimum_gap,
+    evaluation_points,
+    inflow_flux,
+    nodal_array,
+    relative_to,
+)
 from .inlet import inlet_contour, inlet_fractions
 from .linear_algebra import ReusedFactorization
 from .settings import InletSettings
@@ -56,6 +63,9 @@ class FluidModel:
 
     settings: InletSettings
     compatibility_tolerance: float
+    #: Walls closer than this are refused (StepRejected, ``checks.check_minimum_gap``):
+    #: 0 (no check) unless the structure's contact sets it (a fraction of contact.dhat).
+    minimum_gap: float
     inlet_fractions: np.ndarray
     last_diagnostics: dict[str, float]
 
@@ -66,6 +76,7 @@ class FluidModel:
             raise TypeError(f"{type(self).__name__}: give the settings or keywords, not both")
         self.settings = settings
         self.compatibility_tolerance = settings.compatibility_tolerance
+        self.minimum_gap = 0.0
         self.inlet_fractions = inlet_fractions(settings.inlet_panels, settings.inlet_refinement)
         self.last_diagnostics = {}
         self._reused: ReusedFactorization | None = None
@@ -165,6 +176,7 @@ class FluidModel:
         U = nodal_array(U, "U", X.shape, finite=False)
         panels, V, bubble, diagnostics = inlet_contour(
             X, U, inflow_flux(inflow), self.inlet_fractions, panel_flux)
+        check_minimum_gap(panels.nodes, self.minimum_gap, "X (wall closed by the inlet)")
         self._check_compatibility(diagnostics["flux_mismatch"], "wall flux vs inflow")
         hinges = ((0, panels.n - 1), (len(X) - 1, len(X) - 1))  # (node, inlet-side panel)
         return panels, V, bubble, hinges, diagnostics
@@ -174,6 +186,7 @@ class FluidModel:
             panels = Panels.from_polygon(P, "P")
         except ValueError as error:
             raise StepRejected(str(error)) from error
+        check_minimum_gap(panels.nodes, self.minimum_gap, "P")
         V = nodal_array(V, "V", panels.nodes.shape)
         mismatch = relative_to(panels.normal_flux(V), panels.absolute_normal_flux(V))
         self._check_compatibility(mismatch, "closed contour flux")

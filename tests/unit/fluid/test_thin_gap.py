@@ -24,6 +24,8 @@ import pytest
 from thin_channel import AWAY, MU, channel, poiseuille, squeeze_film, wall_errors
 
 from fluid_node import load_model
+from fluid_node.models import StepRejected
+from fluid_node.models.checks import closest_panels
 from fluid_node.operators import stokes_collocation_system
 from fluid_node.panels import Panels
 
@@ -85,3 +87,64 @@ def test_squeeze_film_loses_accuracy_when_panels_are_longer_than_the_gap(ratio, 
     *solution, (pressure, _) = _solved(squeeze_film, ratio)
     assert low < pressure < high, pressure
     assert _leak(*solution) > 1.0
+
+
+def _point_to_segment(point, start, end):
+    t = np.clip(np.dot(point - start, end - start) / np.dot(end - start, end - start), 0, 1)
+    return float(np.linalg.norm(point - start - t * (end - start)))
+
+
+def _pair_distance(nodes, i, j):
+    ends = np.roll(nodes, -1, axis=0)
+    return min(_point_to_segment(nodes[i], nodes[j], ends[j]),
+               _point_to_segment(ends[i], nodes[j], ends[j]),
+               _point_to_segment(nodes[j], nodes[i], ends[i]),
+               _point_to_segment(ends[j], nodes[i], ends[i]))
+
+
+def _closest_by_brute_force(nodes, minimum_gap):
+    n, best = len(nodes), (None, None, np.inf)
+    ends = np.roll(nodes, -1, axis=0)
+    lengths = np.linalg.norm(ends - nodes, axis=1)
+    for i in range(n):
+        for j in range(i + 1, n):
+            between = min(lengths[i + 1:j].sum(), lengths[j + 1:].sum() + lengths[:i].sum())
+            if between < np.pi / 2 * minimum_gap:
+                continue
+            d = _pair_distance(nodes, i, j)
+            if d < best[2]:
+                best = (i, j, d)
+    return best
+
+
+def test_closest_panels_agrees_with_all_pairs():
+    rng = np.random.default_rng(27)
+    found = 0
+    for _ in range(60):
+        angle = np.sort(rng.uniform(0.0, 2 * np.pi, rng.integers(5, 40)))
+        radius = 1.0 + 0.6 * rng.uniform(-1.0, 1.0, len(angle))
+        nodes = np.column_stack((radius * np.cos(angle), radius * np.sin(angle)))
+        gap = rng.uniform(0.05, 0.5)
+        distance = _closest_by_brute_force(nodes, gap)[2]
+        if distance < gap:  # the pair, or one at the same distance (a shared end point)
+            i, j, closest = closest_panels(nodes, gap)
+            assert closest == pytest.approx(distance, rel=1e-12)
+            assert _pair_distance(nodes, i, j) == pytest.approx(distance, rel=1e-12)
+            found += 1
+        else:
+            assert closest_panels(nodes, gap) is None
+    assert 10 < found < 50  # both outcomes are exercised
+
+
+def test_walls_closer_than_the_minimum_gap_are_refused():
+    nodes, lower, _ = channel(GAP, LENGTH, 10 * GAP, 8)
+    velocity = poiseuille(nodes, GAP)[0]
+    model = load_model("stokes", {"viscosity": MU})
+    assert closest_panels(nodes, 1.01 * GAP)[2] == pytest.approx(GAP, rel=1e-9)
+    assert closest_panels(nodes, 0.99 * GAP) is None  # the caps' bends are not contacts
+    model.minimum_gap = 0.99 * GAP  # walls a gap apart pass
+    model.traction_on_closed_contour(nodes, velocity)
+    model.minimum_gap = 2 * GAP
+    with pytest.raises(StepRejected, match=r"^P: panels \d+ and \d+ are 1.000e-03 apart, "
+                                           r"closer than the minimum gap 0.002"):
+        model.traction_on_closed_contour(nodes, velocity)

@@ -236,3 +236,25 @@ def test_crossing_search_agrees_with_all_pairs_on_random_polygons():
         assert first_crossing(points) == expected
         found += expected is not None
     assert 100 < found < 390  # both outcomes are exercised
+
+
+def test_a_curve_through_arc_points_inflates_as_the_arc(tmp_path):
+    """arc-uniform with the arc's closed form and with the spline through 65 of its points:
+    the same final pressure to 5e-8 (measured) and volume to 1e-7."""
+    import h5py
+
+    from coordinator.cli import main
+
+    points = tmp_path / "arc.csv"
+    points.write_text("\n".join(f"{x:.17g}, {y:.17g}" for x, y in _arc_points(65)))
+    finals = []
+    for name, extra in (("arc", []), ("curve", ["--set", "geometry.kind='curve'", "--set",
+                                                f"geometry.points_file='{points}'"])):
+        out = tmp_path / f"{name}.h5"
+        assert main(["run", "arc-uniform", "--in-process", "--quiet", "--out", str(out),
+                     *extra]) == 0
+        with h5py.File(out) as results:
+            finals.append((results["steps/pressure"][-1], results["steps/volume"][-1]))
+    (arc_pressure, arc_volume), (curve_pressure, curve_volume) = finals
+    assert curve_pressure == pytest.approx(arc_pressure, rel=5e-7)
+    assert curve_volume == pytest.approx(arc_volume, rel=1e-7)

@@ -13,14 +13,17 @@ and the accepted range. Code below that boundary reads the typed attributes.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
-from inflatables.settings import Setting, SettingError, declarations, setting
+from inflatables.settings import Setting, SettingError, build, declarations, setting
 from structure_node.time_integrators import TIME_SCHEMES
 
 __all__ = [
+    "CONTACT_SETTINGS",
+    "ContactSettings",
     "GEOMETRY_KINDS",
     "GEOMETRY_SETTINGS",
     "GeometrySettings",
@@ -31,6 +34,8 @@ __all__ = [
     "STRUCTURE_SETTINGS",
     "StructureSettings",
     "check_geometry_relations",
+    "contact_settings",
+    "obstacle_polylines",
 ]
 
 HINGE_REFINEMENT_MAX = 12
@@ -137,3 +142,59 @@ GEOMETRY_SETTINGS: dict[str, Setting] = declarations(GeometrySettings)
 STRUCTURE_SETTINGS: dict[str, Setting] = declarations(StructureSettings)
 """The ``[structure]`` keys (docs/design.md#models)."""
 
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """The ``[contact]`` keys (docs/design.md#contact), and ``[[contact.obstacles]]``: the
+    rigid obstacles, each a table with ``points``, a polyline of at least two [x, y]
+    points (``obstacles`` is no declared setting: it is checked by
+    :func:`contact_settings`)."""
+
+    enabled: bool = setting(False, doc="frictionless self-contact and contact with the "
+                                       "obstacles and the inlet chord (an IPC barrier)")
+    dhat: float = setting(0.01, low=0, low_open=True,
+                          doc="barrier distance: parts closer than this repel")
+    stiffness: float = setting(100.0, low=0, low_open=True,
+                               doc="kappa, the barrier's stiffness (pressure per length)")
+    samples: int = setting(8, low=1, high=64,
+                           doc="contact polyline points per element")
+    obstacles: tuple = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "obstacles", tuple(
+            tuple(tuple(float(c) for c in point) for point in line) for line in self.obstacles))
+
+
+CONTACT_SETTINGS: dict[str, Setting] = declarations(ContactSettings)
+"""The declared ``[contact]`` keys (``obstacles`` apart, :func:`contact_settings`)."""
+
+
+def obstacle_polylines(given: Any) -> list[list[list[float]]]:
+    """``[[contact.obstacles]]`` checked: a list of tables, each with the one key
+    ``points``, a list of at least two finite [x, y] (SettingError naming the obstacle)."""
+    if not isinstance(given, list):
+        raise SettingError(f"contact.obstacles must be an array of tables "
+                           f"([[contact.obstacles]]), got {given!r}")
+    lines = []
+    for number, table in enumerate(given):
+        where = f"contact.obstacles[{number}]"
+        if not isinstance(table, Mapping) or set(table) != {"points"}:
+            raise SettingError(f"{where} must be a table with the one key points, got "
+                               f"{table!r}")
+        points = table["points"]
+        if (not isinstance(points, list) or len(points) < 2
+                or not all(isinstance(p, list) and len(p) == 2
+                           and all(isinstance(c, int | float) and not isinstance(c, bool)
+                                   and math.isfinite(c) for c in p) for p in points)):
+            raise SettingError(f"{where}.points must be at least two [x, y] points of "
+                               f"finite numbers, got {points!r}")
+        lines.append([[float(c) for c in p] for p in points])
+    return lines
+
+
+def contact_settings(given: Mapping[str, Any] | None) -> ContactSettings:
+    """The ``[contact]`` section of a mapping, every key checked once (SettingError)."""
+    given = dict(given or {})
+    obstacles = obstacle_polylines(given.pop("obstacles", []))
+    return replace(build(ContactSettings, "contact", given), obstacles=tuple(obstacles))

@@ -62,7 +62,13 @@ import numpy as np
 
 from inflatables.contract import Status
 from structure_node import forms
-from structure_node.config import StructureSettings
+from structure_node.config import ContactSettings, StructureSettings
+from structure_node.contact import (
+    ContactModel,
+    ContactTerms,
+    bordered_sparse_direction,
+    contact_roundoff,
+)
 from structure_node.geometry import ReferenceCurve
 from structure_node.hermite import HermiteMesh
 from structure_node.kernels import banded, element_loops, newton_system
@@ -180,6 +186,7 @@ class _Evaluation:
     slopes: np.ndarray            # Dx at the quadrature points
     residual_norm: float          # |R|
     is_finite: bool               # R, the volume and the scale are finite
+    contact: ContactTerms | None = None  # the barrier's part, None when no pair is active
 
     def relative(self, target_volume: float) -> tuple[float, float]:
         return self.residual_norm / self.scale, abs(self.volume_error) / target_volume
@@ -197,9 +204,12 @@ class StructureSolver:
         Reference curve (nodes, hinges, exact initial dofs).
     structure : StructureSettings
         The structure section, checked where it entered (the component's instantiate).
+    contact : ContactSettings, optional
+        The contact section; None or not enabled: no contact (`structure_node.contact`).
     """
 
-    def __init__(self, curve: ReferenceCurve, structure: StructureSettings) -> None:
+    def __init__(self, curve: ReferenceCurve, structure: StructureSettings,
+                 contact: ContactSettings | None = None) -> None:
         self.curve = curve
         self.structure = structure
         self.mesh = mesh = HermiteMesh(curve.node_parameters, structure.quadrature_points,
@@ -233,6 +243,8 @@ class StructureSolver:
         self._material = (float(structure.stiffness), self.membrane.kirchhoff)
         self._chord = forms.inlet_chord(self.hinges)
         self._sizes = (mesh.n_free, (mesh.quadrature_points, mesh.elements, 2))
+        self.contact = (ContactModel(mesh, self.hinges, contact)
+                        if contact is not None and contact.enabled else None)
 
     # -- public ----------------------------------------------------------------------
 
@@ -279,6 +291,9 @@ class StructureSolver:
             if not self.inertia:
                 dofs = self._expanded(dofs, target_volume)
             pressure = state.pressure
+        if self.contact is not None:  # a start that crossed is pulled back towards x_n
+            dofs = state.dofs + self.contact.step_bound(state.dofs, dofs - state.dofs) * (
+                dofs - state.dofs)
         evaluation = self._evaluate(dofs, pressure, problem)
         history: list[tuple[float, float]] = []
         floor = 0.0
@@ -296,7 +311,7 @@ class StructureSolver:
             if iteration == self.max_iterations:
                 break
             band = self._tangent(dofs, evaluation.slopes, pressure, problem)
-            floor = self._roundoff_floor(band, dofs)
+            floor = self._roundoff_floor(band, dofs, evaluation.contact)
             step = self._newton_direction(band, evaluation)
             if step is None:
                 return self._discard(state, "singular saddle-point system", evaluation,
@@ -304,7 +319,7 @@ class StructureSolver:
             increment, pressure_increment = step
             merit = relative_force**2 + relative_volume**2
             force_test = self.tolerance + floor / evaluation.scale
-            alpha = 1.0
+            alpha = 1.0 if self.contact is None else self.contact.step_bound(dofs, increment)
             for _ in range(_MAX_BACKTRACKS):
                 trial_dofs = dofs + alpha * increment
                 trial_pressure = pressure + alpha * pressure_increment
@@ -349,8 +364,15 @@ class StructureSolver:
             inertia.mass_weight, _NO_PREDICTOR if mass_predictor is None else mass_predictor,
             *self._rule, *self._operators, *self._material, self._chord, residual, gradient,
             slopes)
+        terms = None if self.contact is None else self.contact.evaluate(dofs)
+        if terms is not None:  # the barrier's force, a term of the residual and its scale
+            force = terms.gradient[self.mesh.free]
+            residual += force
+            norm = float(np.linalg.norm(residual))
+            scale += float(np.linalg.norm(force))
+            finite = finite and bool(np.isfinite(terms.energy)) and bool(np.isfinite(norm))
         return _Evaluation(residual, volume - target_volume, volume, gradient,
-                           max(scale, _TINY), slopes, norm, finite)
+                           max(scale, _TINY), slopes, norm, finite, terms)
 
     def _constant_tangent(self, mass_weight: float) -> np.ndarray:
         """Bending (+ the step's mass weight w times the mass; w = 1 / dt^2 for backward
@@ -390,17 +412,27 @@ class StructureSolver:
         moved[free] += (target_volume - self.volume(dofs)) / rate * direction[:, 0]
         return moved
 
-    def _roundoff_floor(self, band: np.ndarray, dofs: np.ndarray) -> float:
+    def _roundoff_floor(self, band: np.ndarray, dofs: np.ndarray,
+                        contact: ContactTerms | None) -> float:
         """Round-off level of |R|: representing x to eps |x_j| per entry moves R_i by up
         to sum_j |K_ij| eps |x_j|; the 2-norm of that vector, times
-        `banded.ROUNDOFF_FACTOR` (`banded.roundoff_floor`)."""
-        return banded.roundoff_floor(band, dofs, self.mesh.free)
+        `banded.ROUNDOFF_FACTOR` (`banded.roundoff_floor`), plus the same of the
+        barrier's Hessian when pairs are active."""
+        floor = banded.roundoff_floor(band, dofs, self.mesh.free)
+        if contact is not None:
+            floor += contact_roundoff(contact, dofs[self.mesh.free])
+        return floor
 
     def _newton_direction(self, band: np.ndarray,
                           evaluation: _Evaluation) -> tuple[np.ndarray, float] | None:
         """Bordered solve of the saddle-point system (overwrites ``band``;
         `banded.bordered_direction`): the increment of all dofs (zero at the hinges) and
         of the pressure, None if the system is singular or the solution not finite."""
+        if evaluation.contact is not None:  # distant dofs coupled: a sparse LU
+            increment, pressure_increment, ok = bordered_sparse_direction(
+                band, evaluation.contact.hessian, evaluation.residual,
+                evaluation.area_gradient, evaluation.volume_error, self.mesh.free_index)
+            return (increment, pressure_increment) if ok else None
         increment, pressure_increment, ok = banded.bordered_direction(
             band, evaluation.residual, evaluation.area_gradient, evaluation.volume_error,
             self.mesh.free_index)

@@ -1,0 +1,391 @@
+"""Frictionless contact of the membrane with itself and with rigid obstacles: an IPC barrier
+(docs/design.md#contact).
+
+The Hermite curve is sampled at the points xi = j/S, j = 0..S-1, of every element plus the
+last end point (S = ``contact.samples``), p = B x (B linear in the dofs, built once); the
+polyline through them is the contact surface. Its points are the membrane samples then the
+vertices of the rigid obstacles (the ``[[contact.obstacles]]`` polylines); the inlet chord,
+from the upper hinge to the lower, is an obstacle segment too, and the hinges are samples.
+
+Energy (Li et al. 2020, incremental potential contact)::
+
+    E_c(x) = kappa sum_i w_i b(d_i),   b(d) = -(d - dhat)^2 ln(d / dhat) for d < dhat, else 0
+
+d_i the distance of point i to the nearest segment it may touch: for a membrane sample,
+the membrane segments that are not its neighbours (the same or the adjacent element, or
+within ``NEIGHBOUR_ARC`` dhat of reference arc length) and every obstacle segment (the
+chord but near the hinges); for an obstacle vertex, the membrane segments. w_i is the
+reference arc length the sample stands for (half its two segments; for an obstacle vertex,
+the length of the membrane segment it is nearest to), so E_c is a quadrature of
+kappa int b(dist(x(s), other parts)) ds and converges under refinement. In the plane a
+polyline crosses another only through a vertex passing a segment, and b -> infinity as
+d -> 0, so a finite E_c is a state that has not crossed. The nearest segment of a point
+changes along a bisector, where E_c is continuous with a kink in its derivative when the
+other part is concave towards the point (a small one on a finely sampled curve); elsewhere
+the gradient and Hessian below are exact.
+
+Distances are point-segment (p, a, b): z = |p - c|^2 with c = a + t (b - a) the nearest
+point, t clamped to [0, 1]; with W = [I, -(1 - t) I, -t I] (2 x 6) and r = p - c,
+grad z = 2 W^T r and, t inside (0, 1) (the envelope of the minimum over t),
+Hess z = 2 W^T W - g g^T / (2 |b - a|^2), g = -2 (W^T e + E^T r), e = b - a, E = [0, -I, I];
+at a clamped t, Hess z = 2 W^T W. The barrier of z, phi(z) = kappa b(sqrt z), has
+phi' = kappa b'(d) / (2 d) and phi'' = kappa (b''(d) - b'(d) / d) / (4 d^2).
+
+Continuous collision check: along a Newton increment every point moves linearly,
+p(t) = p + t dp, so a point meets a segment where cross(b(t) - a(t), p(t) - a(t)) = 0, a
+quadratic in t, with the projection parameter in [0, 1]; ``step_bound`` takes
+(1 - ``CCD_MARGIN``) times the earliest such t in [0, 1] over the candidate pairs.
+
+Candidate pairs of the membrane come from ``scipy.spatial.cKDTree.query_pairs`` over the
+samples (radius dhat + half the longest segment for the barrier, twice the largest motion
+plus that for the collision check), membrane-obstacle pairs from all of them at once (the
+obstacles have few segments).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from structure_node.config import ContactSettings
+from structure_node.hermite import HermiteMesh
+from structure_node.kernels import banded
+from structure_node.kernels.banded import BANDWIDTH
+
+__all__ = ["CCD_MARGIN", "ContactModel", "ContactTerms", "NEIGHBOUR_ARC", "band_to_sparse",
+           "barrier", "bordered_sparse_direction", "contact_roundoff", "first_contact",
+           "point_segment"]
+
+NEIGHBOUR_ARC = 2.0
+"""Membrane parts closer than this many dhat in reference arc length are neighbours and
+never in contact (a stretch above 1/2 keeps them apart by more than dhat)."""
+
+CCD_MARGIN = 0.2
+"""A Newton step stops short of the earliest contact by this fraction of the way there
+(IPC's conservative step), so no iterate reaches distance 0."""
+
+
+def barrier(d: np.ndarray, dhat: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """b(d) = -(d - dhat)^2 ln(d / dhat) and its first two derivatives, for 0 < d < dhat
+    (the callers pass only those)::
+
+        b'(d) = (dhat - d) (2 ln(d / dhat) - dhat / d + 1)
+        b''(d) = (dhat / d + 2) dhat / d - 2 ln(d / dhat) - 3
+    """
+    log = np.log(d / dhat)
+    ratio = dhat / d
+    return (-(d - dhat) ** 2 * log, (dhat - d) * (2.0 * log - ratio + 1.0),
+            (ratio + 2.0) * ratio - 2.0 * log - 3.0)
+
+
+def _cross(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+    return u[..., 0] * v[..., 1] - u[..., 1] * v[..., 0]
+
+
+def point_segment(p: np.ndarray, a: np.ndarray, b: np.ndarray, derivatives: int = 2):
+    """Squared distance z of points p to segments [a, b], all (P, 2), with its gradient
+    (P, 6) and Hessian (P, 6, 6) in the coordinates (p, a, b) (module docstring).
+
+    Returns z, or (z, grad) for ``derivatives = 1``, or (z, grad, hess) for 2.
+    """
+    e = b - a
+    length2 = np.einsum("pk,pk->p", e, e)
+    t = np.clip(np.einsum("pk,pk->p", p - a, e) / np.where(length2 > 0, length2, 1.0),
+                0.0, 1.0)
+    r = p - a - t[:, None] * e
+    z = np.einsum("pk,pk->p", r, r)
+    if derivatives == 0:
+        return z
+    coefficients = np.stack([np.ones_like(t), t - 1.0, -t], axis=1)     # W = coeff (x) I
+    grad = 2.0 * (coefficients[:, :, None] * r[:, None, :]).reshape(-1, 6)
+    if derivatives == 1:
+        return z, grad
+    eye = np.eye(2)
+    hess = 2.0 * np.einsum("pa,pb,km->pakbm", coefficients, coefficients,
+                           eye).reshape(-1, 6, 6)
+    inside = (t > 0.0) & (t < 1.0)
+    if inside.any():
+        ci, ei, ri = coefficients[inside], e[inside], r[inside]
+        # g = -2 (W^T e + E^T r), E = [0, -I, I]
+        g = -2.0 * (ci[:, :, None] * ei[:, None, :]
+                    + np.array([0.0, -1.0, 1.0])[None, :, None] * ri[:, None, :])
+        g = g.reshape(-1, 6)
+        hess[inside] -= g[:, :, None] * g[:, None, :] / (2.0 * length2[inside])[:, None, None]
+    return z, grad, hess
+
+
+def first_contact(p: np.ndarray, dp: np.ndarray, a: np.ndarray, da: np.ndarray,
+                  b: np.ndarray, db: np.ndarray) -> np.ndarray:
+    """The earliest t in [0, 1] at which the moving point p + t dp lies on the moving
+    segment [a + t da, b + t db] (all (P, 2)), inf where it does not.
+
+    cross(e(t), r(t)) = c0 + c1 t + c2 t^2 with e = b - a, r = p - a; at each real root the
+    projection parameter (r . e) / (e . e) must be in [0, 1].
+    """
+    e0, de = b - a, db - da
+    r0, dr = p - a, dp - da
+    c0 = _cross(e0, r0)
+    c1 = _cross(e0, dr) + _cross(de, r0)
+    c2 = _cross(de, dr)
+    scale = np.abs(c0) + np.abs(c1) + np.abs(c2)
+    quadratic = np.abs(c2) > 1e-12 * scale
+    with np.errstate(divide="ignore", invalid="ignore"):
+        discriminant = c1 * c1 - 4.0 * c2 * c0
+        root = np.sqrt(np.maximum(discriminant, 0.0))
+        # the stable pair of roots, q = -(c1 + sign(c1) root) / 2: t = q / c2 and c0 / q
+        q = -0.5 * (c1 + np.where(c1 >= 0.0, root, -root))
+        first = np.where(quadratic, q / c2, -c0 / c1)
+        second = np.where(quadratic, c0 / q, np.inf)
+        real = np.where(quadratic, discriminant >= -1e-14 * c1 * c1, c1 != 0.0)
+    best = np.full(len(p), np.inf)
+    for t in (first, second):
+        t = np.where(real & np.isfinite(t), t, np.inf)
+        inside = (t >= 0.0) & (t <= 1.0)
+        tt = np.where(inside, t, 0.0)[:, None]
+        e, r = e0 + tt * de, r0 + tt * dr
+        length2 = np.einsum("pk,pk->p", e, e)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            along = np.einsum("pk,pk->p", r, e) / length2
+        on = inside & (length2 > 0.0) & (along >= 0.0) & (along <= 1.0)
+        best = np.where(on & (t < best), t, best)
+    return best
+
+
+@dataclass
+class ContactTerms:
+    """The contact part of one evaluation: energy, its gradient on all dofs and its
+    Hessian on the free dofs (scipy sparse CSC), and the active pairs' count and smallest
+    distance."""
+
+    energy: float
+    gradient: np.ndarray
+    hessian: object
+    pairs: int
+    smallest: float
+
+
+class ContactModel:
+    """The barrier and the collision check of one mesh, its hinges and obstacles.
+
+    Parameters
+    ----------
+    mesh : HermiteMesh
+    hinges : (2, 2) the lower and upper hinge.
+    contact : ContactSettings
+    """
+
+    def __init__(self, mesh: HermiteMesh, hinges: np.ndarray, contact: ContactSettings) -> None:
+        from scipy import sparse
+
+        self._sparse = sparse
+        self.dhat = float(contact.dhat)
+        self.stiffness = float(contact.stiffness)
+        samples = int(contact.samples)
+        elements, h = mesh.elements, mesh.lengths
+        s_nodes = np.concatenate([[0.0], np.cumsum(h)])
+        xi = np.arange(samples) / samples
+        values = np.stack([1 - 3 * xi**2 + 2 * xi**3, xi - 2 * xi**2 + xi**3,
+                           3 * xi**2 - 2 * xi**3, -(xi**2) + xi**3], axis=1)     # (S, 4)
+        scale = np.stack([np.ones(elements), h, np.ones(elements), h])          # (4, E)
+        e, j, a, k = np.meshgrid(np.arange(elements), np.arange(samples), np.arange(4),
+                                 np.arange(2), indexing="ij")
+        rows = 2 * (samples * e + j) + k
+        cols = 4 * e + 2 * a + k
+        coeff = values[j, a] * scale[a, e]
+        n = samples * elements + 1
+        last = 4 * elements + np.arange(2)
+        rows = np.concatenate([rows.ravel(), 2 * (n - 1) + np.arange(2)])
+        cols = np.concatenate([cols.ravel(), last])
+        coeff = np.concatenate([coeff.ravel(), np.ones(2)])
+        self.sampling = sparse.csr_matrix((coeff, (rows, cols)), shape=(2 * n, mesh.n_dofs))
+        self.n_samples = n
+        self.arc = np.append((s_nodes[:-1, None] + xi[None, :] * h[:, None]).ravel(),
+                             s_nodes[-1])
+        self.element = np.append(np.repeat(np.arange(elements), samples), elements - 1)
+        spacing = np.diff(self.arc)
+        self.weight = 0.5 * (np.append(spacing, 0.0) + np.append(0.0, spacing))
+        self.segment_length = spacing
+        self.free = mesh.free
+        obstacle_points = [np.asarray(line, dtype=float) for line in contact.obstacles]
+        self.obstacle_vertices = (np.concatenate(obstacle_points) if obstacle_points
+                                  else np.empty((0, 2)))
+        ends, start = [], n
+        for line in obstacle_points:
+            ends.append(start + np.stack([np.arange(len(line) - 1), np.arange(1, len(line))], 1))
+            start += len(line)
+        ends.append(np.array([[n - 1, 0]]))  # the inlet chord, upper hinge to lower
+        self.obstacle_segments = np.concatenate(ends)
+        self.hinges = np.asarray(hinges, dtype=float)
+
+    # -- geometry ------------------------------------------------------------------
+
+    def points(self, dofs: np.ndarray) -> np.ndarray:
+        """The membrane samples then the obstacle vertices, (n + m, 2)."""
+        return np.concatenate([(self.sampling @ dofs).reshape(-1, 2), self.obstacle_vertices])
+
+    def _membrane_pairs(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, ...]:
+        """(point, segment start) of the membrane pairs whose sample is within ``radius``
+        of a segment end, neighbours excluded."""
+        from scipy.spatial import cKDTree
+
+        n = self.n_samples
+        close = cKDTree(points[:n]).query_pairs(radius, output_type="ndarray")
+        if not len(close):
+            return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
+        i, k = close[:, 0], close[:, 1]
+        point = np.concatenate([i, i, k, k])
+        segment = np.concatenate([k - 1, k, i - 1, i])
+        keep = (segment >= 0) & (segment < n - 1)
+        point, segment = point[keep], segment[keep]
+        code = np.unique(point * n + segment)
+        point, segment = code // n, code % n
+        keep = ~self._neighbours(point, segment)
+        return point[keep], segment[keep]
+
+    def _neighbours(self, point: np.ndarray, segment: np.ndarray) -> np.ndarray:
+        """Whether membrane sample ``point`` and membrane segment ``segment`` (from sample
+        ``segment`` to the next) are neighbours along the membrane."""
+        arc, reach = self.arc, NEIGHBOUR_ARC * self.dhat
+        gap = np.maximum(np.maximum(arc[segment] - arc[point], arc[point] - arc[segment + 1]),
+                         0.0)
+        return (np.abs(self.element[point] - self.element[segment]) <= 1) | (gap < reach)
+
+    def _pairs(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, ...]:
+        """Every candidate (point, segment end a, segment end b, weight) within reach."""
+        n = self.n_samples
+        point, segment = self._membrane_pairs(points, radius)
+        members = [(point, segment, segment + 1, self.weight[point])]
+        reach = NEIGHBOUR_ARC * self.dhat
+        samples = np.arange(n)
+        ends = self.obstacle_segments
+        near_hinge = ((self.arc < self.arc[0] + reach) | (self.arc > self.arc[-1] - reach)
+                      | (self.element == 0) | (self.element == self.element[-1]))
+        for index, (a, b) in enumerate(ends):
+            chord = index == len(ends) - 1
+            chosen = samples[~near_hinge] if chord else samples
+            members.append((chosen, np.full(len(chosen), a), np.full(len(chosen), b),
+                            self.weight[chosen]))
+        vertices = np.arange(n, len(points))
+        if len(vertices):
+            segment = np.arange(n - 1)
+            v, s = (grid.ravel() for grid in np.meshgrid(vertices, segment, indexing="ij"))
+            members.append((v, s, s + 1, self.segment_length[s]))
+        return tuple(np.concatenate(column) for column in zip(*members, strict=True))
+
+    # -- barrier -------------------------------------------------------------------
+
+    def evaluate(self, dofs: np.ndarray) -> ContactTerms | None:
+        """The barrier's energy, gradient and Hessian at ``dofs``, None when no point is
+        within dhat of a segment it may touch (then the Newton system is the one without
+        contact, bit for bit)."""
+        points = self.points(dofs)
+        dhat = self.dhat
+        radius = dhat + 0.5 * float(np.max(np.linalg.norm(np.diff(points[:self.n_samples],
+                                                                   axis=0), axis=1)))
+        point, a, b, weight = self._pairs(points, radius)
+        z = point_segment(points[point], points[a], points[b], derivatives=0)
+        active = z < dhat * dhat
+        if not active.any():
+            return None
+        point, a, b, weight, z = point[active], a[active], b[active], weight[active], z[active]
+        order = np.lexsort((z, point))
+        first = np.ones(len(order), dtype=bool)
+        first[1:] = point[order][1:] != point[order][:-1]
+        chosen = order[first]                     # the nearest segment of every point
+        point, a, b, weight = point[chosen], a[chosen], b[chosen], weight[chosen]
+        z, grad, hess = point_segment(points[point], points[a], points[b])
+        d = np.sqrt(z)
+        if not (d > 0.0).all():
+            return ContactTerms(np.inf, np.full(len(dofs), np.nan), None, len(d), 0.0)
+        value, first_derivative, second_derivative = barrier(d, dhat)
+        kappa = self.stiffness * weight
+        slope = kappa * first_derivative / (2.0 * d)
+        curvature = kappa * (second_derivative - first_derivative / d) / (4.0 * d * d)
+        grad_z = grad
+        grad = slope[:, None] * grad_z
+        hess = (slope[:, None, None] * hess
+                + curvature[:, None, None] * grad_z[:, :, None] * grad_z[:, None, :])
+        index = (2 * np.stack([point, a, b], axis=1)[:, :, None] + np.arange(2)).reshape(-1, 6)
+        size = 2 * self.n_samples
+        member = index < size                     # obstacle coordinates are fixed
+        flat = np.where(member, index, size)
+        point_gradient = np.bincount(flat.ravel(), weights=grad.ravel(), minlength=size + 1)
+        gradient = self.sampling.T @ point_gradient[:size]
+        rows = np.broadcast_to(flat[:, :, None], hess.shape)
+        cols = np.broadcast_to(flat[:, None, :], hess.shape)
+        keep = (rows < size) & (cols < size)
+        point_hessian = self._sparse.coo_matrix((hess[keep], (rows[keep], cols[keep])),
+                                                shape=(size, size)).tocsr()
+        sampling = self.sampling[:, self.free]
+        hessian = (sampling.T @ point_hessian @ sampling).tocsc()
+        return ContactTerms(float(np.sum(kappa * value)), gradient, hessian, len(d),
+                            float(d.min()))
+
+    # -- collision check -----------------------------------------------------------
+
+    def step_bound(self, dofs: np.ndarray, increment: np.ndarray) -> float:
+        """The largest fraction alpha <= 1 of ``increment`` from ``dofs`` that stays
+        (1 - CCD_MARGIN) short of the first contact of any point with a segment it may
+        touch (1.0 when none is met on the way)."""
+        points = self.points(dofs)
+        motion = np.concatenate([(self.sampling @ increment).reshape(-1, 2),
+                                 np.zeros_like(self.obstacle_vertices)])
+        n = self.n_samples
+        largest = float(np.max(np.linalg.norm(motion[:n], axis=1)))
+        if largest == 0.0:
+            return 1.0
+        radius = 2.0 * largest + 0.5 * float(np.max(np.linalg.norm(
+            np.diff(points[:n], axis=0), axis=1)))
+        point, a, b, _ = self._pairs(points, radius)
+        t = first_contact(points[point], motion[point], points[a], motion[a], points[b],
+                          motion[b])
+        earliest = float(t.min()) if len(t) else np.inf
+        return 1.0 if earliest > 1.0 else (1.0 - CCD_MARGIN) * earliest
+
+    def smallest_distance(self, dofs: np.ndarray) -> float:
+        """The smallest distance of a point to a segment it may touch (the membrane's
+        non-neighbouring parts and the obstacles), inf when none is within reach."""
+        points = self.points(dofs)
+        radius = 10.0 * self.dhat + 0.5 * float(np.max(np.linalg.norm(
+            np.diff(points[:self.n_samples], axis=0), axis=1)))
+        point, a, b, _ = self._pairs(points, radius)
+        z = point_segment(points[point], points[a], points[b], derivatives=0)
+        return float(np.sqrt(z.min())) if len(z) else np.inf
+
+
+def band_to_sparse(band: np.ndarray):
+    """The matrix of LAPACK gbsv band storage (A[i, j] = band[2 BANDWIDTH + i - j, j]) as
+    scipy sparse CSC."""
+    from scipy import sparse
+
+    n = band.shape[1]
+    offsets = range(-BANDWIDTH, BANDWIDTH + 1)
+    diagonals = [band[2 * BANDWIDTH + offset, max(0, -offset):min(n, n - offset)]
+                 for offset in offsets]
+    return sparse.diags(diagonals, [-offset for offset in offsets], shape=(n, n),
+                        format="csc")
+
+
+def bordered_sparse_direction(band: np.ndarray, hessian, residual: np.ndarray,
+                              gradient: np.ndarray, volume_error: float,
+                              free_index: np.ndarray) -> tuple[np.ndarray, float, bool]:
+    """`banded.bordered_direction` with the barrier's Hessian added to K: the band and
+    the Hessian (free dofs, sparse) summed, one sparse LU (SuperLU) with the two
+    right-hand sides, then `banded.bordered_increment`."""
+    from scipy.sparse.linalg import splu
+
+    matrix = (band_to_sparse(band) + hessian).tocsc()
+    try:
+        z = splu(matrix).solve(np.column_stack([residual, gradient]))
+    except RuntimeError:  # an exactly singular matrix
+        return np.zeros(free_index.shape[0]), 0.0, False
+    return banded.bordered_increment(np.ascontiguousarray(z), gradient, volume_error,
+                                     free_index)
+
+
+def contact_roundoff(terms: ContactTerms, free_dofs: np.ndarray) -> float:
+    """ROUNDOFF_FACTOR eps | |H| |x| |_2 of the barrier's Hessian H (the solver's round-off
+    floor of |R|, `banded.roundoff_floor`)."""
+    moved = abs(terms.hessian) @ np.abs(free_dofs)
+    return banded.ROUNDOFF_FACTOR * float(np.finfo(float).eps) * float(np.linalg.norm(moved))

@@ -38,7 +38,7 @@ import numpy as np
 
 from inflatables.contract import Status
 from inflatables.settings import SettingError, build, declarations
-from structure_node.config import GeometrySettings, StructureSettings
+from structure_node.config import GeometrySettings, StructureSettings, contact_settings
 from structure_node.geometry import reference_curve
 from structure_node.solver import NewtonResult, StructureSolver, StructureState
 
@@ -59,7 +59,8 @@ class StructureComponent:
     # -- life cycle ------------------------------------------------------------------
 
     def instantiate(self, config: dict) -> dict:
-        """Build from the scene sections {"geometry": {...}, "structure": {...}}.
+        """Build from the scene sections {"geometry": {...}, "structure": {...}} and,
+        optionally, "contact": {...} (``structure_node.config.contact_settings``).
 
         Returns the capabilities {"can_get_set_state": True, "n_nodes", "model"}; n_nodes
         is the number of interface points, k * elements + 1.
@@ -67,13 +68,14 @@ class StructureComponent:
         if not isinstance(config, dict):
             raise ValueError(f"config: expected a dict with sections geometry, structure; "
                              f"got {type(config).__name__}")
-        unknown = sorted(set(config) - {"geometry", "structure"})
+        unknown = sorted(set(config) - {"geometry", "structure", "contact"})
         if unknown:
             raise ValueError(f"config: unknown section(s) {', '.join(map(repr, unknown))}; "
-                             "accepted: geometry, structure")
+                             "accepted: geometry, structure, contact")
         geometry = _section(GeometrySettings, "geometry", config.get("geometry"))
         structure = _section(StructureSettings, "structure", config.get("structure"))
-        self._solver = StructureSolver(reference_curve(geometry), structure)
+        contact = contact_settings(config.get("contact"))
+        self._solver = StructureSolver(reference_curve(geometry), structure, contact)
         self._state = self._last_step = None
         return {"can_get_set_state": True, "n_nodes": self._solver.mesh.n_interface,
                 "model": structure.model}

@@ -155,8 +155,10 @@ class ContactSettings:
                                        "obstacles and the inlet chord (an IPC barrier)")
     dhat: float = setting(0.01, low=0, low_open=True,
                           doc="barrier distance: parts closer than this repel")
-    stiffness: float = setting(100.0, low=0, low_open=True,
-                               doc="kappa, the barrier's stiffness (pressure per length)")
+    stiffness: float = setting(
+        1.0, low=0, low_open=True,
+        doc="barrier pressure scale k: kappa = k / dhat, the contact pressure is 1.19 k at "
+            "the gap dhat / 2")
     samples: int = setting(8, low=1, high=64,
                            doc="contact polyline points per element")
     obstacles: tuple = ()

@@ -11,6 +11,11 @@ Energy (Li et al. 2020, incremental potential contact)::
 
     E_c(x) = kappa sum_i w_i b(d_i),   b(d) = -(d - dhat)^2 ln(d / dhat) for d < dhat, else 0
 
+with kappa = k / dhat (k = ``contact.stiffness``, a pressure): the contact pressure
+-kappa b'(d) is k (dhat - d)(dhat / d - 1 - 2 ln(d / dhat)) / dhat, 1.19 k at d = dhat / 2,
+so at a given pressure the gap is a fixed fraction of dhat and the solution converges as
+dhat -> 0 at fixed k.
+
 d_i the distance of point i to the nearest segment it may touch: for a membrane sample,
 the membrane segments that are not its neighbours (the same or the adjacent element, or
 within ``NEIGHBOUR_ARC`` dhat of reference arc length) and every obstacle segment (the
@@ -180,7 +185,7 @@ class ContactModel:
 
         self._sparse = sparse
         self.dhat = float(contact.dhat)
-        self.stiffness = float(contact.stiffness)
+        self.stiffness = float(contact.stiffness) / self.dhat   # kappa
         samples = int(contact.samples)
         elements, h = mesh.elements, mesh.lengths
         s_nodes = np.concatenate([[0.0], np.cumsum(h)])

@@ -75,9 +75,7 @@ class RunComponents:
         """
         self.structure_instantiated = True
         caps = {
-            "structure": self.structure.instantiate(
-                {"geometry": dict(scene["geometry"]), "structure": dict(scene["structure"])}
-            )
+            "structure": self.structure.instantiate(_structure_config(scene))
         }
         if self.fluid is None:
             return caps
@@ -114,8 +112,7 @@ class RunComponents:
         """Put a new component in the place of ``name``'s, instantiated and initialized."""
         if name == "structure":
             self.structure = component
-            component.instantiate({"geometry": dict(scene["geometry"]),
-                                   "structure": dict(scene["structure"])})
+            component.instantiate(_structure_config(scene))
         else:
             self.fluid = component
             component.instantiate({"fluid": dict(scene["fluid"])})
@@ -158,3 +155,8 @@ class RunComponents:
             if isinstance(reported, int):
                 peaks[name] = reported
         return peaks
+
+
+def _structure_config(scene: Any) -> dict:
+    """The structure component's sections of ``scene``: geometry, structure and contact."""
+    return {name: dict(scene[name]) for name in ("geometry", "structure", "contact")}

@@ -40,9 +40,11 @@ from coordinator.coupling import CouplingSettings
 from fluid_node import DEFAULT_MODEL
 from inflatables.settings import Setting, SettingError, build, declarations, setting
 from structure_node.config import (
+    CONTACT_SETTINGS,
     GEOMETRY_SETTINGS,
     STRUCTURE_SETTINGS,
     check_geometry_relations,
+    obstacle_polylines,
 )
 
 from .inflow import InflowSettings, contour_measures
@@ -143,6 +145,7 @@ SCHEMA: dict[str, dict[str, Setting]] = {
     "inflow": INFLOW_SETTINGS,
     "coupling": COUPLING_SETTINGS,
     "output": OUTPUT_SETTINGS,
+    "contact": CONTACT_SETTINGS,
 }
 """Every section's declared keys, ``[fluid]`` with ``model`` alone: the rest of it is the
 chosen model's (:func:`scene_schema`)."""
@@ -216,6 +219,8 @@ class Scene:
         completed = {
             "geometry": {**_defaults(GEOMETRY_SETTINGS), **sections.get("geometry", {})},
             "structure": {**_defaults(STRUCTURE_SETTINGS), **sections.get("structure", {})},
+            "contact": {**_defaults(CONTACT_SETTINGS), "obstacles": [],
+                        **sections.get("contact", {})},
             "fluid": {"model": FLUID_MODEL.default, **sections.get("fluid", {})},
         }
         plain = {name: asdict(typed[name]) if name in typed else completed[name]
@@ -307,6 +312,13 @@ def _validate(raw: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
         given = raw.get(name, {})
         if not isinstance(given, Mapping):
             raise SceneError(f"[{name}] must be a table of keys")
+        obstacles = None
+        if name == "contact":  # [[contact.obstacles]]: polylines, no declared setting
+            given = dict(given)
+            try:
+                obstacles = obstacle_polylines(given.pop("obstacles", []))
+            except SettingError as error:
+                raise SceneError(str(error)) from None
         if name == "fluid":
             model = _checked(name, "model", FLUID_MODEL, given.get("model", DEFAULT_MODEL))
             keys = _fluid_keys(model)
@@ -329,6 +341,8 @@ def _validate(raw: Mapping[str, Any]) -> dict[str, dict[str, Any]]:
             key: _checked(name, key, spec, given.get(key, spec.default))
             for key, spec in keys.items()
         }
+        if obstacles is not None:
+            sections[name]["obstacles"] = [{"points": line} for line in obstacles]
     _check_relations(sections)
     _check_mesh(sections)
     return sections

@@ -150,6 +150,7 @@ class ResultWriter:
         attrs["status"] = "running"
         attrs["message"] = ""
         self._file.create_group("checkpoints")
+        _write_obstacles(self._file, _scene_section(scene, "contact").get("obstacles", []))
         self._file.flush()
 
     @classmethod
@@ -441,3 +442,13 @@ def _scene_section(scene: Any, name: str) -> Mapping[str, Any]:
         return sections[name]
     except (KeyError, TypeError):
         return {}
+
+
+def _write_obstacles(h5: h5py.File, obstacles: list[Mapping[str, Any]]) -> None:
+    """The scene's rigid obstacles ``[[contact.obstacles]]`` as group ``/obstacles``, one
+    (points, 2) dataset per polyline, named by its index "0", "1", ... (none: no group)."""
+    if not obstacles:
+        return
+    group = h5.create_group("obstacles")
+    for number, obstacle in enumerate(obstacles):
+        group.create_dataset(str(number), data=np.asarray(obstacle["points"], dtype=float))

@@ -291,9 +291,10 @@ class StructureSolver:
             if not self.inertia:
                 dofs = self._expanded(dofs, target_volume)
             pressure = state.pressure
-        if self.contact is not None:  # a start that crossed is pulled back towards x_n
-            dofs = state.dofs + self.contact.step_bound(state.dofs, dofs - state.dofs) * (
-                dofs - state.dofs)
+        if self.contact is not None:  # a start that would cross is pulled back towards x_n
+            bound = self.contact.step_bound(state.dofs, dofs - state.dofs)
+            if bound < 1.0:
+                dofs = state.dofs + bound * (dofs - state.dofs)
         evaluation = self._evaluate(dofs, pressure, problem)
         history: list[tuple[float, float]] = []
         floor = 0.0

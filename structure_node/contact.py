@@ -182,8 +182,9 @@ class ContactModel:
 
     def __init__(self, mesh: HermiteMesh, hinges: np.ndarray, contact: ContactSettings) -> None:
         from scipy import sparse
+        from scipy.spatial import cKDTree
 
-        self._sparse = sparse
+        self._sparse, self._tree = sparse, cKDTree
         self.dhat = float(contact.dhat)
         self.stiffness = float(contact.stiffness) / self.dhat   # kappa
         samples = int(contact.samples)
@@ -231,11 +232,9 @@ class ContactModel:
 
     def _membrane_pairs(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, ...]:
         """(point, segment start) of the membrane pairs whose sample is within ``radius``
-        of a segment end, neighbours excluded."""
-        from scipy.spatial import cKDTree
-
+        of a segment end, neighbours excluded (some pairs twice)."""
         n = self.n_samples
-        close = cKDTree(points[:n]).query_pairs(radius, output_type="ndarray")
+        close = self._tree(points[:n]).query_pairs(radius, output_type="ndarray")
         if not len(close):
             return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
         i, k = close[:, 0], close[:, 1]
@@ -243,10 +242,8 @@ class ContactModel:
         segment = np.concatenate([k - 1, k, i - 1, i])
         keep = (segment >= 0) & (segment < n - 1)
         point, segment = point[keep], segment[keep]
-        code = np.unique(point * n + segment)
-        point, segment = code // n, code % n
-        keep = ~self._neighbours(point, segment)
-        return point[keep], segment[keep]
+        keep = ~self._neighbours(point, segment)  # a pair found twice is harmless: the
+        return point[keep], segment[keep]         # callers take minima over the pairs
 
     def _neighbours(self, point: np.ndarray, segment: np.ndarray) -> np.ndarray:
         """Whether membrane sample ``point`` and membrane segment ``segment`` (from sample
@@ -350,9 +347,9 @@ class ContactModel:
 
     def smallest_distance(self, dofs: np.ndarray) -> float:
         """The smallest distance of a point to a segment it may touch (the membrane's
-        non-neighbouring parts and the obstacles), inf when none is within reach."""
+        non-neighbouring parts and the obstacles), inf when none is within 2 dhat."""
         points = self.points(dofs)
-        radius = 10.0 * self.dhat + 0.5 * float(np.max(np.linalg.norm(
+        radius = 2.0 * self.dhat + 0.5 * float(np.max(np.linalg.norm(
             np.diff(points[:self.n_samples], axis=0), axis=1)))
         point, a, b, _ = self._pairs(points, radius)
         z = point_segment(points[point], points[a], points[b], derivatives=0)

@@ -55,16 +55,27 @@ import numpy as np
 
 from structure_node.config import ContactSettings
 from structure_node.hermite import HermiteMesh
-from structure_node.kernels import banded
+from structure_node.kernels import banded, contact_pairs
 from structure_node.kernels.banded import BANDWIDTH
 
-__all__ = ["CCD_MARGIN", "ContactModel", "ContactTerms", "NEIGHBOUR_ARC", "band_to_sparse",
-           "barrier", "bordered_sparse_direction", "contact_roundoff", "first_contact",
-           "point_segment"]
+__all__ = ["CANDIDATE_MARGIN", "CCD_MARGIN", "ContactModel", "ContactTerms", "NEIGHBOUR_ARC",
+           "band_to_sparse", "barrier", "bordered_sparse_direction", "contact_roundoff",
+           "first_contact", "point_segment"]
 
 NEIGHBOUR_ARC = 2.0
 """Membrane parts closer than this many dhat in reference arc length are neighbours and
-never in contact (a stretch above 1/2 keeps them apart by more than dhat)."""
+never in contact (a straight stretch above 3/4 keeps them 1.5 dhat apart, farther than the
+candidates' reach (1 + CANDIDATE_MARGIN) dhat, so a membrane that is not folded has no
+candidate pairs). Measured on the deflated pancake (tests/unit/structure/test_contact_self.py,
+dhat = 0.05 against ends of radius 1/3): 2 runs through, 3 and 4 exclude parts of the
+tightly folded ends that touch and Newton fails there (line search at a relative residual
+of 3e-3 to 9e-3)."""
+
+CANDIDATE_MARGIN = 0.5
+"""The candidate pairs are those within dhat + this many dhat (delta), kept while no sample
+has moved by delta / 2 since they were found: a pair within dhat then, or meeting along a
+Newton increment that keeps every sample within delta / 2 of where the pairs were found,
+is among them, so the tree is searched again only after such a motion."""
 
 CCD_MARGIN = 0.2
 """A Newton step stops short of the earliest contact by this fraction of the way there
@@ -187,28 +198,27 @@ class ContactModel:
         self._sparse, self._tree = sparse, cKDTree
         self.dhat = float(contact.dhat)
         self.stiffness = float(contact.stiffness) / self.dhat   # kappa
-        samples = int(contact.samples)
         elements, h = mesh.elements, mesh.lengths
-        s_nodes = np.concatenate([[0.0], np.cumsum(h)])
-        xi = np.arange(samples) / samples
+        # samples per element: at most contact.samples, spaced by about dhat at most
+        counts = np.clip(np.ceil(h / self.dhat), 1, int(contact.samples)).astype(np.int64)
+        self.element = np.append(np.repeat(np.arange(elements), counts),
+                                 elements - 1).astype(np.int64)
+        first = np.concatenate([[0], np.cumsum(counts)])
+        xi = (np.arange(first[-1]) - first[self.element[:-1]]) / counts[self.element[:-1]]
+        xi = np.append(xi, 1.0)
         values = np.stack([1 - 3 * xi**2 + 2 * xi**3, xi - 2 * xi**2 + xi**3,
-                           3 * xi**2 - 2 * xi**3, -(xi**2) + xi**3], axis=1)     # (S, 4)
+                           3 * xi**2 - 2 * xi**3, -(xi**2) + xi**3], axis=1)     # (n, 4)
         scale = np.stack([np.ones(elements), h, np.ones(elements), h])          # (4, E)
-        e, j, a, k = np.meshgrid(np.arange(elements), np.arange(samples), np.arange(4),
-                                 np.arange(2), indexing="ij")
-        rows = 2 * (samples * e + j) + k
-        cols = 4 * e + 2 * a + k
-        coeff = values[j, a] * scale[a, e]
-        n = samples * elements + 1
-        last = 4 * elements + np.arange(2)
-        rows = np.concatenate([rows.ravel(), 2 * (n - 1) + np.arange(2)])
-        cols = np.concatenate([cols.ravel(), last])
-        coeff = np.concatenate([coeff.ravel(), np.ones(2)])
-        self.sampling = sparse.csr_matrix((coeff, (rows, cols)), shape=(2 * n, mesh.n_dofs))
+        n = len(xi)
+        sample, a, k = np.meshgrid(np.arange(n), np.arange(4), np.arange(2), indexing="ij")
+        owner = self.element[sample]
+        self.sampling = sparse.csr_matrix(
+            ((values[sample, a] * scale[a, owner]).ravel(),
+             ((2 * sample + k).ravel(), (4 * owner + 2 * a + k).ravel())),
+            shape=(2 * n, mesh.n_dofs))
         self.n_samples = n
-        self.arc = np.append((s_nodes[:-1, None] + xi[None, :] * h[:, None]).ravel(),
-                             s_nodes[-1])
-        self.element = np.append(np.repeat(np.arange(elements), samples), elements - 1)
+        s_nodes = np.concatenate([[0.0], np.cumsum(h)])
+        self.arc = s_nodes[self.element] + xi * h[self.element]
         spacing = np.diff(self.arc)
         self.weight = 0.5 * (np.append(spacing, 0.0) + np.append(0.0, spacing))
         self.segment_length = spacing
@@ -223,12 +233,16 @@ class ContactModel:
         ends.append(np.array([[n - 1, 0]]))  # the inlet chord, upper hinge to lower
         self.obstacle_segments = np.concatenate(ends)
         self.hinges = np.asarray(hinges, dtype=float)
+        self._found: tuple[np.ndarray, tuple[np.ndarray, ...]] | None = None
 
     # -- geometry ------------------------------------------------------------------
 
     def points(self, dofs: np.ndarray) -> np.ndarray:
         """The membrane samples then the obstacle vertices, (n + m, 2)."""
-        return np.concatenate([(self.sampling @ dofs).reshape(-1, 2), self.obstacle_vertices])
+        samples = (self.sampling @ dofs).reshape(-1, 2)
+        if not len(self.obstacle_vertices):
+            return samples
+        return np.concatenate([samples, self.obstacle_vertices])
 
     def _membrane_pairs(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, ...]:
         """(point, segment start) of the membrane pairs whose sample is within ``radius``
@@ -237,21 +251,8 @@ class ContactModel:
         close = self._tree(points[:n]).query_pairs(radius, output_type="ndarray")
         if not len(close):
             return np.empty(0, dtype=np.int64), np.empty(0, dtype=np.int64)
-        i, k = close[:, 0], close[:, 1]
-        point = np.concatenate([i, i, k, k])
-        segment = np.concatenate([k - 1, k, i - 1, i])
-        keep = (segment >= 0) & (segment < n - 1)
-        point, segment = point[keep], segment[keep]
-        keep = ~self._neighbours(point, segment)  # a pair found twice is harmless: the
-        return point[keep], segment[keep]         # callers take minima over the pairs
-
-    def _neighbours(self, point: np.ndarray, segment: np.ndarray) -> np.ndarray:
-        """Whether membrane sample ``point`` and membrane segment ``segment`` (from sample
-        ``segment`` to the next) are neighbours along the membrane."""
-        arc, reach = self.arc, NEIGHBOUR_ARC * self.dhat
-        gap = np.maximum(np.maximum(arc[segment] - arc[point], arc[point] - arc[segment + 1]),
-                         0.0)
-        return (np.abs(self.element[point] - self.element[segment]) <= 1) | (gap < reach)
+        return contact_pairs.membrane_pairs(close.astype(np.int64), self.arc, self.element,
+                                            NEIGHBOUR_ARC * self.dhat)
 
     def _pairs(self, points: np.ndarray, radius: float) -> tuple[np.ndarray, ...]:
         """Every candidate (point, segment end a, segment end b, weight) within reach."""
@@ -275,6 +276,27 @@ class ContactModel:
             members.append((v, s, s + 1, self.segment_length[s]))
         return tuple(np.concatenate(column) for column in zip(*members, strict=True))
 
+    def _candidates(self, points: np.ndarray) -> tuple[tuple[np.ndarray, ...], float]:
+        """The candidate pairs (``_pairs``) within dhat + delta (``CANDIDATE_MARGIN``) of
+        where the samples were when they were found, and the largest motion of a sample
+        since; searched again at ``points`` when that motion exceeds delta / 2."""
+        n, margin = self.n_samples, CANDIDATE_MARGIN * self.dhat
+        if self._found is not None:
+            motion = _largest_length(points[:n] - self._found[0])
+            if motion <= 0.5 * margin:
+                return self._found[1], motion
+        reach = self.dhat + margin
+        radius = reach + 0.5 * _largest_length(np.diff(points[:n], axis=0))
+        pairs = self._pairs(points, radius)
+        z = point_segment(points[pairs[0]], points[pairs[1]], points[pairs[2]], derivatives=0)
+        near = z <= reach * reach
+        self._found = (points[:n].copy(), tuple(column[near] for column in pairs))
+        return self._found[1], 0.0
+
+    def forget(self) -> None:
+        """Drop the candidate pairs: the next evaluation searches again (benchmarks)."""
+        self._found = None
+
     # -- barrier -------------------------------------------------------------------
 
     def evaluate(self, dofs: np.ndarray) -> ContactTerms | None:
@@ -283,9 +305,9 @@ class ContactModel:
         contact, bit for bit)."""
         points = self.points(dofs)
         dhat = self.dhat
-        radius = dhat + 0.5 * float(np.max(np.linalg.norm(np.diff(points[:self.n_samples],
-                                                                   axis=0), axis=1)))
-        point, a, b, weight = self._pairs(points, radius)
+        (point, a, b, weight), _ = self._candidates(points)
+        if not len(point):
+            return None
         z = point_segment(points[point], points[a], points[b], derivatives=0)
         active = z < dhat * dhat
         if not active.any():
@@ -331,15 +353,21 @@ class ContactModel:
         (1 - CCD_MARGIN) short of the first contact of any point with a segment it may
         touch (1.0 when none is met on the way)."""
         points = self.points(dofs)
-        motion = np.concatenate([(self.sampling @ increment).reshape(-1, 2),
-                                 np.zeros_like(self.obstacle_vertices)])
+        motion = (self.sampling @ increment).reshape(-1, 2)
         n = self.n_samples
-        largest = float(np.max(np.linalg.norm(motion[:n], axis=1)))
+        largest = _largest_length(motion)
         if largest == 0.0:
             return 1.0
-        radius = 2.0 * largest + 0.5 * float(np.max(np.linalg.norm(
-            np.diff(points[:n], axis=0), axis=1)))
-        point, a, b, _ = self._pairs(points, radius)
+        candidates, moved = self._candidates(points)
+        if moved + largest <= 0.5 * CANDIDATE_MARGIN * self.dhat:
+            point, a, b, _ = candidates
+            if not len(point):
+                return 1.0
+        else:  # a longer way: the pairs within twice the largest motion
+            radius = 2.0 * largest + 0.5 * _largest_length(np.diff(points[:n], axis=0))
+            point, a, b, _ = self._pairs(points, radius)
+        if len(self.obstacle_vertices):
+            motion = np.concatenate([motion, np.zeros_like(self.obstacle_vertices)])
         t = first_contact(points[point], motion[point], points[a], motion[a], points[b],
                           motion[b])
         earliest = float(t.min()) if len(t) else np.inf
@@ -391,3 +419,10 @@ def contact_roundoff(terms: ContactTerms, free_dofs: np.ndarray) -> float:
     floor of |R|, `banded.roundoff_floor`)."""
     moved = abs(terms.hessian) @ np.abs(free_dofs)
     return banded.ROUNDOFF_FACTOR * float(np.finfo(float).eps) * float(np.linalg.norm(moved))
+
+
+def _largest_length(vectors: np.ndarray) -> float:
+    """max_i |v_i| of (m, 2) vectors (0.0 for none)."""
+    if not len(vectors):
+        return 0.0
+    return float(np.sqrt(np.max(np.einsum("ik,ik->i", vectors, vectors))))

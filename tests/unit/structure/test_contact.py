@@ -69,7 +69,7 @@ def test_energy_gradient_and_hessian_in_the_dofs_match_finite_differences():
     mesh, model, curve = _arc_model(contact)
     dofs = _pinched(curve, mesh)
     terms = model.evaluate(dofs)
-    assert terms is not None and terms.pairs > 10
+    assert terms is not None and terms.pairs >= 4
     free = mesh.free
     h = 1e-7
     rng = np.random.default_rng(0)

@@ -39,9 +39,9 @@ def _deflate(enabled: bool) -> tuple[float, int, int]:
 def test_deflated_walls_stay_apart_with_contact_and_cross_without(enabled):
     smallest, pairs, _ = _deflate(enabled)
     if enabled:
-        # measured: 0.40 dhat, some 100 points in contact at the end
+        # measured: 0.52 dhat, 52 points in contact at the end
         assert smallest >= 0.25 * DHAT
-        assert pairs > 50
+        assert pairs > 20
     else:
         # measured: 1.3e-4 dhat, the walls pass through each other
         assert smallest < 0.01 * DHAT

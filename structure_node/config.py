@@ -154,13 +154,15 @@ class ContactSettings:
     enabled: bool = setting(False, doc="frictionless self-contact and contact with the "
                                        "obstacles and the inlet chord (an IPC barrier)")
     dhat: float = setting(0.01, low=0, low_open=True,
-                          doc="barrier distance: parts closer than this repel")
+                          doc="barrier distance: parts closer than this repel "
+                              "(docs/design.md#contact)")
     stiffness: float = setting(
         1.0, low=0, low_open=True,
         doc="barrier pressure scale k: kappa = k / dhat, the contact pressure is 1.19 k at "
             "the gap dhat / 2")
     samples: int = setting(8, low=1, high=64,
-                           doc="contact polyline points per element")
+                           doc="contact polyline points per element at most (about dhat "
+                               "apart at least)")
     obstacles: tuple = ()
 
     def __post_init__(self) -> None:

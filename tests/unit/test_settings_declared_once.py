@@ -35,6 +35,7 @@ OWNERS = {
     "inflow": scene_module.INFLOW_SETTINGS,
     "coupling": scene_module.COUPLING_SETTINGS,
     "output": scene_module.OUTPUT_SETTINGS,
+    "contact": structure_config.CONTACT_SETTINGS,
 }
 
 
@@ -47,7 +48,7 @@ def _facts(setting: Setting) -> tuple:
 def test_the_scene_schema_is_the_components_declarations(model):
     schema = scene_schema(model)
     assert list(schema) == ["run", "geometry", "structure", "fluid", "inflow", "coupling",
-                            "output"]
+                            "output", "contact"]
     for section, declared in OWNERS.items():
         assert schema[section] is declared  # derived: the very same objects
     fluid = {"model": scene_module.FLUID_MODEL, **settings_of(model)}
@@ -62,7 +63,9 @@ def test_the_scene_schema_is_the_components_declarations(model):
 def test_scene_defaults_are_the_components_defaults(model):
     scene = load_scene({"fluid": {"model": model}})
     for section, declared in OWNERS.items():
-        assert scene[section] == {key: s.default for key, s in declared.items()}
+        # [[contact.obstacles]] is a list of tables, no declared setting: none by default
+        extra = {"obstacles": []} if section == "contact" else {}
+        assert scene[section] == {**{key: s.default for key, s in declared.items()}, **extra}
     assert scene["geometry"] == dataclasses.asdict(build(GeometrySettings, "geometry", {}))
     assert scene["structure"] == dataclasses.asdict(build(StructureSettings, "structure", {}))
     fluid = {key: value for key, value in scene["fluid"].items() if key != "model"}

@@ -50,7 +50,15 @@ A failed line search within STAGNATION_FACTOR of that test is accepted (round-of
 stagnation). When the force test holds before and after the full Newton step (|R| at its
 round-off floor, fine meshes), that step is taken if it reduces |A - V|: the noise of |R|
 would otherwise defeat the descent test of phi and leave the volume error above its
-tolerance. Failure (iteration cap, failed line search, singular or non-finite system) returns a
+tolerance.
+With contact on (``contact.enabled``, `structure_node.contact`, docs/design.md#contact) the
+barrier's gradient joins R and the force scale, and its Hessian K; while a pair is within
+dhat the bordered solve factorises the band plus that sparse Hessian with SuperLU
+(`contact.bordered_sparse_direction`), and every line search, and a Newton start that moves
+from x_n, begins at the fraction of the step that the continuous collision check allows
+(`ContactModel.step_bound`), so that no iterate crosses. With no pair within dhat and no
+collision on the way, the iteration is the one without contact, bit for bit.
+Failure (iteration cap, failed line search, singular or non-finite system) returns a
 ``Status.DISCARD`` result and the caller's state is untouched.
 """
 

@@ -5,8 +5,8 @@ dhat, and how its search scales.
    refinement, dt = 0.44, uniform pressure: 10 inflation steps first) at
    geometry.elements = 512, with contact off and on (dhat = 0.01, default samples; no pair
    within dhat, so the two runs are the same bit for bit): the wall time of the same steps
-   divided by their Newton iterations, the median of ``--repeats`` runs, and the ratio on
-   / off (target: at most 1.5).
+   divided by their Newton iterations, the median of ``--repeats`` runs (off and on in
+   turn), and the ratio on / off (target: at most 1.5).
 2. The search: one barrier evaluation (``ContactModel.evaluate``: the samples, the tree,
    the candidate pairs and their distances, no pair active) and one collision check
    (``step_bound`` along a random increment of 1e-3 per dof, which moves samples beyond the
@@ -58,24 +58,27 @@ def _inflation(elements: int, contact) -> tuple[StructureSolver, object, float]:
 def newton_iteration_cost(repeats: int) -> None:
     print("Newton iteration, pancake 512 elements, no pair within dhat")
     print(f"{'contact':>8} {'iterations':>10} {'median [ms]':>12} {'ratio':>7}")
-    baseline = None
-    for label, contact in (("off", None),
-                           ("on", contact_settings({"enabled": True, "dhat": 0.01}))):
-        solver, state, volume = _inflation(512, contact)
-        times, iterations = [], 0
-        for _ in range(repeats):
-            current, target, elapsed, iterations = state, volume, 0.0, 0
+    runs = {label: _inflation(512, contact) for label, contact in (
+        ("off", None), ("on", contact_settings({"enabled": True, "dhat": 0.01})))}
+    times: dict[str, list[float]] = {label: [] for label in runs}
+    iterations = {}
+    for _ in range(repeats):   # off and on in turn, so that a change of load hits both
+        for label, (solver, state, volume) in runs.items():
+            current, target, elapsed, count = state, volume, 0.0, 0
             for _ in range(TIMED_STEPS):
                 target += 0.01 * DT
                 start = time.perf_counter()
                 result = solver.step(current, DT, None, target)
                 elapsed += time.perf_counter() - start
-                iterations += result.newton_iterations
+                count += result.newton_iterations
                 current = result.state
-            times.append(elapsed / iterations)
-        median = statistics.median(times)
-        baseline = baseline or median
-        print(f"{label:>8} {iterations:>10} {1e3 * median:>12.3f} {median / baseline:>7.2f}")
+            times[label].append(elapsed / count)
+            iterations[label] = count
+    baseline = statistics.median(times["off"])
+    for label in runs:
+        median = statistics.median(times[label])
+        print(f"{label:>8} {iterations[label]:>10} {1e3 * median:>12.3f} "
+              f"{median / baseline:>7.2f}")
 
 
 def search_scaling(repeats: int) -> None:

@@ -212,6 +212,8 @@ class ContactModel:
         n = len(xi)
         sample, a, k = np.meshgrid(np.arange(n), np.arange(4), np.arange(2), indexing="ij")
         owner = self.element[sample]
+        self._coefficients = np.ascontiguousarray(values * scale[:, self.element].T)
+        self._first_dof = 4 * self.element
         self.sampling = sparse.csr_matrix(
             ((values[sample, a] * scale[a, owner]).ravel(),
              ((2 * sample + k).ravel(), (4 * owner + 2 * a + k).ravel())),
@@ -239,7 +241,8 @@ class ContactModel:
 
     def points(self, dofs: np.ndarray) -> np.ndarray:
         """The membrane samples then the obstacle vertices, (n + m, 2)."""
-        samples = (self.sampling @ dofs).reshape(-1, 2)
+        samples = contact_pairs.sample_points(self._coefficients, self._first_dof,
+                                              np.ascontiguousarray(dofs, dtype=float))
         if not len(self.obstacle_vertices):
             return samples
         return np.concatenate([samples, self.obstacle_vertices])
@@ -353,24 +356,37 @@ class ContactModel:
         (1 - CCD_MARGIN) short of the first contact of any point with a segment it may
         touch (1.0 when none is met on the way)."""
         points = self.points(dofs)
-        motion = (self.sampling @ increment).reshape(-1, 2)
+        motion = contact_pairs.sample_points(self._coefficients, self._first_dof,
+                                             np.ascontiguousarray(increment, dtype=float))
         n = self.n_samples
         largest = _largest_length(motion)
         if largest == 0.0:
             return 1.0
-        candidates, moved = self._candidates(points)
-        if moved + largest <= 0.5 * CANDIDATE_MARGIN * self.dhat:
-            point, a, b, _ = candidates
-            if not len(point):
+        margin = CANDIDATE_MARGIN * self.dhat
+        found = self._found
+        moved = np.inf if found is None else _largest_length(points[:n] - found[0])
+        searched = moved + largest > 0.5 * margin
+        if not searched:
+            pairs = found[1]
+            if not len(pairs[0]):
                 return 1.0
-        else:  # a longer way: the pairs within twice the largest motion
-            radius = 2.0 * largest + 0.5 * _largest_length(np.diff(points[:n], axis=0))
-            point, a, b, _ = self._pairs(points, radius)
+        else:  # a longer way: the pairs that may meet, or come within reach at its end
+            reach = self.dhat + margin
+            radius = reach + 2.0 * largest + 0.5 * _largest_length(np.diff(points[:n], axis=0))
+            pairs = self._pairs(points, radius)
         if len(self.obstacle_vertices):
             motion = np.concatenate([motion, np.zeros_like(self.obstacle_vertices)])
+        point, a, b = pairs[:3]
         t = first_contact(points[point], motion[point], points[a], motion[a], points[b],
                           motion[b])
         earliest = float(t.min()) if len(t) else np.inf
+        if earliest > 1.0 and searched:
+            # the whole way is free: its end's candidates are among these pairs (a pair
+            # within reach there was within reach + 2 largest here), kept for the end
+            end = points + motion
+            z = point_segment(end[point], end[a], end[b], derivatives=0)
+            near = z <= (self.dhat + margin) ** 2
+            self._found = (end[:n].copy(), tuple(column[near] for column in pairs))
         return 1.0 if earliest > 1.0 else (1.0 - CCD_MARGIN) * earliest
 
     def smallest_distance(self, dofs: np.ndarray) -> float:

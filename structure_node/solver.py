@@ -422,7 +422,7 @@ class StructureSolver:
         return moved
 
     def _roundoff_floor(self, band: np.ndarray, dofs: np.ndarray,
-                        contact: ContactTerms | None) -> float:
+                        contact: ContactTerms | None = None) -> float:
         """Round-off level of |R|: representing x to eps |x_j| per entry moves R_i by up
         to sum_j |K_ij| eps |x_j|; the 2-norm of that vector, times
         `banded.ROUNDOFF_FACTOR` (`banded.roundoff_floor`), plus the same of the

@@ -1,5 +1,9 @@
-"""The contact's candidate pairs of the membrane, filtered in one compiled pass
-(``structure_node.contact``).
+"""The contact's compiled loops (``structure_node.contact``): the sample points of the
+Hermite curve, and the candidate pairs of the membrane filtered in one pass.
+
+``sample_points``: p_i = sum_a N_a(xi_i) scale_a u_a over the four shape functions of the
+sample's element (the product B x of the sampling matrix, without scipy's per-call cost,
+which was most of the contact's cost per Newton iteration when no pair is near).
 
 ``cKDTree.query_pairs`` gives the pairs of samples (i, k), i < k, closer than the search
 radius; every such pair stands for the four (point, segment) pairs (i, k - 1), (i, k),
@@ -16,7 +20,7 @@ from numba import njit
 
 from structure_node.kernels import JIT
 
-__all__ = ["membrane_pairs"]
+__all__ = ["membrane_pairs", "sample_points"]
 
 
 @njit(**JIT)
@@ -55,3 +59,19 @@ def membrane_pairs(close, arc, element, reach):
                 segment[count] = s
                 count += 1
     return point[:count], segment[:count]
+
+
+@njit(**JIT)
+def sample_points(coefficients, first_dof, dofs):
+    """The samples (n, 2): p_i,k = sum_a coefficients[i, a] dofs[first_dof[i] + 2 a + k]
+    (``coefficients`` (n, 4) the shape functions times their scale, ``first_dof`` (n,) the
+    first global dof 4 e of each sample's element)."""
+    n = coefficients.shape[0]
+    out = np.zeros((n, 2))
+    for i in range(n):
+        base = first_dof[i]
+        for a in range(4):
+            c = coefficients[i, a]
+            out[i, 0] += c * dofs[base + 2 * a]
+            out[i, 1] += c * dofs[base + 2 * a + 1]
+    return out

@@ -189,9 +189,13 @@ class ContactModel:
     mesh : HermiteMesh
     hinges : (2, 2) the lower and upper hinge.
     contact : ContactSettings
+    every_element : bool
+        False (the solver's): min(contact.samples, ceil(h / dhat)) samples per element; True
+        (the checks of no crossing): contact.samples on every element.
     """
 
-    def __init__(self, mesh: HermiteMesh, hinges: np.ndarray, contact: ContactSettings) -> None:
+    def __init__(self, mesh: HermiteMesh, hinges: np.ndarray, contact: ContactSettings,
+                 every_element: bool = False) -> None:
         from scipy import sparse
         from scipy.spatial import cKDTree
 
@@ -200,7 +204,8 @@ class ContactModel:
         self.stiffness = float(contact.stiffness) / self.dhat   # kappa
         elements, h = mesh.elements, mesh.lengths
         # samples per element: at most contact.samples, spaced by about dhat at most
-        counts = np.clip(np.ceil(h / self.dhat), 1, int(contact.samples)).astype(np.int64)
+        counts = np.clip(np.full(elements, np.inf) if every_element else np.ceil(h / self.dhat),
+                         1, int(contact.samples)).astype(np.int64)
         self.element = np.append(np.repeat(np.arange(elements), counts),
                                  elements - 1).astype(np.int64)
         first = np.concatenate([[0], np.cumsum(counts)])

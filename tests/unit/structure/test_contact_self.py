@@ -19,7 +19,7 @@ def _deflate(enabled: bool) -> tuple[float, int, int]:
     contact = contact_settings({"enabled": enabled, "dhat": DHAT})
     solver = StructureSolver(curve, StructureSettings(bending=1e-4), contact)
     dense = ContactModel(solver.mesh, curve.hinges,
-                         contact_settings({"dhat": DHAT, "samples": 16}))
+                         contact_settings({"dhat": DHAT, "samples": 16}), every_element=True)
     state = solver.initial_state(0.0)
     start = solver.volume(state.dofs)
     smallest = np.inf
@@ -39,7 +39,7 @@ def _deflate(enabled: bool) -> tuple[float, int, int]:
 def test_deflated_walls_stay_apart_with_contact_and_cross_without(enabled):
     smallest, pairs, _ = _deflate(enabled)
     if enabled:
-        # measured: 0.52 dhat, 52 points in contact at the end
+        # measured: 0.43 dhat, 52 points in contact at the end
         assert smallest >= 0.25 * DHAT
         assert pairs > 20
     else:

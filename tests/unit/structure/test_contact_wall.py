@@ -61,7 +61,8 @@ def _inflate(dhat: float, elements: int = 32, steps: int = 12):
                                 "obstacles": [{"points": [[WALL, -2.0], [WALL, 2.0]]}]})
     solver = StructureSolver(curve, StructureSettings(bending=0.0, inertia=False), contact)
     dense = ContactModel(solver.mesh, curve.hinges,
-                         contact_settings({"dhat": dhat, "samples": 64}))
+                         contact_settings({"dhat": dhat, "samples": 64}),
+                         every_element=True)
     state = solver.initial_state(0.0)
     start = solver.volume(state.dofs)
     smallest = np.inf

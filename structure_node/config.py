@@ -15,14 +15,16 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
-from inflatables.settings import Setting, SettingError, declarations, setting
+from inflatables.settings import Setting, SettingError, build, declarations, setting
 from structure_node.points_file import read_points
 from structure_node.time_integrators import TIME_SCHEMES
 
 __all__ = [
+    "CONTACT_SETTINGS",
+    "ContactSettings",
     "GEOMETRY_KINDS",
     "GEOMETRY_SETTINGS",
     "GeometrySettings",
@@ -34,6 +36,8 @@ __all__ = [
     "STRUCTURE_SETTINGS",
     "StructureSettings",
     "check_geometry_relations",
+    "contact_settings",
+    "obstacle_polylines",
 ]
 
 HINGE_REFINEMENT_MAX = 12
@@ -169,3 +173,63 @@ GEOMETRY_SETTINGS: dict[str, Setting] = declarations(GeometrySettings)
 STRUCTURE_SETTINGS: dict[str, Setting] = declarations(StructureSettings)
 """The ``[structure]`` keys (docs/design.md#models)."""
 
+
+
+@dataclass(frozen=True)
+class ContactSettings:
+    """The ``[contact]`` keys (docs/design.md#contact), and ``[[contact.obstacles]]``: the
+    rigid obstacles, each a table with ``points``, a polyline of at least two [x, y]
+    points (``obstacles`` is no declared setting: it is checked by
+    :func:`contact_settings`)."""
+
+    enabled: bool = setting(False, doc="frictionless self-contact and contact with the "
+                                       "obstacles and the inlet chord (an IPC barrier)")
+    dhat: float = setting(0.01, low=0, low_open=True,
+                          doc="barrier distance: parts closer than this repel "
+                              "(docs/design.md#contact)")
+    stiffness: float = setting(
+        1.0, low=0, low_open=True,
+        doc="barrier pressure scale k: kappa = k / dhat, the contact pressure is 1.19 k at "
+            "the gap dhat / 2")
+    samples: int = setting(8, low=1, high=64,
+                           doc="contact polyline points per element at most (about dhat "
+                               "apart at least)")
+    obstacles: tuple = ()
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "obstacles", tuple(
+            tuple(tuple(float(c) for c in point) for point in line) for line in self.obstacles))
+
+
+CONTACT_SETTINGS: dict[str, Setting] = declarations(ContactSettings)
+"""The declared ``[contact]`` keys (``obstacles`` apart, :func:`contact_settings`)."""
+
+
+def obstacle_polylines(given: Any) -> list[list[list[float]]]:
+    """``[[contact.obstacles]]`` checked: a list of tables, each with the one key
+    ``points``, a list of at least two finite [x, y] (SettingError naming the obstacle)."""
+    if not isinstance(given, list):
+        raise SettingError(f"contact.obstacles must be an array of tables "
+                           f"([[contact.obstacles]]), got {given!r}")
+    lines = []
+    for number, table in enumerate(given):
+        where = f"contact.obstacles[{number}]"
+        if not isinstance(table, Mapping) or set(table) != {"points"}:
+            raise SettingError(f"{where} must be a table with the one key points, got "
+                               f"{table!r}")
+        points = table["points"]
+        if (not isinstance(points, list) or len(points) < 2
+                or not all(isinstance(p, list) and len(p) == 2
+                           and all(isinstance(c, int | float) and not isinstance(c, bool)
+                                   and math.isfinite(c) for c in p) for p in points)):
+            raise SettingError(f"{where}.points must be at least two [x, y] points of "
+                               f"finite numbers, got {points!r}")
+        lines.append([[float(c) for c in p] for p in points])
+    return lines
+
+
+def contact_settings(given: Mapping[str, Any] | None) -> ContactSettings:
+    """The ``[contact]`` section of a mapping, every key checked once (SettingError)."""
+    given = dict(given or {})
+    obstacles = obstacle_polylines(given.pop("obstacles", []))
+    return replace(build(ContactSettings, "contact", given), obstacles=tuple(obstacles))

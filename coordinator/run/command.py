@@ -10,6 +10,7 @@ whatever ends the run: with the summary, or with status failed and how to contin
 
 from __future__ import annotations
 
+import os
 import shlex
 import sys
 from pathlib import Path
@@ -21,7 +22,7 @@ from inflatables.wire.codec import NodeTimeout
 
 from . import claims, compose
 from .progress import ProgressBar
-from .results import ResultWriter
+from .results import ResultsFileInUse, ResultsWriteError, ResultWriter, system_reason
 from .resume import not_applying, resume_writer, resumed
 from .scene import load_scene
 from .summary import memory_listing
@@ -41,14 +42,16 @@ the potential model's ``fluid_node.kernels.laplace`` compiles in its first run (
 
 def kernels_cached() -> bool:
     """Whether numba's cache holds kernels of every module of ``COMPILED_MODULES``: its
-    index files (``<module>.<kernel>-<line>.pyXY.nbi``) next to the module, in
-    ``__pycache__``. A heuristic for the first-run message only: a cache elsewhere
-    (``NUMBA_CACHE_DIR``) reads as missing, a stale one (changed sources) as present."""
+    index files (``<module>.<kernel>-<line>.pyXY.nbi``) in the module's folder of the
+    per-user cache directory (``inflatables.numba_cache``). A heuristic for the first-run
+    message only: a stale cache (changed sources) reads as present."""
     import importlib.util
+
+    from inflatables.numba_cache import kernel_cache_folder
 
     for module in COMPILED_MODULES:
         source = Path(importlib.util.find_spec(module).origin)
-        if not any((source.parent / "__pycache__").glob(f"{source.stem}.*.nbi")):
+        if not any(kernel_cache_folder(source).glob(f"{source.stem}.*.nbi")):
             return False
     return True
 
@@ -83,10 +86,12 @@ def run_command(args: Any) -> int:
                     EXIT_BAD_INPUT,
                 )
             try:
-                writer = ResultWriter(out, scene)
+                writer = ResultWriter(out, scene)  # locked before it is truncated
+            except ResultsFileInUse as error:
+                raise CommandError(str(error), EXIT_BAD_INPUT) from error
             except (OSError, ValueError) as error:
-                raise CommandError(f"cannot write results file {str(out)!r}: {error}",
-                                   EXIT_BAD_INPUT) from error
+                raise CommandError(f"cannot write results file {str(out)!r}: "
+                                   f"{system_reason(error)}", EXIT_BAD_INPUT) from error
         show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
         if not args.quiet and not kernels_cached():
             print("inflatables: first run after an installation: the components compile their "
@@ -107,6 +112,12 @@ def run_command(args: Any) -> int:
             if interrupted(error):
                 # Ctrl-C, then a clean-up error (e.g. a node that went away meanwhile)
                 raise KeyboardInterrupt from error
+            if isinstance(error, ResultsWriteError):  # a full disk: the file is consistent
+                raise CommandError(
+                    f"run aborted: {error}; the file keeps the {writer.steps_written} steps "
+                    "written before (status failed); make room, then continue with: "
+                    f"inflatables run --resume {shlex.quote(str(out))}", EXIT_FAILED,
+                ) from error
             # a node's failure carries its output tail on further lines: one line here,
             # the whole text with --traceback
             first, *more = str(error).splitlines() or [""]
@@ -132,10 +143,20 @@ def run_command(args: Any) -> int:
 
 def results_path(args: Any, scene: Any) -> Path:
     """The results file of ``run``: ``--out`` or the scene's run.output, checked before any
-    work (not empty, not a directory, not the scene file itself, even with --overwrite)."""
+    work (not empty, a name the file system accepts, in a folder that exists, not a
+    directory, not the scene file itself, even with --overwrite)."""
     if args.out is not None and not args.out.strip():
         raise CommandError("--out: empty file name", EXIT_BAD_INPUT)
     out = Path(args.out if args.out else scene["run"]["output"])
+    folder = out.parent
+    if not folder.is_dir():
+        raise CommandError(f"--out {str(out)!r}: the folder {str(folder)!r} does not exist; "
+                           "create it first or write elsewhere", EXIT_BAD_INPUT)
+    longest = os.pathconf(folder, "PC_NAME_MAX")
+    if len(os.fsencode(out.name)) > longest:
+        raise CommandError(f"--out: the file name {out.name[:40]!r}... has "
+                           f"{len(os.fsencode(out.name))} bytes; the file system takes at "
+                           f"most {longest}", EXIT_BAD_INPUT)
     if out.is_dir():
         raise CommandError(f"--out {str(out)!r} is a directory; give a file name such as "
                            f"{str(out / 'run.h5')!r}", EXIT_BAD_INPUT)

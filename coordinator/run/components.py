@@ -99,6 +99,44 @@ class RunComponents:
         self.fluid_rolls_back = not stateless
         return caps
 
+    def start(self, scene: Any, restart: Any, max_restarts: int,
+              restarts: list[dict]) -> tuple[dict, dict]:
+        """Instantiate and initialize both components (:meth:`instantiate`); a node that
+        dies or stops answering meanwhile (its start included: a kill during its warm-up)
+        is replaced through ``restart(name)`` and both are started again, as long as
+        ``restarts`` (the run's restarts so far, appended to here: time 0, step 0, node,
+        cause) holds fewer than ``max_restarts``. Returns the capabilities and the
+        structure's initial state.
+
+        Raises
+        ------
+        NodeDied, NodeTimeout, NodeUnavailable
+            Without ``restart``, or when no component's node is unreachable.
+        RuntimeError
+            A failure after ``max_restarts`` restarts, naming the node and the limit.
+        """
+        while True:
+            try:
+                caps = self.instantiate(scene)
+                init = self.structure.initialize(0.0)
+                if self.fluid is not None:
+                    self.fluid.initialize(0.0)
+                return caps, init
+            except NODE_FAILURES as failure:
+                failed = self.unreachable()
+                if restart is None or not failed:
+                    raise
+                if len(restarts) >= max_restarts:
+                    raise RuntimeError(
+                        f"the {' and '.join(failed)} node failed during the start after "
+                        f"{len(restarts)} restart(s) (run.max_restarts = {max_restarts}): "
+                        f"{failure}") from failure
+                for name in failed:
+                    _log.warning("restarting the %s node during the start: %s", name, failure)
+                    setattr(self, name, restart(name))
+                    restarts.append({"time": 0.0, "step": 0, "node": name,
+                                     "cause": str(failure).splitlines()[0]})
+
     def coupled(self, traction_shape: tuple[int, int]) -> CoupledComponents:
         """The components as the coupling scheme drives them."""
         return CoupledComponents(self.structure, self.fluid, self.fluid_rolls_back,

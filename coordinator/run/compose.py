@@ -51,13 +51,16 @@ def run_components(
     run_id = options.pop("run_id", None) or claims.new_run_id()
     # The time loop (and through it scipy, 0.3 s) is imported while the nodes start, not
     # before the coordinator has started them.
+    # a node killed before it comes alive is started again by the launcher, within the
+    # run's budget of restarts; the time loop records those and counts them in
     with launch_nodes(run_id, components, meanwhile=_import_time_loop,
+                      start_restarts=scene["run"]["max_restarts"],
                       **options) as started, threadpool_limits(1):
         from .timeloop import run_coupled
 
         return run_coupled(scene, started["structure"], None if uniform else started["fluid"],
                            recorder=writer, progress=progress, resume=resume,
-                           restart=started.restart)
+                           restart=started.restart, restarted=started.restarts)
 
 
 def _import_time_loop() -> None:

@@ -12,9 +12,10 @@ See docs/design.md#wire-protocol.
 
 :func:`launch_nodes` opens the coordinator's zenoh session listening on a fresh unix
 socket ``unixsock-stream//tmp/inflatables-<run_id>.sock``, starts one process per
-requested component (``python -m <component>_node.node --run-id ID --connect
-ENDPOINT``; only the components asked for, so the uniform fluid starts no fluid
-process), and waits until every node's liveliness token is there. On leaving the block,
+requested component (``python -P -m <component>_node.node --run-id ID --connect
+ENDPOINT``, :func:`node_command`: a node imports the installed package whatever the
+current directory holds; only the components asked for, so the uniform fluid starts no
+fluid process), and waits until every node's liveliness token is there. On leaving the block,
 normally, with an exception or with Ctrl-C, it terminates every process it started
 (SIGTERM, then SIGKILL after a grace period), closes the session and removes the socket
 and its ``.lock`` file.
@@ -57,7 +58,7 @@ from inflatables.wire.session import open_session
 from .claims import RunClaim, claim_run, socket_path
 
 __all__ = ["NodeProcess", "NodeStartError", "Nodes", "connect_endpoint", "external_command",
-           "launch_nodes"]
+           "launch_nodes", "node_command"]
 
 STDERR_TAIL_CHARS = 4000
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -123,6 +124,9 @@ class Nodes:
     listen: list[str] = field(default_factory=list)
     external: list[str] = field(default_factory=list)
     _restart: Any = field(default=None, repr=False)
+    restarts: list[dict] = field(default_factory=list)
+    """Nodes started again because they were killed before they came alive: time 0,
+    step 0, node, cause (``launch_nodes``' ``start_restarts``)."""
 
     def __getitem__(self, name: str) -> RemoteComponent:
         return self.components[name]
@@ -139,6 +143,23 @@ class Nodes:
     def messages_sent(self) -> dict[str, int]:
         """Calls sent to each component of this run by this process."""
         return messages_sent(self.run_id)
+
+
+def node_command(name: str) -> list[str]:
+    """argv prefix of the node of component ``name``: ``python -P -m <name>_node.node``.
+
+    ``-P`` (Python 3.11+) leaves the current directory out of ``sys.path``: a directory
+    holding packages of the same names (a user's own ``coordinator/``, a copy of
+    ``structure_node/``) is not imported. The project's code comes from where this
+    process's comes from (``PYTHONPATH``, :func:`_child_environment`). On Python 3.10,
+    which has no ``-P``, the same through ``runpy`` with the first entry of ``sys.path``
+    (the current directory, for ``-c``) removed.
+    """
+    module = f"{name}_node.node"
+    if sys.version_info >= (3, 11):
+        return [sys.executable, "-P", "-m", module]
+    return [sys.executable, "-c", "import runpy, sys; del sys.path[0]; "
+            f"runpy.run_module({module!r}, run_name='__main__', alter_sys=True)"]
 
 
 def _child_environment() -> dict[str, str]:
@@ -228,6 +249,7 @@ def launch_nodes(
     external: Sequence[str] = (),
     claim: RunClaim | None = None,
     meanwhile: Callable[[], object] | None = None,
+    start_restarts: int = 0,
 ) -> Iterator[Nodes]:
     """Start one node process per component and yield their proxies; stop them on exit.
 
@@ -237,7 +259,7 @@ def launch_nodes(
         The run's id (see :func:`new_run_id`), in every key expression.
     components : sequence of str
         Component names to start, e.g. ``["structure"]`` or ``["structure", "fluid"]``;
-        component ``c`` runs ``python -m c_node.node``.
+        component ``c`` runs ``python -P -m c_node.node`` (:func:`node_command`).
     endpoint : str, optional
         Endpoint the coordinator listens on and the nodes connect to. Default: the fresh
         unix socket ``unixsock-stream//tmp/inflatables-<run_id>.sock``.
@@ -248,7 +270,7 @@ def launch_nodes(
     grace : float
         Seconds between SIGTERM and SIGKILL when stopping the nodes.
     commands : mapping, optional
-        Command (argv prefix) per component instead of ``python -m <c>_node.node``;
+        Command (argv prefix) per component instead of :func:`node_command`;
         ``--run-id`` and ``--connect`` are appended.
     listen : sequence of str
         More endpoints the coordinator listens on, for nodes on other machines, e.g.
@@ -297,6 +319,7 @@ def launch_nodes(
         env = _child_environment()
         processes: list[NodeProcess] = []
         proxies: dict[str, RemoteComponent] = {}
+        restarts: list[dict] = []
         # Clean-up runs in reverse order of registration, each step also when an earlier
         # one raised (e.g. a second Ctrl-C while _stop waits): stop the processes, close
         # the proxies, undeclare the token, close the session and the logs, remove the
@@ -317,7 +340,7 @@ def launch_nodes(
             closing_proxies.callback(proxies[name].close)
             if name in external:
                 return
-            argv = list(commands.get(name, [sys.executable, "-m", f"{name}_node.node"]))
+            argv = list(commands.get(name, node_command(name)))
             argv += ["--run-id", run_id, "--connect", endpoint]
             log = tempfile.TemporaryFile(prefix=f"inflatables-{run_id}-{name}-")
             try:
@@ -351,6 +374,15 @@ def launch_nodes(
             newest = {node.name: node for node in processes if node.name in started}
             for node in newest.values():
                 while not proxies[node.name].wait_alive(0.02):
+                    if node.popen.poll() is not None and (
+                            node.popen.returncode < 0 and len(restarts) < start_restarts):
+                        restarts.append({"time": 0.0, "step": 0, "node": node.name, "cause": (
+                            f"{node.name} node (pid {node.pid}) was killed by signal "
+                            f"{-node.popen.returncode} before it came alive")})
+                        proxies[node.name].close()
+                        start(node.name)
+                        node = processes[-1]
+                        continue
                     if node.popen.poll() is not None:
                         raise NodeStartError(
                             f"{node.name} node (pid {node.pid}) exited with status "
@@ -393,4 +425,5 @@ def launch_nodes(
         if meanwhile is not None:
             meanwhile()
         wait(names)
-        yield Nodes(run_id, endpoint, session, proxies, processes, listen, external, restart)
+        yield Nodes(run_id, endpoint, session, proxies, processes, listen, external, restart,
+                    restarts)

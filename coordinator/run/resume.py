@@ -11,12 +11,11 @@ from __future__ import annotations
 import sys
 from collections.abc import Sequence
 from pathlib import Path
-from time import time
 from typing import Any
 
 from coordinator.exits import EXIT_BAD_INPUT, CommandError
 
-from .results import DAMAGED_AFTER, ResultWriter, read_results
+from .results import ResultsFileInUse, ResultWriter, read_results, system_reason, writer_pid
 from .scene import load_scene
 
 __all__ = ["not_applying", "resume_writer", "resumed"]
@@ -30,8 +29,11 @@ def not_applying(options: Sequence[str]) -> str:
 def resumed(args: Any) -> tuple[Any, dict | None]:
     """For ``run --resume FILE``: the scene stored in FILE and its last checkpoint (None:
     no checkpoint, the run starts again from t = 0 in the same file); the file is not
-    changed here. One-line errors for a finished run, a file that a live run still
-    writes, or options that do not apply."""
+    changed here. One-line errors for a file that is not a results file of a run (no
+    stored scene; a layout version this version does not read: ``read_results``), a
+    finished run, a file that a live run still writes (it holds the file's lock), or
+    options that do not apply. A file with status running whose writer is gone (killed)
+    is taken over at once."""
     given = [option for option, value in (("SCENE", args.scene), ("--set", args.overrides),
                                           ("--out", args.out), ("--overwrite", args.overwrite))
              if value]
@@ -40,16 +42,27 @@ def resumed(args: Any) -> tuple[Any, dict | None]:
                            f"{not_applying(given)}", EXIT_BAD_INPUT)
     try:
         results = read_results(args.resume)
-        scene = load_scene(results.scene)
     except ValueError as error:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    if not results.scene_text.strip() or "software_version" not in results.attrs:
+        raise CommandError(f"{args.resume}: not the results file of an inflatables run (it "
+                           "stores no scene); nothing to resume", EXIT_BAD_INPUT)
+    try:
+        scene = load_scene(results.scene)
+    except ValueError as error:
+        raise CommandError(f"{args.resume}: its stored scene: {error}",
+                           EXIT_BAD_INPUT) from error
     if results.status == "ok":
         raise CommandError(f"{args.resume}: the run finished (status ok); nothing to resume",
                            EXIT_BAD_INPUT)
-    quiet = time() - Path(args.resume).stat().st_mtime
-    if results.status == "running" and quiet < DAMAGED_AFTER:
-        raise CommandError(f"{args.resume}: a run is still writing it (changed {quiet:.1f} s "
-                           "ago); stop that run first", EXIT_BAD_INPUT)
+    writer = writer_pid(args.resume)
+    if writer is not None:
+        raise CommandError(f"{args.resume}: a run is still writing it (process {writer}); "
+                           "wait for it to end or stop it (Ctrl-C or kill "
+                           f"{writer}), then resume", EXIT_BAD_INPUT)
+    if results.status == "running":
+        print(f"resume: {args.resume}: the run that wrote it ended without closing it "
+              "(killed or crashed); taking it over", file=sys.stderr)
     resumable = [step for step, entry in results.checkpoints.items()
                  if "coordinator" in entry["states"]]
     if not resumable:
@@ -70,7 +83,12 @@ def resume_writer(path: Path, scene: Any, checkpoint: dict | None) -> ResultWrit
         if checkpoint is None:
             return ResultWriter(path, scene)
         writer = ResultWriter.reopen(path)
-    except (OSError, ValueError) as error:
+    except ResultsFileInUse as error:  # a run started since resumed() looked
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    except ValueError as error:
+        raise CommandError(str(error), EXIT_BAD_INPUT) from error
+    except OSError as error:
+        raise CommandError(f"cannot write results file {str(path)!r}: {system_reason(error)}",
+                           EXIT_BAD_INPUT) from error
     writer.rewind(checkpoint["step"])
     return writer

@@ -30,7 +30,7 @@ from __future__ import annotations
 
 import logging
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -85,6 +85,7 @@ def run_coupled(
     progress: Callable[[dict], None] | None = None,
     resume: dict | None = None,
     restart: Callable[[str], Component] | None = None,
+    restarted: Sequence[dict] = (),
 ) -> RunSummary:
     """Run a scene from t = 0 to run.t_end with implicit structure-fluid coupling.
 
@@ -122,7 +123,13 @@ def run_coupled(
         checkpoint (kept in memory; the initial state before the first), cuts the
         recorder back to it (``rewind``) and goes on: the results are those of an
         uninterrupted run. After ``run.max_restarts`` restarts the next failure ends
-        the run. Without it a node failure ends the run at once.
+        the run. Without it a node failure ends the run at once. A node that fails before
+        the first step (during ``instantiate`` or ``initialize``, its warm-up included) is
+        replaced so too and the start made again (``RunComponents.start``).
+    restarted : sequence of dict
+        Restarts made before the loop began (the launcher's: a node killed before it came
+        alive, ``Nodes.restarts``); they are recorded and count towards
+        ``run.max_restarts``.
 
     Returns
     -------
@@ -146,7 +153,8 @@ def run_coupled(
     ``terminate`` failure is raised after every component was terminated.
     """
     started = time.perf_counter()
-    loop = _CoupledRun(scene, structure, fluid, recorder, progress, resume, restart)
+    loop = _CoupledRun(scene, structure, fluid, recorder, progress, resume, restart,
+                       restarted)
     summary: RunSummary | None = None
     propagating: BaseException | None = None
     try:
@@ -179,8 +187,10 @@ class _CoupledRun:
     def __init__(self, scene: Any, structure: Component, fluid: Component | None,
                  recorder: Recorder | None, progress: Callable[[dict], None] | None,
                  resume: dict | None = None,
-                 restart: Callable[[str], Component] | None = None) -> None:
+                 restart: Callable[[str], Component] | None = None,
+                 restarted: Sequence[dict] = ()) -> None:
         self.given_scene = scene
+        self.early_restarts = [dict(entry) for entry in restarted]
         self.components = RunComponents(structure, fluid)
         self.recorder = recorder
         self.progress = progress
@@ -239,10 +249,9 @@ class _CoupledRun:
     def run(self, started: float) -> RunSummary:
         self._configure()
         components, state = self.components, self.state
-        caps = components.instantiate(self.scene)
-        init = components.structure.initialize(0.0)
-        if components.fluid is not None:
-            components.fluid.initialize(0.0)
+        started_again = list(self.early_restarts)  # the launcher's, and the start's
+        caps, init = components.start(self.scene, self.restart, self.scene.run.max_restarts,
+                                      started_again)
         self.zero_traction = np.zeros((np.asarray(init["X"]).shape[0], 2))
         state.predictor = make_predictor(self.scene.coupling, self.zero_traction.ravel())
         state.volume = float(init["volume"])
@@ -258,8 +267,10 @@ class _CoupledRun:
             self._warn(0.0, message)
         if self.resume is not None:
             restore_checkpoint(self.resume, components, state)
+            state.restarts += started_again
             self.last_checkpoint = self.resume
         else:
+            state.restarts = started_again
             if self.recorder is not None:
                 self.recorder.record_initial(init, caps)
             self.last_checkpoint = {"step": 0, "time": 0.0,

@@ -11,6 +11,12 @@
 The closed-form panel integrals they evaluate are written in numpy in
 :mod:`fluid_node.panel_integrals`. This package imports none of its modules, so that
 importing :mod:`fluid_node` imports no numba: each module is imported (and its functions
-compiled, or loaded from numba's cache in ``__pycache__`` next to it) where it is first
-called.
+compiled, or loaded from numba's cache) where it is first called. The cache is the per-user
+cache directory (``~/.cache/inflatables/numba`` by default), never the package's folder:
+importing this package sets it before any of its modules imports numba
+(:func:`inflatables.numba_cache.use_user_cache`).
 """
+
+from inflatables.numba_cache import use_user_cache
+
+use_user_cache()

@@ -25,7 +25,7 @@ the panel integrals (:func:`fluid_node.operators.laplace_operators`, which the t
 the same to round-off.
 
 Importing this module imports numba; the kernels are compiled on their first call, or
-loaded from numba's cache (``__pycache__`` next to this file).
+loaded from numba's cache (the per-user cache directory: :mod:`fluid_node.kernels`).
 """
 
 from __future__ import annotations

@@ -31,17 +31,24 @@ forms and of the traction load are derived in :mod:`structure_node.forms` and
 :mod:`structure_node.transfer`; J a = (a_y, -a_x).
 
 All kernels are compiled with ``JIT``: ``cache=True`` (the first call of a kernel compiles
-it and writes the cache beside its module, about 13 s for all of them; later processes load
-it, about 0.3 s) and numpy's error model: a division by zero gives inf or nan, as in numpy,
-and the solver's finiteness checks see it. No fastmath: the operations are those written,
-in that order. numba's cache of a kernel notices changes of the kernel's own file only:
+it and writes numba's cache in the per-user cache directory, ``~/.cache/inflatables/numba``
+by default, set before numba is imported: :func:`inflatables.numba_cache.use_user_cache`;
+about 13 s for all of them; later processes load it, about 0.3 s) and numpy's error model:
+a division by zero gives inf or nan, as in numpy, and the solver's finiteness checks see
+it. No fastmath: the operations are those written, in that order. numba's cache of a
+kernel notices changes of the kernel's own file only:
 ``newton_system`` compiles the element terms of ``element_loops`` (and BANDWIDTH) into its
 own cache, so after a change of those its cache is stale until it is deleted
-(``structure_node/kernels/__pycache__/newton_system.*``);
+(``newton_system.*`` in the cache directory's ``kernels_<sha1>`` folder of this package,
+:func:`inflatables.numba_cache.kernel_cache_folder`);
 ``tests/unit/structure/test_kernels.py`` fails on such a cache.
 """
 
+from inflatables.numba_cache import use_user_cache
+
 __all__ = ["JIT"]
+
+use_user_cache()  # before the kernel modules import numba
 
 JIT = {"cache": True, "error_model": "numpy"}
 """The compile options of every kernel (module docstring)."""

@@ -4,7 +4,8 @@
   recorded step field and its shape);
 - :mod:`~coordinator.run.results.writer`: :class:`ResultWriter` (HDF5, written while the
   run goes) and :class:`MemoryRecorder`, the recorders of the time loop;
-- :mod:`~coordinator.run.results.reader`: :func:`read_results` and :class:`Results`.
+- :mod:`~coordinator.run.results.reader`: :func:`read_results` and :class:`Results`;
+- :mod:`~coordinator.run.results.lock`: the OS lock of the one writer of a file.
 
 A text summary of a file is the analysis wing's (``coordinator.analysis.report``).
 """
@@ -16,8 +17,9 @@ from .layout import (
     recorded_fields,
     software_version,
 )
+from .lock import ResultsFileInUse, writer_pid
 from .reader import DAMAGED_AFTER, Results, read_results
-from .writer import MemoryRecorder, ResultWriter
+from .writer import MemoryRecorder, ResultsWriteError, ResultWriter, system_reason
 
 __all__ = [
     "ALWAYS_RECORDED",
@@ -27,7 +29,11 @@ __all__ = [
     "MemoryRecorder",
     "ResultWriter",
     "Results",
+    "ResultsFileInUse",
+    "ResultsWriteError",
     "read_results",
     "recorded_fields",
     "software_version",
+    "system_reason",
+    "writer_pid",
 ]

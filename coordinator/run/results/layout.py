@@ -10,7 +10,9 @@ Layout (``LAYOUT_VERSION`` 1)::
     /                       attrs: layout_version, software_version, created (ISO 8601,
                             UTC), scene (effective TOML text), fields (recorded step
                             fields), checkpoint_every, status ("running" while the run
-                            goes, then "ok" | "failed"), message, and on close the run
+                            goes, then "ok" | "failed"), message, steps_written
+                            (the rows of /steps complete on disk, counted after each
+                            flush: a reader keeps no more), and on close the run
                             summary: steps, rejected_steps, mean_coupling_iterations,
                             wall_time, final_time, final_volume, target_volume
     /initial                X (n, 2), U (n, 2), s (n,), dofs (m, 4), hinges (2, 2),
@@ -50,7 +52,8 @@ The file is written in place at its final path with ``status = "running"``; a re
 tells a finished run from an interrupted one by ``status``. Neither writer nor reader
 takes the HDF5 file lock, so a second process can read a file while a run writes it;
 a read that catches a flush half done sees an inconsistent file and is retried
-(``read_results``).
+(``read_results``). One run writes a file at a time: the writer holds an OS lock on the
+sidecar ``FILE.lock`` while it writes (``coordinator.run.results.lock``).
 """
 
 from __future__ import annotations

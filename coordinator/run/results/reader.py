@@ -3,6 +3,8 @@ is writing meanwhile."""
 
 from __future__ import annotations
 
+import os
+import stat
 from dataclasses import dataclass, field
 from pathlib import Path
 from time import sleep, time
@@ -11,7 +13,7 @@ from typing import Any
 import h5py
 import numpy as np
 
-from .layout import PARTIAL_CHECKPOINT
+from .layout import LAYOUT_VERSION, PARTIAL_CHECKPOINT
 
 try:
     import tomllib
@@ -134,16 +136,20 @@ def read_results(path: str | Path) -> Results:
     Raises
     ------
     ValueError
-        Naming the file: if ``path`` is not an ``inflatables`` results file, if its
-        stored scene text is not valid TOML, if it is damaged (unreadable and unchanged
-        for ``DAMAGED_AFTER`` s), or if it is being written and could not be read
-        consistently in ``READ_ATTEMPTS`` tries.
+        Naming the file: if ``path`` is not an ``inflatables`` results file (no
+        ``layout_version``, or one other than ``LAYOUT_VERSION``), if it cannot be read
+        for want of permission, if its stored scene text is not valid TOML, if it is
+        damaged (unreadable and unchanged for ``DAMAGED_AFTER`` s), or if it is being
+        written and could not be read consistently in ``READ_ATTEMPTS`` tries.
     """
     path = Path(path)
     if path.is_dir():
         raise ValueError(f"results file {path}: is a directory")
     if not path.is_file():
         raise ValueError(f"results file {path}: no such file")
+    if not os.access(path, os.R_OK):
+        raise ValueError(f"results file {path}: no permission to read it (mode "
+                         f"{stat.filemode(path.stat().st_mode)}); chmod u+r {path}")
     last: Exception | None = None
     for attempt in range(READ_ATTEMPTS):
         if attempt:
@@ -159,6 +165,8 @@ def read_results(path: str | Path) -> Results:
             last = error
             if not error.retry:
                 raise ValueError(str(error)) from None
+        except PermissionError:  # no read permission: no retry will change it
+            raise ValueError(f"results file {path}: no permission to read it") from None
         except Exception as error:  # h5py's errors on a file caught mid-flush
             last = error
     if isinstance(last, _NotResults):
@@ -185,6 +193,12 @@ def _read_once(path: Path) -> Results:
             raise _NotResults(
                 f"results file {path}: not an inflatables results file", retry=fresh
             )
+        version = _attribute_to_python(h5.attrs["layout_version"])
+        if version != LAYOUT_VERSION:
+            raise _NotResults(
+                f"results file {path}: layout_version {version!r} is not one this version "
+                f"of inflatables reads ({LAYOUT_VERSION}); written by another program or "
+                "a newer version")
         attrs = {key: _attribute_to_python(value) for key, value in _members(h5.attrs)}
         scene_text = str(attrs.get("scene", ""))
         initial = {name: data[()] for name, data in _members(h5.get("initial", {}))}
@@ -192,8 +206,11 @@ def _read_once(path: Path) -> Results:
         steps = {name: data[()] for name, data in _members(steps_group)}
         # A step is committed once its last recorded field is written: a run cut off
         # between two field writes leaves rows of unequal length; keep the full rows.
+        # A write that failed (a full disk) may leave rows beyond those flushed before,
+        # which steps_written counts (none of them written data).
         if steps:
             complete = min(array.shape[0] for array in steps.values())
+            complete = min(complete, int(attrs.get("steps_written", complete)))
             steps = {name: array[:complete] for name, array in steps.items()}
         checkpoints = {}
         for name, group in _members(h5.get("checkpoints", {})):

@@ -7,7 +7,10 @@ incrementally while the run goes; :class:`MemoryRecorder` keeps everything in me
 
 from __future__ import annotations
 
+import contextlib
+import errno
 import json
+import re
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, is_dataclass
 from datetime import datetime, timezone
@@ -30,8 +33,9 @@ from .layout import (
     recorded_fields,
     software_version,
 )
+from .lock import WriterLock
 
-__all__ = ["MemoryRecorder", "ResultWriter"]
+__all__ = ["MemoryRecorder", "ResultWriter", "ResultsWriteError", "system_reason"]
 
 #: Steps per HDF5 chunk along the step axis: small enough that a flush per step writes
 #: little, large enough that reading a whole history is a few chunk reads.
@@ -53,6 +57,25 @@ def _attribute_value(value: Any) -> Any:
         return value
     return json.dumps(value, default=str)
 
+
+
+class ResultsWriteError(OSError):
+    """The results file could not be written (a full disk, a quota, an I/O error): the
+    message is one line naming the file and the system's reason."""
+
+
+def system_reason(error: BaseException) -> str:
+    """The system's reason in an error of h5py's (``... errno = 28, error message = 'No
+    space left on device' ...``) or of the OS; else the error's first line."""
+    text = str(error)
+    found = re.search(r"error message = '([^']*)'", text)
+    if found:
+        return found.group(1)
+    if getattr(error, "errno", None) == errno.ENOSPC or "errno = 28" in text:
+        return "No space left on device"
+    if isinstance(error, OSError) and error.strerror:
+        return error.strerror
+    return (text.splitlines() or [type(error).__name__])[0]
 
 
 class MemoryRecorder:
@@ -104,6 +127,14 @@ class ResultWriter:
     and flushed in blocks at most ``flush_seconds`` apart. ``close(summary)`` stores the
     run summary and status and closes the file.
 
+    One writer per file: the writer holds the file's lock (``coordinator.run.results.lock``)
+    from before it opens the file until it is closed; a file another live process writes
+    is refused (``ResultsFileInUse``) before anything is opened or truncated. A write that
+    fails (``ResultsWriteError``: a full disk) leaves the file consistent: the root
+    attribute ``steps_written`` counts the rows flushed before, the datasets are cut back
+    to them where the file allows, no checkpoint is created whose rows are not written
+    (the rows go first), and ``close`` then records status failed with that count.
+
     Parameters
     ----------
     path
@@ -138,8 +169,14 @@ class ResultWriter:
                 f"output.checkpoint_every: must be >= 0 (0 = no checkpoints), "
                 f"got {checkpoint_every}"
             )
-        self._attach(Path(path), h5py.File(path, "w", locking=False),
-                     recorded_fields(fields), checkpoint_every, flush_seconds)
+        fields = recorded_fields(fields)
+        lock = WriterLock.acquire(path)  # before the file is truncated
+        try:
+            h5 = h5py.File(path, "w", locking=False)
+        except BaseException:
+            lock.release()
+            raise
+        self._attach(Path(path), h5, fields, checkpoint_every, flush_seconds, lock=lock)
         attrs = self._file.attrs
         attrs["layout_version"] = LAYOUT_VERSION
         attrs["software_version"] = software_version()
@@ -149,6 +186,7 @@ class ResultWriter:
         attrs["checkpoint_every"] = checkpoint_every
         attrs["status"] = "running"
         attrs["message"] = ""
+        attrs["steps_written"] = 0
         self._file.create_group("checkpoints")
         self._file.flush()
 
@@ -159,24 +197,29 @@ class ResultWriter:
         interrupted run cleared (``close`` writes the new one). ``rewind`` then cuts it
         back to the checkpoint the run continues from.
 
-        Raises ValueError naming the file if it is not a results file with steps.
+        Raises ValueError naming the file if it is not a results file with steps,
+        ``ResultsFileInUse`` if another live process writes it.
         """
+        lock = WriterLock.acquire(path)
         try:
             h5 = h5py.File(path, "r+", locking=False)
         except OSError as error:
+            lock.release()
             raise ValueError(f"results file {path}: cannot be opened for writing "
-                             f"({error})") from None
+                             f"({system_reason(error)})") from None
         if "steps" not in h5 or "initial" not in h5:
             h5.close()
+            lock.release()
             raise ValueError(f"results file {path}: has no initial state or steps to go on from")
         fields = tuple(str(name) for name in h5.attrs["fields"])
+        rows = min(h5["steps"][name].shape[0] for name in fields)
         writer = cls.__new__(cls)  # not __init__: that creates a new file
         writer._attach(
             Path(path), h5, fields, int(h5.attrs["checkpoint_every"]), flush_seconds,
             layout={name: (h5["steps"][name].dtype, h5["steps"][name].shape[1:])
                     for name in fields},
             n_nodes=int(h5["initial"].attrs["n_nodes"]),
-            steps=min(h5["steps"][name].shape[0] for name in fields))
+            steps=min(rows, int(h5.attrs.get("steps_written", rows))), lock=lock)
         for key in SUMMARY_KEYS:
             if key in h5.attrs:
                 del h5.attrs[key]
@@ -191,8 +234,11 @@ class ResultWriter:
     def _attach(self, path: Path, h5: h5py.File, fields: tuple[str, ...],
                 checkpoint_every: int, flush_seconds: float,
                 layout: dict[str, tuple[Any, tuple[int, ...]]] | None = None,
-                n_nodes: int | None = None, steps: int = 0) -> None:
+                n_nodes: int | None = None, steps: int = 0,
+                lock: WriterLock | None = None) -> None:
         """The writer's state for the open file ``h5`` holding ``steps`` rows."""
+        self._lock = lock
+        self._failed_write: str | None = None  # the reason of a write that failed
         self.path = path
         self.fields = fields
         self.checkpoint_every = checkpoint_every
@@ -211,13 +257,15 @@ class ResultWriter:
         h5 = self._open_file()
         self._pending = [row for row in self._pending if int(row["step"]) <= step_index]
         self.flush()
-        rows = int(np.searchsorted(h5["steps"]["step"][()], step_index, side="right"))
+        written = h5["steps"]["step"][: self.steps_written]
+        rows = int(np.searchsorted(written, step_index, side="right"))
         for name in self.fields:
             h5["steps"][name].resize(rows, axis=0)
         self.steps_written = self.steps_recorded = rows
         for name in list(h5["checkpoints"]):
             if name.startswith(PARTIAL_CHECKPOINT) or int(name) > step_index:
                 del h5["checkpoints"][name]
+        h5.attrs["steps_written"] = rows
         h5.flush()
 
     @property
@@ -309,12 +357,46 @@ class ResultWriter:
             self.flush()
 
     def flush(self) -> None:
-        """Write the buffered steps to ``/steps`` and flush the file."""
+        """Write the buffered steps to ``/steps`` and flush the file; then count them in
+        the root attribute ``steps_written`` and flush again.
+
+        Raises
+        ------
+        ResultsWriteError
+            The file could not be written (one line: the file and the system's reason);
+            the datasets are cut back to the rows written before, and every later write
+            of this writer is refused the same way.
+        """
         h5 = self._open_file()
+        if self._failed_write is not None:
+            raise ResultsWriteError(self._failed_write)
+        try:
+            self._write_pending(h5)
+            # the count only once its rows are flushed, then itself
+            h5.attrs["steps_written"] = self.steps_written
+            h5.flush()
+        except Exception as error:
+            self._failed_write = (f"cannot write results file {str(self.path)!r}: "
+                                  f"{system_reason(error)}")
+            self._cut_back(h5)
+            raise ResultsWriteError(self._failed_write) from None
+        self._last_write = monotonic()
+
+    def _cut_back(self, h5: h5py.File) -> None:
+        """After a failed write: the datasets back to the rows written before, as far as
+        the file allows (a shrink needs no space)."""
+        for name in self.fields:
+            try:
+                h5["steps"][name].resize(self.steps_written, axis=0)
+            except Exception:  # the file may refuse more; steps_written stands
+                return
+
+    def _write_pending(self, h5: h5py.File) -> None:
+        """The buffered rows into ``/steps``, and the file flushed."""
         if self._pending:
             if not self._datasets:  # h5py's lookup of a dataset costs about 70 us
                 self._datasets = {name: h5["steps"][name] for name in self.fields}
-            start, count = self.steps_written, len(self._pending)
+            start, count = self.steps_written, len(self._pending)  # counted once flushed
             for name, dataset in self._datasets.items():
                 block = np.stack([row[name] for row in self._pending])
                 dataset.resize(start + count, axis=0)
@@ -323,10 +405,10 @@ class ResultWriter:
                 rows = dataset.id.get_space()
                 rows.select_hyperslab((start,) + (0,) * (block.ndim - 1), block.shape)
                 dataset.id.write(h5s.create_simple(block.shape), rows, block)
-            self.steps_written = start + count
-            self._pending.clear()
         h5.flush()
-        self._last_write = monotonic()
+        if self._pending:  # written and flushed: counted
+            self.steps_written += len(self._pending)
+            self._pending.clear()
 
     def record_checkpoint(
         self, step_index: int, time: float, states: Mapping[str, bytes]
@@ -336,6 +418,7 @@ class ResultWriter:
         A checkpoint recorded again for the same step replaces the earlier one.
         """
         h5 = self._open_file()
+        self.flush()  # the rows first: a checkpoint exists only with its rows written
         checkpoints = h5["checkpoints"]
         name = str(int(step_index))
         # Written whole under a partial name, then renamed (one link operation): a run
@@ -366,7 +449,10 @@ class ResultWriter:
         """
         if self._file is None:
             return
-        self.flush()
+        try:
+            self.flush()
+        except ResultsWriteError:
+            pass  # recorded in _failed_write: the status below says it
         if summary is None:
             values: dict[str, Any] = {
                 "status": "failed",
@@ -376,15 +462,37 @@ class ResultWriter:
             values = asdict(summary)
         else:
             values = dict(summary)
-        for key, value in values.items():
-            if _is_table(value):
-                # e.g. the rejections: one row per entry, which can outgrow the 64 KiB
-                # an HDF5 attribute may hold
-                _write_table(self._file, key, value)
+        if self._failed_write is not None:  # the file holds the rows written before
+            values.update(status="failed", message=self._failed_write,
+                          steps=self.steps_written)
+        try:
+            for key, value in values.items():
+                if _is_table(value):
+                    # e.g. the rejections: one row per entry, which can outgrow the 64 KiB
+                    # an HDF5 attribute may hold
+                    _write_table(self._file, key, value)
+                else:
+                    self._file.attrs[key] = _attribute_value(value)
+        except Exception:
+            if self._failed_write is None:
+                raise
+            # a full disk may refuse the summary too: status and count are kept in place
+        finally:
+            self._release()
+
+    def _release(self) -> None:
+        """Close the file (whatever HDF5 says of a file it could not write) and drop its
+        lock."""
+        h5, self._file = self._file, None
+        try:
+            if self._failed_write is None:
+                h5.close()
             else:
-                self._file.attrs[key] = _attribute_value(value)
-        self._file.close()
-        self._file = None
+                with contextlib.suppress(Exception):
+                    h5.close()
+        finally:
+            if self._lock is not None:
+                self._lock.release()
 
     def fail(self, message: str) -> None:
         """Close the file with status "failed" and ``message`` (a run that raised)."""

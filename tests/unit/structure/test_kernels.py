@@ -13,6 +13,7 @@ import pytest
 from scipy.linalg import lapack
 from step_problems import random_dynamic_step
 
+from inflatables.numba_cache import kernel_cache_folder
 from structure_node import forms
 from structure_node.config import GeometrySettings, StructureSettings
 from structure_node.geometry import reference_curve
@@ -109,7 +110,7 @@ def test_no_kernel_cache_is_older_than_the_kernels_compiled_into_it():
     source = Path(newton_system.__file__)
     compiled_in = max(Path(module.__file__).stat().st_mtime
                       for module in (element_loops, banded))
-    caches = (source.parent / "__pycache__").glob(f"{source.stem}.*.nbi")
+    folder = kernel_cache_folder(source)  # numba's cache of this package's kernels
+    caches = folder.glob(f"{source.stem}.*.nbi")
     stale = sorted(cache.name for cache in caches if cache.stat().st_mtime < compiled_in)
-    assert not stale, (f"stale numba caches, delete {source.parent}/__pycache__/"
-                       f"{source.stem}.*: {stale}")
+    assert not stale, f"stale numba caches, delete {folder}/{source.stem}.*: {stale}"

@@ -1,0 +1,119 @@
+"""One writer per results file: the OS lock a run holds on its file while it writes it.
+
+A run writing ``FILE`` (``ResultWriter``, new or reopened by ``run --resume``) first takes
+an exclusive, non-blocking ``flock`` on the sidecar ``FILE.lock`` (created if missing,
+holding the writer's pid) and keeps it until the writer is closed, when the sidecar is
+removed. So of two runs for the same file exactly one writes it; the other is refused
+before it opens, let alone truncates, anything (:class:`ResultsFileInUse`). A sidecar
+left by a run that was killed (kill -9) has a free lock: it is stale, and the next writer
+takes it over at once. The lock is on the sidecar, not on the HDF5 file itself, because
+HDF5's own file locking (``flock`` of the file, h5py's default) would then refuse every
+reader that uses it while the run goes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import fcntl
+import os
+from pathlib import Path
+
+__all__ = ["ResultsFileInUse", "WriterLock", "lock_path", "writer_pid"]
+
+
+class ResultsFileInUse(ValueError):
+    """Another live process writes the results file (it holds the file's lock)."""
+
+
+def lock_path(path: str | os.PathLike) -> Path:
+    """The sidecar of the results file ``path``: ``<resolved path>.lock``, so that two
+    names of one file (relative, through a symbolic link) share it."""
+    resolved = Path(path).resolve()
+    return resolved.with_name(resolved.name + ".lock")
+
+
+def _pid_in(fd: int) -> int | None:
+    with contextlib.suppress(OSError, ValueError):
+        return int(os.pread(fd, 32, 0).decode().strip())
+    return None
+
+
+def writer_pid(path: str | os.PathLike) -> int | None:
+    """The pid of the live process that writes ``path`` (holds its lock); None if none
+    does (no sidecar, or a stale one)."""
+    try:
+        fd = os.open(lock_path(path), os.O_RDONLY | os.O_CLOEXEC)
+    except OSError:
+        return None
+    try:
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            return _pid_in(fd) or -1
+        return None
+    finally:
+        os.close(fd)
+
+
+class WriterLock:
+    """This process's lock of a results file (:meth:`acquire`); :meth:`release` ends it."""
+
+    def __init__(self, results: Path, sidecar: Path, fd: int) -> None:
+        self.results = results
+        self.path = sidecar
+        self._fd: int | None = fd
+
+    @classmethod
+    def acquire(cls, path: str | os.PathLike) -> WriterLock:
+        """Lock the results file ``path`` for this process (module docstring).
+
+        Raises
+        ------
+        ResultsFileInUse
+            Another live process holds the lock; the message names the file, the
+            process and what to do.
+        OSError
+            The sidecar cannot be created (the folder is missing or not writable).
+        """
+        sidecar = lock_path(path)
+        while True:
+            fd = os.open(sidecar, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                pid = _pid_in(fd)
+                os.close(fd)
+                owner = f"process {pid}" if pid else "another process"
+                raise ResultsFileInUse(
+                    f"results file {str(path)!r} is being written by another run ({owner} "
+                    f"holds {sidecar}); wait for it to end or stop it, or write another "
+                    "file with --out") from None
+            try:
+                same = os.stat(sidecar).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)  # its owner removed it between our open and our lock: again
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        return cls(Path(path), sidecar, fd)
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def release(self) -> None:
+        """Remove the sidecar, then drop the lock (idempotent)."""
+        fd, self._fd = self._fd, None
+        if fd is None:
+            return
+        try:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(self.path)
+        finally:
+            os.close(fd)  # after the unlink: a waiter that opened it sees a removed file
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):
+            self.release()

@@ -214,6 +214,9 @@ def _study_parser(commands) -> None:
                         "the other in this process)")
     common.add_argument("--scheduler", metavar="tcp://HOST:PORT",
                         help="run each case as a task of this Dask distributed scheduler")
+    common.add_argument("--overwrite", action="store_true",
+                        help="replace finished runs of other scenes in DIR/runs (e.g. of "
+                        "the study with another --set)")
     accuracy = kinds.add_parser(
         "accuracy", parents=[common], help="errors against a reference and wall times",
         description="Vary each given setting alone around the scene; measure every run "
@@ -333,12 +336,14 @@ def _study(args: argparse.Namespace) -> int:
             sweeps = {"elements": args.elements, "interface_points": args.interface_points,
                       "dt": args.dt, "tolerance": args.tolerance}
             accuracy_study(args.scene, sweeps, out, args.fluid, args.overrides,
-                           args.reference, args.at, args.scheduler, args.workers)
+                           args.reference, args.at, args.scheduler, args.workers,
+                           overwrite=args.overwrite)
             report = out / "accuracy.md"
         else:
             from coordinator.studies.paper import paper_study
 
-            report = paper_study(out, args.parts, args.overrides, args.scheduler, args.workers)
+            report = paper_study(out, args.parts, args.overrides, args.scheduler, args.workers,
+                                 overwrite=args.overwrite)
     except (ValueError, FileNotFoundError) as error:
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
     except RuntimeError as error:

@@ -10,6 +10,7 @@ whatever ends the run: with the summary, or with status failed and how to contin
 
 from __future__ import annotations
 
+import errno
 import os
 import shlex
 import sys
@@ -90,7 +91,11 @@ def run_command(args: Any) -> int:
             except ResultsFileInUse as error:
                 raise CommandError(str(error), EXIT_BAD_INPUT) from error
             except (OSError, ValueError) as error:
-                raise CommandError(f"cannot write results file {str(out)!r}: "
+                refused = getattr(error, "errno", None) in (
+                    errno.ENOENT, errno.EACCES, errno.EPERM, errno.EROFS)
+                where = (f" (the folder {str(out.parent)!r} takes no new files)"
+                         if refused else "")
+                raise CommandError(f"cannot write results file {str(out)!r}{where}: "
                                    f"{system_reason(error)}", EXIT_BAD_INPUT) from error
         show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
         if not args.quiet and not kernels_cached():

@@ -234,7 +234,8 @@ def accuracy_study(scene: str | None, sweeps: Mapping[str, Sequence[float]],
                    out: str | Path, fluids: Sequence[str] = (), overrides: Sequence[str] = (),
                    reference: str | Path | None = None, times: Sequence[float] | None = None,
                    scheduler: str | None = None, workers: int | None = None,
-                   log: Callable[[str], None] = print) -> AccuracyStudy:
+                   log: Callable[[str], None] = print,
+                   overwrite: bool = False) -> AccuracyStudy:
     """Run the sweep (module docstring), measure every run, write the table, the
     accuracy-cost plot and the report into ``out``; return what was measured."""
     out = Path(out)
@@ -243,7 +244,7 @@ def accuracy_study(scene: str | None, sweeps: Mapping[str, Sequence[float]],
     if reference is None:
         cases += [case for case in reference_cases.values() if case not in cases]
     log(f"accuracy study: {len(cases)} runs in {out / 'runs'}")
-    files = run_cases(cases, out / "runs", scheduler, workers, log)
+    files = run_cases(cases, out / "runs", scheduler, workers, log, overwrite)
     given = reference_from_file(reference) if reference is not None else None
     references: dict[str, Reference] = {}
     for fluid, case in reference_cases.items():

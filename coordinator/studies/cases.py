@@ -9,7 +9,8 @@ share a file system with the caller. The results are the same either way: a run 
 deterministic (docs/design.md#linear-algebra-and-threads), so the two paths give files
 equal in every field but the wall times and the creation stamp. A finished file whose
 stored scene is the case's is reused, so a study that was interrupted picks up where it
-stopped.
+stopped; a finished file of another scene (the study run again with another ``--set``) is
+never replaced without ``overwrite`` (:func:`run_cases`).
 """
 
 from __future__ import annotations
@@ -75,20 +76,21 @@ def share_the_cores(threads: int) -> None:
     numba.set_num_threads(min(threads, numba.config.NUMBA_NUM_THREADS))
 
 
-def _finished(path: Path, case: Case) -> bool:
-    """Whether ``path`` holds a finished run of exactly ``case``'s scene."""
+def _finished_scene(path: Path) -> str | None:
+    """The stored scene text of the finished run (status ok or failed) in ``path``; None
+    if there is none (no file, not a results file, a run not finished)."""
     if not path.exists():
-        return False
+        return None
     try:
         results = read_results(path)
     except ValueError:
-        return False
-    return results.status in ("ok", "failed") and results.scene_text == case.load().text
+        return None
+    return results.scene_text if results.status in ("ok", "failed") else None
 
 
 def run_cases(cases: Sequence[Case], directory: str | Path, scheduler: str | None = None,
               workers: int | None = None,
-              log: Callable[[str], None] = print) -> dict[str, Path]:
+              log: Callable[[str], None] = print, overwrite: bool = False) -> dict[str, Path]:
     """Run every case not already finished in ``directory``; return {name: file}.
 
     Parameters
@@ -99,6 +101,9 @@ def run_cases(cases: Sequence[Case], directory: str | Path, scheduler: str | Non
     workers : int, optional
         Local worker processes (default: the machine's cores, at most the number of
         cases); 1 runs the cases one after the other in this process.
+    overwrite : bool
+        Replace the finished runs of other scenes in ``directory`` (otherwise a ValueError
+        names the first and how to go on, before any run).
     """
     names = [case.name for case in cases]
     if len(set(names)) != len(names):
@@ -106,7 +111,15 @@ def run_cases(cases: Sequence[Case], directory: str | Path, scheduler: str | Non
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     files = {case.name: directory / f"{case.name}.h5" for case in cases}
-    todo = [case for case in cases if not _finished(files[case.name], case)]
+    if not overwrite:
+        for case in cases:
+            stored = _finished_scene(files[case.name])
+            if stored is not None and stored != case.load().text:
+                raise ValueError(
+                    f"{files[case.name]} holds a finished run of another scene than the "
+                    f"study's case {case.name!r} (another --set?); pass --overwrite to "
+                    "replace it, or give another --out")
+    todo = [case for case in cases if _finished_scene(files[case.name]) != case.load().text]
     for case in cases:
         if case not in todo:
             log(f"  {case.name}: reusing {files[case.name]}")

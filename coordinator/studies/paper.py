@@ -46,13 +46,14 @@ __all__ = ["paper_study"]
 
 def paper_study(out: str | Path, parts: Sequence[int] = (1, 2, 3),
                 overrides: Sequence[str] = (), scheduler: str | None = None,
-                workers: int | None = None, log: Callable[[str], None] = print) -> Path:
+                workers: int | None = None, log: Callable[[str], None] = print,
+                overwrite: bool = False) -> Path:
     """Run the chosen parts, write their figures, ``paper.json`` and ``report.md``;
     return the report's path."""
     out = Path(out)
     cases = paper_cases(parts, overrides)
     log(f"paper study: {len(cases)} runs in {out / 'runs'}")
-    files = run_cases(cases, out / "runs", scheduler, workers, log)
+    files = run_cases(cases, out / "runs", scheduler, workers, log, overwrite)
     runs = {name: read_results(path) for name, path in files.items()}
     facts: dict[str, Any] = {"runs": {name: run_facts(run) for name, run in runs.items()},
                              "overrides": list(overrides)}

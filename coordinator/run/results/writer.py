@@ -10,6 +10,7 @@ from __future__ import annotations
 import contextlib
 import errno
 import json
+import os
 import re
 from collections.abc import Iterable, Mapping
 from dataclasses import asdict, is_dataclass
@@ -40,6 +41,13 @@ __all__ = ["MemoryRecorder", "ResultWriter", "ResultsWriteError", "system_reason
 #: Steps per HDF5 chunk along the step axis: small enough that a flush per step writes
 #: little, large enough that reading a whole history is a few chunk reads.
 _STEPS_PER_CHUNK = 64
+
+ROOM_RESERVE = 1 << 20
+"""Bytes the file system must keep free beyond a write's own (its data, a new chunk of
+every dataset): room for HDF5's metadata and the closing summary. A write that would
+leave less is not attempted (:meth:`ResultWriter.flush`): HDF5 cut off in the middle of a
+write leaves a file it cannot open again (``addr overflow``, measured on a full 3 MB
+tmpfs), whereas a write not begun leaves the file as its last flush."""
 
 
 def _row_shape(shape: tuple[int | str, ...], axes: Mapping[str, int]) -> tuple[int, ...]:
@@ -370,6 +378,10 @@ class ResultWriter:
         h5 = self._open_file()
         if self._failed_write is not None:
             raise ResultsWriteError(self._failed_write)
+        rows = sum(value.nbytes for row in self._pending for value in row.values())
+        chunks = sum(_STEPS_PER_CHUNK * np.dtype(dtype).itemsize * int(np.prod(shape))
+                     for dtype, shape in self._layout.values())
+        self._check_room(rows + chunks)
         try:
             self._write_pending(h5)
             # the count only once its rows are flushed, then itself
@@ -381,6 +393,21 @@ class ResultWriter:
             self._cut_back(h5)
             raise ResultsWriteError(self._failed_write) from None
         self._last_write = monotonic()
+
+    def _check_room(self, size: int) -> None:
+        """ResultsWriteError (and no write) unless the file system has ``size`` bytes and
+        ``ROOM_RESERVE`` free for this process."""
+        try:
+            system = os.statvfs(self.path)
+        except OSError:
+            return  # no answer: the write itself says
+        free = system.f_bavail * system.f_frsize
+        if free < size + ROOM_RESERVE:
+            self._failed_write = (
+                f"cannot write results file {str(self.path)!r}: No space left on device "
+                f"({free / 1e6:.2f} MB free, the next write needs "
+                f"{(size + ROOM_RESERVE) / 1e6:.2f} MB with HDF5's reserve)")
+            raise ResultsWriteError(self._failed_write)
 
     def _cut_back(self, h5: h5py.File) -> None:
         """After a failed write: the datasets back to the rows written before, as far as
@@ -419,6 +446,7 @@ class ResultWriter:
         """
         h5 = self._open_file()
         self.flush()  # the rows first: a checkpoint exists only with its rows written
+        self._check_room(sum(len(state) for state in states.values()))
         checkpoints = h5["checkpoints"]
         name = str(int(step_index))
         # Written whole under a partial name, then renamed (one link operation): a run

@@ -155,8 +155,9 @@ def results_path(args: Any, scene: Any) -> Path:
     out = Path(args.out if args.out else scene["run"]["output"])
     folder = out.parent
     if not folder.is_dir():
-        raise CommandError(f"--out {str(out)!r}: the folder {str(folder)!r} does not exist; "
-                           "create it first or write elsewhere", EXIT_BAD_INPUT)
+        raise CommandError(f"cannot write results file {str(out)!r}: the folder "
+                           f"{str(folder)!r} does not exist; create it first or write "
+                           "elsewhere", EXIT_BAD_INPUT)
     longest = os.pathconf(folder, "PC_NAME_MAX")
     if len(os.fsencode(out.name)) > longest:
         raise CommandError(f"--out: the file name {out.name[:40]!r}... has "

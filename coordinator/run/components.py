@@ -102,16 +102,20 @@ class RunComponents:
     def start(self, scene: Any, restart: Any, max_restarts: int,
               restarts: list[dict]) -> tuple[dict, dict]:
         """Instantiate and initialize both components (:meth:`instantiate`); a node that
-        dies or stops answering meanwhile (its start included: a kill during its warm-up)
-        is replaced through ``restart(name)`` and both are started again, as long as
+        dies meanwhile (its start included: a kill during its warm-up) is replaced through
+        ``restart(name)`` and both are started again, as long as
         ``restarts`` (the run's restarts so far, appended to here: time 0, step 0, node,
         cause) holds fewer than ``max_restarts``. Returns the capabilities and the
         structure's initial state.
 
         Raises
         ------
-        NodeDied, NodeTimeout, NodeUnavailable
+        NodeDied, NodeUnavailable
             Without ``restart``, or when no component's node is unreachable.
+        NodeTimeout
+            A call of the start not answered within the call timeout: not a restart, as
+            the node is most likely slow rather than hung (a fine mesh, a small
+            ``--call-timeout``), which the message of the CLI says.
         RuntimeError
             A failure after ``max_restarts`` restarts, naming the node and the limit.
         """
@@ -122,7 +126,7 @@ class RunComponents:
                 if self.fluid is not None:
                     self.fluid.initialize(0.0)
                 return caps, init
-            except NODE_FAILURES as failure:
+            except (NodeDied, NodeUnavailable) as failure:
                 failed = self.unreachable()
                 if restart is None or not failed:
                     raise

@@ -446,7 +446,6 @@ class ResultWriter:
         """
         h5 = self._open_file()
         self.flush()  # the rows first: a checkpoint exists only with its rows written
-        self._check_room(sum(len(state) for state in states.values()))
         checkpoints = h5["checkpoints"]
         name = str(int(step_index))
         # Written whole under a partial name, then renamed (one link operation): a run
@@ -455,14 +454,23 @@ class ResultWriter:
         partial = f"{PARTIAL_CHECKPOINT}{name}"
         if partial in checkpoints:
             del checkpoints[partial]
-        group = checkpoints.create_group(partial)
-        group.attrs["step"] = int(step_index)
-        group.attrs["time"] = float(time)
-        for component, state in states.items():
-            group.create_dataset(component, data=np.frombuffer(bytes(state), dtype=np.uint8))
-        if name in checkpoints:
-            del checkpoints[name]
-        checkpoints.move(partial, name)
+        try:
+            group = checkpoints.create_group(partial)
+            group.attrs["step"] = int(step_index)
+            group.attrs["time"] = float(time)
+            for component, state in states.items():
+                data = bytes(state)
+                self._check_room(len(data))
+                group.create_dataset(component, data=np.frombuffer(data, dtype=np.uint8))
+            if name in checkpoints:
+                del checkpoints[name]
+            checkpoints.move(partial, name)
+        except ResultsWriteError:
+            raise
+        except Exception as error:  # HDF5's, e.g. a disk filled by another process
+            self._failed_write = (f"cannot write results file {str(self.path)!r}: "
+                                  f"{system_reason(error)}")
+            raise ResultsWriteError(self._failed_write) from None
         self.flush()
 
     def close(self, summary: Any = None) -> None:

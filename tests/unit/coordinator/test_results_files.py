@@ -140,8 +140,9 @@ def test_resume_refuses_a_foreign_file_or_an_unknown_layout_and_leaves_it(tmp_pa
 def test_output_names_and_folders_that_cannot_hold_a_results_file(tmp_path, capsys):
     cases = {
         str(tmp_path / ("r" * 300 + ".h5")): "has 303 bytes; the file system takes at most 255",
-        str(tmp_path / "missing" / "run.h5"): "the folder",
-        "/proc/run.h5": "cannot write results file '/proc/run.h5': ",
+        str(tmp_path / "missing" / "run.h5"): "does not exist; create it first",
+        "/proc/run.h5": "cannot write results file '/proc/run.h5' (the folder '/proc' takes "
+                        "no new files): ",
     }
     for out, expected in cases.items():
         code, _, err = run_cli(capsys, "run", "--in-process", "--quiet", "--out", out,

@@ -77,15 +77,18 @@ def test_observed_orders_match_the_methods(tmp_path, scheme, order):
     assert all(abs(p - order) <= band for p in time), time
 
 
-def test_a_finished_run_is_reused_and_a_changed_one_rerun(tmp_path):
+def test_a_finished_run_is_reused_and_a_changed_one_rerun_with_overwrite(tmp_path):
     case = Case("arc", "arc-uniform", ("run.t_end=10",))
     messages = []
     first = run_cases([case], tmp_path, workers=1, log=messages.append)["arc"]
     stamp = first.stat().st_mtime_ns
     run_cases([case], tmp_path, workers=1, log=messages.append)
     assert first.stat().st_mtime_ns == stamp and "reusing" in messages[-1]
-    run_cases([Case("arc", "arc-uniform", ("run.t_end=15",))], tmp_path, workers=1,
-              log=messages.append)
+    changed = Case("arc", "arc-uniform", ("run.t_end=15",))
+    with pytest.raises(ValueError, match="pass --overwrite to replace it"):
+        run_cases([changed], tmp_path, workers=1, log=messages.append)  # issue 26
+    assert first.stat().st_mtime_ns == stamp
+    run_cases([changed], tmp_path, workers=1, log=messages.append, overwrite=True)
     assert read_results(first).steps["time"][-1] == 15.0
 
 

@@ -22,7 +22,6 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -32,6 +31,7 @@ from typing import Any
 from coordinator.analysis.compare import trajectory
 from coordinator.analysis.error_estimate import ErrorEstimate, estimate, write_estimate
 
+from .launcher import code_environment, module_command
 from .results import read_results
 
 __all__ = ["COMPANIONS", "COMPANION_FIELDS", "CompanionRuns", "companion_overrides",
@@ -163,10 +163,12 @@ class CompanionRuns:
                 return
             for companion in self.companions:
                 companion.status = "running"
+            # -P: the runner imports the project's code, whatever the current directory
+            # holds (a folder named coordinator/: issue 26)
             self._process = self._launch(
-                [sys.executable, "-m", "coordinator.run.companion_runner", str(plan)],
+                [*module_command("coordinator.run.companion_runner"), str(plan)],
                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                env={**os.environ, **SINGLE_THREAD}, text=True)
+                env=code_environment({**os.environ, **SINGLE_THREAD}), text=True)
         _, error = self._process.communicate()
         outcomes = json.loads(status.read_text()) if status.exists() else {}
         for companion in self.companions:

@@ -58,7 +58,7 @@ from inflatables.wire.session import open_session
 from .claims import RunClaim, claim_run, socket_path
 
 __all__ = ["NodeProcess", "NodeStartError", "Nodes", "connect_endpoint", "external_command",
-           "launch_nodes", "node_command"]
+           "code_environment", "launch_nodes", "module_command", "node_command"]
 
 STDERR_TAIL_CHARS = 4000
 _THREAD_VARIABLES = ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
@@ -146,33 +146,45 @@ class Nodes:
 
 
 def node_command(name: str) -> list[str]:
-    """argv prefix of the node of component ``name``: ``python -P -m <name>_node.node``.
+    """argv prefix of the node of component ``name``: ``python -P -m <name>_node.node``
+    (:func:`module_command`)."""
+    return module_command(f"{name}_node.node")
+
+
+def module_command(module: str) -> list[str]:
+    """argv that runs the project's ``module`` as a script: ``python -P -m <module>``.
 
     ``-P`` (Python 3.11+) leaves the current directory out of ``sys.path``: a directory
     holding packages of the same names (a user's own ``coordinator/``, a copy of
     ``structure_node/``) is not imported. The project's code comes from where this
-    process's comes from (``PYTHONPATH``, :func:`_child_environment`). On Python 3.10,
+    process's comes from (``PYTHONPATH``, :func:`code_environment`). On Python 3.10,
     which has no ``-P``, the same through ``runpy`` with the first entry of ``sys.path``
     (the current directory, for ``-c``) removed.
     """
-    module = f"{name}_node.node"
     if sys.version_info >= (3, 11):
         return [sys.executable, "-P", "-m", module]
     return [sys.executable, "-c", "import runpy, sys; del sys.path[0]; "
             f"runpy.run_module({module!r}, run_name='__main__', alter_sys=True)"]
 
 
-def _child_environment() -> dict[str, str]:
-    env = dict(os.environ)
-    env.update({name: "1" for name in _THREAD_VARIABLES})
-    # a started node leaves with this process, even before it could see its token
-    env[inflatables.wire.node.COORDINATOR_PID_VARIABLE] = str(os.getpid())
-    # The nodes import the same code as the coordinator, also from a source tree.
+def code_environment(env: Mapping[str, str]) -> dict[str, str]:
+    """``env`` with the folder this process's project code comes from first on
+    ``PYTHONPATH``: a process started with :func:`module_command` imports the same code as
+    this one, also from a source tree."""
+    env = dict(env)
     source_root = str(Path(inflatables.__file__).resolve().parents[1])
     paths = [p for p in env.get("PYTHONPATH", "").split(os.pathsep) if p]
     if source_root not in paths:
         paths.insert(0, source_root)
     env["PYTHONPATH"] = os.pathsep.join(paths)
+    return env
+
+
+def _child_environment() -> dict[str, str]:
+    env = code_environment(os.environ)
+    env.update({name: "1" for name in _THREAD_VARIABLES})
+    # a started node leaves with this process, even before it could see its token
+    env[inflatables.wire.node.COORDINATOR_PID_VARIABLE] = str(os.getpid())
     return env
 
 

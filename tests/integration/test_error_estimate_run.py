@@ -23,6 +23,7 @@ import pytest
 from coordinator.analysis.compare import curve_distance, trajectory
 from coordinator.analysis.error_estimate import estimate_from
 from coordinator.run.companions import CompanionRuns
+from coordinator.run.launcher import module_command
 from coordinator.run.results import read_results
 from coordinator.run.scene import load_scene
 
@@ -88,5 +89,6 @@ def test_stopping_ends_the_companion_and_removes_its_files(tmp_path):
     runs.stop()
     assert not (tmp_path / "run.h5.companions").exists()
     assert len(started) == 1  # one process for the four
-    assert started[0][1:3] == ["-m", "coordinator.run.companion_runner"]
+    # isolated from the current directory (issue 26): python -P -m ...
+    assert started[0][:-1] == module_command("coordinator.run.companion_runner")
     assert [c.status for c in runs.companions] == ["stopped"] * 4

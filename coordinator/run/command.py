@@ -30,7 +30,8 @@ from .resume import not_applying, resume_writer, resumed
 from .scene import load_scene
 from .summary import memory_listing
 
-__all__ = ["CALL_TIMEOUT_HINT", "COMPILED_MODULES", "interrupted", "kernels_cached",
+__all__ = ["CALL_TIMEOUT_HINT", "COMPILED_MODULES", "compile_kernels", "interrupted",
+           "kernels_cached",
            "node_options", "print_summary", "results_path", "run_command"]
 
 CALL_TIMEOUT_HINT = "; a call that needs longer (a fine mesh) wants a larger --call-timeout"
@@ -57,6 +58,22 @@ def kernels_cached() -> bool:
         if not any(kernel_cache_folder(source).glob(f"{source.stem}.*.nbi")):
             return False
     return True
+
+
+def compile_kernels(scene: Any) -> None:
+    """Compile the kernels of the scene's nodes in this process, before the nodes start:
+    the nodes' warm-ups (``structure_node.node.warm_up``, ``fluid_node.node.warm_up``)
+    with numba's cache empty. A node compiling them itself does so inside its first call,
+    whose ``--call-timeout`` (60 s) a loaded machine exceeded on the first run after an
+    installation (measured under a load average of 11 on 2 cores); from the cache the
+    nodes load them in their warm-up, as on every later run."""
+    from structure_node.node import warm_up as structure_warm_up
+
+    structure_warm_up()
+    if scene["fluid"]["model"] != "uniform":
+        from fluid_node.node import warm_up as fluid_warm_up
+
+        fluid_warm_up()
 
 
 def run_command(args: Any) -> int:
@@ -103,9 +120,12 @@ def run_command(args: Any) -> int:
                 raise CommandError(f"cannot write results file {str(out)!r}{where}: "
                                    f"{system_reason(error)}", EXIT_BAD_INPUT) from error
         show_bar = not args.quiet and sys.stderr.isatty()  # the stream the bar draws on
-        if not args.quiet and not kernels_cached():
-            print("inflatables: first run after an installation: the components compile their "
-                  "numba kernels (about 20 s, once)", file=sys.stderr)
+        if not kernels_cached():
+            if not args.quiet:
+                print("inflatables: first run after an installation: the components compile "
+                      "their numba kernels (about 20 s, once)", file=sys.stderr)
+            if not args.in_process:
+                compile_kernels(scene)
         if companions is not None:
             companions.start()
         try:

@@ -15,7 +15,7 @@ from typing import Any
 
 from coordinator.exits import EXIT_BAD_INPUT, CommandError
 
-from .results import ResultsFileInUse, ResultWriter, read_results, system_reason, writer_pid
+from .results import ResultWriter, read_results, system_reason, writer_pid
 from .scene import load_scene
 
 __all__ = ["not_applying", "resume_writer", "resumed"]
@@ -57,9 +57,10 @@ def resumed(args: Any) -> tuple[Any, dict | None]:
                            EXIT_BAD_INPUT)
     writer = writer_pid(args.resume)
     if writer is not None:
-        raise CommandError(f"{args.resume}: a run is still writing it (process {writer}); "
-                           "wait for it to end or stop it (Ctrl-C or kill "
-                           f"{writer}), then resume", EXIT_BAD_INPUT)
+        stop = f"Ctrl-C or kill {writer}" if writer > 0 else "Ctrl-C"
+        raise CommandError(f"{args.resume}: a run is still writing it (process "
+                           f"{writer if writer > 0 else '?'}); wait for it to end or stop it "
+                           f"({stop}), then resume", EXIT_BAD_INPUT)
     if results.status == "running":
         print(f"resume: {args.resume}: the run that wrote it ended without closing it "
               "(killed or crashed); taking it over", file=sys.stderr)
@@ -83,9 +84,7 @@ def resume_writer(path: Path, scene: Any, checkpoint: dict | None) -> ResultWrit
         if checkpoint is None:
             return ResultWriter(path, scene)
         writer = ResultWriter.reopen(path)
-    except ResultsFileInUse as error:  # a run started since resumed() looked
-        raise CommandError(str(error), EXIT_BAD_INPUT) from error
-    except ValueError as error:
+    except ValueError as error:  # also ResultsFileInUse: a run started since resumed()
         raise CommandError(str(error), EXIT_BAD_INPUT) from error
     except OSError as error:
         raise CommandError(f"cannot write results file {str(path)!r}: {system_reason(error)}",

@@ -39,8 +39,8 @@ def _pid_in(fd: int) -> int | None:
 
 
 def writer_pid(path: str | os.PathLike) -> int | None:
-    """The pid of the live process that writes ``path`` (holds its lock); None if none
-    does (no sidecar, or a stale one)."""
+    """The pid of the live process that writes ``path`` (holds its lock; -1 if its pid
+    cannot be read); None if none does (no sidecar, or a stale one)."""
     try:
         fd = os.open(lock_path(path), os.O_RDONLY | os.O_CLOEXEC)
     except OSError:

@@ -17,13 +17,11 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from coordinator.analysis.error_estimate import estimate_line
 from coordinator.exits import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, CommandError
 from inflatables.wire import DEFAULT_CALL_TIMEOUT
 from inflatables.wire.codec import NodeTimeout
 
 from . import claims, compose
-from .companions import CompanionRuns
 from .progress import ProgressBar
 from .results import ResultsFileInUse, ResultsWriteError, ResultWriter, system_reason
 from .resume import not_applying, resume_writer, resumed
@@ -168,6 +166,8 @@ def run_command(args: Any) -> int:
         print_summary(summary, out)
         if companions is not None:
             if summary.status == "ok":
+                from coordinator.analysis.error_estimate import estimate_line
+
                 print(estimate_line(companions.finish(out, scene)))
             else:
                 companions.stop()
@@ -182,11 +182,14 @@ def run_command(args: Any) -> int:
             claim.release()
 
 
-def companions_of(scene: Any, out: Path) -> CompanionRuns | None:
-    """The companion runs of ``run.error_estimate`` (None when it is off), checked before
-    any file is written."""
+def companions_of(scene: Any, out: Path) -> Any:
+    """The companion runs of ``run.error_estimate`` (a ``CompanionRuns``; None when it is
+    off), checked before any file is written. Imported here: the companions' analysis
+    loads scipy, which a run without them loads only once its nodes are started."""
     if not scene["run"]["error_estimate"]:
         return None
+    from .companions import CompanionRuns
+
     try:
         return CompanionRuns(scene, out)
     except ValueError as error:

@@ -2,10 +2,10 @@
 
 Two moments of the start, each reached by an event, not a delay: the fluid node killed
 (SIGKILL) as soon as its process exists, before its liveliness token (the launcher's
-``meanwhile``, called once the processes are started), and killed once it is alive, during
-its warm-up and before the first call is answered. Either way the run completes with the
-results of an uninterrupted run, bit for bit, the restart is recorded (time 0, step 0) and
-counts towards ``run.max_restarts``.
+``meanwhile``, called once the processes are started: its imports and warm-up still to
+come), and killed once it is alive, before the run's first call (``instantiate``). Either
+way the run completes with the results of an uninterrupted run, bit for bit, the restart is
+recorded (time 0, step 0) and counts towards ``run.max_restarts``.
 """
 
 from __future__ import annotations
@@ -88,13 +88,12 @@ def test_without_restarts_left_a_node_killed_in_its_start_ends_the_launch():
     assert processes_of(run_id) == []
 
 
-def test_a_node_killed_in_its_warm_up_is_restarted_with_the_same_results():
+def test_a_node_killed_before_its_first_call_is_restarted_with_the_same_results():
     scene = load_scene(None, COARSE)
     reference = _reference(scene)
     run_id, recorder = new_run_id(), MemoryRecorder()
     with launch_nodes(run_id, ["structure", "fluid"]) as started:
-        # alive: its token is there; its warm-up (compiled kernels loaded, two solves)
-        # runs before it answers a call, and the first call is instantiate
+        # alive (its token is there, after its warm-up); the first call is instantiate
         _kill(run_id, "fluid")
         with threadpool_limits(1):
             summary = run_coupled(scene, started["structure"], started["fluid"], recorder,

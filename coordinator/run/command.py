@@ -22,7 +22,8 @@ from inflatables.wire import DEFAULT_CALL_TIMEOUT
 from inflatables.wire.codec import NodeTimeout
 
 from . import claims, compose
-from .progress import ProgressBar
+from .companions import CompanionRuns
+from .progress import LOG_EVERY, ProgressBar
 from .results import ResultsFileInUse, ResultsWriteError, ResultWriter, system_reason
 from .resume import not_applying, resume_writer, resumed
 from .scene import load_scene
@@ -127,7 +128,10 @@ def run_command(args: Any) -> int:
         if companions is not None:
             companions.start()
         try:
-            with ProgressBar(scene["run"]["t_end"], enabled=show_bar) as progress:
+            # on a terminal the bar, into a batch log a line every LOG_EVERY seconds
+            log_every = None if args.quiet or show_bar else LOG_EVERY
+            with ProgressBar(scene["run"]["t_end"], enabled=show_bar,
+                             log_every=log_every) as progress:
                 summary = compose.run_components(scene, args.in_process, writer, progress,
                                                  nodes, checkpoint)
         except KeyboardInterrupt as interrupt:
@@ -166,7 +170,7 @@ def run_command(args: Any) -> int:
         print_summary(summary, out)
         if companions is not None:
             if summary.status == "ok":
-                from coordinator.analysis.error_estimate import estimate_line
+                from coordinator.analysis.error_estimate import estimate_line  # scipy: late
 
                 print(estimate_line(companions.finish(out, scene)))
             else:
@@ -182,14 +186,11 @@ def run_command(args: Any) -> int:
             claim.release()
 
 
-def companions_of(scene: Any, out: Path) -> Any:
-    """The companion runs of ``run.error_estimate`` (a ``CompanionRuns``; None when it is
-    off), checked before any file is written. Imported here: the companions' analysis
-    loads scipy, which a run without them loads only once its nodes are started."""
+def companions_of(scene: Any, out: Path) -> CompanionRuns | None:
+    """The companion runs of ``run.error_estimate`` (None when it is off), checked before
+    any file is written."""
     if not scene["run"]["error_estimate"]:
         return None
-    from .companions import CompanionRuns
-
     try:
         return CompanionRuns(scene, out)
     except ValueError as error:

@@ -239,6 +239,14 @@ class ResultWriter:
         h5.flush()
         return writer
 
+    def store_scene(self, text: str) -> None:
+        """Store ``text`` as the run's scene, if it differs from the stored one (a resumed
+        run extended to a later ``run.t_end``)."""
+        h5 = self._open_file()
+        if h5.attrs["scene"] != text:
+            h5.attrs["scene"] = text
+            h5.flush()
+
     def _attach(self, path: Path, h5: h5py.File, fields: tuple[str, ...],
                 checkpoint_every: int, flush_seconds: float,
                 layout: dict[str, tuple[Any, tuple[int, ...]]] | None = None,

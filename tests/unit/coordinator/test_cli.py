@@ -572,14 +572,16 @@ def test_an_external_node_that_never_comes_is_a_clear_timeout(capsys, tmp_path):
 
 @pytest.mark.integration
 def test_a_call_longer_than_the_call_timeout_is_a_clear_error(capsys, tmp_path):
-    """The node's first call waits for its warm-up (loading its kernels, a tenth of a
-    second and more), far longer than the 2 ms allowed here."""
+    """The node's first call builds a structure of 4000 elements (tens of ms), far longer
+    than the 2 ms allowed here. (Not the warm-up: the node declares itself alive after it,
+    so no call waits for it.)"""
     import coordinator.run.claims
 
     run_id = "calltimeout" + coordinator.run.claims.new_run_id()[:6]
     out_file = tmp_path / "x.h5"
     code, _, err = run_cli(capsys, "run", "--quiet", "--out", str(out_file), "--run-id",
-                           run_id, "--call-timeout", "0.002", *TINY_RUN)
+                           run_id, "--call-timeout", "0.002", *TINY_RUN,
+                           "--set", "geometry.elements=4000")
     assert code == cli.EXIT_FAILED
     last = err.strip().splitlines()[-1]
     assert f"NodeTimeout: structure.instantiate of run {run_id}: no answer within 0.002 s" in last

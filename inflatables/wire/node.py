@@ -86,7 +86,7 @@ def node_main(
 ) -> int:
     """Run one node: parse ``--run-id/--connect/--listen``, serve, close cleanly.
 
-    ``warm_up`` (optional) runs once before the node declares itself alive and takes its first
+    ``warm_up`` (optional) runs once when the node is alive, before it takes its first
     call (:func:`inflatables.wire.server.serve_component`), e.g. a tiny computation that loads
     (after an installation: compiles) the component's compiled kernels: the nodes of a
     run then load theirs at the same time, and not one after the other inside their

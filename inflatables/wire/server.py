@@ -135,8 +135,7 @@ def serve_component(
     channel, and the calling thread (the node's main thread) takes them from it, decodes,
     runs the component and replies, one call at a time, in arrival order. The
     liveliness token ``inflatables/<run_id>/<name>/alive`` is declared after the
-    queryable and the warm-up, and undeclared with it on return: the launcher's wait for
-    the token (``--node-timeout``) covers the warm-up, a call's timeout only the call.
+    queryable and undeclared with it on return.
 
     Parameters
     ----------
@@ -152,9 +151,9 @@ def serve_component(
         Also stop when the coordinator's liveliness token of this run, once seen,
         disappears (a node outlives no coordinator).
     warm_up : callable, optional
-        Called once before the token is declared and the first call is taken, e.g. to
-        load the component's compiled kernels while the coordinator starts the other
-        nodes.
+        Called once when the token is declared, before the first call is taken (calls
+        that arrive meanwhile wait in the channel), e.g. to load the component's
+        compiled kernels while the coordinator starts the other nodes.
 
     Returns when ``terminate`` has been answered, ``stop`` is set, or the coordinator is
     gone; exceptions of the serving thread (e.g. from a signal handler) propagate after
@@ -197,13 +196,10 @@ def serve_component(
                     close_calls()
 
         threading.Thread(target=watch_stop, name=f"{name}-stop", daemon=True).start()
-    token = None
+    token = session.liveliness().declare_token(alive_key(run_id, name))
     try:
         if warm_up is not None:
             warm_up()
-        # alive once warm: the coordinator's first call then waits for nothing but
-        # itself (a warm-up inside it ran past a 2 s call timeout on a loaded machine)
-        token = session.liveliness().declare_token(alive_key(run_id, name))
         while not server.terminated:
             stop_if_signalled()
             try:
@@ -222,8 +218,7 @@ def serve_component(
                                               f"{type(error).__name__}: {error}"))
                 query.reply(query.key_expr, data)
     finally:
-        if token is not None:
-            token.undeclare()
+        token.undeclare()
         if watcher is not None:
             watcher.undeclare()
         close_calls()

@@ -2,8 +2,9 @@
 
 Two moments of the start, each reached by an event, not a delay: the fluid node killed
 (SIGKILL) as soon as its process exists, before its liveliness token (the launcher's
-``meanwhile``, called once the processes are started: its imports and warm-up still to
-come), and killed once it is alive, before the run's first call (``instantiate``). Either
+``meanwhile``, called once the processes are started: its imports still to come), and
+killed once it is alive, in its warm-up, before it answers the run's first call
+(``instantiate``). Either
 way the run completes with the results of an uninterrupted run, bit for bit, the restart is
 recorded (time 0, step 0) and counts towards ``run.max_restarts``.
 """
@@ -93,7 +94,8 @@ def test_a_node_killed_before_its_first_call_is_restarted_with_the_same_results(
     reference = _reference(scene)
     run_id, recorder = new_run_id(), MemoryRecorder()
     with launch_nodes(run_id, ["structure", "fluid"]) as started:
-        # alive (its token is there, after its warm-up); the first call is instantiate
+        # alive: its token is there; its warm-up (compiled kernels loaded, two solves)
+        # runs before it answers a call, and the first call is instantiate
         _kill(run_id, "fluid")
         with threadpool_limits(1):
             summary = run_coupled(scene, started["structure"], started["fluid"], recorder,

@@ -22,13 +22,13 @@ import json
 import os
 import shutil
 import subprocess
-import sys
 import threading
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from .launcher import code_environment, module_command
 from .results import read_results
 
 if TYPE_CHECKING:
@@ -163,10 +163,12 @@ class CompanionRuns:
                 return
             for companion in self.companions:
                 companion.status = "running"
+            # -P: the runner imports the project's code, whatever the current directory
+            # holds (a folder named coordinator/: issue 26)
             self._process = self._launch(
-                [sys.executable, "-m", "coordinator.run.companion_runner", str(plan)],
+                [*module_command("coordinator.run.companion_runner"), str(plan)],
                 stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
-                env={**os.environ, **SINGLE_THREAD}, text=True)
+                env=code_environment({**os.environ, **SINGLE_THREAD}), text=True)
         _, error = self._process.communicate()
         outcomes = json.loads(status.read_text()) if status.exists() else {}
         for companion in self.companions:

@@ -13,7 +13,6 @@ empty, ``flock``-ed by the listening process).
 from __future__ import annotations
 
 import contextlib
-import errno
 import fcntl
 import os
 import socket
@@ -22,6 +21,8 @@ import uuid
 from pathlib import Path
 
 from inflatables.wire.keys import call_key
+
+from . import pid_lock
 
 __all__ = ["SOCKET_DIR", "UNIX_PATH_MAX", "RunClaim", "RunIdInUse", "claim_path", "claim_run",
            "new_run_id", "socket_path"]
@@ -118,15 +119,9 @@ class RunClaim:
     def release(self) -> None:
         """Remove the run's socket, ``.lock`` and claim file; drop the lock (idempotent)."""
         fd, self._fd = self._fd, None
-        if fd is None:
-            return
-        try:
+        if fd is not None:
             sock = socket_path(self.run_id)
-            for leftover in (sock, Path(f"{sock}.lock"), self.path):
-                with contextlib.suppress(FileNotFoundError):
-                    os.unlink(leftover)
-        finally:
-            os.close(fd)  # after the unlink: a waiter that opened it sees a removed file
+            pid_lock.release(fd, sock, Path(f"{sock}.lock"), self.path)
 
     def __enter__(self) -> RunClaim:
         return self
@@ -140,12 +135,6 @@ class RunClaim:
 
     def __repr__(self) -> str:
         return f"RunClaim({self.run_id!r}, {str(self.path)!r}, held={self.held})"
-
-
-def _owner(fd: int) -> str:
-    with contextlib.suppress(OSError, ValueError):
-        return f"process {int(os.pread(fd, 32, 0).decode().strip())}"
-    return "a live process"
 
 
 def claim_run(run_id: str) -> RunClaim:
@@ -166,30 +155,14 @@ def claim_run(run_id: str) -> RunClaim:
     """
     sock = socket_path(run_id)
     path = claim_path(run_id)
-    while True:
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-        except PermissionError as error:
-            raise RunIdInUse(
-                f"run id {run_id!r} is in use: {path} belongs to another user"
-            ) from error
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as error:
-            owner = _owner(fd)
-            os.close(fd)
-            if error.errno not in (errno.EAGAIN, errno.EWOULDBLOCK):
-                raise
-            raise RunIdInUse(
-                f"run id {run_id!r} is in use by {owner} ({path} is locked)"
-            ) from None
-        try:
-            same = os.stat(path).st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
-            break
-        os.close(fd)  # its owner removed it between our open and our lock: again
+    try:
+        fd = pid_lock.acquire(path)
+    except pid_lock.PidLockHeld as held:
+        owner = f"process {held.pid}" if held.pid else "a live process"
+        raise RunIdInUse(f"run id {run_id!r} is in use by {owner} ({path} is locked)") from None
+    except PermissionError as error:
+        raise RunIdInUse(f"run id {run_id!r} is in use: {path} belongs to another user"
+                         ) from error
     claim = RunClaim(run_id, path, fd)
     try:
         if _listened_on(sock):
@@ -201,8 +174,7 @@ def claim_run(run_id: str) -> RunClaim:
         for stale in (sock, Path(f"{sock}.lock")):
             with contextlib.suppress(FileNotFoundError):
                 os.unlink(stale)
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        pid_lock.write_pid(fd)
     except RunIdInUse:
         raise
     except BaseException:

@@ -90,3 +90,17 @@ def test_every_relative_link_and_anchor_resolves():
             elif anchor and resolved in anchors and anchor not in anchors[resolved]:
                 broken.append(f"{page.name}: {target}")
     assert broken == []
+
+
+def conflict_markers(text: str) -> list[int]:
+    """The lines (1-based) of ``text`` that are merge-conflict markers."""
+    return [number for number, line in enumerate(text.splitlines(), 1)
+            if line.startswith(("<<<<<<< ", ">>>>>>> ")) or line == "======="]
+
+
+def test_no_document_holds_a_merge_conflict():
+    """A merge left unresolved in a document fails here, not in a reader's browser (a
+    merged branch once left two in docs/design.md: lines 95-107 and 1575-1589)."""
+    for path in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        assert conflict_markers(path.read_text()) == [], path.relative_to(ROOT)
+    assert conflict_markers("a\n<<<<<<< HEAD\nb\n=======\nc\n>>>>>>> main\n") == [2, 4, 6]

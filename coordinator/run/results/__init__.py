@@ -3,7 +3,8 @@
 - :mod:`~coordinator.run.results.layout`: what a file holds (the layout, with every
   recorded step field and its shape);
 - :mod:`~coordinator.run.results.writer`: :class:`ResultWriter` (HDF5, written while the
-  run goes) and :class:`MemoryRecorder`, the recorders of the time loop;
+  run goes) and :mod:`~coordinator.run.results.memory`: :class:`MemoryRecorder`, the
+  recorders of the time loop;
 - :mod:`~coordinator.run.results.reader`: :func:`read_results` and :class:`Results`;
 - :mod:`~coordinator.run.results.lock`: the OS lock of the one writer of a file.
 
@@ -18,8 +19,9 @@ from .layout import (
     software_version,
 )
 from .lock import ResultsFileInUse, writer_pid
+from .memory import MemoryRecorder
 from .reader import DAMAGED_AFTER, Results, read_results
-from .writer import MemoryRecorder, ResultsWriteError, ResultWriter, system_reason
+from .writer import ResultsWriteError, ResultWriter, system_reason
 
 __all__ = [
     "ALWAYS_RECORDED",

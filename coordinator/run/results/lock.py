@@ -18,6 +18,8 @@ import fcntl
 import os
 from pathlib import Path
 
+from coordinator.run import pid_lock
+
 __all__ = ["ResultsFileInUse", "WriterLock", "lock_path", "writer_pid"]
 
 
@@ -32,12 +34,6 @@ def lock_path(path: str | os.PathLike) -> Path:
     return resolved.with_name(resolved.name + ".lock")
 
 
-def _pid_in(fd: int) -> int | None:
-    with contextlib.suppress(OSError, ValueError):
-        return int(os.pread(fd, 32, 0).decode().strip())
-    return None
-
-
 def writer_pid(path: str | os.PathLike) -> int | None:
     """The pid of the live process that writes ``path`` (holds its lock; -1 if its pid
     cannot be read); None if none does (no sidecar, or a stale one)."""
@@ -49,7 +45,7 @@ def writer_pid(path: str | os.PathLike) -> int | None:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            return _pid_in(fd) or -1
+            return pid_lock.holder_pid(fd) or -1
         return None
     finally:
         os.close(fd)
@@ -76,27 +72,15 @@ class WriterLock:
             The sidecar cannot be created (the folder is missing or not writable).
         """
         sidecar = lock_path(path)
-        while True:
-            fd = os.open(sidecar, os.O_RDWR | os.O_CREAT | os.O_CLOEXEC, 0o644)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                pid = _pid_in(fd)
-                os.close(fd)
-                owner = f"process {pid}" if pid else "another process"
-                raise ResultsFileInUse(
-                    f"results file {str(path)!r} is being written by another run ({owner} "
-                    f"holds {sidecar}); wait for it to end or stop it, or write another "
-                    "file with --out") from None
-            try:
-                same = os.stat(sidecar).st_ino == os.fstat(fd).st_ino
-            except FileNotFoundError:
-                same = False
-            if same:
-                break
-            os.close(fd)  # its owner removed it between our open and our lock: again
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        try:
+            fd = pid_lock.acquire(sidecar)
+        except pid_lock.PidLockHeld as held:
+            owner = f"process {held.pid}" if held.pid else "another process"
+            raise ResultsFileInUse(
+                f"results file {str(path)!r} is being written by another run ({owner} "
+                f"holds {sidecar}); wait for it to end or stop it, or write another "
+                "file with --out") from None
+        pid_lock.write_pid(fd)
         return cls(Path(path), sidecar, fd)
 
     @property
@@ -106,13 +90,8 @@ class WriterLock:
     def release(self) -> None:
         """Remove the sidecar, then drop the lock (idempotent)."""
         fd, self._fd = self._fd, None
-        if fd is None:
-            return
-        try:
-            with contextlib.suppress(FileNotFoundError):
-                os.unlink(self.path)
-        finally:
-            os.close(fd)  # after the unlink: a waiter that opened it sees a removed file
+        if fd is not None:
+            pid_lock.release(fd, self.path)
 
     def __del__(self) -> None:
         with contextlib.suppress(Exception):

@@ -14,6 +14,7 @@ import logging
 import os
 import signal
 import sys
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, NoReturn
 
@@ -22,6 +23,9 @@ import zenoh
 from inflatables.wire.keys import COORDINATOR, KEY_PREFIX, alive_key, check_name
 from inflatables.wire.server import Stop, raise_stop, serve_component
 from inflatables.wire.session import error_text, open_session
+
+OTHER_RUN_QUERIES = 30
+"""Seconds for which a waiting node asks for other runs' coordinators once a second."""
 
 COORDINATOR_PID_VARIABLE = "INFLATABLES_COORDINATOR_PID"
 """Environment variable by which the launcher gives the nodes it starts its own pid."""
@@ -149,12 +153,15 @@ def node_main(
         print(f"{name} node, run {args.run_id}: {text}\n", end="", file=sys.stderr,
               flush=True)
 
+    others_said: set[str] = set()
+
     def on_coordinator(sample: zenoh.Sample) -> None:
         # every run's coordinator token (inflatables/<run id>/coordinator/alive): a node
-        # started with a wrong --run-id says so instead of waiting in silence
+        # started with a wrong --run-id says so (once per run) instead of waiting in silence
         other = str(sample.key_expr).split("/")[1]
         if other != args.run_id:
-            if sample.kind == zenoh.SampleKind.PUT:
+            if sample.kind == zenoh.SampleKind.PUT and other not in others_said:
+                others_said.add(other)
                 say(f"the coordinator here is of run {other}, not of run {args.run_id}: "
                     f"restart this node with --run-id {other} if it is meant for that run")
         elif sample.kind == zenoh.SampleKind.PUT:
@@ -172,13 +179,32 @@ def node_main(
             say(f"cannot open the endpoints ({where}): {error_text(error)}")
             return 2
         component = component_factory()
-        watcher = session.liveliness().declare_subscriber(
-            f"{KEY_PREFIX}/*/{COORDINATOR}/alive", on_coordinator, history=True)
+        every_coordinator = f"{KEY_PREFIX}/*/{COORDINATOR}/alive"
+        watcher = session.liveliness().declare_subscriber(every_coordinator, on_coordinator,
+                                                          history=True)
+        # The subscriber's history is what the session knew when it was declared: a token
+        # of a peer reached a little later (the connection still being made) came as no
+        # sample in some starts. Asking again for a while closes that gap.
+        asked = threading.Event()
+
+        def ask_again() -> None:
+            for _ in range(OTHER_RUN_QUERIES):
+                if asked.wait(1.0):
+                    return
+                with contextlib.suppress(zenoh.ZError):
+                    for reply in session.liveliness().get(every_coordinator, timeout=1.0):
+                        if reply.ok is not None:
+                            on_coordinator(reply.ok)
+
+        asker = threading.Thread(target=ask_again, name="other-runs", daemon=True)
+        asker.start()
         say(f"waiting for the coordinator (its liveliness token {coordinator}; {where})")
         try:
             serve_component(session, args.run_id, name, component, watch_coordinator=True,
                             warm_up=warm_up)
         finally:
+            asked.set()
+            asker.join()
             watcher.undeclare()
     except Stop:
         pass

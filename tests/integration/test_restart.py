@@ -15,9 +15,9 @@ import signal
 import threading
 import time
 
-import numpy as np
 import pytest
 from process_table import processes_of
+from same_steps import assert_same_steps
 from threadpoolctl import threadpool_limits
 
 from coordinator.run.claims import new_run_id
@@ -65,23 +65,13 @@ def _faulty_run(scene, victim: str, how: int, after_steps: int, call_timeout: fl
     return summary, recorder.steps, run_id
 
 
-def _assert_same(reference_steps, steps):
-    assert [s["step"] for s in steps] == [s["step"] for s in reference_steps]
-    for a, b in zip(reference_steps, steps, strict=True):
-        for name in a:
-            if name != "wall_time":
-                # equal_nan: the first steps' error estimates are NaN by design
-                assert np.array_equal(np.asarray(a[name]), np.asarray(b[name]),
-                                      equal_nan=True), (a["step"], name)
-
-
 @pytest.mark.parametrize("victim", ["fluid", "structure"])
 def test_a_killed_node_is_restarted_and_the_run_is_bit_identical(victim):
     scene = load_scene(None, COARSE)
     reference, reference_steps = _reference(scene)
     summary, steps, run_id = _faulty_run(scene, victim, signal.SIGKILL, after_steps=13)
     assert summary.status == "ok", summary.message
-    _assert_same(reference_steps, steps)
+    assert_same_steps(reference_steps, steps)
     assert [entry["node"] for entry in summary.restarts] == [victim]
     restart = summary.restarts[0]
     assert restart["step"] == 10 and restart["time"] >= 13 * 0.44 - 1e-9  # back to step 10
@@ -101,7 +91,7 @@ def test_a_stopped_node_is_found_by_the_call_timeout_and_replaced():
     summary, steps, run_id = _faulty_run(scene, "fluid", signal.SIGSTOP, after_steps=8,
                                          call_timeout=5.0)
     assert summary.status == "ok", summary.message
-    _assert_same(reference_steps, steps)
+    assert_same_steps(reference_steps, steps)
     assert [entry["node"] for entry in summary.restarts] == ["fluid"]
     assert "no answer within 5 s" in summary.restarts[0]["cause"]
     deadline = time.monotonic() + 60  # guards against a hang: the loop ends when they go

@@ -15,9 +15,9 @@ import os
 import signal
 from pathlib import Path
 
-import numpy as np
 import pytest
 from process_table import processes_of
+from same_steps import assert_same_steps
 from threadpoolctl import threadpool_limits
 
 from coordinator.run.claims import new_run_id
@@ -42,15 +42,6 @@ def _reference(scene) -> list[dict]:
     return recorder.steps
 
 
-def _assert_same(reference_steps, steps) -> None:
-    assert [s["step"] for s in steps] == [s["step"] for s in reference_steps]
-    for a, b in zip(reference_steps, steps, strict=True):
-        for name in a:
-            if name != "wall_time":
-                assert np.array_equal(np.asarray(a[name]), np.asarray(b[name]),
-                                      equal_nan=True), (a["step"], name)
-
-
 def _kill(run_id: str, name: str) -> int:
     """SIGKILL the node process of component ``name`` of run ``run_id``; its pid."""
     pids = [pid for pid in processes_of(run_id)
@@ -73,7 +64,7 @@ def test_a_node_killed_before_it_comes_alive_is_started_again():
             summary = run_coupled(scene, started["structure"], started["fluid"], recorder,
                                   restart=started.restart, restarted=started.restarts)
     assert summary.status == "ok", summary.message
-    _assert_same(reference, recorder.steps)
+    assert_same_steps(reference, recorder.steps)
     assert [(entry["node"], entry["step"], entry["time"]) for entry in summary.restarts] == [
         ("fluid", 0, 0.0)]
     assert processes_of(run_id) == []
@@ -101,7 +92,7 @@ def test_a_node_killed_before_its_first_call_is_restarted_with_the_same_results(
             summary = run_coupled(scene, started["structure"], started["fluid"], recorder,
                                   restart=started.restart)
     assert summary.status == "ok", summary.message
-    _assert_same(reference, recorder.steps)
+    assert_same_steps(reference, recorder.steps)
     assert [(entry["node"], entry["step"], entry["time"]) for entry in summary.restarts] == [
         ("fluid", 0, 0.0)]
     assert "is gone" in summary.restarts[0]["cause"]

@@ -6,7 +6,14 @@ solution x* = (I - A)^{-1} b and whose convergence rates are known in closed for
 
 import numpy as np
 import pytest
-from test_timeloop import N_NODES, FakeFluid, FakeStructure, ListRecorder, make_scene
+from test_timeloop import (
+    N_NODES,
+    FakeFluid,
+    FakeStructure,
+    ListRecorder,
+    assert_at_the_fixed_point,
+    make_scene,
+)
 
 from coordinator.coupling import (
     COUPLING_SCHEMES,
@@ -24,7 +31,6 @@ from coordinator.coupling import (
     make_scheme,
     qr_filtered,
 )
-from coordinator.run import timeloop
 from coordinator.run.scene import SCHEMA
 from coordinator.run.timeloop import run_coupled
 
@@ -542,11 +548,4 @@ def test_the_parallel_scheme_reaches_the_known_fixed_point(acceleration):
     assert summary.status == "ok", summary.message
     assert summary.final_time == 3.0 and summary.rejected_steps <= 1
     assert summary.steps == 3 + summary.rejected_steps
-    schedule = timeloop.InflowSchedule(scene["inflow"], scene["geometry"], 1.0)
-    for step in recorder.steps:
-        flux = schedule.flux(step["time"] - step["dt"], step["dt"])
-        exact = flux * fluid.pattern / (1 + compliance)
-        assert np.allclose(step["traction"], exact, rtol=1e-9, atol=1e-12)
-        assert np.array_equal(step["X"], structure.reference + compliance * step["traction"])
-        assert step["residual"] <= 1e-10
-        assert step["newton_iterations"] == 2 * step["coupling_iterations"]
+    assert_at_the_fixed_point(scene, structure, fluid, recorder, compliance)

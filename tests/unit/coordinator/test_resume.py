@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from process_table import processes_of
+from same_steps import assert_same_steps
 from test_cli import TINY_RUN, run_cli
 from threadpoolctl import threadpool_limits
 
@@ -35,16 +36,6 @@ COARSE = ("geometry.elements=16", "run.t_end=40", "inflow.t1=5", "inflow.t2=10",
           "output.checkpoint_every=7")
 SUMMARY = ("steps", "rejected_steps", "mean_coupling_iterations", "final_time", "final_volume",
            "target_volume", "status", "message")
-
-
-def _equal_steps(a: list[dict], b: list[dict]) -> None:
-    assert [s["step"] for s in a] == [s["step"] for s in b]
-    for x, y in zip(a, b, strict=True):
-        for name in x:
-            if name != "wall_time":
-                # equal_nan: the first steps' error estimates are NaN by design
-                assert np.array_equal(np.asarray(x[name]), np.asarray(y[name]),
-                                      equal_nan=True), (x["step"], name)
 
 
 @pytest.mark.parametrize("more", [(), ("structure.time_scheme=bdf2",),
@@ -67,7 +58,7 @@ def test_a_run_resumed_from_a_checkpoint_equals_the_uninterrupted_run(more):
             part.steps = [dict(s) for s in full.steps if s["step"] <= step]
             resumed = run_coupled(scene, StructureComponent(), FluidComponent(), part,
                                   resume={"step": step, "time": t, "states": states})
-            _equal_steps(full.steps, part.steps)
+            assert_same_steps(full.steps, part.steps)
             for name in ("steps", "rejected_steps", "mean_coupling_iterations", "rejections"):
                 assert getattr(resumed, name) == getattr(summary, name), name
     if more and more[0] == "run.dt=3.0":

@@ -376,6 +376,20 @@ def test_coupling_that_does_not_converge_is_reported():
     assert "coupling not converged in 3 iterations" in summary.message
 
 
+def assert_at_the_fixed_point(scene, structure, fluid, recorder, compliance) -> None:
+    """Every committed step of a run of the fakes at the coupled fixed point,
+    T* = Q p / (1 + B C) entry by entry, the committed interface the structure's answer to
+    the recorded traction, each Newton solve converged (two iterations per call)."""
+    schedule = timeloop.InflowSchedule(scene["inflow"], scene["geometry"], 1.0)
+    for step in recorder.steps:
+        flux = schedule.flux(step["time"] - step["dt"], step["dt"])
+        exact = flux * fluid.pattern / (1 + compliance)
+        assert np.allclose(step["traction"], exact, rtol=1e-9, atol=1e-12)
+        assert np.array_equal(step["X"], structure.reference + compliance * step["traction"])
+        assert step["residual"] <= 1e-10
+        assert step["newton_iterations"] == 2 * step["coupling_iterations"]
+
+
 @pytest.mark.parametrize("acceleration", ["constant", "aitken", "iqn-ils"])
 def test_coupled_steps_reach_the_known_fixed_point(acceleration):
     compliance = np.linspace(0.2, 0.9, 2 * N_NODES).reshape(N_NODES, 2)
@@ -383,15 +397,8 @@ def test_coupled_steps_reach_the_known_fixed_point(acceleration):
     scene = make_scene(coupling={"acceleration": acceleration}, run={"t_end": 3.0})
     summary = run_coupled(scene, structure, fluid, recorder)
     assert summary.status == "ok"
-    schedule = timeloop.InflowSchedule(scene["inflow"], scene["geometry"], 1.0)
+    assert_at_the_fixed_point(scene, structure, fluid, recorder, compliance)
     for step in recorder.steps:
-        flux = schedule.flux(step["time"] - step["dt"], step["dt"])
-        exact = flux * fluid.pattern / (1 + compliance)
-        assert np.allclose(step["traction"], exact, rtol=1e-9, atol=1e-12)
-        # the committed interface is the structure's answer to the recorded traction
-        assert np.array_equal(step["X"], structure.reference + compliance * step["traction"])
-        assert step["residual"] <= 1e-10
-        assert step["newton_iterations"] == 2 * step["coupling_iterations"]
         assert step["flux_mismatch"] == 1e-3
     # one set_state per extra coupling iteration, one get_state per step
     total = sum(step["coupling_iterations"] for step in recorder.steps)

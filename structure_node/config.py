@@ -174,7 +174,6 @@ STRUCTURE_SETTINGS: dict[str, Setting] = declarations(StructureSettings)
 """The ``[structure]`` keys (docs/design.md#models)."""
 
 
-
 @dataclass(frozen=True)
 class ContactSettings:
     """The ``[contact]`` keys (docs/design.md#contact), and ``[[contact.obstacles]]``: the

@@ -49,12 +49,10 @@ from typing import Any
 import h5py
 import numpy as np
 
-from structure_node.time_integrators import make_integrator
-
 from .compare import Trajectory, curve_distance
 
 __all__ = ["ESTIMATE_SAMPLES_PER_LENGTH", "RATIO_FLOOR", "SHAPE_TIMES", "SPACE_ORDER",
-           "ErrorEstimate", "Part", "Resolved", "estimate", "estimate_from",
+           "ErrorEstimate", "Part", "Resolved", "distances", "estimate", "estimate_from",
            "estimate_line", "resolved", "write_estimate"]
 
 RATIO_FLOOR = 1.2
@@ -156,7 +154,9 @@ def _part(d1: np.ndarray, d2: np.ndarray | None, factor: float, order: int,
     return Part(clamped, observed, np.nan_to_num(d1) / (clamped - 1.0), note)
 
 
-def _distances(a: Trajectory, b: Trajectory, times: np.ndarray) -> np.ndarray:
+def distances(a: Trajectory, b: Trajectory, times: np.ndarray) -> np.ndarray:
+    """The curve distance of two runs at ``times``, sampled for the estimate
+    (ESTIMATE_SAMPLES_PER_LENGTH)."""
     return np.array([curve_distance(a.node_parameters, a.at(t)[0], b.node_parameters,
                                     b.at(t)[0], ESTIMATE_SAMPLES_PER_LENGTH)
                      for t in times])
@@ -166,7 +166,7 @@ def _pressures(a: Trajectory, b: Trajectory, times: np.ndarray) -> np.ndarray:
     return np.array([abs(a.at(t)[1] - b.at(t)[1]) for t in times])
 
 
-def estimate(run: Trajectory, companions: Mapping[str, Trajectory], time_scheme: str,
+def estimate(run: Trajectory, companions: Mapping[str, Trajectory], time_order: int,
              time_factor: float) -> ErrorEstimate:
     """The estimated global error of ``run`` from its companions (module docstring).
 
@@ -176,7 +176,7 @@ def estimate(run: Trajectory, companions: Mapping[str, Trajectory], time_scheme:
     companions : the trajectories of "time-1", "time-2", "space-1", "space-2" (the
         coarsest of each, "time-2" and "space-2", may be missing: a companion that
         failed; that part is then RATIO_FLOOR's).
-    time_scheme : the run's ``structure.time_scheme`` (its order caps the time ratio).
+    time_order : the order of the run's time scheme (it caps the time ratio).
     time_factor : c, the coarsening in time (2 for dt, 4 for a tolerance).
     """
     t1, s1 = companions["time-1"], companions["space-1"]
@@ -189,9 +189,8 @@ def estimate(run: Trajectory, companions: Mapping[str, Trajectory], time_scheme:
         raise ValueError("the companion runs share no step with the run")
     picks = np.unique(np.linspace(0, len(grid) - 1, min(SHAPE_TIMES, len(grid))).astype(int))
     shape_times = grid[picks]
-    time_order = make_integrator(time_scheme, 0.8).order
     parts = {}
-    for measure, times, difference in (("shape", shape_times, _distances),
+    for measure, times, difference in (("shape", shape_times, distances),
                                        ("pressure", grid, _pressures)):
         parts[measure, "time"] = _part(
             difference(run, t1, times), None if t2 is None else difference(t1, t2, times),

@@ -98,7 +98,7 @@ def _listened_on(path: Path) -> bool:
     return True
 
 
-class RunClaim:
+class RunClaim(pid_lock.HeldLock):
     """This process's claim of a run id (:func:`claim_run`); :meth:`release` ends it.
 
     Releasing removes the run's socket and its ``.lock`` (this run's, or a dead one's),
@@ -108,30 +108,19 @@ class RunClaim:
     """
 
     def __init__(self, run_id: str, path: Path, fd: int) -> None:
+        super().__init__(path, fd)
         self.run_id = run_id
-        self.path = path
-        self._fd: int | None = fd
 
-    @property
-    def held(self) -> bool:
-        return self._fd is not None
-
-    def release(self) -> None:
-        """Remove the run's socket, ``.lock`` and claim file; drop the lock (idempotent)."""
-        fd, self._fd = self._fd, None
-        if fd is not None:
-            sock = socket_path(self.run_id)
-            pid_lock.release(fd, sock, Path(f"{sock}.lock"), self.path)
+    def leftovers(self) -> tuple[Path, ...]:
+        """The run's socket and its ``.lock``, removed before the claim file."""
+        sock = socket_path(self.run_id)
+        return sock, Path(f"{sock}.lock")
 
     def __enter__(self) -> RunClaim:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.release()
-
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):
-            self.release()
 
     def __repr__(self) -> str:
         return f"RunClaim({self.run_id!r}, {str(self.path)!r}, held={self.held})"

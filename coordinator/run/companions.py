@@ -28,6 +28,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from structure_node.time_integrators import make_integrator
+
 from .launcher import code_environment, module_command
 from .results import read_results
 
@@ -235,7 +237,9 @@ class CompanionRuns:
             result = estimate(trajectory(read_results(out)),
                               {c.name: trajectory(read_results(c.path)) for c in companions
                                if c.status == "ok"},
-                              scene["structure"]["time_scheme"], time_factor(scene))
+                              make_integrator(scene["structure"]["time_scheme"],
+                                              scene["structure"]["rho_infinity"]).order,
+                              time_factor(scene))
             result.companions = self.outcomes()
             result.notes += reasons
             write_estimate(out, result)

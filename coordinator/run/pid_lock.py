@@ -18,7 +18,7 @@ import fcntl
 import os
 from pathlib import Path
 
-__all__ = ["PidLockHeld", "acquire", "holder_pid", "release", "write_pid"]
+__all__ = ["HeldLock", "PidLockHeld", "acquire", "holder_pid", "release", "write_pid"]
 
 
 class PidLockHeld(BlockingIOError):
@@ -80,3 +80,30 @@ def release(fd: int, *paths: Path) -> None:
                 os.unlink(path)
     finally:
         os.close(fd)  # after the unlink: a waiter that opened it sees a removed file
+
+
+class HeldLock:
+    """A lock file that this process holds (its descriptor from :func:`acquire`);
+    :meth:`release` removes it, and the files of :meth:`leftovers` before it, then drops
+    the lock (idempotent; also when the object is garbage collected)."""
+
+    def __init__(self, path: Path, fd: int) -> None:
+        self.path = path
+        self._fd: int | None = fd
+
+    @property
+    def held(self) -> bool:
+        return self._fd is not None
+
+    def leftovers(self) -> tuple[Path, ...]:
+        """Files of the holder's to remove with the lock file (none by default)."""
+        return ()
+
+    def release(self) -> None:
+        fd, self._fd = self._fd, None
+        if fd is not None:
+            release(fd, *self.leftovers(), self.path)
+
+    def __del__(self) -> None:
+        with contextlib.suppress(Exception):
+            self.release()

@@ -21,16 +21,11 @@ import numpy as np
 from coordinator.analysis.compare import (
     Trajectory,
     compare_runs,
-    curve_distance,
     hermite_curve,
     smallest_gap,
     trajectory,
 )
-from coordinator.analysis.error_estimate import (
-    ESTIMATE_SAMPLES_PER_LENGTH,
-    estimate_from,
-    resolved,
-)
+from coordinator.analysis.error_estimate import distances, estimate_from, resolved
 from coordinator.run.results import Results
 
 __all__ = ["GAP_LAST", "GAP_STEPS", "decay_time", "membrane_difference", "numerical_error",
@@ -102,9 +97,7 @@ def numerical_error(a: Results, b: Results) -> dict[str, Any]:
     ta, tb = trajectory(a), trajectory(b)
     end = min(ta.times[-1], tb.times[-1])
     times = first.shape_times[first.shape_times <= end]
-    distance = [curve_distance(ta.node_parameters, ta.at(t)[0], tb.node_parameters,
-                               tb.at(t)[0], ESTIMATE_SAMPLES_PER_LENGTH) for t in times]
-    found = resolved(times, np.array(distance), first, second, "shape")
+    found = resolved(times, distances(ta, tb, times), first, second, "shape")
     return {"line": found.line("shape (curve distance)"),
             "difference_max": float(found.difference.max()),
             "error_max": float(found.error.max()),

@@ -13,7 +13,6 @@ reader that uses it while the run goes.
 
 from __future__ import annotations
 
-import contextlib
 import fcntl
 import os
 from pathlib import Path
@@ -51,13 +50,13 @@ def writer_pid(path: str | os.PathLike) -> int | None:
         os.close(fd)
 
 
-class WriterLock:
-    """This process's lock of a results file (:meth:`acquire`); :meth:`release` ends it."""
+class WriterLock(pid_lock.HeldLock):
+    """This process's lock of a results file (:meth:`acquire`); :meth:`release` ends it,
+    removing the sidecar."""
 
     def __init__(self, results: Path, sidecar: Path, fd: int) -> None:
+        super().__init__(sidecar, fd)
         self.results = results
-        self.path = sidecar
-        self._fd: int | None = fd
 
     @classmethod
     def acquire(cls, path: str | os.PathLike) -> WriterLock:
@@ -82,17 +81,3 @@ class WriterLock:
                 "file with --out") from None
         pid_lock.write_pid(fd)
         return cls(Path(path), sidecar, fd)
-
-    @property
-    def held(self) -> bool:
-        return self._fd is not None
-
-    def release(self) -> None:
-        """Remove the sidecar, then drop the lock (idempotent)."""
-        fd, self._fd = self._fd, None
-        if fd is not None:
-            pid_lock.release(fd, self.path)
-
-    def __del__(self) -> None:
-        with contextlib.suppress(Exception):
-            self.release()

@@ -60,7 +60,7 @@ def test_richardson_recovers_errors_of_known_order_in_time_and_space():
     spatial error), and the observed orders are p = 2 and q = 3."""
     step, elements = 0.1, 32
     run = arc_run(elements, step, *errors_of(step, elements))
-    found = estimate(run, companions_of(step, elements), "generalized-alpha", 2.0)
+    found = estimate(run, companions_of(step, elements), 2, 2.0)
     radius, pressure = errors_of(step, elements)
     time_part = 0.03 * step**2 * (1.0 + found.shape_times)
     space_part = 40.0 * elements**-3.0 * (1.0 + 0.5 * found.shape_times)
@@ -85,7 +85,7 @@ def test_an_order_below_one_is_observed_not_assumed():
     estimate follows them (Richardson at the observed ratio 2^0.6)."""
     step, elements = 0.1, 32
     run = arc_run(elements, step, *errors_of(step, elements, p=0.6))
-    found = estimate(run, companions_of(step, elements, p=0.6), "backward-euler", 2.0)
+    found = estimate(run, companions_of(step, elements, p=0.6), 1, 2.0)
     assert found.orders["shape_time"] == pytest.approx(0.6, abs=5e-3)
     np.testing.assert_allclose(found.shape_time, 0.03 * step**0.6 * (1.0 + found.shape_times),
                                rtol=2e-3)
@@ -98,7 +98,7 @@ def test_differences_that_do_not_fall_are_flagged_and_bounded():
     run = arc_run(elements, step, *errors_of(step, elements))
     companions = companions_of(step, elements)
     companions["time-2"] = companions["time-1"]  # d2 = 0 < d1
-    found = estimate(run, companions, "generalized-alpha", 2.0)
+    found = estimate(run, companions, 2, 2.0)
     difference = 0.03 * (0.2**2 - 0.1**2) * (1.0 + found.shape_times)
     np.testing.assert_allclose(found.shape_time, difference / (RATIO_FLOOR - 1.0), rtol=2e-3)
     assert any("shape in time: the differences do not fall" in note for note in found.notes)
@@ -110,7 +110,7 @@ def test_written_and_read_back(tmp_path):
 
     step, elements = 0.1, 32
     found = estimate(arc_run(elements, step, *errors_of(step, elements)),
-                     companions_of(step, elements), "bdf2", 2.0)
+                     companions_of(step, elements), 2, 2.0)
     found.companions = {"time-1": {"status": "ok"}}
     path = tmp_path / "run.h5"
     with h5py.File(path, "w") as h5:
@@ -159,7 +159,7 @@ def test_a_failed_coarsest_companion_leaves_a_bounded_estimate_and_a_note():
     run = arc_run(elements, step, *errors_of(step, elements))
     companions = companions_of(step, elements)
     del companions["space-2"]
-    found = estimate(run, companions, "generalized-alpha", 2.0)
+    found = estimate(run, companions, 2, 2.0)
     difference = 40.0 * (16.0**-3.0 - 32.0**-3.0) * (1.0 + 0.5 * found.shape_times)
     np.testing.assert_allclose(found.shape_space, difference / (RATIO_FLOOR - 1.0), rtol=2e-3)
     assert found.orders["shape_time"] == pytest.approx(2.0, abs=5e-3)  # time unaffected
